@@ -1,0 +1,83 @@
+//! `cfra eval`: score predictions against a dataset with the rectangle metric.
+
+use anyhow::Context;
+use cfra::dataset::{Dataset, FormatChoice};
+use cfra::eval::{self, EvalConfig};
+use cfra::Protocol;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Dataset folder (Cornell, Jacquard or multi-object layout).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Predictions CSV: image,x,y,angle,width,height,quality.
+    #[arg(long)]
+    predictions: PathBuf,
+    /// auto, cornell, jacquard or clutter.
+    #[arg(long, default_value = "auto")]
+    format: FormatChoice,
+    /// compat (raster IoU, as the reference) or strict (exact IoU).
+    #[arg(long, default_value = "compat")]
+    protocol: Protocol,
+    /// An image succeeds if any of its k best predictions matches.
+    #[arg(long, default_value_t = 1)]
+    top_k: usize,
+    /// A match needs IoU strictly above this.
+    #[arg(long, default_value_t = 0.25)]
+    iou_threshold: f64,
+    /// A match needs the angle within this many degrees (modulo 180).
+    #[arg(long, default_value_t = 30.0)]
+    angle_threshold: f64,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// Write image,success,best_iou per image to this CSV.
+    #[arg(long)]
+    per_image: Option<PathBuf>,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let dataset = Dataset::open(&args.dataset, args.format)
+        .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
+    let predictions = eval::read_predictions(&args.predictions)
+        .with_context(|| "cannot read the predictions".to_string())?;
+    let mut config = EvalConfig::new(args.protocol);
+    config.metric = config.metric.with_angle_deg(args.angle_threshold);
+    config.metric.iou_threshold = args.iou_threshold;
+    config.metric.top_k = args.top_k.max(1);
+    let (report, results) = eval::evaluate(&dataset, &predictions, &config)?;
+    if let Some(path) = &args.per_image {
+        eval::write_per_image(path, &results)?;
+    }
+    if args.json {
+        super::print_json(&report)?;
+    } else {
+        for p in &dataset.problems {
+            eprintln!("warning: {p}");
+        }
+        println!(
+            "{} images ({}), {} protocol, top-{}: {} correct, accuracy {:.2}% (IoU > {}, angle <= {} deg)",
+            report.images,
+            report.format,
+            report.protocol,
+            report.top_k,
+            report.correct,
+            100.0 * report.accuracy,
+            report.iou_threshold,
+            args.angle_threshold
+        );
+        let sweep: Vec<String> = report
+            .sweep
+            .iter()
+            .map(|s| format!("{:.2}: {:.2}%", s.iou_threshold, 100.0 * s.accuracy))
+            .collect();
+        println!("IoU sweep  {}", sweep.join("  "));
+        println!(
+            "without predictions: {}, without truth: {}, truth rectangles skipped: {}",
+            report.without_predictions, report.without_truth, report.skipped_truth_rectangles
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,56 @@
+//! `cfra grasps`: decode an npz of network maps into grasps, best first.
+
+use anyhow::Context;
+use cfra::decode;
+use cfra::Protocol;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct GraspsArgs {
+    /// npz with arrays q, cos, sin, width (HxW, 1xHxW or 1x1xHxW; float32 or float64).
+    #[arg(long)]
+    maps: PathBuf,
+    /// How many grasps at most.
+    #[arg(long, default_value_t = 1)]
+    top_k: usize,
+    /// compat (blur the angle map, as the reference) or strict (blur cos and sin).
+    #[arg(long, default_value = "compat")]
+    protocol: Protocol,
+    /// Print a JSON array of {x, y, angle, width, height, quality}.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: GraspsArgs) -> anyhow::Result<ExitCode> {
+    let maps = decode::load_maps(&args.maps).context("cannot read the maps")?;
+    let grasps = decode::decode(&maps, &args.protocol.decode(), args.top_k);
+    if args.json {
+        super::print_json(&grasps)?;
+    } else {
+        println!(
+            "{}: {}x{} maps, {} protocol, {} grasp(s)",
+            args.maps.display(),
+            maps.height,
+            maps.width,
+            args.protocol,
+            grasps.len()
+        );
+        println!(
+            "{:>5} {:>5} {:>9} {:>8} {:>8} {:>8}",
+            "x", "y", "angle_deg", "width", "height", "quality"
+        );
+        for g in &grasps {
+            println!(
+                "{:>5} {:>5} {:>9.2} {:>8.2} {:>8.2} {:>8.4}",
+                g.grasp.x,
+                g.grasp.y,
+                g.grasp.angle.to_degrees(),
+                g.grasp.opening,
+                g.grasp.jaw,
+                g.quality
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

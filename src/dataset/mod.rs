@@ -1,0 +1,351 @@
+//! The dataset layer: discovering samples of the Cornell, Jacquard and multi-object layouts, and reading
+//! their annotations with a full account of what was skipped.
+//!
+//! A sample is identified by its annotation file: Cornell `NN/pcd0100cpos.txt` is `pcd0100`, Jacquard
+//! `<hash>/0_<hash>_grasps.txt` is `0_<hash>`, multi-object `annotations/rgb_0000_annotations.txt` is
+//! `rgb_0000`. Samples are ordered by the annotation file's path relative to the dataset root, compared as
+//! text, which is the order of the reference's sorted `glob`. Cornell's `backgrounds/` folder is ignored.
+//! A file that cannot be read, or a rectangle that cannot, is a [`Problem`] with file and line; the sample
+//! or rectangle is skipped and counted and everything good is kept. Image and depth files are located here
+//! (missing ones are `None`) but not opened: scoring needs the annotations alone.
+
+pub mod rects;
+
+use crate::grasp::Rect;
+use crate::{Error, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// The on-disk layouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Cornell,
+    Jacquard,
+    /// The multi-object set of Chu, Xu and Vela (RA-L 2018), Cornell rectangle format.
+    Clutter,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Cornell => "cornell",
+            Format::Jacquard => "jacquard",
+            Format::Clutter => "clutter",
+        }
+    }
+
+    /// The suffix of this layout's annotation files.
+    fn annotation_suffix(self) -> &'static str {
+        match self {
+            Format::Cornell => "cpos.txt",
+            Format::Jacquard => "_grasps.txt",
+            Format::Clutter => "_annotations.txt",
+        }
+    }
+
+    /// Whether the reference reader rounds this layout's corners to integers.
+    pub fn rounds_corners(self) -> bool {
+        matches!(self, Format::Cornell | Format::Clutter)
+    }
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `--format` values: a layout, or detection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FormatChoice {
+    #[default]
+    Auto,
+    Given(Format),
+}
+
+impl std::str::FromStr for FormatChoice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(FormatChoice::Auto),
+            "cornell" => Ok(FormatChoice::Given(Format::Cornell)),
+            "jacquard" => Ok(FormatChoice::Given(Format::Jacquard)),
+            "clutter" => Ok(FormatChoice::Given(Format::Clutter)),
+            other => Err(format!(
+                "unknown format {other:?}: expected auto, cornell, jacquard or clutter"
+            )),
+        }
+    }
+}
+
+/// Something that was wrong with a file; the reader went on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Problem {
+    pub file: PathBuf,
+    pub line: Option<usize>,
+    pub message: String,
+}
+
+impl Problem {
+    pub fn at(file: &Path, line: usize, message: impl Into<String>) -> Self {
+        Problem {
+            file: file.to_path_buf(),
+            line: Some(line),
+            message: message.into(),
+        }
+    }
+
+    pub fn file(file: &Path, message: impl Into<String>) -> Self {
+        Problem {
+            file: file.to_path_buf(),
+            line: None,
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{line}: {}", self.file.display(), self.message),
+            None => write!(f, "{}: {}", self.file.display(), self.message),
+        }
+    }
+}
+
+/// One annotated image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub id: String,
+    /// The annotation file (positives).
+    pub annotation: PathBuf,
+    /// The object shown, where the layout says (Jacquard: the object folder) or a mapping gives it.
+    pub object: Option<String>,
+    pub rgb: Option<PathBuf>,
+    pub depth: Option<PathBuf>,
+    /// Cornell: the point cloud `pcdXXXX.txt`.
+    pub point_cloud: Option<PathBuf>,
+    /// Jacquard: stereo depth and mask.
+    pub stereo_depth: Option<PathBuf>,
+    pub mask: Option<PathBuf>,
+    pub positives: Vec<Rect>,
+    /// Cornell: `cneg.txt`.
+    pub negatives: Vec<Rect>,
+}
+
+/// A dataset as read: its samples, in reference order, and what could not be read.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub root: PathBuf,
+    pub format: Format,
+    pub samples: Vec<Sample>,
+    /// Rectangles dropped as unreadable.
+    pub skipped: usize,
+    pub problems: Vec<Problem>,
+}
+
+impl Dataset {
+    /// Discovers and reads the annotations under `root`.
+    pub fn open(root: &Path, choice: FormatChoice) -> Result<Dataset> {
+        if !root.is_dir() {
+            return Err(Error::Invalid(format!(
+                "{}: not a folder (a dataset is a folder of samples)",
+                root.display()
+            )));
+        }
+        let files = annotation_files(root)?;
+        let format = match choice {
+            FormatChoice::Given(f) => f,
+            FormatChoice::Auto => detect(&files).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "{}: no dataset found: no Cornell pcd*cpos.txt, Jacquard *_grasps.txt or \
+                     multi-object annotations/*_annotations.txt below it",
+                    root.display()
+                ))
+            })?,
+        };
+        let suffix = format.annotation_suffix();
+        let mut chosen: Vec<(String, PathBuf)> = files
+            .into_iter()
+            .filter(|(rel, path)| rel.ends_with(suffix) && layout_accepts(format, path))
+            .collect();
+        chosen.sort();
+        if chosen.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{}: no {format} annotation files (*{suffix}) below it",
+                root.display()
+            )));
+        }
+        let mut dataset = Dataset {
+            root: root.to_path_buf(),
+            format,
+            samples: Vec::with_capacity(chosen.len()),
+            skipped: 0,
+            problems: Vec::new(),
+        };
+        let read: Vec<_> = {
+            use rayon::prelude::*;
+            chosen
+                .par_iter()
+                .map(|(_, path)| read_sample(format, path))
+                .collect()
+        };
+        for (sample, skipped, problems) in read {
+            dataset.skipped += skipped;
+            dataset.problems.extend(problems);
+            if let Some(sample) = sample {
+                dataset.samples.push(sample);
+            }
+        }
+        Ok(dataset)
+    }
+
+    /// The sample with this id.
+    pub fn sample(&self, id: &str) -> Option<&Sample> {
+        self.samples.iter().find(|s| s.id == id)
+    }
+
+    /// Number of positive and negative rectangles.
+    pub fn rect_counts(&self) -> (usize, usize) {
+        self.samples.iter().fold((0, 0), |(p, n), s| {
+            (p + s.positives.len(), n + s.negatives.len())
+        })
+    }
+}
+
+/// Every `.txt` file below root, as (relative path text, path), `backgrounds/` left out.
+fn annotation_files(root: &Path) -> Result<Vec<(String, PathBuf)>> {
+    let mut out = Vec::new();
+    let walker = walkdir::WalkDir::new(root)
+        .follow_links(true)
+        .into_iter()
+        .filter_entry(|e| e.depth() == 0 || e.file_name() != "backgrounds");
+    for entry in walker {
+        let entry = entry.map_err(|e| {
+            let path = e.path().unwrap_or(root).to_path_buf();
+            Error::io(path, e.into())
+        })?;
+        if !entry.file_type().is_file() {
+            continue;
+        }
+        let path = entry.path();
+        if path.extension().is_some_and(|e| e == "txt") {
+            let rel = path
+                .strip_prefix(root)
+                .unwrap_or(path)
+                .to_string_lossy()
+                .replace('\\', "/");
+            out.push((rel, path.to_path_buf()));
+        }
+    }
+    Ok(out)
+}
+
+fn detect(files: &[(String, PathBuf)]) -> Option<Format> {
+    [Format::Cornell, Format::Jacquard, Format::Clutter]
+        .into_iter()
+        .find(|&f| {
+            files
+                .iter()
+                .any(|(rel, path)| rel.ends_with(f.annotation_suffix()) && layout_accepts(f, path))
+        })
+}
+
+/// Layout rules beyond the suffix: Cornell files are `pcd*cpos.txt`; multi-object files sit in `annotations/`.
+fn layout_accepts(format: Format, path: &Path) -> bool {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy())
+        .unwrap_or_default();
+    match format {
+        Format::Cornell => name.starts_with("pcd"),
+        Format::Jacquard => true,
+        Format::Clutter => path
+            .parent()
+            .and_then(Path::file_name)
+            .is_some_and(|d| d == "annotations"),
+    }
+}
+
+fn existing(path: PathBuf) -> Option<PathBuf> {
+    path.is_file().then_some(path)
+}
+
+/// Reads one sample's annotations; `None` when its annotation file cannot be read at all.
+fn read_sample(format: Format, annotation: &Path) -> (Option<Sample>, usize, Vec<Problem>) {
+    let name = annotation
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let id = name
+        .strip_suffix(format.annotation_suffix())
+        .unwrap_or(&name)
+        .to_string();
+    let dir = annotation.parent().unwrap_or(Path::new("."));
+    let mut problems = Vec::new();
+    let mut skipped = 0;
+    let bytes = match std::fs::read(annotation) {
+        Ok(b) => b,
+        Err(e) => {
+            problems.push(Problem::file(annotation, format!("cannot read: {e}")));
+            return (None, 0, problems);
+        }
+    };
+    let parse = |path: &Path, bytes: &[u8], skipped: &mut usize, problems: &mut Vec<Problem>| {
+        let parsed = match format {
+            Format::Jacquard => rects::parse_jacquard(path, bytes),
+            Format::Cornell | Format::Clutter => rects::parse_cornell(path, bytes),
+        };
+        *skipped += parsed.skipped;
+        problems.extend(parsed.problems);
+        parsed.rects
+    };
+    let positives = parse(annotation, &bytes, &mut skipped, &mut problems);
+    let mut sample = Sample {
+        id: id.clone(),
+        annotation: annotation.to_path_buf(),
+        object: None,
+        rgb: None,
+        depth: None,
+        point_cloud: None,
+        stereo_depth: None,
+        mask: None,
+        positives,
+        negatives: Vec::new(),
+    };
+    match format {
+        Format::Cornell => {
+            let neg = dir.join(format!("{id}cneg.txt"));
+            match std::fs::read(&neg) {
+                Ok(b) => sample.negatives = parse(&neg, &b, &mut skipped, &mut problems),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => problems.push(Problem::file(&neg, format!("cannot read: {e}"))),
+            }
+            sample.rgb = existing(dir.join(format!("{id}r.png")));
+            sample.depth = existing(dir.join(format!("{id}d.tiff")));
+            sample.point_cloud = existing(dir.join(format!("{id}.txt")));
+        }
+        Format::Jacquard => {
+            sample.object = dir.file_name().map(|d| d.to_string_lossy().into_owned());
+            sample.rgb = existing(dir.join(format!("{id}_RGB.png")));
+            sample.depth = existing(dir.join(format!("{id}_perfect_depth.tiff")));
+            sample.stereo_depth = existing(dir.join(format!("{id}_stereo_depth.tiff")));
+            sample.mask = existing(dir.join(format!("{id}_mask.png")));
+        }
+        Format::Clutter => {
+            let base = dir.parent().unwrap_or(Path::new("."));
+            let places = [base.to_path_buf(), base.join("images"), dir.to_path_buf()];
+            sample.rgb = places
+                .iter()
+                .flat_map(|p| ["png", "jpg"].map(|ext| p.join(format!("{id}.{ext}"))))
+                .find(|p| p.is_file());
+            let depth_id = id.replacen("rgb_", "depth_", 1);
+            sample.depth = places
+                .iter()
+                .flat_map(|p| ["tiff", "png"].map(|ext| p.join(format!("{depth_id}.{ext}"))))
+                .find(|p| p.is_file());
+        }
+    }
+    (Some(sample), skipped, problems)
+}

@@ -1,0 +1,268 @@
+//! Scoring predictions against a dataset's truth rectangles: `cfra eval --predictions`.
+//!
+//! Predictions come as CSV, header `image,x,y,angle,width,height,quality` (columns in any order), one row
+//! per predicted grasp in pixels of the original image, angle in radians. Every truth sample is scored: a
+//! sample with no prediction fails, and so does one with no readable truth rectangle. A prediction naming a
+//! sample the dataset does not have is an error that lists the unknown ids. A malformed row (a missing or
+//! non-finite value) is an error naming file and line: a predictions file is machine output, so a bad row
+//! means the producer is broken and the score would be wrong.
+//!
+//! Predictions of an image are ranked by decreasing quality; equal qualities keep file order. Under
+//! `compat`, Cornell-format truth corners are rounded half to even as the reference reader rounds them.
+
+use crate::dataset::{Dataset, Sample};
+use crate::grasp::{Grasp, Rect};
+use crate::metric::{self, Accumulator, MetricParams, Summary, SweepPoint};
+use crate::protocol::Protocol;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One predicted grasp and where it was read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    pub grasp: Grasp,
+    pub quality: f64,
+}
+
+/// Predictions per sample id, each list best first.
+pub type Predictions = BTreeMap<String, Vec<Prediction>>;
+
+const COLUMNS: [&str; 7] = ["image", "x", "y", "angle", "width", "height", "quality"];
+
+/// Reads a predictions CSV.
+pub fn read_predictions(path: &Path) -> Result<Predictions> {
+    let bytes = crate::error::read_file(path)?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(bytes.as_slice());
+    let headers = reader
+        .headers()
+        .map_err(|e| Error::parse(path, 1, format!("cannot read the header: {e}")))?
+        .clone();
+    let mut index = [0usize; 7];
+    for (slot, name) in index.iter_mut().zip(COLUMNS) {
+        *slot = headers.iter().position(|h| h == name).ok_or_else(|| {
+            Error::parse(
+                path,
+                1,
+                format!(
+                    "header lacks column {name:?} (expected {})",
+                    COLUMNS.join(",")
+                ),
+            )
+        })?;
+    }
+    let mut out: Predictions = BTreeMap::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line() as usize);
+            Error::parse(path, line, format!("unreadable row: {e}"))
+        })?;
+        let line = record.position().map_or(0, |p| p.line() as usize);
+        let field = |k: usize| record.get(index[k]).unwrap_or("");
+        let number = |k: usize| -> Result<f64> {
+            let text = field(k);
+            match text.parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ if text.is_empty() => {
+                    Err(Error::parse(path, line, format!("missing {}", COLUMNS[k])))
+                }
+                _ => Err(Error::parse(
+                    path,
+                    line,
+                    format!("{} is {text:?}, not a finite number", COLUMNS[k]),
+                )),
+            }
+        };
+        let image = field(0);
+        if image.is_empty() {
+            return Err(Error::parse(path, line, "missing image id"));
+        }
+        let prediction = Prediction {
+            grasp: Grasp {
+                x: number(1)?,
+                y: number(2)?,
+                angle: number(3)?,
+                opening: number(4)?,
+                jaw: number(5)?,
+            },
+            quality: number(6)?,
+        };
+        out.entry(image.to_string()).or_default().push(prediction);
+    }
+    for list in out.values_mut() {
+        list.sort_by(|a, b| b.quality.total_cmp(&a.quality)); // stable: ties keep file order
+    }
+    Ok(out)
+}
+
+/// How to score.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    pub protocol: Protocol,
+    pub metric: MetricParams,
+}
+
+impl EvalConfig {
+    pub fn new(protocol: Protocol) -> Self {
+        EvalConfig {
+            protocol,
+            metric: protocol.metric(),
+        }
+    }
+}
+
+/// The outcome for one image.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImageResult {
+    pub image: String,
+    pub success: bool,
+    pub best_iou: f64,
+}
+
+/// What `cfra eval` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub protocol: Protocol,
+    pub format: String,
+    pub images: usize,
+    pub correct: usize,
+    pub accuracy: f64,
+    pub top_k: usize,
+    pub iou_threshold: f64,
+    pub angle_threshold_deg: f64,
+    pub iou_mode: metric::IouMode,
+    pub sweep: Vec<SweepPoint>,
+    /// Samples that had no prediction at all (they count as failures).
+    pub without_predictions: usize,
+    /// Samples without any readable truth rectangle (they count as failures).
+    pub without_truth: usize,
+    /// Truth rectangles skipped as unreadable while reading the dataset.
+    pub skipped_truth_rectangles: usize,
+}
+
+/// The truth rectangles of a sample as the protocol scores them.
+pub fn truth_rects(dataset: &Dataset, sample: &Sample, protocol: Protocol) -> Vec<Rect> {
+    if protocol.rounds_cornell_corners() && dataset.format.rounds_corners() {
+        sample.positives.iter().map(Rect::rounded).collect()
+    } else {
+        sample.positives.clone()
+    }
+}
+
+/// Best angle-gated IoU of ranked predicted rectangles against a sample's truths.
+pub fn score_rects(predicted: &[Rect], truths: &[Rect], params: &MetricParams) -> f64 {
+    let prepared = metric::prepare_all(truths, params.iou_mode);
+    metric::image_best_iou(predicted, &prepared, params)
+}
+
+/// Scores predictions against every sample of the dataset.
+pub fn evaluate(
+    dataset: &Dataset,
+    predictions: &Predictions,
+    config: &EvalConfig,
+) -> Result<(EvalReport, Vec<ImageResult>)> {
+    let unknown: Vec<&str> = predictions
+        .keys()
+        .filter(|id| dataset.sample(id).is_none())
+        .map(String::as_str)
+        .collect();
+    if !unknown.is_empty() {
+        let shown: Vec<&str> = unknown.iter().take(20).copied().collect();
+        return Err(Error::Invalid(format!(
+            "predictions name {} image(s) the dataset {} does not have: {}{}",
+            unknown.len(),
+            dataset.root.display(),
+            shown.join(", "),
+            if unknown.len() > shown.len() {
+                ", ..."
+            } else {
+                ""
+            }
+        )));
+    }
+    let params = &config.metric;
+    let results: Vec<ImageResult> = dataset
+        .samples
+        .par_iter()
+        .map(|sample| {
+            let predicted: Vec<Rect> = predictions
+                .get(&sample.id)
+                .map(|list| {
+                    list.iter()
+                        .take(params.top_k)
+                        .map(|p| p.grasp.to_rect())
+                        .collect()
+                })
+                .unwrap_or_default();
+            let truths = truth_rects(dataset, sample, config.protocol);
+            let best_iou = score_rects(&predicted, &truths, params);
+            ImageResult {
+                image: sample.id.clone(),
+                success: best_iou > params.iou_threshold,
+                best_iou,
+            }
+        })
+        .collect();
+    let summary = summarize(&results, params);
+    let report = EvalReport {
+        protocol: config.protocol,
+        format: dataset.format.name().to_string(),
+        images: summary.images,
+        correct: summary.correct,
+        accuracy: summary.accuracy,
+        top_k: params.top_k,
+        iou_threshold: params.iou_threshold,
+        angle_threshold_deg: params.angle_threshold.to_degrees(),
+        iou_mode: params.iou_mode,
+        sweep: summary.sweep,
+        without_predictions: dataset
+            .samples
+            .iter()
+            .filter(|s| !predictions.contains_key(&s.id))
+            .count(),
+        without_truth: dataset
+            .samples
+            .iter()
+            .filter(|s| s.positives.is_empty())
+            .count(),
+        skipped_truth_rectangles: dataset.skipped,
+    };
+    Ok((report, results))
+}
+
+/// Accumulates per-image results.
+pub fn summarize(results: &[ImageResult], params: &MetricParams) -> Summary {
+    let mut acc = Accumulator::new(params);
+    for r in results {
+        acc.update(r.best_iou);
+    }
+    acc.finish()
+}
+
+/// Writes `image,success,best_iou` atomically.
+pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
+    let mut text = String::from("image,success,best_iou\n");
+    for r in results {
+        text.push_str(&format!("{},{},{:.6}\n", r.image, r.success, r.best_iou));
+    }
+    crate::error::write_atomic(path, text.as_bytes())
+}
+
+/// Writes predictions as CSV in the format [`read_predictions`] reads, atomically.
+pub fn write_predictions(path: &Path, rows: &[(String, Prediction)]) -> Result<()> {
+    let mut text = COLUMNS.join(",");
+    text.push('\n');
+    for (image, p) in rows {
+        let g = &p.grasp;
+        text.push_str(&format!(
+            "{image},{},{},{},{},{},{}\n",
+            g.x, g.y, g.angle, g.opening, g.jaw, p.quality
+        ));
+    }
+    crate::error::write_atomic(path, text.as_bytes())
+}

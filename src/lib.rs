@@ -1,0 +1,18 @@
+//! `cfra`: planar robotic grasp detection research toolkit.
+//!
+//! Reads the Cornell, Jacquard and multi-object grasp datasets, scores predictions with the rectangle
+//! metric under the reference protocol (`compat`) or the corrected one (`strict`), and decodes network
+//! output maps into grasps. The conventions are those of the project's `PROTOCOL.md`; each module's
+//! documentation says which reference behaviour it reproduces and where it departs from it.
+
+pub mod dataset;
+pub mod decode;
+pub mod error;
+pub mod eval;
+pub mod grasp;
+pub mod metric;
+pub mod npz;
+pub mod protocol;
+
+pub use error::{Error, Result};
+pub use protocol::Protocol;

@@ -1,0 +1,671 @@
+//! The rectangle metric: IoU of two grasp rectangles, matching, and the accumulator that turns per-image
+//! decisions into an accuracy and an IoU sweep.
+//!
+//! Two IoU modes exist. [`IouMode::Raster`] is the reference's: both quadrilaterals are filled the way
+//! scikit-image's `draw.polygon` fills them (a pixel whose centre lies inside, on an edge or on a vertex,
+//! by the O'Rourke crossing test of scikit-image 0.16 and later, and no pixel with a negative coordinate,
+//! since `polygon` without a shape starts its scan at 0) and pixels are counted. It is computed here as row
+//! spans, one span list per polygon, with scikit-image's floating-point test at every pixel near an edge, so
+//! the pixel sets are identical (checked against scikit-image 0.26 in `tests/golden.rs`).
+//! [`IouMode::Exact`] is the area of the intersection of the two convex hulls (a rounded annotation can be a
+//! hair off convex) over the area of their union.
+//!
+//! A prediction matches a truth rectangle when their angles differ by at most the angle threshold modulo pi
+//! and the IoU is strictly greater than the IoU threshold; an image succeeds when any of its top-k
+//! predictions matches any truth. An image whose rectangle pair fails the angle test counts IoU 0 for that
+//! pair, as the reference does. All thresholds live in [`MetricParams`].
+
+use crate::grasp::{angle_difference, Point, Rect};
+use serde::Serialize;
+
+/// How the IoU of two rectangles is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IouMode {
+    /// Pixel-filled, as scikit-image `draw.polygon` (the reference pipelines).
+    Raster,
+    /// Exact polygon intersection area.
+    Exact,
+}
+
+/// The IoU thresholds of the sweep every report carries.
+pub const SWEEP_THRESHOLDS: [f64; 4] = [0.25, 0.30, 0.35, 0.40];
+
+/// Every threshold of the metric, in one place.
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricParams {
+    pub iou_mode: IouMode,
+    /// A match needs IoU strictly greater than this.
+    pub iou_threshold: f64,
+    /// A match needs an angle difference (modulo pi) at most this, in radians.
+    pub angle_threshold: f64,
+    /// How many of an image's best predictions may match.
+    pub top_k: usize,
+}
+
+impl MetricParams {
+    /// The reference metric: raster IoU > 0.25, angle within pi/6 (the reference writes `np.pi / 6`), top-1.
+    pub fn compat() -> Self {
+        MetricParams {
+            iou_mode: IouMode::Raster,
+            iou_threshold: 0.25,
+            angle_threshold: std::f64::consts::FRAC_PI_6,
+            top_k: 1,
+        }
+    }
+
+    /// The corrected metric: the same thresholds with the exact IoU.
+    pub fn strict() -> Self {
+        MetricParams {
+            iou_mode: IouMode::Exact,
+            ..Self::compat()
+        }
+    }
+
+    /// Sets the angle threshold from degrees (30 converts to exactly the reference's `np.pi / 6`).
+    pub fn with_angle_deg(mut self, deg: f64) -> Self {
+        self.angle_threshold = deg.to_radians();
+        self
+    }
+}
+
+/// The pixels of a filled polygon as row spans `(row, first column, last column)`, sorted by row then column.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Raster {
+    spans: Vec<(i64, i64, i64)>,
+    area: i64,
+}
+
+impl Raster {
+    /// Fills `corners` exactly as `skimage.draw.polygon(rows, cols)` does without a shape argument.
+    ///
+    /// scikit-image tests every pixel of the bounding box (from 0, not from a negative coordinate) with
+    /// O'Rourke's crossing test, and keeps pixels inside, on an edge or on a vertex. Testing every pixel
+    /// is slow, so per row this computes where the edges cross it; only the pixels within one of a
+    /// crossing are tested exactly, and each run between them takes the answer of one pixel of the run
+    /// (the answer cannot change away from a crossing).
+    pub fn fill(corners: &[Point]) -> Raster {
+        let n = corners.len();
+        if n == 0 || corners.iter().flatten().any(|v| !v.is_finite()) {
+            return Raster::default();
+        }
+        let (mut min_r, mut max_r, mut min_c, mut max_c) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &[x, y] in corners {
+            min_r = min_r.min(y);
+            max_r = max_r.max(y);
+            min_c = min_c.min(x);
+            max_c = max_c.max(x);
+        }
+        // skimage: minr = int(max(0, r.min())), maxr = int(ceil(r.max())), likewise for columns.
+        let row_lo = min_r.max(0.0) as i64;
+        let row_hi = max_r.ceil() as i64;
+        let col_lo = min_c.max(0.0) as i64;
+        let col_hi = max_c.ceil() as i64;
+        let mut spans = Vec::with_capacity((row_hi - row_lo + 1).max(0) as usize);
+        let mut area = 0;
+        let mut zones: Vec<(i64, i64)> = Vec::with_capacity(2 * n);
+        for row in row_lo..=row_hi {
+            let y = row as f64;
+            zones.clear();
+            let mut j = n - 1;
+            for i in 0..n {
+                let ([xi, yi], [xj, yj]) = (corners[i], corners[j]);
+                if (yi - y).abs() < VERTEX_EPS {
+                    zones.push((xi.floor() as i64 - 1, xi.ceil() as i64 + 1));
+                }
+                if (yi > y) != (yj > y) || (yi < y) != (yj < y) {
+                    let x = xi + (y - yi) * (xj - xi) / (yj - yi);
+                    zones.push((x.floor() as i64 - 1, x.ceil() as i64 + 1));
+                }
+                j = i;
+            }
+            zones.sort_unstable();
+            let mut run_start: Option<i64> = None;
+            let mut push =
+                |col: i64, inside: bool, run_start: &mut Option<i64>| match (inside, *run_start) {
+                    (true, None) => *run_start = Some(col),
+                    (false, Some(start)) => {
+                        spans.push((row, start, col - 1));
+                        area += col - start;
+                        *run_start = None;
+                    }
+                    _ => {}
+                };
+            let mut col = col_lo;
+            let mut z = 0;
+            while col <= col_hi {
+                while z < zones.len() && zones[z].1 < col {
+                    z += 1;
+                }
+                if z < zones.len() && zones[z].0 <= col {
+                    // Near a crossing: test the pixel itself.
+                    push(
+                        col,
+                        pixel_in_polygon(corners, col as f64, y),
+                        &mut run_start,
+                    );
+                    col += 1;
+                } else {
+                    // A run with no crossing: one pixel decides for all.
+                    let end = if z < zones.len() {
+                        zones[z].0 - 1
+                    } else {
+                        col_hi
+                    }
+                    .min(col_hi);
+                    let inside = pixel_in_polygon(corners, col as f64, y);
+                    push(col, inside, &mut run_start);
+                    col = end + 1;
+                }
+            }
+            push(col_hi + 1, false, &mut run_start);
+        }
+        Raster { spans, area }
+    }
+
+    /// Number of pixels.
+    pub fn area(&self) -> i64 {
+        self.area
+    }
+
+    /// Iterates the pixels as (row, column), row-major.
+    pub fn pixels(&self) -> impl Iterator<Item = (i64, i64)> + '_ {
+        self.spans
+            .iter()
+            .flat_map(|&(r, lo, hi)| (lo..=hi).map(move |c| (r, c)))
+    }
+
+    /// Number of pixels in both.
+    pub fn intersection(&self, other: &Raster) -> i64 {
+        let (a, b) = (&self.spans, &other.spans);
+        if a.is_empty() || b.is_empty() || a[a.len() - 1].0 < b[0].0 || b[b.len() - 1].0 < a[0].0 {
+            return 0;
+        }
+        let (mut i, mut j, mut total) = (0, 0, 0);
+        while i < a.len() && j < b.len() {
+            let row = a[i].0;
+            if row < b[j].0 {
+                i += 1;
+                continue;
+            }
+            if b[j].0 < row {
+                j += 1;
+                continue;
+            }
+            let i_end = i + a[i..].iter().take_while(|s| s.0 == row).count();
+            let j_end = j + b[j..].iter().take_while(|s| s.0 == row).count();
+            for &(_, alo, ahi) in &a[i..i_end] {
+                for &(_, blo, bhi) in &b[j..j_end] {
+                    total += (ahi.min(bhi) - alo.max(blo) + 1).max(0);
+                }
+            }
+            i = i_end;
+            j = j_end;
+        }
+        total
+    }
+
+    /// Pixel IoU; 0 when either is empty (the reference returns 0 when a polygon has no pixel).
+    pub fn iou(&self, other: &Raster) -> f64 {
+        if self.area == 0 || other.area == 0 {
+            return 0.0;
+        }
+        let inter = self.intersection(other);
+        inter as f64 / (self.area + other.area - inter) as f64
+    }
+}
+
+/// scikit-image's vertex tolerance in `point_in_polygon`.
+const VERTEX_EPS: f64 = 1e-12;
+
+/// scikit-image's `point_in_polygon` (O'Rourke, Computational Geometry in C, ch. 7): true when the point
+/// is inside, on an edge or on a vertex; the same floating-point expressions, so borderline pixels agree.
+fn pixel_in_polygon(corners: &[Point], x: f64, y: f64) -> bool {
+    let n = corners.len();
+    let (mut r_cross, mut l_cross) = (0u32, 0u32);
+    let mut x1 = corners[n - 1][0] - x;
+    let mut y1 = corners[n - 1][1] - y;
+    for &[cx, cy] in corners {
+        let x0 = cx - x;
+        let y0 = cy - y;
+        if -VERTEX_EPS < x0 && x0 < VERTEX_EPS && -VERTEX_EPS < y0 && y0 < VERTEX_EPS {
+            return true;
+        }
+        if (y0 > 0.0) != (y1 > 0.0) && (x0 * y1 - x1 * y0) / (y1 - y0) > 0.0 {
+            r_cross += 1;
+        }
+        if (y0 < 0.0) != (y1 < 0.0) && (x0 * y1 - x1 * y0) / (y1 - y0) < 0.0 {
+            l_cross += 1;
+        }
+        x1 = x0;
+        y1 = y0;
+    }
+    (r_cross & 1) == 1 || (l_cross & 1) == 1
+}
+
+/// Signed area (positive when anticlockwise in x-right, y-up axes).
+fn signed_area(poly: &[Point]) -> f64 {
+    let n = poly.len();
+    let mut s = 0.0;
+    for i in 0..n {
+        let [x0, y0] = poly[i];
+        let [x1, y1] = poly[(i + 1) % n];
+        s += x0 * y1 - x1 * y0;
+    }
+    s / 2.0
+}
+
+fn cross(o: Point, a: Point, b: Point) -> f64 {
+    (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+}
+
+/// Convex hull (Andrew's monotone chain), anticlockwise in x-right, y-up axes.
+pub fn convex_hull(points: &[Point]) -> Vec<Point> {
+    let mut pts: Vec<Point> = points.to_vec();
+    pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let mut hull: Vec<Point> = Vec::with_capacity(pts.len() * 2);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Point>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Area of the intersection of two convex polygons, both anticlockwise (Sutherland-Hodgman clipping).
+pub fn convex_intersection_area(subject: &[Point], clip: &[Point]) -> f64 {
+    let mut output: Vec<Point> = subject.to_vec();
+    let m = clip.len();
+    for e in 0..m {
+        if output.is_empty() {
+            break;
+        }
+        let (a, b) = (clip[e], clip[(e + 1) % m]);
+        let input = std::mem::take(&mut output);
+        let inside = |p: Point| cross(a, b, p) >= 0.0;
+        for k in 0..input.len() {
+            let cur = input[k];
+            let prev = input[(k + input.len() - 1) % input.len()];
+            let (cur_in, prev_in) = (inside(cur), inside(prev));
+            if cur_in != prev_in {
+                output.push(line_intersection(prev, cur, a, b));
+            }
+            if cur_in {
+                output.push(cur);
+            }
+        }
+    }
+    if output.len() < 3 {
+        0.0
+    } else {
+        signed_area(&output).abs()
+    }
+}
+
+fn line_intersection(p: Point, q: Point, a: Point, b: Point) -> Point {
+    let d1 = cross(a, b, p);
+    let d2 = cross(a, b, q);
+    let t = d1 / (d1 - d2);
+    [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]
+}
+
+/// A rectangle prepared for repeated IoU computations in one mode.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    angle: f64,
+    shape: Shape,
+}
+
+#[derive(Debug, Clone)]
+enum Shape {
+    Raster(Raster),
+    Exact { hull: Vec<Point>, area: f64 },
+}
+
+impl Prepared {
+    pub fn new(rect: &Rect, mode: IouMode) -> Prepared {
+        let shape = match mode {
+            IouMode::Raster => Shape::Raster(Raster::fill(&rect.corners)),
+            IouMode::Exact => {
+                let hull = if rect.is_finite() {
+                    convex_hull(&rect.corners)
+                } else {
+                    Vec::new()
+                };
+                let area = if hull.len() >= 3 {
+                    signed_area(&hull).abs()
+                } else {
+                    0.0
+                };
+                Shape::Exact { hull, area }
+            }
+        };
+        Prepared {
+            angle: rect.angle(),
+            shape,
+        }
+    }
+
+    /// IoU with another prepared rectangle of the same mode (angles not looked at).
+    pub fn iou(&self, other: &Prepared) -> f64 {
+        match (&self.shape, &other.shape) {
+            (Shape::Raster(a), Shape::Raster(b)) => a.iou(b),
+            (Shape::Exact { hull: a, area: aa }, Shape::Exact { hull: b, area: ba }) => {
+                if *aa <= 0.0 || *ba <= 0.0 {
+                    return 0.0;
+                }
+                let inter = convex_intersection_area(a, b);
+                let union = aa + ba - inter;
+                if union <= 0.0 {
+                    0.0
+                } else {
+                    (inter / union).clamp(0.0, 1.0)
+                }
+            }
+            _ => panic!("Prepared::iou: rectangles prepared in different modes"),
+        }
+    }
+
+    /// IoU if the angles agree within `angle_threshold` (modulo pi), else 0, as the reference's `iou`.
+    pub fn gated_iou(&self, other: &Prepared, angle_threshold: f64) -> f64 {
+        if angle_difference(self.angle, other.angle) > angle_threshold {
+            0.0
+        } else {
+            self.iou(other)
+        }
+    }
+}
+
+/// IoU of two rectangles in a mode, angles not looked at.
+pub fn iou(a: &Rect, b: &Rect, mode: IouMode) -> f64 {
+    Prepared::new(a, mode).iou(&Prepared::new(b, mode))
+}
+
+/// The best angle-gated IoU of `prediction` against any of `truths`.
+pub fn max_iou(prediction: &Prepared, truths: &[Prepared], params: &MetricParams) -> f64 {
+    truths
+        .iter()
+        .map(|t| prediction.gated_iou(t, params.angle_threshold))
+        .fold(0.0, f64::max)
+}
+
+/// The best angle-gated IoU of an image: over its first `top_k` predictions (the caller orders them best
+/// first) and all truths. The image succeeds at threshold t when this is strictly greater than t.
+pub fn image_best_iou(predictions: &[Rect], truths: &[Prepared], params: &MetricParams) -> f64 {
+    predictions
+        .iter()
+        .take(params.top_k)
+        .map(|p| max_iou(&Prepared::new(p, params.iou_mode), truths, params))
+        .fold(0.0, f64::max)
+}
+
+/// Prepares truth rectangles once per image.
+pub fn prepare_all(rects: &[Rect], mode: IouMode) -> Vec<Prepared> {
+    rects.iter().map(|r| Prepared::new(r, mode)).collect()
+}
+
+/// Collects per-image results into the accuracy and the sweep.
+#[derive(Debug, Clone)]
+pub struct Accumulator {
+    iou_threshold: f64,
+    images: usize,
+    correct: usize,
+    sweep_correct: [usize; SWEEP_THRESHOLDS.len()],
+}
+
+/// The summary of a scored set of images.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    pub images: usize,
+    pub correct: usize,
+    pub accuracy: f64,
+    /// (threshold, accuracy) for each threshold of [`SWEEP_THRESHOLDS`].
+    pub sweep: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SweepPoint {
+    pub iou_threshold: f64,
+    pub correct: usize,
+    pub accuracy: f64,
+}
+
+impl Accumulator {
+    pub fn new(params: &MetricParams) -> Self {
+        Accumulator {
+            iou_threshold: params.iou_threshold,
+            images: 0,
+            correct: 0,
+            sweep_correct: [0; SWEEP_THRESHOLDS.len()],
+        }
+    }
+
+    /// Adds one image by its best IoU; returns whether it succeeded at the main threshold.
+    pub fn update(&mut self, best_iou: f64) -> bool {
+        self.images += 1;
+        for (count, &t) in self.sweep_correct.iter_mut().zip(&SWEEP_THRESHOLDS) {
+            *count += usize::from(best_iou > t);
+        }
+        let success = best_iou > self.iou_threshold;
+        self.correct += usize::from(success);
+        success
+    }
+
+    pub fn finish(&self) -> Summary {
+        let ratio = |c: usize| {
+            if self.images == 0 {
+                0.0
+            } else {
+                c as f64 / self.images as f64
+            }
+        };
+        Summary {
+            images: self.images,
+            correct: self.correct,
+            accuracy: ratio(self.correct),
+            sweep: SWEEP_THRESHOLDS
+                .iter()
+                .zip(&self.sweep_correct)
+                .map(|(&t, &c)| SweepPoint {
+                    iou_threshold: t,
+                    correct: c,
+                    accuracy: ratio(c),
+                })
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grasp::Grasp;
+    use proptest::prelude::*;
+
+    fn square(x0: f64, y0: f64, side: f64) -> Rect {
+        Rect {
+            corners: [
+                [x0, y0],
+                [x0 + side, y0],
+                [x0 + side, y0 + side],
+                [x0, y0 + side],
+            ],
+        }
+    }
+
+    #[test]
+    fn raster_fill_of_integer_square_keeps_its_edges() {
+        // Corners 0..4: pixel centres 0..=4 lie inside or on the boundary, which scikit-image keeps: 25.
+        let r = Raster::fill(&square(0.0, 0.0, 4.0).corners);
+        assert_eq!(r.area(), 25);
+        assert!(r
+            .pixels()
+            .all(|(row, col)| (0..=4).contains(&row) && (0..=4).contains(&col)));
+    }
+
+    #[test]
+    fn raster_drops_negative_coordinates() {
+        let r = Raster::fill(&square(-2.0, -2.0, 4.0).corners);
+        assert_eq!(r.area(), 9);
+    }
+
+    #[test]
+    fn raster_fill_equals_testing_every_pixel() {
+        let g = Grasp {
+            x: 40.3,
+            y: 37.9,
+            angle: 0.7,
+            opening: 31.0,
+            jaw: 12.5,
+        };
+        let r = g.to_rect();
+        let fast: Vec<(i64, i64)> = Raster::fill(&r.corners).pixels().collect();
+        let mut slow = Vec::new();
+        for row in 0..80 {
+            for col in 0..80 {
+                if pixel_in_polygon(&r.corners, col as f64, row as f64) {
+                    slow.push((row, col));
+                }
+            }
+        }
+        assert_eq!(fast, slow);
+    }
+
+    #[test]
+    fn hand_computed_ious() {
+        // Two 4x4 squares overlapping by half: exact 8 / 24 = 1/3; raster 5x3 / (25 + 25 - 15) = 3/7.
+        let a = square(0.0, 0.0, 4.0);
+        let b = square(2.0, 0.0, 4.0);
+        assert!((iou(&a, &b, IouMode::Exact) - 1.0 / 3.0).abs() < 1e-12);
+        assert!((iou(&a, &b, IouMode::Raster) - 3.0 / 7.0).abs() < 1e-12);
+        // A unit square and the same square turned 45 degrees about its centre:
+        // intersection is a regular octagon of area 2(sqrt 2 - 1), union 2 - that.
+        let g = Grasp {
+            x: 0.5,
+            y: 0.5,
+            angle: 0.0,
+            opening: 1.0,
+            jaw: 1.0,
+        };
+        let turned = Grasp {
+            angle: std::f64::consts::FRAC_PI_4,
+            ..g
+        };
+        let oct = 2.0 * (2f64.sqrt() - 1.0);
+        let expected = oct / (2.0 - oct);
+        assert!((iou(&g.to_rect(), &turned.to_rect(), IouMode::Exact) - expected).abs() < 1e-12);
+        // Disjoint.
+        assert_eq!(iou(&a, &square(10.0, 10.0, 2.0), IouMode::Exact), 0.0);
+        assert_eq!(iou(&a, &square(10.0, 10.0, 2.0), IouMode::Raster), 0.0);
+    }
+
+    #[test]
+    fn angle_gate_and_strict_threshold() {
+        let params = MetricParams::strict();
+        let truth = Grasp {
+            x: 50.0,
+            y: 50.0,
+            angle: 0.0,
+            opening: 40.0,
+            jaw: 20.0,
+        };
+        let truths = prepare_all(&[truth.to_rect()], IouMode::Exact);
+        let at = |deg: f64| {
+            let g = Grasp {
+                angle: deg.to_radians(),
+                ..truth
+            };
+            image_best_iou(&[g.to_rect()], &truths, &params)
+        };
+        assert!(at(29.0) > 0.25);
+        assert_eq!(at(31.0), 0.0);
+        assert_eq!(at(180.0 - 31.0), 0.0);
+        assert!(at(180.0 - 29.0) > 0.25);
+        // Exactly at the IoU threshold is not a match.
+        let mut acc = Accumulator::new(&params);
+        assert!(!acc.update(0.25));
+        assert!(acc.update(0.2500001));
+        let s = acc.finish();
+        assert_eq!((s.images, s.correct), (2, 1));
+        assert_eq!(s.sweep[0].correct, 1);
+        assert_eq!(s.sweep[1].correct, 0);
+    }
+
+    #[test]
+    fn top_k_looks_at_k_predictions_only() {
+        let truth = square(0.0, 0.0, 10.0);
+        let miss = square(100.0, 100.0, 10.0);
+        let truths = prepare_all(&[truth], IouMode::Raster);
+        let mut params = MetricParams::compat();
+        assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 0.0);
+        params.top_k = 2;
+        assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 1.0);
+    }
+
+    fn arb_grasp() -> impl Strategy<Value = Grasp> {
+        (
+            // Centres far enough from 0 that no corner goes negative, even moved by 15 px.
+            60.0..200.0f64,
+            60.0..200.0f64,
+            -1.57..1.57f64,
+            2.0..60.0f64,
+            2.0..40.0f64,
+        )
+            .prop_map(|(x, y, angle, opening, jaw)| Grasp {
+                x,
+                y,
+                angle,
+                opening,
+                jaw,
+            })
+    }
+
+    proptest! {
+        #[test]
+        fn iou_is_symmetric_and_bounded(a in arb_grasp(), b in arb_grasp()) {
+            for mode in [IouMode::Raster, IouMode::Exact] {
+                let ab = iou(&a.to_rect(), &b.to_rect(), mode);
+                let ba = iou(&b.to_rect(), &a.to_rect(), mode);
+                prop_assert!((ab - ba).abs() < 1e-9, "{mode:?}: {ab} vs {ba}");
+                prop_assert!((0.0..=1.0).contains(&ab));
+            }
+        }
+
+        #[test]
+        fn exact_iou_with_itself_is_one(a in arb_grasp()) {
+            let r = a.to_rect();
+            prop_assert!((iou(&r, &r, IouMode::Exact) - 1.0).abs() < 1e-9);
+        }
+
+        #[test]
+        fn iou_unchanged_when_both_move(a in arb_grasp(), b in arb_grasp(),
+                                        dx in -15.0..15.0f64, dy in -15.0..15.0f64,
+                                        ix in -15i32..15, iy in -15i32..15) {
+            let (ra, rb) = (a.to_rect(), b.to_rect());
+            let before = iou(&ra, &rb, IouMode::Exact);
+            let after = iou(&ra.translated(dx, dy), &rb.translated(dx, dy), IouMode::Exact);
+            prop_assert!((before - after).abs() < 1e-9);
+            // Raster: whole-pixel moves that keep every coordinate non-negative.
+            let (fx, fy) = (ix as f64, iy as f64);
+            let before = iou(&ra, &rb, IouMode::Raster);
+            let after = iou(&ra.translated(fx, fy), &rb.translated(fx, fy), IouMode::Raster);
+            prop_assert!((before - after).abs() < 1e-12);
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! Reading and writing `.npz` archives of float arrays (numpy's `savez` / `savez_compressed`).
+//!
+//! Written here rather than taken from a crate so that every failure names the file and the array
+//! (`maps.npz: array "q": expected float32 or float64, found <i8`). Supported: `.npy` format versions 1-3,
+//! little- or big-endian float32 / float64, C or Fortran order (Fortran arrays are transposed into C
+//! order on reading), stored or deflated archive members. Arrays are widened to f64 on reading; writing
+//! produces float32 arrays in an uncompressed archive, which numpy's `np.load` reads.
+
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::io::{Read, Write};
+use std::path::Path;
+
+/// One array: its shape and its values in C (row-major) order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array {
+    pub shape: Vec<usize>,
+    pub data: Vec<f64>,
+}
+
+/// Reads every array of an `.npz` file, keyed by name without the `.npy` suffix.
+pub fn read_npz(path: &Path) -> Result<BTreeMap<String, Array>> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut archive = zip::ZipArchive::new(file)
+        .map_err(|e| Error::format(path, format!("not an npz (zip) archive: {e}")))?;
+    let mut out = BTreeMap::new();
+    for i in 0..archive.len() {
+        let mut member = archive
+            .by_index(i)
+            .map_err(|e| Error::format(path, format!("archive member {i}: {e}")))?;
+        let name = member.name().to_string();
+        let mut bytes = Vec::new();
+        member
+            .read_to_end(&mut bytes)
+            .map_err(|e| Error::format(path, format!("member {name:?}: {e}")))?;
+        let key = name.strip_suffix(".npy").unwrap_or(&name).to_string();
+        let array = parse_npy(&bytes)
+            .map_err(|message| Error::format(path, format!("array {key:?}: {message}")))?;
+        out.insert(key, array);
+    }
+    Ok(out)
+}
+
+/// Parses one `.npy` file's bytes.
+pub fn parse_npy(bytes: &[u8]) -> std::result::Result<Array, String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("not an .npy array (bad magic)".into());
+    }
+    let major = bytes[6];
+    let (header_len, start) = match major {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 => {
+            if bytes.len() < 12 {
+                return Err("truncated header".into());
+            }
+            (
+                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+                12,
+            )
+        }
+        v => return Err(format!("unsupported .npy version {v}")),
+    };
+    let header = bytes
+        .get(start..start + header_len)
+        .ok_or("truncated header")?;
+    let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
+    let descr = header_value(header, "descr").ok_or("header has no 'descr'")?;
+    let descr = descr.trim_matches(|c| c == '\'' || c == '"');
+    let fortran = header_value(header, "fortran_order")
+        .ok_or("header has no 'fortran_order'")?
+        .starts_with("True");
+    let shape_text = header_value(header, "shape").ok_or("header has no 'shape'")?;
+    let shape = parse_shape(shape_text)?;
+    let count: usize = shape.iter().product();
+    let payload = &bytes[start + header_len..];
+    let (size, big_endian, is_f32) = match descr {
+        "<f4" | "=f4" => (4, false, true),
+        ">f4" => (4, true, true),
+        "<f8" | "=f8" => (8, false, false),
+        ">f8" => (8, true, false),
+        other => return Err(format!("expected float32 or float64, found {other}")),
+    };
+    if payload.len() < count * size {
+        return Err(format!(
+            "shape {shape:?} needs {} bytes of data, file has {}",
+            count * size,
+            payload.len()
+        ));
+    }
+    let mut data: Vec<f64> = payload[..count * size]
+        .chunks_exact(size)
+        .map(|c| match (is_f32, big_endian) {
+            (true, false) => f32::from_le_bytes(c.try_into().unwrap()) as f64,
+            (true, true) => f32::from_be_bytes(c.try_into().unwrap()) as f64,
+            (false, false) => f64::from_le_bytes(c.try_into().unwrap()),
+            (false, true) => f64::from_be_bytes(c.try_into().unwrap()),
+        })
+        .collect();
+    if fortran && shape.len() > 1 {
+        data = fortran_to_c(&data, &shape);
+    }
+    Ok(Array { shape, data })
+}
+
+/// The text after `'key':` in a header dict, up to the next top-level comma.
+fn header_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
+    let pos = header
+        .find(&format!("'{key}'"))
+        .or_else(|| header.find(&format!("\"{key}\"")))?;
+    let rest = &header[pos + key.len() + 2..];
+    let rest = rest.trim_start().strip_prefix(':')?.trim_start();
+    if rest.starts_with('(') {
+        let end = rest.find(')')?;
+        Some(&rest[..=end])
+    } else {
+        let end = rest.find([',', '}']).unwrap_or(rest.len());
+        Some(rest[..end].trim())
+    }
+}
+
+fn parse_shape(text: &str) -> std::result::Result<Vec<usize>, String> {
+    let inner = text.trim().trim_start_matches('(').trim_end_matches(')');
+    inner
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().map_err(|_| format!("bad shape {text}")))
+        .collect()
+}
+
+fn fortran_to_c(data: &[f64], shape: &[usize]) -> Vec<f64> {
+    let n = shape.len();
+    let mut out = vec![0.0; data.len()];
+    let mut index = vec![0usize; n];
+    for (c_pos, slot) in out.iter_mut().enumerate() {
+        let mut rem = c_pos;
+        for d in (0..n).rev() {
+            index[d] = rem % shape[d];
+            rem /= shape[d];
+        }
+        let mut f_pos = 0;
+        for d in (0..n).rev() {
+            f_pos = f_pos * shape[d] + index[d];
+        }
+        *slot = data[f_pos];
+    }
+    out
+}
+
+/// Serialises one float32 array as `.npy` (version 1).
+pub fn npy_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_text = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_text}, }}");
+    // Pad so that magic + version + length + header is a multiple of 64, ending in a newline.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + data.len() * 4);
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// Writes float32 arrays as an uncompressed `.npz`, atomically.
+pub fn write_npz(path: &Path, arrays: &[(&str, &[usize], &[f32])]) -> Result<()> {
+    let mut buffer = std::io::Cursor::new(Vec::new());
+    {
+        let mut zip = zip::ZipWriter::new(&mut buffer);
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        for (name, shape, data) in arrays {
+            zip.start_file(format!("{name}.npy"), options)
+                .map_err(|e| Error::format(path, e.to_string()))?;
+            zip.write_all(&npy_bytes(shape, data))
+                .map_err(|e| Error::io(path, e))?;
+        }
+        zip.finish()
+            .map_err(|e| Error::format(path, e.to_string()))?;
+    }
+    crate::error::write_atomic(path, &buffer.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn npy_round_trip() {
+        let data = [1.0f32, 2.5, -3.0, 4.0, 5.0, 6.0];
+        let a = parse_npy(&npy_bytes(&[2, 3], &data)).unwrap();
+        assert_eq!(a.shape, vec![2, 3]);
+        assert_eq!(a.data, data.map(f64::from).to_vec());
+    }
+
+    #[test]
+    fn fortran_order_is_transposed() {
+        // A 2x3 array [[1,2,3],[4,5,6]] stored column-major is 1,4,2,5,3,6.
+        assert_eq!(
+            fortran_to_c(&[1.0, 4.0, 2.0, 5.0, 3.0, 6.0], &[2, 3]),
+            vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        );
+    }
+
+    #[test]
+    fn bad_arrays_say_why() {
+        assert!(parse_npy(b"garbage").unwrap_err().contains("magic"));
+        let mut b = npy_bytes(&[4, 4], &[0.0; 16]);
+        b.truncate(b.len() - 8);
+        assert!(parse_npy(&b).unwrap_err().contains("needs 64 bytes"));
+    }
+}
