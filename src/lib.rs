@@ -12,6 +12,7 @@ pub mod eval;
 pub mod grasp;
 pub mod metric;
 pub mod npz;
+pub mod progress;
 pub mod protocol;
 
 pub use error::{Error, Result};

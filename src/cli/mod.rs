@@ -3,8 +3,11 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod dataset;
 mod eval;
 mod grasps;
+mod split;
+mod synth;
 
 /// Planar robotic grasp detection toolkit: datasets, splits, the rectangle metric and the CFRA network.
 #[derive(Debug, Parser)]
@@ -20,12 +23,21 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Decode network output maps (npz) into grasps.
     Grasps(grasps::GraspsArgs),
+    /// Check a dataset, or make Cornell depth images from point clouds.
+    Dataset(dataset::DatasetArgs),
+    /// Make image-wise, sequential or object-wise splits.
+    Split(split::SplitArgs),
+    /// Generate a synthetic dataset in the Cornell or Jacquard layout.
+    Synth(synth::SynthArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),
+        Command::Dataset(args) => dataset::run(args),
+        Command::Split(args) => split::run(args),
+        Command::Synth(args) => synth::run(args),
     }
 }
 
@@ -33,4 +45,18 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 pub fn print_json(value: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(value)?);
     Ok(())
+}
+
+/// Runs `f` on a thread pool of `jobs` threads (all cores when None).
+pub fn with_threads<T: Send>(
+    jobs: Option<usize>,
+    f: impl FnOnce() -> T + Send,
+) -> anyhow::Result<T> {
+    match jobs {
+        None => Ok(f()),
+        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()?
+            .install(f)),
+    }
 }

@@ -9,7 +9,12 @@
 //! or rectangle is skipped and counted and everything good is kept. Image and depth files are located here
 //! (missing ones are `None`) but not opened: scoring needs the annotations alone.
 
+pub mod check;
+pub mod images;
+pub mod pcd;
 pub mod rects;
+pub mod split;
+pub mod synth;
 
 use crate::grasp::Rect;
 use crate::{Error, Result};
@@ -93,6 +98,20 @@ impl Problem {
             file: file.to_path_buf(),
             line: Some(line),
             message: message.into(),
+        }
+    }
+
+    /// The problem an error describes, at the error's own file and line when it names one.
+    pub fn from_error(fallback: &Path, error: &Error) -> Self {
+        match error {
+            Error::Parse {
+                path,
+                line,
+                message,
+            } => Problem::at(path, *line, message.clone()),
+            Error::Format { path, message } => Problem::file(path, message.clone()),
+            Error::Io { path, source } => Problem::file(path, source.to_string()),
+            other => Problem::file(fallback, other.to_string()),
         }
     }
 

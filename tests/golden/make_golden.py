@@ -6,7 +6,7 @@ and writes what they give, so that `cargo test` checks cfra against them without
 
 Rerun (from the repository root):  pip install numpy scipy scikit-image && python3 tests/golden/make_golden.py
 It writes tests/golden/{raster_iou.csv, maps_*.npz, decode_*.csv, cornell_predictions.csv,
-cornell_expected.csv}. The Cornell files need ../shared/datasets/cornell-sample.
+cornell_expected.csv, shuffle.json}. The Cornell files need ../shared/datasets/cornell-sample.
 Versions used for the committed files are printed into tests/golden/VERSIONS.txt.
 """
 
@@ -197,11 +197,26 @@ def write_cornell():
         f.write("\n".join(expected) + "\n")
 
 
+def write_shuffles():
+    """The reference image-wise split order: np.random.seed(S); np.random.shuffle(list(range(n)))."""
+    import json
+
+    cases = []
+    for n, seed in [(885, 123), (10, 0), (54, 42), (1000, 4294967295), (5000, 7)]:
+        indices = list(range(n))
+        np.random.seed(seed)
+        np.random.shuffle(indices)
+        cases.append({"n": n, "seed": seed, "indices": indices})
+    with open(os.path.join(HERE, "shuffle.json"), "w") as f:
+        json.dump(cases, f)
+
+
 def main():
     rng = np.random.default_rng(20241213)
     write_raster_iou(rng)
     write_decoding(rng)
     write_cornell()
+    write_shuffles()
     with open(os.path.join(HERE, "VERSIONS.txt"), "w") as f:
         f.write(f"python {sys.version.split()[0]}\nnumpy {np.__version__}\nscipy {scipy.__version__}\n"
                 f"scikit-image {skimage.__version__}\n")

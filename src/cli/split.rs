@@ -1,0 +1,68 @@
+//! `cfra split`: write a split file.
+
+use anyhow::Context;
+use cfra::dataset::split::{self, SplitConfig, SplitMode};
+use cfra::dataset::{Dataset, FormatChoice};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct SplitArgs {
+    #[arg(long)]
+    dataset: PathBuf,
+    /// auto, cornell, jacquard or clutter.
+    #[arg(long, default_value = "auto")]
+    format: FormatChoice,
+    /// image-wise (the reference's shuffled split), sequential (the reference's "object-wise": file
+    /// order) or object-wise (grouped by object id).
+    #[arg(long)]
+    mode: SplitMode,
+    #[arg(long, default_value_t = 1)]
+    folds: usize,
+    #[arg(long, default_value_t = 123)]
+    seed: u32,
+    #[arg(long, default_value_t = 0.1)]
+    test_fraction: f64,
+    /// Carve a validation set of this fraction from each fold's train set.
+    #[arg(long)]
+    val_fraction: Option<f64>,
+    /// image,object CSV for layouts without object ids (default: objects.csv or z.txt in the dataset).
+    #[arg(long)]
+    objects: Option<PathBuf>,
+    #[arg(short = 'o', long)]
+    output: PathBuf,
+}
+
+pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
+    let dataset = Dataset::open(&args.dataset, args.format)
+        .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
+    let objects = if args.mode == SplitMode::ObjectWise {
+        split::find_object_map(&dataset, args.objects.as_deref())?
+    } else {
+        None
+    };
+    let cfg = SplitConfig {
+        mode: args.mode,
+        folds: args.folds,
+        seed: args.seed,
+        test_fraction: args.test_fraction,
+        val_fraction: args.val_fraction,
+    };
+    let split = split::make_split(&dataset, objects.as_ref(), &cfg)?;
+    split.write(&args.output)?;
+    for (f, fold) in split.folds.iter().enumerate() {
+        println!(
+            "fold {f}: {} train, {} val, {} test",
+            fold.train.len(),
+            fold.val.len(),
+            fold.test.len()
+        );
+    }
+    println!(
+        "{} samples, dataset {}, written to {}",
+        dataset.samples.len(),
+        split.dataset,
+        args.output.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,51 @@
+//! `cfra synth`: generate a synthetic dataset in the Cornell or Jacquard layout.
+
+use cfra::dataset::synth::{self, Layout, SynthConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// cornell or jacquard.
+    #[arg(long)]
+    layout: Layout,
+    #[arg(short = 'o', long)]
+    output: PathBuf,
+    #[arg(long, default_value_t = 40)]
+    images: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Cornell: skip writing the point clouds (about 9 MB each); depth images are written either way.
+    #[arg(long)]
+    no_point_clouds: bool,
+    /// Write the annotation files only (no images, depth or point clouds): for metric experiments.
+    #[arg(long)]
+    annotations_only: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
+    let cfg = SynthConfig {
+        layout: args.layout,
+        images: args.images,
+        seed: args.seed,
+        point_clouds: !args.no_point_clouds,
+        annotations_only: args.annotations_only,
+    };
+    let summary = synth::generate(&args.output, &cfg)?;
+    if args.json {
+        super::print_json(&summary)?;
+    } else {
+        println!(
+            "{}: {} {:?} images of {} objects, {} positive and {} negative grasps",
+            args.output.display(),
+            summary.images,
+            summary.layout,
+            summary.objects,
+            summary.positive,
+            summary.negative
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,148 @@
+//! `cfra dataset check`: read every file of a dataset and account for what is wrong.
+//!
+//! Annotations are read as for scoring; then every sample's images are decoded (RGB, depth, and for
+//! Jacquard the stereo depth and mask; for Cornell the point cloud when there is one). A missing or
+//! unreadable file is a problem of that sample, which still counts. A point cloud with many bad lines
+//! reports its first few and a count, so one broken file cannot flood the report.
+
+use super::{images, pcd, Dataset, Format, Problem, Sample};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// At most this many problems are listed per point cloud; the rest are counted in one line.
+const MAX_PROBLEMS_PER_FILE: usize = 10;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckReport {
+    pub root: String,
+    pub format: Format,
+    pub samples: usize,
+    pub positive: usize,
+    pub negative: usize,
+    /// Rectangles dropped as unreadable.
+    pub skipped: usize,
+    /// Samples without any readable positive rectangle.
+    pub without_positives: usize,
+    /// Distinct object ids, where the layout gives them.
+    pub objects: Option<usize>,
+    pub images_read: usize,
+    pub problems: Vec<Problem>,
+}
+
+/// Checks every sample's files.
+pub fn check(dataset: &Dataset) -> CheckReport {
+    let progress = crate::progress::bar(dataset.samples.len() as u64, "check");
+    let per_sample: Vec<(usize, Vec<Problem>)> = dataset
+        .samples
+        .par_iter()
+        .map(|s| {
+            let r = check_sample(dataset.format, s);
+            progress.inc(1);
+            r
+        })
+        .collect();
+    progress.finish_and_clear();
+    let (positive, negative) = dataset.rect_counts();
+    let mut problems = dataset.problems.clone();
+    let mut images_read = 0;
+    for (n, p) in per_sample {
+        images_read += n;
+        problems.extend(p);
+    }
+    let objects: std::collections::BTreeSet<&str> = dataset
+        .samples
+        .iter()
+        .filter_map(|s| s.object.as_deref())
+        .collect();
+    CheckReport {
+        root: dataset.root.display().to_string(),
+        format: dataset.format,
+        samples: dataset.samples.len(),
+        positive,
+        negative,
+        skipped: dataset.skipped,
+        without_positives: dataset
+            .samples
+            .iter()
+            .filter(|s| s.positives.is_empty())
+            .count(),
+        objects: (!objects.is_empty()).then_some(objects.len()),
+        images_read,
+        problems,
+    }
+}
+
+fn check_sample(format: Format, s: &Sample) -> (usize, Vec<Problem>) {
+    let mut problems = Vec::new();
+    let mut read = 0;
+    let mut need = |path: &Option<std::path::PathBuf>,
+                    what: &str,
+                    expected: String,
+                    load: &dyn Fn(&std::path::Path) -> crate::Result<()>| {
+        match path {
+            None => problems.push(Problem::file(
+                &s.annotation,
+                format!("{} has no {what} ({expected})", s.id),
+            )),
+            Some(p) => match load(p) {
+                Ok(()) => read += 1,
+                Err(e) => problems.push(Problem::from_error(p, &e)),
+            },
+        }
+    };
+    let rgb = |p: &std::path::Path| images::read_rgb(p).map(drop);
+    let depth = |p: &std::path::Path| images::read_depth_tiff(p).map(drop);
+    let mask = |p: &std::path::Path| images::read_gray_png(p).map(drop);
+    match format {
+        Format::Cornell => {
+            need(&s.rgb, "RGB image", format!("{}r.png", s.id), &rgb);
+            let hint = if s.point_cloud.is_some() {
+                "; `cfra dataset depth` makes it from the point cloud"
+            } else {
+                ""
+            };
+            need(
+                &s.depth,
+                "depth image",
+                format!("{}d.tiff{hint}", s.id),
+                &depth,
+            );
+        }
+        Format::Jacquard => {
+            need(&s.rgb, "RGB image", format!("{}_RGB.png", s.id), &rgb);
+            need(
+                &s.depth,
+                "perfect depth",
+                format!("{}_perfect_depth.tiff", s.id),
+                &depth,
+            );
+            need(
+                &s.stereo_depth,
+                "stereo depth",
+                format!("{}_stereo_depth.tiff", s.id),
+                &depth,
+            );
+            need(&s.mask, "mask", format!("{}_mask.png", s.id), &mask);
+        }
+        Format::Clutter => {
+            need(&s.rgb, "RGB image", format!("{}.png or .jpg", s.id), &rgb);
+        }
+    }
+    if let Some(cloud) = &s.point_cloud {
+        match pcd::cloud_depth(cloud, pcd::CORNELL_WIDTH, pcd::CORNELL_HEIGHT) {
+            Ok(c) => {
+                read += 1;
+                let extra = c.problems.len().saturating_sub(MAX_PROBLEMS_PER_FILE);
+                problems.extend(c.problems.into_iter().take(MAX_PROBLEMS_PER_FILE));
+                if extra > 0 {
+                    problems.push(Problem::file(
+                        cloud,
+                        format!("{extra} more bad point lines not listed"),
+                    ));
+                }
+            }
+            Err(e) => problems.push(Problem::from_error(cloud, &e)),
+        }
+    }
+    (read, problems)
+}

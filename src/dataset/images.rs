@@ -1,0 +1,186 @@
+//! Image and depth files: RGB from PNG/JPEG (via `image`), float32 depth from TIFF (via `tiff`:
+//! uncompressed and LZW, as Cornell's `d.tiff` and Jacquard's `_depth.tiff` are), and writing both.
+//!
+//! Every error names the file. A truncated or corrupt file is an error for that file only; the callers
+//! (`dataset check`, training) report it and go on with the other samples.
+
+use crate::{Error, Result};
+use std::io::Cursor;
+use std::path::Path;
+
+/// An 8-bit RGB image, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rgb {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<u8>,
+}
+
+/// A single-channel float image (depth in metres, a mask, a map), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gray {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Gray {
+    pub fn new(width: usize, height: usize, fill: f32) -> Gray {
+        Gray {
+            width,
+            height,
+            data: vec![fill; width * height],
+        }
+    }
+
+    pub fn at(&self, row: usize, col: usize) -> f32 {
+        self.data[row * self.width + col]
+    }
+}
+
+/// Reads an RGB image (PNG or JPEG; grey or RGBA converted to RGB).
+pub fn read_rgb(path: &Path) -> Result<Rgb> {
+    let bytes = crate::error::read_file(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
+        .to_rgb8();
+    Ok(Rgb {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        data: img.into_raw(),
+    })
+}
+
+/// Reads a grey image (PNG mask) as floats in [0, 1].
+pub fn read_gray_png(path: &Path) -> Result<Gray> {
+    let bytes = crate::error::read_file(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
+        .to_luma8();
+    Ok(Gray {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        data: img
+            .into_raw()
+            .into_iter()
+            .map(|v| v as f32 / 255.0)
+            .collect(),
+    })
+}
+
+/// Writes an RGB PNG atomically.
+pub fn write_rgb_png(path: &Path, img: &Rgb) -> Result<()> {
+    write_png(
+        path,
+        img.width,
+        img.height,
+        &img.data,
+        image::ExtendedColorType::Rgb8,
+    )
+}
+
+/// Writes an 8-bit grey PNG atomically.
+pub fn write_gray_png(path: &Path, width: usize, height: usize, data: &[u8]) -> Result<()> {
+    write_png(path, width, height, data, image::ExtendedColorType::L8)
+}
+
+fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    data: &[u8],
+    color: image::ExtendedColorType,
+) -> Result<()> {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(data, width as u32, height as u32, color)
+        .map_err(|e| Error::format(path, format!("cannot encode PNG: {e}")))?;
+    crate::error::write_atomic(path, &bytes)
+}
+
+/// Reads a single-channel TIFF (float32, float64 or integer samples) as f32.
+pub fn read_depth_tiff(path: &Path) -> Result<Gray> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    let bytes = crate::error::read_file(path)?;
+    let bad = |e: tiff::TiffError| Error::format(path, format!("cannot decode the TIFF: {e}"));
+    let mut decoder = Decoder::new(Cursor::new(bytes)).map_err(bad)?;
+    let (w, h) = decoder.dimensions().map_err(bad)?;
+    let (w, h) = (w as usize, h as usize);
+    let data: Vec<f32> = match decoder.read_image().map_err(bad)? {
+        DecodingResult::F32(v) => v,
+        DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
+        DecodingResult::U8(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::U16(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::U32(v) => v.into_iter().map(|x| x as f32).collect(),
+        DecodingResult::I16(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::I32(v) => v.into_iter().map(|x| x as f32).collect(),
+        _ => return Err(Error::format(path, "unsupported TIFF sample type")),
+    };
+    if data.len() != w * h {
+        return Err(Error::format(
+            path,
+            format!(
+                "{} samples for a {w}x{h} image: not one channel",
+                data.len()
+            ),
+        ));
+    }
+    Ok(Gray {
+        width: w,
+        height: h,
+        data,
+    })
+}
+
+/// Writes a float32 single-channel TIFF atomically.
+pub fn write_depth_tiff(path: &Path, img: &Gray) -> Result<()> {
+    use tiff::encoder::{colortype, TiffEncoder};
+    let mut buffer = Cursor::new(Vec::new());
+    TiffEncoder::new(&mut buffer)
+        .and_then(|mut enc| {
+            enc.write_image::<colortype::Gray32Float>(
+                img.width as u32,
+                img.height as u32,
+                &img.data,
+            )
+        })
+        .map_err(|e| Error::format(path, format!("cannot encode the TIFF: {e}")))?;
+    crate::error::write_atomic(path, &buffer.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiff_and_png_round_trip_and_truncation_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let depth = Gray {
+            width: 3,
+            height: 2,
+            data: vec![0.5, 0.6, 0.7, 1.0, f32::NAN, -1.0],
+        };
+        let p = dir.path().join("d.tiff");
+        write_depth_tiff(&p, &depth).unwrap();
+        let back = read_depth_tiff(&p).unwrap();
+        assert_eq!((back.width, back.height), (3, 2));
+        assert_eq!(back.data[..4], depth.data[..4]);
+        let rgb = Rgb {
+            width: 2,
+            height: 2,
+            data: vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
+        };
+        let q = dir.path().join("r.png");
+        write_rgb_png(&q, &rgb).unwrap();
+        assert_eq!(read_rgb(&q).unwrap(), rgb);
+        for path in [&p, &q] {
+            let bytes = std::fs::read(path).unwrap();
+            std::fs::write(path, &bytes[..bytes.len() / 2]).unwrap();
+        }
+        let err = read_depth_tiff(&p).unwrap_err().to_string();
+        assert!(err.contains("d.tiff"), "{err}");
+        let err = read_rgb(&q).unwrap_err().to_string();
+        assert!(err.contains("r.png"), "{err}");
+    }
+}
