@@ -164,31 +164,58 @@ pub fn gaussian_kernel(sigma: f64) -> Vec<f64> {
 }
 
 /// Separable Gaussian blur, mode "nearest" (edge values repeated), as `scipy.ndimage.gaussian_filter`.
+///
+/// The kernel is symmetric, so each output sums w0 x0 + sum_t w_t (x_-t + x_t). Where the CPU has AVX2
+/// the same code is compiled for it (no fused multiply-add, so both paths give the same bits).
 pub fn gaussian_blur(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { gaussian_blur_avx2(img, height, width, sigma) };
+    }
+    gaussian_blur_generic(img, height, width, sigma)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gaussian_blur_avx2(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
+    gaussian_blur_generic(img, height, width, sigma)
+}
+
+#[inline(always)]
+fn gaussian_blur_generic(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
-    // Rows first (axis 0 in scipy's order), then columns; the order changes only the last bits.
+    // Along the rows axis first (scipy's axis order), whole rows at a time so the inner loops vectorise.
     let mut tmp = vec![0.0; img.len()];
+    let row = |y: usize| &img[y * width..(y + 1) * width];
     for y in 0..height {
         let out = &mut tmp[y * width..(y + 1) * width];
-        for (t, &w) in k.iter().enumerate() {
-            let src = &img[clamp_index(y, t, r, height) * width..][..width];
-            for (o, &v) in out.iter_mut().zip(src) {
-                *o += w * v;
+        for (o, &v) in out.iter_mut().zip(row(y)) {
+            *o = k[r] * v;
+        }
+        for t in 1..=r {
+            let (above, below) = (row(y.saturating_sub(t)), row((y + t).min(height - 1)));
+            for ((o, &a), &b) in out.iter_mut().zip(above).zip(below) {
+                *o += k[r + t] * (a + b);
             }
         }
     }
     let mut out = vec![0.0; img.len()];
     let mut padded = vec![0.0; width + 2 * r];
     for y in 0..height {
-        let row = &tmp[y * width..(y + 1) * width];
-        padded[..r].fill(row[0]);
-        padded[r..r + width].copy_from_slice(row);
-        padded[r + width..].fill(row[width - 1]);
+        let src = &tmp[y * width..(y + 1) * width];
+        padded[..r].fill(src[0]);
+        padded[r..r + width].copy_from_slice(src);
+        padded[r + width..].fill(src[width - 1]);
         let dst = &mut out[y * width..(y + 1) * width];
-        for (t, &w) in k.iter().enumerate() {
-            for (o, &v) in dst.iter_mut().zip(&padded[t..t + width]) {
-                *o += w * v;
+        for (o, &v) in dst.iter_mut().zip(&padded[r..r + width]) {
+            *o = k[r] * v;
+        }
+        for t in 1..=r {
+            let (left, right) = (&padded[r - t..r - t + width], &padded[r + t..r + t + width]);
+            for ((o, &a), &b) in dst.iter_mut().zip(left).zip(right) {
+                *o += k[r + t] * (a + b);
             }
         }
     }
@@ -222,68 +249,86 @@ fn blur_at(
     total
 }
 
-/// 1-D running maximum over a window of `2 r + 1`, mode "nearest" (van Herk / Gil-Werman: three passes).
-fn max_filter_1d(
-    src: &[f64],
-    r: usize,
-    out: &mut [f64],
-    prefix: &mut Vec<f64>,
-    suffix: &mut Vec<f64>,
-) {
-    let n = src.len();
-    let w = 2 * r + 1;
-    let padded_len = n + 2 * r;
-    let at = |i: usize| src[i.saturating_sub(r).min(n - 1)];
-    prefix.clear();
-    suffix.clear();
-    prefix.resize(padded_len, 0.0);
-    suffix.resize(padded_len, 0.0);
-    for i in 0..padded_len {
-        prefix[i] = if i % w == 0 {
-            at(i)
-        } else {
-            prefix[i - 1].max(at(i))
-        };
-    }
-    for i in (0..padded_len).rev() {
-        suffix[i] = if i % w == w - 1 || i == padded_len - 1 {
-            at(i)
-        } else {
-            suffix[i + 1].max(at(i))
-        };
-    }
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = suffix[i].max(prefix[i + w - 1]);
+/// The larger of two numbers that are not NaN (one instruction, unlike `f64::max`).
+#[inline(always)]
+fn larger(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
     }
 }
 
-/// Maximum over the (2 r + 1)^2 window of every pixel, mode "nearest", as `scipy.ndimage.maximum_filter`.
+/// Maximum over the (2 r + 1)^2 window of every pixel, mode "nearest", as `scipy.ndimage.maximum_filter`
+/// (separable: a maximum is exact, so the order of the passes does not matter).
+///
+/// Each pass doubles windows (1, 2, 4, ... 32 elements) by element-wise maxima of shifted copies and
+/// takes a window of 2 r + 1 as the maximum of two overlapping power-of-two windows (see [`window_max`]).
 pub fn max_filter(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
-    let (mut prefix, mut suffix) = (Vec::new(), Vec::new());
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { max_filter_avx2(img, height, width, r) };
+    }
+    max_filter_generic(img, height, width, r)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn max_filter_avx2(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
+    max_filter_generic(img, height, width, r)
+}
+
+#[inline(always)]
+fn max_filter_generic(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
+    let w = 2 * r + 1;
+    // Horizontal: each edge-padded row, then windows doubled in place.
+    let padded_width = width + 2 * r;
     let mut rows = vec![0.0; img.len()];
+    let (mut a, mut b) = (vec![0.0; padded_width], vec![0.0; padded_width]);
     for y in 0..height {
-        let range = y * width..(y + 1) * width;
-        max_filter_1d(
-            &img[range.clone()],
-            r,
-            &mut rows[range],
-            &mut prefix,
-            &mut suffix,
-        );
+        let src = &img[y * width..(y + 1) * width];
+        a[..r].fill(src[0]);
+        a[r..r + width].copy_from_slice(src);
+        a[r + width..].fill(src[width - 1]);
+        window_max(&mut a, &mut b, 1, w, &mut rows[y * width..(y + 1) * width]);
     }
+    // Vertical: the same on whole rows (a row is one element of stride `width`).
+    let mut a = Vec::with_capacity((height + 2 * r) * width);
+    for p in 0..height + 2 * r {
+        let y = p.saturating_sub(r).min(height - 1);
+        a.extend_from_slice(&rows[y * width..(y + 1) * width]);
+    }
+    let mut b = vec![0.0; a.len()];
     let mut out = vec![0.0; img.len()];
-    let mut column = vec![0.0; height];
-    let mut column_out = vec![0.0; height];
-    for x in 0..width {
-        for y in 0..height {
-            column[y] = rows[y * width + x];
-        }
-        max_filter_1d(&column, r, &mut column_out, &mut prefix, &mut suffix);
-        for y in 0..height {
-            out[y * width + x] = column_out[y];
-        }
-    }
+    window_max(&mut a, &mut b, width, w, &mut out);
     out
+}
+
+/// Sliding maximum over `w` consecutive elements of stride `stride` in `a` (its length is
+/// (n + w - 1) x stride), written to `out` (n x stride): windows of 1, 2, 4, ... elements are doubled by
+/// an element-wise maximum of shifted copies, then a window of w is the maximum of two overlapping
+/// power-of-two windows. Every step is a plain element-wise loop, which vectorises.
+#[inline(always)]
+fn window_max(a: &mut Vec<f64>, b: &mut Vec<f64>, stride: usize, w: usize, out: &mut [f64]) {
+    let len = a.len();
+    let mut span = 1;
+    while span * 2 <= w {
+        let shift = span * stride;
+        for ((o, &x), &y) in b[..len - shift]
+            .iter_mut()
+            .zip(&a[..len - shift])
+            .zip(&a[shift..])
+        {
+            *o = larger(x, y);
+        }
+        std::mem::swap(a, b);
+        span *= 2;
+    }
+    let shift = (w - span) * stride;
+    for ((o, &x), &y) in out.iter_mut().zip(&a[..]).zip(&a[shift..]) {
+        *o = larger(x, y);
+    }
 }
 
 /// `peak_local_max(img, min_distance, threshold_abs, num_peaks = k)` with scikit-image's semantics;
@@ -299,10 +344,12 @@ pub fn peak_local_max(
     if img.is_empty() || k == 0 {
         return Vec::new();
     }
-    let maxed = max_filter(img, height, width, min_distance);
-    if img.iter().zip(&maxed).all(|(a, b)| a == b) {
-        return Vec::new(); // a flat image has no peak
+    // scikit-image finds no peak when every pixel equals its window maximum, which happens only when
+    // every pixel has the same value.
+    if img.iter().all(|&v| v == img[0]) {
+        return Vec::new();
     }
+    let maxed = max_filter(img, height, width, min_distance);
     let mut candidates: Vec<(usize, usize)> = Vec::new();
     let border = min_distance;
     if height > 2 * border && width > 2 * border {

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod bench;
 mod dataset;
 mod eval;
 mod grasps;
@@ -29,6 +30,8 @@ pub enum Command {
     Split(split::SplitArgs),
     /// Generate a synthetic dataset in the Cornell or Jacquard layout.
     Synth(synth::SynthArgs),
+    /// Measure speed: medians of repeated runs.
+    Bench(bench::BenchArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -38,6 +41,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Dataset(args) => dataset::run(args),
         Command::Split(args) => split::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }
 

@@ -1,0 +1,162 @@
+//! `cfra bench`: the speed figures the issues ask for, as medians of repeated runs after a warm-up.
+//!
+//! Data parts (no network): decode + score of one 224x224 image (compat, top-1, one thread), a
+//! 253,674-point Cornell cloud to an inpainted depth image, and reading the annotations of 1,000 Cornell
+//! samples. Inputs are generated here, deterministically, so the figures are comparable between runs.
+//! Timings are wall-clock medians; the machine's other load shows in them, so compare figures from one run.
+
+use crate::dataset::synth::{self, Layout, Rng, SynthConfig};
+use crate::dataset::{pcd, Dataset, FormatChoice};
+use crate::decode::{decode, DecodeParams, Maps};
+use crate::eval::score_rects;
+use crate::grasp::Grasp;
+use crate::metric::MetricParams;
+use crate::Result;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Median wall time of `f` in milliseconds over `runs` runs, after one warm-up run.
+pub fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut times: Vec<f64> = (0..runs.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DataBench {
+    pub threads: usize,
+    /// Decode (compat, 224x224, top-1) plus score against 5 truths, one image, one thread.
+    pub decode_score_ms: f64,
+    /// 253,674 points from a file in the page cache to an inpainted 480x640 depth image, one thread.
+    pub pcd_depth_ms: f64,
+    /// The same without the inpainting.
+    pub pcd_parse_ms: f64,
+    /// Discover and read the annotations of 1,000 Cornell samples (rayon, all threads).
+    pub annotation_scan_1000_ms: f64,
+}
+
+/// Network-like maps: a few Gaussian blobs of quality with a constant angle and width each.
+pub fn synthetic_maps(size: usize, seed: u64) -> (Maps, Vec<Grasp>) {
+    let mut rng = Rng::new(seed);
+    let n = size * size;
+    let (mut q, mut cos, mut sin, mut width) =
+        (vec![0.0; n], vec![1.0; n], vec![0.0; n], vec![0.1; n]);
+    let mut truths = Vec::new();
+    for _ in 0..5 {
+        let (cy, cx) = (
+            rng.uniform(30.0, size as f64 - 30.0),
+            rng.uniform(30.0, size as f64 - 30.0),
+        );
+        let (angle, opening, peak) = (
+            rng.uniform(-1.5, 1.5),
+            rng.uniform(20.0, 60.0),
+            rng.uniform(0.4, 1.0),
+        );
+        for r in 0..size {
+            for c in 0..size {
+                let g = peak * (-((r as f64 - cy).powi(2) + (c as f64 - cx).powi(2)) / 60.0).exp();
+                let i = r * size + c;
+                if g > q[i] {
+                    q[i] = g;
+                    cos[i] = (2.0 * angle).cos();
+                    sin[i] = (2.0 * angle).sin();
+                    width[i] = opening / 150.0;
+                }
+            }
+        }
+        truths.push(Grasp {
+            x: cx,
+            y: cy,
+            angle,
+            opening,
+            jaw: opening / 2.0,
+        });
+    }
+    (
+        Maps {
+            height: size,
+            width: size,
+            q,
+            cos,
+            sin,
+            opening: width,
+        },
+        truths,
+    )
+}
+
+/// Runs the data benchmarks; `scratch` is a folder for generated files.
+pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
+    let (maps, truths) = synthetic_maps(224, 1);
+    let truth_rects: Vec<_> = truths.iter().map(Grasp::to_rect).collect();
+    let params = MetricParams::compat();
+    let decode_params = DecodeParams::compat();
+    let decode_score_ms = median_ms(201, || {
+        let grasps = decode(&maps, &decode_params, 1);
+        let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
+        std::hint::black_box(score_rects(&rects, &truth_rects, &params));
+    });
+
+    // A cloud with as many points as the dataset's pcd0100.txt, in the dataset's text format.
+    let mut rng = Rng::new(2);
+    let total = pcd::CORNELL_WIDTH * pcd::CORNELL_HEIGHT;
+    let mut keep: Vec<usize> = (0..total).collect();
+    for i in (1..keep.len()).rev() {
+        keep.swap(i, rng.below(i + 1));
+    }
+    keep.truncate(253_674);
+    keep.sort_unstable();
+    let points: Vec<_> = keep
+        .iter()
+        .map(|&i| {
+            let d = 600.0 + rng.uniform(0.0, 100.0);
+            (
+                [
+                    d as f32 * 0.95,
+                    rng.uniform(-300.0, 300.0) as f32,
+                    -(rng.uniform(50.0, 150.0) as f32),
+                ],
+                0.0f32,
+                i,
+            )
+        })
+        .collect();
+    std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
+    let cloud = scratch.join("bench_cloud.txt");
+    crate::error::write_atomic(&cloud, pcd::cornell_pcd_text(&points).as_bytes())?;
+    let pcd_depth_ms = median_ms(7, || {
+        std::hint::black_box(pcd::depth_from_point_cloud(&cloud).expect("bench cloud"));
+    });
+    let pcd_parse_ms = median_ms(7, || {
+        std::hint::black_box(pcd::cloud_depth(&cloud, 640, 480).expect("bench cloud"));
+    });
+
+    let ann = scratch.join("bench_annotations");
+    if !ann.join("objects.csv").is_file() {
+        let cfg = SynthConfig {
+            layout: Layout::Cornell,
+            images: 1000,
+            seed: 3,
+            point_clouds: false,
+            annotations_only: true,
+        };
+        synth::generate(&ann, &cfg)?;
+    }
+    let annotation_scan_1000_ms = median_ms(7, || {
+        std::hint::black_box(Dataset::open(&ann, FormatChoice::Auto).expect("bench annotations"));
+    });
+    Ok(DataBench {
+        threads: rayon::current_num_threads(),
+        decode_score_ms,
+        pcd_depth_ms,
+        pcd_parse_ms,
+        annotation_scan_1000_ms,
+    })
+}

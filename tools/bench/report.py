@@ -1,0 +1,99 @@
+"""Run the benchmarks and write docs/performance.md.
+
+  cargo build --release && python3 tools/bench/report.py
+
+Runs `cfra bench --json` (data-path figures), then scores 2,000 synthetic Cornell-style images with
+predictions twice, side by side: `cfra eval` (median of 5 runs, as a whole process, one thread and all
+threads) and the scikit-image restatement of the reference metric (tools/bench/score_reference.py, median
+of 3 runs, reading + scoring). It checks that both give the same decision for every image and writes the
+figures, with the machine's description, into docs/performance.md.
+"""
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+CFRA = os.path.join(ROOT, "target", "release", "cfra")
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def run(args, env=None):
+    return subprocess.run(args, check=True, capture_output=True, text=True, env=env).stdout
+
+
+def timed(args, env=None):
+    t = time.perf_counter()
+    run(args, env)
+    return time.perf_counter() - t
+
+
+def main():
+    data = json.loads(run([CFRA, "bench", "--json"]))
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = os.path.join(tmp, "cornell2000")
+        run([CFRA, "synth", "--layout", "cornell", "--images", "2000", "--annotations-only", "--seed", "5", "-o", ds])
+        preds = os.path.join(tmp, "preds.csv")
+        ref_csv, ours_csv = os.path.join(tmp, "ref.csv"), os.path.join(tmp, "ours.csv")
+        ref_runs = []
+        for k in range(3):
+            extra = ["--make-predictions"] if k == 0 else []
+            out = json.loads(run([sys.executable, os.path.join(HERE, "score_reference.py"), ds, preds, "--per-image", ref_csv] + extra))
+            ref_runs.append(out["seconds"])
+        one = dict(os.environ, RAYON_NUM_THREADS="1")
+        args = [CFRA, "eval", "--dataset", ds, "--predictions", preds, "--per-image", ours_csv]
+        ours_1 = statistics.median(timed(args, one) for _ in range(5))
+        ours_all = statistics.median(timed(args) for _ in range(5))
+        ref = [l.split(",")[:2] for l in open(ref_csv).read().splitlines()[1:]]
+        ours = [l.split(",")[:2] for l in open(ours_csv).read().splitlines()[1:]]
+        disagree = sum(a != b for a, b in zip(ref, ours))
+    ref_s = statistics.median(ref_runs)
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+    lines = [
+        "# Performance",
+        "",
+        "Written by `tools/bench/report.py` (after `cargo build --release`); every figure below is a median that",
+        "the run computed. Machine: " + f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}.",
+        "",
+        "## Data path (`cfra bench`)",
+        "",
+        "| figure | median | target |",
+        "|---|---|---|",
+        f"| decode (compat, 224x224, top-1) + score, one image, one thread | {data['decode_score_ms']:.3f} ms | <= 1 ms |",
+        f"| 253,674-point Cornell cloud -> inpainted 480x640 depth, one thread | {data['pcd_depth_ms']:.1f} ms | <= 100 ms |",
+        f"| the same, parsing only | {data['pcd_parse_ms']:.1f} ms | |",
+        f"| read the annotations of 1,000 Cornell samples ({data['threads']} threads) | {data['annotation_scan_1000_ms']:.1f} ms | <= 200 ms |",
+        "",
+        "## Scoring 2,000 Cornell-style images, side by side",
+        "",
+        "Synthetic Cornell annotations (`cfra synth --annotations-only --images 2000 --seed 5`), one prediction an",
+        "image; both sides read the annotations and the predictions and score them (compat protocol, top-1).",
+        "",
+        "| scorer | median seconds | speed-up |",
+        "|---|---|---|",
+        f"| scikit-image restatement of the reference metric (`tools/bench/score_reference.py`) | {ref_s:.3f} | 1x |",
+        f"| `cfra eval`, whole process, 1 thread | {ours_1:.3f} | {ref_s / ours_1:.0f}x |",
+        f"| `cfra eval`, whole process, {os.cpu_count()} threads | {ours_all:.3f} | {ref_s / ours_all:.0f}x |",
+        "",
+        f"Per-image decisions that differ between the two: {disagree} of {len(ref)}.",
+        "",
+    ]
+    path = os.path.join(ROOT, "docs", "performance.md")
+    # Keep any sections other tools append after a line "<!-- model -->".
+    tail = ""
+    if os.path.exists(path):
+        text = open(path).read()
+        if "<!-- model -->" in text:
+            tail = text[text.index("<!-- model -->"):]
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + ("\n" + tail if tail else ""))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
