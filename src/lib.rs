@@ -12,9 +12,12 @@ pub mod error;
 pub mod eval;
 pub mod grasp;
 pub mod metric;
+pub mod model;
 pub mod npz;
+pub mod pipeline;
 pub mod progress;
 pub mod protocol;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use protocol::Protocol;

@@ -1,0 +1,581 @@
+//! CFRA: the refined grasp detection network of Zhu et al., "A refined robotic grasp detection network
+//! based on coarse-to-fine feature and residual attention", Robotica 2024, in Candle.
+//!
+//! Input 3 x S x S (RGB; depth and RGB-D also), output four maps of S x S: quality, cos 2 theta, sin 2 theta
+//! and width / 150, stacked as channels in that order. The layout, as the paper describes it:
+//! - CF (coarse-to-fine, stride 2): coarse = 9x9 then 7x7 convolutions; fine = 5x5 then 7x7 convolutions and
+//!   a selective-kernel block; E = fine + conv1x1(sk(fine)), U = 0.5 coarse + 0.5 relu(E).
+//! - a 4x4 stride-2 convolution to 1/4 resolution;
+//! - FR x 2 (feature refinement): branch 1 = depthwise-separable 1x1 then 3x3, branch 2 = depthwise 3x3
+//!   then 1x1; the fusion weights the branches per channel by a softmax over the two branches of their
+//!   pooled responses (our reading of the paper's "F = softmax(F1 + F2)"), added to the input;
+//! - RA (residual attention) at 1/4 resolution: residual block, external attention with two linear
+//!   memories M_k, M_v and double normalisation (softmax over positions, then division by the sum over
+//!   memory slots) added back through a 1x1 convolution, residual block;
+//! - two 4x4 stride-2 transposed convolutions back to S x S, and four 1x1 heads.
+//! Channel widths are not in the paper; they are chosen in [`Config`] (see docs/model.md).
+//!
+//! Ablation variants replace a module: `no-cf` keeps only the coarse branch as the stem, `no-fr` and
+//! `no-ra` use the identity where the FR layers or the RA module were. Parameter names (`vb.pp` paths) are
+//! the checkpoint keys, e.g. `cf.coarse1.conv.weight`, `ra.attention.mk.weight`, `heads.q.bias`.
+//!
+//! Candle 0.11 pitfalls avoided: `ops::softmax` is used (not `softmax_last_dim`, which has no gradient),
+//! no max pooling, no bilinear upsampling (no backward), and inputs are square (stride-2 convolution
+//! backward fails on non-square inputs).
+
+use candle_core::{DType, Module, ModuleT, Result, Tensor, D};
+use candle_nn::{
+    batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, ops, BatchNorm,
+    BatchNormConfig, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig, Linear,
+    VarBuilder,
+};
+use serde::{Deserialize, Serialize};
+
+/// Which modules the network has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    Full,
+    NoCf,
+    NoFr,
+    NoRa,
+}
+
+impl Variant {
+    pub const ALL: [Variant; 4] = [Variant::Full, Variant::NoCf, Variant::NoFr, Variant::NoRa];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Full => "full",
+            Variant::NoCf => "no-cf",
+            Variant::NoFr => "no-fr",
+            Variant::NoRa => "no-ra",
+        }
+    }
+}
+
+impl std::str::FromStr for Variant {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Variant::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("unknown variant {s:?}: expected full, no-cf, no-fr or no-ra"))
+    }
+}
+
+/// Which image channels go in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Input {
+    Rgb,
+    Depth,
+    Rgbd,
+}
+
+impl Input {
+    pub fn channels(self) -> usize {
+        match self {
+            Input::Rgb => 3,
+            Input::Depth => 1,
+            Input::Rgbd => 4,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Input::Rgb => "rgb",
+            Input::Depth => "depth",
+            Input::Rgbd => "rgbd",
+        }
+    }
+
+    pub fn needs_depth(self) -> bool {
+        self != Input::Rgb
+    }
+}
+
+impl std::str::FromStr for Input {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "rgb" => Ok(Input::Rgb),
+            "depth" => Ok(Input::Depth),
+            "rgbd" => Ok(Input::Rgbd),
+            other => Err(format!(
+                "unknown input {other:?}: expected rgb, depth or rgbd"
+            )),
+        }
+    }
+}
+
+/// Channel widths and sizes; presets [`Config::paper`] and [`Config::tiny`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Config {
+    pub preset: String,
+    /// Channels of the first convolution of each CF branch.
+    pub stem: usize,
+    /// Channels out of CF (1/2 resolution).
+    pub cf: usize,
+    /// Channels at 1/4 resolution (FR, RA).
+    pub mid: usize,
+    /// External-attention memory slots.
+    pub memory: usize,
+    /// Channels after the first upsampling; the second halves them.
+    pub decoder: usize,
+    /// Network input size (square).
+    pub input_size: usize,
+}
+
+impl Config {
+    /// The widths used to reproduce the paper (its channel widths are not published).
+    pub fn paper() -> Self {
+        Config {
+            preset: "paper".into(),
+            stem: 16,
+            cf: 32,
+            mid: 64,
+            memory: 64,
+            decoder: 32,
+            input_size: 224,
+        }
+    }
+
+    /// A small network for tests and quick runs.
+    pub fn tiny() -> Self {
+        Config {
+            preset: "tiny".into(),
+            stem: 8,
+            cf: 12,
+            mid: 24,
+            memory: 16,
+            decoder: 12,
+            input_size: 112,
+        }
+    }
+
+    pub fn preset(name: &str) -> std::result::Result<Self, String> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "tiny" => Ok(Self::tiny()),
+            other => Err(format!("unknown preset {other:?}: expected paper or tiny")),
+        }
+    }
+}
+
+/// Convolution + batch norm (+ ReLU).
+#[derive(Debug, Clone)]
+struct ConvBn {
+    conv: Conv2d,
+    bn: BatchNorm,
+    relu: bool,
+}
+
+impl ConvBn {
+    fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        cfg: Conv2dConfig,
+        relu: bool,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        Ok(ConvBn {
+            conv: conv2d_no_bias(cin, cout, k, cfg, vb.pp("conv"))?,
+            bn: batch_norm(cout, BatchNormConfig::default(), vb.pp("bn"))?,
+            relu,
+        })
+    }
+
+    fn plain(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+        let cfg = Conv2dConfig {
+            padding: k / 2,
+            stride,
+            ..Default::default()
+        };
+        Self::new(cin, cout, k, cfg, true, vb)
+    }
+}
+
+impl ModuleT for ConvBn {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let y = self.bn.forward_t(&self.conv.forward(x)?, train)?;
+        if self.relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
+    }
+}
+
+/// Global average pooling to (B, C).
+fn pool(x: &Tensor) -> Result<Tensor> {
+    x.mean(D::Minus1)?.mean(D::Minus1)
+}
+
+/// Weights two (B, C, H, W) maps per channel by a softmax over the two of `a` and `b` (B, C) logits.
+fn branch_softmax(x1: &Tensor, x2: &Tensor, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let w = ops::softmax(&Tensor::stack(&[a, b], 1)?, 1)?; // (B, 2, C)
+    let w1 = w.narrow(1, 0, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
+    let w2 = w.narrow(1, 1, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
+    x1.broadcast_mul(&w1)? + x2.broadcast_mul(&w2)?
+}
+
+/// Selective kernel: a 3x3 and a dilated 3x3 branch, fused by channel attention.
+#[derive(Debug, Clone)]
+struct SelectiveKernel {
+    small: ConvBn,
+    large: ConvBn,
+    squeeze: Linear,
+    to_small: Linear,
+    to_large: Linear,
+}
+
+impl SelectiveKernel {
+    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
+        let hidden = (c / 4).max(4);
+        let dilated = Conv2dConfig {
+            padding: 2,
+            dilation: 2,
+            ..Default::default()
+        };
+        Ok(SelectiveKernel {
+            small: ConvBn::plain(c, c, 3, 1, vb.pp("small"))?,
+            large: ConvBn::new(c, c, 3, dilated, true, vb.pp("large"))?,
+            squeeze: linear_no_bias(c, hidden, vb.pp("squeeze"))?,
+            to_small: linear_no_bias(hidden, c, vb.pp("to_small"))?,
+            to_large: linear_no_bias(hidden, c, vb.pp("to_large"))?,
+        })
+    }
+}
+
+impl ModuleT for SelectiveKernel {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let a = self.small.forward_t(x, train)?;
+        let b = self.large.forward_t(x, train)?;
+        let z = self.squeeze.forward(&pool(&(&a + &b)?)?)?.relu()?;
+        branch_softmax(
+            &a,
+            &b,
+            &self.to_small.forward(&z)?,
+            &self.to_large.forward(&z)?,
+        )
+    }
+}
+
+/// The stem: CF, or its coarse branch alone (`no-cf`).
+#[derive(Debug, Clone)]
+struct CoarseToFine {
+    coarse1: ConvBn,
+    coarse2: ConvBn,
+    fine: Option<(ConvBn, ConvBn, SelectiveKernel, Conv2d)>,
+}
+
+impl CoarseToFine {
+    fn new(cin: usize, cfg: &Config, with_fine: bool, vb: VarBuilder) -> Result<Self> {
+        let fine = if with_fine {
+            Some((
+                ConvBn::plain(cin, cfg.stem, 5, 1, vb.pp("fine1"))?,
+                ConvBn::plain(cfg.stem, cfg.cf, 7, 2, vb.pp("fine2"))?,
+                SelectiveKernel::new(cfg.cf, vb.pp("sk"))?,
+                conv2d(cfg.cf, cfg.cf, 1, Default::default(), vb.pp("sk_out"))?,
+            ))
+        } else {
+            None
+        };
+        Ok(CoarseToFine {
+            coarse1: ConvBn::plain(cin, cfg.stem, 9, 1, vb.pp("coarse1"))?,
+            coarse2: ConvBn::plain(cfg.stem, cfg.cf, 7, 2, vb.pp("coarse2"))?,
+            fine,
+        })
+    }
+}
+
+impl ModuleT for CoarseToFine {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let coarse = self
+            .coarse2
+            .forward_t(&self.coarse1.forward_t(x, train)?, train)?;
+        let Some((f1, f2, sk, sk_out)) = &self.fine else {
+            return Ok(coarse);
+        };
+        let fine = f2.forward_t(&f1.forward_t(x, train)?, train)?;
+        let e = (&fine + sk_out.forward(&sk.forward_t(&fine, train)?)?)?;
+        (coarse * 0.5)? + (e.relu()? * 0.5)?
+    }
+}
+
+/// Feature refinement: two depthwise-separable branches fused by a softmax over the branches.
+#[derive(Debug, Clone)]
+struct FeatureRefinement {
+    b1_point: Conv2d,
+    b1_depth: ConvBn,
+    b2_depth: Conv2d,
+    b2_point: ConvBn,
+}
+
+impl FeatureRefinement {
+    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
+        let dw = Conv2dConfig {
+            padding: 1,
+            groups: c,
+            ..Default::default()
+        };
+        Ok(FeatureRefinement {
+            b1_point: conv2d_no_bias(c, c, 1, Default::default(), vb.pp("b1_point"))?,
+            b1_depth: ConvBn::new(c, c, 3, dw, true, vb.pp("b1_depth"))?,
+            b2_depth: conv2d_no_bias(c, c, 3, dw, vb.pp("b2_depth"))?,
+            b2_point: ConvBn::new(c, c, 1, Default::default(), true, vb.pp("b2_point"))?,
+        })
+    }
+}
+
+impl ModuleT for FeatureRefinement {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let f1 = self.b1_depth.forward_t(&self.b1_point.forward(x)?, train)?;
+        let f2 = self.b2_point.forward_t(&self.b2_depth.forward(x)?, train)?;
+        let fused = branch_softmax(&f1, &f2, &pool(&f1)?, &pool(&f2)?)?;
+        x + fused
+    }
+}
+
+/// Two 3x3 convolutions with an identity shortcut.
+#[derive(Debug, Clone)]
+struct Residual {
+    a: ConvBn,
+    b: ConvBn,
+}
+
+impl Residual {
+    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
+        let cfg = Conv2dConfig {
+            padding: 1,
+            ..Default::default()
+        };
+        Ok(Residual {
+            a: ConvBn::new(c, c, 3, cfg, true, vb.pp("a"))?,
+            b: ConvBn::new(c, c, 3, cfg, false, vb.pp("b"))?,
+        })
+    }
+}
+
+impl ModuleT for Residual {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        (x + self.b.forward_t(&self.a.forward_t(x, train)?, train)?)?.relu()
+    }
+}
+
+/// External attention (Guo et al. 2021) with double normalisation, added back through a 1x1 conv + BN.
+#[derive(Debug, Clone)]
+struct ExternalAttention {
+    mk: Linear,
+    mv: Linear,
+    out: ConvBn,
+}
+
+impl ExternalAttention {
+    fn new(c: usize, slots: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(ExternalAttention {
+            mk: linear_no_bias(c, slots, vb.pp("mk"))?,
+            mv: linear_no_bias(slots, c, vb.pp("mv"))?,
+            out: ConvBn::new(c, c, 1, Default::default(), false, vb.pp("out"))?,
+        })
+    }
+}
+
+impl ModuleT for ExternalAttention {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let tokens = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?; // (B, N, C)
+        let attn = ops::softmax(&self.mk.forward(&tokens)?, 1)?; // over positions
+        let attn = attn.broadcast_div(&(attn.sum_keepdim(2)? + 1e-9)?)?; // over memory slots
+        let y = self
+            .mv
+            .forward(&attn)?
+            .transpose(1, 2)?
+            .reshape((b, c, h, w))?;
+        (x + self.out.forward_t(&y, train)?)?.relu()
+    }
+}
+
+/// Residual attention: residual block, external attention, residual block.
+#[derive(Debug, Clone)]
+struct ResidualAttention {
+    first: Residual,
+    attention: ExternalAttention,
+    second: Residual,
+}
+
+impl ModuleT for ResidualAttention {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let y = self.first.forward_t(x, train)?;
+        let y = self.attention.forward_t(&y, train)?;
+        self.second.forward_t(&y, train)
+    }
+}
+
+/// Transposed convolution (4x4, stride 2) + BN + ReLU: doubles the size.
+#[derive(Debug, Clone)]
+struct Up {
+    conv: ConvTranspose2d,
+    bn: BatchNorm,
+}
+
+impl Up {
+    fn new(cin: usize, cout: usize, vb: VarBuilder) -> Result<Self> {
+        let cfg = ConvTranspose2dConfig {
+            padding: 1,
+            stride: 2,
+            ..Default::default()
+        };
+        Ok(Up {
+            conv: conv_transpose2d_no_bias(cin, cout, 4, cfg, vb.pp("conv"))?,
+            bn: batch_norm(cout, BatchNormConfig::default(), vb.pp("bn"))?,
+        })
+    }
+}
+
+impl ModuleT for Up {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.bn.forward_t(&self.conv.forward(x)?, train)?.relu()
+    }
+}
+
+/// The whole network.
+#[derive(Debug, Clone)]
+pub struct Cfra {
+    pub config: Config,
+    pub variant: Variant,
+    pub input: Input,
+    cf: CoarseToFine,
+    down: ConvBn,
+    fr: Vec<FeatureRefinement>,
+    ra: Option<ResidualAttention>,
+    up1: Up,
+    up2: Up,
+    heads: [Conv2d; 4],
+}
+
+impl Cfra {
+    pub fn new(config: &Config, variant: Variant, input: Input, vb: VarBuilder) -> Result<Self> {
+        let c = config;
+        let fr = if variant == Variant::NoFr {
+            Vec::new()
+        } else {
+            (0..2)
+                .map(|i| FeatureRefinement::new(c.mid, vb.pp(format!("fr{i}"))))
+                .collect::<Result<_>>()?
+        };
+        let ra = if variant == Variant::NoRa {
+            None
+        } else {
+            let v = vb.pp("ra");
+            Some(ResidualAttention {
+                first: Residual::new(c.mid, v.pp("first"))?,
+                attention: ExternalAttention::new(c.mid, c.memory, v.pp("attention"))?,
+                second: Residual::new(c.mid, v.pp("second"))?,
+            })
+        };
+        let down_cfg = Conv2dConfig {
+            padding: 1,
+            stride: 2,
+            ..Default::default()
+        };
+        let hv = vb.pp("heads");
+        let head = |name: &str| conv2d(c.decoder / 2, 1, 1, Default::default(), hv.pp(name));
+        Ok(Cfra {
+            config: c.clone(),
+            variant,
+            input,
+            cf: CoarseToFine::new(input.channels(), c, variant != Variant::NoCf, vb.pp("cf"))?,
+            down: ConvBn::new(c.cf, c.mid, 4, down_cfg, true, vb.pp("down"))?,
+            fr,
+            ra,
+            up1: Up::new(c.mid, c.decoder, vb.pp("up1"))?,
+            up2: Up::new(c.decoder, c.decoder / 2, vb.pp("up2"))?,
+            heads: [head("q")?, head("cos")?, head("sin")?, head("width")?],
+        })
+    }
+
+    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width / 150.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut y = self.down.forward_t(&self.cf.forward_t(x, train)?, train)?;
+        for layer in &self.fr {
+            y = layer.forward_t(&y, train)?;
+        }
+        if let Some(ra) = &self.ra {
+            y = ra.forward_t(&y, train)?;
+        }
+        let y = self.up2.forward_t(&self.up1.forward_t(&y, train)?, train)?;
+        let maps: Vec<Tensor> = self
+            .heads
+            .iter()
+            .map(|h| h.forward(&y))
+            .collect::<Result<_>>()?;
+        Tensor::cat(&maps, 1)
+    }
+}
+
+/// Parameter count of a var map (running statistics excluded).
+pub fn parameter_count(varmap: &candle_nn::VarMap) -> usize {
+    varmap
+        .data()
+        .lock()
+        .expect("var map lock")
+        .iter()
+        .filter(|(name, _)| !name.ends_with("running_mean") && !name.ends_with("running_var"))
+        .map(|(_, v)| v.elem_count())
+        .sum()
+}
+
+/// Multiply-accumulate count of one forward pass, counted from the layer shapes (convolutions, transposed
+/// convolutions and the attention's matrix products; normalisations and activations left out).
+pub fn forward_macs(config: &Config, variant: Variant, input: Input) -> u64 {
+    let c = config;
+    let s = config.input_size as u64;
+    let conv = |cin: usize, cout: usize, k: usize, out_side: u64, groups: usize| {
+        out_side * out_side * (cout as u64) * (cin / groups) as u64 * (k * k) as u64
+    };
+    let (half, quarter) = (s.div_ceil(2), s.div_ceil(4));
+    let cin = input.channels();
+    let mut macs = conv(cin, c.stem, 9, s, 1) + conv(c.stem, c.cf, 7, half, 1);
+    if variant != Variant::NoCf {
+        macs += conv(cin, c.stem, 5, s, 1) + conv(c.stem, c.cf, 7, half, 1);
+        macs += 2 * conv(c.cf, c.cf, 3, half, 1) + conv(c.cf, c.cf, 1, half, 1);
+    }
+    macs += conv(c.cf, c.mid, 4, quarter, 1);
+    if variant != Variant::NoFr {
+        macs +=
+            2 * (2 * conv(c.mid, c.mid, 1, quarter, 1) + 2 * conv(c.mid, c.mid, 3, quarter, c.mid));
+    }
+    if variant != Variant::NoRa {
+        let n = quarter * quarter;
+        macs += 4 * conv(c.mid, c.mid, 3, quarter, 1);
+        macs += 2 * n * (c.mid * c.memory) as u64 + conv(c.mid, c.mid, 1, quarter, 1);
+    }
+    // Transposed convolutions: every input pixel meets the whole kernel.
+    macs += quarter * quarter * (c.mid * c.decoder * 16) as u64;
+    macs += half * half * (c.decoder * (c.decoder / 2) * 16) as u64;
+    macs += 4 * s * s * (c.decoder / 2) as u64;
+    macs
+}
+
+/// Builds a network on a fresh var map initialised deterministically from `seed`.
+pub fn build(
+    config: &Config,
+    variant: Variant,
+    input: Input,
+    seed: u64,
+    device: &candle_core::Device,
+) -> Result<(Cfra, candle_nn::VarMap)> {
+    let varmap = candle_nn::VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+    let model = Cfra::new(config, variant, input, vb)?;
+    super::init::initialise(&varmap, seed)?;
+    Ok((model, varmap))
+}
+
+/// The training loss (see `train::loss`), re-exported for tests of the network alone.
+pub fn train_loss(pred: &Tensor, target: &Tensor) -> Result<(Tensor, [Tensor; 4])> {
+    crate::train::loss(pred, target)
+}

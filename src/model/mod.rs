@@ -1,0 +1,9 @@
+//! The network and what it needs: [`cfra`] (the architecture and its variants), [`init`] (deterministic
+//! initialisation), [`adam`] (the optimiser, with state that checkpoints can hold), [`checkpoint`].
+
+pub mod adam;
+pub mod cfra;
+pub mod checkpoint;
+pub mod init;
+
+pub use cfra::{Cfra, Config, Input, Variant};

@@ -1,0 +1,395 @@
+//! From a sample to the network's input and targets, and from the network's maps back to grasps.
+//!
+//! The view: a square window of the original image, resampled to the network's input size.
+//! - Cornell and multi-object (`compat`): a 224-pixel window centred on the mean of all truth corners
+//!   (truncated to integers) and clamped into the image, as the reference does; this uses the labels.
+//!   `strict`: the window centred on the image, which does not.
+//! - Jacquard: the whole image (the reference resizes 1024 to the input size, 300 in the paper).
+//! - Training only: zoom (the window shrunk by a factor in [0.5, 1]) and rotation by a multiple of 90
+//!   degrees about the window centre, drawn from a generator seeded by (seed, epoch, sample).
+//! Inputs: RGB / 255 minus the view's mean (per channel image, as the reference's `normalise`), depth
+//! minus its mean clipped to [-1, 1]. Targets: Q = 1 on the centre third (along the opening) of every
+//! positive rectangle, cos and sin of twice its angle there, and its opening / 150 there (clipped to
+//! [0, 1]); later rectangles overwrite earlier ones; filled with the raster IoU's pixel rule.
+//!
+//! Scoring happens in the view's frame (truth rectangles mapped into it), as the reference scores in its
+//! crop; [`View::to_original`] maps decoded grasps back to the original image's pixels for `predict`.
+
+use crate::dataset::images::{self, Gray, Rgb};
+use crate::dataset::synth::Rng;
+use crate::dataset::{Dataset, Format, Sample};
+use crate::grasp::{Grasp, Rect};
+use crate::metric::Raster;
+use crate::model::Input;
+use crate::{Error, Protocol, Result};
+
+/// Width targets are opening / this, and decoding multiplies by it.
+pub const WIDTH_SCALE: f64 = 150.0;
+
+/// Cornell's crop size in the reference.
+pub const CORNELL_CROP: usize = 224;
+
+/// A square window of the original image seen at the network's size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Window centre in original pixels.
+    pub cx: f64,
+    pub cy: f64,
+    /// Window side in original pixels.
+    pub side: f64,
+    /// Quarter turns anticlockwise (as displayed).
+    pub quarter_turns: u8,
+    /// Network input size.
+    pub size: usize,
+}
+
+impl View {
+    fn scale(&self) -> f64 {
+        self.size as f64 / self.side
+    }
+
+    /// Original pixel -> view pixel.
+    pub fn to_view(&self, [x, y]: [f64; 2]) -> [f64; 2] {
+        let (mut dx, mut dy) = (x - self.cx, y - self.cy);
+        for _ in 0..self.quarter_turns {
+            (dx, dy) = (dy, -dx);
+        }
+        let half = self.size as f64 / 2.0;
+        [
+            dx * self.scale() + half - 0.5,
+            dy * self.scale() + half - 0.5,
+        ]
+    }
+
+    /// View pixel -> original pixel.
+    pub fn to_original(&self, [u, v]: [f64; 2]) -> [f64; 2] {
+        let half = self.size as f64 / 2.0;
+        let (mut dx, mut dy) = (
+            (u + 0.5 - half) / self.scale(),
+            (v + 0.5 - half) / self.scale(),
+        );
+        for _ in 0..self.quarter_turns {
+            (dx, dy) = (-dy, dx);
+        }
+        [dx + self.cx, dy + self.cy]
+    }
+
+    pub fn rect_to_view(&self, r: &Rect) -> Rect {
+        Rect {
+            corners: r.corners.map(|p| self.to_view(p)),
+        }
+    }
+
+    /// A grasp decoded in the view, in original pixels.
+    pub fn grasp_to_original(&self, g: &Grasp) -> Grasp {
+        let r = g.to_rect();
+        let back = Rect {
+            corners: r.corners.map(|p| self.to_original(p)),
+        };
+        back.to_grasp()
+    }
+}
+
+/// How views are chosen.
+#[derive(Debug, Clone)]
+pub struct ViewPolicy {
+    pub protocol: Protocol,
+    pub input_size: usize,
+    pub augment: bool,
+}
+
+/// The window for a sample (before augmentation).
+pub fn base_view(
+    format: Format,
+    width: usize,
+    height: usize,
+    truths: &[Rect],
+    policy: &ViewPolicy,
+) -> View {
+    let size = policy.input_size;
+    if format == Format::Jacquard {
+        return View {
+            cx: width as f64 / 2.0 - 0.5,
+            cy: height as f64 / 2.0 - 0.5,
+            side: width.min(height) as f64,
+            quarter_turns: 0,
+            size,
+        };
+    }
+    let crop = CORNELL_CROP.min(width).min(height);
+    let (cx, cy) = match policy.protocol {
+        Protocol::Compat if !truths.is_empty() => {
+            // The reference: centre = mean of all corners, truncated; left = max(0, min(cx - 112, W - 224)).
+            let n = truths.len() as f64 * 4.0;
+            let sx: f64 = truths.iter().flat_map(|r| r.corners).map(|p| p[0]).sum();
+            let sy: f64 = truths.iter().flat_map(|r| r.corners).map(|p| p[1]).sum();
+            let (cx, cy) = ((sx / n) as i64, (sy / n) as i64);
+            let half = (crop / 2) as i64;
+            let left = (cx - half).min((width - crop) as i64).max(0);
+            let top = (cy - half).min((height - crop) as i64).max(0);
+            (left, top)
+        }
+        _ => (((width - crop) / 2) as i64, ((height - crop) / 2) as i64),
+    };
+    // The centre of a crop whose first pixel is (left, top).
+    let half = crop as f64 / 2.0 - 0.5;
+    View {
+        cx: cx as f64 + half,
+        cy: cy as f64 + half,
+        side: crop as f64,
+        quarter_turns: 0,
+        size,
+    }
+}
+
+/// Training augmentation: zoom in [0.5, 1] and a random quarter-turn count.
+pub fn augment(view: View, rng: &mut Rng) -> View {
+    let zoom = rng.uniform(0.5, 1.0);
+    View {
+        side: view.side * zoom,
+        quarter_turns: rng.below(4) as u8,
+        ..view
+    }
+}
+
+/// Bilinear sample of channel-interleaved `data` (w x h x c) at (x, y), edges repeated.
+fn sample(data: &[f32], w: usize, h: usize, c: usize, x: f64, y: f64, out: &mut [f32]) {
+    let x = x.clamp(0.0, (w - 1) as f64);
+    let y = y.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    for (k, o) in out.iter_mut().enumerate().take(c) {
+        let at = |xx: usize, yy: usize| data[(yy * w + xx) * c + k];
+        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+        *o = top * (1.0 - fy) + bottom * fy;
+    }
+}
+
+/// Resamples an interleaved image through a view into planar channels (c x size x size).
+fn resample(data: &[f32], w: usize, h: usize, c: usize, view: &View) -> Vec<f32> {
+    let s = view.size;
+    let mut out = vec![0f32; c * s * s];
+    let mut px = vec![0f32; c];
+    for v in 0..s {
+        for u in 0..s {
+            let [x, y] = view.to_original([u as f64, v as f64]);
+            sample(data, w, h, c, x, y, &mut px);
+            for k in 0..c {
+                out[k * s * s + v * s + u] = px[k];
+            }
+        }
+    }
+    out
+}
+
+/// One network example.
+#[derive(Debug, Clone)]
+pub struct Example {
+    pub id: String,
+    /// c x size x size.
+    pub input: Vec<f32>,
+    /// 4 x size x size: q, cos, sin, width / 150.
+    pub target: Vec<f32>,
+    pub view: View,
+    /// Truth rectangles in the view's frame (for scoring).
+    pub truths: Vec<Rect>,
+}
+
+/// Reads a sample's image channels as an interleaved float image.
+fn read_channels(sample: &Sample, input: Input) -> Result<(usize, usize, Vec<f32>)> {
+    let missing = |what: &str| {
+        Error::Invalid(format!(
+            "{}: sample {} has no {what}",
+            sample.annotation.display(),
+            sample.id
+        ))
+    };
+    let rgb: Option<Rgb> = match input {
+        Input::Depth => None,
+        _ => Some(images::read_rgb(
+            sample.rgb.as_ref().ok_or_else(|| missing("RGB image"))?,
+        )?),
+    };
+    let depth: Option<Gray> = match input {
+        Input::Rgb => None,
+        _ => Some(images::read_depth_tiff(
+            sample
+                .depth
+                .as_ref()
+                .ok_or_else(|| missing("depth image"))?,
+        )?),
+    };
+    let (w, h) = match (&rgb, &depth) {
+        (Some(r), _) => (r.width, r.height),
+        (None, Some(d)) => (d.width, d.height),
+        _ => unreachable!("every input has a channel"),
+    };
+    if let (Some(r), Some(d)) = (&rgb, &depth) {
+        if (r.width, r.height) != (d.width, d.height) {
+            return Err(Error::Invalid(format!(
+                "{}: RGB is {}x{} but depth is {}x{}",
+                sample.id, r.width, r.height, d.width, d.height
+            )));
+        }
+    }
+    let c = input.channels();
+    let mut data = vec![0f32; w * h * c];
+    for i in 0..w * h {
+        let mut k = 0;
+        if let Some(r) = &rgb {
+            for j in 0..3 {
+                data[i * c + j] = r.data[i * 3 + j] as f32 / 255.0;
+            }
+            k = 3;
+        }
+        if let Some(d) = &depth {
+            data[i * c + k] = d.data[i];
+        }
+    }
+    Ok((w, h, data))
+}
+
+/// Loads one example. `rng` is given for training (augmentation), None for evaluation.
+pub fn load_example(
+    dataset: &Dataset,
+    sample: &Sample,
+    input: Input,
+    policy: &ViewPolicy,
+    rng: Option<&mut Rng>,
+) -> Result<Example> {
+    let (w, h, data) = read_channels(sample, input)?;
+    let truths_orig = crate::eval::truth_rects(dataset, sample, policy.protocol);
+    let mut view = base_view(dataset.format, w, h, &truths_orig, policy);
+    if let (true, Some(rng)) = (policy.augment, rng) {
+        view = augment(view, rng);
+    }
+    let c = input.channels();
+    let mut planar = resample(&data, w, h, c, &view);
+    let s = view.size;
+    let plane = s * s;
+    if input != Input::Depth {
+        for k in 0..3 {
+            normalise(&mut planar[k * plane..(k + 1) * plane], false);
+        }
+    }
+    if input.needs_depth() {
+        let k = c - 1;
+        normalise(&mut planar[k * plane..(k + 1) * plane], true);
+    }
+    let truths: Vec<Rect> = truths_orig.iter().map(|r| view.rect_to_view(r)).collect();
+    Ok(Example {
+        id: sample.id.clone(),
+        input: planar,
+        target: targets(&truths, s),
+        view,
+        truths,
+    })
+}
+
+/// The reference's normalisation: subtract the mean (depth: and clip to [-1, 1]).
+fn normalise(channel: &mut [f32], clip: bool) {
+    let mean = channel.iter().map(|&v| v as f64).sum::<f64>() / channel.len().max(1) as f64;
+    for v in channel.iter_mut() {
+        let x = *v - mean as f32;
+        *v = if clip { x.clamp(-1.0, 1.0) } else { x };
+    }
+}
+
+/// Training targets for rectangles in the view's frame.
+pub fn targets(truths: &[Rect], size: usize) -> Vec<f32> {
+    let plane = size * size;
+    let mut t = vec![0f32; 4 * plane];
+    // Where no rectangle is drawn the reference's angle map is 0, so its cos 2 theta target is 1.
+    t[plane..2 * plane].fill(1.0);
+    for rect in truths {
+        let g = rect.to_grasp();
+        let centre_third = Grasp {
+            opening: g.opening / 3.0,
+            ..g
+        }
+        .to_rect();
+        let (c2, s2) = ((2.0 * g.angle).cos() as f32, (2.0 * g.angle).sin() as f32);
+        let width = (g.opening / WIDTH_SCALE).clamp(0.0, 1.0) as f32;
+        for (r, c) in Raster::fill(&centre_third.corners).pixels() {
+            if r < 0 || c < 0 || r >= size as i64 || c >= size as i64 {
+                continue;
+            }
+            let i = r as usize * size + c as usize;
+            t[i] = 1.0;
+            t[plane + i] = c2;
+            t[2 * plane + i] = s2;
+            t[3 * plane + i] = width;
+        }
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_round_trips_and_turns_anticlockwise() {
+        let view = View {
+            cx: 300.5,
+            cy: 200.5,
+            side: 224.0,
+            quarter_turns: 1,
+            size: 112,
+        };
+        for p in [[300.0, 200.0], [250.0, 180.0], [400.0, 310.0]] {
+            let back = view.to_original(view.to_view(p));
+            assert!((back[0] - p[0]).abs() < 1e-9 && (back[1] - p[1]).abs() < 1e-9);
+        }
+        // A point right of the centre ends up above it after a quarter turn anticlockwise.
+        let right = view.to_view([310.5, 200.5]);
+        let centre = view.to_view([300.5, 200.5]);
+        assert!((right[0] - centre[0]).abs() < 1e-9 && right[1] < centre[1]);
+        // Grasp angles turn by +90 degrees.
+        let g = Grasp {
+            x: 300.0,
+            y: 200.0,
+            angle: 0.2,
+            opening: 40.0,
+            jaw: 20.0,
+        };
+        let turned = view.rect_to_view(&g.to_rect()).to_grasp();
+        let d = crate::grasp::angle_difference(turned.angle, 0.2 + std::f64::consts::FRAC_PI_2);
+        assert!(d < 1e-9 && (turned.opening - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn unscaled_compat_view_copies_pixels() {
+        let view = View {
+            cx: 111.5 + 10.0,
+            cy: 111.5 + 5.0,
+            side: 224.0,
+            quarter_turns: 0,
+            size: 224,
+        };
+        assert_eq!(view.to_original([0.0, 0.0]), [10.0, 5.0]);
+        assert_eq!(view.to_view([10.0, 5.0]), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn targets_fill_the_centre_third() {
+        let g = Grasp {
+            x: 50.0,
+            y: 40.0,
+            angle: 0.0,
+            opening: 30.0,
+            jaw: 10.0,
+        };
+        let t = targets(&[g.to_rect()], 100);
+        let q = &t[..10000];
+        assert_eq!(q[40 * 100 + 50], 1.0);
+        assert_eq!(
+            q[40 * 100 + 44],
+            0.0,
+            "outside the centre third along the opening"
+        );
+        assert!((t[30000 + 40 * 100 + 50] - 0.2).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,486 @@
+//! Training and model evaluation: `cfra train` and `cfra eval --model`.
+//!
+//! Loss: smooth L1 (beta 1) per map, weighted 1.2 (Q), 1 (cos), 1 (sin), 1 (width); Adam. Each epoch
+//! visits the fold's train samples in an order drawn from (seed, epoch); each example's augmentation from
+//! (seed, epoch, sample index); so a run resumed from its `last` checkpoint (saved after every epoch, with
+//! the optimiser's moments) ends with the same weights as one that was never interrupted. Validation after
+//! every epoch: on the split's `val` set under `strict`, on the test set under `compat` (as the reference
+//! does, and labelled so in the log and sidecar). `best` is the checkpoint of the best validation accuracy.
+//! A NaN or infinite loss stops the run with an error; the last good checkpoint stays.
+
+use crate::dataset::split::Split;
+use crate::dataset::synth::Rng;
+use crate::dataset::{Dataset, Sample};
+use crate::decode::{decode, DecodeParams, Maps};
+use crate::eval::{summarize, ImageResult};
+use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
+use crate::model::checkpoint::{self, Sidecar};
+use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
+use crate::pipeline::{load_example, Example, ViewPolicy};
+use crate::{Error, Protocol, Result};
+use candle_core::{Device, Tensor};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
+    pub dataset: PathBuf,
+    pub split: PathBuf,
+    pub fold: usize,
+    pub config: Config,
+    pub variant: Variant,
+    pub input: Input,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub seed: u64,
+    pub protocol: Protocol,
+    pub out: PathBuf,
+    pub resume: bool,
+    pub augment: bool,
+    /// Stop after this many epochs in this invocation (tests of resuming).
+    pub stop_after: Option<usize>,
+}
+
+/// One row of the training log.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub loss: f64,
+    pub loss_q: f64,
+    pub loss_cos: f64,
+    pub loss_sin: f64,
+    pub loss_width: f64,
+    pub val_accuracy: f64,
+    pub val_set: String,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainSummary {
+    pub epochs: usize,
+    pub best_epoch: usize,
+    pub best_val_accuracy: f64,
+    pub val_set: String,
+    pub final_loss: f64,
+    pub seconds: f64,
+    pub parameters: usize,
+}
+
+const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
+
+/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means).
+pub fn loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, [Tensor; 4])> {
+    let d = (pred - target)?.abs()?;
+    let small = d.minimum(1.0)?;
+    let per = ((small.sqr()? * 0.5)? + (d - small)?)?;
+    let maps: Vec<Tensor> = (0..4)
+        .map(|k| per.narrow(1, k, 1)?.mean_all())
+        .collect::<candle_core::Result<_>>()?;
+    let mut total = (&maps[0] * LOSS_WEIGHTS[0])?;
+    for k in 1..4 {
+        total = (total + (&maps[k] * LOSS_WEIGHTS[k])?)?;
+    }
+    Ok((
+        total,
+        [
+            maps[0].clone(),
+            maps[1].clone(),
+            maps[2].clone(),
+            maps[3].clone(),
+        ],
+    ))
+}
+
+/// Stacks examples into (input, target) tensors.
+pub fn batch_tensors(
+    examples: &[Example],
+    channels: usize,
+    device: &Device,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let s = examples[0].view.size;
+    let b = examples.len();
+    let input: Vec<f32> = examples
+        .iter()
+        .flat_map(|e| e.input.iter().copied())
+        .collect();
+    let target: Vec<f32> = examples
+        .iter()
+        .flat_map(|e| e.target.iter().copied())
+        .collect();
+    Ok((
+        Tensor::from_vec(input, (b, channels, s, s), device)?,
+        Tensor::from_vec(target, (b, 4, s, s), device)?,
+    ))
+}
+
+/// Maps of image `i` of a (B, 4, S, S) output.
+pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
+    let (_, _, h, w) = output.dims4()?;
+    let planes: Vec<Vec<f32>> = (0..4)
+        .map(|k| output.get(i)?.get(k)?.flatten_all()?.to_vec1::<f32>())
+        .collect::<candle_core::Result<_>>()?;
+    let widen = |v: &Vec<f32>| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    Maps::new(
+        h,
+        w,
+        widen(&planes[0]),
+        widen(&planes[1]),
+        widen(&planes[2]),
+        widen(&planes[3]),
+    )
+}
+
+/// Timing of a model evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    /// Median milliseconds per image of the network alone (forward of a batch / its size).
+    pub network_ms_per_image: f64,
+    /// Median milliseconds per image from reading the files to the score.
+    pub end_to_end_ms_per_image: f64,
+}
+
+/// Runs the network on samples, decodes and scores them in the view's frame.
+pub fn evaluate_samples(
+    net: &Cfra,
+    dataset: &Dataset,
+    samples: &[&Sample],
+    protocol: Protocol,
+    params: &MetricParams,
+    batch: usize,
+    device: &Device,
+) -> Result<(Vec<ImageResult>, Timing)> {
+    let policy = ViewPolicy {
+        protocol,
+        input_size: net.config.input_size,
+        augment: false,
+    };
+    let decode_params: DecodeParams = protocol.decode();
+    let mut results = Vec::with_capacity(samples.len());
+    let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
+    for chunk in samples.chunks(batch.max(1)) {
+        let start = Instant::now();
+        let examples: Vec<Example> = chunk
+            .par_iter()
+            .map(|s| load_example(dataset, s, net.input, &policy, None))
+            .collect::<Result<_>>()?;
+        let (x, _) = batch_tensors(&examples, net.input.channels(), device)?;
+        let t = Instant::now();
+        let out = net.forward_t(&x, false)?;
+        let out = out.to_device(&Device::Cpu)?;
+        net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
+        for (i, ex) in examples.iter().enumerate() {
+            let maps = maps_of(&out, i)?;
+            let grasps = decode(&maps, &decode_params, params.top_k);
+            let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
+            let best_iou =
+                image_best_iou(&rects, &prepare_all(&ex.truths, params.iou_mode), params);
+            results.push(ImageResult {
+                image: ex.id.clone(),
+                success: best_iou > params.iou_threshold,
+                best_iou,
+            });
+        }
+        all_ms.push(start.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
+    }
+    Ok((
+        results,
+        Timing {
+            network_ms_per_image: median(&mut net_ms),
+            end_to_end_ms_per_image: median(&mut all_ms),
+        },
+    ))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Samples of the dataset by id, in the order given.
+pub fn pick<'a>(dataset: &'a Dataset, ids: &[String]) -> Result<Vec<&'a Sample>> {
+    ids.iter()
+        .map(|id| {
+            dataset.sample(id).ok_or_else(|| {
+                Error::Invalid(format!("the split names {id}, which the dataset lacks"))
+            })
+        })
+        .collect()
+}
+
+fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in rows {
+        w.serialize(r)
+            .map_err(|e| Error::format(path, e.to_string()))?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| Error::format(path, e.to_string()))?;
+    crate::error::write_atomic(path, &bytes)
+}
+
+fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
+    let bytes = crate::error::read_file(path)?;
+    csv::Reader::from_reader(bytes.as_slice())
+        .deserialize()
+        .enumerate()
+        .map(|(i, r)| r.map_err(|e| Error::parse(path, i + 2, e.to_string())))
+        .collect()
+}
+
+/// Trains (or resumes) a run.
+pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
+    let started = Instant::now();
+    let dataset = Dataset::open(&cfg.dataset, Default::default())?;
+    let split = Split::read(&cfg.split)?;
+    split.check_dataset(&dataset)?;
+    let fold = split.fold(cfg.fold)?;
+    let train_samples = pick(&dataset, &fold.train)?;
+    let (val_ids, val_set) = match cfg.protocol {
+        Protocol::Strict if fold.val.is_empty() => {
+            return Err(Error::Invalid(
+                "strict training selects epochs on the split's val set, which is empty: make the split with --val-fraction".into(),
+            ))
+        }
+        Protocol::Strict => (&fold.val, "val".to_string()),
+        Protocol::Compat => (&fold.test, "test (compat: the reference selects epochs on the test set)".to_string()),
+    };
+    let val_samples = pick(&dataset, val_ids)?;
+    if train_samples.is_empty() {
+        return Err(Error::Invalid("the fold has no train samples".into()));
+    }
+    let (net, varmap) = cfra::build(&cfg.config, cfg.variant, cfg.input, cfg.seed, device)?;
+    let mut adam = Adam::new(&varmap, cfg.lr)?;
+    let log_path = cfg.out.join("log.csv");
+    let (last_w, last_o, last_j) = checkpoint::paths(&cfg.out, "last");
+    let mut log: Vec<EpochLog> = Vec::new();
+    let mut start_epoch = 0;
+    let (mut best_epoch, mut best_acc) = (0usize, f64::NEG_INFINITY);
+    if cfg.resume && last_j.is_file() {
+        let side = checkpoint::read_sidecar(&last_j)?;
+        if side.config != cfg.config
+            || side.variant != cfg.variant
+            || side.input != cfg.input
+            || side.split_dataset != split.dataset
+        {
+            return Err(Error::Invalid(format!(
+                "{}: the run was made with other settings; start a new run folder",
+                last_j.display()
+            )));
+        }
+        checkpoint::load_into(&varmap, &last_w, device)?;
+        adam.load_state(
+            &checkpoint::load_tensors(&last_o, device)?,
+            side.optimiser_step,
+        )?;
+        start_epoch = side.epoch;
+        best_epoch = side.best_epoch;
+        best_acc = side.best_val_accuracy.unwrap_or(f64::NEG_INFINITY);
+        log = read_log(&log_path)?;
+        log.retain(|r| r.epoch <= start_epoch);
+    }
+    let policy = ViewPolicy {
+        protocol: cfg.protocol,
+        input_size: cfg.config.input_size,
+        augment: cfg.augment,
+    };
+    let params = cfg.protocol.metric();
+    let parameters = cfra::parameter_count(&varmap);
+    let end_epoch = cfg
+        .stop_after
+        .map_or(cfg.epochs, |n| (start_epoch + n).min(cfg.epochs));
+    let batches = train_samples.len().div_ceil(cfg.batch.max(1));
+    for epoch in start_epoch..end_epoch {
+        let t0 = Instant::now();
+        let mut order: Vec<usize> = (0..train_samples.len()).collect();
+        let mut order_rng =
+            Rng::new(cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x2545_f491_4f6c_dd1d));
+        for i in (1..order.len()).rev() {
+            order.swap(i, order_rng.below(i + 1));
+        }
+        let bar = crate::progress::bar(batches as u64, &format!("epoch {}", epoch + 1));
+        let mut sums = [0f64; 5];
+        for chunk in order.chunks(cfg.batch.max(1)) {
+            let examples: Vec<Example> = chunk
+                .par_iter()
+                .map(|&i| {
+                    let mut rng = Rng::new(
+                        cfg.seed
+                            .wrapping_mul(31)
+                            .wrapping_add((epoch * 1_000_003 + i) as u64),
+                    );
+                    load_example(
+                        &dataset,
+                        train_samples[i],
+                        cfg.input,
+                        &policy,
+                        Some(&mut rng),
+                    )
+                })
+                .collect::<Result<_>>()?;
+            let (x, y) = batch_tensors(&examples, cfg.input.channels(), device)?;
+            let out = net.forward_t(&x, true)?;
+            let (total, parts) = loss(&out, &y)?;
+            let value = total.to_scalar::<f32>()? as f64;
+            if !value.is_finite() {
+                return Err(Error::Invalid(format!(
+                    "epoch {}: the loss is {value}; stopped (the last good checkpoint is {})",
+                    epoch + 1,
+                    last_w.display()
+                )));
+            }
+            adam.backward_step(&total)?;
+            sums[0] += value * chunk.len() as f64;
+            for k in 0..4 {
+                sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            }
+            bar.set_message(format!("loss {:.4}", value));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let n = train_samples.len() as f64;
+        let (results, _) = evaluate_samples(
+            &net,
+            &dataset,
+            &val_samples,
+            cfg.protocol,
+            &params,
+            cfg.batch,
+            device,
+        )?;
+        let val_accuracy = summarize(&results, &params).accuracy;
+        let row = EpochLog {
+            epoch: epoch + 1,
+            loss: sums[0] / n,
+            loss_q: sums[1] / n,
+            loss_cos: sums[2] / n,
+            loss_sin: sums[3] / n,
+            loss_width: sums[4] / n,
+            val_accuracy,
+            val_set: val_set.clone(),
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        eprintln!(
+            "epoch {:>3}/{}: loss {:.4} (q {:.4}, cos {:.4}, sin {:.4}, width {:.4}), {} accuracy {:.1}%, {:.1}s",
+            row.epoch, cfg.epochs, row.loss, row.loss_q, row.loss_cos, row.loss_sin, row.loss_width,
+            if cfg.protocol == Protocol::Strict { "val" } else { "test" }, 100.0 * val_accuracy, row.seconds
+        );
+        let is_best = val_accuracy > best_acc;
+        if is_best {
+            best_acc = val_accuracy;
+            best_epoch = epoch + 1;
+        }
+        let sidecar = Sidecar {
+            config: cfg.config.clone(),
+            variant: cfg.variant,
+            input: cfg.input,
+            protocol: cfg.protocol,
+            split_dataset: split.dataset.clone(),
+            fold: cfg.fold,
+            epoch: epoch + 1,
+            optimiser_step: adam.step,
+            seed: cfg.seed,
+            val_accuracy: Some(val_accuracy),
+            val_set: val_set.clone(),
+            best_epoch,
+            best_val_accuracy: Some(best_acc),
+            train_loss: row.loss,
+        };
+        log.push(row);
+        let state = adam.state();
+        if is_best {
+            checkpoint::save(&cfg.out, "best", &varmap, &state, &sidecar)?;
+        }
+        write_log(&log_path, &log)?;
+        checkpoint::save(&cfg.out, "last", &varmap, &state, &sidecar)?;
+    }
+    Ok(TrainSummary {
+        epochs: log.len(),
+        best_epoch,
+        best_val_accuracy: best_acc.max(0.0),
+        val_set,
+        final_loss: log.last().map_or(f64::NAN, |r| r.loss),
+        seconds: started.elapsed().as_secs_f64(),
+        parameters,
+    })
+}
+
+/// Evaluates a trained model on a fold's test set: the summary and the per-image results.
+pub fn evaluate_model(
+    net: &Cfra,
+    dataset: &Dataset,
+    ids: &[String],
+    protocol: Protocol,
+    params: &MetricParams,
+    batch: usize,
+    device: &Device,
+) -> Result<(Summary, Vec<ImageResult>, Timing)> {
+    let samples = pick(dataset, ids)?;
+    let (results, timing) =
+        evaluate_samples(net, dataset, &samples, protocol, params, batch, device)?;
+    Ok((summarize(&results, params), results, timing))
+}
+
+/// The decoded grasps of one image, in original pixels, and the raw maps.
+pub fn predict_image(
+    net: &Cfra,
+    rgb_path: &Path,
+    depth_path: Option<&Path>,
+    top_k: usize,
+    protocol: Protocol,
+    device: &Device,
+) -> Result<(Vec<crate::decode::ScoredGrasp>, Maps)> {
+    let sample = Sample {
+        id: rgb_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        annotation: rgb_path.to_path_buf(),
+        object: None,
+        rgb: Some(rgb_path.to_path_buf()),
+        depth: depth_path.map(Path::to_path_buf),
+        point_cloud: None,
+        stereo_depth: None,
+        mask: None,
+        positives: Vec::new(),
+        negatives: Vec::new(),
+    };
+    // Jacquard-sized images (square, larger than the crop) are resized whole, as in training.
+    let rgb = crate::dataset::images::read_rgb(rgb_path)?;
+    let format = if rgb.width == rgb.height && rgb.width > crate::pipeline::CORNELL_CROP {
+        crate::dataset::Format::Jacquard
+    } else {
+        crate::dataset::Format::Cornell
+    };
+    let dataset = Dataset {
+        root: PathBuf::new(),
+        format,
+        samples: Vec::new(),
+        skipped: 0,
+        problems: Vec::new(),
+    };
+    // No labels at prediction time: the strict (label-free) view.
+    let policy = ViewPolicy {
+        protocol: Protocol::Strict,
+        input_size: net.config.input_size,
+        augment: false,
+    };
+    let ex = load_example(&dataset, &sample, net.input, &policy, None)?;
+    let (x, _) = batch_tensors(std::slice::from_ref(&ex), net.input.channels(), device)?;
+    let out = net.forward_t(&x, false)?.to_device(&Device::Cpu)?;
+    let maps = maps_of(&out, 0)?;
+    let grasps = decode(&maps, &protocol.decode(), top_k)
+        .into_iter()
+        .map(|g| crate::decode::ScoredGrasp {
+            grasp: ex.view.grasp_to_original(&g.grasp),
+            quality: g.quality,
+        })
+        .collect();
+    Ok((grasps, maps))
+}
