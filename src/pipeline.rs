@@ -7,6 +7,7 @@
 //! - Jacquard: the whole image (the reference resizes 1024 to the input size, 300 in the paper).
 //! - Training only: zoom (the window shrunk by a factor in [0.5, 1]) and rotation by a multiple of 90
 //!   degrees about the window centre, drawn from a generator seeded by (seed, epoch, sample).
+//!
 //! Inputs: RGB / 255 minus the view's mean (per channel image, as the reference's `normalise`), depth
 //! minus its mean clipped to [-1, 1]. Targets: Q = 1 on the centre third (along the opening) of every
 //! positive rectangle, cos and sin of twice its angle there, and its opening / 150 there (clipped to

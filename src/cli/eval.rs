@@ -13,8 +13,21 @@ pub struct EvalArgs {
     #[arg(long)]
     dataset: PathBuf,
     /// Predictions CSV: image,x,y,angle,width,height,quality.
+    #[arg(long, required_unless_present = "model", conflicts_with = "model")]
+    predictions: Option<PathBuf>,
+    /// A trained model (run folder or checkpoint) to run on the split's test set instead.
+    #[arg(long, requires = "split")]
+    model: Option<PathBuf>,
+    /// Split file (with --model).
     #[arg(long)]
-    predictions: PathBuf,
+    split: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    fold: usize,
+    /// Images per forward pass (with --model).
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    #[arg(long, default_value = "cpu")]
+    device: String,
     /// auto, cornell, jacquard or clutter.
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
@@ -41,12 +54,19 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
-    let predictions = eval::read_predictions(&args.predictions)
-        .with_context(|| "cannot read the predictions".to_string())?;
     let mut config = EvalConfig::new(args.protocol);
     config.metric = config.metric.with_angle_deg(args.angle_threshold);
     config.metric.iou_threshold = args.iou_threshold;
     config.metric.top_k = args.top_k.max(1);
+    if let Some(model) = &args.model {
+        return run_model(&args, model, &dataset, &config);
+    }
+    let predictions_path = args
+        .predictions
+        .as_ref()
+        .expect("clap requires --predictions without --model");
+    let predictions = eval::read_predictions(predictions_path)
+        .with_context(|| "cannot read the predictions".to_string())?;
     let (report, results) = eval::evaluate(&dataset, &predictions, &config)?;
     if let Some(path) = &args.per_image {
         eval::write_per_image(path, &results)?;
@@ -77,6 +97,67 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         println!(
             "without predictions: {}, without truth: {}, truth rectangles skipped: {}",
             report.without_predictions, report.without_truth, report.skipped_truth_rectangles
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `eval --model`: run the network on the split's test set and score it.
+fn run_model(
+    args: &EvalArgs,
+    model: &std::path::Path,
+    dataset: &Dataset,
+    config: &EvalConfig,
+) -> anyhow::Result<ExitCode> {
+    let device = super::device(&args.device)?;
+    let split_path = args
+        .split
+        .as_ref()
+        .expect("clap requires --split with --model");
+    let split = cfra::dataset::split::Split::read(split_path)?;
+    split.check_dataset(dataset)?;
+    let fold = split.fold(args.fold)?;
+    let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
+    let (summary, results, timing) = cfra::train::evaluate_model(
+        &net,
+        dataset,
+        &fold.test,
+        config.protocol,
+        &config.metric,
+        args.batch,
+        &device,
+    )?;
+    if let Some(path) = &args.per_image {
+        eval::write_per_image(path, &results)?;
+    }
+    let report = serde_json::json!({
+        "images": summary.images,
+        "correct": summary.correct,
+        "accuracy": summary.accuracy,
+        "protocol": config.protocol,
+        "top_k": config.metric.top_k,
+        "iou_threshold": config.metric.iou_threshold,
+        "iou_mode": config.metric.iou_mode,
+        "sweep": summary.sweep,
+        "format": dataset.format,
+        "variant": sidecar.variant,
+        "input": sidecar.input,
+        "preset": sidecar.config.preset,
+        "checkpoint_epoch": sidecar.epoch,
+        "timing": timing,
+    });
+    if args.json {
+        super::print_json(&report)?;
+    } else {
+        println!(
+            "{} test images, {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image, end to end {:.1} ms/image",
+            summary.images,
+            config.protocol,
+            config.metric.top_k,
+            summary.correct,
+            100.0 * summary.accuracy,
+            timing.network_ms_per_image,
+            timing.end_to_end_ms_per_image
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -7,8 +7,10 @@ mod bench;
 mod dataset;
 mod eval;
 mod grasps;
+mod predict;
 mod split;
 mod synth;
+mod train;
 
 /// Planar robotic grasp detection toolkit: datasets, splits, the rectangle metric and the CFRA network.
 #[derive(Debug, Parser)]
@@ -30,6 +32,10 @@ pub enum Command {
     Split(split::SplitArgs),
     /// Generate a synthetic dataset in the Cornell or Jacquard layout.
     Synth(synth::SynthArgs),
+    /// Train CFRA (or a variant) on a split.
+    Train(train::TrainArgs),
+    /// Grasps for one image from a trained model.
+    Predict(predict::PredictArgs),
     /// Measure speed: medians of repeated runs.
     Bench(bench::BenchArgs),
 }
@@ -42,6 +48,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Split(args) => split::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Predict(args) => predict::run(args),
     }
 }
 
@@ -62,5 +70,14 @@ pub fn with_threads<T: Send>(
             .num_threads(n.max(1))
             .build()?
             .install(f)),
+    }
+}
+
+/// The device named by `--device`.
+pub fn device(name: &str) -> anyhow::Result<candle_core::Device> {
+    match name {
+        "cpu" => Ok(candle_core::Device::Cpu),
+        "cuda" => Ok(candle_core::Device::new_cuda(0)?),
+        other => anyhow::bail!("unknown device {other:?}: expected cpu or cuda"),
     }
 }

@@ -174,7 +174,7 @@ impl Shape {
 
     fn positives(&self, margin: f64) -> Vec<LocalGrasp> {
         match *self {
-            Shape::Bar { length, width } => [-0.3, 0.0, 0.3]
+            Shape::Bar { length, width } => [-0.3, -0.15, 0.0, 0.15, 0.3]
                 .iter()
                 .map(|t| (t * length, 0.0, FRAC_PI_2, width + margin))
                 .collect(),
@@ -198,7 +198,7 @@ impl Shape {
                 (0.85 * arm_u, 0.0, FRAC_PI_2, width + margin),
                 (0.0, 0.6 * arm_v, 0.0, width + margin),
             ],
-            Shape::Ellipse { a, b } => [-0.4, 0.0, 0.4]
+            Shape::Ellipse { a, b } => [-0.4, -0.2, 0.0, 0.2, 0.4]
                 .iter()
                 .map(|t| {
                     let u = t * a;
@@ -366,7 +366,8 @@ fn render(
         }
     }
     let margin = (object.shape.thickness() * 0.35).clamp(6.0 * scale, 20.0 * scale);
-    let jaw = (object.shape.thickness() * 0.5).clamp(10.0 * scale, 30.0 * scale);
+    // Jaw sizes like Cornell's (about 20-45 px), so Q targets cover a learnable area.
+    let jaw = (object.shape.thickness() * 0.9).clamp(18.0 * scale, 45.0 * scale);
     let place = |list: Vec<LocalGrasp>| -> Vec<Grasp> {
         list.into_iter()
             .map(|(u, v, alpha, opening)| {

@@ -13,6 +13,7 @@
 //!   memories M_k, M_v and double normalisation (softmax over positions, then division by the sum over
 //!   memory slots) added back through a 1x1 convolution, residual block;
 //! - two 4x4 stride-2 transposed convolutions back to S x S, and four 1x1 heads.
+//!
 //! Channel widths are not in the paper; they are chosen in [`Config`] (see docs/model.md).
 //!
 //! Ablation variants replace a module: `no-cf` keeps only the coarse branch as the stem, `no-fr` and

@@ -1,0 +1,81 @@
+//! `cfra predict`: grasps for one image from a trained model, in the image's own pixels.
+
+use cfra::model::checkpoint;
+use cfra::Protocol;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct PredictArgs {
+    /// A run folder (its best checkpoint) or a checkpoint (.safetensors or .json).
+    #[arg(long)]
+    model: PathBuf,
+    /// The RGB image.
+    image: PathBuf,
+    /// Depth image (float TIFF), for depth or RGB-D models.
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    top_k: usize,
+    /// Decoding: compat (blur the angle) or strict (blur cos and sin).
+    #[arg(long, default_value = "strict")]
+    protocol: Protocol,
+    #[arg(long)]
+    json: bool,
+    /// Save the raw maps in the `cfra grasps` npz format.
+    #[arg(long)]
+    maps: Option<PathBuf>,
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
+    let device = super::device(&args.device)?;
+    let (net, _) = checkpoint::load_model(&args.model, &device)?;
+    let (grasps, maps) = cfra::train::predict_image(
+        &net,
+        &args.image,
+        args.depth.as_deref(),
+        args.top_k,
+        args.protocol,
+        &device,
+    )?;
+    if let Some(path) = &args.maps {
+        let shape = [maps.height, maps.width];
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let (q, c, s, w) = (
+            f32s(&maps.q),
+            f32s(&maps.cos),
+            f32s(&maps.sin),
+            f32s(&maps.opening),
+        );
+        cfra::npz::write_npz(
+            path,
+            &[
+                ("q", &shape, &q),
+                ("cos", &shape, &c),
+                ("sin", &shape, &s),
+                ("width", &shape, &w),
+            ],
+        )?;
+    }
+    if args.json {
+        super::print_json(&grasps)?;
+    } else {
+        for g in &grasps {
+            println!(
+                "x {:.1} y {:.1} angle {:.1} deg width {:.1} height {:.1} quality {:.3}",
+                g.grasp.x,
+                g.grasp.y,
+                g.grasp.angle.to_degrees(),
+                g.grasp.opening,
+                g.grasp.jaw,
+                g.quality
+            );
+        }
+        if grasps.is_empty() {
+            println!("no grasp: no peak of Q above 0.2");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

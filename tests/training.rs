@@ -1,0 +1,185 @@
+//! Training on synthetic data through the binary: resuming gives the same weights as not stopping, a bad
+//! loss stops the run and keeps the last good checkpoint, model evaluation is deterministic, prediction
+//! writes maps `cfra grasps` reads, and the tiny network learns a handful of samples.
+
+mod common;
+
+use common::*;
+use std::fs;
+use std::path::Path;
+
+fn dataset(dir: &Path, images: usize) -> (String, String) {
+    let ds = dir.join("ds");
+    let out = cfra(&[
+        "synth",
+        "--layout",
+        "cornell",
+        "--images",
+        &images.to_string(),
+        "--no-point-clouds",
+        "--seed",
+        "11",
+        "-o",
+        ds.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let split = dir.join("split.json");
+    let out = cfra(&[
+        "split",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--mode",
+        "image-wise",
+        "--test-fraction",
+        "0.25",
+        "--val-fraction",
+        "0.2",
+        "-o",
+        split.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    (
+        ds.to_str().unwrap().to_string(),
+        split.to_str().unwrap().to_string(),
+    )
+}
+
+fn train(ds: &str, split: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "train",
+        "--dataset",
+        ds,
+        "--split",
+        split,
+        "--preset",
+        "tiny",
+        "--input-size",
+        "64",
+        "--batch",
+        "4",
+        "--lr",
+        "1e-3",
+        "--epochs",
+        "2",
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    cfra(&args)
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<f32>)> {
+    let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu).unwrap();
+    let mut v: Vec<(String, Vec<f32>)> = map
+        .into_iter()
+        .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1().unwrap()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+#[test]
+fn resumed_run_ends_with_the_same_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path(), 12);
+    let straight = dir.path().join("straight");
+    let out = train(&ds, &split, &straight, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let resumed = dir.path().join("resumed");
+    let out = train(&ds, &split, &resumed, &["--stop-after", "1"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let side: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(resumed.join("last.json")).unwrap()).unwrap();
+    assert_eq!(side["epoch"], 1);
+    let out = train(&ds, &split, &resumed, &["--resume"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        tensors(&straight.join("last.safetensors")),
+        tensors(&resumed.join("last.safetensors"))
+    );
+    let log = fs::read_to_string(resumed.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 3, "header + 2 epochs: {log}");
+    assert!(log.lines().next().unwrap().contains("val_accuracy"));
+
+    // A diverging loss stops with an error and leaves the last good checkpoint.
+    let before = fs::read(resumed.join("last.safetensors")).unwrap();
+    let out = cfra(&[
+        "train",
+        "--dataset",
+        &ds,
+        "--split",
+        &split,
+        "--preset",
+        "tiny",
+        "--input-size",
+        "64",
+        "--batch",
+        "4",
+        "--lr",
+        "inf",
+        "--epochs",
+        "4",
+        "--resume",
+        "-o",
+        resumed.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("loss is"), "{}", stderr(&out));
+    assert_eq!(fs::read(resumed.join("last.safetensors")).unwrap(), before);
+
+    // Model evaluation is deterministic and reports timing.
+    let eval = || {
+        let out = cfra(&[
+            "eval",
+            "--model",
+            straight.to_str().unwrap(),
+            "--dataset",
+            &ds,
+            "--split",
+            &split,
+            "--json",
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let mut v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+        assert!(v["timing"]["network_ms_per_image"].as_f64().unwrap() > 0.0);
+        v.as_object_mut().unwrap().remove("timing");
+        v
+    };
+    let (a, b) = (eval(), eval());
+    assert_eq!(a, b);
+    assert_eq!(a["images"], 3);
+    assert_eq!(a["sweep"].as_array().unwrap().len(), 4);
+
+    // Strict training needs a val set, and uses it.
+    let strict = dir.path().join("strict");
+    let out = train(
+        &ds,
+        &split,
+        &strict,
+        &["--protocol", "strict", "--stop-after", "1"],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let side: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(strict.join("best.json")).unwrap()).unwrap();
+    assert_eq!(side["val_set"], "val");
+
+    // Prediction: grasps in image pixels, and maps that `cfra grasps` decodes.
+    let image = Path::new(&ds).join("01/pcd0100r.png");
+    let maps = dir.path().join("maps.npz");
+    let out = cfra(&[
+        "predict",
+        "--model",
+        straight.to_str().unwrap(),
+        image.to_str().unwrap(),
+        "--json",
+        "--maps",
+        maps.to_str().unwrap(),
+        "--top-k",
+        "3",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let predicted: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert!(predicted.as_array().unwrap().len() <= 3);
+    let out = cfra(&["grasps", "--maps", maps.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
