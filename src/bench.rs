@@ -160,3 +160,32 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
         annotation_scan_1000_ms,
     })
 }
+
+/// Size of a network variant.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelSize {
+    pub preset: String,
+    pub variant: String,
+    pub input_size: usize,
+    pub parameters: usize,
+    /// Multiply-accumulates of one forward pass (see `model::cfra::forward_macs`).
+    pub forward_macs: u64,
+}
+
+/// Parameter and MAC counts of every variant of a preset (RGB input).
+pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
+    use crate::model::{cfra, Input, Variant};
+    Variant::ALL
+        .iter()
+        .map(|&v| {
+            let (_, varmap) = cfra::build(config, v, Input::Rgb, 0, &candle_core::Device::Cpu)?;
+            Ok(ModelSize {
+                preset: config.preset.clone(),
+                variant: v.name().to_string(),
+                input_size: config.input_size,
+                parameters: cfra::parameter_count(&varmap),
+                forward_macs: cfra::forward_macs(config, v, Input::Rgb),
+            })
+        })
+        .collect()
+}

@@ -19,9 +19,22 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .scratch
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
     let data = bench::data(&scratch)?;
+    let mut models = bench::model_sizes(&cfra::model::Config::paper())?;
+    models.extend(bench::model_sizes(&cfra::model::Config::tiny())?);
     if args.json {
-        super::print_json(&data)?;
+        super::print_json(&serde_json::json!({ "data": data, "models": models }))?;
     } else {
+        for m in &models {
+            println!(
+                "{:>5} {:<6} {}x{}: {} parameters, {:.3} GMAC forward",
+                m.preset,
+                m.variant,
+                m.input_size,
+                m.input_size,
+                m.parameters,
+                m.forward_macs as f64 / 1e9
+            );
+        }
         println!("threads                       {}", data.threads);
         println!("decode_score_ms               {:.3}", data.decode_score_ms);
         println!("pcd_depth_ms                  {:.1}", data.pcd_depth_ms);

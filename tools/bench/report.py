@@ -34,7 +34,8 @@ def timed(args, env=None):
 
 
 def main():
-    data = json.loads(run([CFRA, "bench", "--json"]))
+    bench = json.loads(run([CFRA, "bench", "--json"]))
+    data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
         ds = os.path.join(tmp, "cornell2000")
         run([CFRA, "synth", "--layout", "cornell", "--images", "2000", "--annotations-only", "--seed", "5", "-o", ds])
@@ -82,7 +83,14 @@ def main():
         "",
         f"Per-image decisions that differ between the two: {disagree} of {len(ref)}.",
         "",
-    ]
+        "## Network size (RGB input; counted by `cfra bench`)",
+        "",
+        "| preset | variant | input | parameters | forward GMAC | forward GFLOP |",
+        "|---|---|---|---|---|---|",
+    ] + [
+        f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
+        for m in models
+    ] + [""]
     path = os.path.join(ROOT, "docs", "performance.md")
     # Keep any sections other tools append after a line "<!-- model -->".
     tail = ""
