@@ -36,21 +36,7 @@ pub fn run(args: GraspsArgs) -> anyhow::Result<ExitCode> {
             args.protocol,
             grasps.len()
         );
-        println!(
-            "{:>5} {:>5} {:>9} {:>8} {:>8} {:>8}",
-            "x", "y", "angle_deg", "width", "height", "quality"
-        );
-        for g in &grasps {
-            println!(
-                "{:>5} {:>5} {:>9.2} {:>8.2} {:>8.2} {:>8.4}",
-                g.grasp.x,
-                g.grasp.y,
-                g.grasp.angle.to_degrees(),
-                g.grasp.opening,
-                g.grasp.jaw,
-                g.quality
-            );
-        }
+        super::print_grasps(&grasps);
     }
     Ok(ExitCode::SUCCESS)
 }

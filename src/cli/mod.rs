@@ -81,3 +81,22 @@ pub fn device(name: &str) -> anyhow::Result<candle_core::Device> {
         other => anyhow::bail!("unknown device {other:?}: expected cpu or cuda"),
     }
 }
+
+/// Prints grasps as a table, best first.
+pub fn print_grasps(grasps: &[cfra::decode::ScoredGrasp]) {
+    println!(
+        "{:>7} {:>7} {:>9} {:>8} {:>8} {:>8}",
+        "x", "y", "angle_deg", "width", "height", "quality"
+    );
+    for g in grasps {
+        println!(
+            "{:>7.1} {:>7.1} {:>9.2} {:>8.2} {:>8.2} {:>8.4}",
+            g.grasp.x,
+            g.grasp.y,
+            g.grasp.angle.to_degrees(),
+            g.grasp.opening,
+            g.grasp.jaw,
+            g.quality
+        );
+    }
+}

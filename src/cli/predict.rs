@@ -62,20 +62,10 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     if args.json {
         super::print_json(&grasps)?;
     } else {
-        for g in &grasps {
-            println!(
-                "x {:.1} y {:.1} angle {:.1} deg width {:.1} height {:.1} quality {:.3}",
-                g.grasp.x,
-                g.grasp.y,
-                g.grasp.angle.to_degrees(),
-                g.grasp.opening,
-                g.grasp.jaw,
-                g.quality
-            );
-        }
         if grasps.is_empty() {
             println!("no grasp: no peak of Q above 0.2");
         }
+        super::print_grasps(&grasps);
     }
     Ok(ExitCode::SUCCESS)
 }
