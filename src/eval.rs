@@ -252,17 +252,3 @@ pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
     }
     crate::error::write_atomic(path, text.as_bytes())
 }
-
-/// Writes predictions as CSV in the format [`read_predictions`] reads, atomically.
-pub fn write_predictions(path: &Path, rows: &[(String, Prediction)]) -> Result<()> {
-    let mut text = COLUMNS.join(",");
-    text.push('\n');
-    for (image, p) in rows {
-        let g = &p.grasp;
-        text.push_str(&format!(
-            "{image},{},{},{},{},{},{}\n",
-            g.x, g.y, g.angle, g.opening, g.jaw, p.quality
-        ));
-    }
-    crate::error::write_atomic(path, text.as_bytes())
-}

@@ -451,9 +451,11 @@ pub fn predict_image(
         positives: Vec::new(),
         negatives: Vec::new(),
     };
-    // Jacquard-sized images (square, larger than the crop) are resized whole, as in training.
-    let rgb = crate::dataset::images::read_rgb(rgb_path)?;
-    let format = if rgb.width == rgb.height && rgb.width > crate::pipeline::CORNELL_CROP {
+    // Jacquard-sized images (square, larger than the crop) are resized whole, as in training. Only the
+    // header is read here; `load_example` decodes the image once.
+    let (width, height) = image::image_dimensions(rgb_path)
+        .map_err(|e| Error::format(rgb_path, format!("cannot read the image: {e}")))?;
+    let format = if width == height && width as usize > crate::pipeline::CORNELL_CROP {
         crate::dataset::Format::Jacquard
     } else {
         crate::dataset::Format::Cornell
