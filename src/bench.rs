@@ -189,3 +189,64 @@ pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
         })
         .collect()
 }
+
+/// Speed of one network variant at its preset's input size (RGB), the keys of the fast-CPU issue.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelSpeed {
+    pub preset: String,
+    pub variant: String,
+    pub input_size: usize,
+    pub threads: usize,
+    /// Median ms of a batch-1 forward pass (inference mode).
+    pub forward_b1_ms: f64,
+    /// Median ms per image of a batch-8 forward pass (inference mode).
+    pub forward_b8_ms_per_image: f64,
+    /// Median seconds of a batch-8 training step: forward, loss, backward and the Adam update.
+    pub train_step_b8_s: f64,
+}
+
+/// Times forward passes and training steps of a variant on random input (`runs` runs after a warm-up).
+pub fn model_speed(
+    config: &crate::model::Config,
+    variant: crate::model::Variant,
+    runs: usize,
+) -> Result<ModelSpeed> {
+    use crate::model::{adam::Adam, cfra, Input};
+    use candle_core::{Device, Tensor};
+    let dev = Device::Cpu;
+    let (net, varmap) = cfra::build(config, variant, Input::Rgb, 0, &dev)?;
+    let s = config.input_size;
+    let mut rng = Rng::new(7);
+    let mut random =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect() };
+    let x1 = Tensor::from_vec(random(3 * s * s), (1, 3, s, s), &dev)?;
+    let x8 = Tensor::from_vec(random(8 * 3 * s * s), (8, 3, s, s), &dev)?;
+    let y8 = Tensor::from_vec(random(8 * 4 * s * s), (8, 4, s, s), &dev)?;
+    let mut failure = None;
+    let mut timed = |runs: usize, f: &mut dyn FnMut() -> candle_core::Result<()>| {
+        median_ms(runs, || {
+            if let Err(e) = f() {
+                failure.get_or_insert(e);
+            }
+        })
+    };
+    let b1 = timed(runs, &mut || net.forward_t(&x1, false).map(drop));
+    let b8 = timed(runs, &mut || net.forward_t(&x8, false).map(drop));
+    let mut adam = Adam::new(&varmap, 1e-4)?;
+    let step = timed(runs, &mut || {
+        let (total, _) = crate::train::loss(&net.forward_t(&x8, true)?, &y8)?;
+        adam.backward_step(&total)
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    Ok(ModelSpeed {
+        preset: config.preset.clone(),
+        variant: variant.name().to_string(),
+        input_size: s,
+        threads: rayon::current_num_threads(),
+        forward_b1_ms: b1,
+        forward_b8_ms_per_image: b8 / 8.0,
+        train_step_b8_s: step / 1e3,
+    })
+}

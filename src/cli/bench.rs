@@ -1,6 +1,7 @@
 //! `cfra bench`: print the speed figures (medians) as a table or JSON.
 
 use cfra::bench;
+use cfra::model::{Config, Variant};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -12,17 +13,54 @@ pub struct BenchArgs {
     /// Folder for generated inputs (default: a folder under the system's temp dir).
     #[arg(long)]
     scratch: Option<PathBuf>,
+    /// Preset whose network speed is measured.
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// Variants to time (comma-separated; `all` for the four).
+    #[arg(long, default_value = "full")]
+    variants: String,
+    /// Timed runs of each network figure (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Skip the network timings (data figures and sizes only).
+    #[arg(long)]
+    no_model: bool,
+}
+
+fn variants(list: &str) -> anyhow::Result<Vec<Variant>> {
+    if list == "all" {
+        return Ok(Variant::ALL.to_vec());
+    }
+    list.split(',')
+        .map(|v| v.trim().parse::<Variant>().map_err(anyhow::Error::msg))
+        .collect()
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let scratch = args
         .scratch
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
+    let config = Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
     let data = bench::data(&scratch)?;
-    let mut models = bench::model_sizes(&cfra::model::Config::paper())?;
-    models.extend(bench::model_sizes(&cfra::model::Config::tiny())?);
+    let mut models = bench::model_sizes(&Config::paper())?;
+    models.extend(bench::model_sizes(&Config::tiny())?);
+    let mut speed = Vec::new();
+    if !args.no_model {
+        for v in variants(&args.variants)? {
+            speed.push(bench::model_speed(&config, v, args.runs)?);
+        }
+    }
     if args.json {
-        super::print_json(&serde_json::json!({ "data": data, "models": models }))?;
+        // The fast-CPU issue's keys sit at the top level for the first variant timed.
+        let mut top = serde_json::json!({ "data": data, "models": models, "speed": speed });
+        if let Some(first) = speed.first() {
+            top["threads"] = data.threads.into();
+            top["forward_b1_ms"] = first.forward_b1_ms.into();
+            top["forward_b8_ms_per_image"] = first.forward_b8_ms_per_image.into();
+            top["train_step_b8_s"] = first.train_step_b8_s.into();
+            top["decode_score_ms"] = data.decode_score_ms.into();
+        }
+        super::print_json(&top)?;
     } else {
         for m in &models {
             println!(
@@ -43,6 +81,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             "annotation_scan_1000_ms       {:.1}",
             data.annotation_scan_1000_ms
         );
+        for s in &speed {
+            println!(
+                "{} {} {}x{}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
+                s.preset, s.variant, s.input_size, s.input_size, s.forward_b1_ms,
+                s.forward_b8_ms_per_image, s.train_step_b8_s
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

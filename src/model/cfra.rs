@@ -24,7 +24,8 @@
 //! no max pooling, no bilinear upsampling (no backward), and inputs are square (stride-2 convolution
 //! backward fails on non-square inputs).
 
-use candle_core::{DType, Module, ModuleT, Result, Tensor, D};
+use super::kernels::{self, Ctx, Kernels};
+use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{
     batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, ops, BatchNorm,
     BatchNormConfig, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig, Linear,
@@ -198,14 +199,9 @@ impl ConvBn {
     }
 }
 
-impl ModuleT for ConvBn {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.bn.forward_t(&self.conv.forward(x)?, train)?;
-        if self.relu {
-            y.relu()
-        } else {
-            Ok(y)
-        }
+impl Block for ConvBn {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        kernels::conv_bn(&self.conv, &self.bn, self.relu, x, ctx)
     }
 }
 
@@ -250,10 +246,10 @@ impl SelectiveKernel {
     }
 }
 
-impl ModuleT for SelectiveKernel {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let a = self.small.forward_t(x, train)?;
-        let b = self.large.forward_t(x, train)?;
+impl Block for SelectiveKernel {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let a = self.small.run(x, ctx)?;
+        let b = self.large.run(x, ctx)?;
         let z = self.squeeze.forward(&pool(&(&a + &b)?)?)?.relu()?;
         branch_softmax(
             &a,
@@ -292,16 +288,14 @@ impl CoarseToFine {
     }
 }
 
-impl ModuleT for CoarseToFine {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let coarse = self
-            .coarse2
-            .forward_t(&self.coarse1.forward_t(x, train)?, train)?;
+impl Block for CoarseToFine {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let coarse = self.coarse2.run(&self.coarse1.run(x, ctx)?, ctx)?;
         let Some((f1, f2, sk, sk_out)) = &self.fine else {
             return Ok(coarse);
         };
-        let fine = f2.forward_t(&f1.forward_t(x, train)?, train)?;
-        let e = (&fine + sk_out.forward(&sk.forward_t(&fine, train)?)?)?;
+        let fine = f2.run(&f1.run(x, ctx)?, ctx)?;
+        let e = (&fine + kernels::conv2d(sk_out, &sk.run(&fine, ctx)?, ctx)?)?;
         (coarse * 0.5)? + (e.relu()? * 0.5)?
     }
 }
@@ -331,10 +325,14 @@ impl FeatureRefinement {
     }
 }
 
-impl ModuleT for FeatureRefinement {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let f1 = self.b1_depth.forward_t(&self.b1_point.forward(x)?, train)?;
-        let f2 = self.b2_point.forward_t(&self.b2_depth.forward(x)?, train)?;
+impl Block for FeatureRefinement {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let f1 = self
+            .b1_depth
+            .run(&kernels::conv2d(&self.b1_point, x, ctx)?, ctx)?;
+        let f2 = self
+            .b2_point
+            .run(&kernels::conv2d(&self.b2_depth, x, ctx)?, ctx)?;
         let fused = branch_softmax(&f1, &f2, &pool(&f1)?, &pool(&f2)?)?;
         x + fused
     }
@@ -360,9 +358,9 @@ impl Residual {
     }
 }
 
-impl ModuleT for Residual {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        (x + self.b.forward_t(&self.a.forward_t(x, train)?, train)?)?.relu()
+impl Block for Residual {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        (x + self.b.run(&self.a.run(x, ctx)?, ctx)?)?.relu()
     }
 }
 
@@ -384,8 +382,8 @@ impl ExternalAttention {
     }
 }
 
-impl ModuleT for ExternalAttention {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+impl Block for ExternalAttention {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let tokens = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?; // (B, N, C)
         let attn = ops::softmax(&self.mk.forward(&tokens)?, 1)?; // over positions
@@ -395,7 +393,7 @@ impl ModuleT for ExternalAttention {
             .forward(&attn)?
             .transpose(1, 2)?
             .reshape((b, c, h, w))?;
-        (x + self.out.forward_t(&y, train)?)?.relu()
+        (x + self.out.run(&y, ctx)?)?.relu()
     }
 }
 
@@ -407,11 +405,11 @@ struct ResidualAttention {
     second: Residual,
 }
 
-impl ModuleT for ResidualAttention {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.first.forward_t(x, train)?;
-        let y = self.attention.forward_t(&y, train)?;
-        self.second.forward_t(&y, train)
+impl Block for ResidualAttention {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let y = self.first.run(x, ctx)?;
+        let y = self.attention.run(&y, ctx)?;
+        self.second.run(&y, ctx)
     }
 }
 
@@ -436,9 +434,14 @@ impl Up {
     }
 }
 
-impl ModuleT for Up {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        self.bn.forward_t(&self.conv.forward(x)?, train)?.relu()
+impl Block for Up {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        kernels::bn(
+            &self.bn,
+            true,
+            &kernels::conv_transpose2d(&self.conv, x, ctx)?,
+            ctx,
+        )
     }
 }
 
@@ -498,23 +501,55 @@ impl Cfra {
         })
     }
 
-    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width / 150.
+    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width / 150, with the fast kernels
+    /// on the CPU.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut y = self.down.forward_t(&self.cf.forward_t(x, train)?, train)?;
+        self.run(
+            x,
+            Ctx {
+                train,
+                kernels: Kernels::Fast,
+            },
+        )
+    }
+
+    /// The forward pass with the kernels chosen.
+    pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let mut y = self.down.run(&self.cf.run(x, ctx)?, ctx)?;
         for layer in &self.fr {
-            y = layer.forward_t(&y, train)?;
+            y = layer.run(&y, ctx)?;
         }
         if let Some(ra) = &self.ra {
-            y = ra.forward_t(&y, train)?;
+            y = ra.run(&y, ctx)?;
         }
-        let y = self.up2.forward_t(&self.up1.forward_t(&y, train)?, train)?;
-        let maps: Vec<Tensor> = self
+        let y = self.up2.run(&self.up1.run(&y, ctx)?, ctx)?;
+        if ctx.kernels == Kernels::Candle {
+            let maps: Vec<Tensor> = self
+                .heads
+                .iter()
+                .map(|h| h.forward(&y))
+                .collect::<Result<_>>()?;
+            return Tensor::cat(&maps, 1);
+        }
+        // Fused heads: one 4-channel 1x1 convolution with the four heads' weights.
+        let weights: Vec<Tensor> = self.heads.iter().map(|h| h.weight().clone()).collect();
+        let biases: Vec<Tensor> = self
             .heads
             .iter()
-            .map(|h| h.forward(&y))
-            .collect::<Result<_>>()?;
-        Tensor::cat(&maps, 1)
+            .filter_map(|h| h.bias().cloned())
+            .collect();
+        let head = Conv2d::new(
+            Tensor::cat(&weights, 0)?,
+            Some(Tensor::cat(&biases, 0)?),
+            Default::default(),
+        );
+        kernels::conv2d(&head, &y, ctx)
     }
+}
+
+/// A part of the network: its forward pass in a context (training or not, which kernels).
+trait Block {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor>;
 }
 
 /// Parameter count of a var map (running statistics excluded).

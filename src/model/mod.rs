@@ -5,5 +5,6 @@ pub mod adam;
 pub mod cfra;
 pub mod checkpoint;
 pub mod init;
+pub mod kernels;
 
 pub use cfra::{Cfra, Config, Input, Variant};

@@ -1,0 +1,194 @@
+//! The fast CPU path: the network's heavy layers as candle custom ops with their own forward and backward
+//! ([`conv`] holds the arithmetic, [`ops`] the candle ops). [`Kernels::Candle`] keeps candle's own ops as
+//! the reference path; tests compare the two. On other devices than the CPU candle's ops are always used.
+//!
+//! What the fast path changes (the fast-CPU issue's list):
+//! - convolution: im2col + GEMM forward, input gradient by GEMM + col2im (candle's goes through its plain
+//!   transposed-convolution loop), weight gradient by GEMM, each computed only when needed;
+//! - transposed convolution: the same three kernels in adjoint roles;
+//! - depthwise convolution: a direct kernel instead of a loop over groups and a concatenation;
+//! - batch normalisation in training: one fused op (statistics, normalisation, ReLU, and a closed-form
+//!   backward) instead of a chain of tensor ops; in inference it is folded into the convolution weights;
+//! - the four 1x1 heads: one 4-channel convolution.
+
+pub mod conv;
+pub mod ops;
+
+use candle_core::{Result, Tensor, Var};
+use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, Module};
+
+/// Which implementation of the layers runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Kernels {
+    /// This module's custom ops (CPU only; candle's ops elsewhere).
+    #[default]
+    Fast,
+    /// candle's own ops: the reference path.
+    Candle,
+}
+
+impl std::str::FromStr for Kernels {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "fast" => Ok(Kernels::Fast),
+            "candle" => Ok(Kernels::Candle),
+            other => Err(format!(
+                "unknown kernels {other:?}: expected fast or candle"
+            )),
+        }
+    }
+}
+
+/// How a forward pass runs: training or inference, and which kernels.
+#[derive(Debug, Clone, Copy)]
+pub struct Ctx {
+    pub train: bool,
+    pub kernels: Kernels,
+}
+
+impl Ctx {
+    fn fast(&self, x: &Tensor) -> bool {
+        self.kernels == Kernels::Fast && x.device().is_cpu()
+    }
+}
+
+/// A convolution layer's forward pass (weight and bias of `layer`) on `x`.
+pub fn conv2d(layer: &Conv2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(x) {
+        return layer.forward(x);
+    }
+    conv2d_with(x, layer.weight(), layer.bias(), layer.config())
+}
+
+/// A convolution with explicit weights (fast path).
+pub fn conv2d_with(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    cfg: &candle_nn::Conv2dConfig,
+) -> Result<Tensor> {
+    let op = ops::Conv2dOp {
+        stride: cfg.stride,
+        pad: cfg.padding,
+        dil: cfg.dilation,
+        groups: cfg.groups,
+    };
+    let y = x.contiguous()?.apply_op2(&weight.contiguous()?, op)?;
+    match bias {
+        Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+        None => Ok(y),
+    }
+}
+
+/// A transposed-convolution layer's forward pass.
+pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(x) {
+        return layer.forward(x);
+    }
+    let cfg = layer.config();
+    let op = ops::ConvTranspose2dOp {
+        stride: cfg.stride,
+        pad: cfg.padding,
+        dil: cfg.dilation,
+        out_pad: cfg.output_padding,
+    };
+    let y = x
+        .contiguous()?
+        .apply_op2(&layer.weight().contiguous()?, op)?;
+    match layer.bias() {
+        Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+        None => Ok(y),
+    }
+}
+
+/// Convolution (no bias) + batch normalisation (+ ReLU).
+pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(x) {
+        let y = candle_nn::ModuleT::forward_t(bn, &conv.forward(x)?, ctx.train)?;
+        return if relu { y.relu() } else { Ok(y) };
+    }
+    if ctx.train {
+        let y = conv2d_with(x, conv.weight(), conv.bias(), conv.config())?;
+        return batch_norm_train(bn, &y, relu);
+    }
+    // Inference: fold the running statistics into the convolution.
+    let (scale, shift) = bn_affine(bn)?;
+    let w = conv
+        .weight()
+        .broadcast_mul(&scale.reshape(((), 1, 1, 1))?)?;
+    let shift = match conv.bias() {
+        Some(b) => (shift + b.broadcast_mul(&scale)?)?,
+        None => shift,
+    };
+    let y = conv2d_with(x, &w, Some(&shift), conv.config())?;
+    if relu {
+        y.relu()
+    } else {
+        Ok(y)
+    }
+}
+
+/// The inference-mode batch norm as `y = x * scale + shift` per channel.
+fn bn_affine(bn: &BatchNorm) -> Result<(Tensor, Tensor)> {
+    let inv = (bn.running_var() + bn.eps())?.sqrt()?.recip()?;
+    let (scale, shift) = match bn.weight_and_bias() {
+        Some((w, b)) => {
+            let scale = (w * &inv)?;
+            (scale.clone(), (b - (bn.running_mean() * scale)?)?)
+        }
+        None => (inv.clone(), (bn.running_mean() * &inv)?.neg()?),
+    };
+    Ok((scale, shift))
+}
+
+/// Batch normalisation (+ ReLU) after a layer of the decoder, for either path.
+pub fn bn(bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    let y = if !ctx.fast(x) {
+        candle_nn::ModuleT::forward_t(bn, x, ctx.train)?
+    } else if ctx.train {
+        return batch_norm_train(bn, x, relu);
+    } else {
+        let (scale, shift) = bn_affine(bn)?;
+        x.broadcast_mul(&scale.reshape((1, (), 1, 1))?)?
+            .broadcast_add(&shift.reshape((1, (), 1, 1))?)?
+    };
+    if relu {
+        y.relu()
+    } else {
+        Ok(y)
+    }
+}
+
+/// Training-mode batch norm with the fused op; updates the running statistics as candle-nn does
+/// (momentum, unbiased variance).
+fn batch_norm_train(bn: &BatchNorm, x: &Tensor, relu: bool) -> Result<Tensor> {
+    let Some((gamma, beta)) = bn.weight_and_bias() else {
+        candle_core::bail!("the fast batch norm needs an affine batch norm");
+    };
+    let x = x.contiguous()?;
+    let (b, c, h, w) = x.dims4()?;
+    let (mean, var) = ops::with_f32(&x, |s| ops::channel_stats(s, [b, c, h, w]))?;
+    let m = bn.momentum();
+    let count = (b * h * w) as f64;
+    let dev = x.device();
+    let to_t =
+        |v: Vec<f64>| Tensor::from_vec(v.iter().map(|&a| a as f32).collect::<Vec<_>>(), c, dev);
+    let unbiased: Vec<f64> = var
+        .iter()
+        .map(|v| v * count / (count - 1.0).max(1.0))
+        .collect();
+    let running_mean = ((bn.running_mean() * (1.0 - m))? + (to_t(mean.clone())? * m)?)?;
+    let running_var = ((bn.running_var() * (1.0 - m))? + (to_t(unbiased)? * m)?)?;
+    Var::from_tensor(bn.running_mean())?.set(&running_mean)?;
+    Var::from_tensor(bn.running_var())?.set(&running_var)?;
+    let op = ops::BatchNormTrainOp {
+        mean: mean.iter().map(|&v| v as f32).collect(),
+        invstd: var
+            .iter()
+            .map(|&v| (1.0 / (v + bn.eps()).sqrt()) as f32)
+            .collect(),
+        relu,
+    };
+    x.apply_op3(gamma, beta, op)
+}

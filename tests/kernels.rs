@@ -1,0 +1,283 @@
+//! The fast CPU kernels against candle's own ops (the reference path): forward values and gradients, plus
+//! finite differences of the fast ops themselves, on small shapes; then the whole network both ways.
+
+use candle_core::{Device, Tensor, Var};
+use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use cfra::model::cfra as net;
+use cfra::model::kernels::{self, Ctx, Kernels};
+use cfra::model::{Input, Variant};
+
+const FAST: Ctx = Ctx {
+    train: true,
+    kernels: Kernels::Fast,
+};
+const CANDLE: Ctx = Ctx {
+    train: true,
+    kernels: Kernels::Candle,
+};
+
+fn random(dims: &[usize], seed: u64) -> Tensor {
+    let mut rng = cfra::dataset::synth::Rng::new(seed);
+    let n: usize = dims.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+    Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    assert_eq!(a.dims(), b.dims());
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+/// Output and the gradients of sum(output * probe) with respect to `vars`, for one path.
+fn output_and_grads(
+    f: &dyn Fn(Ctx) -> Tensor,
+    ctx: Ctx,
+    vars: &[&Var],
+    seed: u64,
+) -> (Tensor, Vec<Tensor>) {
+    let y = f(ctx);
+    let probe = random(y.dims(), seed);
+    let grads = (&y * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let g = vars
+        .iter()
+        .map(|v| grads.get(v.as_tensor()).expect("a gradient").clone())
+        .collect();
+    (y, g)
+}
+
+fn compare(f: &dyn Fn(Ctx) -> Tensor, vars: &[&Var], what: &str) {
+    let (ya, ga) = output_and_grads(f, FAST, vars, 99);
+    let (yb, gb) = output_and_grads(f, CANDLE, vars, 99);
+    assert!(max_diff(&ya, &yb) < 1e-4, "{what}: outputs differ");
+    for (i, (a, b)) in ga.iter().zip(&gb).enumerate() {
+        let scale = 1.0
+            + b.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+        let d = max_diff(a, b);
+        assert!(d < 1e-4 * scale, "{what}: gradient {i} differs by {d}");
+    }
+}
+
+/// Central finite differences of sum(output * probe) at a few entries of `var`, against the gradient.
+fn finite_differences(f: &dyn Fn(Ctx) -> Tensor, var: &Var, what: &str) {
+    let probe = random(f(FAST).dims(), 5);
+    let objective = || {
+        (f(FAST) * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_dtype(candle_core::DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap()
+    };
+    let grad = (f(FAST) * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap()
+        .get(var.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let base = var
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let eps = 1e-2f32;
+    for idx in [0, base.len() / 3, base.len() - 1] {
+        let at = |delta: f32| {
+            let mut v = base.clone();
+            v[idx] += delta;
+            var.set(&Tensor::from_vec(v, var.dims(), &Device::Cpu).unwrap())
+                .unwrap();
+            objective()
+        };
+        let numeric = (at(eps) - at(-eps)) / (2.0 * eps as f64);
+        at(0.0);
+        let analytic = grad[idx] as f64;
+        assert!(
+            (numeric - analytic).abs() < 2e-2 * (1.0 + analytic.abs()),
+            "{what}: entry {idx}: finite difference {numeric}, gradient {analytic}"
+        );
+    }
+}
+
+fn var(dims: &[usize], seed: u64) -> Var {
+    Var::from_tensor(&random(dims, seed)).unwrap()
+}
+
+#[test]
+fn convolutions_match_candle_and_finite_differences() {
+    // (cin, cout, k, stride, pad, dilation, groups, h, w)
+    let cases = [
+        (3, 4, 3, 1, 1, 1, 1, 7, 7),
+        (3, 5, 9, 1, 4, 1, 1, 12, 12),
+        (4, 6, 7, 2, 3, 1, 1, 11, 11),
+        (4, 4, 4, 2, 1, 1, 1, 8, 8),
+        (5, 3, 1, 1, 0, 1, 1, 6, 5),
+        (4, 4, 3, 1, 2, 2, 1, 9, 9),
+        (6, 6, 3, 1, 1, 1, 6, 8, 8),
+        (6, 6, 3, 2, 1, 1, 6, 9, 9),
+        (4, 6, 3, 1, 1, 1, 2, 6, 6),
+    ];
+    for (i, &(cin, cout, k, stride, pad, dil, groups, h, w)) in cases.iter().enumerate() {
+        let x = var(&[2, cin, h, w], i as u64);
+        let wt = var(&[cout, cin / groups, k, k], 100 + i as u64);
+        let b = var(&[cout], 200 + i as u64);
+        let cfg = Conv2dConfig {
+            padding: pad,
+            stride,
+            dilation: dil,
+            groups,
+            ..Default::default()
+        };
+        let f = |ctx: Ctx| {
+            let layer = Conv2d::new(wt.as_tensor().clone(), Some(b.as_tensor().clone()), cfg);
+            kernels::conv2d(&layer, x.as_tensor(), ctx).unwrap()
+        };
+        let what = format!("conv case {i}");
+        compare(&f, &[&x, &wt, &b], &what);
+        finite_differences(&f, &wt, &what);
+        finite_differences(&f, &x, &what);
+    }
+}
+
+#[test]
+fn transposed_convolution_matches_candle() {
+    for (i, &(cin, cout, k, stride, pad, h)) in
+        [(4, 3, 4, 2, 1, 5), (3, 2, 3, 1, 1, 6), (2, 3, 4, 2, 1, 7)]
+            .iter()
+            .enumerate()
+    {
+        let x = var(&[2, cin, h, h], 10 + i as u64);
+        let wt = var(&[cin, cout, k, k], 20 + i as u64);
+        let cfg = ConvTranspose2dConfig {
+            padding: pad,
+            stride,
+            ..Default::default()
+        };
+        let f = |ctx: Ctx| {
+            let layer = ConvTranspose2d::new(wt.as_tensor().clone(), None, cfg);
+            kernels::conv_transpose2d(&layer, x.as_tensor(), ctx).unwrap()
+        };
+        let what = format!("transposed case {i}");
+        compare(&f, &[&x, &wt], &what);
+        finite_differences(&f, &wt, &what);
+        finite_differences(&f, &x, &what);
+    }
+}
+
+#[test]
+fn batch_norm_matches_candle_in_training_and_inference() {
+    let x = var(&[3, 4, 5, 5], 1);
+    let gamma = var(&[4], 2);
+    let beta = var(&[4], 3);
+    for relu in [false, true] {
+        let make = || {
+            let mean = Var::from_tensor(&(random(&[4], 4) * 0.1).unwrap()).unwrap();
+            let var = Var::from_tensor(&(random(&[4], 5).abs().unwrap() + 0.5).unwrap()).unwrap();
+            BatchNorm::new(
+                4,
+                mean.as_tensor().clone(),
+                var.as_tensor().clone(),
+                gamma.as_tensor().clone(),
+                beta.as_tensor().clone(),
+                1e-5,
+            )
+            .unwrap()
+        };
+        let (fast_bn, candle_bn) = (make(), make());
+        let f = |ctx: Ctx| {
+            let bn = if ctx.kernels == Kernels::Fast {
+                &fast_bn
+            } else {
+                &candle_bn
+            };
+            kernels::bn(bn, relu, x.as_tensor(), ctx).unwrap()
+        };
+        compare(&f, &[&x, &gamma, &beta], &format!("batch norm relu={relu}"));
+        assert!(max_diff(fast_bn.running_mean(), candle_bn.running_mean()) < 1e-6);
+        assert!(max_diff(fast_bn.running_var(), candle_bn.running_var()) < 1e-5);
+        let infer = |k: Kernels, bn: &BatchNorm| {
+            kernels::bn(
+                bn,
+                relu,
+                x.as_tensor(),
+                Ctx {
+                    train: false,
+                    kernels: k,
+                },
+            )
+            .unwrap()
+        };
+        assert!(
+            max_diff(
+                &infer(Kernels::Fast, &fast_bn),
+                &infer(Kernels::Candle, &candle_bn)
+            ) < 1e-5
+        );
+    }
+}
+
+#[test]
+fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
+    let config = net::Config::tiny();
+    for variant in Variant::ALL {
+        let (model, varmap) = net::build(&config, variant, Input::Rgb, 3, &Device::Cpu).unwrap();
+        let x = random(&[2, 3, 112, 112], 8);
+        for train in [false, true] {
+            let ctx = |kernels| Ctx { train, kernels };
+            let a = model.run(&x, ctx(Kernels::Fast)).unwrap();
+            let b = model.run(&x, ctx(Kernels::Candle)).unwrap();
+            let d = max_diff(&a, &b);
+            assert!(d < 1e-4, "{variant:?} train={train}: maps differ by {d}");
+            if train {
+                let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+                let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+                for (name, v) in cfra::model::adam::trainable(&varmap) {
+                    let (p, q) = (
+                        ga.get(v.as_tensor()).unwrap(),
+                        gb.get(v.as_tensor()).unwrap(),
+                    );
+                    // Sums over whole batches of float32 terms in different orders: relative 1%.
+                    let scale = q
+                        .abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap();
+                    let d = max_diff(p, q);
+                    assert!(
+                        d <= 1e-6 + 1e-2 * scale,
+                        "{variant:?}: gradient of {name} differs by {d} (largest {scale})"
+                    );
+                }
+            }
+        }
+    }
+}
