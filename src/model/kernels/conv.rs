@@ -13,6 +13,7 @@
 
 use gemm::Parallelism;
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
 /// (batch, cout, oh, ow).
@@ -98,10 +99,16 @@ impl ConvGeom {
         self.groups > 1 && self.groups == self.cin && self.cin == self.cout
     }
 
-    /// Calls `f(oy, iy, lo, hi, x0)` for every output row `oy` whose tap row `i` falls inside the input
-    /// (input row `iy`), with the output columns `lo..hi` whose tap column `j` does, at input column
-    /// `ox * stride + x0`. Output positions not visited read zero padding.
-    fn taps(&self, i: usize, j: usize, mut f: impl FnMut(usize, usize, usize, usize, isize)) {
+    /// Calls `f(oy, iy, lo, hi, x0)` for every output row `oy` in `rows` whose tap row `i` falls inside
+    /// the input (input row `iy`), with the output columns `lo..hi` whose tap column `j` does, at input
+    /// column `ox * stride + x0`. Output positions not visited read zero padding.
+    fn taps(
+        &self,
+        i: usize,
+        j: usize,
+        rows: Range<usize>,
+        mut f: impl FnMut(usize, usize, usize, usize, isize),
+    ) {
         let x0 = (j * self.dil) as isize - self.pad as isize;
         let s = self.stride as isize;
         let lo = if x0 < 0 { (-x0 + s - 1) / s } else { 0 } as usize;
@@ -113,29 +120,43 @@ impl ConvGeom {
         if lo >= hi {
             return;
         }
-        for oy in 0..self.oh {
+        for oy in rows {
             let iy = (oy * self.stride + i * self.dil) as isize - self.pad as isize;
             if iy >= 0 && iy < self.h as isize {
                 f(oy, iy as usize, lo, hi, x0);
             }
         }
     }
+
+    /// Output rows per im2col tile: about [`TILE_COLUMNS`] columns, whole rows.
+    fn tile_rows(&self) -> usize {
+        (TILE_COLUMNS / self.ow.max(1)).clamp(1, self.oh.max(1))
+    }
+
+    /// The row ranges of the im2col tiles.
+    fn tiles(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        let t = self.tile_rows();
+        (0..self.oh.div_ceil(t)).map(move |k| k * t..((k + 1) * t).min(self.oh))
+    }
 }
+
+/// Columns of an im2col tile: the tile of a 7x7 convolution of 32 channels then takes about 6 MB, and
+/// the GEMM still sees long rows.
+const TILE_COLUMNS: usize = 1024;
 
 fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// GEMM parallelism inside one image: all threads when images are not processed in parallel.
-fn inner_parallelism(g: &ConvGeom) -> Parallelism {
-    if g.batch >= threads() || threads() == 1 {
-        Parallelism::None
-    } else {
-        Parallelism::Rayon(threads())
+/// GEMM parallelism where a whole GEMM is the unit of work (1x1 convolutions).
+fn gemm_parallelism() -> Parallelism {
+    match threads() {
+        1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
     }
 }
 
-/// Row-major matrix view: element (r, c) at `ptr[r * rs + c * cs]`.
+/// Matrix view: element (r, c) at `ptr[r * rs + c * cs]`.
 #[derive(Clone, Copy)]
 struct Mat {
     ptr: *const f32,
@@ -143,35 +164,46 @@ struct Mat {
     cs: isize,
 }
 
+// SAFETY: a read-only view of a slice that outlives every use of the view.
+unsafe impl Send for Mat {}
+unsafe impl Sync for Mat {}
+
 impl Mat {
-    fn rows(s: &[f32], cols: usize) -> Self {
+    /// Row-major with row stride `rs`.
+    fn rows(s: &[f32], rs: usize) -> Self {
         Mat {
             ptr: s.as_ptr(),
-            rs: cols as isize,
+            rs: rs as isize,
             cs: 1,
         }
     }
-    /// The transpose of a row-major matrix of `cols` columns.
-    fn transposed(s: &[f32], cols: usize) -> Self {
+    /// The transpose of a row-major matrix with row stride `rs`.
+    fn transposed(s: &[f32], rs: usize) -> Self {
         Mat {
             ptr: s.as_ptr(),
             rs: 1,
-            cs: cols as isize,
+            cs: rs as isize,
         }
     }
 }
 
-/// `dst (m x n, row-major) (+)= a (m x k) * b (k x n)`.
+/// `dst (m x n, row stride dst_rs) (+)= a (m x k) * b (k x n)`.
+#[allow(clippy::too_many_arguments)]
 fn matmul(
     dst: &mut [f32],
+    dst_rs: usize,
     accumulate: bool,
     [m, n, k]: [usize; 3],
     a: Mat,
     b: Mat,
     par: Parallelism,
 ) {
-    assert!(dst.len() >= m * n);
-    // SAFETY: `dst` holds m x n elements; the callers size `a` and `b` for their strides and shapes.
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(dst.len() >= (m - 1) * dst_rs + n);
+    // SAFETY: `dst` holds the m x n block at its strides (checked above); the callers size `a` and `b`
+    // for their strides and shapes.
     unsafe {
         gemm::gemm(
             m,
@@ -179,7 +211,7 @@ fn matmul(
             k,
             dst.as_mut_ptr(),
             1,
-            n as isize,
+            dst_rs as isize,
             accumulate,
             a.ptr,
             a.cs,
@@ -197,177 +229,242 @@ fn matmul(
     }
 }
 
-/// The im2col matrix (k_g x oh*ow) of one group of one image (`x`: that group's cin_g planes).
-fn im2col(g: &ConvGeom, x: &[f32], col: &mut [f32]) {
-    let (kk, plane, ow) = (g.kh * g.kw, g.in_plane(), g.ow);
-    col.par_chunks_mut(g.out_plane())
-        .enumerate()
-        .for_each(|(r, row)| {
-            let (c, i, j) = (r / kk, (r % kk) / g.kw, r % g.kw);
-            let src = &x[c * plane..(c + 1) * plane];
-            row.fill(0.0);
-            g.taps(i, j, |oy, iy, lo, hi, x0| {
-                let out = &mut row[oy * ow + lo..oy * ow + hi];
-                let base = (iy * g.w) as isize + x0;
-                if g.stride == 1 {
-                    let a = (base + lo as isize) as usize;
-                    out.copy_from_slice(&src[a..a + out.len()]);
-                } else {
-                    for (n, o) in out.iter_mut().enumerate() {
-                        *o = src[(base + ((lo + n) * g.stride) as isize) as usize];
-                    }
-                }
-            });
-        });
-}
-
-/// Adds the im2col matrix `col` of one group back onto its input planes `dx` (the adjoint of im2col).
-fn col2im(g: &ConvGeom, col: &[f32], dx: &mut [f32]) {
-    let (kk, hw, ow) = (g.kh * g.kw, g.out_plane(), g.ow);
-    dx.par_chunks_mut(g.in_plane())
-        .enumerate()
-        .for_each(|(c, plane)| {
-            for t in 0..kk {
-                let (i, j) = (t / g.kw, t % g.kw);
-                let row = &col[(c * kk + t) * hw..(c * kk + t + 1) * hw];
-                g.taps(i, j, |oy, iy, lo, hi, x0| {
-                    let base = (iy * g.w) as isize + x0;
-                    let src = &row[oy * ow + lo..oy * ow + hi];
-                    if g.stride == 1 {
-                        let a = (base + lo as isize) as usize;
-                        for (d, s) in plane[a..a + src.len()].iter_mut().zip(src) {
-                            *d += s;
-                        }
-                    } else {
-                        for (n, s) in src.iter().enumerate() {
-                            plane[(base + ((lo + n) * g.stride) as isize) as usize] += s;
-                        }
-                    }
-                });
-            }
-        });
-}
-
-/// Runs `f(image, out_chunk, parallelism)` over the images, in parallel when the batch allows.
-fn per_image(
-    g: &ConvGeom,
-    out: &mut [f32],
-    chunk: usize,
-    f: impl Fn(usize, &mut [f32], Parallelism) + Sync,
-) {
-    let par = inner_parallelism(g);
-    if matches!(par, Parallelism::None) && g.batch > 1 {
-        out.par_chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(n, o)| f(n, o, par));
+/// Reads `out.len()` input elements from `src`, `stride` apart, starting at `start`.
+fn gather(out: &mut [f32], src: &[f32], start: usize, stride: usize) {
+    if stride == 1 {
+        out.copy_from_slice(&src[start..start + out.len()]);
     } else {
-        for (n, o) in out.chunks_mut(chunk).enumerate() {
-            f(n, o, par);
+        for (o, v) in out.iter_mut().zip(src[start..].iter().step_by(stride)) {
+            *o = *v;
         }
     }
 }
 
-/// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias.
+/// Adds `add` onto `dst`'s elements `stride` apart from `start`.
+fn scatter_add(dst: &mut [f32], add: &[f32], start: usize, stride: usize) {
+    if stride == 1 {
+        for (d, a) in dst[start..start + add.len()].iter_mut().zip(add) {
+            *d += a;
+        }
+    } else {
+        for (d, a) in dst[start..].iter_mut().step_by(stride).zip(add) {
+            *d += a;
+        }
+    }
+}
+
+/// The im2col tile (k_g x rows*ow) of one group of one image (`x`: that group's cin_g planes) for the
+/// output rows `rows`.
+fn im2col(g: &ConvGeom, x: &[f32], rows: Range<usize>, col: &mut [f32], par: bool) {
+    let (kk, plane, ow) = (g.kh * g.kw, g.in_plane(), g.ow);
+    let width = rows.len() * ow;
+    let fill = |(r, row): (usize, &mut [f32])| {
+        let (c, i, j) = (r / kk, (r % kk) / g.kw, r % g.kw);
+        let src = &x[c * plane..(c + 1) * plane];
+        row.fill(0.0);
+        g.taps(i, j, rows.clone(), |oy, iy, lo, hi, x0| {
+            let at = (oy - rows.start) * ow;
+            let start = ((iy * g.w) as isize + x0 + (lo * g.stride) as isize) as usize;
+            gather(&mut row[at + lo..at + hi], src, start, g.stride);
+        });
+    };
+    let col = &mut col[..g.k_g() * width];
+    if par {
+        col.par_chunks_mut(width).enumerate().for_each(fill);
+    } else {
+        col.chunks_mut(width).enumerate().for_each(fill);
+    }
+}
+
+/// Adds an im2col tile back onto its group's input planes `dx` (the adjoint of [`im2col`]).
+fn col2im(g: &ConvGeom, col: &[f32], rows: Range<usize>, dx: &mut [f32], par: bool) {
+    let (kk, ow) = (g.kh * g.kw, g.ow);
+    let width = rows.len() * ow;
+    let add = |(c, plane): (usize, &mut [f32])| {
+        for t in 0..kk {
+            let (i, j) = (t / g.kw, t % g.kw);
+            let row = &col[(c * kk + t) * width..(c * kk + t + 1) * width];
+            g.taps(i, j, rows.clone(), |oy, iy, lo, hi, x0| {
+                let at = (oy - rows.start) * ow;
+                let start = ((iy * g.w) as isize + x0 + (lo * g.stride) as isize) as usize;
+                scatter_add(plane, &row[at + lo..at + hi], start, g.stride);
+            });
+        }
+    };
+    if par {
+        dx.par_chunks_mut(g.in_plane()).enumerate().for_each(add);
+    } else {
+        dx.chunks_mut(g.in_plane()).enumerate().for_each(add);
+    }
+}
+
+/// Slices of one image and group: the input planes, the output planes and the weights.
+fn group_input<'a>(g: &ConvGeom, x: &'a [f32], n: usize, gi: usize) -> &'a [f32] {
+    let len = g.cin_g() * g.in_plane();
+    &x[(n * g.cin + gi * g.cin_g()) * g.in_plane()..][..len]
+}
+fn group_output<'a>(g: &ConvGeom, y: &'a [f32], n: usize, gi: usize) -> &'a [f32] {
+    let len = g.cout_g() * g.out_plane();
+    &y[(n * g.cout + gi * g.cout_g()) * g.out_plane()..][..len]
+}
+fn group_weight<'a>(g: &ConvGeom, w: &'a [f32], gi: usize) -> &'a [f32] {
+    let len = g.cout_g() * g.k_g();
+    &w[gi * len..(gi + 1) * len]
+}
+
+/// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
+/// turn; the im2col tiles of an image in parallel, each with its own buffer and a sequential GEMM.
 pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
     let mut y = vec![0f32; g.output_len()];
     if g.depthwise() {
         depthwise_forward(g, x, w, &mut y);
         return y;
     }
-    let (cin_g, cout_g, k_g, hw) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane());
-    per_image(g, &mut y, g.cout * hw, |n, yn, par| {
-        let mut col = if g.pointwise() {
-            Vec::new()
-        } else {
-            vec![0f32; k_g * hw]
-        };
+    let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
+    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    for n in 0..g.batch {
         for gi in 0..g.groups {
-            let xs = &x[(n * g.cin + gi * cin_g) * g.in_plane()..][..cin_g * g.in_plane()];
-            let rhs = if g.pointwise() {
-                xs
-            } else {
-                im2col(g, xs, &mut col);
-                &col
-            };
-            let wg = &w[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
-            matmul(
-                &mut yn[gi * cout_g * hw..(gi + 1) * cout_g * hw],
-                false,
-                [cout_g, hw, k_g],
-                Mat::rows(wg, k_g),
-                Mat::rows(rhs, hw),
-                par,
+            let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
+            let dst = &mut y[(n * g.cout + gi * cout_g) * hw..][..cout_g * hw];
+            if g.pointwise() {
+                let (a, b) = (Mat::rows(wg, k_g), Mat::rows(xs, hw));
+                matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
+                continue;
+            }
+            let out = SharedOut(dst.as_mut_ptr(), dst.len());
+            tiles.par_iter().for_each_init(
+                || vec![0f32; k_g * g.tile_rows() * ow],
+                |col, rows| {
+                    let width = rows.len() * ow;
+                    im2col(g, xs, rows.clone(), col, false);
+                    let (a, b) = (Mat::rows(wg, k_g), Mat::rows(col, width));
+                    // SAFETY: each tile writes only its own columns rows.start*ow.. of every output
+                    // row; the tiles' column ranges are disjoint.
+                    let dst = unsafe { out.slice() };
+                    let shape = [cout_g, width, k_g];
+                    matmul(
+                        &mut dst[rows.start * ow..],
+                        hw,
+                        false,
+                        shape,
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
+                },
             );
         }
-    });
+    }
     y
 }
 
-/// The gradient with respect to the input of [`forward`], given the output gradient `dy`.
+/// An output buffer that parallel tiles write disjoint parts of.
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32, usize);
+// SAFETY: used only where the writers' index sets are disjoint (see `forward`).
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    /// # Safety
+    /// Callers must write only elements no other thread touches.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slice(&self) -> &mut [f32] {
+        std::slice::from_raw_parts_mut(self.0, self.1)
+    }
+}
+
+/// The gradient with respect to the input of [`forward`], given the output gradient `dy`. The GEMMs of
+/// as many tiles as threads run in parallel; their col2im follow in tile order (each parallel over
+/// channels), since neighbouring tiles add onto the same input rows.
 pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
     let mut dx = vec![0f32; g.input_len()];
     if g.depthwise() {
         depthwise_input_grad(g, dy, w, &mut dx);
         return dx;
     }
-    let (cin_g, cout_g, k_g, hw) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane());
-    per_image(g, &mut dx, g.cin * g.in_plane(), |n, dxn, par| {
-        let mut col = if g.pointwise() {
-            Vec::new()
-        } else {
-            vec![0f32; k_g * hw]
-        };
+    let (cin_g, cout_g, k_g, hw, ow) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.ow);
+    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    let mut cols: Vec<Vec<f32>> = (0..threads().min(tiles.len()))
+        .map(|_| vec![0f32; k_g * g.tile_rows() * ow])
+        .collect();
+    for n in 0..g.batch {
         for gi in 0..g.groups {
-            let dys = &dy[(n * g.cout + gi * cout_g) * hw..][..cout_g * hw];
-            let wg = &w[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
-            let dst = &mut dxn[gi * cin_g * g.in_plane()..(gi + 1) * cin_g * g.in_plane()];
-            let shape = [k_g, hw, cout_g];
-            let (a, b) = (Mat::transposed(wg, k_g), Mat::rows(dys, hw));
+            let (dys, wg) = (group_output(g, dy, n, gi), group_weight(g, w, gi));
+            let dst = &mut dx[(n * g.cin + gi * cin_g) * g.in_plane()..][..cin_g * g.in_plane()];
+            let wt = Mat::transposed(wg, k_g);
             if g.pointwise() {
-                matmul(dst, false, shape, a, b, par);
-            } else {
-                matmul(&mut col, false, shape, a, b, par);
-                col2im(g, &col, dst);
+                let b = Mat::rows(dys, hw);
+                matmul(dst, hw, false, [k_g, hw, cout_g], wt, b, gemm_parallelism());
+                continue;
+            }
+            for batch in tiles.chunks(cols.len()) {
+                cols.par_iter_mut().zip(batch).for_each(|(col, rows)| {
+                    let width = rows.len() * ow;
+                    let b = Mat::rows(&dys[rows.start * ow..], hw);
+                    matmul(
+                        col,
+                        width,
+                        false,
+                        [k_g, width, cout_g],
+                        wt,
+                        b,
+                        Parallelism::None,
+                    );
+                });
+                for (col, rows) in cols.iter().zip(batch) {
+                    col2im(g, col, rows.clone(), dst, true);
+                }
             }
         }
-    });
+    }
     dx
 }
 
-/// The gradient with respect to the weights of [`forward`], summed over the batch in image order.
+/// The gradient with respect to the weights of [`forward`]: per-tile partial gradients in parallel,
+/// summed in tile and image order.
 pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    let mut per = vec![0f32; g.batch * g.weight_len()];
     if g.depthwise() {
+        let mut per = vec![0f32; g.batch * g.weight_len()];
         depthwise_weight_grad(g, x, dy, &mut per);
-    } else {
-        let (cin_g, cout_g, k_g, hw) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane());
-        per_image(g, &mut per, g.weight_len(), |n, dwn, par| {
-            let mut col = if g.pointwise() {
-                Vec::new()
-            } else {
-                vec![0f32; k_g * hw]
-            };
-            for gi in 0..g.groups {
-                let xs = &x[(n * g.cin + gi * cin_g) * g.in_plane()..][..cin_g * g.in_plane()];
-                let rhs = if g.pointwise() {
-                    xs
-                } else {
-                    im2col(g, xs, &mut col);
-                    &col
-                };
-                let dys = &dy[(n * g.cout + gi * cout_g) * hw..][..cout_g * hw];
-                matmul(
-                    &mut dwn[gi * cout_g * k_g..(gi + 1) * cout_g * k_g],
-                    false,
-                    [cout_g, k_g, hw],
-                    Mat::rows(dys, hw),
-                    Mat::transposed(rhs, hw),
-                    par,
-                );
-            }
-        });
+        return sum_images(per, g.weight_len());
     }
-    sum_images(per, g.weight_len())
+    let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
+    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    let mut dw = vec![0f32; g.weight_len()];
+    for n in 0..g.batch {
+        for gi in 0..g.groups {
+            let (xs, dys) = (group_input(g, x, n, gi), group_output(g, dy, n, gi));
+            let dst = &mut dw[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
+            if g.pointwise() {
+                let (a, b) = (Mat::rows(dys, hw), Mat::transposed(xs, hw));
+                matmul(dst, k_g, true, [cout_g, k_g, hw], a, b, gemm_parallelism());
+                continue;
+            }
+            let parts: Vec<Vec<f32>> = tiles
+                .par_iter()
+                .map_init(
+                    || vec![0f32; k_g * g.tile_rows() * ow],
+                    |col, rows| {
+                        let width = rows.len() * ow;
+                        im2col(g, xs, rows.clone(), col, false);
+                        let a = Mat::rows(&dys[rows.start * ow..], hw);
+                        let b = Mat::transposed(col, width);
+                        let mut part = vec![0f32; cout_g * k_g];
+                        let shape = [cout_g, k_g, width];
+                        matmul(&mut part, k_g, false, shape, a, b, Parallelism::None);
+                        part
+                    },
+                )
+                .collect();
+            for part in parts {
+                for (d, p) in dst.iter_mut().zip(&part) {
+                    *d += p;
+                }
+            }
+        }
+    }
+    dw
 }
 
 /// Sums `batch` consecutive chunks of `len` elements, in order.
@@ -392,7 +489,7 @@ fn depthwise_forward(g: &ConvGeom, x: &[f32], w: &[f32], y: &mut [f32]) {
             let src = &x[p * ip..(p + 1) * ip];
             for t in 0..kk {
                 let wv = w[c * kk + t];
-                g.taps(t / g.kw, t % g.kw, |oy, iy, lo, hi, x0| {
+                g.taps(t / g.kw, t % g.kw, 0..g.oh, |oy, iy, lo, hi, x0| {
                     let base = (iy * g.w) as isize + x0;
                     let dst = &mut out[oy * g.ow + lo..oy * g.ow + hi];
                     if g.stride == 1 {
@@ -419,7 +516,7 @@ fn depthwise_input_grad(g: &ConvGeom, dy: &[f32], w: &[f32], dx: &mut [f32]) {
             let src = &dy[p * op..(p + 1) * op];
             for t in 0..kk {
                 let wv = w[c * kk + t];
-                g.taps(t / g.kw, t % g.kw, |oy, iy, lo, hi, x0| {
+                g.taps(t / g.kw, t % g.kw, 0..g.oh, |oy, iy, lo, hi, x0| {
                     let base = (iy * g.w) as isize + x0;
                     let s = &src[oy * g.ow + lo..oy * g.ow + hi];
                     if g.stride == 1 {
@@ -445,7 +542,7 @@ fn depthwise_weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32], per: &mut [f32]) {
         let grad = &dy[p * op..(p + 1) * op];
         for (t, d) in dw.iter_mut().enumerate() {
             let mut acc = 0f32;
-            g.taps(t / g.kw, t % g.kw, |oy, iy, lo, hi, x0| {
+            g.taps(t / g.kw, t % g.kw, 0..g.oh, |oy, iy, lo, hi, x0| {
                 let base = (iy * g.w) as isize + x0;
                 let gr = &grad[oy * g.ow + lo..oy * g.ow + hi];
                 if g.stride == 1 {

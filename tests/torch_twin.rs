@@ -1,0 +1,134 @@
+//! The PyTorch twin (tools/torch/cfra.py) against the Candle network: the same checkpoint gives the same
+//! maps on both sides, and weights written back by PyTorch load here and give them again. Skips when
+//! python3 with torch and safetensors is not installed.
+
+use candle_core::{Device, Tensor};
+use cfra::model::cfra as net;
+use cfra::model::checkpoint::{self, Sidecar};
+use cfra::model::{Config, Input, Variant};
+use std::path::Path;
+use std::process::Command;
+
+fn torch_available() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import torch, safetensors, numpy"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        eprintln!("skipped: python3 with torch, safetensors and numpy is not installed");
+    }
+    ok
+}
+
+fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
+    Sidecar {
+        config: config.clone(),
+        variant,
+        input,
+        protocol: cfra::Protocol::Compat,
+        split_dataset: String::new(),
+        fold: 0,
+        epoch: 0,
+        optimiser_step: 0,
+        seed: 0,
+        val_accuracy: None,
+        val_set: String::new(),
+        best_epoch: 0,
+        best_val_accuracy: None,
+        train_loss: 0.0,
+    }
+}
+
+fn maps_of_python(dir: &Path, stem: &str, input: &Path, resave: &Path) -> Vec<f32> {
+    let out = dir.join(format!("{stem}.maps.npz"));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/cfra.py");
+    let ckpt = dir.join(format!("{stem}.safetensors"));
+    let o = Command::new("python3")
+        .arg(&script)
+        .arg("maps")
+        .arg(&ckpt)
+        .arg(input)
+        .arg(&out)
+        .arg("--resave")
+        .arg(resave)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let arrays = cfra::npz::read_npz(&out).unwrap();
+    arrays["y"].data.iter().map(|&v| v as f32).collect()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn pytorch_twin_gives_the_same_maps_both_ways() {
+    if !torch_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let dev = Device::Cpu;
+    let config = Config::tiny();
+    let s = config.input_size;
+    for (k, variant) in Variant::ALL.into_iter().enumerate() {
+        let input = if k == 3 { Input::Rgbd } else { Input::Rgb };
+        let (model, varmap) = net::build(&config, variant, input, 11 + k as u64, &dev).unwrap();
+        let c = input.channels();
+        let x = Tensor::randn(0f32, 1f32, (2, c, s, s), &dev).unwrap();
+        // A few training-mode passes give the batch norms non-trivial running statistics.
+        for _ in 0..3 {
+            model.forward_t(&(&x * 1.5).unwrap(), true).unwrap();
+        }
+        let stem = variant.name();
+        checkpoint::save(
+            dir.path(),
+            stem,
+            &varmap,
+            &Default::default(),
+            &sidecar(&config, variant, input),
+        )
+        .unwrap();
+        let input_path = dir.path().join(format!("{stem}.input.npz"));
+        let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        cfra::npz::write_npz(&input_path, &[("x", &[2, c, s, s], &xs)]).unwrap();
+        let resaved = dir.path().join(format!("{stem}-torch.safetensors"));
+        let theirs = maps_of_python(dir.path(), stem, &input_path, &resaved);
+        let ours = model
+            .forward_t(&x, false)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let d = max_diff(&ours, &theirs);
+        assert!(
+            d <= 1e-4,
+            "{variant:?}: Candle and PyTorch maps differ by {d}"
+        );
+
+        // The weights as PyTorch wrote them, loaded here.
+        std::fs::copy(
+            dir.path().join(format!("{stem}.json")),
+            dir.path().join(format!("{stem}-torch.json")),
+        )
+        .unwrap();
+        let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
+        let again = back
+            .forward_t(&x, false)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert!(
+            max_diff(&again, &ours) <= 1e-6,
+            "{variant:?}: resaved weights differ"
+        );
+    }
+}

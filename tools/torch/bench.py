@@ -1,0 +1,109 @@
+"""Time the PyTorch twin with the shapes and keys of `cfra bench --json`.
+
+  python3 tools/torch/bench.py [--json] [--preset paper] [--variant full] [--threads 2] [--runs 5]
+
+Keys: threads, forward_b1_ms (inference, batch 1), forward_b8_ms_per_image (inference, batch 8),
+train_step_b8_s (forward in training mode, the weighted smooth-L1 loss, backward, Adam step), and
+decode_score_ms (the reference decoding with scipy/scikit-image and the scikit-image rectangle metric on one
+224x224 image, top-1 against 5 truths). Each is the median of --runs runs after one warm-up, on random input.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.join(HERE, "..", "..", "tests", "golden"))
+from cfra import PRESETS, Cfra  # noqa: E402
+
+WEIGHTS = (1.2, 1.0, 1.0, 1.0)
+
+
+def median_ms(runs, f):
+    f()
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        f()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def loss(pred, target):
+    per = F.smooth_l1_loss(pred, target, reduction="none", beta=1.0)
+    return sum(w * per[:, k].mean() for k, w in enumerate(WEIGHTS))
+
+
+def decode_score_ms(runs):
+    """Reference decode + score of one image (tests/golden/make_golden.py's functions)."""
+    try:
+        from make_golden import grasp_corners, make_maps, reference_decode, reference_iou
+    except ImportError:
+        return None
+    rng = np.random.default_rng(3)
+    q, cos, sin, width = make_maps(rng, 224, 224, 5)
+    truths = [grasp_corners(rng.uniform(40, 180), rng.uniform(40, 180), rng.uniform(-1.5, 1.5), 40.0, 20.0) for _ in range(5)]
+
+    def once():
+        for r, c, ang, wid, _ in reference_decode(q, cos, sin, width, False, 1):
+            pred = grasp_corners(c, r, ang, wid, wid / 2)
+            max(reference_iou(pred, t) for t in truths)
+
+    return median_ms(runs, once)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--variant", default="full")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--runs", type=int, default=5)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    cfg = PRESETS[args.preset]
+    s = cfg["input_size"]
+    model = Cfra(cfg, args.variant, 3)
+    x1, x8 = torch.randn(1, 3, s, s), torch.randn(8, 3, s, s)
+    y8 = torch.randn(8, 4, s, s)
+    model.eval()
+    with torch.no_grad():
+        b1 = median_ms(args.runs, lambda: model(x1))
+        b8 = median_ms(args.runs, lambda: model(x8))
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss(model(x8), y8).backward()
+        opt.step()
+
+    train = median_ms(args.runs, step)
+    out = {
+        "implementation": f"pytorch {torch.__version__}",
+        "preset": args.preset,
+        "variant": args.variant,
+        "threads": torch.get_num_threads(),
+        "forward_b1_ms": b1,
+        "forward_b8_ms_per_image": b8 / 8,
+        "train_step_b8_s": train / 1e3,
+        "decode_score_ms": decode_score_ms(args.runs),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:<26} {v}")
+
+
+if __name__ == "__main__":
+    main()
