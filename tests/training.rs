@@ -183,3 +183,78 @@ fn resumed_run_ends_with_the_same_weights() {
     let out = cfra(&["grasps", "--maps", maps.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
 }
+
+#[test]
+fn tiny_network_learns_a_handful_of_samples() {
+    // Eight synthetic images, trained on and evaluated on (the split's test set is its train set), no
+    // augmentation: the loss must fall by more than half and the best epoch must grasp at least 80%.
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path(), 8);
+    let mut s: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&split).unwrap()).unwrap();
+    let fold = &mut s["folds"][0];
+    let mut all: Vec<serde_json::Value> = fold["train"].as_array().unwrap().clone();
+    all.extend(fold["val"].as_array().unwrap().iter().cloned());
+    all.extend(fold["test"].as_array().unwrap().iter().cloned());
+    assert_eq!(all.len(), 8);
+    for set in ["train", "test"] {
+        fold[set] = serde_json::Value::Array(all.clone());
+    }
+    fold["val"] = serde_json::Value::Array(Vec::new());
+    let same = dir.path().join("same.json");
+    fs::write(&same, serde_json::to_string(&s).unwrap()).unwrap();
+    let run = dir.path().join("overfit");
+    let out = cfra(&[
+        "train",
+        "--dataset",
+        &ds,
+        "--split",
+        same.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--batch",
+        "4",
+        "--lr",
+        "3e-3",
+        "--epochs",
+        "120",
+        "--no-augment",
+        "-o",
+        run.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let log = fs::read_to_string(run.join("log.csv")).unwrap();
+    let losses: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(losses.len(), 120);
+    assert!(
+        losses[119] < 0.5 * losses[0],
+        "loss {} -> {}",
+        losses[0],
+        losses[119]
+    );
+    let out = cfra(&[
+        "eval",
+        "--model",
+        run.to_str().unwrap(),
+        "--dataset",
+        &ds,
+        "--split",
+        same.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let accuracy = v["accuracy"].as_f64().unwrap();
+    eprintln!(
+        "overfit: loss {:.4} -> {:.4}, accuracy {accuracy}",
+        losses[0], losses[119]
+    );
+    assert!(
+        accuracy >= 0.8,
+        "accuracy on the training images {accuracy}"
+    );
+}
