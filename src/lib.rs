@@ -18,6 +18,7 @@ pub mod pipeline;
 pub mod progress;
 pub mod protocol;
 pub mod train;
+pub mod visualize;
 
 pub use error::{Error, Result};
 pub use protocol::Protocol;

@@ -289,6 +289,40 @@ pub fn load_example(
     })
 }
 
+/// What a picture of a sample shows: its view (as evaluation sees it), the RGB image through that view
+/// (size x size, 8-bit) and the truth rectangles in the view's frame.
+pub fn display_view(
+    dataset: &Dataset,
+    sample: &Sample,
+    protocol: Protocol,
+    size: usize,
+) -> Result<(View, Rgb, Vec<Rect>)> {
+    let (w, h, data) = read_channels(sample, Input::Rgb)?;
+    let truths = crate::eval::truth_rects(dataset, sample, protocol);
+    let policy = ViewPolicy {
+        protocol,
+        input_size: size,
+        augment: false,
+    };
+    let view = base_view(dataset.format, w, h, &truths, &policy);
+    let planar = resample(&data, w, h, 3, &view);
+    let plane = size * size;
+    let data = (0..plane)
+        .flat_map(|i| (0..3).map(move |k| (k, i)))
+        .map(|(k, i)| (planar[k * plane + i] * 255.0).round().clamp(0.0, 255.0) as u8)
+        .collect();
+    let truths = truths.iter().map(|r| view.rect_to_view(r)).collect();
+    Ok((
+        view,
+        Rgb {
+            width: size,
+            height: size,
+            data,
+        },
+        truths,
+    ))
+}
+
 /// The reference's normalisation: subtract the mean (depth: and clip to [-1, 1]).
 fn normalise(channel: &mut [f32], clip: bool) {
     let mean = channel.iter().map(|&v| v as f64).sum::<f64>() / channel.len().max(1) as f64;

@@ -133,6 +133,14 @@ pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
     )
 }
 
+/// The network's maps of a batch of examples (inference mode; the network's time includes moving the
+/// output to the CPU).
+pub fn infer(net: &Cfra, examples: &[Example], device: &Device) -> Result<Vec<Maps>> {
+    let (x, _) = batch_tensors(examples, net.input.channels(), device)?;
+    let out = net.forward_t(&x, false)?.to_device(&Device::Cpu)?;
+    (0..examples.len()).map(|i| maps_of(&out, i)).collect()
+}
+
 /// Timing of a model evaluation.
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
@@ -166,14 +174,11 @@ pub fn evaluate_samples(
             .par_iter()
             .map(|s| load_example(dataset, s, net.input, &policy, None))
             .collect::<Result<_>>()?;
-        let (x, _) = batch_tensors(&examples, net.input.channels(), device)?;
         let t = Instant::now();
-        let out = net.forward_t(&x, false)?;
-        let out = out.to_device(&Device::Cpu)?;
+        let all_maps = infer(net, &examples, device)?;
         net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
-        for (i, ex) in examples.iter().enumerate() {
-            let maps = maps_of(&out, i)?;
-            let grasps = decode(&maps, &decode_params, params.top_k);
+        for (ex, maps) in examples.iter().zip(&all_maps) {
+            let grasps = decode(maps, &decode_params, params.top_k);
             let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
             let best_iou =
                 image_best_iou(&rects, &prepare_all(&ex.truths, params.iou_mode), params);
@@ -225,7 +230,7 @@ fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
     crate::error::write_atomic(path, &bytes)
 }
 
-fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
+pub fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
     let bytes = crate::error::read_file(path)?;
     csv::Reader::from_reader(bytes.as_slice())
         .deserialize()

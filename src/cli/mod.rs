@@ -11,6 +11,7 @@ mod predict;
 mod split;
 mod synth;
 mod train;
+mod visualize;
 
 /// Planar robotic grasp detection toolkit: datasets, splits, the rectangle metric and the CFRA network.
 #[derive(Debug, Parser)]
@@ -38,6 +39,8 @@ pub enum Command {
     Predict(predict::PredictArgs),
     /// Measure speed: medians of repeated runs.
     Bench(bench::BenchArgs),
+    /// Draw rectangles and Q / angle / width maps, model comparisons and training curves.
+    Visualize(visualize::VisualizeArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -50,6 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bench(args) => bench::run(args),
         Command::Train(args) => train::run(args),
         Command::Predict(args) => predict::run(args),
+        Command::Visualize(args) => visualize::run(args),
     }
 }
 

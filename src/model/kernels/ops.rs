@@ -261,25 +261,27 @@ impl CustomOp3 for BatchNormTrainOp {
             with_f32(grad, |gs| {
                 with_f32(res, |ys| {
                     // The gradient through the ReLU, then the per-channel sums of dy and dy * xhat.
-                    let masked = |i: usize| {
-                        if self.relu && ys[i] <= 0.0 {
-                            0.0
-                        } else {
-                            gs[i]
-                        }
+                    let gm: Vec<f32> = if self.relu {
+                        gs.par_iter()
+                            .zip(ys.par_iter())
+                            .map(|(&g, &y)| if y > 0.0 { g } else { 0.0 })
+                            .collect()
+                    } else {
+                        gs.to_vec()
                     };
+                    let xhat = |ch: usize, v: f32| (v - self.mean[ch]) * self.invstd[ch];
                     let sums: Vec<(f32, f32)> = (0..c)
                         .into_par_iter()
                         .map(|ch| {
                             let (mut sg, mut sgx) = (0f64, 0f64);
                             for n in 0..b {
-                                let base = (n * c + ch) * plane;
-                                let (mut a, mut a2) = (0f32, 0f32);
-                                for i in base..base + plane {
-                                    let d = masked(i);
-                                    a += d;
-                                    a2 += d * (xs[i] - self.mean[ch]) * self.invstd[ch];
-                                }
+                                let at = (n * c + ch) * plane..(n * c + ch + 1) * plane;
+                                let (a, a2) = gm[at.clone()]
+                                    .iter()
+                                    .zip(&xs[at])
+                                    .fold((0f32, 0f32), |(a, a2), (&d, &v)| {
+                                        (a + d, a2 + d * xhat(ch, v))
+                                    });
                                 sg += a as f64;
                                 sgx += a2 as f64;
                             }
@@ -291,11 +293,9 @@ impl CustomOp3 for BatchNormTrainOp {
                         let ch = p % c;
                         let (sg, sgx) = sums[ch];
                         let k = gv[ch] * self.invstd[ch];
-                        let base = p * plane;
-                        for (j, o) in out.iter_mut().enumerate() {
-                            let i = base + j;
-                            let xhat = (xs[i] - self.mean[ch]) * self.invstd[ch];
-                            *o = k * (masked(i) - sg / count - xhat * sgx / count);
+                        let at = p * plane..(p + 1) * plane;
+                        for ((o, &d), &v) in out.iter_mut().zip(&gm[at.clone()]).zip(&xs[at]) {
+                            *o = k * (d - sg / count - xhat(ch, v) * sgx / count);
                         }
                     });
                     let dgamma: Vec<f32> = sums.iter().map(|s| s.1).collect();

@@ -1,0 +1,179 @@
+//! `cfra visualize`: panels and grids of rectangles and maps, a comparison of models, training curves.
+
+use anyhow::{bail, Context};
+use cfra::dataset::{Dataset, FormatChoice, Sample};
+use cfra::visualize::{self, sources, ImageView};
+use cfra::Protocol;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct VisualizeArgs {
+    /// Dataset folder (not needed with --run).
+    #[arg(long, required_unless_present = "run")]
+    dataset: Option<PathBuf>,
+    /// Predictions CSV (image,x,y,angle,width,height,quality): the rectangle row only.
+    #[arg(long, conflicts_with_all = ["maps", "model"])]
+    predictions: Option<PathBuf>,
+    /// Maps npz files as `cfra predict --maps` writes them, each named <image id>.npz.
+    #[arg(long, num_args = 1.., conflicts_with = "model")]
+    maps: Vec<PathBuf>,
+    /// Trained models (run folders or checkpoints); two or more also give compare.png.
+    #[arg(long, num_args = 1..)]
+    model: Vec<PathBuf>,
+    /// A training run folder: draw its log as curves.png.
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Image ids (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    images: Vec<String>,
+    /// Take the images from this split's test set.
+    #[arg(long)]
+    split: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    fold: usize,
+    /// How many images (from the split's test set, or the dataset's first).
+    #[arg(long, default_value_t = 8)]
+    count: usize,
+    /// Predicted rectangles drawn (and scored) per image.
+    #[arg(long, default_value_t = 1)]
+    top_k: usize,
+    /// compat or strict: the view, the decoding and the metric.
+    #[arg(long, default_value = "compat")]
+    protocol: Protocol,
+    #[arg(long, default_value = "auto")]
+    format: FormatChoice,
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<&'a Sample>> {
+    let ids: Vec<String> = if !args.images.is_empty() {
+        args.images.clone()
+    } else if let Some(split) = &args.split {
+        let split = cfra::dataset::split::Split::read(split)?;
+        split.fold(args.fold)?.test.clone()
+    } else if !args.maps.is_empty() {
+        args.maps.iter().map(|p| stem(p)).collect()
+    } else {
+        dataset.samples.iter().map(|s| s.id.clone()).collect()
+    };
+    let ids: Vec<String> = if args.images.is_empty() {
+        ids.into_iter().take(args.count).collect()
+    } else {
+        ids
+    };
+    Ok(cfra::train::pick(dataset, &ids)?)
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// A model's name in pictures: its run folder's name, or the checkpoint's file stem.
+fn model_name(p: &Path) -> String {
+    if p.is_dir() {
+        p.file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    } else {
+        stem(p)
+    }
+}
+
+fn write_views(dir: &Path, views: &[ImageView], written: &mut Vec<PathBuf>) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for v in views {
+        let path = dir.join(format!("{}.png", v.id));
+        visualize::save_png(&path, &visualize::panel(v))?;
+        written.push(path);
+    }
+    let path = dir.join("grid.png");
+    visualize::save_png(&path, &visualize::grid(views))?;
+    written.push(path);
+    Ok(())
+}
+
+pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
+    let mut written = Vec::new();
+    std::fs::create_dir_all(&args.output)
+        .with_context(|| format!("cannot create {}", args.output.display()))?;
+    if let Some(run) = &args.run {
+        let log = cfra::train::read_log(&run.join("log.csv"))?;
+        if log.is_empty() {
+            bail!(
+                "{}: the log has no epochs yet",
+                run.join("log.csv").display()
+            );
+        }
+        let path = args.output.join("curves.png");
+        visualize::save_png(&path, &visualize::curves(&log))?;
+        written.push(path);
+    }
+    if let Some(root) = &args.dataset {
+        let dataset = Dataset::open(root, args.format)
+            .with_context(|| format!("cannot read the dataset {}", root.display()))?;
+        let samples = chosen(&args, &dataset)?;
+        if let Some(csv) = &args.predictions {
+            let predictions = cfra::eval::read_predictions(csv)?;
+            let views = sources::from_predictions(
+                &dataset,
+                &samples,
+                &predictions,
+                args.protocol,
+                args.top_k,
+            )?;
+            write_views(&args.output, &views, &mut written)?;
+        } else if !args.maps.is_empty() {
+            let mut maps = BTreeMap::new();
+            for p in &args.maps {
+                maps.insert(stem(p), cfra::decode::load_maps(p)?);
+            }
+            let views = sources::from_maps(&dataset, &samples, &maps, args.protocol, args.top_k)?;
+            write_views(&args.output, &views, &mut written)?;
+        } else if !args.model.is_empty() {
+            let device = super::device(&args.device)?;
+            let mut models = Vec::new();
+            for m in &args.model {
+                let (net, _) = cfra::model::checkpoint::load_model(m, &device)
+                    .with_context(|| format!("cannot load the model {}", m.display()))?;
+                let views = sources::from_model(
+                    &dataset,
+                    &samples,
+                    &net,
+                    args.protocol,
+                    args.top_k,
+                    &device,
+                )?;
+                let dir = if args.model.len() == 1 {
+                    args.output.clone()
+                } else {
+                    args.output.join(model_name(m))
+                };
+                write_views(&dir, &views, &mut written)?;
+                models.push((model_name(m), views));
+            }
+            if models.len() > 1 {
+                let path = args.output.join("compare.png");
+                visualize::save_png(&path, &visualize::comparison(&models))?;
+                written.push(path);
+            }
+        } else {
+            bail!("give --predictions, --maps or --model (or --run for training curves)");
+        }
+    }
+    for p in &written {
+        println!("{}", p.display());
+    }
+    eprintln!(
+        "{} pictures written to {}",
+        written.len(),
+        args.output.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

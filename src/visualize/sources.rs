@@ -1,0 +1,142 @@
+//! What the pictures are made from: a predictions CSV (grasps in original pixels, scored as
+//! `cfra eval --predictions` scores them), saved maps (one npz an image, in the label-free `strict` view
+//! that `cfra predict --maps` writes), or a trained model run here (in the view of the chosen protocol,
+//! scored as `cfra eval --model` scores). Each gives one [`ImageView`] an image, in the view's frame.
+
+use super::ImageView;
+use crate::dataset::{Dataset, Sample};
+use crate::decode::{decode, Maps};
+use crate::eval::{score_rects, truth_rects, Predictions};
+use crate::metric::MetricParams;
+use crate::model::Cfra;
+use crate::pipeline::{display_view, load_example, View, ViewPolicy};
+use crate::Protocol;
+use crate::Result;
+use candle_core::Device;
+use std::collections::BTreeMap;
+
+fn metric(protocol: Protocol, top_k: usize) -> MetricParams {
+    let mut params = protocol.metric();
+    params.top_k = top_k.max(1);
+    params
+}
+
+/// Views of images with predictions from a CSV; images without predictions show none and fail.
+pub fn from_predictions(
+    dataset: &Dataset,
+    samples: &[&Sample],
+    predictions: &Predictions,
+    protocol: Protocol,
+    top_k: usize,
+) -> Result<Vec<ImageView>> {
+    let params = metric(protocol, top_k);
+    samples
+        .iter()
+        .map(|s| {
+            let (view, rgb, truths) =
+                display_view(dataset, s, protocol, crate::pipeline::CORNELL_CROP)?;
+            let original: Vec<_> = predictions
+                .get(&s.id)
+                .map(|p| {
+                    p.iter()
+                        .take(params.top_k)
+                        .map(|p| p.grasp.to_rect())
+                        .collect()
+                })
+                .unwrap_or_default();
+            let best_iou = score_rects(&original, &truth_rects(dataset, s, protocol), &params);
+            Ok(ImageView {
+                id: s.id.clone(),
+                rgb,
+                truths,
+                predicted: original.iter().map(|r| view.rect_to_view(r)).collect(),
+                maps: None,
+                success: best_iou > params.iou_threshold,
+                best_iou,
+            })
+        })
+        .collect()
+}
+
+/// Decodes maps in a view and scores them there.
+fn view_of_maps(
+    id: &str,
+    rgb: crate::dataset::images::Rgb,
+    truths: Vec<crate::grasp::Rect>,
+    maps: Maps,
+    protocol: Protocol,
+    params: &MetricParams,
+) -> ImageView {
+    let grasps = decode(&maps, &protocol.decode(), params.top_k);
+    let predicted: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
+    let best_iou = score_rects(&predicted, &truths, params);
+    ImageView {
+        id: id.to_string(),
+        rgb,
+        truths,
+        predicted,
+        maps: Some(maps),
+        success: best_iou > params.iou_threshold,
+        best_iou,
+    }
+}
+
+/// Views of images with saved maps (keyed by sample id), in the strict view at the maps' size.
+pub fn from_maps(
+    dataset: &Dataset,
+    samples: &[&Sample],
+    maps: &BTreeMap<String, Maps>,
+    protocol: Protocol,
+    top_k: usize,
+) -> Result<Vec<ImageView>> {
+    let params = metric(protocol, top_k);
+    samples
+        .iter()
+        .map(|s| {
+            let m = maps.get(&s.id).ok_or_else(|| {
+                crate::Error::Invalid(format!("no maps were given for image {}", s.id))
+            })?;
+            let (_, rgb, truths) = display_view(dataset, s, Protocol::Strict, m.width)?;
+            Ok(view_of_maps(
+                &s.id,
+                rgb,
+                truths,
+                m.clone(),
+                protocol,
+                &params,
+            ))
+        })
+        .collect()
+}
+
+/// Views of images run through a model, in the protocol's view at the network's input size.
+pub fn from_model(
+    dataset: &Dataset,
+    samples: &[&Sample],
+    net: &Cfra,
+    protocol: Protocol,
+    top_k: usize,
+    device: &Device,
+) -> Result<Vec<ImageView>> {
+    let params = metric(protocol, top_k);
+    let policy = ViewPolicy {
+        protocol,
+        input_size: net.config.input_size,
+        augment: false,
+    };
+    let mut out = Vec::with_capacity(samples.len());
+    for chunk in samples.chunks(8) {
+        let examples = chunk
+            .iter()
+            .map(|s| load_example(dataset, s, net.input, &policy, None))
+            .collect::<Result<Vec<_>>>()?;
+        let maps = crate::train::infer(net, &examples, device)?;
+        for ((s, ex), m) in chunk.iter().zip(examples).zip(maps) {
+            let (view, rgb, _): (View, _, _) =
+                display_view(dataset, s, protocol, net.config.input_size)?;
+            debug_assert_eq!(view, ex.view);
+            out.push(view_of_maps(&s.id, rgb, ex.truths, m, protocol, &params));
+        }
+    }
+    Ok(out)
+}
