@@ -40,6 +40,8 @@ pub struct DataBench {
     pub pcd_parse_ms: f64,
     /// Discover and read the annotations of 1,000 Cornell samples (rayon, all threads).
     pub annotation_scan_1000_ms: f64,
+    /// Render a 4-row x 8-column grid of 224-pixel panels (rectangles, Q, angle, width), one thread.
+    pub visualize_grid_ms: f64,
 }
 
 /// Network-like maps: a few Gaussian blobs of quality with a constant angle and width each.
@@ -158,6 +160,7 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
         pcd_depth_ms,
         pcd_parse_ms,
         annotation_scan_1000_ms,
+        visualize_grid_ms: visualize_grid_ms(),
     })
 }
 
@@ -248,5 +251,15 @@ pub fn model_speed(
         forward_b1_ms: b1,
         forward_b8_ms_per_image: b8 / 8.0,
         train_step_b8_s: step / 1e3,
+    })
+}
+
+/// Median ms to render the paper-style grid of 8 images with maps (4 rows x 8 columns of 224 pixels).
+pub fn visualize_grid_ms() -> f64 {
+    let views: Vec<_> = (0..8)
+        .map(|k| crate::visualize::synthetic_view(&format!("image-{k}"), 224, k))
+        .collect();
+    median_ms(5, || {
+        std::hint::black_box(crate::visualize::grid(&views));
     })
 }

@@ -59,14 +59,29 @@ fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<
     } else if !args.maps.is_empty() {
         args.maps.iter().map(|p| stem(p)).collect()
     } else {
-        dataset.samples.iter().map(|s| s.id.clone()).collect()
+        let drawable = dataset.samples.iter().filter(|s| s.rgb.is_some());
+        drawable.map(|s| s.id.clone()).collect()
     };
     let ids: Vec<String> = if args.images.is_empty() {
         ids.into_iter().take(args.count).collect()
     } else {
         ids
     };
-    Ok(cfra::train::pick(dataset, &ids)?)
+    let picked = cfra::train::pick(dataset, &ids)?;
+    let (with, without): (Vec<&Sample>, Vec<&Sample>) =
+        picked.into_iter().partition(|s| s.rgb.is_some());
+    if !without.is_empty() {
+        let names: Vec<&str> = without.iter().map(|s| s.id.as_str()).collect();
+        eprintln!(
+            "skipped {} images without an RGB image: {}",
+            names.len(),
+            names.join(", ")
+        );
+    }
+    if with.is_empty() {
+        bail!("none of the chosen images has an RGB image to draw on");
+    }
+    Ok(with)
 }
 
 fn stem(p: &Path) -> String {

@@ -29,6 +29,8 @@ use image::{Rgb, RgbImage};
 /// Side of one cell of a panel or grid, in pixels.
 pub const CELL: u32 = 224;
 const CAPTION: u32 = 22;
+/// Height of a grid's column headers (two lines).
+const HEADER: u32 = 38;
 const MARGIN: u32 = 6;
 const BAR: u32 = 12;
 const BAR_LABELS: u32 = 44;
@@ -51,13 +53,38 @@ pub struct ImageView {
 
 impl ImageView {
     pub fn caption(&self) -> String {
-        format!(
-            "{}  {}  IoU {:.2}",
-            self.id,
-            if self.success { "success" } else { "fail" },
-            self.best_iou
-        )
+        format!("{}  {}", self.id, self.outcome())
     }
+
+    /// "success IoU 0.74", "fail IoU 0.13", or "no prediction".
+    pub fn outcome(&self) -> String {
+        if self.predicted.is_empty() {
+            "no prediction".to_string()
+        } else {
+            format!(
+                "{} IoU {:.2}",
+                if self.success { "success" } else { "fail" },
+                self.best_iou
+            )
+        }
+    }
+}
+
+/// `text` shortened in the middle (with an ellipsis) until it fits `max_width` pixels at `size`.
+pub fn fit(text: &str, size: f32, max_width: u32) -> String {
+    let chars: Vec<char> = text.chars().collect();
+    if draw::text_size(size, text).0 <= max_width {
+        return text.to_string();
+    }
+    for keep in (2..chars.len()).rev() {
+        let head: String = chars[..keep.div_ceil(2)].iter().collect();
+        let tail: String = chars[chars.len() - keep / 2..].iter().collect();
+        let candidate = format!("{head}…{tail}");
+        if draw::text_size(size, &candidate).0 <= max_width {
+            return candidate;
+        }
+    }
+    "…".to_string()
 }
 
 /// The three maps a picture shows.
@@ -205,7 +232,8 @@ pub fn panel(v: &ImageView) -> RgbImage {
     let width = MARGIN + cells * (CELL + MARGIN) + if maps { 3 * bar_width() } else { 0 };
     let height = CAPTION + CELL + 2 * MARGIN;
     let mut img = RgbImage::from_pixel(width, height, draw::WHITE);
-    draw::text(&mut img, MARGIN as i32, 4, 15.0, draw::BLACK, &v.caption());
+    let caption = fit(&v.caption(), 15.0, width - 2 * MARGIN);
+    draw::text(&mut img, MARGIN as i32, 4, 15.0, draw::BLACK, &caption);
     let top = CAPTION + MARGIN;
     draw::blit(&mut img, &rect_cell(v), (MARGIN, top));
     if maps {
@@ -236,22 +264,33 @@ pub struct Row {
     pub bar: Option<(MapKind, f64)>,
 }
 
-/// Lays out rows of cells under column headers.
-pub fn layout(headers: &[String], rows: &[Row]) -> RgbImage {
+/// Lays out rows of cells under column headers (each header up to two lines, fitted to the cell).
+pub fn layout(headers: &[Vec<String>], rows: &[Row]) -> RgbImage {
     let columns = rows.iter().map(|r| r.cells.len()).max().unwrap_or(0) as u32;
     let bars = rows.iter().any(|r| r.bar.is_some());
     let width = ROW_LABEL + columns * (CELL + MARGIN) + if bars { bar_width() } else { 0 } + MARGIN;
-    let height = CAPTION + rows.len() as u32 * (CELL + MARGIN) + MARGIN;
+    let height = HEADER + rows.len() as u32 * (CELL + MARGIN) + MARGIN;
     let mut img = RgbImage::from_pixel(width, height, draw::WHITE);
-    for (c, h) in headers.iter().enumerate() {
+    for (c, lines) in headers.iter().enumerate() {
         let x = ROW_LABEL + c as u32 * (CELL + MARGIN);
-        draw::text(&mut img, x as i32, 4, 13.0, draw::BLACK, h);
+        for (k, line) in lines.iter().take(2).enumerate() {
+            let line = fit(line, 13.0, CELL - 4);
+            draw::text(
+                &mut img,
+                x as i32,
+                3 + 16 * k as i32,
+                13.0,
+                draw::BLACK,
+                &line,
+            );
+        }
     }
     for (r, row) in rows.iter().enumerate() {
-        let y = CAPTION + r as u32 * (CELL + MARGIN);
+        let y = HEADER + r as u32 * (CELL + MARGIN);
         for (k, line) in row.label.iter().enumerate() {
+            let line = fit(line, 14.0, ROW_LABEL - MARGIN - 2);
             let ty = y as i32 + CELL as i32 / 2 - 9 * row.label.len() as i32 + 18 * k as i32;
-            draw::text(&mut img, MARGIN as i32, ty, 14.0, draw::BLACK, line);
+            draw::text(&mut img, MARGIN as i32, ty, 14.0, draw::BLACK, &line);
         }
         for (c, cell) in row.cells.iter().enumerate() {
             draw::blit(&mut img, cell, (ROW_LABEL + c as u32 * (CELL + MARGIN), y));
@@ -265,7 +304,10 @@ pub fn layout(headers: &[String], rows: &[Row]) -> RgbImage {
 
 /// Figures 5 and 7: rows rectangles, Q, angle, width (rectangles only without maps); columns images.
 pub fn grid(views: &[ImageView]) -> RgbImage {
-    let headers: Vec<String> = views.iter().map(ImageView::caption).collect();
+    let headers: Vec<Vec<String>> = views
+        .iter()
+        .map(|v| vec![v.id.clone(), v.outcome()])
+        .collect();
     let mut rows = vec![Row {
         label: vec!["rectangles".into()],
         cells: views.iter().map(rect_cell).collect(),
@@ -287,9 +329,9 @@ pub fn grid(views: &[ImageView]) -> RgbImage {
 /// Figures 6 and 8: for each model (name, its views of the same images) a rectangle row with each
 /// cell's success and IoU, and a Q row when it has maps; columns images.
 pub fn comparison(models: &[(String, Vec<ImageView>)]) -> RgbImage {
-    let headers: Vec<String> = models
+    let headers: Vec<Vec<String>> = models
         .first()
-        .map(|(_, vs)| vs.iter().map(|v| v.id.clone()).collect())
+        .map(|(_, vs)| vs.iter().map(|v| vec![v.id.clone()]).collect())
         .unwrap_or_default();
     let mut rows = Vec::new();
     for (name, views) in models {
@@ -297,11 +339,7 @@ pub fn comparison(models: &[(String, Vec<ImageView>)]) -> RgbImage {
             .iter()
             .map(|v| {
                 let mut cell = rect_cell(v);
-                let note = format!(
-                    "{} {:.2}",
-                    if v.success { "success" } else { "fail" },
-                    v.best_iou
-                );
+                let note = v.outcome();
                 let (tw, th) = draw::text_size(13.0, &note);
                 imageproc::drawing::draw_filled_rect_mut(
                     &mut cell,
@@ -340,4 +378,41 @@ pub fn save_png(path: &std::path::Path, img: &RgbImage) -> crate::Result<()> {
     )
     .map_err(|e| crate::Error::format(path, e.to_string()))?;
     crate::error::write_atomic(path, &bytes)
+}
+
+/// A deterministic synthetic image view (a gradient, one truth and one predicted rectangle, blob maps)
+/// for golden-image tests and the rendering benchmark.
+pub fn synthetic_view(id: &str, size: usize, seed: u64) -> ImageView {
+    let (maps, truths) = crate::bench::synthetic_maps(size, seed);
+    let data = (0..size * size)
+        .flat_map(|i| {
+            let (r, c) = (i / size, i % size);
+            [
+                (60 + 120 * c / size) as u8,
+                (80 + 100 * r / size) as u8,
+                (140 + (seed as usize * 37) % 100) as u8,
+            ]
+        })
+        .collect();
+    let truth = truths[0].to_rect();
+    let predicted = crate::grasp::Grasp {
+        x: truths[0].x + 4.0,
+        y: truths[0].y - 3.0,
+        angle: truths[0].angle + 0.2,
+        ..truths[0]
+    }
+    .to_rect();
+    ImageView {
+        id: id.to_string(),
+        rgb: RgbView {
+            width: size,
+            height: size,
+            data,
+        },
+        truths: vec![truth],
+        predicted: vec![predicted],
+        maps: Some(maps),
+        success: seed % 2 == 0,
+        best_iou: 0.1 * seed as f64,
+    }
 }
