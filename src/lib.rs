@@ -17,6 +17,7 @@ pub mod npz;
 pub mod pipeline;
 pub mod progress;
 pub mod protocol;
+pub mod reproduce;
 pub mod train;
 pub mod visualize;
 

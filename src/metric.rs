@@ -430,7 +430,7 @@ pub struct Accumulator {
 }
 
 /// The summary of a scored set of images.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Summary {
     pub images: usize,
     pub correct: usize,
@@ -439,7 +439,7 @@ pub struct Summary {
     pub sweep: Vec<SweepPoint>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct SweepPoint {
     pub iou_threshold: f64,
     pub correct: usize,

@@ -6,7 +6,9 @@
 //! the optimiser's moments) ends with the same weights as one that was never interrupted. Validation after
 //! every epoch: on the split's `val` set under `strict`, on the test set under `compat` (as the reference
 //! does, and labelled so in the log and sidecar). `best` is the checkpoint of the best validation accuracy.
-//! A NaN or infinite loss stops the run with an error; the last good checkpoint stays.
+//! A NaN or infinite loss stops the run with an error; the last good checkpoint stays. The learning rate
+//! is constant (the paper's setting) or, with `cosine`, decays as a half cosine from `lr` to 0 over all
+//! the run's steps (a function of the step count, so resuming keeps it).
 
 use crate::dataset::split::Split;
 use crate::dataset::synth::Rng;
@@ -40,6 +42,8 @@ pub struct TrainConfig {
     pub out: PathBuf,
     pub resume: bool,
     pub augment: bool,
+    /// Cosine decay of the learning rate from `lr` to 0 over the run (the paper's is constant).
+    pub cosine: bool,
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
 }
@@ -58,7 +62,7 @@ pub struct EpochLog {
     pub seconds: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TrainSummary {
     pub epochs: usize,
     pub best_epoch: usize,
@@ -339,6 +343,10 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                     epoch + 1,
                     last_w.display()
                 )));
+            }
+            if cfg.cosine {
+                let progress = adam.step as f64 / (cfg.epochs * batches).max(1) as f64;
+                adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
             }
             adam.backward_step(&total)?;
             sums[0] += value * chunk.len() as f64;

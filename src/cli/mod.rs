@@ -8,6 +8,7 @@ mod dataset;
 mod eval;
 mod grasps;
 mod predict;
+mod reproduce;
 mod split;
 mod synth;
 mod train;
@@ -41,6 +42,10 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Draw rectangles and Q / angle / width maps, model comparisons and training curves.
     Visualize(visualize::VisualizeArgs),
+    /// Train and evaluate the four variants on one split: Table III.
+    Ablate(reproduce::AblateArgs),
+    /// The paper's Tables I-III from a configuration (or --quick, on generated data).
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -54,6 +59,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Train(args) => train::run(args),
         Command::Predict(args) => predict::run(args),
         Command::Visualize(args) => visualize::run(args),
+        Command::Ablate(args) => reproduce::ablate(args),
+        Command::Reproduce(args) => reproduce::run(args),
     }
 }
 

@@ -40,6 +40,9 @@ pub struct TrainArgs {
     /// Turn off the training augmentation (zoom and quarter turns).
     #[arg(long)]
     no_augment: bool,
+    /// Decay the learning rate as a half cosine to 0 over the run (default: constant, as the paper).
+    #[arg(long)]
+    cosine: bool,
     #[arg(short = 'o', long)]
     output: PathBuf,
     /// Continue from RUN_DIR/last.
@@ -75,6 +78,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         out: args.output.clone(),
         resume: args.resume,
         augment: !args.no_augment,
+        cosine: args.cosine,
         stop_after: args.stop_after,
     };
     let device = super::device(&args.device)?;

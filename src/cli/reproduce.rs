@@ -1,0 +1,135 @@
+//! `cfra reproduce` (the paper's tables from a configuration) and `cfra ablate` (Table III on one split).
+
+use anyhow::{bail, Context};
+use cfra::dataset::Dataset;
+use cfra::dataset::split::Split;
+use cfra::model::{Input, Variant};
+use cfra::reproduce::{self, report, ReproConfig, TrainSettings};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct ReproduceArgs {
+    /// A configuration file (TOML; see configs/ and docs/reproduction.md).
+    #[arg(long, conflicts_with = "quick")]
+    config: Option<PathBuf>,
+    /// The embedded default: generated data, the tiny network, about 15 minutes on 2 cores.
+    #[arg(long)]
+    quick: bool,
+    #[arg(short = 'o', long)]
+    output: PathBuf,
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
+    let (text, base, origin) = match (&args.config, args.quick) {
+        (Some(p), false) => (
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?,
+            p.parent().map(PathBuf::from).unwrap_or_default(),
+            p.clone(),
+        ),
+        (None, true) => (
+            reproduce::QUICK.to_string(),
+            PathBuf::from("."),
+            PathBuf::from("configs/quick.toml (embedded)"),
+        ),
+        _ => bail!("give --config FILE or --quick"),
+    };
+    let cfg = ReproConfig::parse(&text, &origin)?;
+    let device = super::device(&args.device)?;
+    let outcome = reproduce::run(&cfg, &base, &args.output, &device)?;
+    let report_path = report::write_report(&args.output, &cfg.name, &outcome, &text)?;
+    println!("## Table I\n\n{}", report::dataset_table(&outcome.rows, "I"));
+    println!("## Table II\n\n{}", report::dataset_table(&outcome.rows, "II"));
+    println!("## Table III\n\n{}", report::ablation_table(&outcome.rows));
+    for n in &outcome.notes {
+        println!("note: {n}");
+    }
+    println!(
+        "report: {} (numbers also in {})",
+        report_path.display(),
+        args.output.join("results.json").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Debug, clap::Args)]
+pub struct AblateArgs {
+    #[arg(long)]
+    dataset: PathBuf,
+    #[arg(long)]
+    split: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    fold: usize,
+    /// paper or tiny.
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    #[arg(long)]
+    input_size: Option<usize>,
+    #[arg(long, default_value = "rgb")]
+    input: Input,
+    /// The budget of every variant.
+    #[arg(long, default_value_t = 50)]
+    epochs: usize,
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    no_augment: bool,
+    #[arg(long)]
+    cosine: bool,
+    #[arg(short = 'o', long)]
+    output: PathBuf,
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
+    let dataset = Dataset::open(&args.dataset, Default::default())
+        .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
+    let split = Split::read(&args.split)?;
+    split.check_dataset(&dataset)?;
+    let settings = TrainSettings {
+        preset: args.preset,
+        input_size: args.input_size,
+        input: args.input,
+        epochs: args.epochs,
+        batch: args.batch,
+        lr: args.lr,
+        seed: args.seed,
+        cosine: args.cosine,
+        augment: !args.no_augment,
+    };
+    let device = super::device(&args.device)?;
+    let name = reproduce::paper_dataset(dataset.format);
+    let mut results = Vec::new();
+    for v in Variant::ALL {
+        let e = reproduce::train_and_evaluate(
+            &args.dataset,
+            &dataset,
+            &args.split,
+            &split,
+            args.fold,
+            v,
+            &settings,
+            &args.output.join("runs"),
+            "ablate",
+            &device,
+        )?;
+        results.push((v, e));
+    }
+    let split_name = reproduce::mode_name(split.mode);
+    let rows = reproduce::ablation_rows(name, split_name, &results);
+    report::write_ablation(&args.output, &rows)?;
+    print!("{}", report::ablation_table(&rows));
+    println!(
+        "Table III written to {} and {}",
+        args.output.join("table3.md").display(),
+        args.output.join("table3.csv").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

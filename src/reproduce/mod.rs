@@ -1,0 +1,617 @@
+//! `cfra reproduce` and `cfra ablate`: the paper's Tables I-III from one command.
+//!
+//! A configuration ([`ReproConfig`], TOML) names the datasets (a path, or a synthetic one generated
+//! here), the splits to make, the training settings and the ablation. Each dataset's splits are made
+//! (image-wise, sequential, object-wise where object ids exist), the full model is trained on each, then
+//! evaluated twice:
+//! - `compat`: the `best` checkpoint, which (as the reference does) is the epoch with the best accuracy on
+//!   the test set itself, with label-centred crops, raster IoU and the reference's decoding;
+//! - `strict`: the `last` checkpoint (no epoch is chosen on the test set), centre crops, exact IoU and the
+//!   corrected decoding.
+//!
+//! Both come from one training, so the two rows of a table differ only by the protocol. The ablation
+//! trains the four variants with the same data, seeds and budget. Every stage lives in a folder named by a
+//! hash of its configuration (`runs/<dataset>-<split>-<variant>-<hash>`): a finished stage (its
+//! `summary.json`, its `eval-<protocol>.json`) is reused, an interrupted training resumes from its `last`
+//! checkpoint. `report.md` (tables with the paper's values beside ours, figures) and `results.json`
+//! (every number of the report) are written at the end.
+
+pub mod paper;
+pub mod report;
+
+use crate::dataset::split::{self, Split, SplitConfig, SplitMode};
+use crate::dataset::synth::{self, Layout, SynthConfig};
+use crate::dataset::{Dataset, Format};
+use crate::model::checkpoint;
+use crate::model::{Config, Input, Variant};
+use crate::train::{self, TrainConfig, TrainSummary};
+use crate::{Error, Protocol, Result};
+use candle_core::Device;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The embedded default: generated Cornell- and Jacquard-layout data at a scale that runs in minutes.
+pub const QUICK: &str = include_str!("../../configs/quick.toml");
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReproConfig {
+    #[serde(default = "default_name")]
+    pub name: String,
+    #[serde(default)]
+    pub train: TrainSettings,
+    pub cornell: Option<DatasetSettings>,
+    pub jacquard: Option<DatasetSettings>,
+    /// A multi-object set (Table I's layout, reported as its own rows).
+    pub clutter: Option<DatasetSettings>,
+    #[serde(default)]
+    pub ablation: AblationSettings,
+    /// Test images in each dataset's figure of sample panels.
+    #[serde(default = "default_panels")]
+    pub panels: usize,
+}
+
+fn default_name() -> String {
+    "reproduction".into()
+}
+fn default_panels() -> usize {
+    4
+}
+
+/// Training settings; the defaults are the paper's (Cornell).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    pub preset: String,
+    pub input_size: Option<usize>,
+    pub input: Input,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub seed: u64,
+    pub cosine: bool,
+    pub augment: bool,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            preset: "paper".into(),
+            input_size: None,
+            input: Input::Rgb,
+            epochs: 50,
+            batch: 8,
+            lr: 1e-4,
+            seed: 0,
+            cosine: false,
+            augment: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSettings {
+    /// The dataset's folder (relative paths are taken from the configuration file's folder).
+    pub path: Option<PathBuf>,
+    /// Generate the dataset instead (into `OUT_DIR/data/<name>`).
+    pub synthetic: Option<SyntheticSettings>,
+    /// Splits to make and train on: a mode, or `{ mode = "...", epochs = N }` with its own budget.
+    #[serde(default = "default_splits")]
+    pub splits: Vec<SplitEntry>,
+    #[serde(default = "default_test_fraction")]
+    pub test_fraction: f64,
+    #[serde(default)]
+    pub split_seed: u32,
+    /// Overrides of `[train]` for this dataset.
+    pub epochs: Option<usize>,
+    pub batch: Option<usize>,
+    pub input_size: Option<usize>,
+    pub lr: Option<f64>,
+}
+
+fn default_splits() -> Vec<SplitEntry> {
+    vec![
+        SplitEntry::Mode(SplitMode::ImageWise),
+        SplitEntry::Mode(SplitMode::ObjectWise),
+    ]
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SplitEntry {
+    Mode(SplitMode),
+    Detailed {
+        mode: SplitMode,
+        epochs: Option<usize>,
+    },
+}
+
+impl SplitEntry {
+    pub fn mode(&self) -> SplitMode {
+        match self {
+            SplitEntry::Mode(m) | SplitEntry::Detailed { mode: m, .. } => *m,
+        }
+    }
+    fn epochs(&self) -> Option<usize> {
+        match self {
+            SplitEntry::Mode(_) => None,
+            SplitEntry::Detailed { epochs, .. } => *epochs,
+        }
+    }
+}
+fn default_test_fraction() -> f64 {
+    0.1
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SyntheticSettings {
+    pub images: usize,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AblationSettings {
+    /// Datasets the ablation runs on (those configured).
+    pub datasets: Vec<String>,
+    pub split: SplitMode,
+    /// The budget of every variant (default: the dataset's epochs).
+    pub epochs: Option<usize>,
+}
+
+impl Default for AblationSettings {
+    fn default() -> Self {
+        AblationSettings {
+            datasets: vec!["cornell".into(), "jacquard".into()],
+            split: SplitMode::ImageWise,
+            epochs: None,
+        }
+    }
+}
+
+impl ReproConfig {
+    pub fn parse(text: &str, origin: &Path) -> Result<Self> {
+        toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start].lines().count().max(1))
+                .unwrap_or(0);
+            Error::parse(origin, line, e.message().to_string())
+        })
+    }
+
+    /// The configured datasets by name, in table order.
+    pub fn datasets(&self) -> Vec<(&'static str, &DatasetSettings)> {
+        [
+            ("cornell", &self.cornell),
+            ("jacquard", &self.jacquard),
+            ("clutter", &self.clutter),
+        ]
+        .into_iter()
+        .filter_map(|(n, d)| d.as_ref().map(|d| (n, d)))
+        .collect()
+    }
+}
+
+/// One number of the report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Row {
+    pub table: String,
+    pub dataset: String,
+    pub split: String,
+    pub protocol: String,
+    pub variant: String,
+    pub accuracy: f64,
+    pub ms_per_image: f64,
+    pub paper_accuracy: Option<f64>,
+    pub paper_ms: Option<f64>,
+    /// Accuracy at IoU 0.25, 0.30, 0.35, 0.40.
+    pub sweep: Vec<f64>,
+    pub test_images: usize,
+    pub parameters: usize,
+    pub epochs: usize,
+    /// The run folder the row was measured from.
+    pub run: String,
+}
+
+/// A trained and evaluated configuration: its summary and its two evaluations.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluated {
+    pub run: PathBuf,
+    pub train: TrainSummary,
+    pub compat: Evaluation,
+    pub strict: Evaluation,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub protocol: Protocol,
+    pub checkpoint: String,
+    pub summary: crate::metric::Summary,
+    pub network_ms_per_image: f64,
+    pub end_to_end_ms_per_image: f64,
+}
+
+/// Everything that decides a training's result (its stage key).
+#[derive(Debug, Clone, Serialize)]
+struct StageKey<'a> {
+    dataset: &'a str,
+    split: &'a str,
+    fold: usize,
+    variant: Variant,
+    settings: &'a TrainSettings,
+}
+
+fn stage_hash(key: &StageKey) -> String {
+    let json = serde_json::to_string(key).expect("stage keys serialise");
+    split::fingerprint(std::iter::once(json.as_str()))
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let bytes = crate::error::read_file(path)?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("serialisable");
+    crate::error::write_atomic(path, text.as_bytes())
+}
+
+/// Trains (or reuses, or resumes) one variant on one fold, then evaluates it under both protocols.
+#[allow(clippy::too_many_arguments)]
+pub fn train_and_evaluate(
+    dataset_dir: &Path,
+    dataset: &Dataset,
+    split_path: &Path,
+    split: &Split,
+    fold: usize,
+    variant: Variant,
+    settings: &TrainSettings,
+    runs: &Path,
+    label: &str,
+    device: &Device,
+) -> Result<Evaluated> {
+    let fold_ids = split.fold(fold)?;
+    let split_id = split::fingerprint(
+        fold_ids
+            .train
+            .iter()
+            .chain(&fold_ids.test)
+            .map(String::as_str),
+    );
+    let key = StageKey {
+        dataset: &split.dataset,
+        split: &split_id,
+        fold,
+        variant,
+        settings,
+    };
+    let run = runs.join(format!("{label}-{}-{}", variant.name(), stage_hash(&key)));
+    let summary_path = run.join("summary.json");
+    let summary: TrainSummary = if summary_path.is_file() {
+        eprintln!("reusing {}", run.display());
+        read_json(&summary_path)?
+    } else {
+        let mut config = Config::preset(&settings.preset).map_err(Error::Invalid)?;
+        if let Some(s) = settings.input_size {
+            config.input_size = s;
+        }
+        eprintln!("training {} -> {}", variant.name(), run.display());
+        let cfg = TrainConfig {
+            dataset: dataset_dir.to_path_buf(),
+            split: split_path.to_path_buf(),
+            fold,
+            config,
+            variant,
+            input: settings.input,
+            epochs: settings.epochs,
+            batch: settings.batch,
+            lr: settings.lr,
+            seed: settings.seed,
+            protocol: Protocol::Compat,
+            out: run.clone(),
+            resume: true,
+            augment: settings.augment,
+            cosine: settings.cosine,
+            stop_after: None,
+        };
+        let s = train::train(&cfg, device)?;
+        write_json(&summary_path, &s)?;
+        s
+    };
+    let evaluate = |protocol: Protocol, stem: &str| -> Result<Evaluation> {
+        let path = run.join(format!("eval-{}.json", protocol.name()));
+        if path.is_file() {
+            return read_json(&path);
+        }
+        let (w, _, _) = checkpoint::paths(&run, stem);
+        let (net, _) = checkpoint::load_model(&w, device)?;
+        let params = protocol.metric();
+        let (summary, _, timing) = train::evaluate_model(
+            &net,
+            dataset,
+            &fold_ids.test,
+            protocol,
+            &params,
+            settings.batch,
+            device,
+        )?;
+        let e = Evaluation {
+            protocol,
+            checkpoint: stem.to_string(),
+            summary,
+            network_ms_per_image: timing.network_ms_per_image,
+            end_to_end_ms_per_image: timing.end_to_end_ms_per_image,
+        };
+        write_json(&path, &e)?;
+        Ok(e)
+    };
+    Ok(Evaluated {
+        compat: evaluate(Protocol::Compat, "best")?,
+        strict: evaluate(Protocol::Strict, "last")?,
+        run,
+        train: summary,
+    })
+}
+
+/// The dataset name the paper's columns use for a layout.
+pub fn paper_dataset(format: Format) -> &'static str {
+    match format {
+        Format::Jacquard => "jacquard",
+        Format::Cornell => "cornell",
+        _ => "clutter",
+    }
+}
+
+/// Table III's rows (both protocols) of an ablation on one dataset.
+pub fn ablation_rows(dataset: &str, split: &str, results: &[(Variant, Evaluated)]) -> Vec<Row> {
+    results
+        .iter()
+        .flat_map(|(v, e)| {
+            report::rows_of(
+                "III",
+                dataset,
+                split,
+                v.name(),
+                e,
+                paper::ablation(dataset, v.name()),
+                paper::ablation_ms(v.name()),
+            )
+        })
+        .collect()
+}
+
+/// Materialises a configured dataset: its folder (generating a synthetic one once).
+fn dataset_folder(
+    name: &str,
+    settings: &DatasetSettings,
+    base: &Path,
+    out: &Path,
+) -> Result<PathBuf> {
+    match (&settings.path, &settings.synthetic) {
+        (Some(p), None) => Ok(if p.is_absolute() {
+            p.clone()
+        } else {
+            base.join(p)
+        }),
+        (None, Some(s)) => {
+            let dir = out.join("data").join(name);
+            let marker = dir.join(".complete.json");
+            let layout = match name {
+                "jacquard" => Layout::Jacquard,
+                "cornell" => Layout::Cornell,
+                other => {
+                    return Err(Error::Invalid(format!(
+                        "[{other}]: synthetic data exists for cornell and jacquard only"
+                    )))
+                }
+            };
+            let wanted = serde_json::json!({"layout": name, "images": s.images, "seed": s.seed});
+            let done = marker.is_file()
+                && read_json::<serde_json::Value>(&marker).ok().as_ref() == Some(&wanted);
+            if !done {
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                }
+                eprintln!("generating {} synthetic {name} images in {}", s.images, dir.display());
+                synth::generate(
+                    &dir,
+                    &SynthConfig {
+                        layout,
+                        images: s.images,
+                        seed: s.seed,
+                        point_clouds: false,
+                        annotations_only: false,
+                    },
+                )?;
+                write_json(&marker, &wanted)?;
+            }
+            Ok(dir)
+        }
+        _ => Err(Error::Invalid(format!(
+            "[{name}]: give exactly one of `path` and `synthetic`"
+        ))),
+    }
+}
+
+/// Makes (or re-makes: splits are deterministic) a split file.
+fn make_split_file(
+    dataset: &Dataset,
+    name: &str,
+    mode: SplitMode,
+    settings: &DatasetSettings,
+    out: &Path,
+) -> Result<Option<(PathBuf, Split)>> {
+    let objects = if mode == SplitMode::ObjectWise {
+        let map = split::find_object_map(dataset, None)?;
+        if map.is_none() && dataset.samples.iter().any(|s| s.object.is_none()) {
+            return Ok(None);
+        }
+        map
+    } else {
+        None
+    };
+    let cfg = SplitConfig {
+        mode,
+        folds: 1,
+        seed: settings.split_seed,
+        test_fraction: settings.test_fraction,
+        val_fraction: None,
+    };
+    let s = split::make_split(dataset, objects.as_ref(), &cfg)?;
+    let path = out
+        .join("splits")
+        .join(format!("{name}-{}.json", mode_name(mode)));
+    std::fs::create_dir_all(path.parent().expect("a parent")).map_err(|e| Error::io(&path, e))?;
+    s.write(&path)?;
+    Ok(Some((path, s)))
+}
+
+pub fn mode_name(mode: SplitMode) -> &'static str {
+    match mode {
+        SplitMode::ImageWise => "image-wise",
+        SplitMode::Sequential => "sequential",
+        SplitMode::ObjectWise => "object-wise",
+    }
+}
+
+/// The settings of a dataset: `[train]` with the dataset's overrides.
+fn settings_for(base: &TrainSettings, d: &DatasetSettings) -> TrainSettings {
+    TrainSettings {
+        epochs: d.epochs.unwrap_or(base.epochs),
+        batch: d.batch.unwrap_or(base.batch),
+        input_size: d.input_size.or(base.input_size),
+        lr: d.lr.unwrap_or(base.lr),
+        ..base.clone()
+    }
+}
+
+/// What a reproduction produced.
+pub struct Outcome {
+    pub rows: Vec<Row>,
+    pub notes: Vec<String>,
+    pub figures: Vec<(String, PathBuf)>,
+}
+
+/// Runs a whole reproduction into `out`; `base` resolves relative dataset paths.
+pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Result<Outcome> {
+    let started = std::time::Instant::now();
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let runs = out.join("runs");
+    let figures_dir = out.join("figures");
+    std::fs::create_dir_all(&figures_dir).map_err(|e| Error::io(&figures_dir, e))?;
+    let mut outcome = Outcome {
+        rows: Vec::new(),
+        notes: Vec::new(),
+        figures: Vec::new(),
+    };
+    for (name, d) in cfg.datasets() {
+        let dir = dataset_folder(name, d, base, out)?;
+        let dataset = Dataset::open(&dir, Default::default())?;
+        let settings = settings_for(&cfg.train, d);
+        let table = match name {
+            "jacquard" => "II",
+            _ => "I",
+        };
+        let mut entries = d.splits.clone();
+        let ablation_here = cfg.ablation.datasets.iter().any(|n| n == name);
+        let tabled: Vec<SplitMode> = entries.iter().map(SplitEntry::mode).collect();
+        if ablation_here && !tabled.contains(&cfg.ablation.split) {
+            entries.push(SplitEntry::Mode(cfg.ablation.split));
+        }
+        for entry in entries {
+            let mode = entry.mode();
+            let Some((split_path, split)) = make_split_file(&dataset, name, mode, d, out)? else {
+                outcome.notes.push(format!(
+                    "{name}: no object ids, so no {} split",
+                    mode_name(mode)
+                ));
+                continue;
+            };
+            let settings = TrainSettings {
+                epochs: entry.epochs().unwrap_or(settings.epochs),
+                ..settings.clone()
+            };
+            let label = format!("{name}-{}", mode_name(mode));
+            let full = train_and_evaluate(
+                &dir, &dataset, &split_path, &split, 0, Variant::Full, &settings, &runs, &label,
+                device,
+            )?;
+            if tabled.contains(&mode) {
+                outcome.rows.extend(report::rows_of(
+                    table,
+                    name,
+                    mode_name(mode),
+                    "full",
+                    &full,
+                    paper::accuracy(name, mode_name(mode)),
+                    Some(paper::FULL_MS),
+                ));
+                outcome
+                    .figures
+                    .extend(figures(&full, &dataset, &split, cfg.panels, &figures_dir, &label, device)?);
+            }
+            if ablation_here && mode == cfg.ablation.split {
+                let ablation_settings = TrainSettings {
+                    epochs: cfg.ablation.epochs.unwrap_or(settings.epochs),
+                    ..settings.clone()
+                };
+                let mut results = Vec::new();
+                for v in Variant::ALL {
+                    let e = if v == Variant::Full && ablation_settings == settings {
+                        full.clone()
+                    } else {
+                        train_and_evaluate(
+                            &dir, &dataset, &split_path, &split, 0, v, &ablation_settings,
+                            &runs, &label, device,
+                        )?
+                    };
+                    results.push((v, e));
+                }
+                outcome
+                    .rows
+                    .extend(ablation_rows(name, mode_name(mode), &results));
+            }
+        }
+    }
+    outcome.notes.push(format!(
+        "finished in {:.0} s on {} threads",
+        started.elapsed().as_secs_f64(),
+        rayon::current_num_threads()
+    ));
+    Ok(outcome)
+}
+
+/// The sample panels (first test images, compat view) and the training curves of a run.
+fn figures(
+    e: &Evaluated,
+    dataset: &Dataset,
+    split: &Split,
+    panels: usize,
+    dir: &Path,
+    label: &str,
+    device: &Device,
+) -> Result<Vec<(String, PathBuf)>> {
+    use crate::visualize;
+    let mut out = Vec::new();
+    let curves = dir.join(format!("{label}-curves.png"));
+    let log = train::read_log(&e.run.join("log.csv"))?;
+    visualize::save_png(&curves, &visualize::curves(&log))?;
+    out.push((format!("{label}: training curves"), curves));
+    let ids: Vec<String> = split.fold(0)?.test.iter().take(panels).cloned().collect();
+    if ids.is_empty() {
+        return Ok(out);
+    }
+    let samples = train::pick(dataset, &ids)?;
+    let (w, _, _) = checkpoint::paths(&e.run, "best");
+    let (net, _) = checkpoint::load_model(&w, device)?;
+    let views =
+        visualize::sources::from_model(dataset, &samples, &net, Protocol::Compat, 1, device)?;
+    let grid = dir.join(format!("{label}-panels.png"));
+    visualize::save_png(&grid, &visualize::grid(&views))?;
+    out.push((format!("{label}: test images (compat view, best checkpoint)"), grid));
+    Ok(out)
+}

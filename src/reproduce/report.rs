@@ -1,0 +1,179 @@
+//! The reproduction's outputs: rows of numbers, Tables I-III as markdown (our values beside the paper's,
+//! the protocol named on every row), Table III also as CSV, `results.json` and `report.md`.
+
+use super::{Evaluated, Row};
+use crate::{Error, Result};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The compat and strict rows of one evaluated run.
+pub fn rows_of(
+    table: &str,
+    dataset: &str,
+    split: &str,
+    variant: &str,
+    e: &Evaluated,
+    paper_accuracy: Option<f64>,
+    paper_ms: Option<f64>,
+) -> Vec<Row> {
+    [&e.compat, &e.strict]
+        .into_iter()
+        .map(|ev| Row {
+            table: table.to_string(),
+            dataset: dataset.to_string(),
+            split: split.to_string(),
+            protocol: ev.protocol.name().to_string(),
+            variant: variant.to_string(),
+            accuracy: 100.0 * ev.summary.accuracy,
+            ms_per_image: ev.network_ms_per_image,
+            paper_accuracy,
+            paper_ms,
+            sweep: ev.summary.sweep.iter().map(|p| 100.0 * p.accuracy).collect(),
+            test_images: ev.summary.images,
+            parameters: e.train.parameters,
+            epochs: e.train.epochs,
+            run: e.run.display().to_string(),
+        })
+        .collect()
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
+}
+
+/// Table I or II: one line a (dataset, split, protocol).
+pub fn dataset_table(rows: &[Row], table: &str) -> String {
+    let mut s = String::new();
+    s.push_str("| dataset | split | protocol | accuracy % | IoU 0.25 / 0.30 / 0.35 / 0.40 % | test images | network ms / image (this CPU) | paper accuracy % | paper ms (RTX 3090) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows.iter().filter(|r| r.table == table) {
+        let sweep: Vec<String> = r.sweep.iter().map(|a| format!("{a:.1}")).collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {} | {} | {:.1} | {} | {} |",
+            r.dataset,
+            r.split,
+            r.protocol,
+            r.accuracy,
+            sweep.join(" / "),
+            r.test_images,
+            r.ms_per_image,
+            opt(r.paper_accuracy, 1),
+            opt(r.paper_ms, 0)
+        );
+    }
+    s
+}
+
+/// Table III: one line a (dataset, variant, protocol).
+pub fn ablation_table(rows: &[Row]) -> String {
+    let mut s = String::new();
+    s.push_str("| dataset | variant | protocol | accuracy % | paper accuracy % | network ms / image (this CPU) | paper ms (RTX 3090) | parameters | epochs |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows.iter().filter(|r| r.table == "III") {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {} | {:.1} | {} | {} | {} |",
+            r.dataset,
+            r.variant,
+            r.protocol,
+            r.accuracy,
+            opt(r.paper_accuracy, 1),
+            r.ms_per_image,
+            opt(r.paper_ms, 0),
+            r.parameters,
+            r.epochs
+        );
+    }
+    s
+}
+
+/// Table III as CSV.
+pub fn ablation_csv(rows: &[Row]) -> Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let header = [
+        "dataset",
+        "split",
+        "variant",
+        "protocol",
+        "accuracy",
+        "paper_accuracy",
+        "ms_per_image",
+        "paper_ms",
+        "parameters",
+        "epochs",
+    ];
+    let err = |e: csv::Error| Error::Invalid(format!("cannot write the table: {e}"));
+    w.write_record(header).map_err(err)?;
+    for r in rows.iter().filter(|r| r.table == "III") {
+        w.write_record([
+            r.dataset.clone(),
+            r.split.clone(),
+            r.variant.clone(),
+            r.protocol.clone(),
+            format!("{:.2}", r.accuracy),
+            r.paper_accuracy.map_or(String::new(), |v| format!("{v:.1}")),
+            format!("{:.3}", r.ms_per_image),
+            r.paper_ms.map_or(String::new(), |v| format!("{v:.0}")),
+            r.parameters.to_string(),
+            r.epochs.to_string(),
+        ])
+        .map_err(err)?;
+    }
+    w.into_inner()
+        .map_err(|e| Error::Invalid(format!("cannot write the table: {e}")))
+}
+
+const PROTOCOLS: &str = "`compat` = the reference pipeline's protocol (label-centred crops, raster IoU, \
+the reference's decoding, and the checkpoint of the epoch that scored best on the test set itself); \
+`strict` = the corrected one (centre crops, exact IoU, wrap-safe decoding, the last epoch's checkpoint: \
+nothing is chosen on the test set). Both rows of a pair come from one training. Milliseconds are the \
+network alone, per image, on this machine's CPU; the paper's are on an RTX 3090.";
+
+/// Writes `table3.md` and `table3.csv` (for `cfra ablate`).
+pub fn write_ablation(out: &Path, rows: &[Row]) -> Result<()> {
+    let md = format!(
+        "# Table III: ablation\n\n{PROTOCOLS}\n\n{}",
+        ablation_table(rows)
+    );
+    crate::error::write_atomic(&out.join("table3.md"), md.as_bytes())?;
+    crate::error::write_atomic(&out.join("table3.csv"), &ablation_csv(rows)?)
+}
+
+/// Writes `report.md`, `results.json` and `table3.csv`; returns the report's path.
+pub fn write_report(
+    out: &Path,
+    title: &str,
+    outcome: &super::Outcome,
+    config_text: &str,
+) -> Result<PathBuf> {
+    let rows = &outcome.rows;
+    let mut md = format!("# {title}\n\nWritten by `cfra reproduce`; every number below was computed by this run.\n\n{PROTOCOLS}\n\n");
+    md.push_str("## Table I: Cornell (and multi-object)\n\n");
+    md.push_str(&dataset_table(rows, "I"));
+    md.push_str("\n## Table II: Jacquard\n\n");
+    md.push_str(&dataset_table(rows, "II"));
+    md.push_str("\n## Table III: ablation\n\n");
+    md.push_str(&ablation_table(rows));
+    if !outcome.figures.is_empty() {
+        md.push_str("\n## Figures\n\n");
+        for (caption, path) in &outcome.figures {
+            let rel = path.strip_prefix(out).unwrap_or(path);
+            let _ = writeln!(md, "{caption}\n\n![{caption}]({})\n", rel.display());
+        }
+    }
+    if !outcome.notes.is_empty() {
+        md.push_str("\n## Notes\n\n");
+        for n in &outcome.notes {
+            let _ = writeln!(md, "- {n}");
+        }
+    }
+    let _ = write!(md, "\n## Configuration\n\n```toml\n{}\n```\n", config_text.trim());
+    let report = out.join("report.md");
+    crate::error::write_atomic(&report, md.as_bytes())?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))
+        .expect("rows serialise");
+    crate::error::write_atomic(&out.join("results.json"), json.as_bytes())?;
+    crate::error::write_atomic(&out.join("table3.csv"), &ablation_csv(rows)?)?;
+    Ok(report)
+}
