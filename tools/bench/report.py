@@ -1,6 +1,10 @@
 """Run the benchmarks and write docs/performance.md.
 
-  cargo build --release && python3 tools/bench/report.py
+  cargo build --release && python3 tools/bench/report.py [--no-model]
+
+Also times the network side by side with its PyTorch twin when torch is installed: `cfra bench --json
+--variants all` (paper preset, 224x224, all threads) and `tools/torch/bench.py --json` for each variant with
+the same shapes and thread count, in the same run.
 
 Runs `cfra bench --json` (data-path figures), then scores 2,000 synthetic Cornell-style images with
 predictions twice, side by side: `cfra eval` (median of 5 runs, as a whole process, one thread and all
@@ -33,8 +37,59 @@ def timed(args, env=None):
     return time.perf_counter() - t
 
 
+PEAK_GFLOPS = 100.0  # about 2 AVX2 cores x 2 FMA units x 8 lanes x 2 flops x ~1.5 GHz sustained
+
+
+def model_section(bench, models):
+    """The side-by-side network timings (ours from `cfra bench`, PyTorch's from tools/torch/bench.py)."""
+    threads = bench["data"]["threads"]
+    torch_rows = {}
+    try:
+        import torch  # noqa: F401
+
+        for s in bench["speed"]:
+            out = run([sys.executable, os.path.join(ROOT, "tools", "torch", "bench.py"), "--json", "--variant", s["variant"], "--threads", str(threads)])
+            torch_rows[s["variant"]] = json.loads(out)
+    except ImportError:
+        pass
+    flops = {m["variant"]: 2 * m["forward_macs"] for m in models if m["preset"] == "paper"}
+    lines = [
+        "## Network speed (paper preset, 224x224, RGB; `cfra bench` and `tools/torch/bench.py`, same run)",
+        "",
+        f"{threads} threads each; medians of 5 runs after a warm-up. GFLOP/s = forward FLOPs / time, beside this",
+        f"machine's peak of about {PEAK_GFLOPS:.0f} GFLOP/s. A training step is forward + backward + Adam on a batch of 8.",
+        "",
+        "| variant | figure | cfra (Candle + our kernels) | PyTorch twin | cfra / PyTorch | cfra GFLOP/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in bench["speed"]:
+        v = s["variant"]
+        t = torch_rows.get(v)
+        gf = flops[v] / 1e9
+        for key, label, unit in [
+            ("forward_b1_ms", "forward, batch 1", "ms"),
+            ("forward_b8_ms_per_image", "forward, batch 8, per image", "ms"),
+            ("train_step_b8_s", "training step, batch 8", "s"),
+        ]:
+            ours = s[key]
+            theirs = t[key] if t else None
+            ratio = f"{ours / theirs:.2f}x" if theirs else "–"
+            if key == "train_step_b8_s":
+                rate = 3 * gf * 8 / ours  # backward taken as twice the forward
+            else:
+                rate = gf / (ours / 1e3)
+            theirs_s = f"{theirs:.{3 if unit == 's' else 1}f} {unit}" if theirs else "not measured (no torch)"
+            lines.append(f"| {v} | {label} | {ours:.{3 if unit == 's' else 1}f} {unit} | {theirs_s} | {ratio} | {rate:.0f} |")
+    if torch_rows:
+        first = next(iter(torch_rows.values()))
+        lines += ["", f"PyTorch: {first['implementation']}, {first['threads']} threads. Reference decode + score (scipy/scikit-image) of one image: {first['decode_score_ms']:.2f} ms against cfra's {bench['data']['decode_score_ms']:.3f} ms."]
+    lines.append("")
+    return lines
+
+
 def main():
-    bench = json.loads(run([CFRA, "bench", "--json"]))
+    no_model = "--no-model" in sys.argv
+    bench = json.loads(run([CFRA, "bench", "--json"] + (["--no-model"] if no_model else ["--variants", "all"])))
     data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
         ds = os.path.join(tmp, "cornell2000")
@@ -69,6 +124,7 @@ def main():
         f"| 253,674-point Cornell cloud -> inpainted 480x640 depth, one thread | {data['pcd_depth_ms']:.1f} ms | <= 100 ms |",
         f"| the same, parsing only | {data['pcd_parse_ms']:.1f} ms | |",
         f"| read the annotations of 1,000 Cornell samples ({data['threads']} threads) | {data['annotation_scan_1000_ms']:.1f} ms | <= 200 ms |",
+        f"| render a 4 x 8 grid of 224-pixel panels (`cfra visualize`), one thread | {data['visualize_grid_ms']:.1f} ms | <= 1000 ms |",
         "",
         "## Scoring 2,000 Cornell-style images, side by side",
         "",
@@ -90,7 +146,7 @@ def main():
     ] + [
         f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
         for m in models
-    ] + [""]
+    ] + [""] + ([] if no_model else model_section(bench, models))
     path = os.path.join(ROOT, "docs", "performance.md")
     # Keep any sections other tools append after a line "<!-- model -->".
     tail = ""

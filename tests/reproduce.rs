@@ -1,0 +1,113 @@
+//! `cfra reproduce` at test scale (the quick configuration's shape with a handful of images and epochs):
+//! every table has all its rows with numbers, results.json holds them, a second run reuses every stage,
+//! and `cfra ablate` writes Table III.
+
+mod common;
+
+use common::*;
+use std::fs;
+
+const CONFIG: &str = r#"
+name = "test-scale reproduction"
+panels = 2
+
+[train]
+preset = "tiny"
+input_size = 64
+epochs = 2
+batch = 4
+lr = 3e-3
+augment = false
+
+[cornell]
+synthetic = { images = 12, seed = 1 }
+test_fraction = 0.25
+splits = ["image-wise", { mode = "object-wise", epochs = 1 }]
+
+[jacquard]
+synthetic = { images = 6, seed = 2 }
+test_fraction = 0.34
+splits = ["image-wise"]
+epochs = 1
+
+[ablation]
+datasets = ["cornell"]
+epochs = 1
+"#;
+
+fn rows(v: &serde_json::Value, table: &str) -> Vec<serde_json::Value> {
+    v["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["table"] == table)
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("test.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let out_dir = dir.path().join("out");
+    let run = || cfra(&["reproduce", "--config", config.to_str().unwrap(), "-o", out_dir.to_str().unwrap()]);
+    let out = run();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let results: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out_dir.join("results.json")).unwrap()).unwrap();
+    let t1 = rows(&results, "I");
+    let t2 = rows(&results, "II");
+    let t3 = rows(&results, "III");
+    // Cornell image-wise and object-wise, each under compat and strict.
+    assert_eq!(t1.len(), 4, "{t1:?}");
+    assert_eq!(t2.len(), 2, "{t2:?}");
+    // Four variants, each under compat and strict.
+    assert_eq!(t3.len(), 8, "{t3:?}");
+    for r in t1.iter().chain(&t2).chain(&t3) {
+        let acc = r["accuracy"].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&acc), "{r}");
+        assert!(r["ms_per_image"].as_f64().unwrap() > 0.0, "{r}");
+        for key in ["dataset", "split", "protocol", "variant"] {
+            assert!(r[key].is_string(), "{key} in {r}");
+        }
+        assert!(r.get("paper_accuracy").is_some());
+    }
+    let protocols: Vec<&str> = t1.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
+    assert_eq!(protocols, ["compat", "strict", "compat", "strict"]);
+    assert_eq!(t1[0]["paper_accuracy"].as_f64(), Some(94.4));
+    let variants: Vec<&str> = t3.iter().step_by(2).map(|r| r["variant"].as_str().unwrap()).collect();
+    assert_eq!(variants, ["full", "no-cf", "no-fr", "no-ra"]);
+    let report = fs::read_to_string(out_dir.join("report.md")).unwrap();
+    for needle in ["Table I", "Table II", "Table III", "| cornell | image-wise | compat |", "| jacquard | image-wise | strict |", "| cornell | no-ra | compat |", "panels.png", "curves.png"] {
+        assert!(report.contains(needle), "report lacks {needle:?}:\n{report}");
+    }
+    assert!(out_dir.join("table3.csv").is_file());
+
+    // A second run trains nothing and gives the same numbers.
+    let out = run();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("training "), "{}", stderr(&out));
+    let again: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out_dir.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results, again);
+
+    // cfra ablate on the generated Cornell split writes Table III.
+    let ablate_dir = dir.path().join("ablate");
+    let out = cfra(&[
+        "ablate", "--dataset", out_dir.join("data/cornell").to_str().unwrap(),
+        "--split", out_dir.join("splits/cornell-image-wise.json").to_str().unwrap(),
+        "--preset", "tiny", "--input-size", "64", "--epochs", "1", "--batch", "4", "--no-augment",
+        "-o", ablate_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let csv = fs::read_to_string(ablate_dir.join("table3.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 9, "{csv}");
+    assert!(fs::read_to_string(ablate_dir.join("table3.md")).unwrap().contains("| cornell | no-fr |"));
+
+    // A bad configuration names the file and line.
+    fs::write(&config, "[train]\nepochs = \"many\"\n").unwrap();
+    let out = run();
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("test.toml:2"), "{}", stderr(&out));
+}
