@@ -254,19 +254,34 @@ fn scatter_add(dst: &mut [f32], add: &[f32], start: usize, stride: usize) {
 }
 
 /// The im2col tile (k_g x rows*ow) of one group of one image (`x`: that group's cin_g planes) for the
-/// output rows `rows`.
+/// output rows `rows`. Each element is written once: padding positions get their zero directly.
 fn im2col(g: &ConvGeom, x: &[f32], rows: Range<usize>, col: &mut [f32], par: bool) {
     let (kk, plane, ow) = (g.kh * g.kw, g.in_plane(), g.ow);
     let width = rows.len() * ow;
     let fill = |(r, row): (usize, &mut [f32])| {
         let (c, i, j) = (r / kk, (r % kk) / g.kw, r % g.kw);
         let src = &x[c * plane..(c + 1) * plane];
-        row.fill(0.0);
-        g.taps(i, j, rows.clone(), |oy, iy, lo, hi, x0| {
-            let at = (oy - rows.start) * ow;
-            let start = ((iy * g.w) as isize + x0 + (lo * g.stride) as isize) as usize;
-            gather(&mut row[at + lo..at + hi], src, start, g.stride);
-        });
+        let x0 = (j * g.dil) as isize - g.pad as isize;
+        let s = g.stride as isize;
+        let lo = (if x0 < 0 { (-x0 + s - 1) / s } else { 0 } as usize).min(ow);
+        let hi = if x0 >= g.w as isize {
+            0
+        } else {
+            (((g.w as isize - 1 - x0) / s + 1) as usize).min(ow)
+        }
+        .max(lo);
+        for (k, oy) in rows.clone().enumerate() {
+            let out = &mut row[k * ow..(k + 1) * ow];
+            let iy = (oy * g.stride + i * g.dil) as isize - g.pad as isize;
+            if iy < 0 || iy >= g.h as isize || lo == hi {
+                out.fill(0.0);
+                continue;
+            }
+            out[..lo].fill(0.0);
+            out[hi..].fill(0.0);
+            let start = (iy as usize * g.w) as isize + x0 + (lo * g.stride) as isize;
+            gather(&mut out[lo..hi], src, start as usize, g.stride);
+        }
     };
     let col = &mut col[..g.k_g() * width];
     if par {
