@@ -51,7 +51,15 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     let config = dir.path().join("test.toml");
     fs::write(&config, CONFIG).unwrap();
     let out_dir = dir.path().join("out");
-    let run = || cfra(&["reproduce", "--config", config.to_str().unwrap(), "-o", out_dir.to_str().unwrap()]);
+    let run = || {
+        cfra(&[
+            "reproduce",
+            "--config",
+            config.to_str().unwrap(),
+            "-o",
+            out_dir.to_str().unwrap(),
+        ])
+    };
     let out = run();
     assert!(out.status.success(), "{}", stderr(&out));
     let results: serde_json::Value =
@@ -76,11 +84,27 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     let protocols: Vec<&str> = t1.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
     assert_eq!(protocols, ["compat", "strict", "compat", "strict"]);
     assert_eq!(t1[0]["paper_accuracy"].as_f64(), Some(94.4));
-    let variants: Vec<&str> = t3.iter().step_by(2).map(|r| r["variant"].as_str().unwrap()).collect();
+    let variants: Vec<&str> = t3
+        .iter()
+        .step_by(2)
+        .map(|r| r["variant"].as_str().unwrap())
+        .collect();
     assert_eq!(variants, ["full", "no-cf", "no-fr", "no-ra"]);
     let report = fs::read_to_string(out_dir.join("report.md")).unwrap();
-    for needle in ["Table I", "Table II", "Table III", "| cornell | image-wise | compat |", "| jacquard | image-wise | strict |", "| cornell | no-ra | compat |", "panels.png", "curves.png"] {
-        assert!(report.contains(needle), "report lacks {needle:?}:\n{report}");
+    for needle in [
+        "Table I",
+        "Table II",
+        "Table III",
+        "| cornell | image-wise | compat |",
+        "| jacquard | image-wise | strict |",
+        "| cornell | no-ra | compat |",
+        "panels.png",
+        "curves.png",
+    ] {
+        assert!(
+            report.contains(needle),
+            "report lacks {needle:?}:\n{report}"
+        );
     }
     assert!(out_dir.join("table3.csv").is_file());
 
@@ -95,15 +119,32 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     // cfra ablate on the generated Cornell split writes Table III.
     let ablate_dir = dir.path().join("ablate");
     let out = cfra(&[
-        "ablate", "--dataset", out_dir.join("data/cornell").to_str().unwrap(),
-        "--split", out_dir.join("splits/cornell-image-wise.json").to_str().unwrap(),
-        "--preset", "tiny", "--input-size", "64", "--epochs", "1", "--batch", "4", "--no-augment",
-        "-o", ablate_dir.to_str().unwrap(),
+        "ablate",
+        "--dataset",
+        out_dir.join("data/cornell").to_str().unwrap(),
+        "--split",
+        out_dir
+            .join("splits/cornell-image-wise.json")
+            .to_str()
+            .unwrap(),
+        "--preset",
+        "tiny",
+        "--input-size",
+        "64",
+        "--epochs",
+        "1",
+        "--batch",
+        "4",
+        "--no-augment",
+        "-o",
+        ablate_dir.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let csv = fs::read_to_string(ablate_dir.join("table3.csv")).unwrap();
     assert_eq!(csv.lines().count(), 9, "{csv}");
-    assert!(fs::read_to_string(ablate_dir.join("table3.md")).unwrap().contains("| cornell | no-fr |"));
+    assert!(fs::read_to_string(ablate_dir.join("table3.md"))
+        .unwrap()
+        .contains("| cornell | no-fr |"));
 
     // A bad configuration names the file and line.
     fs::write(&config, "[train]\nepochs = \"many\"\n").unwrap();

@@ -81,7 +81,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             "annotation_scan_1000_ms       {:.1}",
             data.annotation_scan_1000_ms
         );
-        println!("visualize_grid_ms             {:.1}", data.visualize_grid_ms);
+        println!(
+            "visualize_grid_ms             {:.1}",
+            data.visualize_grid_ms
+        );
         for s in &speed {
             println!(
                 "{} {} {}x{}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",

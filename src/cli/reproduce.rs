@@ -1,9 +1,9 @@
 //! `cfra reproduce` (the paper's tables from a configuration) and `cfra ablate` (Table III on one split).
 
 use anyhow::{bail, Context};
-use cfra::dataset::Dataset;
 use cfra::dataset::split::Split;
-use cfra::model::{Input, Variant};
+use cfra::dataset::Dataset;
+use cfra::model::Variant;
 use cfra::reproduce::{self, report, ReproConfig, TrainSettings};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -40,8 +40,14 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     let device = super::device(&args.device)?;
     let outcome = reproduce::run(&cfg, &base, &args.output, &device)?;
     let report_path = report::write_report(&args.output, &cfg.name, &outcome, &text)?;
-    println!("## Table I\n\n{}", report::dataset_table(&outcome.rows, "I"));
-    println!("## Table II\n\n{}", report::dataset_table(&outcome.rows, "II"));
+    println!(
+        "## Table I\n\n{}",
+        report::dataset_table(&outcome.rows, "I")
+    );
+    println!(
+        "## Table II\n\n{}",
+        report::dataset_table(&outcome.rows, "II")
+    );
     println!("## Table III\n\n{}", report::ablation_table(&outcome.rows));
     for n in &outcome.notes {
         println!("note: {n}");
@@ -62,26 +68,9 @@ pub struct AblateArgs {
     split: PathBuf,
     #[arg(long, default_value_t = 0)]
     fold: usize,
-    /// paper or tiny.
-    #[arg(long, default_value = "paper")]
-    preset: String,
-    #[arg(long)]
-    input_size: Option<usize>,
-    #[arg(long, default_value = "rgb")]
-    input: Input,
-    /// The budget of every variant.
-    #[arg(long, default_value_t = 50)]
-    epochs: usize,
-    #[arg(long, default_value_t = 8)]
-    batch: usize,
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    #[arg(long)]
-    no_augment: bool,
-    #[arg(long)]
-    cosine: bool,
+    /// The settings (and budget) of every variant.
+    #[command(flatten)]
+    options: super::train::TrainOptions,
     #[arg(short = 'o', long)]
     output: PathBuf,
     #[arg(long, default_value = "cpu")]
@@ -93,16 +82,18 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let split = Split::read(&args.split)?;
     split.check_dataset(&dataset)?;
+    let o = &args.options;
+    o.config()?; // the preset must exist
     let settings = TrainSettings {
-        preset: args.preset,
-        input_size: args.input_size,
-        input: args.input,
-        epochs: args.epochs,
-        batch: args.batch,
-        lr: args.lr,
-        seed: args.seed,
-        cosine: args.cosine,
-        augment: !args.no_augment,
+        preset: o.preset.clone(),
+        input_size: o.input_size,
+        input: o.input,
+        epochs: o.epochs,
+        batch: o.batch,
+        lr: o.lr,
+        seed: o.seed,
+        cosine: o.cosine,
+        augment: !o.no_augment,
     };
     let device = super::device(&args.device)?;
     let name = reproduce::paper_dataset(dataset.format);

@@ -6,6 +6,45 @@ use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// The training settings `cfra train` and `cfra ablate` share.
+#[derive(Debug, clap::Args)]
+pub struct TrainOptions {
+    /// paper or tiny.
+    #[arg(long, default_value = "paper")]
+    pub preset: String,
+    /// Network input size (default: the preset's; 300 for Jacquard in the paper).
+    #[arg(long)]
+    pub input_size: Option<usize>,
+    /// rgb, depth or rgbd.
+    #[arg(long, default_value = "rgb")]
+    pub input: Input,
+    #[arg(long, default_value_t = 50)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Turn off the training augmentation (zoom and quarter turns).
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Decay the learning rate as a half cosine to 0 over the run (default: constant, as the paper).
+    #[arg(long)]
+    pub cosine: bool,
+}
+
+impl TrainOptions {
+    /// The preset with the input size applied.
+    pub fn config(&self) -> anyhow::Result<Config> {
+        let mut config = Config::preset(&self.preset).map_err(anyhow::Error::msg)?;
+        if let Some(s) = self.input_size {
+            config.input_size = s;
+        }
+        Ok(config)
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     #[arg(long)]
@@ -14,35 +53,14 @@ pub struct TrainArgs {
     split: PathBuf,
     #[arg(long, default_value_t = 0)]
     fold: usize,
-    /// paper or tiny.
-    #[arg(long, default_value = "paper")]
-    preset: String,
-    /// Network input size (default: the preset's; 300 for Jacquard in the paper).
-    #[arg(long)]
-    input_size: Option<usize>,
+    #[command(flatten)]
+    options: TrainOptions,
     /// full, no-cf, no-fr or no-ra.
     #[arg(long, default_value = "full")]
     variant: Variant,
-    /// rgb, depth or rgbd.
-    #[arg(long, default_value = "rgb")]
-    input: Input,
-    #[arg(long, default_value_t = 50)]
-    epochs: usize,
-    #[arg(long, default_value_t = 8)]
-    batch: usize,
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
     /// compat (select epochs on the test set, as the reference) or strict (on the val set).
     #[arg(long, default_value = "compat")]
     protocol: Protocol,
-    /// Turn off the training augmentation (zoom and quarter turns).
-    #[arg(long)]
-    no_augment: bool,
-    /// Decay the learning rate as a half cosine to 0 over the run (default: constant, as the paper).
-    #[arg(long)]
-    cosine: bool,
     #[arg(short = 'o', long)]
     output: PathBuf,
     /// Continue from RUN_DIR/last.
@@ -59,26 +77,23 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
-    let mut config = Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
-    if let Some(s) = args.input_size {
-        config.input_size = s;
-    }
+    let o = &args.options;
     let cfg = TrainConfig {
         dataset: args.dataset,
         split: args.split,
         fold: args.fold,
-        config,
+        config: o.config()?,
         variant: args.variant,
-        input: args.input,
-        epochs: args.epochs,
-        batch: args.batch,
-        lr: args.lr,
-        seed: args.seed,
+        input: o.input,
+        epochs: o.epochs,
+        batch: o.batch,
+        lr: o.lr,
+        seed: o.seed,
         protocol: args.protocol,
         out: args.output.clone(),
         resume: args.resume,
-        augment: !args.no_augment,
-        cosine: args.cosine,
+        augment: !o.no_augment,
+        cosine: o.cosine,
         stop_after: args.stop_after,
     };
     let device = super::device(&args.device)?;

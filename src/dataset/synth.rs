@@ -182,9 +182,11 @@ impl Shape {
                 .iter()
                 .map(|&a| (0.0, 0.0, a, 2.0 * radius + margin))
                 .collect(),
-            Shape::Ring { outer, inner } => (0..6)
+            // Around a ring every radial grasp is as good as the next, so (as annotators of round
+            // objects do) many are marked: twelve, 30 degrees apart.
+            Shape::Ring { outer, inner } => (0..12)
                 .map(|k| {
-                    let phi = k as f64 * PI / 3.0;
+                    let phi = k as f64 * PI / 6.0;
                     let r = (outer + inner) / 2.0;
                     (r * phi.cos(), r * phi.sin(), phi, outer - inner + margin)
                 })
@@ -193,11 +195,13 @@ impl Shape {
                 arm_u,
                 arm_v,
                 width,
-            } => vec![
-                (0.55 * arm_u, 0.0, FRAC_PI_2, width + margin),
-                (0.85 * arm_u, 0.0, FRAC_PI_2, width + margin),
-                (0.0, 0.6 * arm_v, 0.0, width + margin),
-            ],
+            } => {
+                // Across each arm, along its length (clear of the corner where the arms meet).
+                let along_u =
+                    [0.35, 0.55, 0.75, 0.9].map(|t| (t * arm_u, 0.0, FRAC_PI_2, width + margin));
+                let along_v = [0.4, 0.6, 0.85].map(|t| (0.0, t * arm_v, 0.0, width + margin));
+                along_u.into_iter().chain(along_v).collect()
+            }
             Shape::Ellipse { a, b } => [-0.4, -0.2, 0.0, 0.2, 0.4]
                 .iter()
                 .map(|t| {

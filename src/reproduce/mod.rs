@@ -416,7 +416,11 @@ fn dataset_folder(
                 if dir.exists() {
                     std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
                 }
-                eprintln!("generating {} synthetic {name} images in {}", s.images, dir.display());
+                eprintln!(
+                    "generating {} synthetic {name} images in {}",
+                    s.images,
+                    dir.display()
+                );
                 synth::generate(
                     &dir,
                     &SynthConfig {
@@ -537,7 +541,15 @@ pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Resul
             };
             let label = format!("{name}-{}", mode_name(mode));
             let full = train_and_evaluate(
-                &dir, &dataset, &split_path, &split, 0, Variant::Full, &settings, &runs, &label,
+                &dir,
+                &dataset,
+                &split_path,
+                &split,
+                0,
+                Variant::Full,
+                &settings,
+                &runs,
+                &label,
                 device,
             )?;
             if tabled.contains(&mode) {
@@ -550,9 +562,15 @@ pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Resul
                     paper::accuracy(name, mode_name(mode)),
                     Some(paper::FULL_MS),
                 ));
-                outcome
-                    .figures
-                    .extend(figures(&full, &dataset, &split, cfg.panels, &figures_dir, &label, device)?);
+                outcome.figures.extend(figures(
+                    &full,
+                    &dataset,
+                    &split,
+                    cfg.panels,
+                    &figures_dir,
+                    &label,
+                    device,
+                )?);
             }
             if ablation_here && mode == cfg.ablation.split {
                 let ablation_settings = TrainSettings {
@@ -565,8 +583,16 @@ pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Resul
                         full.clone()
                     } else {
                         train_and_evaluate(
-                            &dir, &dataset, &split_path, &split, 0, v, &ablation_settings,
-                            &runs, &label, device,
+                            &dir,
+                            &dataset,
+                            &split_path,
+                            &split,
+                            0,
+                            v,
+                            &ablation_settings,
+                            &runs,
+                            &label,
+                            device,
                         )?
                     };
                     results.push((v, e));
@@ -612,6 +638,9 @@ fn figures(
         visualize::sources::from_model(dataset, &samples, &net, Protocol::Compat, 1, device)?;
     let grid = dir.join(format!("{label}-panels.png"));
     visualize::save_png(&grid, &visualize::grid(&views))?;
-    out.push((format!("{label}: test images (compat view, best checkpoint)"), grid));
+    out.push((
+        format!("{label}: test images (compat view, best checkpoint)"),
+        grid,
+    ));
     Ok(out)
 }

@@ -28,7 +28,12 @@ pub fn rows_of(
             ms_per_image: ev.network_ms_per_image,
             paper_accuracy,
             paper_ms,
-            sweep: ev.summary.sweep.iter().map(|p| 100.0 * p.accuracy).collect(),
+            sweep: ev
+                .summary
+                .sweep
+                .iter()
+                .map(|p| 100.0 * p.accuracy)
+                .collect(),
             test_images: ev.summary.images,
             parameters: e.train.parameters,
             epochs: e.train.epochs,
@@ -112,7 +117,8 @@ pub fn ablation_csv(rows: &[Row]) -> Result<Vec<u8>> {
             r.variant.clone(),
             r.protocol.clone(),
             format!("{:.2}", r.accuracy),
-            r.paper_accuracy.map_or(String::new(), |v| format!("{v:.1}")),
+            r.paper_accuracy
+                .map_or(String::new(), |v| format!("{v:.1}")),
             format!("{:.3}", r.ms_per_image),
             r.paper_ms.map_or(String::new(), |v| format!("{v:.0}")),
             r.parameters.to_string(),
@@ -168,11 +174,15 @@ pub fn write_report(
             let _ = writeln!(md, "- {n}");
         }
     }
-    let _ = write!(md, "\n## Configuration\n\n```toml\n{}\n```\n", config_text.trim());
+    let _ = write!(
+        md,
+        "\n## Configuration\n\n```toml\n{}\n```\n",
+        config_text.trim()
+    );
     let report = out.join("report.md");
     crate::error::write_atomic(&report, md.as_bytes())?;
-    let json = serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))
-        .expect("rows serialise");
+    let json =
+        serde_json::to_string_pretty(&serde_json::json!({ "rows": rows })).expect("rows serialise");
     crate::error::write_atomic(&out.join("results.json"), json.as_bytes())?;
     crate::error::write_atomic(&out.join("table3.csv"), &ablation_csv(rows)?)?;
     Ok(report)

@@ -35,6 +35,35 @@ fn tensor(v: Vec<f32>, dims: [usize; 4]) -> Result<Tensor> {
     Tensor::from_vec(v, Shape::from(dims.to_vec()), &Device::Cpu)
 }
 
+fn dims_of(t: &Tensor) -> Result<[usize; 4]> {
+    let (a, b, c, d) = t.dims4()?;
+    Ok([a, b, c, d])
+}
+
+/// The gradients of a two-argument op from the output gradient: `dx(dy, w)` for the input and
+/// `dw(dy, x)` for the weights, each computed only when its argument needs a gradient.
+fn gradients(
+    (x, xd): (&Tensor, [usize; 4]),
+    (w, wd): (&Tensor, [usize; 4]),
+    grad: &Tensor,
+    dx: impl FnOnce(&[f32], &[f32]) -> Vec<f32>,
+    dw: impl FnOnce(&[f32], &[f32]) -> Vec<f32>,
+) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    let gx = if x.track_op() {
+        let v = with_f32(grad, |dy| with_f32(w, |wv| dx(dy, wv)))??;
+        Some(tensor(v, xd)?)
+    } else {
+        None
+    };
+    let gw = if w.track_op() {
+        let v = with_f32(grad, |dy| with_f32(x, |xv| dw(dy, xv)))??;
+        Some(tensor(v, wd)?)
+    } else {
+        None
+    };
+    Ok((gx, gw))
+}
+
 /// `conv2d(x, w)` with candle's conventions (weight (cout, cin / groups, kh, kw), square stride,
 /// padding and dilation).
 #[derive(Debug, Clone, Copy)]
@@ -81,21 +110,15 @@ impl CustomOp2 for Conv2dOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (xd, wd) = (x.dims4()?, w.dims4()?);
-        let g = self.geom([xd.0, xd.1, xd.2, xd.3], [wd.0, wd.1, wd.2, wd.3])?;
-        let dx = if x.track_op() {
-            let v = with_f32(grad, |dy| with_f32(w, |wv| conv::input_grad(&g, dy, wv)))??;
-            Some(tensor(v, [g.batch, g.cin, g.h, g.w])?)
-        } else {
-            None
-        };
-        let dw = if w.track_op() {
-            let v = with_f32(grad, |dy| with_f32(x, |xv| conv::weight_grad(&g, xv, dy)))??;
-            Some(tensor(v, [wd.0, wd.1, wd.2, wd.3])?)
-        } else {
-            None
-        };
-        Ok((dx, dw))
+        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
+        let g = self.geom(xd, wd)?;
+        gradients(
+            (x, xd),
+            (w, wd),
+            grad,
+            |dy, wv| conv::input_grad(&g, dy, wv),
+            |dy, xv| conv::weight_grad(&g, xv, dy),
+        )
     }
 }
 
@@ -164,21 +187,15 @@ impl CustomOp2 for ConvTranspose2dOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (xd, wd) = (x.dims4()?, w.dims4()?);
-        let g = self.geom([xd.0, xd.1, xd.2, xd.3], [wd.0, wd.1, wd.2, wd.3])?;
-        let dx = if x.track_op() {
-            let v = with_f32(grad, |dy| with_f32(w, |wv| conv::forward(&g, dy, wv)))??;
-            Some(tensor(v, [xd.0, xd.1, xd.2, xd.3])?)
-        } else {
-            None
-        };
-        let dw = if w.track_op() {
-            let v = with_f32(grad, |dy| with_f32(x, |xv| conv::weight_grad(&g, dy, xv)))??;
-            Some(tensor(v, [wd.0, wd.1, wd.2, wd.3])?)
-        } else {
-            None
-        };
-        Ok((dx, dw))
+        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
+        let g = self.geom(xd, wd)?;
+        gradients(
+            (x, xd),
+            (w, wd),
+            grad,
+            |dy, wv| conv::forward(&g, dy, wv),
+            |dy, xv| conv::weight_grad(&g, dy, xv),
+        )
     }
 }
 
