@@ -412,7 +412,7 @@ pub fn synthetic_view(id: &str, size: usize, seed: u64) -> ImageView {
         truths: vec![truth],
         predicted: vec![predicted],
         maps: Some(maps),
-        success: seed % 2 == 0,
+        success: seed.is_multiple_of(2),
         best_iou: 0.1 * seed as f64,
     }
 }
