@@ -1,3 +1,7 @@
+//! Times each convolution shape of the paper preset through the fast kernels (forward, and backward of
+//! the sum), at the batch given as the first argument: `cargo run --release --example layer_times -- 8`.
+//! The figures behind "where the time goes" in docs/performance.md.
+
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{Conv2d, Conv2dConfig};
 use cfra::model::kernels::{self, Ctx, Kernels};
@@ -47,7 +51,7 @@ fn main() {
         let (_, _, oh, ow) = y.dims4().unwrap();
         let macs = (b * cout * oh * ow * (cin / groups) * k * k) as f64;
         println!(
-            "{name:<16} fwd {fwd:7.2} ms ({:5.1} GFLOP/s)  fwd+bwd {bwd:7.2} ms",
+            "{name:<16} fwd {fwd:7.2} ms ({:5.1} GFLOP/s)  backward {bwd:7.2} ms",
             2.0 * macs / fwd / 1e6
         );
     }

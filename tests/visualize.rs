@@ -70,7 +70,10 @@ fn pictures_match_their_golden_images() {
 #[test]
 fn the_same_inputs_give_the_same_pixels() {
     let v = synthetic_view("x", 80, 5);
-    assert_eq!(visualize::grid(std::slice::from_ref(&v)), visualize::grid(&[v]));
+    assert_eq!(
+        visualize::grid(std::slice::from_ref(&v)),
+        visualize::grid(&[v])
+    );
 }
 
 #[test]
