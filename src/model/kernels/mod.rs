@@ -8,7 +8,8 @@
 //! - transposed convolution: the same three kernels in adjoint roles;
 //! - depthwise convolution: a direct kernel instead of a loop over groups and a concatenation;
 //! - batch normalisation in training: one fused op (statistics, normalisation, ReLU, and a closed-form
-//!   backward) instead of a chain of tensor ops; in inference it is folded into the convolution weights;
+//!   backward) instead of a chain of tensor ops; in inference it is folded into the convolution weights,
+//!   and the shift and ReLU are applied in the convolution's own pass over its output;
 //! - the four 1x1 heads: one 4-channel convolution.
 
 pub mod conv;
@@ -58,7 +59,10 @@ pub fn conv2d(layer: &Conv2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if !ctx.fast(x) {
         return layer.forward(x);
     }
-    conv2d_with(x, layer.weight(), layer.bias(), layer.config())
+    match (ctx.train, layer.bias()) {
+        (false, Some(b)) => conv2d_infer(x, layer.weight(), b, false, layer.config()),
+        _ => conv2d_with(x, layer.weight(), layer.bias(), layer.config()),
+    }
 }
 
 /// A convolution with explicit weights (fast path).
@@ -68,17 +72,38 @@ pub fn conv2d_with(
     bias: Option<&Tensor>,
     cfg: &candle_nn::Conv2dConfig,
 ) -> Result<Tensor> {
-    let op = ops::Conv2dOp {
-        stride: cfg.stride,
-        pad: cfg.padding,
-        dil: cfg.dilation,
-        groups: cfg.groups,
-    };
-    let y = x.contiguous()?.apply_op2(&weight.contiguous()?, op)?;
+    let y = x
+        .contiguous()?
+        .apply_op2(&weight.contiguous()?, conv_op(cfg))?;
     match bias {
         Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
         None => Ok(y),
     }
+}
+
+fn conv_op(cfg: &candle_nn::Conv2dConfig) -> ops::Conv2dOp {
+    ops::Conv2dOp {
+        stride: cfg.stride,
+        pad: cfg.padding,
+        dil: cfg.dilation,
+        groups: cfg.groups,
+    }
+}
+
+/// Inference: convolution, per-channel shift and optional ReLU in one op (no gradient).
+fn conv2d_infer(
+    x: &Tensor,
+    weight: &Tensor,
+    shift: &Tensor,
+    relu: bool,
+    cfg: &candle_nn::Conv2dConfig,
+) -> Result<Tensor> {
+    let op = ops::Conv2dInferOp {
+        conv: conv_op(cfg),
+        shift: shift.to_vec1::<f32>()?,
+        relu,
+    };
+    x.contiguous()?.apply_op2_no_bwd(&weight.contiguous()?, &op)
 }
 
 /// A transposed-convolution layer's forward pass.
@@ -121,12 +146,7 @@ pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) 
         Some(b) => (shift + b.broadcast_mul(&scale)?)?,
         None => shift,
     };
-    let y = conv2d_with(x, &w, Some(&shift), conv.config())?;
-    if relu {
-        y.relu()
-    } else {
-        Ok(y)
-    }
+    conv2d_infer(x, &w, &shift, relu, conv.config())
 }
 
 /// The inference-mode batch norm as `y = x * scale + shift` per channel.

@@ -122,6 +122,52 @@ impl CustomOp2 for Conv2dOp {
     }
 }
 
+/// Inference only: the convolution followed, in the same pass over its output, by a per-channel shift
+/// (the bias, or a folded batch norm's) and optionally ReLU. Applied with `apply_op2_no_bwd`.
+#[derive(Debug, Clone)]
+pub struct Conv2dInferOp {
+    pub conv: Conv2dOp,
+    pub shift: Vec<f32>,
+    pub relu: bool,
+}
+
+impl CustomOp2 for Conv2dInferOp {
+    fn name(&self) -> &'static str {
+        "cfra-conv2d-infer"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.conv.geom(dims4(l1)?, dims4(l2)?)?;
+        if self.shift.len() != g.cout {
+            bail!(
+                "conv2d: {} shifts for {} channels",
+                self.shift.len(),
+                g.cout
+            );
+        }
+        let mut y = conv::forward(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        y.par_chunks_mut(g.oh * g.ow)
+            .enumerate()
+            .for_each(|(p, plane)| {
+                let b = self.shift[p % g.cout];
+                for v in plane.iter_mut() {
+                    let t = *v + b;
+                    *v = if self.relu { t.max(0.0) } else { t };
+                }
+            });
+        Ok((
+            CpuStorage::F32(y),
+            Shape::from((g.batch, g.cout, g.oh, g.ow)),
+        ))
+    }
+}
+
 /// `conv_transpose2d(x, w)` with candle's conventions (weight (cin, cout, kh, kw), one group): the input
 /// gradient of the convolution that maps the output's shape back to the input's.
 #[derive(Debug, Clone, Copy)]
