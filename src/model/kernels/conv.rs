@@ -128,14 +128,26 @@ impl ConvGeom {
         }
     }
 
-    /// Output rows per im2col tile: about [`TILE_COLUMNS`] columns, whole rows.
-    fn tile_rows(&self) -> usize {
-        (TILE_COLUMNS / self.ow.max(1)).clamp(1, self.oh.max(1))
+    /// Output rows per im2col tile: whole rows, at most [`TILE_COLUMNS`] columns, and with `cached`
+    /// about [`TILE_ELEMENTS`] elements at most, so that a tile the GEMM reads as its right operand
+    /// stays in the core's cache (7x7 convolutions of 16 channels: 62 -> 71 GFLOP/s). The input
+    /// gradient, whose GEMM writes the tile, keeps the wide tiles (the narrow ones slowed it down).
+    fn tile_rows_for(&self, cached: bool) -> usize {
+        let columns = if cached {
+            (TILE_ELEMENTS / self.k_g().max(1)).min(TILE_COLUMNS)
+        } else {
+            TILE_COLUMNS
+        };
+        (columns / self.ow.max(1)).clamp(1, self.oh.max(1))
     }
 
-    /// The row ranges of the im2col tiles.
-    fn tiles(&self) -> impl Iterator<Item = Range<usize>> + '_ {
-        let t = self.tile_rows();
+    fn tile_rows(&self) -> usize {
+        self.tile_rows_for(true)
+    }
+
+    /// The row ranges of the im2col tiles (see [`ConvGeom::tile_rows_for`]).
+    fn tiles_for(&self, cached: bool) -> impl Iterator<Item = Range<usize>> + '_ {
+        let t = self.tile_rows_for(cached);
         (0..self.oh.div_ceil(t)).map(move |k| k * t..((k + 1) * t).min(self.oh))
     }
 }
@@ -143,6 +155,8 @@ impl ConvGeom {
 /// Columns of an im2col tile: the tile of a 7x7 convolution of 32 channels then takes about 6 MB, and
 /// the GEMM still sees long rows.
 const TILE_COLUMNS: usize = 1024;
+/// Elements of an im2col tile: 1 MiB of f32.
+const TILE_ELEMENTS: usize = 256 * 1024;
 
 fn threads() -> usize {
     rayon::current_num_threads()
@@ -336,7 +350,7 @@ pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
         return y;
     }
     let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    let tiles: Vec<Range<usize>> = g.tiles_for(true).collect();
     for n in 0..g.batch {
         for gi in 0..g.groups {
             let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
@@ -399,9 +413,9 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
         return dx;
     }
     let (cin_g, cout_g, k_g, hw, ow) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    let tiles: Vec<Range<usize>> = g.tiles_for(false).collect();
     let mut cols: Vec<Vec<f32>> = (0..threads().min(tiles.len()))
-        .map(|_| vec![0f32; k_g * g.tile_rows() * ow])
+        .map(|_| vec![0f32; k_g * g.tile_rows_for(false) * ow])
         .collect();
     for n in 0..g.batch {
         for gi in 0..g.groups {
@@ -445,7 +459,7 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
         return sum_images(per, g.weight_len());
     }
     let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles().collect();
+    let tiles: Vec<Range<usize>> = g.tiles_for(true).collect();
     let mut dw = vec![0f32; g.weight_len()];
     for n in 0..g.batch {
         for gi in 0..g.groups {
