@@ -59,6 +59,12 @@ fn maps_of_python(dir: &Path, stem: &str, input: &Path, resave: &Path) -> Vec<f3
     arrays["y"].data.iter().map(|&v| v as f32).collect()
 }
 
+/// The network's inference maps of `x`, flattened.
+fn maps(net: &cfra::model::Cfra, x: &Tensor) -> Vec<f32> {
+    let y = net.forward_t(x, false).unwrap();
+    y.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -99,13 +105,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         cfra::npz::write_npz(&input_path, &[("x", &[2, c, s, s], &xs)]).unwrap();
         let resaved = dir.path().join(format!("{stem}-torch.safetensors"));
         let theirs = maps_of_python(dir.path(), stem, &input_path, &resaved);
-        let ours = model
-            .forward_t(&x, false)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        let ours = maps(&model, &x);
         let d = max_diff(&ours, &theirs);
         assert!(
             d <= 1e-4,
@@ -119,13 +119,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         )
         .unwrap();
         let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
-        let again = back
-            .forward_t(&x, false)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        let again = maps(&back, &x);
         assert!(
             max_diff(&again, &ours) <= 1e-6,
             "{variant:?}: resaved weights differ"

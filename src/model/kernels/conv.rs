@@ -6,10 +6,11 @@
 //! Dense groups go through im2col and one GEMM (the `gemm` crate, the one candle itself calls); the input
 //! gradient is a GEMM followed by col2im, never a scatter loop. 1x1 stride-1 convolutions skip im2col.
 //! Depthwise convolutions (one input and one output channel a group) use a direct kernel over the taps,
-//! whose inner loops run over contiguous output rows. Images are processed in parallel when the batch
-//! has at least as many images as threads, otherwise the GEMM is parallel. Every reduction runs in a
-//! fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
-//! equal to straight ones).
+//! whose inner loops run over contiguous output rows (planes in parallel). Dense convolutions take the
+//! images in turn and the im2col tiles of an image in parallel, each tile with its own buffer and a
+//! sequential GEMM; 1x1 convolutions use the GEMM's own parallelism. Every reduction runs in a fixed
+//! order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise equal to
+//! straight ones).
 
 use gemm::Parallelism;
 use rayon::prelude::*;
