@@ -5,7 +5,11 @@
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{Conv2d, Conv2dConfig};
 use cfra::model::kernels::{self, Ctx, Kernels};
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
+    cfra::allocator::keep_freed_memory();
     let dev = Device::Cpu;
     let b: usize = std::env::args()
         .nth(1)

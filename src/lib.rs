@@ -5,6 +5,7 @@
 //! output maps into grasps. The conventions are those of the project's `PROTOCOL.md`; each module's
 //! documentation says which reference behaviour it reproduces and where it departs from it.
 
+pub mod allocator;
 pub mod bench;
 pub mod dataset;
 pub mod decode;

@@ -17,6 +17,7 @@ use crate::decode::{decode, DecodeParams, Maps};
 use crate::eval::{summarize, ImageResult};
 use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
 use crate::model::checkpoint::{self, Sidecar};
+use crate::model::kernels::Kernels;
 use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::{Error, Protocol, Result};
@@ -75,27 +76,23 @@ pub struct TrainSummary {
 
 const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
 
-/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means).
+/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means); one fused op on the
+/// CPU (see `model::kernels::fused`).
 pub fn loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, [Tensor; 4])> {
-    let d = (pred - target)?.abs()?;
-    let small = d.minimum(1.0)?;
-    let per = ((small.sqr()? * 0.5)? + (d - small)?)?;
-    let maps: Vec<Tensor> = (0..4)
-        .map(|k| per.narrow(1, k, 1)?.mean_all())
-        .collect::<candle_core::Result<_>>()?;
-    let mut total = (&maps[0] * LOSS_WEIGHTS[0])?;
-    for k in 1..4 {
-        total = (total + (&maps[k] * LOSS_WEIGHTS[k])?)?;
-    }
-    Ok((
-        total,
-        [
-            maps[0].clone(),
-            maps[1].clone(),
-            maps[2].clone(),
-            maps[3].clone(),
-        ],
-    ))
+    loss_with(pred, target, Kernels::Fast)
+}
+
+/// [`loss`] with the kernels chosen (`Kernels::Candle`: candle's tensor ops, the reference).
+pub fn loss_with(
+    pred: &Tensor,
+    target: &Tensor,
+    kernels: Kernels,
+) -> candle_core::Result<(Tensor, [Tensor; 4])> {
+    let means = crate::model::kernels::smooth_l1_means(pred, target, kernels)?;
+    let weights = Tensor::new(&LOSS_WEIGHTS.map(|w| w as f32), means.device())?;
+    let total = (&means * weights)?.sum_all()?;
+    let map = |k: usize| means.narrow(0, k, 1)?.squeeze(0);
+    Ok((total, [map(0)?, map(1)?, map(2)?, map(3)?]))
 }
 
 /// Stacks examples into (input, target) tensors.

@@ -281,3 +281,33 @@ fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
         }
     }
 }
+
+#[test]
+fn fused_element_wise_ops_match_candle_and_finite_differences() {
+    let dims = [2, 3, 5, 4];
+    let (a, b, c) = (var(&dims, 21), var(&dims, 22), var(&dims, 23));
+    let (la, lb) = (var(&[2, 3], 24), var(&[2, 3], 25));
+    let add_relu = |ctx: Ctx| kernels::add_relu(a.as_tensor(), b.as_tensor(), ctx).unwrap();
+    let merge =
+        |ctx: Ctx| kernels::cf_merge(a.as_tensor(), b.as_tensor(), c.as_tensor(), ctx).unwrap();
+    let mix = |ctx: Ctx| {
+        let (x1, x2) = (a.as_tensor(), b.as_tensor());
+        kernels::branch_mix(x1, x2, la.as_tensor(), lb.as_tensor(), ctx).unwrap()
+    };
+    // Targets 1.5 apart from a's entries on average: both pieces of the smooth L1 are exercised.
+    let target = (random(&dims, 26) * 2.0).unwrap();
+    let loss = |ctx: Ctx| kernels::smooth_l1_means(a.as_tensor(), &target, ctx.kernels).unwrap();
+    compare(&add_relu, &[&a, &b], "add-relu");
+    compare(&merge, &[&a, &b, &c], "cf-merge");
+    compare(&mix, &[&a, &b, &la, &lb], "branch-mix");
+    compare(&loss, &[&a], "smooth-l1");
+    for (f, v, what) in [
+        (&add_relu as &dyn Fn(Ctx) -> Tensor, &b, "add-relu"),
+        (&merge, &c, "cf-merge"),
+        (&mix, &a, "branch-mix x1"),
+        (&mix, &lb, "branch-mix logits"),
+        (&loss, &a, "smooth-l1"),
+    ] {
+        finite_differences(f, v, what);
+    }
+}

@@ -210,14 +210,6 @@ fn pool(x: &Tensor) -> Result<Tensor> {
     x.mean(D::Minus1)?.mean(D::Minus1)
 }
 
-/// Weights two (B, C, H, W) maps per channel by a softmax over the two of `a` and `b` (B, C) logits.
-fn branch_softmax(x1: &Tensor, x2: &Tensor, a: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let w = ops::softmax(&Tensor::stack(&[a, b], 1)?, 1)?; // (B, 2, C)
-    let w1 = w.narrow(1, 0, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
-    let w2 = w.narrow(1, 1, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
-    x1.broadcast_mul(&w1)? + x2.broadcast_mul(&w2)?
-}
-
 /// Selective kernel: a 3x3 and a dilated 3x3 branch, fused by channel attention.
 #[derive(Debug, Clone)]
 struct SelectiveKernel {
@@ -251,11 +243,12 @@ impl Block for SelectiveKernel {
         let a = self.small.run(x, ctx)?;
         let b = self.large.run(x, ctx)?;
         let z = self.squeeze.forward(&pool(&(&a + &b)?)?)?.relu()?;
-        branch_softmax(
+        kernels::branch_mix(
             &a,
             &b,
             &self.to_small.forward(&z)?,
             &self.to_large.forward(&z)?,
+            ctx,
         )
     }
 }
@@ -295,8 +288,8 @@ impl Block for CoarseToFine {
             return Ok(coarse);
         };
         let fine = f2.run(&f1.run(x, ctx)?, ctx)?;
-        let e = (&fine + kernels::conv2d(sk_out, &sk.run(&fine, ctx)?, ctx)?)?;
-        (coarse * 0.5)? + (e.relu()? * 0.5)?
+        let refined = kernels::conv2d(sk_out, &sk.run(&fine, ctx)?, ctx)?;
+        kernels::cf_merge(&coarse, &fine, &refined, ctx)
     }
 }
 
@@ -333,7 +326,7 @@ impl Block for FeatureRefinement {
         let f2 = self
             .b2_point
             .run(&kernels::conv2d(&self.b2_depth, x, ctx)?, ctx)?;
-        let fused = branch_softmax(&f1, &f2, &pool(&f1)?, &pool(&f2)?)?;
+        let fused = kernels::branch_mix(&f1, &f2, &pool(&f1)?, &pool(&f2)?, ctx)?;
         x + fused
     }
 }
@@ -360,7 +353,7 @@ impl Residual {
 
 impl Block for Residual {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        (x + self.b.run(&self.a.run(x, ctx)?, ctx)?)?.relu()
+        kernels::add_relu(x, &self.b.run(&self.a.run(x, ctx)?, ctx)?, ctx)
     }
 }
 
@@ -393,7 +386,7 @@ impl Block for ExternalAttention {
             .forward(&attn)?
             .transpose(1, 2)?
             .reshape((b, c, h, w))?;
-        (x + self.out.run(&y, ctx)?)?.relu()
+        kernels::add_relu(x, &self.out.run(&y, ctx)?, ctx)
     }
 }
 

@@ -10,9 +10,13 @@
 //! - batch normalisation in training: one fused op (statistics, normalisation, ReLU, and a closed-form
 //!   backward) instead of a chain of tensor ops; in inference it is folded into the convolution weights,
 //!   and the shift and ReLU are applied in the convolution's own pass over its output;
-//! - the four 1x1 heads: one 4-channel convolution.
+//! - the four 1x1 heads: one 4-channel convolution;
+//! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes, the
+//!   smooth-L1 loss): one op each ([`fused`]), since candle's backward gives every op input a zeroed
+//!   buffer to accumulate into.
 
 pub mod conv;
+pub mod fused;
 pub mod ops;
 
 use candle_core::{Result, Tensor, Var};
@@ -211,4 +215,48 @@ fn batch_norm_train(bn: &BatchNorm, x: &Tensor, relu: bool) -> Result<Tensor> {
         relu,
     };
     x.apply_op3(gamma, beta, op)
+}
+
+/// `relu(a + b)`.
+pub fn add_relu(a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(a) {
+        return (a + b)?.relu();
+    }
+    a.contiguous()?.apply_op2(&b.contiguous()?, fused::AddRelu)
+}
+
+/// The end of the coarse-to-fine stem: `0.5 coarse + 0.5 relu(fine + refined)`.
+pub fn cf_merge(coarse: &Tensor, fine: &Tensor, refined: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(coarse) {
+        return (coarse * 0.5)? + ((fine + refined)?.relu()? * 0.5)?;
+    }
+    coarse
+        .contiguous()?
+        .apply_op3(&fine.contiguous()?, &refined.contiguous()?, fused::CfMerge)
+}
+
+/// Weights two (B, C, H, W) maps per channel by a softmax over the two of the (B, C) logits `a` and `b`.
+pub fn branch_mix(x1: &Tensor, x2: &Tensor, a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    let logits = Tensor::stack(&[a, b], 1)?; // (B, 2, C)
+    if !ctx.fast(x1) {
+        let w = candle_nn::ops::softmax(&logits, 1)?;
+        let w1 = w.narrow(1, 0, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
+        let w2 = w.narrow(1, 1, 1)?.squeeze(1)?.unsqueeze(2)?.unsqueeze(3)?;
+        return x1.broadcast_mul(&w1)? + x2.broadcast_mul(&w2)?;
+    }
+    x1.contiguous()?
+        .apply_op3(&x2.contiguous()?, &logits.contiguous()?, fused::BranchMix)
+}
+
+/// Smooth L1 (beta 1) of `pred` against `target` (B, C, H, W), averaged over each channel: (C,).
+pub fn smooth_l1_means(pred: &Tensor, target: &Tensor, kernels: Kernels) -> Result<Tensor> {
+    if kernels == Kernels::Fast && pred.device().is_cpu() {
+        return pred
+            .contiguous()?
+            .apply_op2(&target.contiguous()?, fused::SmoothL1Means);
+    }
+    let d = (pred - target)?.abs()?;
+    let small = d.minimum(1.0)?;
+    let per = ((small.sqr()? * 0.5)? + (d - small)?)?;
+    per.mean(3)?.mean(2)?.mean(0)
 }

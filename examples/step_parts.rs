@@ -1,0 +1,47 @@
+//! Splits a batch-8 training step of the paper preset into its parts (forward in training mode, loss,
+//! backward, Adam update) and times each: `cargo run --release --example step_parts [-- variant]`.
+
+use candle_core::{Device, Tensor};
+use cfra::model::{adam::Adam, cfra as net, Config, Input, Variant};
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn main() -> anyhow::Result<()> {
+    cfra::allocator::keep_freed_memory();
+    let variant: Variant = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "full".into())
+        .parse()
+        .map_err(anyhow::Error::msg)?;
+    let dev = Device::Cpu;
+    let cfg = Config::paper();
+    let (model, varmap) = net::build(&cfg, variant, Input::Rgb, 0, &dev)?;
+    let s = cfg.input_size;
+    let x = Tensor::randn(0f32, 1., (8, 3, s, s), &dev)?;
+    let y = Tensor::rand(0f32, 1., (8, 4, s, s), &dev)?;
+    let mut adam = Adam::new(&varmap, 1e-4)?;
+    let fwd = cfra::bench::median_ms(5, || {
+        model.forward_t(&x, true).unwrap();
+    });
+    let pred = model.forward_t(&x, true)?;
+    let loss = cfra::bench::median_ms(5, || {
+        cfra::train::loss(&pred, &y).unwrap();
+    });
+    let bwd = cfra::bench::median_ms(5, || {
+        let pred = model.forward_t(&x, true).unwrap();
+        let (total, _) = cfra::train::loss(&pred, &y).unwrap();
+        total.backward().unwrap();
+    }) - fwd
+        - loss;
+    let step = cfra::bench::median_ms(5, || {
+        let pred = model.forward_t(&x, true).unwrap();
+        let (total, _) = cfra::train::loss(&pred, &y).unwrap();
+        adam.backward_step(&total).unwrap();
+    });
+    println!(
+        "forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  adam {:.1} ms  step {step:.1} ms",
+        step - fwd - loss - bwd
+    );
+    Ok(())
+}

@@ -1,0 +1,348 @@
+//! Element-wise steps of the network fused into single candle ops, each with a CPU forward and a
+//! closed-form backward.
+//!
+//! candle records every tensor op as a graph node, and its backward pass gives each node's inputs a
+//! zero tensor to accumulate into before adding their gradient: an addition followed by a ReLU over a
+//! 3.2 M-element activation costs about 1.7 ms forward but 19 ms backward (measured at batch 8 of the
+//! paper preset). The ops here do each step in one pass forward and one or two passes backward:
+//! - [`AddRelu`]: `relu(a + b)`, the tail of the residual blocks and of the external attention;
+//! - [`CfMerge`]: `0.5 coarse + 0.5 relu(fine + refined)`, the end of the coarse-to-fine stem;
+//! - [`BranchMix`]: `x1 w1 + x2 w2` with `(w1, w2)` a softmax of two logits per image and channel, the
+//!   fusion of the selective-kernel and feature-refinement branches;
+//! - [`SmoothL1Means`]: the per-map means of the smooth-L1 (beta 1) loss.
+//!
+//! Planes (one image, one channel) are the unit of parallel work, and every sum runs in a fixed order,
+//! so results do not depend on scheduling.
+
+use super::ops::{cpu_slice, with_f32};
+use candle_core::{bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Elements per parallel chunk of the plain element-wise loops.
+const CHUNK: usize = 1 << 16;
+
+fn same_shape(what: &str, a: &Layout, b: &Layout) -> Result<()> {
+    if a.shape() != b.shape() {
+        bail!("{what}: shapes {:?} and {:?} differ", a.shape(), b.shape());
+    }
+    Ok(())
+}
+
+fn cpu_tensor(v: Vec<f32>, shape: &Shape) -> Result<Tensor> {
+    Tensor::from_vec(v, shape.clone(), &Device::Cpu)
+}
+
+/// `out[i] = f(a[i], b[i])`, in parallel chunks.
+fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
+    let mut out = vec![0f32; a.len()];
+    out.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(o, (a, b))| {
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = f(a, b);
+            }
+        });
+    out
+}
+
+/// `relu(a + b)` for two tensors of one shape.
+#[derive(Debug, Clone, Copy)]
+pub struct AddRelu;
+
+impl CustomOp2 for AddRelu {
+    fn name(&self) -> &'static str {
+        "cfra-add-relu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        same_shape("add-relu", l1, l2)?;
+        let y = zip_map(cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, |a, b| {
+            (a + b).max(0.0)
+        });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = with_f32(grad, |g| {
+            with_f32(res, |y| zip_map(g, y, |g, y| if y > 0.0 { g } else { 0.0 }))
+        })??;
+        let g = cpu_tensor(g, res.shape())?;
+        Ok((a.track_op().then(|| g.clone()), b.track_op().then_some(g)))
+    }
+}
+
+/// `0.5 coarse + 0.5 relu(fine + refined)`, arguments (coarse, fine, refined) of one shape.
+#[derive(Debug, Clone, Copy)]
+pub struct CfMerge;
+
+impl CustomOp3 for CfMerge {
+    fn name(&self) -> &'static str {
+        "cfra-cf-merge"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        same_shape("cf-merge", l1, l2)?;
+        same_shape("cf-merge", l1, l3)?;
+        let (c, f, r) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
+        let mut y = zip_map(f, r, |f, r| 0.5 * (f + r).max(0.0));
+        y.par_chunks_mut(CHUNK)
+            .zip(c.par_chunks(CHUNK))
+            .for_each(|(y, c)| {
+                for (y, &c) in y.iter_mut().zip(c) {
+                    *y += 0.5 * c;
+                }
+            });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        coarse: &Tensor,
+        fine: &Tensor,
+        refined: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let dcoarse = coarse.track_op().then(|| grad * 0.5).transpose()?;
+        if !fine.track_op() && !refined.track_op() {
+            return Ok((dcoarse, None, None));
+        }
+        let sum = with_f32(fine, |f| with_f32(refined, |r| zip_map(f, r, |f, r| f + r)))??;
+        let d = with_f32(grad, |g| {
+            zip_map(g, &sum, |g, s| if s > 0.0 { 0.5 * g } else { 0.0 })
+        })?;
+        let d = cpu_tensor(d, grad.shape())?;
+        Ok((
+            dcoarse,
+            fine.track_op().then(|| d.clone()),
+            refined.track_op().then_some(d),
+        ))
+    }
+}
+
+/// The two branch weights of each (image, channel): the softmax of its pair of logits, laid out
+/// (B, 2, C) as `Tensor::stack(&[a, b], 1)` gives them.
+fn branch_weights(logits: &[f32], b: usize, c: usize) -> Vec<(f32, f32)> {
+    (0..b * c)
+        .map(|p| {
+            let (n, ch) = (p / c, p % c);
+            let (l1, l2) = (logits[n * 2 * c + ch], logits[n * 2 * c + c + ch]);
+            let m = l1.max(l2);
+            let (e1, e2) = ((l1 - m).exp(), (l2 - m).exp());
+            (e1 / (e1 + e2), e2 / (e1 + e2))
+        })
+        .collect()
+}
+
+/// `x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the logits;
+/// arguments (x1, x2 of shape (B, C, H, W), logits (B, 2, C)).
+#[derive(Debug, Clone, Copy)]
+pub struct BranchMix;
+
+impl BranchMix {
+    fn dims(x: &Layout, logits: &Layout) -> Result<(usize, usize, usize)> {
+        let (b, c, h, w) = x.shape().dims4()?;
+        if logits.shape().dims() != [b, 2, c] {
+            bail!(
+                "branch-mix: logits {:?} do not fit maps {:?}",
+                logits.shape(),
+                x.shape()
+            );
+        }
+        Ok((b, c, h * w))
+    }
+}
+
+impl CustomOp3 for BranchMix {
+    fn name(&self) -> &'static str {
+        "cfra-branch-mix"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        same_shape("branch-mix", l1, l2)?;
+        let (b, c, plane) = Self::dims(l1, l3)?;
+        let (x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        let weights = branch_weights(cpu_slice(s3, l3)?, b, c);
+        let mut y = vec![0f32; x1.len()];
+        y.par_chunks_mut(plane)
+            .zip(x1.par_chunks(plane).zip(x2.par_chunks(plane)))
+            .zip(&weights)
+            .for_each(|((y, (x1, x2)), &(w1, w2))| {
+                for ((y, &a), &b) in y.iter_mut().zip(x1).zip(x2) {
+                    *y = a * w1 + b * w2;
+                }
+            });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x1: &Tensor,
+        x2: &Tensor,
+        logits: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (b, c, h, w) = x1.dims4()?;
+        let plane = h * w;
+        let weights = with_f32(logits, |l| branch_weights(l, b, c))?;
+        let scaled = |which: usize| -> Result<Tensor> {
+            let v = with_f32(grad, |g| {
+                let mut d = vec![0f32; g.len()];
+                d.par_chunks_mut(plane)
+                    .zip(g.par_chunks(plane))
+                    .zip(&weights)
+                    .for_each(|((d, g), &(w1, w2))| {
+                        let k = if which == 0 { w1 } else { w2 };
+                        for (d, &g) in d.iter_mut().zip(g) {
+                            *d = g * k;
+                        }
+                    });
+                d
+            })?;
+            cpu_tensor(v, grad.shape())
+        };
+        let dx1 = x1.track_op().then(|| scaled(0)).transpose()?;
+        let dx2 = x2.track_op().then(|| scaled(1)).transpose()?;
+        let dlogits = if logits.track_op() {
+            // d/dw of each branch = sum over the plane of grad * x; then the two-way softmax's Jacobian.
+            let dots = with_f32(grad, |g| {
+                with_f32(x1, |a| {
+                    with_f32(x2, |bx| {
+                        g.par_chunks(plane)
+                            .zip(a.par_chunks(plane).zip(bx.par_chunks(plane)))
+                            .map(|(g, (a, bx))| {
+                                let (mut s1, mut s2) = (0f64, 0f64);
+                                for ((&g, &a), &bv) in g.iter().zip(a).zip(bx) {
+                                    s1 += (g * a) as f64;
+                                    s2 += (g * bv) as f64;
+                                }
+                                (s1, s2)
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+            })???;
+            let mut d = vec![0f32; b * 2 * c];
+            for (p, (&(w1, w2), &(s1, s2))) in weights.iter().zip(&dots).enumerate() {
+                let (n, ch) = (p / c, p % c);
+                let k = (w1 as f64) * (w2 as f64) * (s1 - s2);
+                d[n * 2 * c + ch] = k as f32;
+                d[n * 2 * c + c + ch] = -k as f32;
+            }
+            Some(Tensor::from_vec(d, (b, 2, c), &Device::Cpu)?)
+        } else {
+            None
+        };
+        Ok((dx1, dx2, dlogits))
+    }
+}
+
+/// The smooth-L1 (beta 1) loss of `pred` against `target` (B, C, H, W), averaged over each channel:
+/// output (C,). Arguments (pred, target).
+#[derive(Debug, Clone, Copy)]
+pub struct SmoothL1Means;
+
+/// Each channel's element count and the chunks of it: one chunk a plane, planes (n, c) in order.
+fn channel_planes(l: &Layout) -> Result<(usize, usize, usize)> {
+    let (b, c, h, w) = l.shape().dims4()?;
+    Ok((b, c, h * w))
+}
+
+impl CustomOp2 for SmoothL1Means {
+    fn name(&self) -> &'static str {
+        "cfra-smooth-l1-means"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        same_shape("smooth-l1", l1, l2)?;
+        let (b, c, plane) = channel_planes(l1)?;
+        let (p, t) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        let sums: Vec<f64> = p
+            .par_chunks(plane)
+            .zip(t.par_chunks(plane))
+            .map(|(p, t)| {
+                p.iter()
+                    .zip(t)
+                    .map(|(&p, &t)| {
+                        let d = (p - t).abs();
+                        (if d < 1.0 { 0.5 * d * d } else { d - 0.5 }) as f64
+                    })
+                    .sum::<f64>()
+            })
+            .collect();
+        let count = (b * plane) as f64;
+        let means = (0..c)
+            .map(|ch| ((0..b).map(|n| sums[n * c + ch]).sum::<f64>() / count) as f32)
+            .collect();
+        Ok((CpuStorage::F32(means), Shape::from(c)))
+    }
+
+    fn bwd(
+        &self,
+        pred: &Tensor,
+        target: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (b, c, h, w) = pred.dims4()?;
+        let plane = h * w;
+        let scale: Vec<f32> = grad
+            .to_vec1::<f32>()?
+            .iter()
+            .map(|g| g / (b * plane) as f32)
+            .collect();
+        let dpred = with_f32(pred, |p| {
+            with_f32(target, |t| {
+                let mut d = vec![0f32; p.len()];
+                d.par_chunks_mut(plane)
+                    .zip(p.par_chunks(plane).zip(t.par_chunks(plane)))
+                    .enumerate()
+                    .for_each(|(k, (d, (p, t)))| {
+                        let s = scale[k % c];
+                        for ((d, &p), &t) in d.iter_mut().zip(p).zip(t) {
+                            *d = s * (p - t).clamp(-1.0, 1.0);
+                        }
+                    });
+                d
+            })
+        })??;
+        let dpred = cpu_tensor(dpred, pred.shape())?;
+        let dtarget = target.track_op().then(|| dpred.neg()).transpose()?;
+        Ok((pred.track_op().then_some(dpred), dtarget))
+    }
+}
