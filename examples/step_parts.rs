@@ -39,6 +39,25 @@ fn main() -> anyhow::Result<()> {
         let (total, _) = cfra::train::loss(&pred, &y).unwrap();
         adam.backward_step(&total).unwrap();
     });
+    // One more step with the kernels' own timers on: what the ops cost, and what candle's graph adds.
+    cfra::model::kernels::profile::enable(true);
+    let start = std::time::Instant::now();
+    let pred = model.forward_t(&x, true)?;
+    let (total, _) = cfra::train::loss(&pred, &y)?;
+    adam.backward_step(&total)?;
+    let whole = start.elapsed().as_secs_f64() * 1e3;
+    cfra::model::kernels::profile::enable(false);
+    let mut ops = 0.0;
+    for (name, calls, ms) in cfra::model::kernels::profile::take() {
+        println!("{name:<26} {calls:3} calls {ms:8.1} ms");
+        ops += ms;
+    }
+    println!(
+        "{:<26} {:>9} {:8.1} ms of {whole:.1} ms",
+        "outside the ops",
+        "",
+        whole - ops
+    );
     println!(
         "forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  adam {:.1} ms  step {step:.1} ms",
         step - fwd - loss - bwd

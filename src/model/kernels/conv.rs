@@ -14,6 +14,7 @@
 
 use gemm::Parallelism;
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::ops::Range;
 
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
@@ -128,29 +129,6 @@ impl ConvGeom {
             }
         }
     }
-
-    /// Output rows per im2col tile: whole rows, at most [`TILE_COLUMNS`] columns, and with `cached`
-    /// about [`TILE_ELEMENTS`] elements at most, so that a tile the GEMM reads as its right operand
-    /// stays in the core's cache (7x7 convolutions of 16 channels: 62 -> 71 GFLOP/s). The input
-    /// gradient, whose GEMM writes the tile, keeps the wide tiles (the narrow ones slowed it down).
-    fn tile_rows_for(&self, cached: bool) -> usize {
-        let columns = if cached {
-            (TILE_ELEMENTS / self.k_g().max(1)).min(TILE_COLUMNS)
-        } else {
-            TILE_COLUMNS
-        };
-        (columns / self.ow.max(1)).clamp(1, self.oh.max(1))
-    }
-
-    fn tile_rows(&self) -> usize {
-        self.tile_rows_for(true)
-    }
-
-    /// The row ranges of the im2col tiles (see [`ConvGeom::tile_rows_for`]).
-    fn tiles_for(&self, cached: bool) -> impl Iterator<Item = Range<usize>> + '_ {
-        let t = self.tile_rows_for(cached);
-        (0..self.oh.div_ceil(t)).map(move |k| k * t..((k + 1) * t).min(self.oh))
-    }
 }
 
 /// Columns of an im2col tile: the tile of a 7x7 convolution of 32 channels then takes about 6 MB, and
@@ -244,88 +222,194 @@ fn matmul(
     }
 }
 
-/// Reads `out.len()` input elements from `src`, `stride` apart, starting at `start`.
-fn gather(out: &mut [f32], src: &[f32], start: usize, stride: usize) {
-    if stride == 1 {
-        out.copy_from_slice(&src[start..start + out.len()]);
-    } else {
-        for (o, v) in out.iter_mut().zip(src[start..].iter().step_by(stride)) {
-            *o = *v;
-        }
+/// The planes an im2col tile is read from: `count` contiguous planes of `h x w`.
+struct Planes<'a> {
+    data: Cow<'a, [f32]>,
+    h: usize,
+    w: usize,
+}
+
+impl Planes<'_> {
+    fn plane(&self, p: usize) -> &[f32] {
+        &self.data[p * self.h * self.w..(p + 1) * self.h * self.w]
     }
 }
 
-/// Adds `add` onto `dst`'s elements `stride` apart from `start`.
-fn scatter_add(dst: &mut [f32], add: &[f32], start: usize, stride: usize) {
-    if stride == 1 {
-        for (d, a) in dst[start..start + add.len()].iter_mut().zip(add) {
-            *d += a;
-        }
-    } else {
-        for (d, a) in dst[start..].iter_mut().step_by(stride).zip(add) {
-            *d += a;
-        }
-    }
+/// One row of an im2col matrix: the plane it reads and where, relative to the output position
+/// (Y, X), its element lies: (Y + dy, X + dx), zero outside the plane.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    plane: usize,
+    dy: isize,
+    dx: isize,
 }
 
-/// The im2col tile (k_g x rows*ow) of one group of one image (`x`: that group's cin_g planes) for the
-/// output rows `rows`. Each element is written once: padding positions get their zero directly.
-fn im2col(g: &ConvGeom, x: &[f32], rows: Range<usize>, col: &mut [f32], par: bool) {
-    let (kk, plane, ow) = (g.kh * g.kw, g.in_plane(), g.ow);
-    let width = rows.len() * ow;
-    let fill = |(r, row): (usize, &mut [f32])| {
-        let (c, i, j) = (r / kk, (r % kk) / g.kw, r % g.kw);
-        let src = &x[c * plane..(c + 1) * plane];
-        let x0 = (j * g.dil) as isize - g.pad as isize;
-        let s = g.stride as isize;
-        let lo = (if x0 < 0 { (-x0 + s - 1) / s } else { 0 } as usize).min(ow);
-        let hi = if x0 >= g.w as isize {
-            0
-        } else {
-            (((g.w as isize - 1 - x0) / s + 1) as usize).min(ow)
-        }
-        .max(lo);
-        for (k, oy) in rows.clone().enumerate() {
-            let out = &mut row[k * ow..(k + 1) * ow];
-            let iy = (oy * g.stride + i * g.dil) as isize - g.pad as isize;
-            if iy < 0 || iy >= g.h as isize || lo == hi {
-                out.fill(0.0);
-                continue;
+/// A convolution lowered to stride-1 taps: every row of its im2col matrix reads whole runs of one
+/// plane, so building a tile is a sequence of contiguous copies. The output grid is `gh x gw`, tiled
+/// by rows.
+struct Lowered<'a> {
+    src: Planes<'a>,
+    rows: Vec<Row>,
+    gh: usize,
+    gw: usize,
+}
+
+impl Lowered<'_> {
+    /// Grid rows per tile: whole rows, at most [`TILE_COLUMNS`] columns and about [`TILE_ELEMENTS`]
+    /// elements, so that the tile the GEMM reads stays in the core's cache.
+    fn tile_rows(&self) -> usize {
+        let columns = (TILE_ELEMENTS / self.rows.len().max(1)).min(TILE_COLUMNS);
+        (columns / self.gw.max(1)).clamp(1, self.gh.max(1))
+    }
+
+    fn tiles(&self) -> Vec<Range<usize>> {
+        let t = self.tile_rows();
+        (0..self.gh.div_ceil(t))
+            .map(|k| k * t..((k + 1) * t).min(self.gh))
+            .collect()
+    }
+
+    fn tile_buffer(&self) -> Vec<f32> {
+        vec![0f32; self.rows.len() * self.tile_rows() * self.gw]
+    }
+
+    /// The im2col tile (rows x ys.len()*gw) of the grid rows `ys`. Each element is written once.
+    fn im2col(&self, ys: Range<usize>, col: &mut [f32]) {
+        let (gw, h, w) = (self.gw, self.src.h as isize, self.src.w as isize);
+        let width = ys.len() * gw;
+        for (row, out) in self.rows.iter().zip(col.chunks_mut(width)) {
+            let plane = self.src.plane(row.plane);
+            let lo = (-row.dx).clamp(0, gw as isize) as usize;
+            let hi = (w - row.dx).clamp(lo as isize, gw as isize) as usize;
+            for (y, o) in ys.clone().zip(out.chunks_mut(gw)) {
+                let iy = y as isize + row.dy;
+                if iy < 0 || iy >= h || lo == hi {
+                    o.fill(0.0);
+                    continue;
+                }
+                o[..lo].fill(0.0);
+                o[hi..].fill(0.0);
+                let start = (iy * w + lo as isize + row.dx) as usize;
+                o[lo..hi].copy_from_slice(&plane[start..start + hi - lo]);
             }
-            out[..lo].fill(0.0);
-            out[hi..].fill(0.0);
-            let start = (iy as usize * g.w) as isize + x0 + (lo * g.stride) as isize;
-            gather(&mut out[lo..hi], src, start as usize, g.stride);
         }
-    };
-    let col = &mut col[..g.k_g() * width];
-    if par {
-        col.par_chunks_mut(width).enumerate().for_each(fill);
-    } else {
-        col.chunks_mut(width).enumerate().for_each(fill);
     }
 }
 
-/// Adds an im2col tile back onto its group's input planes `dx` (the adjoint of [`im2col`]).
-fn col2im(g: &ConvGeom, col: &[f32], rows: Range<usize>, dx: &mut [f32], par: bool) {
-    let (kk, ow) = (g.kh * g.kw, g.ow);
-    let width = rows.len() * ow;
-    let add = |(c, plane): (usize, &mut [f32])| {
-        for t in 0..kk {
-            let (i, j) = (t / g.kw, t % g.kw);
-            let row = &col[(c * kk + t) * width..(c * kk + t + 1) * width];
-            g.taps(i, j, rows.clone(), |oy, iy, lo, hi, x0| {
-                let at = (oy - rows.start) * ow;
-                let start = ((iy * g.w) as isize + x0 + (lo * g.stride) as isize) as usize;
-                scatter_add(plane, &row[at + lo..at + hi], start, g.stride);
+/// Splits a tap offset `r = s * div + rem` (0 <= rem < s).
+fn split(r: isize, s: usize) -> (usize, isize) {
+    let s = s as isize;
+    (r.rem_euclid(s) as usize, r.div_euclid(s))
+}
+
+/// The offset of tap `i` from the output position times the stride, in input pixels.
+fn tap_offset(g: &ConvGeom, i: usize) -> isize {
+    (i * g.dil) as isize - g.pad as isize
+}
+
+/// The input of one image and group lowered for the forward pass and the weight gradient. A stride-s
+/// convolution reads input (s Y + r, s X + q) for output (Y, X) and tap offsets (r, q); with the input
+/// split into its s x s phases (rows = py, columns = px mod s, each a plane of its own) that element
+/// is (Y + r div s, X + q div s) of phase (r mod s, q mod s): a stride-1 tap. Stride 1 reads the
+/// planes themselves. The rows come in the weights' order (channel, tap row, tap column).
+fn lower_input<'a>(g: &ConvGeom, xs: &'a [f32]) -> Lowered<'a> {
+    let s = g.stride;
+    let src = if s == 1 {
+        Planes {
+            data: Cow::Borrowed(xs),
+            h: g.h,
+            w: g.w,
+        }
+    } else {
+        let (ph, pw) = (g.h.div_ceil(s), g.w.div_ceil(s));
+        let mut data = vec![0f32; g.cin_g() * s * s * ph * pw];
+        data.par_chunks_mut(ph * pw)
+            .enumerate()
+            .for_each(|(p, out)| {
+                let (c, py, px) = (p / (s * s), p % (s * s) / s, p % s);
+                let plane = &xs[c * g.in_plane()..(c + 1) * g.in_plane()];
+                for (y, o) in (py..g.h).step_by(s).zip(out.chunks_mut(pw)) {
+                    let line = &plane[y * g.w..(y + 1) * g.w];
+                    for (o, v) in o.iter_mut().zip(line[px..].iter().step_by(s)) {
+                        *o = *v;
+                    }
+                }
             });
+        Planes {
+            data: Cow::Owned(data),
+            h: ph,
+            w: pw,
         }
     };
-    if par {
-        dx.par_chunks_mut(g.in_plane()).enumerate().for_each(add);
-    } else {
-        dx.chunks_mut(g.in_plane()).enumerate().for_each(add);
+    let mut rows = Vec::with_capacity(g.k_g());
+    for c in 0..g.cin_g() {
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let ((py, dy), (px, dx)) = (split(tap_offset(g, i), s), split(tap_offset(g, j), s));
+                rows.push(Row {
+                    plane: (c * s + py) * s + px,
+                    dy,
+                    dx,
+                });
+            }
+        }
     }
+    Lowered {
+        src,
+        rows,
+        gh: g.oh,
+        gw: g.ow,
+    }
+}
+
+/// The output gradient of one image and group lowered for the input gradient of phase (py, px) (the
+/// input positions (s Y + py, s X + px)): input (s Y + py) meets output oy through tap i when
+/// s oy + r_i = s Y + py, that is for the taps with r_i mod s = py, at oy = Y - r_i div s. Returns
+/// the lowering and the matching weights (cin_g x rows, row-major), or `None` when no tap reaches the
+/// phase or the phase is empty.
+fn lower_output_grad<'a>(
+    g: &ConvGeom,
+    dys: &'a [f32],
+    wg: &[f32],
+    (py, px): (usize, usize),
+) -> Option<(Lowered<'a>, Vec<f32>)> {
+    let s = g.stride;
+    let (gh, gw) = (
+        g.h.saturating_sub(py).div_ceil(s),
+        g.w.saturating_sub(px).div_ceil(s),
+    );
+    let reaching = |n: usize, p: usize| -> Vec<(usize, isize)> {
+        (0..n)
+            .filter_map(|i| {
+                let (rem, div) = split(tap_offset(g, i), s);
+                (rem == p).then_some((i, -div))
+            })
+            .collect()
+    };
+    let (ti, tj) = (reaching(g.kh, py), reaching(g.kw, px));
+    if ti.is_empty() || tj.is_empty() || gh == 0 || gw == 0 {
+        return None;
+    }
+    let mut rows = Vec::with_capacity(g.cout_g() * ti.len() * tj.len());
+    let mut taps = Vec::with_capacity(rows.capacity());
+    for co in 0..g.cout_g() {
+        for &(i, dy) in &ti {
+            for &(j, dx) in &tj {
+                rows.push(Row { plane: co, dy, dx });
+                taps.push(co * g.k_g() + i * g.kw + j);
+            }
+        }
+    }
+    let kk = g.kh * g.kw;
+    let weights = (0..g.cin_g())
+        .flat_map(|c| taps.iter().map(move |&t| wg[t + c * kk]))
+        .collect();
+    let src = Planes {
+        data: Cow::Borrowed(dys),
+        h: g.oh,
+        w: g.ow,
+    };
+    Some((Lowered { src, rows, gh, gw }, weights))
 }
 
 /// Slices of one image and group: the input planes, the output planes and the weights.
@@ -342,6 +426,57 @@ fn group_weight<'a>(g: &ConvGeom, w: &'a [f32], gi: usize) -> &'a [f32] {
     &w[gi * len..(gi + 1) * len]
 }
 
+/// `a (m x rows) * tile` for every im2col tile of `low`, tiles in parallel. With `direct = (dst, row
+/// stride)` the GEMM writes straight into `dst` at the tile's columns; otherwise `write(tile's grid
+/// rows, product (m x width, row-major))` places each product.
+fn lowered_matmul(
+    low: &Lowered,
+    a: Mat,
+    m: usize,
+    direct: Option<(SharedOut, usize)>,
+    write: impl Fn(Range<usize>, &[f32]) + Sync,
+) {
+    let k = low.rows.len();
+    low.tiles().par_iter().for_each_init(
+        || (low.tile_buffer(), Vec::new()),
+        |(col, product), ys| {
+            let width = ys.len() * low.gw;
+            low.im2col(ys.clone(), col);
+            let b = Mat::rows(col, width);
+            match direct {
+                Some((out, rs)) => {
+                    // SAFETY: each tile writes only its own columns ys.start*gw.. of every output
+                    // row; the tiles' column ranges are disjoint.
+                    let dst = unsafe { out.slice() };
+                    let at = ys.start * low.gw;
+                    matmul(
+                        &mut dst[at..],
+                        rs,
+                        false,
+                        [m, width, k],
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
+                }
+                None => {
+                    product.resize(m * width, 0.0);
+                    matmul(
+                        product,
+                        width,
+                        false,
+                        [m, width, k],
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
+                    write(ys.clone(), product);
+                }
+            }
+        },
+    );
+}
+
 /// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
 /// turn; the im2col tiles of an image in parallel, each with its own buffer and a sequential GEMM.
 pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
@@ -350,39 +485,19 @@ pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
         depthwise_forward(g, x, w, &mut y);
         return y;
     }
-    let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles_for(true).collect();
+    let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
     for n in 0..g.batch {
         for gi in 0..g.groups {
             let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
             let dst = &mut y[(n * g.cout + gi * cout_g) * hw..][..cout_g * hw];
+            let a = Mat::rows(wg, k_g);
             if g.pointwise() {
-                let (a, b) = (Mat::rows(wg, k_g), Mat::rows(xs, hw));
+                let b = Mat::rows(xs, hw);
                 matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
                 continue;
             }
             let out = SharedOut(dst.as_mut_ptr(), dst.len());
-            tiles.par_iter().for_each_init(
-                || vec![0f32; k_g * g.tile_rows() * ow],
-                |col, rows| {
-                    let width = rows.len() * ow;
-                    im2col(g, xs, rows.clone(), col, false);
-                    let (a, b) = (Mat::rows(wg, k_g), Mat::rows(col, width));
-                    // SAFETY: each tile writes only its own columns rows.start*ow.. of every output
-                    // row; the tiles' column ranges are disjoint.
-                    let dst = unsafe { out.slice() };
-                    let shape = [cout_g, width, k_g];
-                    matmul(
-                        &mut dst[rows.start * ow..],
-                        hw,
-                        false,
-                        shape,
-                        a,
-                        b,
-                        Parallelism::None,
-                    );
-                },
-            );
+            lowered_matmul(&lower_input(g, xs), a, cout_g, Some((out, hw)), |_, _| {});
         }
     }
     y
@@ -404,47 +519,56 @@ impl SharedOut {
     }
 }
 
-/// The gradient with respect to the input of [`forward`], given the output gradient `dy`. The GEMMs of
-/// as many tiles as threads run in parallel; their col2im follow in tile order (each parallel over
-/// channels), since neighbouring tiles add onto the same input rows.
+/// The gradient with respect to the input of [`forward`], given the output gradient `dy`: for each of
+/// the stride's s x s phases of the input, a stride-1 correlation of `dy` with the taps that reach it
+/// (see [`lower_output_grad`]), as im2col + GEMM like the forward pass; the phase's result goes to
+/// every s-th input element (for stride 1, the GEMM writes the input planes directly). Every input
+/// element is computed once, by one GEMM: no scatter-add.
 pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
     let mut dx = vec![0f32; g.input_len()];
     if g.depthwise() {
         depthwise_input_grad(g, dy, w, &mut dx);
         return dx;
     }
-    let (cin_g, cout_g, k_g, hw, ow) = (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles_for(false).collect();
-    let mut cols: Vec<Vec<f32>> = (0..threads().min(tiles.len()))
-        .map(|_| vec![0f32; k_g * g.tile_rows_for(false) * ow])
-        .collect();
+    let (cin_g, cout_g, k_g, hw, ip) =
+        (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.in_plane());
+    let s = g.stride;
     for n in 0..g.batch {
         for gi in 0..g.groups {
             let (dys, wg) = (group_output(g, dy, n, gi), group_weight(g, w, gi));
-            let dst = &mut dx[(n * g.cin + gi * cin_g) * g.in_plane()..][..cin_g * g.in_plane()];
-            let wt = Mat::transposed(wg, k_g);
+            let dst = &mut dx[(n * g.cin + gi * cin_g) * ip..][..cin_g * ip];
             if g.pointwise() {
-                let b = Mat::rows(dys, hw);
+                let (wt, b) = (Mat::transposed(wg, k_g), Mat::rows(dys, hw));
                 matmul(dst, hw, false, [k_g, hw, cout_g], wt, b, gemm_parallelism());
                 continue;
             }
-            for batch in tiles.chunks(cols.len()) {
-                cols.par_iter_mut().zip(batch).for_each(|(col, rows)| {
-                    let width = rows.len() * ow;
-                    let b = Mat::rows(&dys[rows.start * ow..], hw);
-                    matmul(
-                        col,
-                        width,
-                        false,
-                        [k_g, width, cout_g],
-                        wt,
-                        b,
-                        Parallelism::None,
-                    );
-                });
-                for (col, rows) in cols.iter().zip(batch) {
-                    col2im(g, col, rows.clone(), dst, true);
+            let out = SharedOut(dst.as_mut_ptr(), dst.len());
+            for phase in (0..s).flat_map(|py| (0..s).map(move |px| (py, px))) {
+                let Some((low, wt)) = lower_output_grad(g, dys, wg, phase) else {
+                    continue;
+                };
+                let a = Mat::rows(&wt, low.rows.len());
+                if s == 1 {
+                    lowered_matmul(&low, a, cin_g, Some((out, ip)), |_, _| {});
+                    continue;
                 }
+                let (py, px, gw) = (phase.0, phase.1, low.gw);
+                lowered_matmul(&low, a, cin_g, None, |ys, product| {
+                    // SAFETY: this tile writes the input rows s*Y + py (Y in ys) at the columns
+                    // s*X + px of every channel; other tiles have other Y, other phases other
+                    // rows or columns.
+                    let dst = unsafe { out.slice() };
+                    let width = ys.len() * gw;
+                    for (c, part) in product.chunks(width).enumerate() {
+                        for (y, line) in ys.clone().zip(part.chunks(gw)) {
+                            let at = c * ip + (s * y + py) * g.w + px;
+                            let row = &mut dst[at..at + s * (gw - 1) + 1];
+                            for (d, v) in row.iter_mut().step_by(s).zip(line) {
+                                *d = *v;
+                            }
+                        }
+                    }
+                });
             }
         }
     }
@@ -459,8 +583,7 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
         depthwise_weight_grad(g, x, dy, &mut per);
         return sum_images(per, g.weight_len());
     }
-    let (cout_g, k_g, hw, ow) = (g.cout_g(), g.k_g(), g.out_plane(), g.ow);
-    let tiles: Vec<Range<usize>> = g.tiles_for(true).collect();
+    let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
     let mut dw = vec![0f32; g.weight_len()];
     for n in 0..g.batch {
         for gi in 0..g.groups {
@@ -471,14 +594,16 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                 matmul(dst, k_g, true, [cout_g, k_g, hw], a, b, gemm_parallelism());
                 continue;
             }
-            let parts: Vec<Vec<f32>> = tiles
+            let low = lower_input(g, xs);
+            let parts: Vec<Vec<f32>> = low
+                .tiles()
                 .par_iter()
                 .map_init(
-                    || vec![0f32; k_g * g.tile_rows() * ow],
-                    |col, rows| {
-                        let width = rows.len() * ow;
-                        im2col(g, xs, rows.clone(), col, false);
-                        let a = Mat::rows(&dys[rows.start * ow..], hw);
+                    || low.tile_buffer(),
+                    |col, ys| {
+                        let width = ys.len() * low.gw;
+                        low.im2col(ys.clone(), col);
+                        let a = Mat::rows(&dys[ys.start * low.gw..], hw);
                         let b = Mat::transposed(col, width);
                         let mut part = vec![0f32; cout_g * k_g];
                         let shape = [cout_g, k_g, width];

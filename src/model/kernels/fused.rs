@@ -15,6 +15,7 @@
 //! so results do not depend on scheduling.
 
 use super::ops::{cpu_slice, with_f32};
+use super::profile;
 use candle_core::{bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -61,6 +62,7 @@ impl CustomOp2 for AddRelu {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("add-relu forward");
         same_shape("add-relu", l1, l2)?;
         let y = zip_map(cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, |a, b| {
             (a + b).max(0.0)
@@ -75,6 +77,7 @@ impl CustomOp2 for AddRelu {
         res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("add-relu backward");
         let g = with_f32(grad, |g| {
             with_f32(res, |y| zip_map(g, y, |g, y| if y > 0.0 { g } else { 0.0 }))
         })??;
@@ -101,6 +104,7 @@ impl CustomOp3 for CfMerge {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("cf-merge forward");
         same_shape("cf-merge", l1, l2)?;
         same_shape("cf-merge", l1, l3)?;
         let (c, f, r) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
@@ -123,6 +127,7 @@ impl CustomOp3 for CfMerge {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("cf-merge backward");
         let dcoarse = coarse.track_op().then(|| grad * 0.5).transpose()?;
         if !fine.track_op() && !refined.track_op() {
             return Ok((dcoarse, None, None));
@@ -187,6 +192,7 @@ impl CustomOp3 for BranchMix {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("branch-mix forward");
         same_shape("branch-mix", l1, l2)?;
         let (b, c, plane) = Self::dims(l1, l3)?;
         let (x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
@@ -211,6 +217,7 @@ impl CustomOp3 for BranchMix {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("branch-mix backward");
         let (b, c, h, w) = x1.dims4()?;
         let plane = h * w;
         let weights = with_f32(logits, |l| branch_weights(l, b, c))?;
@@ -289,6 +296,7 @@ impl CustomOp2 for SmoothL1Means {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("smooth-l1-means forward");
         same_shape("smooth-l1", l1, l2)?;
         let (b, c, plane) = channel_planes(l1)?;
         let (p, t) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
@@ -319,6 +327,7 @@ impl CustomOp2 for SmoothL1Means {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("smooth-l1-means backward");
         let (b, c, h, w) = pred.dims4()?;
         let plane = h * w;
         let scale: Vec<f32> = grad

@@ -18,6 +18,7 @@
 pub mod conv;
 pub mod fused;
 pub mod ops;
+pub mod profile;
 
 use candle_core::{Result, Tensor, Var};
 use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, Module};
@@ -192,7 +193,9 @@ fn batch_norm_train(bn: &BatchNorm, x: &Tensor, relu: bool) -> Result<Tensor> {
     };
     let x = x.contiguous()?;
     let (b, c, h, w) = x.dims4()?;
+    let stats = profile::scope("batch norm statistics");
     let (mean, var) = ops::with_f32(&x, |s| ops::channel_stats(s, [b, c, h, w]))?;
+    drop(stats);
     let m = bn.momentum();
     let count = (b * h * w) as f64;
     let dev = x.device();

@@ -3,6 +3,7 @@
 //! something needs (the input image's gradient, for one, is never computed).
 
 use super::conv::{self, ConvGeom};
+use super::profile;
 use candle_core::{
     bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor,
 };
@@ -95,6 +96,7 @@ impl CustomOp2 for Conv2dOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("conv forward");
         let g = self.geom(dims4(l1)?, dims4(l2)?)?;
         let y = conv::forward(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
         Ok((
@@ -116,8 +118,14 @@ impl CustomOp2 for Conv2dOp {
             (x, xd),
             (w, wd),
             grad,
-            |dy, wv| conv::input_grad(&g, dy, wv),
-            |dy, xv| conv::weight_grad(&g, xv, dy),
+            |dy, wv| {
+                let _t = profile::scope("conv input grad");
+                conv::input_grad(&g, dy, wv)
+            },
+            |dy, xv| {
+                let _t = profile::scope("conv weight grad");
+                conv::weight_grad(&g, xv, dy)
+            },
         )
     }
 }
@@ -143,6 +151,7 @@ impl CustomOp2 for Conv2dInferOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("conv inference");
         let g = self.conv.geom(dims4(l1)?, dims4(l2)?)?;
         if self.shift.len() != g.cout {
             bail!(
@@ -221,6 +230,7 @@ impl CustomOp2 for ConvTranspose2dOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("transposed forward");
         let g = self.geom(dims4(l1)?, dims4(l2)?)?;
         let y = conv::input_grad(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
         Ok((CpuStorage::F32(y), Shape::from((g.batch, g.cin, g.h, g.w))))
@@ -239,8 +249,14 @@ impl CustomOp2 for ConvTranspose2dOp {
             (x, xd),
             (w, wd),
             grad,
-            |dy, wv| conv::forward(&g, dy, wv),
-            |dy, xv| conv::weight_grad(&g, dy, xv),
+            |dy, wv| {
+                let _t = profile::scope("transposed input grad");
+                conv::forward(&g, dy, wv)
+            },
+            |dy, xv| {
+                let _t = profile::scope("transposed weight grad");
+                conv::weight_grad(&g, dy, xv)
+            },
         )
     }
 }
@@ -290,6 +306,7 @@ impl CustomOp3 for BatchNormTrainOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("batch norm forward");
         let [_, c, h, w] = dims4(l1)?;
         let (x, gamma, beta) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
         let mut y = vec![0f32; x.len()];
@@ -316,6 +333,7 @@ impl CustomOp3 for BatchNormTrainOp {
         res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("batch norm backward");
         let (b, c, h, w) = x.dims4()?;
         let plane = h * w;
         let count = (b * plane) as f32;
