@@ -192,16 +192,28 @@ fn transposed_convolution_matches_candle() {
 }
 
 #[test]
-fn batch_norm_matches_candle_in_training_and_inference() {
-    let x = var(&[3, 4, 5, 5], 1);
-    let gamma = var(&[4], 2);
-    let beta = var(&[4], 3);
-    for relu in [false, true] {
+fn convolution_and_batch_norm_match_candle_in_training_and_inference() {
+    let x = var(&[3, 4, 6, 6], 1);
+    let conv_w = var(&[5, 4, 3, 3], 6);
+    let transposed_w = var(&[4, 5, 4, 4], 7);
+    let gamma = var(&[5], 2);
+    let beta = var(&[5], 3);
+    let conv_cfg = Conv2dConfig {
+        padding: 1,
+        stride: 2,
+        ..Default::default()
+    };
+    let transposed_cfg = ConvTranspose2dConfig {
+        padding: 1,
+        stride: 2,
+        ..Default::default()
+    };
+    for (transposed, relu) in [(false, false), (false, true), (true, true)] {
         let make = || {
-            let mean = Var::from_tensor(&(random(&[4], 4) * 0.1).unwrap()).unwrap();
-            let var = Var::from_tensor(&(random(&[4], 5).abs().unwrap() + 0.5).unwrap()).unwrap();
+            let mean = Var::from_tensor(&(random(&[5], 4) * 0.1).unwrap()).unwrap();
+            let var = Var::from_tensor(&(random(&[5], 5).abs().unwrap() + 0.5).unwrap()).unwrap();
             BatchNorm::new(
-                4,
+                5,
                 mean.as_tensor().clone(),
                 var.as_tensor().clone(),
                 gamma.as_tensor().clone(),
@@ -211,35 +223,47 @@ fn batch_norm_matches_candle_in_training_and_inference() {
             .unwrap()
         };
         let (fast_bn, candle_bn) = (make(), make());
+        let run = |ctx: Ctx, bn: &BatchNorm| {
+            if transposed {
+                let layer =
+                    ConvTranspose2d::new(transposed_w.as_tensor().clone(), None, transposed_cfg);
+                kernels::conv_transpose_bn(&layer, bn, relu, x.as_tensor(), ctx).unwrap()
+            } else {
+                let layer = Conv2d::new(conv_w.as_tensor().clone(), None, conv_cfg);
+                kernels::conv_bn(&layer, bn, relu, x.as_tensor(), ctx).unwrap()
+            }
+        };
         let f = |ctx: Ctx| {
             let bn = if ctx.kernels == Kernels::Fast {
                 &fast_bn
             } else {
                 &candle_bn
             };
-            kernels::bn(bn, relu, x.as_tensor(), ctx).unwrap()
+            run(ctx, bn)
         };
-        compare(&f, &[&x, &gamma, &beta], &format!("batch norm relu={relu}"));
+        let w = if transposed { &transposed_w } else { &conv_w };
+        let what = format!("batch norm transposed={transposed} relu={relu}");
+        compare(&f, &[&x, w, &gamma, &beta], &what);
         assert!(max_diff(fast_bn.running_mean(), candle_bn.running_mean()) < 1e-6);
         assert!(max_diff(fast_bn.running_var(), candle_bn.running_var()) < 1e-5);
-        let infer = |k: Kernels, bn: &BatchNorm| {
-            kernels::bn(
-                bn,
-                relu,
-                x.as_tensor(),
-                Ctx {
-                    train: false,
-                    kernels: k,
-                },
-            )
-            .unwrap()
+        let infer = |kernels: Kernels, bn: &BatchNorm| {
+            let ctx = Ctx {
+                train: false,
+                kernels,
+            };
+            run(ctx, bn)
         };
-        assert!(
-            max_diff(
-                &infer(Kernels::Fast, &fast_bn),
-                &infer(Kernels::Candle, &candle_bn)
-            ) < 1e-5
+        let d = max_diff(
+            &infer(Kernels::Fast, &fast_bn),
+            &infer(Kernels::Candle, &candle_bn),
         );
+        assert!(d < 1e-5, "{what}: inference differs by {d}");
+        // Last, as each evaluation moves the fast path's running statistics; without the ReLU, whose
+        // kinks a finite step of gamma crosses.
+        if !relu {
+            finite_differences(&f, &gamma, &what);
+            finite_differences(&f, w, &what);
+        }
     }
 }
 

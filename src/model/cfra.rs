@@ -429,12 +429,7 @@ impl Up {
 
 impl Block for Up {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        kernels::bn(
-            &self.bn,
-            true,
-            &kernels::conv_transpose2d(&self.conv, x, ctx)?,
-            ctx,
-        )
+        kernels::conv_transpose_bn(&self.conv, &self.bn, true, x, ctx)
     }
 }
 

@@ -21,7 +21,7 @@ pub mod ops;
 pub mod profile;
 
 use candle_core::{Result, Tensor, Var};
-use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, Module};
+use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, ConvTranspose2dConfig, Module};
 
 /// Which implementation of the layers runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -65,7 +65,7 @@ pub fn conv2d(layer: &Conv2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         return layer.forward(x);
     }
     match (ctx.train, layer.bias()) {
-        (false, Some(b)) => conv2d_infer(x, layer.weight(), b, false, layer.config()),
+        (false, Some(b)) => infer(x, layer.weight(), b, false, conv_linear(layer.config())),
         _ => conv2d_with(x, layer.weight(), layer.bias(), layer.config()),
     }
 }
@@ -79,32 +79,41 @@ pub fn conv2d_with(
 ) -> Result<Tensor> {
     let y = x
         .contiguous()?
-        .apply_op2(&weight.contiguous()?, conv_op(cfg))?;
+        .apply_op2(&weight.contiguous()?, conv_linear(cfg))?;
     match bias {
         Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
         None => Ok(y),
     }
 }
 
-fn conv_op(cfg: &candle_nn::Conv2dConfig) -> ops::Conv2dOp {
-    ops::Conv2dOp {
+fn conv_linear(cfg: &candle_nn::Conv2dConfig) -> ops::Linear {
+    ops::Linear::Conv(ops::Conv2dOp {
         stride: cfg.stride,
         pad: cfg.padding,
         dil: cfg.dilation,
         groups: cfg.groups,
-    }
+    })
 }
 
-/// Inference: convolution, per-channel shift and optional ReLU in one op (no gradient).
-fn conv2d_infer(
+fn transposed_linear(cfg: &ConvTranspose2dConfig) -> ops::Linear {
+    ops::Linear::Transposed(ops::ConvTranspose2dOp {
+        stride: cfg.stride,
+        pad: cfg.padding,
+        dil: cfg.dilation,
+        out_pad: cfg.output_padding,
+    })
+}
+
+/// Inference: the layer, a per-channel shift and optional ReLU in one op (no gradient).
+fn infer(
     x: &Tensor,
     weight: &Tensor,
     shift: &Tensor,
     relu: bool,
-    cfg: &candle_nn::Conv2dConfig,
+    linear: ops::Linear,
 ) -> Result<Tensor> {
-    let op = ops::Conv2dInferOp {
-        conv: conv_op(cfg),
+    let op = ops::InferOp {
+        linear,
         shift: shift.to_vec1::<f32>()?,
         relu,
     };
@@ -116,16 +125,10 @@ pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result
     if !ctx.fast(x) {
         return layer.forward(x);
     }
-    let cfg = layer.config();
-    let op = ops::ConvTranspose2dOp {
-        stride: cfg.stride,
-        pad: cfg.padding,
-        dil: cfg.dilation,
-        out_pad: cfg.output_padding,
-    };
-    let y = x
-        .contiguous()?
-        .apply_op2(&layer.weight().contiguous()?, op)?;
+    let y = x.contiguous()?.apply_op2(
+        &layer.weight().contiguous()?,
+        transposed_linear(layer.config()),
+    )?;
     match layer.bias() {
         Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
         None => Ok(y),
@@ -135,23 +138,73 @@ pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result
 /// Convolution (no bias) + batch normalisation (+ ReLU).
 pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if !ctx.fast(x) {
-        let y = candle_nn::ModuleT::forward_t(bn, &conv.forward(x)?, ctx.train)?;
-        return if relu { y.relu() } else { Ok(y) };
+        return candle_bn(&conv.forward(x)?, bn, relu, ctx);
     }
+    let layer = Layer {
+        linear: conv_linear(conv.config()),
+        weight: conv.weight(),
+        bias: conv.bias(),
+        out_axis: 0,
+    };
+    layer_bn(layer, bn, relu, x, ctx)
+}
+
+/// Transposed convolution (no bias) + batch normalisation (+ ReLU).
+pub fn conv_transpose_bn(
+    conv: &ConvTranspose2d,
+    bn: &BatchNorm,
+    relu: bool,
+    x: &Tensor,
+    ctx: Ctx,
+) -> Result<Tensor> {
+    if !ctx.fast(x) {
+        return candle_bn(&conv.forward(x)?, bn, relu, ctx);
+    }
+    let layer = Layer {
+        linear: transposed_linear(conv.config()),
+        weight: conv.weight(),
+        bias: conv.bias(),
+        out_axis: 1,
+    };
+    layer_bn(layer, bn, relu, x, ctx)
+}
+
+/// candle's batch norm (+ ReLU): the reference path.
+fn candle_bn(y: &Tensor, bn: &BatchNorm, relu: bool, ctx: Ctx) -> Result<Tensor> {
+    let y = candle_nn::ModuleT::forward_t(bn, y, ctx.train)?;
+    if relu {
+        y.relu()
+    } else {
+        Ok(y)
+    }
+}
+
+/// A layer's linear part and weights; `out_axis` is the weight axis of the output channels.
+struct Layer<'a> {
+    linear: ops::Linear,
+    weight: &'a Tensor,
+    bias: Option<&'a Tensor>,
+    out_axis: usize,
+}
+
+/// The fast path of a layer followed by batch norm (+ ReLU): one fused op in training; at inference
+/// the running statistics folded into the weights and a shift.
+fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if ctx.train {
-        let y = conv2d_with(x, conv.weight(), conv.bias(), conv.config())?;
-        return batch_norm_train(bn, &y, relu);
+        if layer.bias.is_some() {
+            candle_core::bail!("the fast batch norm follows a layer without bias");
+        }
+        return layer_bn_train(&layer, bn, relu, x);
     }
-    // Inference: fold the running statistics into the convolution.
     let (scale, shift) = bn_affine(bn)?;
-    let w = conv
-        .weight()
-        .broadcast_mul(&scale.reshape(((), 1, 1, 1))?)?;
-    let shift = match conv.bias() {
+    let mut dims = vec![1; layer.weight.rank()];
+    dims[layer.out_axis] = scale.elem_count();
+    let w = layer.weight.broadcast_mul(&scale.reshape(dims)?)?;
+    let shift = match layer.bias {
         Some(b) => (shift + b.broadcast_mul(&scale)?)?,
         None => shift,
     };
-    conv2d_infer(x, &w, &shift, relu, conv.config())
+    infer(x, &w, &shift, relu, layer.linear)
 }
 
 /// The inference-mode batch norm as `y = x * scale + shift` per channel.
@@ -167,57 +220,42 @@ fn bn_affine(bn: &BatchNorm) -> Result<(Tensor, Tensor)> {
     Ok((scale, shift))
 }
 
-/// Batch normalisation (+ ReLU) after a layer of the decoder, for either path.
-pub fn bn(bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-    let y = if !ctx.fast(x) {
-        candle_nn::ModuleT::forward_t(bn, x, ctx.train)?
-    } else if ctx.train {
-        return batch_norm_train(bn, x, relu);
-    } else {
-        let (scale, shift) = bn_affine(bn)?;
-        x.broadcast_mul(&scale.reshape((1, (), 1, 1))?)?
-            .broadcast_add(&shift.reshape((1, (), 1, 1))?)?
-    };
-    if relu {
-        y.relu()
-    } else {
-        Ok(y)
-    }
-}
-
-/// Training-mode batch norm with the fused op; updates the running statistics as candle-nn does
+/// Training: the fused layer + batch norm op; updates the running statistics as candle-nn does
 /// (momentum, unbiased variance).
-fn batch_norm_train(bn: &BatchNorm, x: &Tensor, relu: bool) -> Result<Tensor> {
+fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Result<Tensor> {
     let Some((gamma, beta)) = bn.weight_and_bias() else {
         candle_core::bail!("the fast batch norm needs an affine batch norm");
     };
-    let x = x.contiguous()?;
-    let (b, c, h, w) = x.dims4()?;
-    let stats = profile::scope("batch norm statistics");
-    let (mean, var) = ops::with_f32(&x, |s| ops::channel_stats(s, [b, c, h, w]))?;
-    drop(stats);
+    let affine = Tensor::stack(&[gamma, beta], 0)?;
+    let batch = std::sync::Arc::new(std::sync::OnceLock::new());
+    let op = ops::ConvBnTrainOp {
+        linear: layer.linear,
+        relu,
+        eps: bn.eps(),
+        batch: batch.clone(),
+    };
+    let y = x
+        .contiguous()?
+        .apply_op3(&layer.weight.contiguous()?, &affine, op)?;
+    let Some(stats) = batch.get() else {
+        candle_core::bail!("the batch norm op kept no statistics");
+    };
+    let (_, _, h, w) = y.dims4()?;
+    let count = (y.dim(0)? * h * w) as f64;
     let m = bn.momentum();
-    let count = (b * h * w) as f64;
     let dev = x.device();
-    let to_t =
-        |v: Vec<f64>| Tensor::from_vec(v.iter().map(|&a| a as f32).collect::<Vec<_>>(), c, dev);
-    let unbiased: Vec<f64> = var
+    let to_t = |v: Vec<f32>| Tensor::from_vec(v, stats.mean.len(), dev);
+    let mean = stats.mean.iter().map(|&v| v as f32).collect();
+    let unbiased = stats
+        .var
         .iter()
-        .map(|v| v * count / (count - 1.0).max(1.0))
+        .map(|v| (v * count / (count - 1.0).max(1.0)) as f32)
         .collect();
-    let running_mean = ((bn.running_mean() * (1.0 - m))? + (to_t(mean.clone())? * m)?)?;
+    let running_mean = ((bn.running_mean() * (1.0 - m))? + (to_t(mean)? * m)?)?;
     let running_var = ((bn.running_var() * (1.0 - m))? + (to_t(unbiased)? * m)?)?;
     Var::from_tensor(bn.running_mean())?.set(&running_mean)?;
     Var::from_tensor(bn.running_var())?.set(&running_var)?;
-    let op = ops::BatchNormTrainOp {
-        mean: mean.iter().map(|&v| v as f32).collect(),
-        invstd: var
-            .iter()
-            .map(|&v| (1.0 / (v + bn.eps()).sqrt()) as f32)
-            .collect(),
-        relu,
-    };
-    x.apply_op3(gamma, beta, op)
+    Ok(y)
 }
 
 /// `relu(a + b)`.

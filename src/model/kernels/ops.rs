@@ -1,6 +1,9 @@
-//! The candle custom ops around the slice kernels: convolution, transposed convolution and training-mode
-//! batch normalisation (+ ReLU), each with a CPU forward and a backward that computes only the gradients
-//! something needs (the input image's gradient, for one, is never computed).
+//! The candle custom ops around the slice kernels: a convolution or transposed convolution ([`Linear`])
+//! alone, with a per-channel shift and ReLU at inference ([`InferOp`]), or followed by training-mode
+//! batch normalisation and ReLU in one op ([`ConvBnTrainOp`]: the convolution's output never becomes a
+//! candle tensor, so candle's backward has one full-size gradient fewer to zero and accumulate). Each
+//! op has a CPU forward and a backward that computes only the gradients something needs (the input
+//! image's gradient, for one, is never computed).
 
 use super::conv::{self, ConvGeom};
 use super::profile;
@@ -8,6 +11,7 @@ use candle_core::{
     bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor,
 };
 use rayon::prelude::*;
+use std::sync::{Arc, OnceLock};
 
 pub(super) fn cpu_slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
     let data = s.as_slice::<f32>()?;
@@ -41,30 +45,6 @@ fn dims_of(t: &Tensor) -> Result<[usize; 4]> {
     Ok([a, b, c, d])
 }
 
-/// The gradients of a two-argument op from the output gradient: `dx(dy, w)` for the input and
-/// `dw(dy, x)` for the weights, each computed only when its argument needs a gradient.
-fn gradients(
-    (x, xd): (&Tensor, [usize; 4]),
-    (w, wd): (&Tensor, [usize; 4]),
-    grad: &Tensor,
-    dx: impl FnOnce(&[f32], &[f32]) -> Vec<f32>,
-    dw: impl FnOnce(&[f32], &[f32]) -> Vec<f32>,
-) -> Result<(Option<Tensor>, Option<Tensor>)> {
-    let gx = if x.track_op() {
-        let v = with_f32(grad, |dy| with_f32(w, |wv| dx(dy, wv)))??;
-        Some(tensor(v, xd)?)
-    } else {
-        None
-    };
-    let gw = if w.track_op() {
-        let v = with_f32(grad, |dy| with_f32(x, |xv| dw(dy, xv)))??;
-        Some(tensor(v, wd)?)
-    } else {
-        None
-    };
-    Ok((gx, gw))
-}
-
 /// `conv2d(x, w)` with candle's conventions (weight (cout, cin / groups, kh, kw), square stride,
 /// padding and dilation).
 #[derive(Debug, Clone, Copy)]
@@ -73,108 +53,6 @@ pub struct Conv2dOp {
     pub pad: usize,
     pub dil: usize,
     pub groups: usize,
-}
-
-impl Conv2dOp {
-    fn geom(&self, x: [usize; 4], w: [usize; 4]) -> Result<ConvGeom> {
-        match ConvGeom::new(x, w, self.stride, self.pad, self.dil, self.groups) {
-            Some(g) => Ok(g),
-            None => bail!("conv2d: input {x:?} does not fit weight {w:?} with {self:?}"),
-        }
-    }
-}
-
-impl CustomOp2 for Conv2dOp {
-    fn name(&self) -> &'static str {
-        "cfra-conv2d"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("conv forward");
-        let g = self.geom(dims4(l1)?, dims4(l2)?)?;
-        let y = conv::forward(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
-        Ok((
-            CpuStorage::F32(y),
-            Shape::from((g.batch, g.cout, g.oh, g.ow)),
-        ))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
-        let g = self.geom(xd, wd)?;
-        gradients(
-            (x, xd),
-            (w, wd),
-            grad,
-            |dy, wv| {
-                let _t = profile::scope("conv input grad");
-                conv::input_grad(&g, dy, wv)
-            },
-            |dy, xv| {
-                let _t = profile::scope("conv weight grad");
-                conv::weight_grad(&g, xv, dy)
-            },
-        )
-    }
-}
-
-/// Inference only: the convolution followed, in the same pass over its output, by a per-channel shift
-/// (the bias, or a folded batch norm's) and optionally ReLU. Applied with `apply_op2_no_bwd`.
-#[derive(Debug, Clone)]
-pub struct Conv2dInferOp {
-    pub conv: Conv2dOp,
-    pub shift: Vec<f32>,
-    pub relu: bool,
-}
-
-impl CustomOp2 for Conv2dInferOp {
-    fn name(&self) -> &'static str {
-        "cfra-conv2d-infer"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("conv inference");
-        let g = self.conv.geom(dims4(l1)?, dims4(l2)?)?;
-        if self.shift.len() != g.cout {
-            bail!(
-                "conv2d: {} shifts for {} channels",
-                self.shift.len(),
-                g.cout
-            );
-        }
-        let mut y = conv::forward(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
-        y.par_chunks_mut(g.oh * g.ow)
-            .enumerate()
-            .for_each(|(p, plane)| {
-                let b = self.shift[p % g.cout];
-                for v in plane.iter_mut() {
-                    let t = *v + b;
-                    *v = if self.relu { t.max(0.0) } else { t };
-                }
-            });
-        Ok((
-            CpuStorage::F32(y),
-            Shape::from((g.batch, g.cout, g.oh, g.ow)),
-        ))
-    }
 }
 
 /// `conv_transpose2d(x, w)` with candle's conventions (weight (cin, cout, kh, kw), one group): the input
@@ -187,40 +65,133 @@ pub struct ConvTranspose2dOp {
     pub out_pad: usize,
 }
 
-impl ConvTranspose2dOp {
-    /// The geometry of the adjoint convolution (its input = our output, its output = our input).
-    fn geom(&self, [n, cin, h, w]: [usize; 4], [wi, cout, kh, kw]: [usize; 4]) -> Result<ConvGeom> {
-        let side = |n: usize, k: usize| {
-            ((n - 1) * self.stride + self.dil * (k - 1) + self.out_pad + 1)
-                .checked_sub(2 * self.pad)
-        };
-        let g = match (side(h, kh), side(w, kw)) {
-            (Some(oh), Some(ow)) if wi == cin && self.out_pad < self.stride.max(self.dil) => {
-                ConvGeom::new(
-                    [n, cout, oh, ow],
-                    [cin, cout, kh, kw],
-                    self.stride,
-                    self.pad,
-                    self.dil,
-                    1,
-                )
+/// The linear part of a layer: a convolution or a transposed convolution, both computed by the three
+/// kernels of [`conv`] (a transposed convolution is the adjoint of the convolution [`Linear::geom`]
+/// describes, so its forward pass is that convolution's input gradient and vice versa).
+#[derive(Debug, Clone, Copy)]
+pub enum Linear {
+    Conv(Conv2dOp),
+    Transposed(ConvTranspose2dOp),
+}
+
+impl Linear {
+    /// The geometry of the convolution behind the layer for input dims `x` and weight dims `w`.
+    fn geom(&self, x: [usize; 4], w: [usize; 4]) -> Result<ConvGeom> {
+        match self {
+            Linear::Conv(op) => match ConvGeom::new(x, w, op.stride, op.pad, op.dil, op.groups) {
+                Some(g) => Ok(g),
+                None => bail!("conv2d: input {x:?} does not fit weight {w:?} with {op:?}"),
+            },
+            Linear::Transposed(op) => {
+                let ([n, cin, h, wd], [wi, cout, kh, kw]) = (x, w);
+                let side = |n: usize, k: usize| {
+                    ((n - 1) * op.stride + op.dil * (k - 1) + op.out_pad + 1)
+                        .checked_sub(2 * op.pad)
+                };
+                let g = match (side(h, kh), side(wd, kw)) {
+                    (Some(oh), Some(ow)) if wi == cin && op.out_pad < op.stride.max(op.dil) => {
+                        ConvGeom::new([n, cout, oh, ow], w, op.stride, op.pad, op.dil, 1)
+                    }
+                    _ => None,
+                };
+                match g {
+                    Some(g) if g.oh == h && g.ow == wd => Ok(g),
+                    _ => {
+                        bail!("conv_transpose2d: input {x:?} does not fit weight {w:?} with {op:?}")
+                    }
+                }
             }
-            _ => None,
-        };
-        match g {
-            Some(g) if g.oh == h && g.ow == w => Ok(g),
-            _ => bail!(
-                "conv_transpose2d: input {:?} does not fit weight {:?} with {self:?}",
-                [n, cin, h, w],
-                [wi, cout, kh, kw]
-            ),
         }
+    }
+
+    /// The layer's output dims.
+    fn out_dims(&self, g: &ConvGeom) -> [usize; 4] {
+        match self {
+            Linear::Conv(_) => [g.batch, g.cout, g.oh, g.ow],
+            Linear::Transposed(_) => [g.batch, g.cin, g.h, g.w],
+        }
+    }
+
+    fn forward(&self, g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
+        let _t = profile::scope(self.timer("forward"));
+        match self {
+            Linear::Conv(_) => conv::forward(g, x, w),
+            Linear::Transposed(_) => conv::input_grad(g, x, w),
+        }
+    }
+
+    fn input_grad(&self, g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
+        let _t = profile::scope(self.timer("input grad"));
+        match self {
+            Linear::Conv(_) => conv::input_grad(g, dy, w),
+            Linear::Transposed(_) => conv::forward(g, dy, w),
+        }
+    }
+
+    fn weight_grad(&self, g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
+        let _t = profile::scope(self.timer("weight grad"));
+        match self {
+            Linear::Conv(_) => conv::weight_grad(g, x, dy),
+            Linear::Transposed(_) => conv::weight_grad(g, dy, x),
+        }
+    }
+
+    fn timer(&self, part: &str) -> &'static str {
+        match (self, part) {
+            (Linear::Conv(_), "forward") => "conv forward",
+            (Linear::Conv(_), "input grad") => "conv input grad",
+            (Linear::Conv(_), _) => "conv weight grad",
+            (Linear::Transposed(_), "forward") => "transposed forward",
+            (Linear::Transposed(_), "input grad") => "transposed input grad",
+            (Linear::Transposed(_), _) => "transposed weight grad",
+        }
+    }
+
+    /// The layer on CPU storage: (geometry, output).
+    fn apply(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(ConvGeom, Vec<f32>)> {
+        let g = self.geom(dims4(l1)?, dims4(l2)?)?;
+        let y = self.forward(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        Ok((g, y))
+    }
+
+    /// The input and weight gradients from the gradient `dy` of the layer's output (slices), each only
+    /// when its tensor needs one.
+    fn gradients(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        dy: &[f32],
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
+        let g = self.geom(xd, wd)?;
+        let gx = if x.track_op() {
+            let v = with_f32(w, |wv| self.input_grad(&g, dy, wv))?;
+            Some(tensor(v, xd)?)
+        } else {
+            None
+        };
+        let gw = if w.track_op() {
+            let v = with_f32(x, |xv| self.weight_grad(&g, xv, dy))?;
+            Some(tensor(v, wd)?)
+        } else {
+            None
+        };
+        Ok((gx, gw))
     }
 }
 
-impl CustomOp2 for ConvTranspose2dOp {
+impl CustomOp2 for Linear {
     fn name(&self) -> &'static str {
-        "cfra-conv-transpose2d"
+        match self {
+            Linear::Conv(_) => "cfra-conv2d",
+            Linear::Transposed(_) => "cfra-conv-transpose2d",
+        }
     }
 
     fn cpu_fwd(
@@ -230,10 +201,8 @@ impl CustomOp2 for ConvTranspose2dOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("transposed forward");
-        let g = self.geom(dims4(l1)?, dims4(l2)?)?;
-        let y = conv::input_grad(&g, cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
-        Ok((CpuStorage::F32(y), Shape::from((g.batch, g.cin, g.h, g.w))))
+        let (g, y) = self.apply(s1, l1, s2, l2)?;
+        Ok((CpuStorage::F32(y), Shape::from(self.out_dims(&g).to_vec())))
     }
 
     fn bwd(
@@ -243,21 +212,209 @@ impl CustomOp2 for ConvTranspose2dOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
-        let g = self.geom(xd, wd)?;
-        gradients(
-            (x, xd),
-            (w, wd),
-            grad,
-            |dy, wv| {
-                let _t = profile::scope("transposed input grad");
-                conv::forward(&g, dy, wv)
-            },
-            |dy, xv| {
-                let _t = profile::scope("transposed weight grad");
-                conv::weight_grad(&g, dy, xv)
-            },
-        )
+        with_f32(grad, |dy| self.gradients(x, w, dy))?
+    }
+}
+
+/// Inference only: the layer followed, in the same pass over its output, by a per-channel shift (the
+/// bias, or a folded batch norm's) and optionally ReLU. Applied with `apply_op2_no_bwd`.
+#[derive(Debug, Clone)]
+pub struct InferOp {
+    pub linear: Linear,
+    pub shift: Vec<f32>,
+    pub relu: bool,
+}
+
+impl CustomOp2 for InferOp {
+    fn name(&self) -> &'static str {
+        "cfra-infer"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("inference layer");
+        let (g, mut y) = self.linear.apply(s1, l1, s2, l2)?;
+        let dims = self.linear.out_dims(&g);
+        if self.shift.len() != dims[1] {
+            bail!("{} shifts for {} channels", self.shift.len(), dims[1]);
+        }
+        y.par_chunks_mut(dims[2] * dims[3])
+            .enumerate()
+            .for_each(|(p, plane)| {
+                let b = self.shift[p % dims[1]];
+                for v in plane.iter_mut() {
+                    let t = *v + b;
+                    *v = if self.relu { t.max(0.0) } else { t };
+                }
+            });
+        Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
+    }
+}
+
+/// What a training batch norm keeps from its forward pass: the layer's output before normalisation
+/// and the batch's per-channel statistics (mean, biased variance).
+#[derive(Debug)]
+pub struct BnBatch {
+    z: Vec<f32>,
+    pub mean: Vec<f64>,
+    pub var: Vec<f64>,
+}
+
+/// Training: the layer, batch normalisation with the batch's statistics, optionally ReLU; arguments
+/// (x, weight, affine = (2, C): gamma stacked over beta). The statistics are in [`ConvBnTrainOp::batch`]
+/// after the forward pass (for the running statistics).
+#[derive(Debug, Clone)]
+pub struct ConvBnTrainOp {
+    pub linear: Linear,
+    pub relu: bool,
+    pub eps: f64,
+    pub batch: Arc<OnceLock<BnBatch>>,
+}
+
+impl ConvBnTrainOp {
+    fn scale_shift(&self, batch: &BnBatch, affine: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let c = batch.mean.len();
+        (0..c)
+            .map(|ch| {
+                let invstd = 1.0 / (batch.var[ch] + self.eps).sqrt();
+                let scale = affine[ch] as f64 * invstd;
+                (
+                    scale as f32,
+                    (affine[c + ch] as f64 - batch.mean[ch] * scale) as f32,
+                )
+            })
+            .unzip()
+    }
+}
+
+impl CustomOp3 for ConvBnTrainOp {
+    fn name(&self) -> &'static str {
+        "cfra-conv-bn-train"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (g, z) = self.linear.apply(s1, l1, s2, l2)?;
+        let dims = self.linear.out_dims(&g);
+        let affine = cpu_slice(s3, l3)?;
+        if affine.len() != 2 * dims[1] {
+            bail!(
+                "batch norm: {} affine values for {} channels",
+                affine.len(),
+                dims[1]
+            );
+        }
+        let _t = profile::scope("batch norm forward");
+        let (mean, var) = channel_stats(&z, dims);
+        let batch = BnBatch { z, mean, var };
+        let (scale, shift) = self.scale_shift(&batch, affine);
+        let plane = dims[2] * dims[3];
+        let mut y = vec![0f32; batch.z.len()];
+        y.par_chunks_mut(plane)
+            .zip(batch.z.par_chunks(plane))
+            .enumerate()
+            .for_each(|(p, (out, inp))| {
+                let ch = p % dims[1];
+                let (k, b) = (scale[ch], shift[ch]);
+                for (o, &v) in out.iter_mut().zip(inp) {
+                    let t = v * k + b;
+                    *o = if self.relu { t.max(0.0) } else { t };
+                }
+            });
+        if self.batch.set(batch).is_err() {
+            bail!("a batch-norm op ran its forward pass twice");
+        }
+        Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        affine: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let Some(batch) = self.batch.get() else {
+            bail!("batch norm backward before its forward pass");
+        };
+        let [b, c, h, wd] = dims_of(res)?;
+        let plane = h * wd;
+        let count = (b * plane) as f64;
+        let gamma = affine.to_vec2::<f32>()?.swap_remove(0);
+        let invstd: Vec<f32> = batch
+            .var
+            .iter()
+            .map(|v| (1.0 / (v + self.eps).sqrt()) as f32)
+            .collect();
+        let mean: Vec<f32> = batch.mean.iter().map(|&m| m as f32).collect();
+        let (dz, daffine) = with_f32(grad, |gs| {
+            with_f32(res, |ys| {
+                let _t = profile::scope("batch norm backward");
+                let z = &batch.z;
+                // The gradient through the ReLU (where the output is zero, nothing passes).
+                let pass = |g: f32, y: f32| if !self.relu || y > 0.0 { g } else { 0.0 };
+                // Per-channel sums of dy and dy * xhat, planes in order.
+                let sums: Vec<(f64, f64)> = (0..c)
+                    .into_par_iter()
+                    .map(|ch| {
+                        let (mut sg, mut sgx) = (0f64, 0f64);
+                        for n in 0..b {
+                            let at = (n * c + ch) * plane..(n * c + ch + 1) * plane;
+                            let (m, k) = (mean[ch], invstd[ch]);
+                            let (a, a2) = gs[at.clone()]
+                                .iter()
+                                .zip(&ys[at.clone()])
+                                .zip(&z[at])
+                                .fold((0f32, 0f32), |(a, a2), ((&g, &y), &v)| {
+                                    let d = pass(g, y);
+                                    (a + d, a2 + d * (v - m) * k)
+                                });
+                            sg += a as f64;
+                            sgx += a2 as f64;
+                        }
+                        (sg, sgx)
+                    })
+                    .collect();
+                let mut dz = vec![0f32; z.len()];
+                dz.par_chunks_mut(plane).enumerate().for_each(|(p, out)| {
+                    let ch = p % c;
+                    let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
+                    let (m, k) = (mean[ch], invstd[ch]);
+                    let kg = gamma[ch] * k;
+                    let at = p * plane..(p + 1) * plane;
+                    for (((o, &g), &y), &v) in out
+                        .iter_mut()
+                        .zip(&gs[at.clone()])
+                        .zip(&ys[at.clone()])
+                        .zip(&z[at])
+                    {
+                        *o = kg * (pass(g, y) - mg - (v - m) * k * mgx);
+                    }
+                });
+                let daffine: Vec<f32> = sums
+                    .iter()
+                    .map(|s| s.1 as f32)
+                    .chain(sums.iter().map(|s| s.0 as f32))
+                    .collect();
+                (dz, daffine)
+            })
+        })??;
+        let (dx, dw) = self.linear.gradients(x, w, &dz)?;
+        let daffine = Tensor::from_vec(daffine, (2, c), &Device::Cpu)?;
+        Ok((dx, dw, affine.track_op().then_some(daffine)))
     }
 }
 
@@ -281,115 +438,4 @@ pub fn channel_stats(x: &[f32], [b, c, h, w]: [usize; 4]) -> (Vec<f64>, Vec<f64>
             (mean, (s2 / count - mean * mean).max(0.0))
         })
         .unzip()
-}
-
-/// Training-mode batch normalisation with the batch's statistics (given), optionally followed by ReLU:
-/// `y = [relu](gamma * (x - mean) * invstd + beta)`, arguments (x, gamma, beta).
-#[derive(Debug, Clone)]
-pub struct BatchNormTrainOp {
-    pub mean: Vec<f32>,
-    pub invstd: Vec<f32>,
-    pub relu: bool,
-}
-
-impl CustomOp3 for BatchNormTrainOp {
-    fn name(&self) -> &'static str {
-        "cfra-batch-norm-train"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("batch norm forward");
-        let [_, c, h, w] = dims4(l1)?;
-        let (x, gamma, beta) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(h * w)
-            .zip(x.par_chunks(h * w))
-            .enumerate()
-            .for_each(|(p, (out, inp))| {
-                let ch = p % c;
-                let scale = gamma[ch] * self.invstd[ch];
-                let shift = beta[ch] - self.mean[ch] * scale;
-                for (o, &v) in out.iter_mut().zip(inp) {
-                    let t = v * scale + shift;
-                    *o = if self.relu { t.max(0.0) } else { t };
-                }
-            });
-        Ok((CpuStorage::F32(y), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        gamma: &Tensor,
-        _beta: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let _t = profile::scope("batch norm backward");
-        let (b, c, h, w) = x.dims4()?;
-        let plane = h * w;
-        let count = (b * plane) as f32;
-        let gv = gamma.to_vec1::<f32>()?;
-        let (dx, dgamma, dbeta) = with_f32(x, |xs| {
-            with_f32(grad, |gs| {
-                with_f32(res, |ys| {
-                    // The gradient through the ReLU, then the per-channel sums of dy and dy * xhat.
-                    let gm: Vec<f32> = if self.relu {
-                        gs.par_iter()
-                            .zip(ys.par_iter())
-                            .map(|(&g, &y)| if y > 0.0 { g } else { 0.0 })
-                            .collect()
-                    } else {
-                        gs.to_vec()
-                    };
-                    let xhat = |ch: usize, v: f32| (v - self.mean[ch]) * self.invstd[ch];
-                    let sums: Vec<(f32, f32)> = (0..c)
-                        .into_par_iter()
-                        .map(|ch| {
-                            let (mut sg, mut sgx) = (0f64, 0f64);
-                            for n in 0..b {
-                                let at = (n * c + ch) * plane..(n * c + ch + 1) * plane;
-                                let (a, a2) = gm[at.clone()]
-                                    .iter()
-                                    .zip(&xs[at])
-                                    .fold((0f32, 0f32), |(a, a2), (&d, &v)| {
-                                        (a + d, a2 + d * xhat(ch, v))
-                                    });
-                                sg += a as f64;
-                                sgx += a2 as f64;
-                            }
-                            (sg as f32, sgx as f32)
-                        })
-                        .collect();
-                    let mut dx = vec![0f32; xs.len()];
-                    dx.par_chunks_mut(plane).enumerate().for_each(|(p, out)| {
-                        let ch = p % c;
-                        let (sg, sgx) = sums[ch];
-                        let k = gv[ch] * self.invstd[ch];
-                        let at = p * plane..(p + 1) * plane;
-                        for ((o, &d), &v) in out.iter_mut().zip(&gm[at.clone()]).zip(&xs[at]) {
-                            *o = k * (d - sg / count - xhat(ch, v) * sgx / count);
-                        }
-                    });
-                    let dgamma: Vec<f32> = sums.iter().map(|s| s.1).collect();
-                    let dbeta: Vec<f32> = sums.iter().map(|s| s.0).collect();
-                    (dx, dgamma, dbeta)
-                })
-            })
-        })???;
-        let dev = Device::Cpu;
-        Ok((
-            x.track_op().then(|| tensor(dx, [b, c, h, w])).transpose()?,
-            Some(Tensor::from_vec(dgamma, c, &dev)?),
-            Some(Tensor::from_vec(dbeta, c, &dev)?),
-        ))
-    }
 }
