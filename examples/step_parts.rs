@@ -58,6 +58,23 @@ fn main() -> anyhow::Result<()> {
         "",
         whole - ops
     );
+    // The same for a batch-1 forward pass at inference (20 of them, per pass).
+    let x1 = x.narrow(0, 0, 1)?;
+    model.forward_t(&x1, false)?;
+    cfra::model::kernels::profile::enable(true);
+    let start = std::time::Instant::now();
+    for _ in 0..20 {
+        model.forward_t(&x1, false)?;
+    }
+    let whole = start.elapsed().as_secs_f64() * 1e3 / 20.0;
+    cfra::model::kernels::profile::enable(false);
+    let mut ops = 0.0;
+    println!("inference, batch 1, per pass:");
+    for (name, calls, ms) in cfra::model::kernels::profile::take() {
+        println!("{name:<26} {:3} calls {:8.2} ms", calls / 20, ms / 20.0);
+        ops += ms / 20.0;
+    }
+    println!("{:<26} {:>9} {:8.2} ms of {whole:.2} ms", "outside the ops", "", whole - ops);
     println!(
         "forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  adam {:.1} ms  step {step:.1} ms",
         step - fwd - loss - bwd

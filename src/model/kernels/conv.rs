@@ -256,10 +256,14 @@ struct Lowered<'a> {
 
 impl Lowered<'_> {
     /// Grid rows per tile: whole rows, at most [`TILE_COLUMNS`] columns and about [`TILE_ELEMENTS`]
-    /// elements, so that the tile the GEMM reads stays in the core's cache.
+    /// elements, so that the tile the GEMM reads stays in the core's cache; and as many tiles as a
+    /// multiple of the threads, of near-equal size (56 rows in tiles of at most 8 made 7 tiles, one
+    /// thread's share a third more than the other's; now 8 tiles of 7).
     fn tile_rows(&self) -> usize {
         let columns = (TILE_ELEMENTS / self.rows.len().max(1)).min(TILE_COLUMNS);
-        (columns / self.gw.max(1)).clamp(1, self.gh.max(1))
+        let most = (columns / self.gw.max(1)).clamp(1, self.gh.max(1));
+        let tiles = self.gh.div_ceil(most).next_multiple_of(threads());
+        self.gh.div_ceil(tiles).max(1)
     }
 
     fn tiles(&self) -> Vec<Range<usize>> {
