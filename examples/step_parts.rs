@@ -74,7 +74,12 @@ fn main() -> anyhow::Result<()> {
         println!("{name:<26} {:3} calls {:8.2} ms", calls / 20, ms / 20.0);
         ops += ms / 20.0;
     }
-    println!("{:<26} {:>9} {:8.2} ms of {whole:.2} ms", "outside the ops", "", whole - ops);
+    println!(
+        "{:<26} {:>9} {:8.2} ms of {whole:.2} ms",
+        "outside the ops",
+        "",
+        whole - ops
+    );
     println!(
         "forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  adam {:.1} ms  step {step:.1} ms",
         step - fwd - loss - bwd

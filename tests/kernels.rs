@@ -325,12 +325,24 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     compare(&merge, &[&a, &b, &c], "cf-merge");
     compare(&mix, &[&a, &b, &la, &lb], "branch-mix");
     compare(&loss, &[&a], "smooth-l1");
+    let (pointwise, bias) = (var(&[3, 3, 1, 1], 29), var(&[3], 27));
+    let bias_add = |ctx: Ctx| {
+        let (w, b) = (pointwise.as_tensor().clone(), bias.as_tensor().clone());
+        let layer = Conv2d::new(w, Some(b), Default::default());
+        kernels::conv2d(&layer, a.as_tensor(), ctx).unwrap()
+    };
+    let logits = var(&[2, 7, 3], 28);
+    let attention = |ctx: Ctx| kernels::attention_norm(logits.as_tensor(), ctx).unwrap();
+    compare(&bias_add, &[&a, &pointwise, &bias], "conv + bias");
+    compare(&attention, &[&logits], "attention-norm");
     for (f, v, what) in [
         (&add_relu as &dyn Fn(Ctx) -> Tensor, &b, "add-relu"),
         (&merge, &c, "cf-merge"),
         (&mix, &a, "branch-mix x1"),
         (&mix, &lb, "branch-mix logits"),
         (&loss, &a, "smooth-l1"),
+        (&bias_add, &bias, "bias"),
+        (&attention, &logits, "attention-norm"),
     ] {
         finite_differences(f, v, what);
     }

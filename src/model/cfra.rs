@@ -27,7 +27,7 @@
 use super::kernels::{self, Ctx, Kernels};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{
-    batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, ops, BatchNorm,
+    batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, BatchNorm,
     BatchNormConfig, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig, Linear,
     VarBuilder,
 };
@@ -379,8 +379,7 @@ impl Block for ExternalAttention {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let tokens = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?; // (B, N, C)
-        let attn = ops::softmax(&self.mk.forward(&tokens)?, 1)?; // over positions
-        let attn = attn.broadcast_div(&(attn.sum_keepdim(2)? + 1e-9)?)?; // over memory slots
+        let attn = kernels::attention_norm(&self.mk.forward(&tokens)?, ctx)?;
         let y = self
             .mv
             .forward(&attn)?

@@ -9,14 +9,18 @@
 //! - [`CfMerge`]: `0.5 coarse + 0.5 relu(fine + refined)`, the end of the coarse-to-fine stem;
 //! - [`BranchMix`]: `x1 w1 + x2 w2` with `(w1, w2)` a softmax of two logits per image and channel, the
 //!   fusion of the selective-kernel and feature-refinement branches;
-//! - [`SmoothL1Means`]: the per-map means of the smooth-L1 (beta 1) loss.
+//! - [`SmoothL1Means`]: the per-map means of the smooth-L1 (beta 1) loss;
+//! - [`BiasAdd`]: a per-channel bias;
+//! - [`AttentionNorm`]: external attention's double normalisation.
 //!
 //! Planes (one image, one channel) are the unit of parallel work, and every sum runs in a fixed order,
 //! so results do not depend on scheduling.
 
 use super::ops::{cpu_slice, with_f32};
 use super::profile;
-use candle_core::{bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor};
+use candle_core::{
+    bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor,
+};
 use rayon::prelude::*;
 
 /// Elements per parallel chunk of the plain element-wise loops.
@@ -353,5 +357,172 @@ impl CustomOp2 for SmoothL1Means {
         let dpred = cpu_tensor(dpred, pred.shape())?;
         let dtarget = target.track_op().then(|| dpred.neg()).transpose()?;
         Ok((pred.track_op().then_some(dpred), dtarget))
+    }
+}
+
+/// `x + bias` per channel of a (B, C, H, W) tensor, bias (C,): candle's broadcast addition costs about
+/// 40 ms backward at (8, 32, 112, 112), its sum over the broadcast dimensions being a strided
+/// reduction; here it is one pass over planes.
+#[derive(Debug, Clone, Copy)]
+pub struct BiasAdd;
+
+impl CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "cfra-bias-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("bias-add forward");
+        let (_, c, plane) = channel_planes(l1)?;
+        let (x, bias) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        if bias.len() != c {
+            bail!("bias-add: {} biases for {c} channels", bias.len());
+        }
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(plane)
+            .zip(x.par_chunks(plane))
+            .enumerate()
+            .for_each(|(p, (y, x))| {
+                let b = bias[p % c];
+                for (y, &x) in y.iter_mut().zip(x) {
+                    *y = x + b;
+                }
+            });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("bias-add backward");
+        let (b, c, h, w) = grad.dims4()?;
+        let dbias = if bias.track_op() {
+            let sums = with_f32(grad, |g| {
+                g.par_chunks(h * w)
+                    .map(|p| p.iter().map(|&v| v as f64).sum::<f64>())
+                    .collect::<Vec<_>>()
+            })?;
+            let d: Vec<f32> = (0..c)
+                .map(|ch| (0..b).map(|n| sums[n * c + ch]).sum::<f64>() as f32)
+                .collect();
+            Some(Tensor::from_vec(d, c, &Device::Cpu)?)
+        } else {
+            None
+        };
+        Ok((x.track_op().then(|| grad.clone()), dbias))
+    }
+}
+
+/// External attention's double normalisation of the logits (B, N, S) (N positions, S memory slots):
+/// a softmax over the positions, then each position's weights divided by their sum over the slots
+/// (+ 1e-9). One pass each way where candle's softmax alone was five ops (about 11 ms forward and
+/// 25 ms backward at (8, 3136, 64)).
+#[derive(Debug, Clone, Copy)]
+pub struct AttentionNorm;
+
+/// The softmax over positions of one image's logits (N x S, row-major), in place of `out`.
+fn softmax_positions(l: &[f32], s: usize, out: &mut [f32]) {
+    let mut max = vec![f32::NEG_INFINITY; s];
+    for row in l.chunks(s) {
+        for (m, &v) in max.iter_mut().zip(row) {
+            *m = m.max(v);
+        }
+    }
+    let mut sum = vec![0f32; s];
+    for (o, row) in out.chunks_mut(s).zip(l.chunks(s)) {
+        for (((o, &v), &m), t) in o.iter_mut().zip(row).zip(&max).zip(sum.iter_mut()) {
+            *o = (v - m).exp();
+            *t += *o;
+        }
+    }
+    for o in out.chunks_mut(s) {
+        for (o, &t) in o.iter_mut().zip(&sum) {
+            *o /= t;
+        }
+    }
+}
+
+impl CustomOp1 for AttentionNorm {
+    fn name(&self) -> &'static str {
+        "cfra-attention-norm"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("attention-norm forward");
+        let (_, n, s) = l1.shape().dims3()?;
+        let l = cpu_slice(s1, l1)?;
+        let mut y = vec![0f32; l.len()];
+        y.par_chunks_mut(n * s)
+            .zip(l.par_chunks(n * s))
+            .for_each(|(y, l)| {
+                softmax_positions(l, s, y);
+                for row in y.chunks_mut(s) {
+                    let r = row.iter().sum::<f32>() + 1e-9;
+                    for v in row.iter_mut() {
+                        *v /= r;
+                    }
+                }
+            });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, logits: &Tensor, res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let _t = profile::scope("attention-norm backward");
+        let (_, n, s) = logits.dims3()?;
+        let d = with_f32(logits, |l| {
+            with_f32(res, |ys| {
+                with_f32(grad, |gs| {
+                    let mut d = vec![0f32; l.len()];
+                    d.par_chunks_mut(n * s)
+                        .zip(l.par_chunks(n * s).zip(ys.par_chunks(n * s)))
+                        .zip(gs.par_chunks(n * s))
+                        .for_each(|((d, (l, ys)), gs)| {
+                            // a = softmax over positions; y = a / r with r = sum over slots of a.
+                            let mut a = vec![0f32; l.len()];
+                            softmax_positions(l, s, &mut a);
+                            // d/da = (g - sum_slots(g y)) / r, row by row (r recomputed from a).
+                            for ((d, g), (y, a)) in d
+                                .chunks_mut(s)
+                                .zip(gs.chunks(s))
+                                .zip(ys.chunks(s).zip(a.chunks(s)))
+                            {
+                                let r = a.iter().sum::<f32>() + 1e-9;
+                                let gy: f32 = g.iter().zip(y).map(|(g, y)| g * y).sum();
+                                for (d, &g) in d.iter_mut().zip(g) {
+                                    *d = (g - gy) / r;
+                                }
+                            }
+                            // Through the softmax over positions: a (da - sum_positions(a da)).
+                            let mut dot = vec![0f32; s];
+                            for (d, a) in d.chunks(s).zip(a.chunks(s)) {
+                                for ((t, &d), &a) in dot.iter_mut().zip(d).zip(a) {
+                                    *t += a * d;
+                                }
+                            }
+                            for (d, a) in d.chunks_mut(s).zip(a.chunks(s)) {
+                                for ((d, &a), &t) in d.iter_mut().zip(a).zip(&dot) {
+                                    *d = a * (*d - t);
+                                }
+                            }
+                        });
+                    d
+                })
+            })
+        })???;
+        Ok(Some(Tensor::from_vec(
+            d,
+            logits.shape().clone(),
+            &Device::Cpu,
+        )?))
     }
 }

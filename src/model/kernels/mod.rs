@@ -81,7 +81,7 @@ pub fn conv2d_with(
         .contiguous()?
         .apply_op2(&weight.contiguous()?, conv_linear(cfg))?;
     match bias {
-        Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+        Some(b) => y.apply_op2(&b.contiguous()?, fused::BiasAdd),
         None => Ok(y),
     }
 }
@@ -130,7 +130,7 @@ pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result
         transposed_linear(layer.config()),
     )?;
     match layer.bias() {
-        Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+        Some(b) => y.apply_op2(&b.contiguous()?, fused::BiasAdd),
         None => Ok(y),
     }
 }
@@ -300,4 +300,14 @@ pub fn smooth_l1_means(pred: &Tensor, target: &Tensor, kernels: Kernels) -> Resu
     let small = d.minimum(1.0)?;
     let per = ((small.sqr()? * 0.5)? + (d - small)?)?;
     per.mean(3)?.mean(2)?.mean(0)
+}
+
+/// External attention's double normalisation of logits (B, N positions, S slots): softmax over the
+/// positions, then division by the sum over the slots (+ 1e-9).
+pub fn attention_norm(logits: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(logits) {
+        let attn = candle_nn::ops::softmax(logits, 1)?;
+        return attn.broadcast_div(&(attn.sum_keepdim(2)? + 1e-9)?);
+    }
+    logits.contiguous()?.apply_op1(fused::AttentionNorm)
 }
