@@ -114,6 +114,7 @@ fn infer(
 ) -> Result<Tensor> {
     let op = ops::InferOp {
         linear,
+        scale: None,
         shift: shift.to_vec1::<f32>()?,
         relu,
     };
@@ -144,7 +145,6 @@ pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) 
         linear: conv_linear(conv.config()),
         weight: conv.weight(),
         bias: conv.bias(),
-        out_axis: 0,
     };
     layer_bn(layer, bn, relu, x, ctx)
 }
@@ -164,7 +164,6 @@ pub fn conv_transpose_bn(
         linear: transposed_linear(conv.config()),
         weight: conv.weight(),
         bias: conv.bias(),
-        out_axis: 1,
     };
     layer_bn(layer, bn, relu, x, ctx)
 }
@@ -179,12 +178,11 @@ fn candle_bn(y: &Tensor, bn: &BatchNorm, relu: bool, ctx: Ctx) -> Result<Tensor>
     }
 }
 
-/// A layer's linear part and weights; `out_axis` is the weight axis of the output channels.
+/// A layer's linear part and weights.
 struct Layer<'a> {
     linear: ops::Linear,
     weight: &'a Tensor,
     bias: Option<&'a Tensor>,
-    out_axis: usize,
 }
 
 /// The fast path of a layer followed by batch norm (+ ReLU): one fused op in training; at inference
@@ -196,28 +194,30 @@ fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> R
         }
         return layer_bn_train(&layer, bn, relu, x);
     }
-    let (scale, shift) = bn_affine(bn)?;
-    let mut dims = vec![1; layer.weight.rank()];
-    dims[layer.out_axis] = scale.elem_count();
-    let w = layer.weight.broadcast_mul(&scale.reshape(dims)?)?;
-    let shift = match layer.bias {
-        Some(b) => (shift + b.broadcast_mul(&scale)?)?,
-        None => shift,
+    // Inference: the running statistics as a per-channel scale and shift, applied in the layer's
+    // pass over its output (no candle ops to fold them into the weights on every call).
+    let vec = |t: &Tensor| t.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>();
+    let (mean, var) = (vec(bn.running_mean())?, vec(bn.running_var())?);
+    let (gamma, beta) = match bn.weight_and_bias() {
+        Some((w, b)) => (vec(w)?, vec(b)?),
+        None => (vec![1.0; mean.len()], vec![0.0; mean.len()]),
     };
-    infer(x, &w, &shift, relu, layer.linear)
-}
-
-/// The inference-mode batch norm as `y = x * scale + shift` per channel.
-fn bn_affine(bn: &BatchNorm) -> Result<(Tensor, Tensor)> {
-    let inv = (bn.running_var() + bn.eps())?.sqrt()?.recip()?;
-    let (scale, shift) = match bn.weight_and_bias() {
-        Some((w, b)) => {
-            let scale = (w * &inv)?;
-            (scale.clone(), (b - (bn.running_mean() * scale)?)?)
-        }
-        None => (inv.clone(), (bn.running_mean() * &inv)?.neg()?),
+    let bias = layer.bias.map(vec).transpose()?;
+    let (scale, shift) = (0..mean.len())
+        .map(|c| {
+            let scale = gamma[c] / (var[c] + bn.eps()).sqrt();
+            let b = bias.as_ref().map_or(0.0, |b| b[c]);
+            (scale as f32, (beta[c] + (b - mean[c]) * scale) as f32)
+        })
+        .unzip();
+    let op = ops::InferOp {
+        linear: layer.linear,
+        scale: Some(scale),
+        shift,
+        relu,
     };
-    Ok((scale, shift))
+    x.contiguous()?
+        .apply_op2_no_bwd(&layer.weight.contiguous()?, &op)
 }
 
 /// Training: the fused layer + batch norm op; updates the running statistics as candle-nn does

@@ -216,11 +216,13 @@ impl CustomOp2 for Linear {
     }
 }
 
-/// Inference only: the layer followed, in the same pass over its output, by a per-channel shift (the
-/// bias, or a folded batch norm's) and optionally ReLU. Applied with `apply_op2_no_bwd`.
+/// Inference only: the layer followed, in the same pass over its output, by a per-channel scale and
+/// shift (a bias, or a batch norm's running statistics) and optionally ReLU. Applied with
+/// `apply_op2_no_bwd`.
 #[derive(Debug, Clone)]
 pub struct InferOp {
     pub linear: Linear,
+    pub scale: Option<Vec<f32>>,
     pub shift: Vec<f32>,
     pub relu: bool,
 }
@@ -240,15 +242,21 @@ impl CustomOp2 for InferOp {
         let _t = profile::scope("inference layer");
         let (g, mut y) = self.linear.apply(s1, l1, s2, l2)?;
         let dims = self.linear.out_dims(&g);
-        if self.shift.len() != dims[1] {
-            bail!("{} shifts for {} channels", self.shift.len(), dims[1]);
+        let scales = self.scale.as_ref().map_or(dims[1], Vec::len);
+        if self.shift.len() != dims[1] || scales != dims[1] {
+            bail!(
+                "{} shifts and {scales} scales for {} channels",
+                self.shift.len(),
+                dims[1]
+            );
         }
         y.par_chunks_mut(dims[2] * dims[3])
             .enumerate()
             .for_each(|(p, plane)| {
-                let b = self.shift[p % dims[1]];
+                let c = p % dims[1];
+                let (k, b) = (self.scale.as_ref().map_or(1.0, |s| s[c]), self.shift[c]);
                 for v in plane.iter_mut() {
-                    let t = *v + b;
+                    let t = *v * k + b;
                     *v = if self.relu { t.max(0.0) } else { t };
                 }
             });
