@@ -11,7 +11,12 @@ fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
     let cfg = Config::paper();
     let (model, _varmap) = net::build(&cfg, Variant::Full, Input::Rgb, 0, &Device::Cpu)?;
-    let x = Tensor::randn(0f32, 1., (1, 3, cfg.input_size, cfg.input_size), &Device::Cpu)?;
+    let x = Tensor::randn(
+        0f32,
+        1.,
+        (1, 3, cfg.input_size, cfg.input_size),
+        &Device::Cpu,
+    )?;
     model.forward_t(&x, false)?;
     let ms = cfra::bench::median_ms(30, || {
         model.forward_t(&x, false).unwrap();

@@ -15,6 +15,7 @@
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::borrow::Cow;
+use std::cell::RefCell;
 use std::ops::Range;
 
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
@@ -273,8 +274,28 @@ impl Lowered<'_> {
             .collect()
     }
 
-    fn tile_buffer(&self) -> Vec<f32> {
-        vec![0f32; self.rows.len() * self.tile_rows() * self.gw]
+    /// Runs `f` with this thread's scratch buffers, sized for a tile of `self` and for a product of
+    /// `product` elements. They live as long as the thread, so a convolution call zeroes no tile
+    /// memory (im2col writes every element of the part it uses); a nested call (none is expected)
+    /// gets fresh buffers.
+    fn with_scratch<R>(&self, product: usize, f: impl FnOnce(&mut [f32], &mut [f32]) -> R) -> R {
+        thread_local! {
+            static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+        }
+        let col = self.rows.len() * self.tile_rows() * self.gw;
+        SCRATCH.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut bufs) => {
+                let (a, b) = &mut *bufs;
+                if a.len() < col {
+                    a.resize(col, 0.0);
+                }
+                if b.len() < product {
+                    b.resize(product, 0.0);
+                }
+                f(&mut a[..col], &mut b[..product])
+            }
+            Err(_) => f(&mut vec![0f32; col], &mut vec![0f32; product]),
+        })
     }
 
     /// The im2col tile (rows x ys.len()*gw) of the grid rows `ys`. Each element is written once.
@@ -441,9 +462,13 @@ fn lowered_matmul(
     write: impl Fn(Range<usize>, &[f32]) + Sync,
 ) {
     let k = low.rows.len();
-    low.tiles().par_iter().for_each_init(
-        || (low.tile_buffer(), Vec::new()),
-        |(col, product), ys| {
+    let product = if direct.is_some() {
+        0
+    } else {
+        m * low.tile_rows() * low.gw
+    };
+    low.tiles().par_iter().for_each(|ys| {
+        low.with_scratch(product, |col, product| {
             let width = ys.len() * low.gw;
             low.im2col(ys.clone(), col);
             let b = Mat::rows(col, width);
@@ -464,7 +489,7 @@ fn lowered_matmul(
                     );
                 }
                 None => {
-                    product.resize(m * width, 0.0);
+                    let product = &mut product[..m * width];
                     matmul(
                         product,
                         width,
@@ -477,8 +502,8 @@ fn lowered_matmul(
                     write(ys.clone(), product);
                 }
             }
-        },
-    );
+        })
+    });
 }
 
 /// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
@@ -602,9 +627,8 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
             let parts: Vec<Vec<f32>> = low
                 .tiles()
                 .par_iter()
-                .map_init(
-                    || low.tile_buffer(),
-                    |col, ys| {
+                .map(|ys| {
+                    low.with_scratch(0, |col, _| {
                         let width = ys.len() * low.gw;
                         low.im2col(ys.clone(), col);
                         let a = Mat::rows(&dys[ys.start * low.gw..], hw);
@@ -613,8 +637,8 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                         let shape = [cout_g, k_g, width];
                         matmul(&mut part, k_g, false, shape, a, b, Parallelism::None);
                         part
-                    },
-                )
+                    })
+                })
                 .collect();
             for part in parts {
                 for (d, p) in dst.iter_mut().zip(&part) {
