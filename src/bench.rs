@@ -254,6 +254,49 @@ pub fn model_speed(
     })
 }
 
+/// This machine's dense single-precision GEMM rate in GFLOP/s: median of 5 products of two 1024 x 1024
+/// matrices through the `gemm` crate (the library our convolutions call), all threads. The reference the
+/// network's figures are put beside: what the convolutions could reach at best.
+pub fn gemm_gflops() -> f64 {
+    let n = 1024;
+    let mut rng = Rng::new(3);
+    let a: Vec<f32> = (0..n * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+    let b: Vec<f32> = (0..n * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+    let mut c = vec![0f32; n * n];
+    let par = match rayon::current_num_threads() {
+        1 => gemm::Parallelism::None,
+        t => gemm::Parallelism::Rayon(t),
+    };
+    let ms = median_ms(5, || {
+        // SAFETY: the three buffers are n x n, row-major, and the strides say so.
+        unsafe {
+            gemm::gemm(
+                n,
+                n,
+                n,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a.as_ptr(),
+                1,
+                n as isize,
+                b.as_ptr(),
+                1,
+                n as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                par,
+            );
+        }
+    });
+    std::hint::black_box(&c);
+    2.0 * (n * n * n) as f64 / (ms * 1e6)
+}
+
 /// Median ms to render the paper-style grid of 8 images with maps (4 rows x 8 columns of 224 pixels).
 pub fn visualize_grid_ms() -> f64 {
     let views: Vec<_> = (0..8)

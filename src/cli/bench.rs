@@ -45,6 +45,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut models = bench::model_sizes(&Config::paper())?;
     models.extend(bench::model_sizes(&Config::tiny())?);
     let mut speed = Vec::new();
+    let gemm_gflops = (!args.no_model).then(bench::gemm_gflops);
     if !args.no_model {
         for v in variants(&args.variants)? {
             speed.push(bench::model_speed(&config, v, args.runs)?);
@@ -60,6 +61,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             top["train_step_b8_s"] = first.train_step_b8_s.into();
             top["decode_score_ms"] = data.decode_score_ms.into();
         }
+        if let Some(g) = gemm_gflops {
+            top["gemm_gflops"] = g.into();
+        }
         super::print_json(&top)?;
     } else {
         for m in &models {
@@ -74,6 +78,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             );
         }
         println!("threads                       {}", data.threads);
+        if let Some(g) = gemm_gflops {
+            println!("gemm_gflops (1024^3 sgemm)    {g:.0}");
+        }
         println!("decode_score_ms               {:.3}", data.decode_score_ms);
         println!("pcd_depth_ms                  {:.1}", data.pcd_depth_ms);
         println!("pcd_parse_ms                  {:.1}", data.pcd_parse_ms);

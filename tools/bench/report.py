@@ -37,9 +37,6 @@ def timed(args, env=None):
     return time.perf_counter() - t
 
 
-PEAK_GFLOPS = 100.0  # about 2 AVX2 cores x 2 FMA units x 8 lanes x 2 flops x ~1.5 GHz sustained
-
-
 def model_section(bench, models):
     """The side-by-side network timings (ours from `cfra bench`, PyTorch's from tools/torch/bench.py)."""
     threads = bench["data"]["threads"]
@@ -56,8 +53,10 @@ def model_section(bench, models):
     lines = [
         "## Network speed (paper preset, 224x224, RGB; `cfra bench` and `tools/torch/bench.py`, same run)",
         "",
-        f"{threads} threads each; medians of 5 runs after a warm-up. GFLOP/s = forward FLOPs / time, beside this",
-        f"machine's peak of about {PEAK_GFLOPS:.0f} GFLOP/s. A training step is forward + backward + Adam on a batch of 8.",
+        f"{threads} threads each; medians of 5 runs after a warm-up. GFLOP/s = forward FLOPs / time (a training step",
+        "counted as three forward passes), beside what this machine's cores do at best: a 1024 x 1024 x 1024",
+        f"single-precision GEMM through the `gemm` crate ran at {bench['gemm_gflops']:.0f} GFLOP/s in this run (`cfra bench`,",
+        f"{threads} threads, AVX-512). A training step is forward + backward + Adam on a batch of 8.",
         "",
         "| variant | figure | cfra (Candle + our kernels) | PyTorch twin | cfra / PyTorch | cfra GFLOP/s |",
         "|---|---|---|---|---|---|",
