@@ -605,7 +605,10 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
 }
 
 /// The gradient with respect to the weights of [`forward`]: per-tile partial gradients in parallel,
-/// summed in tile and image order.
+/// summed in tile and image order. The GEMMs compute the transposed gradient (k_g x cout_g, one row a
+/// weight position): with the im2col tile as the left operand the `gemm` crate runs this shape about
+/// twice as fast as the gradient itself (32 x 784 from 448 columns: 0.16 against 0.32 ms, one thread).
+/// It is transposed once at the end.
 pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
     if g.depthwise() {
         let mut per = vec![0f32; g.batch * g.weight_len()];
@@ -613,14 +616,22 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
         return sum_images(per, g.weight_len());
     }
     let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
-    let mut dw = vec![0f32; g.weight_len()];
+    let mut dwt = vec![0f32; g.weight_len()];
     for n in 0..g.batch {
         for gi in 0..g.groups {
             let (xs, dys) = (group_input(g, x, n, gi), group_output(g, dy, n, gi));
-            let dst = &mut dw[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
+            let dst = &mut dwt[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
             if g.pointwise() {
-                let (a, b) = (Mat::rows(dys, hw), Mat::transposed(xs, hw));
-                matmul(dst, k_g, true, [cout_g, k_g, hw], a, b, gemm_parallelism());
+                let (a, b) = (Mat::rows(xs, hw), Mat::transposed(dys, hw));
+                matmul(
+                    dst,
+                    cout_g,
+                    true,
+                    [k_g, cout_g, hw],
+                    a,
+                    b,
+                    gemm_parallelism(),
+                );
                 continue;
             }
             let low = lower_input(g, xs);
@@ -631,11 +642,11 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                     low.with_scratch(0, |col, _| {
                         let width = ys.len() * low.gw;
                         low.im2col(ys.clone(), col);
-                        let a = Mat::rows(&dys[ys.start * low.gw..], hw);
-                        let b = Mat::transposed(col, width);
-                        let mut part = vec![0f32; cout_g * k_g];
-                        let shape = [cout_g, k_g, width];
-                        matmul(&mut part, k_g, false, shape, a, b, Parallelism::None);
+                        let a = Mat::rows(col, width);
+                        let b = Mat::transposed(&dys[ys.start * low.gw..], hw);
+                        let mut part = vec![0f32; k_g * cout_g];
+                        let shape = [k_g, cout_g, width];
+                        matmul(&mut part, cout_g, false, shape, a, b, Parallelism::None);
                         part
                     })
                 })
@@ -644,6 +655,15 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                 for (d, p) in dst.iter_mut().zip(&part) {
                     *d += p;
                 }
+            }
+        }
+    }
+    // dwt holds each group's k_g x cout_g block; the weights are cout_g x k_g.
+    let mut dw = vec![0f32; g.weight_len()];
+    for (src, out) in dwt.chunks(cout_g * k_g).zip(dw.chunks_mut(cout_g * k_g)) {
+        for (r, row) in src.chunks(cout_g).enumerate() {
+            for (co, &v) in row.iter().enumerate() {
+                out[co * k_g + r] = v;
             }
         }
     }
