@@ -1,4 +1,4 @@
-//! Times the three convolution kernels (forward, input gradient, weight gradient) of each dense
+//! Times the three convolution kernels (forward, input gradient, weight gradient) of each
 //! convolution shape of the paper preset on plain slices, at the batch given as the first argument:
 //! `cargo run --release --example conv_parts -- 8`.
 
@@ -13,18 +13,23 @@ fn main() {
         .nth(1)
         .map(|s| s.parse().unwrap())
         .unwrap_or(1);
-    // (name, cin, cout, k, stride, pad, dil, size)
+    // (name, cin, cout, k, stride, pad, dil, groups, size)
     let layers = [
-        ("coarse1 9x9", 3, 16, 9, 1, 4, 1, 224),
-        ("fine1 5x5", 3, 16, 5, 1, 2, 1, 224),
-        ("coarse2 7x7 s2", 16, 32, 7, 2, 3, 1, 224),
-        ("sk 3x3", 32, 32, 3, 1, 1, 1, 112),
-        ("down 4x4 s2", 32, 64, 4, 2, 1, 1, 112),
-        ("ra 3x3", 64, 64, 3, 1, 1, 1, 56),
-        ("up2 as conv", 16, 32, 4, 2, 1, 1, 224),
+        ("coarse1 9x9", 3, 16, 9, 1, 4, 1, 1, 224),
+        ("fine1 5x5", 3, 16, 5, 1, 2, 1, 1, 224),
+        ("coarse2 7x7 s2", 16, 32, 7, 2, 3, 1, 1, 224),
+        ("sk 3x3", 32, 32, 3, 1, 1, 1, 1, 112),
+        ("sk_out 1x1", 32, 32, 1, 1, 0, 1, 1, 112),
+        ("down 4x4 s2", 32, 64, 4, 2, 1, 1, 1, 112),
+        ("fr 1x1", 64, 64, 1, 1, 0, 1, 1, 56),
+        ("fr depthwise", 64, 64, 3, 1, 1, 1, 64, 56),
+        ("ra 3x3", 64, 64, 3, 1, 1, 1, 1, 56),
+        ("up2 as conv", 16, 32, 4, 2, 1, 1, 1, 224),
+        ("heads 1x1", 16, 4, 1, 1, 0, 1, 1, 224),
     ];
-    for (name, cin, cout, k, stride, pad, dil, s) in layers {
-        let g = ConvGeom::new([b, cin, s, s], [cout, cin, k, k], stride, pad, dil, 1).unwrap();
+    for (name, cin, cout, k, stride, pad, dil, groups, s) in layers {
+        let g = ConvGeom::new([b, cin, s, s], [cout, cin / groups, k, k], stride, pad, dil, groups)
+            .unwrap();
         let x: Vec<f32> = (0..g.input_len())
             .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
             .collect();
@@ -43,7 +48,7 @@ fn main() {
         let dw = cfra::bench::median_ms(5, || {
             std::hint::black_box(conv::weight_grad(&g, &x, &dy));
         });
-        let gflop = 2.0 * (g.output_len() * cin * k * k) as f64 / 1e9;
+        let gflop = 2.0 * (g.output_len() * (cin / groups) * k * k) as f64 / 1e9;
         println!(
             "{name:<16} fwd {fwd:7.2} ms ({:4.0} GFLOP/s)  dx {dx:7.2} ms ({:4.0})  dw {dw:7.2} ms ({:4.0})",
             gflop / fwd * 1e3,
