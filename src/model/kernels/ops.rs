@@ -382,16 +382,13 @@ impl CustomOp3 for ConvBnTrainOp {
                         for n in 0..b {
                             let at = (n * c + ch) * plane..(n * c + ch + 1) * plane;
                             let (m, k) = (mean[ch], invstd[ch]);
-                            let (a, a2) = gs[at.clone()]
-                                .iter()
-                                .zip(&ys[at.clone()])
-                                .zip(&z[at])
-                                .fold((0f32, 0f32), |(a, a2), ((&g, &y), &v)| {
-                                    let d = pass(g, y);
-                                    (a + d, a2 + d * (v - m) * k)
-                                });
-                            sg += a as f64;
-                            sgx += a2 as f64;
+                            let (g, y, v) = (&gs[at.clone()], &ys[at.clone()], &z[at]);
+                            let (a, a2) = lane_sums(plane, |i| {
+                                let d = pass(g[i], y[i]);
+                                (d, d * (v[i] - m) * k)
+                            });
+                            sg += a;
+                            sgx += a2;
                         }
                         (sg, sgx)
                     })
@@ -436,14 +433,42 @@ pub fn channel_stats(x: &[f32], [b, c, h, w]: [usize; 4]) -> (Vec<f64>, Vec<f64>
             let (mut s, mut s2) = (0f64, 0f64);
             for n in 0..b {
                 let p = &x[(n * c + ch) * plane..(n * c + ch + 1) * plane];
-                let (a, a2) = p
-                    .iter()
-                    .fold((0f32, 0f32), |(a, a2), &v| (a + v, a2 + v * v));
-                s += a as f64;
-                s2 += a2 as f64;
+                let (a, a2) = lane_sums(plane, |i| (p[i], p[i] * p[i]));
+                s += a;
+                s2 += a2;
             }
             let mean = s / count;
             (mean, (s2 / count - mean * mean).max(0.0))
         })
         .unzip()
+}
+
+/// Lanes of the partial sums in [`lane_sums`].
+const LANES: usize = 16;
+
+/// The sums over `i` in `0..n` of the pair `f(i)`, kept in [`LANES`] interleaved f32 partial sums and
+/// then added in a fixed order: the loop vectorises (a single running sum chains every addition behind
+/// the one before), and the result does not depend on scheduling.
+#[inline(always)]
+pub(super) fn lane_sums(n: usize, f: impl Fn(usize) -> (f32, f32)) -> (f64, f64) {
+    let (mut a, mut b) = ([0f32; LANES], [0f32; LANES]);
+    let full = n / LANES * LANES;
+    for base in (0..full).step_by(LANES) {
+        for l in 0..LANES {
+            let (u, v) = f(base + l);
+            a[l] += u;
+            b[l] += v;
+        }
+    }
+    let (mut sa, mut sb) = (0f64, 0f64);
+    for l in 0..LANES {
+        sa += a[l] as f64;
+        sb += b[l] as f64;
+    }
+    for i in full..n {
+        let (u, v) = f(i);
+        sa += u as f64;
+        sb += v as f64;
+    }
+    (sa, sb)
 }
