@@ -28,8 +28,15 @@ fn main() {
         ("heads 1x1", 16, 4, 1, 1, 0, 1, 1, 224),
     ];
     for (name, cin, cout, k, stride, pad, dil, groups, s) in layers {
-        let g = ConvGeom::new([b, cin, s, s], [cout, cin / groups, k, k], stride, pad, dil, groups)
-            .unwrap();
+        let g = ConvGeom::new(
+            [b, cin, s, s],
+            [cout, cin / groups, k, k],
+            stride,
+            pad,
+            dil,
+            groups,
+        )
+        .unwrap();
         let x: Vec<f32> = (0..g.input_len())
             .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
             .collect();

@@ -143,6 +143,8 @@ fn convolutions_match_candle_and_finite_differences() {
         (6, 6, 3, 1, 1, 1, 6, 8, 8),
         (6, 6, 3, 2, 1, 1, 6, 9, 9),
         (4, 6, 3, 1, 1, 1, 2, 6, 6),
+        // Kernel smaller than the stride: input phases no tap reaches get a zero gradient.
+        (3, 4, 1, 2, 0, 1, 1, 7, 7),
     ];
     for (i, &(cin, cout, k, stride, pad, dil, groups, h, w)) in cases.iter().enumerate() {
         let x = var(&[2, cin, h, w], i as u64);

@@ -16,6 +16,7 @@ use gemm::Parallelism;
 use rayon::prelude::*;
 use std::borrow::Cow;
 use std::cell::RefCell;
+use std::mem::MaybeUninit;
 use std::ops::Range;
 
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
@@ -184,7 +185,7 @@ impl Mat {
 /// `dst (m x n, row stride dst_rs) (+)= a (m x k) * b (k x n)`.
 #[allow(clippy::too_many_arguments)]
 fn matmul(
-    dst: &mut [f32],
+    dst: SharedOut,
     dst_rs: usize,
     accumulate: bool,
     [m, n, k]: [usize; 3],
@@ -195,15 +196,20 @@ fn matmul(
     if m == 0 || n == 0 {
         return;
     }
-    assert!(dst.len() >= (m - 1) * dst_rs + n);
-    // SAFETY: `dst` holds the m x n block at its strides (checked above); the callers size `a` and `b`
-    // for their strides and shapes.
+    assert!(dst.len >= (m - 1) * dst_rs + n);
+    assert!(
+        dst.init || !accumulate,
+        "a GEMM accumulates onto unwritten memory"
+    );
+    // SAFETY: `dst` holds the m x n block at its strides (checked above), and the GEMM writes it
+    // without reading it unless it is initialised (ditto); the callers size `a` and `b` for their
+    // strides and shapes, and give disjoint blocks to concurrent calls.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst.ptr,
             1,
             dst_rs as isize,
             accumulate,
@@ -437,6 +443,12 @@ fn lower_output_grad<'a>(
     Some((Lowered { src, rows, gh, gw }, weights))
 }
 
+/// Whether any tap reaches the input phase (py, px) (see [`lower_output_grad`]).
+fn phase_reached(g: &ConvGeom, (py, px): (usize, usize)) -> bool {
+    let reaches = |n: usize, p: usize| (0..n).any(|i| split(tap_offset(g, i), g.stride).0 == p);
+    reaches(g.kh, py) && reaches(g.kw, px)
+}
+
 /// Slices of one image and group: the input planes, the output planes and the weights.
 fn group_input<'a>(g: &ConvGeom, x: &'a [f32], n: usize, gi: usize) -> &'a [f32] {
     let len = g.cin_g() * g.in_plane();
@@ -474,12 +486,11 @@ fn lowered_matmul(
             let b = Mat::rows(col, width);
             match direct {
                 Some((out, rs)) => {
-                    // SAFETY: each tile writes only its own columns ys.start*gw.. of every output
-                    // row; the tiles' column ranges are disjoint.
-                    let dst = unsafe { out.slice() };
+                    // Each tile writes only its own columns ys.start*gw.. of every output row; the
+                    // tiles' column ranges are disjoint.
                     let at = ys.start * low.gw;
                     matmul(
-                        &mut dst[at..],
+                        out.part(at, out.len - at),
                         rs,
                         false,
                         [m, width, k],
@@ -491,7 +502,7 @@ fn lowered_matmul(
                 None => {
                     let product = &mut product[..m * width];
                     matmul(
-                        product,
+                        SharedOut::new(product),
                         width,
                         false,
                         [m, width, k],
@@ -509,43 +520,98 @@ fn lowered_matmul(
 /// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
 /// turn; the im2col tiles of an image in parallel, each with its own buffer and a sequential GEMM.
 pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
-    let mut y = vec![0f32; g.output_len()];
     if g.depthwise() {
+        let mut y = vec![0f32; g.output_len()];
         depthwise_forward(g, x, w, &mut y);
         return y;
     }
     let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
-    for n in 0..g.batch {
-        for gi in 0..g.groups {
-            let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
-            let dst = &mut y[(n * g.cout + gi * cout_g) * hw..][..cout_g * hw];
-            let a = Mat::rows(wg, k_g);
-            if g.pointwise() {
-                let b = Mat::rows(xs, hw);
-                matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
-                continue;
+    let fill = |y: SharedOut| {
+        for n in 0..g.batch {
+            for gi in 0..g.groups {
+                let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
+                let dst = y.part((n * g.cout + gi * cout_g) * hw, cout_g * hw);
+                let a = Mat::rows(wg, k_g);
+                if g.pointwise() {
+                    let b = Mat::rows(xs, hw);
+                    matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
+                    continue;
+                }
+                lowered_matmul(&lower_input(g, xs), a, cout_g, Some((dst, hw)), |_, _| {});
             }
-            let out = SharedOut(dst.as_mut_ptr(), dst.len());
-            lowered_matmul(&lower_input(g, xs), a, cout_g, Some((out, hw)), |_, _| {});
         }
-    }
-    y
+    };
+    // SAFETY: every (image, group) block of cout_g planes is one GEMM's output, or the tiles'
+    // (their grid rows cover the planes).
+    unsafe { filled(g.output_len(), false, fill) }
 }
 
-/// An output buffer that parallel tiles write disjoint parts of.
+/// An output buffer that parallel tiles write disjoint parts of, possibly not yet initialised (a
+/// GEMM that does not accumulate, or [`SharedOut::write`], fills it without reading it; the output
+/// then needs no zeroing pass, which costs as much as a pass of the arithmetic on these
+/// memory-bound layers).
 #[derive(Clone, Copy)]
-struct SharedOut(*mut f32, usize);
-// SAFETY: used only where the writers' index sets are disjoint (see `forward`).
+struct SharedOut {
+    ptr: *mut f32,
+    len: usize,
+    init: bool,
+}
+// SAFETY: used only where the writers' index sets are disjoint (see `forward`, `input_grad`).
 unsafe impl Send for SharedOut {}
 unsafe impl Sync for SharedOut {}
 
 impl SharedOut {
-    /// # Safety
-    /// Callers must write only elements no other thread touches.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn slice(&self) -> &mut [f32] {
-        std::slice::from_raw_parts_mut(self.0, self.1)
+    fn new(s: &mut [f32]) -> Self {
+        SharedOut {
+            ptr: s.as_mut_ptr(),
+            len: s.len(),
+            init: true,
+        }
     }
+
+    fn uninit(s: &mut [MaybeUninit<f32>]) -> Self {
+        SharedOut {
+            ptr: s.as_mut_ptr().cast(),
+            len: s.len(),
+            init: false,
+        }
+    }
+
+    /// The `len` elements from `at`.
+    fn part(self, at: usize, len: usize) -> Self {
+        assert!(at + len <= self.len);
+        SharedOut {
+            // SAFETY: in bounds (checked above).
+            ptr: unsafe { self.ptr.add(at) },
+            len,
+            init: self.init,
+        }
+    }
+
+    /// # Safety
+    /// No other thread may touch element `i` meanwhile.
+    unsafe fn write(self, i: usize, v: f32) {
+        assert!(i < self.len);
+        self.ptr.add(i).write(v);
+    }
+}
+
+/// A vector of `len` elements that `fill` writes through a [`SharedOut`], without zeroing it first
+/// unless `zero` asks for it.
+///
+/// # Safety
+/// With `zero` false, `fill` must write every element.
+unsafe fn filled(len: usize, zero: bool, fill: impl FnOnce(SharedOut)) -> Vec<f32> {
+    if zero {
+        let mut v = vec![0f32; len];
+        fill(SharedOut::new(&mut v));
+        return v;
+    }
+    let mut v = Vec::with_capacity(len);
+    fill(SharedOut::uninit(&mut v.spare_capacity_mut()[..len]));
+    // SAFETY: `fill` wrote every element (the caller's promise).
+    unsafe { v.set_len(len) };
+    v
 }
 
 /// The gradient with respect to the input of [`forward`], given the output gradient `dy`: for each of
@@ -554,54 +620,63 @@ impl SharedOut {
 /// every s-th input element (for stride 1, the GEMM writes the input planes directly). Every input
 /// element is computed once, by one GEMM: no scatter-add.
 pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
-    let mut dx = vec![0f32; g.input_len()];
     if g.depthwise() {
+        let mut dx = vec![0f32; g.input_len()];
         depthwise_input_grad(g, dy, w, &mut dx);
         return dx;
     }
     let (cin_g, cout_g, k_g, hw, ip) =
         (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.in_plane());
     let s = g.stride;
-    for n in 0..g.batch {
-        for gi in 0..g.groups {
-            let (dys, wg) = (group_output(g, dy, n, gi), group_weight(g, w, gi));
-            let dst = &mut dx[(n * g.cin + gi * cin_g) * ip..][..cin_g * ip];
-            if g.pointwise() {
-                let (wt, b) = (Mat::transposed(wg, k_g), Mat::rows(dys, hw));
-                matmul(dst, hw, false, [k_g, hw, cout_g], wt, b, gemm_parallelism());
-                continue;
-            }
-            let out = SharedOut(dst.as_mut_ptr(), dst.len());
-            for phase in (0..s).flat_map(|py| (0..s).map(move |px| (py, px))) {
-                let Some((low, wt)) = lower_output_grad(g, dys, wg, phase) else {
-                    continue;
-                };
-                let a = Mat::rows(&wt, low.rows.len());
-                if s == 1 {
-                    lowered_matmul(&low, a, cin_g, Some((out, ip)), |_, _| {});
+    let phases: Vec<(usize, usize)> = (0..s)
+        .flat_map(|py| (0..s).map(move |px| (py, px)))
+        .collect();
+    // A phase no tap reaches keeps its zeros; otherwise every input element is written.
+    let gaps = !g.pointwise()
+        && phases
+            .iter()
+            .any(|&(py, px)| py < g.h && px < g.w && !phase_reached(g, (py, px)));
+    let fill = |dx: SharedOut| {
+        for n in 0..g.batch {
+            for gi in 0..g.groups {
+                let (dys, wg) = (group_output(g, dy, n, gi), group_weight(g, w, gi));
+                let dst = dx.part((n * g.cin + gi * cin_g) * ip, cin_g * ip);
+                if g.pointwise() {
+                    let (wt, b) = (Mat::transposed(wg, k_g), Mat::rows(dys, hw));
+                    matmul(dst, hw, false, [k_g, hw, cout_g], wt, b, gemm_parallelism());
                     continue;
                 }
-                let (py, px, gw) = (phase.0, phase.1, low.gw);
-                lowered_matmul(&low, a, cin_g, None, |ys, product| {
-                    // SAFETY: this tile writes the input rows s*Y + py (Y in ys) at the columns
-                    // s*X + px of every channel; other tiles have other Y, other phases other
-                    // rows or columns.
-                    let dst = unsafe { out.slice() };
-                    let width = ys.len() * gw;
-                    for (c, part) in product.chunks(width).enumerate() {
-                        for (y, line) in ys.clone().zip(part.chunks(gw)) {
-                            let at = c * ip + (s * y + py) * g.w + px;
-                            let row = &mut dst[at..at + s * (gw - 1) + 1];
-                            for (d, v) in row.iter_mut().step_by(s).zip(line) {
-                                *d = *v;
+                for &phase in &phases {
+                    let Some((low, wt)) = lower_output_grad(g, dys, wg, phase) else {
+                        continue;
+                    };
+                    let a = Mat::rows(&wt, low.rows.len());
+                    if s == 1 {
+                        lowered_matmul(&low, a, cin_g, Some((dst, ip)), |_, _| {});
+                        continue;
+                    }
+                    let (py, px, gw) = (phase.0, phase.1, low.gw);
+                    lowered_matmul(&low, a, cin_g, None, |ys, product| {
+                        let width = ys.len() * gw;
+                        for (c, part) in product.chunks(width).enumerate() {
+                            for (y, line) in ys.clone().zip(part.chunks(gw)) {
+                                let at = c * ip + (s * y + py) * g.w + px;
+                                for (k, &v) in line.iter().enumerate() {
+                                    // SAFETY: this tile writes the input rows s*Y + py (Y in ys)
+                                    // at the columns s*X + px of every channel; other tiles have
+                                    // other Y, other phases other rows or columns.
+                                    unsafe { dst.write(at + s * k, v) };
+                                }
                             }
                         }
-                    }
-                });
+                    });
+                }
             }
         }
-    }
-    dx
+    };
+    // SAFETY: without gaps, the phases partition the input positions and each phase's grid covers
+    // its positions of every channel (written by the GEMMs directly or through `write`).
+    unsafe { filled(g.input_len(), gaps, fill) }
 }
 
 /// The gradient with respect to the weights of [`forward`]: per-tile partial gradients in parallel,
@@ -624,7 +699,7 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
             if g.pointwise() {
                 let (a, b) = (Mat::rows(xs, hw), Mat::transposed(dys, hw));
                 matmul(
-                    dst,
+                    SharedOut::new(dst),
                     cout_g,
                     true,
                     [k_g, cout_g, hw],
@@ -646,7 +721,8 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                         let b = Mat::transposed(&dys[ys.start * low.gw..], hw);
                         let mut part = vec![0f32; k_g * cout_g];
                         let shape = [k_g, cout_g, width];
-                        matmul(&mut part, cout_g, false, shape, a, b, Parallelism::None);
+                        let dst = SharedOut::new(&mut part);
+                        matmul(dst, cout_g, false, shape, a, b, Parallelism::None);
                         part
                     })
                 })
