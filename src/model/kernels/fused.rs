@@ -16,12 +16,13 @@
 //! Planes (one image, one channel) are the unit of parallel work, and every sum runs in a fixed order,
 //! so results do not depend on scheduling.
 
-use super::ops::{cpu_slice, with_f32};
+use super::ops::{cpu_slice, filled_chunks, with_f32};
 use super::profile;
 use candle_core::{
     bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor,
 };
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Elements per parallel chunk of the plain element-wise loops.
 const CHUNK: usize = 1 << 16;
@@ -39,15 +40,15 @@ fn cpu_tensor(v: Vec<f32>, shape: &Shape) -> Result<Tensor> {
 
 /// `out[i] = f(a[i], b[i])`, in parallel chunks.
 fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
-    let mut out = vec![0f32; a.len()];
-    out.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-        .for_each(|(o, (a, b))| {
-            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                *o = f(a, b);
-            }
-        });
-    out
+    assert_eq!(a.len(), b.len());
+    let fill = |k: usize, o: &mut [MaybeUninit<f32>]| {
+        let at = k * CHUNK..k * CHUNK + o.len();
+        for ((o, &a), &b) in o.iter_mut().zip(&a[at.clone()]).zip(&b[at]) {
+            o.write(f(a, b));
+        }
+    };
+    // SAFETY: each chunk zips with the same range of `a` and `b` (of `a`'s length, checked).
+    unsafe { filled_chunks(a.len(), CHUNK, fill) }
 }
 
 /// `relu(a + b)` for two tensors of one shape.

@@ -11,6 +11,7 @@ use candle_core::{
     bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor,
 };
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 use std::sync::{Arc, OnceLock};
 
 pub(super) fn cpu_slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
@@ -29,6 +30,27 @@ pub fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
         Storage::Cpu(s) => Ok(f(cpu_slice(s, layout)?)),
         _ => bail!("cfra kernels run on the CPU"),
     }
+}
+
+/// `len` elements computed in parallel chunks of `chunk` (the last may be shorter):
+/// `fill(chunk index, chunk)` writes each, with no zeroing pass first (on these memory-bound passes a
+/// zeroing costs about as much as the pass itself).
+///
+/// # Safety
+/// `fill` must write every element of the chunk it gets.
+pub(super) unsafe fn filled_chunks(
+    len: usize,
+    chunk: usize,
+    fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
+) -> Vec<f32> {
+    let mut v = Vec::with_capacity(len);
+    v.spare_capacity_mut()[..len]
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .for_each(|(k, c)| fill(k, c));
+    // SAFETY: every chunk was written in full (the caller's promise).
+    unsafe { v.set_len(len) };
+    v
 }
 
 fn dims4(l: &Layout) -> Result<[usize; 4]> {
@@ -329,18 +351,16 @@ impl CustomOp3 for ConvBnTrainOp {
         let batch = BnBatch { z, mean, var };
         let (scale, shift) = self.scale_shift(&batch, affine);
         let plane = dims[2] * dims[3];
-        let mut y = vec![0f32; batch.z.len()];
-        y.par_chunks_mut(plane)
-            .zip(batch.z.par_chunks(plane))
-            .enumerate()
-            .for_each(|(p, (out, inp))| {
-                let ch = p % dims[1];
-                let (k, b) = (scale[ch], shift[ch]);
-                for (o, &v) in out.iter_mut().zip(inp) {
-                    let t = v * k + b;
-                    *o = if self.relu { t.max(0.0) } else { t };
-                }
-            });
+        let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
+            let ch = p % dims[1];
+            let (k, b) = (scale[ch], shift[ch]);
+            for (o, &v) in out.iter_mut().zip(&batch.z[p * plane..(p + 1) * plane]) {
+                let t = v * k + b;
+                o.write(if self.relu { t.max(0.0) } else { t });
+            }
+        };
+        // SAFETY: each plane of the output zips with its plane of z, of the same length.
+        let y = unsafe { filled_chunks(batch.z.len(), plane, fill) };
         if self.batch.set(batch).is_err() {
             bail!("a batch-norm op ran its forward pass twice");
         }
@@ -393,8 +413,7 @@ impl CustomOp3 for ConvBnTrainOp {
                         (sg, sgx)
                     })
                     .collect();
-                let mut dz = vec![0f32; z.len()];
-                dz.par_chunks_mut(plane).enumerate().for_each(|(p, out)| {
+                let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
                     let ch = p % c;
                     let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
                     let (m, k) = (mean[ch], invstd[ch]);
@@ -406,9 +425,11 @@ impl CustomOp3 for ConvBnTrainOp {
                         .zip(&ys[at.clone()])
                         .zip(&z[at])
                     {
-                        *o = kg * (pass(g, y) - mg - (v - m) * k * mgx);
+                        o.write(kg * (pass(g, y) - mg - (v - m) * k * mgx));
                     }
-                });
+                };
+                // SAFETY: each plane zips with its planes of dy, y and z, of the same length.
+                let dz = unsafe { filled_chunks(z.len(), plane, fill) };
                 let daffine: Vec<f32> = sums
                     .iter()
                     .map(|s| s.1 as f32)
