@@ -40,15 +40,27 @@ fn cpu_tensor(v: Vec<f32>, shape: &Shape) -> Result<Tensor> {
 
 /// `out[i] = f(a[i], b[i])`, in parallel chunks.
 fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
+    plane_zip_map(a, b, CHUNK, |_| &f)
+}
+
+/// `out[i] = f_p(a[i], b[i])` where `f_p = per_plane(p)` for the plane `p` of `plane` elements that
+/// holds `i`; planes in parallel.
+fn plane_zip_map<F: Fn(f32, f32) -> f32>(
+    a: &[f32],
+    b: &[f32],
+    plane: usize,
+    per_plane: impl Fn(usize) -> F + Sync,
+) -> Vec<f32> {
     assert_eq!(a.len(), b.len());
-    let fill = |k: usize, o: &mut [MaybeUninit<f32>]| {
-        let at = k * CHUNK..k * CHUNK + o.len();
+    let fill = |p: usize, o: &mut [MaybeUninit<f32>]| {
+        let f = per_plane(p);
+        let at = p * plane..p * plane + o.len();
         for ((o, &a), &b) in o.iter_mut().zip(&a[at.clone()]).zip(&b[at]) {
             o.write(f(a, b));
         }
     };
-    // SAFETY: each chunk zips with the same range of `a` and `b` (of `a`'s length, checked).
-    unsafe { filled_chunks(a.len(), CHUNK, fill) }
+    // SAFETY: each plane zips with the same range of `a` and `b` (of `a`'s length, checked).
+    unsafe { filled_chunks(a.len(), plane, fill) }
 }
 
 /// `relu(a + b)` for two tensors of one shape.
@@ -202,15 +214,10 @@ impl CustomOp3 for BranchMix {
         let (b, c, plane) = Self::dims(l1, l3)?;
         let (x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
         let weights = branch_weights(cpu_slice(s3, l3)?, b, c);
-        let mut y = vec![0f32; x1.len()];
-        y.par_chunks_mut(plane)
-            .zip(x1.par_chunks(plane).zip(x2.par_chunks(plane)))
-            .zip(&weights)
-            .for_each(|((y, (x1, x2)), &(w1, w2))| {
-                for ((y, &a), &b) in y.iter_mut().zip(x1).zip(x2) {
-                    *y = a * w1 + b * w2;
-                }
-            });
+        let y = plane_zip_map(x1, x2, plane, |p| {
+            let (w1, w2) = weights[p];
+            move |a, b| a * w1 + b * w2
+        });
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -228,17 +235,14 @@ impl CustomOp3 for BranchMix {
         let weights = with_f32(logits, |l| branch_weights(l, b, c))?;
         let scaled = |which: usize| -> Result<Tensor> {
             let v = with_f32(grad, |g| {
-                let mut d = vec![0f32; g.len()];
-                d.par_chunks_mut(plane)
-                    .zip(g.par_chunks(plane))
-                    .zip(&weights)
-                    .for_each(|((d, g), &(w1, w2))| {
-                        let k = if which == 0 { w1 } else { w2 };
-                        for (d, &g) in d.iter_mut().zip(g) {
-                            *d = g * k;
-                        }
-                    });
-                d
+                plane_zip_map(g, g, plane, |p| {
+                    let k = if which == 0 {
+                        weights[p].0
+                    } else {
+                        weights[p].1
+                    };
+                    move |g, _| g * k
+                })
             })?;
             cpu_tensor(v, grad.shape())
         };
@@ -342,17 +346,10 @@ impl CustomOp2 for SmoothL1Means {
             .collect();
         let dpred = with_f32(pred, |p| {
             with_f32(target, |t| {
-                let mut d = vec![0f32; p.len()];
-                d.par_chunks_mut(plane)
-                    .zip(p.par_chunks(plane).zip(t.par_chunks(plane)))
-                    .enumerate()
-                    .for_each(|(k, (d, (p, t)))| {
-                        let s = scale[k % c];
-                        for ((d, &p), &t) in d.iter_mut().zip(p).zip(t) {
-                            *d = s * (p - t).clamp(-1.0, 1.0);
-                        }
-                    });
-                d
+                plane_zip_map(p, t, plane, |k| {
+                    let s = scale[k % c];
+                    move |p, t| s * (p - t).clamp(-1.0, 1.0)
+                })
             })
         })??;
         let dpred = cpu_tensor(dpred, pred.shape())?;
@@ -385,16 +382,10 @@ impl CustomOp2 for BiasAdd {
         if bias.len() != c {
             bail!("bias-add: {} biases for {c} channels", bias.len());
         }
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(plane)
-            .zip(x.par_chunks(plane))
-            .enumerate()
-            .for_each(|(p, (y, x))| {
-                let b = bias[p % c];
-                for (y, &x) in y.iter_mut().zip(x) {
-                    *y = x + b;
-                }
-            });
+        let y = plane_zip_map(x, x, plane, |p| {
+            let b = bias[p % c];
+            move |x, _| x + b
+        });
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
