@@ -547,7 +547,7 @@ pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
 }
 
 /// An output buffer that parallel tiles write disjoint parts of, possibly not yet initialised (a
-/// GEMM that does not accumulate, or [`SharedOut::write`], fills it without reading it; the output
+/// GEMM that does not accumulate, or [`SharedOut::write_strided`], fills it without reading it; the output
 /// then needs no zeroing pass, which costs as much as a pass of the arithmetic on these
 /// memory-bound layers).
 #[derive(Clone, Copy)]
@@ -588,11 +588,19 @@ impl SharedOut {
         }
     }
 
+    /// Writes `values` to the elements `at`, `at + step`, `at + 2 step`, ...
+    ///
     /// # Safety
-    /// No other thread may touch element `i` meanwhile.
-    unsafe fn write(self, i: usize, v: f32) {
-        assert!(i < self.len);
-        self.ptr.add(i).write(v);
+    /// No other thread may touch those elements meanwhile.
+    unsafe fn write_strided(self, at: usize, step: usize, values: &[f32]) {
+        if values.is_empty() {
+            return;
+        }
+        assert!(at + step * (values.len() - 1) < self.len);
+        for (k, &v) in values.iter().enumerate() {
+            // SAFETY: in bounds (checked above).
+            unsafe { self.ptr.add(at + step * k).write(v) };
+        }
     }
 }
 
@@ -661,12 +669,10 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
                         for (c, part) in product.chunks(width).enumerate() {
                             for (y, line) in ys.clone().zip(part.chunks(gw)) {
                                 let at = c * ip + (s * y + py) * g.w + px;
-                                for (k, &v) in line.iter().enumerate() {
-                                    // SAFETY: this tile writes the input rows s*Y + py (Y in ys)
-                                    // at the columns s*X + px of every channel; other tiles have
-                                    // other Y, other phases other rows or columns.
-                                    unsafe { dst.write(at + s * k, v) };
-                                }
+                                // SAFETY: this tile writes the input rows s*Y + py (Y in ys) at
+                                // the columns s*X + px of every channel; other tiles have other
+                                // Y, other phases other rows or columns.
+                                unsafe { dst.write_strided(at, s, line) };
                             }
                         }
                     });
@@ -675,7 +681,7 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
         }
     };
     // SAFETY: without gaps, the phases partition the input positions and each phase's grid covers
-    // its positions of every channel (written by the GEMMs directly or through `write`).
+    // its positions of every channel (written by the GEMMs directly or through `write_strided`).
     unsafe { filled(g.input_len(), gaps, fill) }
 }
 
