@@ -261,8 +261,8 @@ impl CustomOp2 for InferOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("inference layer");
         let (g, mut y) = self.linear.apply(s1, l1, s2, l2)?;
+        let _t = profile::scope("inference epilogue");
         let dims = self.linear.out_dims(&g);
         let scales = self.scale.as_ref().map_or(dims[1], Vec::len);
         if self.shift.len() != dims[1] || scales != dims[1] {
