@@ -263,7 +263,7 @@ fn larger(a: f64, b: f64) -> f64 {
 /// (separable: a maximum is exact, so the order of the passes does not matter).
 ///
 /// Each pass doubles windows (1, 2, 4, ... 32 elements) by element-wise maxima of shifted copies and
-/// takes a window of 2 r + 1 as the maximum of two overlapping power-of-two windows (see [`window_max`]).
+/// takes a window of 2 r + 1 as the maximum of two overlapping power-of-two windows (see `window_max`).
 pub fn max_filter(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {

@@ -3,14 +3,19 @@
 //! convolution is the input gradient of the convolution with the same weights, so the three functions
 //! serve it too (see `ops`).
 //!
-//! Dense groups go through im2col and one GEMM (the `gemm` crate, the one candle itself calls); the input
-//! gradient is a GEMM followed by col2im, never a scatter loop. 1x1 stride-1 convolutions skip im2col.
+//! Dense groups are lowered to stride-1 taps (`Lowered`): a stride-s input is split into its s x s
+//! phases, so that every row of the im2col matrix is a run of contiguous copies, and each tile of it goes
+//! through one GEMM (the `gemm` crate, the one candle itself calls). The input gradient is, for each
+//! input phase, the same lowering of the output gradient with the taps that reach that phase: one GEMM
+//! writes each input element, with no col2im scatter-add. The weight gradient is computed transposed
+//! (the shape the GEMM runs fastest) and transposed back once. 1x1 stride-1 convolutions skip im2col.
 //! Depthwise convolutions (one input and one output channel a group) use a direct kernel over the taps,
 //! whose inner loops run over contiguous output rows (planes in parallel). Dense convolutions take the
-//! images in turn and the im2col tiles of an image in parallel, each tile with its own buffer and a
-//! sequential GEMM; 1x1 convolutions use the GEMM's own parallelism. Every reduction runs in a fixed
-//! order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise equal to
-//! straight ones).
+//! images in turn and the im2col tiles of an image in parallel (cache-sized, a multiple of the threads
+//! in number, in per-thread scratch buffers), each with a sequential GEMM; 1x1 convolutions use the
+//! GEMM's own parallelism. Outputs that the GEMMs write in full are not zeroed first. Every reduction runs
+//! in a fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
+//! equal to straight ones).
 
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -443,7 +448,7 @@ fn lower_output_grad<'a>(
     Some((Lowered { src, rows, gh, gw }, weights))
 }
 
-/// Whether any tap reaches the input phase (py, px) (see [`lower_output_grad`]).
+/// Whether any tap reaches the input phase (py, px) (see `lower_output_grad`).
 fn phase_reached(g: &ConvGeom, (py, px): (usize, usize)) -> bool {
     let reaches = |n: usize, p: usize| (0..n).any(|i| split(tap_offset(g, i), g.stride).0 == p);
     reaches(g.kh, py) && reaches(g.kw, px)
@@ -624,7 +629,7 @@ unsafe fn filled(len: usize, zero: bool, fill: impl FnOnce(SharedOut)) -> Vec<f3
 
 /// The gradient with respect to the input of [`forward`], given the output gradient `dy`: for each of
 /// the stride's s x s phases of the input, a stride-1 correlation of `dy` with the taps that reach it
-/// (see [`lower_output_grad`]), as im2col + GEMM like the forward pass; the phase's result goes to
+/// (see `lower_output_grad`), as im2col + GEMM like the forward pass; the phase's result goes to
 /// every s-th input element (for stride 1, the GEMM writes the input planes directly). Every input
 /// element is computed once, by one GEMM: no scatter-add.
 pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {

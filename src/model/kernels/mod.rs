@@ -2,18 +2,21 @@
 //! ([`conv`] holds the arithmetic, [`ops`] the candle ops). [`Kernels::Candle`] keeps candle's own ops as
 //! the reference path; tests compare the two. On other devices than the CPU candle's ops are always used.
 //!
-//! What the fast path changes (the fast-CPU issue's list):
-//! - convolution: im2col + GEMM forward, input gradient by GEMM + col2im (candle's goes through its plain
-//!   transposed-convolution loop), weight gradient by GEMM, each computed only when needed;
+//! What the fast path changes (the fast-CPU issue's list, and what the profile showed next):
+//! - convolution: im2col + GEMM forward on stride-1 lowered taps, the input gradient as GEMMs without
+//!   col2im (candle's goes through its plain transposed-convolution loop), the weight gradient by GEMM,
+//!   each computed only when needed;
 //! - transposed convolution: the same three kernels in adjoint roles;
 //! - depthwise convolution: a direct kernel instead of a loop over groups and a concatenation;
-//! - batch normalisation in training: one fused op (statistics, normalisation, ReLU, and a closed-form
-//!   backward) instead of a chain of tensor ops; in inference it is folded into the convolution weights,
-//!   and the shift and ReLU are applied in the convolution's own pass over its output;
+//! - batch normalisation in training: one op with the convolution before it and the ReLU after it
+//!   (statistics, normalisation, and a closed-form backward), instead of a chain of tensor ops; at
+//!   inference its running statistics become a per-channel scale and shift applied, with the ReLU, in the
+//!   convolution's own pass over its output;
 //! - the four 1x1 heads: one 4-channel convolution;
-//! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes, the
-//!   smooth-L1 loss): one op each ([`fused`]), since candle's backward gives every op input a zeroed
-//!   buffer to accumulate into.
+//! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes,
+//!   biases, the attention's double normalisation, the smooth-L1 loss): one op each ([`fused`]), since
+//!   candle's backward gives every op input a zeroed buffer to accumulate into;
+//! - [`profile`]: the kernels' own timers, off unless enabled (`examples/step_parts.rs`).
 
 pub mod conv;
 pub mod fused;

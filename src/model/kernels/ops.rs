@@ -88,7 +88,7 @@ pub struct ConvTranspose2dOp {
 }
 
 /// The linear part of a layer: a convolution or a transposed convolution, both computed by the three
-/// kernels of [`conv`] (a transposed convolution is the adjoint of the convolution [`Linear::geom`]
+/// kernels of [`conv`] (a transposed convolution is the adjoint of the convolution `Linear::geom`
 /// describes, so its forward pass is that convolution's input gradient and vice versa).
 #[derive(Debug, Clone, Copy)]
 pub enum Linear {
