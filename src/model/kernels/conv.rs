@@ -475,7 +475,7 @@ fn lowered_matmul(
     low: &Lowered,
     a: Mat,
     m: usize,
-    direct: Option<(SharedOut, usize)>,
+    direct: Option<(SharedOut, usize, Option<(Epilogue, usize)>)>,
     write: impl Fn(Range<usize>, &[f32]) + Sync,
 ) {
     let k = low.rows.len();
@@ -490,7 +490,7 @@ fn lowered_matmul(
             low.im2col(ys.clone(), col);
             let b = Mat::rows(col, width);
             match direct {
-                Some((out, rs)) => {
+                Some((out, rs, epilogue)) => {
                     // Each tile writes only its own columns ys.start*gw.. of every output row; the
                     // tiles' column ranges are disjoint.
                     let at = ys.start * low.gw;
@@ -503,6 +503,14 @@ fn lowered_matmul(
                         b,
                         Parallelism::None,
                     );
+                    if let Some((ep, first)) = epilogue {
+                        for c in 0..m {
+                            // SAFETY: the GEMM above has just written these `width` elements of
+                            // row c, and no other tile touches them.
+                            let row = unsafe { out.part(c * rs + at, width).written() };
+                            ep.apply(first + c, row);
+                        }
+                    }
                 }
                 None => {
                     let product = &mut product[..m * width];
@@ -525,9 +533,50 @@ fn lowered_matmul(
 /// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
 /// turn; the im2col tiles of an image in parallel, each with its own buffer and a sequential GEMM.
 pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
+    forward_with(g, x, w, None)
+}
+
+/// A per-channel scale and shift and an optional ReLU, `y = [relu](y * scale[c] + shift[c])`, applied to
+/// a convolution's output (inference: a bias, or a batch norm's running statistics).
+#[derive(Debug, Clone, Copy)]
+pub struct Epilogue<'a> {
+    pub scale: Option<&'a [f32]>,
+    pub shift: &'a [f32],
+    pub relu: bool,
+}
+
+impl Epilogue<'_> {
+    /// Applies the map of channel `c` to `values`.
+    pub fn apply(&self, c: usize, values: &mut [f32]) {
+        let (k, b) = (self.scale.map_or(1.0, |s| s[c]), self.shift[c]);
+        for v in values.iter_mut() {
+            let t = *v * k + b;
+            *v = if self.relu { t.max(0.0) } else { t };
+        }
+    }
+
+    /// Applies it to every plane of an NCHW output of `channels` channels.
+    pub fn apply_planes(&self, y: &mut [f32], channels: usize, plane: usize) {
+        y.par_chunks_mut(plane.max(1))
+            .enumerate()
+            .for_each(|(p, v)| self.apply(p % channels, v));
+    }
+}
+
+/// [`forward`] followed by `epilogue`: on the im2col path each tile's output gets it right after its
+/// GEMM, while the tile is still in cache (a batch-1 forward pass of the paper preset spent 2.2 ms in a
+/// separate pass); 1x1 and depthwise convolutions get a pass of their own.
+pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogue>) -> Vec<f32> {
+    if let Some(ep) = epilogue {
+        assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
+    }
+    let separate = g.depthwise() || g.pointwise();
     if g.depthwise() {
         let mut y = vec![0f32; g.output_len()];
         depthwise_forward(g, x, w, &mut y);
+        if let Some(ep) = epilogue {
+            ep.apply_planes(&mut y, g.cout, g.out_plane());
+        }
         return y;
     }
     let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
@@ -542,13 +591,24 @@ pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
                     matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
                     continue;
                 }
-                lowered_matmul(&lower_input(g, xs), a, cout_g, Some((dst, hw)), |_, _| {});
+                let ep = epilogue.map(|ep| (ep, gi * cout_g));
+                lowered_matmul(
+                    &lower_input(g, xs),
+                    a,
+                    cout_g,
+                    Some((dst, hw, ep)),
+                    |_, _| {},
+                );
             }
         }
     };
     // SAFETY: every (image, group) block of cout_g planes is one GEMM's output, or the tiles'
     // (their grid rows cover the planes).
-    unsafe { filled(g.output_len(), false, fill) }
+    let mut y = unsafe { filled(g.output_len(), false, fill) };
+    if let (true, Some(ep)) = (separate, epilogue) {
+        ep.apply_planes(&mut y, g.cout, hw);
+    }
+    y
 }
 
 /// An output buffer that parallel tiles write disjoint parts of, possibly not yet initialised (a
@@ -591,6 +651,15 @@ impl SharedOut {
             len,
             init: self.init,
         }
+    }
+
+    /// The elements as a slice.
+    ///
+    /// # Safety
+    /// They must all have been written, and no other thread may touch them while the slice lives
+    /// (which the caller bounds: the buffer must outlive it).
+    unsafe fn written<'a>(self) -> &'a mut [f32] {
+        unsafe { std::slice::from_raw_parts_mut(self.ptr, self.len) }
     }
 
     /// Writes `values` to the elements `at`, `at + step`, `at + 2 step`, ...
@@ -665,7 +734,7 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
                     };
                     let a = Mat::rows(&wt, low.rows.len());
                     if s == 1 {
-                        lowered_matmul(&low, a, cin_g, Some((dst, ip)), |_, _| {});
+                        lowered_matmul(&low, a, cin_g, Some((dst, ip, None)), |_, _| {});
                         continue;
                     }
                     let (py, px, gw) = (phase.0, phase.1, low.gw);

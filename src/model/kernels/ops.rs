@@ -261,8 +261,7 @@ impl CustomOp2 for InferOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (g, mut y) = self.linear.apply(s1, l1, s2, l2)?;
-        let _t = profile::scope("inference epilogue");
+        let g = self.linear.geom(dims4(l1)?, dims4(l2)?)?;
         let dims = self.linear.out_dims(&g);
         let scales = self.scale.as_ref().map_or(dims[1], Vec::len);
         if self.shift.len() != dims[1] || scales != dims[1] {
@@ -272,16 +271,25 @@ impl CustomOp2 for InferOp {
                 dims[1]
             );
         }
-        y.par_chunks_mut(dims[2] * dims[3])
-            .enumerate()
-            .for_each(|(p, plane)| {
-                let c = p % dims[1];
-                let (k, b) = (self.scale.as_ref().map_or(1.0, |s| s[c]), self.shift[c]);
-                for v in plane.iter_mut() {
-                    let t = *v * k + b;
-                    *v = if self.relu { t.max(0.0) } else { t };
-                }
-            });
+        let epilogue = conv::Epilogue {
+            scale: self.scale.as_deref(),
+            shift: &self.shift,
+            relu: self.relu,
+        };
+        let (x, w) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        let y = match self.linear {
+            // The convolution applies it tile by tile.
+            Linear::Conv(_) => {
+                let _t = profile::scope(self.linear.timer("forward"));
+                conv::forward_with(&g, x, w, Some(epilogue))
+            }
+            Linear::Transposed(_) => {
+                let mut y = self.linear.forward(&g, x, w);
+                let _t = profile::scope("inference epilogue");
+                epilogue.apply_planes(&mut y, dims[1], dims[2] * dims[3]);
+                y
+            }
+        };
         Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
     }
 }
