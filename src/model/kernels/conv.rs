@@ -468,15 +468,24 @@ fn group_weight<'a>(g: &ConvGeom, w: &'a [f32], gi: usize) -> &'a [f32] {
     &w[gi * len..(gi + 1) * len]
 }
 
-/// `a (m x rows) * tile` for every im2col tile of `low`, tiles in parallel. With `direct = (dst, row
-/// stride)` the GEMM writes straight into `dst` at the tile's columns; otherwise `write(tile's grid
-/// rows, product (m x width, row-major))` places each product.
+/// Where [`lowered_matmul`] writes directly: the output rows (stride `rs`), and the epilogue with the
+/// channel of the first row, if any.
+#[derive(Clone, Copy)]
+struct Direct<'a> {
+    out: SharedOut,
+    rs: usize,
+    epilogue: Option<(Epilogue<'a>, usize)>,
+}
+
+/// `a (m x rows) * tile` for every im2col tile of `low`, tiles in parallel. With `direct` the GEMM
+/// writes straight into its rows at the tile's columns; otherwise `write(tile's grid rows, product
+/// (m x width, row-major))` places each product.
 fn lowered_matmul(
     low: &Lowered,
     a: Mat,
     m: usize,
-    direct: Option<(SharedOut, usize, Option<(Epilogue, usize)>)>,
-    write: impl Fn(Range<usize>, &[f32]) + Sync,
+    direct: Option<Direct>,
+    write: impl Fn(Range<usize>, &mut [f32]) + Sync,
 ) {
     let k = low.rows.len();
     let product = if direct.is_some() {
@@ -490,7 +499,7 @@ fn lowered_matmul(
             low.im2col(ys.clone(), col);
             let b = Mat::rows(col, width);
             match direct {
-                Some((out, rs, epilogue)) => {
+                Some(Direct { out, rs, epilogue }) => {
                     // Each tile writes only its own columns ys.start*gw.. of every output row; the
                     // tiles' column ranges are disjoint.
                     let at = ys.start * low.gw;
@@ -591,14 +600,12 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
                     matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
                     continue;
                 }
-                let ep = epilogue.map(|ep| (ep, gi * cout_g));
-                lowered_matmul(
-                    &lower_input(g, xs),
-                    a,
-                    cout_g,
-                    Some((dst, hw, ep)),
-                    |_, _| {},
-                );
+                let direct = Direct {
+                    out: dst,
+                    rs: hw,
+                    epilogue: epilogue.map(|ep| (ep, gi * cout_g)),
+                };
+                lowered_matmul(&lower_input(g, xs), a, cout_g, Some(direct), |_, _| {});
             }
         }
     };
@@ -702,9 +709,27 @@ unsafe fn filled(len: usize, zero: bool, fill: impl FnOnce(SharedOut)) -> Vec<f3
 /// every s-th input element (for stride 1, the GEMM writes the input planes directly). Every input
 /// element is computed once, by one GEMM: no scatter-add.
 pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
+    input_grad_with(g, dy, w, None)
+}
+
+/// [`input_grad`] followed by `epilogue` on the input's channels (a transposed convolution at
+/// inference), applied to each tile's product before it is placed; 1x1 and depthwise convolutions, and
+/// inputs with phases no tap reaches, get a pass of their own.
+pub fn input_grad_with(
+    g: &ConvGeom,
+    dy: &[f32],
+    w: &[f32],
+    epilogue: Option<Epilogue>,
+) -> Vec<f32> {
+    if let Some(ep) = epilogue {
+        assert!(ep.shift.len() == g.cin && ep.scale.is_none_or(|s| s.len() == g.cin));
+    }
     if g.depthwise() {
         let mut dx = vec![0f32; g.input_len()];
         depthwise_input_grad(g, dy, w, &mut dx);
+        if let Some(ep) = epilogue {
+            ep.apply_planes(&mut dx, g.cin, g.in_plane());
+        }
         return dx;
     }
     let (cin_g, cout_g, k_g, hw, ip) =
@@ -718,11 +743,18 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
         && phases
             .iter()
             .any(|&(py, px)| py < g.h && px < g.w && !phase_reached(g, (py, px)));
+    // Without gaps every element comes out of one tile's product, which gets the epilogue.
+    let tile_epilogue = if gaps || g.pointwise() {
+        None
+    } else {
+        epilogue
+    };
     let fill = |dx: SharedOut| {
         for n in 0..g.batch {
             for gi in 0..g.groups {
                 let (dys, wg) = (group_output(g, dy, n, gi), group_weight(g, w, gi));
                 let dst = dx.part((n * g.cin + gi * cin_g) * ip, cin_g * ip);
+                let ep = tile_epilogue.map(|ep| (ep, gi * cin_g));
                 if g.pointwise() {
                     let (wt, b) = (Mat::transposed(wg, k_g), Mat::rows(dys, hw));
                     matmul(dst, hw, false, [k_g, hw, cout_g], wt, b, gemm_parallelism());
@@ -734,13 +766,21 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
                     };
                     let a = Mat::rows(&wt, low.rows.len());
                     if s == 1 {
-                        lowered_matmul(&low, a, cin_g, Some((dst, ip, None)), |_, _| {});
+                        let direct = Direct {
+                            out: dst,
+                            rs: ip,
+                            epilogue: ep,
+                        };
+                        lowered_matmul(&low, a, cin_g, Some(direct), |_, _| {});
                         continue;
                     }
                     let (py, px, gw) = (phase.0, phase.1, low.gw);
                     lowered_matmul(&low, a, cin_g, None, |ys, product| {
                         let width = ys.len() * gw;
-                        for (c, part) in product.chunks(width).enumerate() {
+                        for (c, part) in product.chunks_mut(width).enumerate() {
+                            if let Some((ep, first)) = ep {
+                                ep.apply(first + c, part);
+                            }
                             for (y, line) in ys.clone().zip(part.chunks(gw)) {
                                 let at = c * ip + (s * y + py) * g.w + px;
                                 // SAFETY: this tile writes the input rows s*Y + py (Y in ys) at
@@ -756,7 +796,11 @@ pub fn input_grad(g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
     };
     // SAFETY: without gaps, the phases partition the input positions and each phase's grid covers
     // its positions of every channel (written by the GEMMs directly or through `write_strided`).
-    unsafe { filled(g.input_len(), gaps, fill) }
+    let mut dx = unsafe { filled(g.input_len(), gaps, fill) };
+    if let (None, Some(ep)) = (tile_epilogue, epilogue) {
+        ep.apply_planes(&mut dx, g.cin, ip);
+    }
+    dx
 }
 
 /// The gradient with respect to the weights of [`forward`]: per-tile partial gradients in parallel,

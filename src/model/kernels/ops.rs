@@ -277,17 +277,15 @@ impl CustomOp2 for InferOp {
             relu: self.relu,
         };
         let (x, w) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        // The kernels apply the epilogue tile by tile.
         let y = match self.linear {
-            // The convolution applies it tile by tile.
             Linear::Conv(_) => {
                 let _t = profile::scope(self.linear.timer("forward"));
                 conv::forward_with(&g, x, w, Some(epilogue))
             }
             Linear::Transposed(_) => {
-                let mut y = self.linear.forward(&g, x, w);
-                let _t = profile::scope("inference epilogue");
-                epilogue.apply_planes(&mut y, dims[1], dims[2] * dims[3]);
-                y
+                let _t = profile::scope(self.linear.timer("forward"));
+                conv::input_grad_with(&g, x, w, Some(epilogue))
             }
         };
         Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
