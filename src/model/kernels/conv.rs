@@ -414,15 +414,7 @@ fn lower_output_grad<'a>(
         g.h.saturating_sub(py).div_ceil(s),
         g.w.saturating_sub(px).div_ceil(s),
     );
-    let reaching = |n: usize, p: usize| -> Vec<(usize, isize)> {
-        (0..n)
-            .filter_map(|i| {
-                let (rem, div) = split(tap_offset(g, i), s);
-                (rem == p).then_some((i, -div))
-            })
-            .collect()
-    };
-    let (ti, tj) = (reaching(g.kh, py), reaching(g.kw, px));
+    let (ti, tj) = (reaching_taps(g, g.kh, py), reaching_taps(g, g.kw, px));
     if ti.is_empty() || tj.is_empty() || gh == 0 || gw == 0 {
         return None;
     }
@@ -448,10 +440,20 @@ fn lower_output_grad<'a>(
     Some((Lowered { src, rows, gh, gw }, weights))
 }
 
-/// Whether any tap reaches the input phase (py, px) (see `lower_output_grad`).
+/// The taps among `0..n` (of one kernel axis) that reach input phase `p` of that axis, each with the
+/// offset of the output it reaches from the phase's position (see `lower_output_grad`).
+fn reaching_taps(g: &ConvGeom, n: usize, p: usize) -> Vec<(usize, isize)> {
+    (0..n)
+        .filter_map(|i| {
+            let (rem, div) = split(tap_offset(g, i), g.stride);
+            (rem == p).then_some((i, -div))
+        })
+        .collect()
+}
+
+/// Whether any tap reaches the input phase (py, px).
 fn phase_reached(g: &ConvGeom, (py, px): (usize, usize)) -> bool {
-    let reaches = |n: usize, p: usize| (0..n).any(|i| split(tap_offset(g, i), g.stride).0 == p);
-    reaches(g.kh, py) && reaches(g.kw, px)
+    !reaching_taps(g, g.kh, py).is_empty() && !reaching_taps(g, g.kw, px).is_empty()
 }
 
 /// Slices of one image and group: the input planes, the output planes and the weights.
@@ -540,7 +542,7 @@ fn lowered_matmul(
 }
 
 /// The convolution of `x` (batch, cin, h, w) with `w` (cout, cin_g, kh, kw), without bias. Images in
-/// turn; the im2col tiles of an image in parallel, each with its own buffer and a sequential GEMM.
+/// turn; the im2col tiles of an image in parallel, each with a sequential GEMM.
 pub fn forward(g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
     forward_with(g, x, w, None)
 }
@@ -579,7 +581,6 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
     if let Some(ep) = epilogue {
         assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
     }
-    let separate = g.depthwise() || g.pointwise();
     if g.depthwise() {
         let mut y = vec![0f32; g.output_len()];
         depthwise_forward(g, x, w, &mut y);
@@ -612,7 +613,7 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
     // SAFETY: every (image, group) block of cout_g planes is one GEMM's output, or the tiles'
     // (their grid rows cover the planes).
     let mut y = unsafe { filled(g.output_len(), false, fill) };
-    if let (true, Some(ep)) = (separate, epilogue) {
+    if let (true, Some(ep)) = (g.pointwise(), epilogue) {
         ep.apply_planes(&mut y, g.cout, hw);
     }
     y

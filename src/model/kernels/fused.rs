@@ -16,13 +16,12 @@
 //! Planes (one image, one channel) are the unit of parallel work, and every sum runs in a fixed order,
 //! so results do not depend on scheduling.
 
-use super::ops::{cpu_slice, filled_chunks, with_f32};
+use super::ops::{cpu_slice, plane_zip_map, with_f32};
 use super::profile;
 use candle_core::{
     bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor,
 };
 use rayon::prelude::*;
-use std::mem::MaybeUninit;
 
 /// Elements per parallel chunk of the plain element-wise loops.
 const CHUNK: usize = 1 << 16;
@@ -41,26 +40,6 @@ fn cpu_tensor(v: Vec<f32>, shape: &Shape) -> Result<Tensor> {
 /// `out[i] = f(a[i], b[i])`, in parallel chunks.
 fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
     plane_zip_map(a, b, CHUNK, |_| &f)
-}
-
-/// `out[i] = f_p(a[i], b[i])` where `f_p = per_plane(p)` for the plane `p` of `plane` elements that
-/// holds `i`; planes in parallel.
-fn plane_zip_map<F: Fn(f32, f32) -> f32>(
-    a: &[f32],
-    b: &[f32],
-    plane: usize,
-    per_plane: impl Fn(usize) -> F + Sync,
-) -> Vec<f32> {
-    assert_eq!(a.len(), b.len());
-    let fill = |p: usize, o: &mut [MaybeUninit<f32>]| {
-        let f = per_plane(p);
-        let at = p * plane..p * plane + o.len();
-        for ((o, &a), &b) in o.iter_mut().zip(&a[at.clone()]).zip(&b[at]) {
-            o.write(f(a, b));
-        }
-    };
-    // SAFETY: each plane zips with the same range of `a` and `b` (of `a`'s length, checked).
-    unsafe { filled_chunks(a.len(), plane, fill) }
 }
 
 /// `relu(a + b)` for two tensors of one shape.
@@ -293,6 +272,11 @@ fn channel_planes(l: &Layout) -> Result<(usize, usize, usize)> {
     Ok((b, c, h * w))
 }
 
+/// Each channel's total of per-plane sums (planes (n, c) in order), adding the images in order.
+fn channel_totals(plane_sums: &[f64], b: usize, c: usize) -> impl Iterator<Item = f64> + '_ {
+    (0..c).map(move |ch| (0..b).map(|n| plane_sums[n * c + ch]).sum::<f64>())
+}
+
 impl CustomOp2 for SmoothL1Means {
     fn name(&self) -> &'static str {
         "cfra-smooth-l1-means"
@@ -323,8 +307,8 @@ impl CustomOp2 for SmoothL1Means {
             })
             .collect();
         let count = (b * plane) as f64;
-        let means = (0..c)
-            .map(|ch| ((0..b).map(|n| sums[n * c + ch]).sum::<f64>() / count) as f32)
+        let means = channel_totals(&sums, b, c)
+            .map(|t| (t / count) as f32)
             .collect();
         Ok((CpuStorage::F32(means), Shape::from(c)))
     }
@@ -404,9 +388,7 @@ impl CustomOp2 for BiasAdd {
                     .map(|p| p.iter().map(|&v| v as f64).sum::<f64>())
                     .collect::<Vec<_>>()
             })?;
-            let d: Vec<f32> = (0..c)
-                .map(|ch| (0..b).map(|n| sums[n * c + ch]).sum::<f64>() as f32)
-                .collect();
+            let d: Vec<f32> = channel_totals(&sums, b, c).map(|t| t as f32).collect();
             Some(Tensor::from_vec(d, c, &Device::Cpu)?)
         } else {
             None

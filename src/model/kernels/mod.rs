@@ -68,7 +68,17 @@ pub fn conv2d(layer: &Conv2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         return layer.forward(x);
     }
     match (ctx.train, layer.bias()) {
-        (false, Some(b)) => infer(x, layer.weight(), b, false, conv_linear(layer.config())),
+        (false, Some(b)) => {
+            let shift = b.to_vec1::<f32>()?;
+            infer(
+                x,
+                layer.weight(),
+                None,
+                shift,
+                false,
+                conv_linear(layer.config()),
+            )
+        }
         _ => conv2d_with(x, layer.weight(), layer.bias(), layer.config()),
     }
 }
@@ -80,9 +90,17 @@ pub fn conv2d_with(
     bias: Option<&Tensor>,
     cfg: &candle_nn::Conv2dConfig,
 ) -> Result<Tensor> {
-    let y = x
-        .contiguous()?
-        .apply_op2(&weight.contiguous()?, conv_linear(cfg))?;
+    linear_with_bias(x, weight, bias, conv_linear(cfg))
+}
+
+/// The layer's op (with a gradient), then the bias if there is one.
+fn linear_with_bias(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    linear: ops::Linear,
+) -> Result<Tensor> {
+    let y = x.contiguous()?.apply_op2(&weight.contiguous()?, linear)?;
     match bias {
         Some(b) => y.apply_op2(&b.contiguous()?, fused::BiasAdd),
         None => Ok(y),
@@ -107,18 +125,19 @@ fn transposed_linear(cfg: &ConvTranspose2dConfig) -> ops::Linear {
     })
 }
 
-/// Inference: the layer, a per-channel shift and optional ReLU in one op (no gradient).
+/// Inference: the layer, a per-channel scale and shift and optional ReLU in one op (no gradient).
 fn infer(
     x: &Tensor,
     weight: &Tensor,
-    shift: &Tensor,
+    scale: Option<Vec<f32>>,
+    shift: Vec<f32>,
     relu: bool,
     linear: ops::Linear,
 ) -> Result<Tensor> {
     let op = ops::InferOp {
         linear,
-        scale: None,
-        shift: shift.to_vec1::<f32>()?,
+        scale,
+        shift,
         relu,
     };
     x.contiguous()?.apply_op2_no_bwd(&weight.contiguous()?, &op)
@@ -129,14 +148,8 @@ pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result
     if !ctx.fast(x) {
         return layer.forward(x);
     }
-    let y = x.contiguous()?.apply_op2(
-        &layer.weight().contiguous()?,
-        transposed_linear(layer.config()),
-    )?;
-    match layer.bias() {
-        Some(b) => y.apply_op2(&b.contiguous()?, fused::BiasAdd),
-        None => Ok(y),
-    }
+    let linear = transposed_linear(layer.config());
+    linear_with_bias(x, layer.weight(), layer.bias(), linear)
 }
 
 /// Convolution (no bias) + batch normalisation (+ ReLU).
@@ -189,7 +202,7 @@ struct Layer<'a> {
 }
 
 /// The fast path of a layer followed by batch norm (+ ReLU): one fused op in training; at inference
-/// the running statistics folded into the weights and a shift.
+/// the running statistics (and any bias) as a per-channel scale and shift in the layer's epilogue.
 fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if ctx.train {
         if layer.bias.is_some() {
@@ -213,14 +226,7 @@ fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> R
             (scale as f32, (beta[c] + (b - mean[c]) * scale) as f32)
         })
         .unzip();
-    let op = ops::InferOp {
-        linear: layer.linear,
-        scale: Some(scale),
-        shift,
-        relu,
-    };
-    x.contiguous()?
-        .apply_op2_no_bwd(&layer.weight.contiguous()?, &op)
+    infer(x, layer.weight, Some(scale), shift, relu, layer.linear)
 }
 
 /// Training: the fused layer + batch norm op; updates the running statistics as candle-nn does

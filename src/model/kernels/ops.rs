@@ -38,7 +38,7 @@ pub fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
 ///
 /// # Safety
 /// `fill` must write every element of the chunk it gets.
-pub(super) unsafe fn filled_chunks(
+unsafe fn filled_chunks(
     len: usize,
     chunk: usize,
     fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
@@ -51,6 +51,26 @@ pub(super) unsafe fn filled_chunks(
     // SAFETY: every chunk was written in full (the caller's promise).
     unsafe { v.set_len(len) };
     v
+}
+
+/// `out[i] = f_p(a[i], b[i])` where `f_p = per_plane(p)` for the plane `p` of `plane` elements that
+/// holds `i`; planes in parallel, written without zeroing.
+pub(super) fn plane_zip_map<F: Fn(f32, f32) -> f32>(
+    a: &[f32],
+    b: &[f32],
+    plane: usize,
+    per_plane: impl Fn(usize) -> F + Sync,
+) -> Vec<f32> {
+    assert_eq!(a.len(), b.len());
+    let fill = |p: usize, o: &mut [MaybeUninit<f32>]| {
+        let f = per_plane(p);
+        let at = p * plane..p * plane + o.len();
+        for ((o, &a), &b) in o.iter_mut().zip(&a[at.clone()]).zip(&b[at]) {
+            o.write(f(a, b));
+        }
+    };
+    // SAFETY: each plane zips with the same range of `a` and `b` (of `a`'s length, checked).
+    unsafe { filled_chunks(a.len(), plane, fill) }
 }
 
 fn dims4(l: &Layout) -> Result<[usize; 4]> {
@@ -278,15 +298,10 @@ impl CustomOp2 for InferOp {
         };
         let (x, w) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
         // The kernels apply the epilogue tile by tile.
+        let _t = profile::scope(self.linear.timer("forward"));
         let y = match self.linear {
-            Linear::Conv(_) => {
-                let _t = profile::scope(self.linear.timer("forward"));
-                conv::forward_with(&g, x, w, Some(epilogue))
-            }
-            Linear::Transposed(_) => {
-                let _t = profile::scope(self.linear.timer("forward"));
-                conv::input_grad_with(&g, x, w, Some(epilogue))
-            }
+            Linear::Conv(_) => conv::forward_with(&g, x, w, Some(epilogue)),
+            Linear::Transposed(_) => conv::input_grad_with(&g, x, w, Some(epilogue)),
         };
         Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
     }
@@ -356,17 +371,18 @@ impl CustomOp3 for ConvBnTrainOp {
         let (mean, var) = channel_stats(&z, dims);
         let batch = BnBatch { z, mean, var };
         let (scale, shift) = self.scale_shift(&batch, affine);
-        let plane = dims[2] * dims[3];
-        let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
-            let ch = p % dims[1];
-            let (k, b) = (scale[ch], shift[ch]);
-            for (o, &v) in out.iter_mut().zip(&batch.z[p * plane..(p + 1) * plane]) {
+        let relu = self.relu;
+        let y = plane_zip_map(&batch.z, &batch.z, dims[2] * dims[3], |p| {
+            let (k, b) = (scale[p % dims[1]], shift[p % dims[1]]);
+            move |v, _| {
                 let t = v * k + b;
-                o.write(if self.relu { t.max(0.0) } else { t });
+                if relu {
+                    t.max(0.0)
+                } else {
+                    t
+                }
             }
-        };
-        // SAFETY: each plane of the output zips with its plane of z, of the same length.
-        let y = unsafe { filled_chunks(batch.z.len(), plane, fill) };
+        });
         if self.batch.set(batch).is_err() {
             bail!("a batch-norm op ran its forward pass twice");
         }
