@@ -6,7 +6,14 @@
 //! the optimiser's moments) ends with the same weights as one that was never interrupted. Validation after
 //! every epoch: on the split's `val` set under `strict`, on the test set under `compat` (as the reference
 //! does, and labelled so in the log and sidecar). `best` is the checkpoint of the best validation accuracy.
-//! A NaN or infinite loss stops the run with an error; the last good checkpoint stays. The learning rate
+//!
+//! An epoch is one pass over the train samples, or, with `batches_per_epoch` = N, the batches the
+//! reference scripts (GR-ConvNet's `train_network.py`, GG-CNN's `train_ggcnn.py`) train on in one of their
+//! epochs: passes over the train samples, each in a new order, batch after batch (the last batch of a pass
+//! holds what is left, as a PyTorch `DataLoader` without `drop_last`), until the N-th batch, which ends the
+//! epoch without being trained on: their loop counts a batch before testing `batch_idx >= N`, so an epoch
+//! is N - 1 optimiser steps. The summary counts optimiser steps and images seen, so budgets compare
+//! across tools. A NaN or infinite loss stops the run with an error; the last good checkpoint stays. The learning rate
 //! is constant (the paper's setting) or, with `cosine`, decays as a half cosine from `lr` to 0 over all
 //! the run's steps (a function of the step count, so resuming keeps it).
 
@@ -45,6 +52,9 @@ pub struct TrainConfig {
     pub augment: bool,
     /// Cosine decay of the learning rate from `lr` to 0 over the run (the paper's is constant).
     pub cosine: bool,
+    /// An epoch of this many batches drawn as the reference scripts draw them (module doc); `None`: one
+    /// pass over the train samples.
+    pub batches_per_epoch: Option<usize>,
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
 }
@@ -72,6 +82,55 @@ pub struct TrainSummary {
     pub final_loss: f64,
     pub seconds: f64,
     pub parameters: usize,
+    /// Optimiser steps and training images the run took (summaries written before these existed: 0).
+    #[serde(default)]
+    pub steps: u64,
+    #[serde(default)]
+    pub images_seen: u64,
+}
+
+/// One batch of an epoch: which pass over the train samples it belongs to and the span of that pass's
+/// order it takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlannedBatch {
+    pub pass: usize,
+    pub start: usize,
+    pub len: usize,
+}
+
+/// The batches of one epoch over `samples` train samples (module doc: one pass, or the reference's
+/// `batches_per_epoch` loop, which trains on N - 1 batches).
+pub fn epoch_plan(
+    samples: usize,
+    batch: usize,
+    batches_per_epoch: Option<usize>,
+) -> Vec<PlannedBatch> {
+    let batch = batch.max(1);
+    let pass = |p: usize| {
+        (0..samples).step_by(batch).map(move |start| PlannedBatch {
+            pass: p,
+            start,
+            len: batch.min(samples - start),
+        })
+    };
+    match batches_per_epoch {
+        None => pass(0).collect(),
+        Some(_) if samples == 0 => Vec::new(),
+        Some(n) => (0..).flat_map(pass).take(n.saturating_sub(1)).collect(),
+    }
+}
+
+/// The order of the train samples in one pass of an epoch, drawn from (seed, epoch, pass).
+fn pass_order(samples: usize, seed: u64, epoch: usize, pass: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..samples).collect();
+    let mut rng = Rng::new(
+        (seed ^ (epoch as u64 + 1).wrapping_mul(0x2545_f491_4f6c_dd1d))
+            .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+    );
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.below(i + 1));
+    }
+    order
 }
 
 const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
@@ -301,25 +360,34 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     let end_epoch = cfg
         .stop_after
         .map_or(cfg.epochs, |n| (start_epoch + n).min(cfg.epochs));
-    let batches = train_samples.len().div_ceil(cfg.batch.max(1));
+    let plan = epoch_plan(train_samples.len(), cfg.batch, cfg.batches_per_epoch);
+    let images_per_epoch: usize = plan.iter().map(|b| b.len).sum();
+    if plan.is_empty() {
+        return Err(Error::Invalid(
+            "batches_per_epoch 1 trains on no batch (the reference's epoch of N batches is N - 1 steps)"
+                .into(),
+        ));
+    }
     for epoch in start_epoch..end_epoch {
         let t0 = Instant::now();
-        let mut order: Vec<usize> = (0..train_samples.len()).collect();
-        let mut order_rng =
-            Rng::new(cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x2545_f491_4f6c_dd1d));
-        for i in (1..order.len()).rev() {
-            order.swap(i, order_rng.below(i + 1));
-        }
-        let bar = crate::progress::bar(batches as u64, &format!("epoch {}", epoch + 1));
+        let bar = crate::progress::bar(plan.len() as u64, &format!("epoch {}", epoch + 1));
         let mut sums = [0f64; 5];
-        for chunk in order.chunks(cfg.batch.max(1)) {
+        let mut order = Vec::new();
+        for planned in &plan {
+            if planned.start == 0 {
+                order = pass_order(train_samples.len(), cfg.seed, epoch, planned.pass);
+            }
+            let chunk = &order[planned.start..planned.start + planned.len];
             let examples: Vec<Example> = chunk
                 .par_iter()
                 .map(|&i| {
                     let mut rng = Rng::new(
                         cfg.seed
                             .wrapping_mul(31)
-                            .wrapping_add((epoch * 1_000_003 + i) as u64),
+                            .wrapping_add((epoch * 1_000_003 + i) as u64)
+                            .wrapping_add(
+                                (planned.pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+                            ),
                     );
                     load_example(
                         &dataset,
@@ -342,7 +410,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                 )));
             }
             if cfg.cosine {
-                let progress = adam.step as f64 / (cfg.epochs * batches).max(1) as f64;
+                let progress = adam.step as f64 / (cfg.epochs * plan.len()).max(1) as f64;
                 adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
             }
             adam.backward_step(&total)?;
@@ -354,7 +422,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        let n = train_samples.len() as f64;
+        let n = images_per_epoch as f64;
         let (results, _) = evaluate_samples(
             &net,
             &dataset,
@@ -418,6 +486,8 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
         final_loss: log.last().map_or(f64::NAN, |r| r.loss),
         seconds: started.elapsed().as_secs_f64(),
         parameters,
+        steps: adam.step,
+        images_seen: (log.len() * images_per_epoch) as u64,
     })
 }
 

@@ -4,7 +4,7 @@ use anyhow::{bail, Context};
 use cfra::dataset::split::Split;
 use cfra::dataset::Dataset;
 use cfra::model::Variant;
-use cfra::reproduce::{self, report, ReproConfig, TrainSettings};
+use cfra::reproduce::{self, report, ReproConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -83,18 +83,7 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
     let split = Split::read(&args.split)?;
     split.check_dataset(&dataset)?;
     let o = &args.options;
-    o.config()?; // the preset must exist
-    let settings = TrainSettings {
-        preset: o.preset.clone(),
-        input_size: o.input_size,
-        input: o.input,
-        epochs: o.epochs,
-        batch: o.batch,
-        lr: o.lr,
-        seed: o.seed,
-        cosine: o.cosine,
-        augment: !o.no_augment,
-    };
+    let settings = o.settings()?;
     let device = super::device(&args.device)?;
     let name = reproduce::paper_dataset(dataset.format);
     let mut results = Vec::new();
@@ -114,7 +103,14 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         results.push((v, e));
     }
     let split_name = reproduce::mode_name(split.mode);
-    let rows = reproduce::ablation_rows(name, split_name, &results);
+    // `cfra ablate` cannot know how its dataset was made but by the marker `cfra synth` leaves.
+    let kind = if args.dataset.join(".cfra-synth.json").is_file() {
+        reproduce::DataKind::Synthetic
+    } else {
+        reproduce::DataKind::Real
+    };
+    let data = reproduce::DataInfo::of(&dataset, kind);
+    let rows = reproduce::ablation_rows(name, split_name, &data, &results);
     report::write_ablation(&args.output, &rows)?;
     print!("{}", report::ablation_table(&rows));
     println!(

@@ -1,6 +1,6 @@
 //! `cfra train`: train (or resume) CFRA on a dataset split.
 
-use cfra::model::{Config, Input, Variant};
+use cfra::model::{Config, FrLayout, Input, Variant};
 use cfra::train::{self, TrainConfig};
 use cfra::Protocol;
 use std::path::PathBuf;
@@ -32,6 +32,14 @@ pub struct TrainOptions {
     /// Decay the learning rate as a half cosine to 0 over the run (default: constant, as the paper).
     #[arg(long)]
     pub cosine: bool,
+    /// An epoch of N batches drawn as the GR-ConvNet / GG-CNN scripts draw them (N - 1 optimiser steps,
+    /// passes over the train set reshuffled); default: one pass over the train set.
+    #[arg(long, value_name = "N")]
+    pub batches_per_epoch: Option<usize>,
+    /// The FR branches: eq5 (the paper's Eq. 5, the presets' default) or separable-pair (the first
+    /// releases' layout).
+    #[arg(long)]
+    pub fr_layout: Option<FrLayout>,
 }
 
 impl TrainOptions {
@@ -41,7 +49,28 @@ impl TrainOptions {
         if let Some(s) = self.input_size {
             config.input_size = s;
         }
+        if let Some(fr) = self.fr_layout {
+            config.fr = fr;
+        }
         Ok(config)
+    }
+
+    /// The settings as `reproduce` and `ablate` take them.
+    pub fn settings(&self) -> anyhow::Result<cfra::reproduce::TrainSettings> {
+        self.config()?; // the preset must exist
+        Ok(cfra::reproduce::TrainSettings {
+            preset: self.preset.clone(),
+            input_size: self.input_size,
+            input: self.input,
+            epochs: self.epochs,
+            batch: self.batch,
+            lr: self.lr,
+            seed: self.seed,
+            cosine: self.cosine,
+            augment: !self.no_augment,
+            batches_per_epoch: self.batches_per_epoch,
+            fr_layout: self.fr_layout,
+        })
     }
 }
 
@@ -94,6 +123,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         resume: args.resume,
         augment: !o.no_augment,
         cosine: o.cosine,
+        batches_per_epoch: o.batches_per_epoch,
         stop_after: args.stop_after,
     };
     let device = super::device(&args.device)?;
@@ -102,9 +132,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         super::print_json(&summary)?;
     } else {
         println!(
-            "{}: {} epochs, final loss {:.4}, best {} accuracy {:.1}% at epoch {}, {} parameters, {:.0}s",
+            "{}: {} epochs ({} optimiser steps, {} images), final loss {:.4}, best {} accuracy {:.1}% at epoch {}, {} parameters, {:.0}s",
             args.output.display(),
             summary.epochs,
+            summary.steps,
+            summary.images_seen,
             summary.final_loss,
             summary.val_set,
             100.0 * summary.best_val_accuracy,

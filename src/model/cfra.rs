@@ -2,13 +2,18 @@
 //! based on coarse-to-fine feature and residual attention", Robotica 2024, in Candle.
 //!
 //! Input 3 x S x S (RGB; depth and RGB-D also), output four maps of S x S: quality, cos 2 theta, sin 2 theta
-//! and width / 150, stacked as channels in that order. The layout, as the paper describes it:
+//! and width / 150, stacked as channels in that order. The layout, as the paper describes it, with the
+//! gaps it leaves filled as docs/model.md lists:
 //! - CF (coarse-to-fine, stride 2): coarse = 9x9 then 7x7 convolutions; fine = 5x5 then 7x7 convolutions and
 //!   a selective-kernel block; E = fine + conv1x1(sk(fine)), U = 0.5 coarse + 0.5 relu(E).
-//! - a 4x4 stride-2 convolution to 1/4 resolution;
-//! - FR x 2 (feature refinement): branch 1 = depthwise-separable 1x1 then 3x3, branch 2 = depthwise 3x3
-//!   then 1x1; the fusion weights the branches per channel by a softmax over the two branches of their
-//!   pooled responses (our reading of the paper's "F = softmax(F1 + F2)"), added to the input;
+//! - a 4x4 stride-2 convolution to 1/4 resolution (not in the paper, which does not say how CF's 1/2
+//!   resolution becomes the 56x56 maps of RA: our choice, docs/model.md);
+//! - FR x 2 (feature refinement, the paper's Eq. 5): F1 = C3(DS1(U)), a depth-wise separable convolution
+//!   with a 1x1 kernel then a standard 3x3 convolution; F2 = C1(DS3(U)), a depth-wise separable 3x3 then a
+//!   standard 1x1. The fusion weights the branches per channel by a softmax over the two branches of their
+//!   pooled responses (our reading of the paper's "F = softmax(F1 + F2)"), added to the input. The layout
+//!   of the first releases (one separable pair a branch: 1x1 then depthwise 3x3, depthwise 3x3 then 1x1)
+//!   stays as [`FrLayout::SeparablePair`], the layout of checkpoints whose sidecar names none;
 //! - RA (residual attention) at 1/4 resolution: residual block, external attention with two linear
 //!   memories M_k, M_v and double normalisation (softmax over positions, then division by the sum over
 //!   memory slots) added back through a 1x1 convolution, residual block;
@@ -127,6 +132,44 @@ pub struct Config {
     pub decoder: usize,
     /// Network input size (square).
     pub input_size: usize,
+    /// The FR branches' layout; sidecars written before it existed hold the separable pairs.
+    #[serde(default)]
+    pub fr: FrLayout,
+}
+
+/// How an FR branch is built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrLayout {
+    /// The paper's Eq. 5: a depth-wise separable convolution (1x1 in branch 1, 3x3 in branch 2), then a
+    /// standard convolution (3x3 in branch 1, 1x1 in branch 2).
+    Eq5,
+    /// The first releases' reading: branch 1 = a 1x1 then a depthwise 3x3, branch 2 = a depthwise 3x3
+    /// then a 1x1.
+    #[default]
+    SeparablePair,
+}
+
+impl FrLayout {
+    pub fn name(self) -> &'static str {
+        match self {
+            FrLayout::Eq5 => "eq5",
+            FrLayout::SeparablePair => "separable-pair",
+        }
+    }
+}
+
+impl std::str::FromStr for FrLayout {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "eq5" => Ok(FrLayout::Eq5),
+            "separable-pair" => Ok(FrLayout::SeparablePair),
+            other => Err(format!(
+                "unknown FR layout {other:?}: expected eq5 or separable-pair"
+            )),
+        }
+    }
 }
 
 impl Config {
@@ -140,6 +183,7 @@ impl Config {
             memory: 64,
             decoder: 32,
             input_size: 224,
+            fr: FrLayout::Eq5,
         }
     }
 
@@ -153,6 +197,7 @@ impl Config {
             memory: 16,
             decoder: 12,
             input_size: 112,
+            fr: FrLayout::Eq5,
         }
     }
 
@@ -293,39 +338,77 @@ impl Block for CoarseToFine {
     }
 }
 
-/// Feature refinement: two depthwise-separable branches fused by a softmax over the branches.
+/// Feature refinement: two branches fused by a softmax over the branches.
 #[derive(Debug, Clone)]
-struct FeatureRefinement {
-    b1_point: Conv2d,
-    b1_depth: ConvBn,
-    b2_depth: Conv2d,
-    b2_point: ConvBn,
+enum FeatureRefinement {
+    /// Eq. 5: branch `i` = depthwise (`dw`), pointwise (`pw`), then a standard convolution (`conv`).
+    Eq5 {
+        b1_dw: Conv2d,
+        b1_pw: ConvBn,
+        b1_conv: ConvBn,
+        b2_dw: Conv2d,
+        b2_pw: ConvBn,
+        b2_conv: ConvBn,
+    },
+    SeparablePair {
+        b1_point: Conv2d,
+        b1_depth: ConvBn,
+        b2_depth: Conv2d,
+        b2_point: ConvBn,
+    },
 }
 
 impl FeatureRefinement {
-    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
-        let dw = Conv2dConfig {
-            padding: 1,
+    fn new(c: usize, layout: FrLayout, vb: VarBuilder) -> Result<Self> {
+        let depthwise = |k: usize| Conv2dConfig {
+            padding: k / 2,
             groups: c,
             ..Default::default()
         };
-        Ok(FeatureRefinement {
-            b1_point: conv2d_no_bias(c, c, 1, Default::default(), vb.pp("b1_point"))?,
-            b1_depth: ConvBn::new(c, c, 3, dw, true, vb.pp("b1_depth"))?,
-            b2_depth: conv2d_no_bias(c, c, 3, dw, vb.pp("b2_depth"))?,
-            b2_point: ConvBn::new(c, c, 1, Default::default(), true, vb.pp("b2_point"))?,
+        let point = Conv2dConfig::default();
+        Ok(match layout {
+            FrLayout::Eq5 => FeatureRefinement::Eq5 {
+                b1_dw: conv2d_no_bias(c, c, 1, depthwise(1), vb.pp("b1_dw"))?,
+                b1_pw: ConvBn::new(c, c, 1, point, true, vb.pp("b1_pw"))?,
+                b1_conv: ConvBn::plain(c, c, 3, 1, vb.pp("b1_conv"))?,
+                b2_dw: conv2d_no_bias(c, c, 3, depthwise(3), vb.pp("b2_dw"))?,
+                b2_pw: ConvBn::new(c, c, 1, point, true, vb.pp("b2_pw"))?,
+                b2_conv: ConvBn::plain(c, c, 1, 1, vb.pp("b2_conv"))?,
+            },
+            FrLayout::SeparablePair => FeatureRefinement::SeparablePair {
+                b1_point: conv2d_no_bias(c, c, 1, point, vb.pp("b1_point"))?,
+                b1_depth: ConvBn::new(c, c, 3, depthwise(3), true, vb.pp("b1_depth"))?,
+                b2_depth: conv2d_no_bias(c, c, 3, depthwise(3), vb.pp("b2_depth"))?,
+                b2_point: ConvBn::new(c, c, 1, point, true, vb.pp("b2_point"))?,
+            },
         })
     }
 }
 
 impl Block for FeatureRefinement {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        let f1 = self
-            .b1_depth
-            .run(&kernels::conv2d(&self.b1_point, x, ctx)?, ctx)?;
-        let f2 = self
-            .b2_point
-            .run(&kernels::conv2d(&self.b2_depth, x, ctx)?, ctx)?;
+        let (f1, f2) = match self {
+            FeatureRefinement::Eq5 {
+                b1_dw,
+                b1_pw,
+                b1_conv,
+                b2_dw,
+                b2_pw,
+                b2_conv,
+            } => (
+                b1_conv.run(&b1_pw.run(&kernels::conv2d(b1_dw, x, ctx)?, ctx)?, ctx)?,
+                b2_conv.run(&b2_pw.run(&kernels::conv2d(b2_dw, x, ctx)?, ctx)?, ctx)?,
+            ),
+            FeatureRefinement::SeparablePair {
+                b1_point,
+                b1_depth,
+                b2_depth,
+                b2_point,
+            } => (
+                b1_depth.run(&kernels::conv2d(b1_point, x, ctx)?, ctx)?,
+                b2_point.run(&kernels::conv2d(b2_depth, x, ctx)?, ctx)?,
+            ),
+        };
         let fused = kernels::branch_mix(&f1, &f2, &pool(&f1)?, &pool(&f2)?, ctx)?;
         x + fused
     }
@@ -454,7 +537,7 @@ impl Cfra {
             Vec::new()
         } else {
             (0..2)
-                .map(|i| FeatureRefinement::new(c.mid, vb.pp(format!("fr{i}"))))
+                .map(|i| FeatureRefinement::new(c.mid, c.fr, vb.pp(format!("fr{i}"))))
                 .collect::<Result<_>>()?
         };
         let ra = if variant == Variant::NoRa {
@@ -568,8 +651,19 @@ pub fn forward_macs(config: &Config, variant: Variant, input: Input) -> u64 {
     }
     macs += conv(c.cf, c.mid, 4, quarter, 1);
     if variant != Variant::NoFr {
-        macs +=
-            2 * (2 * conv(c.mid, c.mid, 1, quarter, 1) + 2 * conv(c.mid, c.mid, 3, quarter, c.mid));
+        let (m, q) = (c.mid, quarter);
+        let one_layer = match c.fr {
+            // dw 1x1 + pw 1x1 + 3x3, and dw 3x3 + pw 1x1 + 1x1.
+            FrLayout::Eq5 => {
+                conv(m, m, 1, q, m)
+                    + conv(m, m, 1, q, 1)
+                    + conv(m, m, 3, q, 1)
+                    + conv(m, m, 3, q, m)
+                    + 2 * conv(m, m, 1, q, 1)
+            }
+            FrLayout::SeparablePair => 2 * conv(m, m, 1, q, 1) + 2 * conv(m, m, 3, q, m),
+        };
+        macs += 2 * one_layer;
     }
     if variant != Variant::NoRa {
         let n = quarter * quarter;

@@ -1,33 +1,45 @@
 //! The reproduction's outputs: rows of numbers, Tables I-III as markdown (our values beside the paper's,
 //! the protocol named on every row), Table III also as CSV, `results.json` and `report.md`.
 
-use super::{Evaluated, Row};
+use super::paper::PaperValue;
+use super::{DataInfo, DataKind, Evaluated, Row};
 use crate::{Error, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// What a row is measured on and what it stands beside.
+pub struct RowContext<'a> {
+    pub table: &'a str,
+    pub dataset: &'a str,
+    pub split: &'a str,
+    pub variant: &'a str,
+    pub data: &'a DataInfo,
+    pub paper_accuracy: Option<PaperValue>,
+    pub paper_ms: Option<PaperValue>,
+}
+
 /// The compat and strict rows of one evaluated run.
-pub fn rows_of(
-    table: &str,
-    dataset: &str,
-    split: &str,
-    variant: &str,
-    e: &Evaluated,
-    paper_accuracy: Option<f64>,
-    paper_ms: Option<f64>,
-) -> Vec<Row> {
+pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
     [&e.compat, &e.strict]
         .into_iter()
         .map(|ev| Row {
-            table: table.to_string(),
-            dataset: dataset.to_string(),
-            split: split.to_string(),
+            table: cx.table.to_string(),
+            dataset: cx.dataset.to_string(),
+            split: cx.split.to_string(),
             protocol: ev.protocol.name().to_string(),
-            variant: variant.to_string(),
+            variant: cx.variant.to_string(),
             accuracy: 100.0 * ev.summary.accuracy,
             ms_per_image: ev.network_ms_per_image,
-            paper_accuracy,
-            paper_ms,
+            paper_accuracy: cx.paper_accuracy.map(|p| p.value),
+            paper_ms: cx.paper_ms.map(|p| p.value),
+            paper_source: cx
+                .paper_accuracy
+                .map(|p| format!("Table {}, {}", p.table, p.row)),
+            beyond_paper: super::paper::beyond_paper(cx.split),
+            data: cx.data.kind,
+            dataset_fingerprint: cx.data.fingerprint.clone(),
+            steps: e.train.steps,
+            images_seen: e.train.images_seen,
             sweep: ev
                 .summary
                 .sweep
@@ -42,28 +54,85 @@ pub fn rows_of(
         .collect()
 }
 
+/// The dataset column: the name, marked where the data were generated.
+fn dataset_cell(r: &Row) -> String {
+    match r.data {
+        DataKind::Real => r.dataset.clone(),
+        DataKind::Synthetic => format!("{} (generated)", r.dataset),
+    }
+}
+
+/// The split column: the name, marked where the paper has no such row.
+fn split_cell(r: &Row) -> String {
+    if r.beyond_paper {
+        format!("{} (beyond the paper)", r.split)
+    } else {
+        r.split.clone()
+    }
+}
+
+/// The paper column: the value and the row it comes from.
+fn paper_cell(r: &Row) -> String {
+    match (r.paper_accuracy, &r.paper_source) {
+        (Some(v), Some(src)) => format!("{v:.1} ({src})"),
+        (Some(v), None) => format!("{v:.1}"),
+        _ => "–".to_string(),
+    }
+}
+
+/// A header line for a table's rows: which data they were measured on.
+fn data_line(rows: &[&Row]) -> String {
+    let mut kinds: Vec<String> = rows
+        .iter()
+        .map(|r| match r.data {
+            DataKind::Real => format!("real {} data", layout_name(&r.dataset)),
+            DataKind::Synthetic => {
+                format!(
+                    "generated {}-layout data (not the real dataset)",
+                    layout_name(&r.dataset)
+                )
+            }
+        })
+        .collect();
+    kinds.dedup();
+    if kinds.is_empty() {
+        return String::new();
+    }
+    format!("Measured on {}.\n\n", kinds.join(" and "))
+}
+
+fn layout_name(dataset: &str) -> String {
+    let mut c = dataset.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect())
+        .unwrap_or_default()
+}
+
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
 }
 
 /// Table I or II: one line a (dataset, split, protocol).
 pub fn dataset_table(rows: &[Row], table: &str) -> String {
-    let mut s = String::new();
-    s.push_str("| dataset | split | protocol | accuracy % | IoU 0.25 / 0.30 / 0.35 / 0.40 % | test images | network ms / image (this CPU) | paper accuracy % | paper ms (RTX 3090) |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
-    for r in rows.iter().filter(|r| r.table == table) {
+    let rows: Vec<&Row> = rows.iter().filter(|r| r.table == table).collect();
+    let mut s = data_line(&rows);
+    s.push_str("| dataset | split | protocol | accuracy % | IoU 0.25 / 0.30 / 0.35 / 0.40 % | test images | optimiser steps | images seen | network ms / image (this CPU) | paper accuracy % (table, row) | paper ms (RTX 3090) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
         let sweep: Vec<String> = r.sweep.iter().map(|a| format!("{a:.1}")).collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {:.1} | {} | {} |",
-            r.dataset,
-            r.split,
+            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            dataset_cell(r),
+            split_cell(r),
             r.protocol,
             r.accuracy,
             sweep.join(" / "),
             r.test_images,
+            r.steps,
+            r.images_seen,
             r.ms_per_image,
-            opt(r.paper_accuracy, 1),
+            paper_cell(r),
             opt(r.paper_ms, 0)
         );
     }
@@ -72,22 +141,26 @@ pub fn dataset_table(rows: &[Row], table: &str) -> String {
 
 /// Table III: one line a (dataset, variant, protocol).
 pub fn ablation_table(rows: &[Row]) -> String {
-    let mut s = String::new();
-    s.push_str("| dataset | variant | protocol | accuracy % | paper accuracy % | network ms / image (this CPU) | paper ms (RTX 3090) | parameters | epochs |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
-    for r in rows.iter().filter(|r| r.table == "III") {
+    let rows: Vec<&Row> = rows.iter().filter(|r| r.table == "III").collect();
+    let mut s = data_line(&rows);
+    s.push_str("| dataset | split | variant | protocol | accuracy % | paper accuracy % (table, row) | network ms / image (this CPU) | paper ms (RTX 3090) | parameters | epochs | optimiser steps | images seen |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {:.1} | {} | {} | {} |",
-            r.dataset,
+            "| {} | {} | {} | {} | {:.1} | {} | {:.1} | {} | {} | {} | {} | {} |",
+            dataset_cell(r),
+            r.split,
             r.variant,
             r.protocol,
             r.accuracy,
-            opt(r.paper_accuracy, 1),
+            paper_cell(r),
             r.ms_per_image,
             opt(r.paper_ms, 0),
             r.parameters,
-            r.epochs
+            r.epochs,
+            r.steps,
+            r.images_seen
         );
     }
     s
@@ -107,6 +180,11 @@ pub fn ablation_csv(rows: &[Row]) -> Result<Vec<u8>> {
         "paper_ms",
         "parameters",
         "epochs",
+        "steps",
+        "images_seen",
+        "data",
+        "dataset_fingerprint",
+        "paper_source",
     ];
     let err = |e: csv::Error| Error::Invalid(format!("cannot write the table: {e}"));
     w.write_record(header).map_err(err)?;
@@ -123,6 +201,14 @@ pub fn ablation_csv(rows: &[Row]) -> Result<Vec<u8>> {
             r.paper_ms.map_or(String::new(), |v| format!("{v:.0}")),
             r.parameters.to_string(),
             r.epochs.to_string(),
+            r.steps.to_string(),
+            r.images_seen.to_string(),
+            match r.data {
+                DataKind::Real => "real".to_string(),
+                DataKind::Synthetic => "synthetic".to_string(),
+            },
+            r.dataset_fingerprint.clone(),
+            r.paper_source.clone().unwrap_or_default(),
         ])
         .map_err(err)?;
     }

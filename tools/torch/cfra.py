@@ -22,8 +22,8 @@ from safetensors.torch import load_file, save_file
 
 CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4}
 PRESETS = {
-    "paper": dict(stem=16, cf=32, mid=64, memory=64, decoder=32, input_size=224),
-    "tiny": dict(stem=8, cf=12, mid=24, memory=16, decoder=12, input_size=112),
+    "paper": dict(stem=16, cf=32, mid=64, memory=64, decoder=32, input_size=224, fr="eq5"),
+    "tiny": dict(stem=8, cf=12, mid=24, memory=16, decoder=12, input_size=112, fr="eq5"),
 }
 
 
@@ -87,16 +87,35 @@ class CoarseToFine(nn.Module):
 
 
 class FeatureRefinement(nn.Module):
-    def __init__(self, c):
+    """FR. `eq5` (the paper's Eq. 5): branch 1 = depthwise 1x1, pointwise 1x1, standard 3x3; branch 2 =
+    depthwise 3x3, pointwise 1x1, standard 1x1. `separable-pair` (checkpoints whose sidecar names no
+    layout): branch 1 = 1x1 then depthwise 3x3, branch 2 = depthwise 3x3 then 1x1."""
+
+    def __init__(self, c, layout="separable-pair"):
         super().__init__()
-        self.b1_point = nn.Conv2d(c, c, 1, bias=False)
-        self.b1_depth = ConvBn(c, c, 3, groups=c)
-        self.b2_depth = nn.Conv2d(c, c, 3, padding=1, groups=c, bias=False)
-        self.b2_point = ConvBn(c, c, 1)
+        self.layout = layout
+        if layout == "eq5":
+            self.b1_dw = nn.Conv2d(c, c, 1, groups=c, bias=False)
+            self.b1_pw = ConvBn(c, c, 1)
+            self.b1_conv = ConvBn(c, c, 3)
+            self.b2_dw = nn.Conv2d(c, c, 3, padding=1, groups=c, bias=False)
+            self.b2_pw = ConvBn(c, c, 1)
+            self.b2_conv = ConvBn(c, c, 1)
+        elif layout == "separable-pair":
+            self.b1_point = nn.Conv2d(c, c, 1, bias=False)
+            self.b1_depth = ConvBn(c, c, 3, groups=c)
+            self.b2_depth = nn.Conv2d(c, c, 3, padding=1, groups=c, bias=False)
+            self.b2_point = ConvBn(c, c, 1)
+        else:
+            raise ValueError(f"unknown FR layout {layout!r}")
 
     def forward(self, x):
-        f1 = self.b1_depth(self.b1_point(x))
-        f2 = self.b2_point(self.b2_depth(x))
+        if self.layout == "eq5":
+            f1 = self.b1_conv(self.b1_pw(self.b1_dw(x)))
+            f2 = self.b2_conv(self.b2_pw(self.b2_dw(x)))
+        else:
+            f1 = self.b1_depth(self.b1_point(x))
+            f2 = self.b2_point(self.b2_depth(x))
         return x + branch_softmax(f1, f2, pool(f1), pool(f2))
 
 
@@ -152,8 +171,9 @@ class Cfra(nn.Module):
         super().__init__()
         self.cf = CoarseToFine(channels, cfg, variant != "no-cf")
         self.down = ConvBn(cfg["cf"], cfg["mid"], 4, stride=2, padding=1)
-        self.fr0 = FeatureRefinement(cfg["mid"]) if variant != "no-fr" else None
-        self.fr1 = FeatureRefinement(cfg["mid"]) if variant != "no-fr" else None
+        layout = cfg.get("fr", "separable-pair")
+        self.fr0 = FeatureRefinement(cfg["mid"], layout) if variant != "no-fr" else None
+        self.fr1 = FeatureRefinement(cfg["mid"], layout) if variant != "no-fr" else None
         self.ra = ResidualAttention(cfg["mid"], cfg["memory"]) if variant != "no-ra" else None
         self.up1 = Up(cfg["mid"], cfg["decoder"])
         self.up2 = Up(cfg["decoder"], cfg["decoder"] // 2)
