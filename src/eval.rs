@@ -8,7 +8,11 @@
 //! means the producer is broken and the score would be wrong.
 //!
 //! Predictions of an image are ranked by decreasing quality; equal qualities keep file order. Under
-//! `compat`, Cornell-format truth corners are rounded half to even as the reference reader rounds them.
+//! `compat`, Cornell-format truth corners are rounded half to even as the reference reader rounds them,
+//! and Jacquard is scored where the reference scores it: in the network's frame, truths and predictions
+//! scaled by `jacquard_size / 1024` (300 in the CFRA paper's setting), the truths then truncated to
+//! integers as the reference's test-time `rotate(0)` / `zoom(1)` leave them. `strict` scores in the file's
+//! pixels (its exact IoU does not change under a uniform scaling).
 
 use crate::dataset::{Dataset, Sample};
 use crate::grasp::{Grasp, Rect};
@@ -105,14 +109,42 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
 pub struct EvalConfig {
     pub protocol: Protocol,
     pub metric: MetricParams,
+    /// The network input size Jacquard is scored at under `compat`.
+    pub jacquard_size: usize,
 }
+
+/// The CFRA paper's Jacquard input size, where `compat` scores Jacquard by default.
+pub const JACQUARD_COMPAT_SIZE: usize = 300;
 
 impl EvalConfig {
     pub fn new(protocol: Protocol) -> Self {
         EvalConfig {
             protocol,
             metric: protocol.metric(),
+            jacquard_size: JACQUARD_COMPAT_SIZE,
         }
+    }
+
+    /// The factor from file pixels to the frame this protocol scores `format` in (1: the file's).
+    pub fn scoring_scale(&self, format: crate::dataset::Format) -> f64 {
+        match format.resized_from() {
+            Some(side) if self.protocol == Protocol::Compat => self.jacquard_size as f64 / side,
+            _ => 1.0,
+        }
+    }
+}
+
+/// Truth rectangles already in a resized frame (Jacquard under `compat`), as the reference holds them at
+/// test time: truncated to integers. Other formats and `strict` keep them as they are.
+pub fn compat_resized_truths(
+    format: crate::dataset::Format,
+    protocol: Protocol,
+    truths: &[Rect],
+) -> Vec<Rect> {
+    if protocol == Protocol::Compat && format.resized_from().is_some() {
+        truths.iter().map(Rect::truncated).collect()
+    } else {
+        truths.to_vec()
     }
 }
 
@@ -186,6 +218,7 @@ pub fn evaluate(
         )));
     }
     let params = &config.metric;
+    let scale = config.scoring_scale(dataset.format);
     let results: Vec<ImageResult> = dataset
         .samples
         .par_iter()
@@ -195,11 +228,15 @@ pub fn evaluate(
                 .map(|list| {
                     list.iter()
                         .take(params.top_k)
-                        .map(|p| p.grasp.to_rect())
+                        .map(|p| p.grasp.to_rect().scaled(scale))
                         .collect()
                 })
                 .unwrap_or_default();
-            let truths = truth_rects(dataset, sample, config.protocol);
+            let truths: Vec<Rect> = truth_rects(dataset, sample, config.protocol)
+                .iter()
+                .map(|r| r.scaled(scale))
+                .collect();
+            let truths = compat_resized_truths(dataset.format, config.protocol, &truths);
             let best_iou = score_rects(&predicted, &truths, params);
             ImageResult {
                 image: sample.id.clone(),

@@ -132,6 +132,14 @@ impl Rect {
         }
     }
 
+    /// Every corner coordinate truncated toward zero, as numpy's `astype(int)` (the reference's
+    /// `GraspRectangle.rotate` and `zoom` end with it, so its test-time Jacquard truths are integers).
+    pub fn truncated(&self) -> Rect {
+        Rect {
+            corners: self.corners.map(|[x, y]| [x.trunc(), y.trunc()]),
+        }
+    }
+
     /// The same rectangle moved by (dx, dy).
     pub fn translated(&self, dx: f64, dy: f64) -> Rect {
         Rect {

@@ -8,8 +8,10 @@
 //! - Training only: zoom (the window shrunk by a factor in [0.5, 1]) and rotation by a multiple of 90
 //!   degrees about the window centre, drawn from a generator seeded by (seed, epoch, sample).
 //!
-//! Inputs: RGB / 255 minus the view's mean (per channel image, as the reference's `normalise`), depth
-//! minus its mean clipped to [-1, 1]. Targets: Q = 1 on the centre third (along the opening) of every
+//! Inputs: RGB / 255 minus the view's mean, depth minus its mean clipped to [-1, 1]. The RGB mean is one
+//! mean over all three planes, as the reference's `Image.normalise` takes it (`img -= img.mean()` on the
+//! H x W x 3 array), for networks of the presets; networks whose configuration names no normalisation
+//! (checkpoints from before it was recorded) were trained with one mean per plane and keep it. Targets: Q = 1 on the centre third (along the opening) of every
 //! positive rectangle, cos and sin of twice its angle there, and its opening / 150 there (clipped to
 //! [0, 1]); later rectangles overwrite earlier ones; filled with the raster IoU's pixel rule.
 //!
@@ -21,7 +23,7 @@ use crate::dataset::synth::Rng;
 use crate::dataset::{Dataset, Format, Sample};
 use crate::grasp::{Grasp, Rect};
 use crate::metric::Raster;
-use crate::model::Input;
+use crate::model::{Input, Normalisation};
 use crate::{Error, Protocol, Result};
 
 /// Width targets are opening / this, and decoding multiplies by it.
@@ -97,6 +99,8 @@ pub struct ViewPolicy {
     pub protocol: Protocol,
     pub input_size: usize,
     pub augment: bool,
+    /// How the RGB planes are centred (the network's, from its configuration).
+    pub normalisation: Normalisation,
 }
 
 /// The window for a sample (before augmentation).
@@ -271,8 +275,13 @@ pub fn load_example(
     let s = view.size;
     let plane = s * s;
     if input != Input::Depth {
-        for k in 0..3 {
-            normalise(&mut planar[k * plane..(k + 1) * plane], false);
+        match policy.normalisation {
+            Normalisation::SharedMean => normalise(&mut planar[..3 * plane], false),
+            Normalisation::PerChannelMean => {
+                for k in 0..3 {
+                    normalise(&mut planar[k * plane..(k + 1) * plane], false);
+                }
+            }
         }
     }
     if input.needs_depth() {
@@ -303,6 +312,7 @@ pub fn display_view(
         protocol,
         input_size: size,
         augment: false,
+        normalisation: Normalisation::default(),
     };
     let view = base_view(dataset.format, w, h, &truths, &policy);
     let planar = resample(&data, w, h, 3, &view);
@@ -323,7 +333,7 @@ pub fn display_view(
     ))
 }
 
-/// The reference's normalisation: subtract the mean (depth: and clip to [-1, 1]).
+/// Subtracts the values' mean (depth: and clips to [-1, 1]); the reference's normalisation of one image.
 fn normalise(channel: &mut [f32], clip: bool) {
     let mean = channel.iter().map(|&v| v as f64).sum::<f64>() / channel.len().max(1) as f64;
     for v in channel.iter_mut() {

@@ -224,6 +224,7 @@ pub fn evaluate_samples(
         protocol,
         input_size: net.config.input_size,
         augment: false,
+        normalisation: net.config.normalisation,
     };
     let decode_params: DecodeParams = protocol.decode();
     let mut results = Vec::with_capacity(samples.len());
@@ -240,8 +241,8 @@ pub fn evaluate_samples(
         for (ex, maps) in examples.iter().zip(&all_maps) {
             let grasps = decode(maps, &decode_params, params.top_k);
             let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
-            let best_iou =
-                image_best_iou(&rects, &prepare_all(&ex.truths, params.iou_mode), params);
+            let truths = crate::eval::compat_resized_truths(dataset.format, protocol, &ex.truths);
+            let best_iou = image_best_iou(&rects, &prepare_all(&truths, params.iou_mode), params);
             results.push(ImageResult {
                 image: ex.id.clone(),
                 success: best_iou > params.iou_threshold,
@@ -354,6 +355,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
         protocol: cfg.protocol,
         input_size: cfg.config.input_size,
         augment: cfg.augment,
+        normalisation: cfg.config.normalisation,
     };
     let params = cfg.protocol.metric();
     let parameters = cfra::parameter_count(&varmap);
@@ -552,6 +554,7 @@ pub fn predict_image(
         protocol: Protocol::Strict,
         input_size: net.config.input_size,
         augment: false,
+        normalisation: net.config.normalisation,
     };
     let ex = load_example(&dataset, &sample, net.input, &policy, None)?;
     let (x, _) = batch_tensors(std::slice::from_ref(&ex), net.input.channels(), device)?;

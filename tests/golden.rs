@@ -108,3 +108,76 @@ fn real_cornell_decisions_equal_the_reference() {
     }
     assert_eq!(report.correct, correct);
 }
+
+/// Jacquard under `compat` is scored where the reference scores it: truths loaded at 300 / 1024 and
+/// truncated by its test-time `rotate(0)` / `zoom(1)`, predictions (given in the file's 1024 pixels)
+/// scaled the same way. `jacquard_compat.csv` holds near-miss predictions over the real samples and the
+/// best IoU the restated reference (`make_golden.py`, `load_jacquard`) gives each.
+#[test]
+fn real_jacquard_compat_decisions_equal_the_reference() {
+    use cfra::eval::Prediction;
+    use cfra::grasp::Grasp;
+    use std::collections::BTreeMap;
+    let Some(root) = shared_dataset("jacquard-sample") else {
+        return;
+    };
+    let dataset = Dataset::open(&root, FormatChoice::Auto).unwrap();
+    let rows = read_csv(&golden("jacquard_compat.csv"));
+    assert_eq!(rows.len(), 750);
+    let mut rounds: BTreeMap<usize, Vec<&Vec<String>>> = BTreeMap::new();
+    for r in &rows {
+        rounds.entry(r[0].parse().unwrap()).or_default().push(r);
+    }
+    let config = EvalConfig::new(Protocol::Compat);
+    let (mut decisions, mut unscaled_differ, mut near_threshold) = (0, 0, 0);
+    for round in rounds.values() {
+        let predictions: BTreeMap<String, Vec<Prediction>> = round
+            .iter()
+            .map(|r| {
+                let v: Vec<f64> = r[2..8].iter().map(|s| s.parse().unwrap()).collect();
+                let grasp = Grasp {
+                    x: v[0],
+                    y: v[1],
+                    angle: v[2],
+                    opening: v[3],
+                    jaw: v[4],
+                };
+                let p = Prediction {
+                    grasp,
+                    quality: v[5],
+                };
+                (r[1].clone(), vec![p])
+            })
+            .collect();
+        let (_, results) = evaluate(&dataset, &predictions, &config).unwrap();
+        let unscaled = EvalConfig {
+            jacquard_size: 1024,
+            ..config.clone()
+        };
+        let (_, in_file_pixels) = evaluate(&dataset, &predictions, &unscaled).unwrap();
+        for (r, u) in results.iter().zip(&in_file_pixels) {
+            let expected = round.iter().find(|row| row[1] == r.image).unwrap();
+            let best: f64 = expected[8].parse().unwrap();
+            assert!(
+                (r.best_iou - best).abs() < 1e-12,
+                "{}: {} vs the reference's {best}",
+                r.image,
+                r.best_iou
+            );
+            assert_eq!(r.success, best > 0.25, "{}", r.image);
+            decisions += 1;
+            unscaled_differ += usize::from(u.success != r.success);
+            near_threshold += usize::from((best - 0.25).abs() < 0.05);
+        }
+    }
+    assert_eq!(decisions, 750);
+    // The golden set must exercise the threshold, or agreement would say little.
+    assert!(
+        near_threshold >= 20,
+        "only {near_threshold} decisions near 0.25"
+    );
+    eprintln!(
+        "jacquard compat: {decisions} decisions equal the reference's; scored at 1024 (truncated there) \
+         {unscaled_differ} would differ ({near_threshold} within 0.05 of the threshold)"
+    );
+}

@@ -43,6 +43,10 @@ pub struct EvalArgs {
     /// A match needs the angle within this many degrees (modulo 180).
     #[arg(long, default_value_t = 30.0)]
     angle_threshold: f64,
+    /// Under compat, Jacquard is scored in the frame of a network of this input size (truths and
+    /// predictions scaled by N / 1024), as the reference scores it; strict scores in the file's pixels.
+    #[arg(long, value_name = "N", default_value_t = cfra::eval::JACQUARD_COMPAT_SIZE)]
+    jacquard_size: usize,
     /// Print the report as one JSON object.
     #[arg(long)]
     json: bool,
@@ -58,6 +62,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     config.metric = config.metric.with_angle_deg(args.angle_threshold);
     config.metric.iou_threshold = args.iou_threshold;
     config.metric.top_k = args.top_k.max(1);
+    if args.jacquard_size == 0 {
+        anyhow::bail!("--jacquard-size must be at least 1");
+    }
+    config.jacquard_size = args.jacquard_size;
     if let Some(model) = &args.model {
         return run_model(&args, model, &dataset, &config);
     }

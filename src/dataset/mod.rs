@@ -49,6 +49,12 @@ impl Format {
         }
     }
 
+    /// The side of this layout's images where the reference scores in a resized frame instead of the
+    /// file's pixels: Jacquard's 1024 (truths scaled by input size / 1024).
+    pub fn resized_from(self) -> Option<f64> {
+        matches!(self, Format::Jacquard).then_some(1024.0)
+    }
+
     /// Whether the reference reader rounds this layout's corners to integers.
     pub fn rounds_corners(self) -> bool {
         matches!(self, Format::Cornell | Format::Clutter)

@@ -135,6 +135,20 @@ pub struct Config {
     /// The FR branches' layout; sidecars written before it existed hold the separable pairs.
     #[serde(default)]
     pub fr: FrLayout,
+    /// How the RGB input is centred; sidecars written before it existed were trained per channel.
+    #[serde(default)]
+    pub normalisation: Normalisation,
+}
+
+/// How the RGB planes of an input are centred (after dividing by 255).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normalisation {
+    /// One mean over the three planes, as the reference's `Image.normalise`.
+    SharedMean,
+    /// One mean a plane (the first releases).
+    #[default]
+    PerChannelMean,
 }
 
 /// How an FR branch is built.
@@ -184,6 +198,7 @@ impl Config {
             decoder: 32,
             input_size: 224,
             fr: FrLayout::Eq5,
+            normalisation: Normalisation::SharedMean,
         }
     }
 
@@ -198,6 +213,7 @@ impl Config {
             decoder: 12,
             input_size: 112,
             fr: FrLayout::Eq5,
+            normalisation: Normalisation::SharedMean,
         }
     }
 

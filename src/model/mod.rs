@@ -7,4 +7,4 @@ pub mod checkpoint;
 pub mod init;
 pub mod kernels;
 
-pub use cfra::{Cfra, Config, FrLayout, Input, Variant};
+pub use cfra::{Cfra, Config, FrLayout, Input, Normalisation, Variant};

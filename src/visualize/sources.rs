@@ -123,6 +123,7 @@ pub fn from_model(
         protocol,
         input_size: net.config.input_size,
         augment: false,
+        normalisation: net.config.normalisation,
     };
     let mut out = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(8) {

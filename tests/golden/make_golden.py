@@ -6,7 +6,9 @@ and writes what they give, so that `cargo test` checks cfra against them without
 
 Rerun (from the repository root):  pip install numpy scipy scikit-image && python3 tests/golden/make_golden.py
 It writes tests/golden/{raster_iou.csv, maps_*.npz, decode_*.csv, cornell_predictions.csv,
-cornell_expected.csv, shuffle.json}. The Cornell files need ../shared/datasets/cornell-sample.
+cornell_expected.csv, jacquard_compat.csv, shuffle.json}. The Cornell files need
+../shared/datasets/cornell-sample, the Jacquard file ../shared/datasets/jacquard-sample.
+`python3 tests/golden/make_golden.py jacquard` writes the Jacquard file alone.
 Versions used for the committed files are printed into tests/golden/VERSIONS.txt.
 """
 
@@ -197,6 +199,49 @@ def write_cornell():
         f.write("\n".join(expected) + "\n")
 
 
+def load_jacquard(path, size):
+    """GraspRectangles.load_from_jacquard_file(path, scale=size / 1024) followed by the test-time
+    get_gtbb steps rotate(0, c) and zoom(1.0, c), whose `.astype(np.int)` truncates every coordinate."""
+    rects = []
+    with open(path) as f:
+        for line in f:
+            x, y, theta, w, h = [float(v) for v in line[:-1].split(";")]
+            rects.append(grasp_corners(x, y, -theta / 180.0 * np.pi, w, h))
+    return [np.trunc(r * (size / 1024.0)) for r in rects]
+
+
+def write_jacquard(size=300, rounds=30):
+    """Near-miss predictions (in the file's 1024 pixels) over the real Jacquard samples, and the best IoU
+    the reference gives each once it is scaled to the network's frame (size / 1024) as the reference's
+    predictions live there."""
+    files = sorted(glob.glob(os.path.join(SHARED, "jacquard-sample", "*", "*", "*_grasps.txt")))
+    if not files:
+        print("skipping the Jacquard golden file: no ../shared/datasets/jacquard-sample", file=sys.stderr)
+        return
+    rng = np.random.default_rng(20261216)
+    rows = ["round,image,x,y,angle,width,height,quality,best_iou"]
+    for path in files:
+        sid = os.path.basename(path)[: -len("_grasps.txt")]
+        truths = load_jacquard(path, size)
+        with open(path) as f:
+            lines = [[float(v) for v in line[:-1].split(";")] for line in f]
+        for k in range(rounds):
+            x, y, theta, w, _ = lines[rng.integers(len(lines))]
+            # Near misses: a shift of up to 12 px (1024 frame), up to 35 degrees, 0.6-1.4 times the
+            # opening, the jaw at half the opening (as the reference predicts it).
+            x += rng.uniform(-12, 12)
+            y += rng.uniform(-12, 12)
+            angle = -theta / 180.0 * np.pi + np.deg2rad(rng.uniform(-35, 35))
+            opening = w * rng.uniform(0.6, 1.4)
+            jaw = opening / 2
+            p = grasp_corners(x, y, angle, opening, jaw) * (size / 1024.0)
+            best = float(max(reference_iou(p, t) for t in truths))
+            x, y, angle, opening, jaw = (float(v) for v in (x, y, angle, opening, jaw))
+            rows.append(f"{k},{sid},{x!r},{y!r},{angle!r},{opening!r},{jaw!r},0.9,{best!r}")
+    with open(os.path.join(HERE, "jacquard_compat.csv"), "w") as f:
+        f.write("\n".join(rows) + "\n")
+
+
 def write_shuffles():
     """The reference image-wise split order: np.random.seed(S); np.random.shuffle(list(range(n)))."""
     import json
@@ -212,10 +257,14 @@ def write_shuffles():
 
 
 def main():
+    if sys.argv[1:] == ["jacquard"]:
+        write_jacquard()
+        return
     rng = np.random.default_rng(20241213)
     write_raster_iou(rng)
     write_decoding(rng)
     write_cornell()
+    write_jacquard()
     write_shuffles()
     with open(os.path.join(HERE, "VERSIONS.txt"), "w") as f:
         f.write(f"python {sys.version.split()[0]}\nnumpy {np.__version__}\nscipy {scipy.__version__}\n"
