@@ -1,6 +1,6 @@
 //! Planar grasp geometry: the (x, y, angle, opening, jaw) grasp and its four-corner rectangle.
 //!
-//! Conventions follow the reference pipelines (see `PROTOCOL.md` of the project): x is the column and y the row
+//! Conventions follow the reference pipelines (docs/protocol.md): x is the column and y the row
 //! of the image, y pointing down; the angle is in radians in (-pi/2, pi/2], positive anticlockwise as the image
 //! is displayed, and is taken from the vector corner 0 -> corner 1 as
 //! `((atan2(-dy, dx) + pi/2) mod pi) - pi/2`. Corner 0 -> 1 runs along the gripper's closing direction, so

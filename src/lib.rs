@@ -2,7 +2,7 @@
 //!
 //! Reads the Cornell, Jacquard and multi-object grasp datasets, scores predictions with the rectangle
 //! metric under the reference protocol (`compat`) or the corrected one (`strict`), and decodes network
-//! output maps into grasps. The conventions are those of the project's `PROTOCOL.md`; each module's
+//! output maps into grasps. The conventions are those of docs/protocol.md; each module's
 //! documentation says which reference behaviour it reproduces and where it departs from it.
 
 pub mod allocator;

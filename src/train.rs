@@ -569,3 +569,43 @@ pub fn predict_image(
         .collect();
     Ok((grasps, maps))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_pass_without_batches_per_epoch() {
+        let plan = epoch_plan(10, 4, None);
+        let lens: Vec<usize> = plan.iter().map(|b| b.len).collect();
+        assert_eq!(lens, [4, 4, 2]);
+        assert!(plan.iter().all(|b| b.pass == 0));
+    }
+
+    #[test]
+    fn reference_epoch_trains_n_minus_one_batches_over_reshuffled_passes() {
+        // 10 samples, batch 4: a pass is 4 + 4 + 2 (the DataLoader's short last batch). N = 6 trains
+        // on 5 batches: one whole pass, then two batches of the next.
+        let plan = epoch_plan(10, 4, Some(6));
+        let got: Vec<(usize, usize, usize)> =
+            plan.iter().map(|b| (b.pass, b.start, b.len)).collect();
+        assert_eq!(
+            got,
+            [(0, 0, 4), (0, 4, 4), (0, 8, 2), (1, 0, 4), (1, 4, 4)]
+        );
+        assert_eq!(epoch_plan(10, 4, Some(1)), Vec::new());
+        assert_eq!(epoch_plan(0, 4, Some(5)), Vec::new());
+        // Cornell's ~797 train images at batch 8 and the reference's 1000: 999 steps an epoch.
+        assert_eq!(epoch_plan(797, 8, Some(1000)).len(), 999);
+    }
+
+    #[test]
+    fn passes_are_reshuffled_permutations() {
+        let a = pass_order(50, 7, 3, 0);
+        let b = pass_order(50, 7, 3, 1);
+        assert_ne!(a, b);
+        let mut sorted = b.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+    }
+}

@@ -4,7 +4,7 @@
 //! `FIELDS x y z rgb index`, `SIZE`, `TYPE`, `COUNT`, `WIDTH`, `HEIGHT`, an optional `VIEWPOINT`, `POINTS`,
 //! `DATA ascii`, and one point a line. There is no `VERSION` line, which the `pcd-rs` crate requires, so the
 //! parser is written here. Fields are found by name; the others are ignored. Per the reference
-//! (`PROTOCOL.md`), point `x y z ... index` sets pixel (index div 640, index mod 640) of a 480x640 image to
+//! (docs/protocol.md), point `x y z ... index` sets pixel (index div 640, index mod 640) of a 480x640 image to
 //! sqrt(x^2 + y^2 + z^2) / 1000 (millimetres to metres). A bad data line (wrong field count, unreadable
 //! number, index outside the image) is skipped and reported with its line; a header without the needed
 //! fields, or a binary file, is an error.

@@ -1,7 +1,7 @@
 """Golden files for cfra's metric and decoding tests, computed with numpy + scikit-image.
 
 This script re-states the reference pipelines' post-processing and rectangle metric (GG-CNN / GR-ConvNet:
-`post_process_output`, `detect_grasps`, `GraspRectangle.iou`), as described in the project's PROTOCOL.md,
+`post_process_output`, `detect_grasps`, `GraspRectangle.iou`), as docs/protocol.md describes them,
 and writes what they give, so that `cargo test` checks cfra against them without Python.
 
 Rerun (from the repository root):  pip install numpy scipy scikit-image && python3 tests/golden/make_golden.py
