@@ -589,10 +589,7 @@ mod tests {
         let plan = epoch_plan(10, 4, Some(6));
         let got: Vec<(usize, usize, usize)> =
             plan.iter().map(|b| (b.pass, b.start, b.len)).collect();
-        assert_eq!(
-            got,
-            [(0, 0, 4), (0, 4, 4), (0, 8, 2), (1, 0, 4), (1, 4, 4)]
-        );
+        assert_eq!(got, [(0, 0, 4), (0, 4, 4), (0, 8, 2), (1, 0, 4), (1, 4, 4)]);
         assert_eq!(epoch_plan(10, 4, Some(1)), Vec::new());
         assert_eq!(epoch_plan(0, 4, Some(5)), Vec::new());
         // Cornell's ~797 train images at batch 8 and the reference's 1000: 999 steps an epoch.

@@ -29,6 +29,7 @@ synthetic = { images = 6, seed = 2 }
 test_fraction = 0.34
 splits = ["image-wise"]
 epochs = 1
+batches_per_epoch = 3
 
 [ablation]
 datasets = ["cornell"]
@@ -80,7 +81,25 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
             assert!(r[key].is_string(), "{key} in {r}");
         }
         assert!(r.get("paper_accuracy").is_some());
+        assert_eq!(r["data"], "synthetic", "{r}");
+        let fingerprint = r["dataset_fingerprint"].as_str().unwrap();
+        assert_eq!(fingerprint.len(), 16, "{r}");
+        assert!(r["steps"].as_u64().unwrap() > 0, "{r}");
+        assert!(r["images_seen"].as_u64().unwrap() > 0, "{r}");
     }
+    // Jacquard: one epoch of the reference's 3 batches is 2 optimiser steps.
+    assert!(t2.iter().all(|r| r["steps"] == 2), "{t2:?}");
+    // The true object-wise split goes beyond the paper: no paper value beside it.
+    assert_eq!(t1[2]["split"], "object-wise");
+    assert_eq!(t1[2]["beyond_paper"], true);
+    assert!(t1[2]["paper_accuracy"].is_null());
+    // The Cornell ablation runs on the reference's OW split (`sequential`), beside Table III's 98.9.
+    assert!(t3.iter().all(|r| r["split"] == "sequential"), "{t3:?}");
+    assert_eq!(t3[0]["paper_accuracy"].as_f64(), Some(98.9));
+    assert_eq!(
+        t3[0]["paper_source"].as_str(),
+        Some("Table III, CFRA (full), Cornell")
+    );
     let protocols: Vec<&str> = t1.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
     assert_eq!(protocols, ["compat", "strict", "compat", "strict"]);
     assert_eq!(t1[0]["paper_accuracy"].as_f64(), Some(94.4));
@@ -95,9 +114,12 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         "Table I",
         "Table II",
         "Table III",
-        "| cornell | image-wise | compat |",
-        "| jacquard | image-wise | strict |",
-        "| cornell | no-ra | compat |",
+        "generated Cornell-layout data",
+        "generated Jacquard-layout data",
+        "| cornell (generated) | image-wise | compat |",
+        "| cornell (generated) | object-wise (beyond the paper) | compat |",
+        "| jacquard (generated) | image-wise | strict |",
+        "| cornell (generated) | sequential | no-ra | compat |",
         "panels.png",
         "curves.png",
     ] {
@@ -144,7 +166,7 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     assert_eq!(csv.lines().count(), 9, "{csv}");
     assert!(fs::read_to_string(ablate_dir.join("table3.md"))
         .unwrap()
-        .contains("| cornell | no-fr |"));
+        .contains("| cornell (generated) | image-wise | no-fr |"));
 
     // A bad configuration names the file and line.
     fs::write(&config, "[train]\nepochs = \"many\"\n").unwrap();

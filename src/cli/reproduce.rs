@@ -103,8 +103,8 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         results.push((v, e));
     }
     let split_name = reproduce::mode_name(split.mode);
-    // `cfra ablate` cannot know how its dataset was made but by the marker `cfra synth` leaves.
-    let kind = if args.dataset.join(".cfra-synth.json").is_file() {
+    // `cfra ablate` knows how its dataset was made only by the marker the generator leaves.
+    let kind = if cfra::dataset::synth::is_generated(&args.dataset) {
         reproduce::DataKind::Synthetic
     } else {
         reproduce::DataKind::Real

@@ -427,6 +427,12 @@ fn cornell_rect_text(grasps: &[Grasp]) -> String {
     s
 }
 
+/// Whether `dir` holds data generated here: the marker `cfra synth` leaves (`.cfra-synth.json`) or the
+/// one `cfra reproduce` leaves beside its generated datasets (`.complete.json`).
+pub fn is_generated(dir: &Path) -> bool {
+    dir.join(".cfra-synth.json").is_file() || dir.join(".complete.json").is_file()
+}
+
 /// Generates the dataset under `out`.
 pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
     if cfg.images == 0 {
