@@ -5,7 +5,7 @@
 use candle_core::{Device, Tensor};
 use cfra::model::cfra as net;
 use cfra::model::checkpoint::{self, Sidecar};
-use cfra::model::{Config, Input, Variant};
+use cfra::model::{Config, FrLayout, Input, Variant};
 use std::path::Path;
 use std::process::Command;
 
@@ -80,9 +80,17 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
     }
     let dir = tempfile::tempdir().unwrap();
     let dev = Device::Cpu;
-    let config = Config::tiny();
-    let s = config.input_size;
-    for (k, variant) in Variant::ALL.into_iter().enumerate() {
+    // Every variant with the paper's FR (Eq. 5), and the full model with the first releases' layout.
+    let cases = Variant::ALL
+        .into_iter()
+        .map(|v| (v, FrLayout::Eq5))
+        .chain([(Variant::Full, FrLayout::SeparablePair)]);
+    for (k, (variant, fr)) in cases.enumerate() {
+        let config = Config {
+            fr,
+            ..Config::tiny()
+        };
+        let s = config.input_size;
         let input = if k == 3 { Input::Rgbd } else { Input::Rgb };
         let (model, varmap) = net::build(&config, variant, input, 11 + k as u64, &dev).unwrap();
         let c = input.channels();
@@ -91,7 +99,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         for _ in 0..3 {
             model.forward_t(&(&x * 1.5).unwrap(), true).unwrap();
         }
-        let stem = variant.name();
+        let stem = &format!("{}-{}", variant.name(), fr.name());
         checkpoint::save(
             dir.path(),
             stem,
@@ -109,7 +117,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         let d = max_diff(&ours, &theirs);
         assert!(
             d <= 1e-4,
-            "{variant:?}: Candle and PyTorch maps differ by {d}"
+            "{variant:?} {fr:?}: Candle and PyTorch maps differ by {d}"
         );
 
         // The weights as PyTorch wrote them, loaded here.
