@@ -19,6 +19,7 @@ pub mod pipeline;
 pub mod progress;
 pub mod protocol;
 pub mod reproduce;
+pub mod torch_file;
 pub mod train;
 pub mod visualize;
 

@@ -7,6 +7,7 @@ mod bench;
 mod dataset;
 mod eval;
 mod grasps;
+mod import;
 mod predict;
 mod reproduce;
 mod split;
@@ -28,6 +29,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Decode network output maps (npz) into grasps.
     Grasps(grasps::GraspsArgs),
+    /// A PyTorch checkpoint (zip or legacy format) to safetensors, read without running it.
+    Import(import::ImportArgs),
     /// Check a dataset, or make Cornell depth images from point clouds.
     Dataset(dataset::DatasetArgs),
     /// Make image-wise, sequential or object-wise splits.
@@ -52,6 +55,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),
+        Command::Import(args) => import::run(args),
         Command::Dataset(args) => dataset::run(args),
         Command::Split(args) => split::run(args),
         Command::Synth(args) => synth::run(args),

@@ -355,6 +355,8 @@ impl Block for CoarseToFine {
 }
 
 /// Feature refinement: two branches fused by a softmax over the branches.
+// Two of these exist in a network; boxing the larger layout would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum FeatureRefinement {
     /// Eq. 5: branch `i` = depthwise (`dw`), pointwise (`pw`), then a standard convolution (`conv`).

@@ -1,0 +1,68 @@
+//! `cfra import`: a PyTorch checkpoint (zip or legacy format, a state dict or a whole pickled module)
+//! to safetensors, read without running it (`cfra::torch_file`).
+
+use cfra::torch_file;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, clap::Args)]
+pub struct ImportArgs {
+    /// The PyTorch file (`torch.save` output, either format).
+    file: PathBuf,
+    /// Where to write the tensors (safetensors, PyTorch's parameter names).
+    #[arg(short = 'o', long)]
+    output: PathBuf,
+    /// Replace OUTPUT if it exists.
+    #[arg(long)]
+    overwrite: bool,
+    /// Print the tensors and classes as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
+    if args.output.exists() && !args.overwrite {
+        anyhow::bail!(
+            "{} exists; pass --overwrite to replace it",
+            args.output.display()
+        );
+    }
+    if args.output.canonicalize().ok() == args.file.canonicalize().ok() && args.output.exists() {
+        anyhow::bail!("-o {} is the input file", args.output.display());
+    }
+    let file = torch_file::read(&args.file)?;
+    torch_file::write_safetensors(&args.output, &file)?;
+    let parameters: usize = file
+        .tensors
+        .values()
+        .map(|t| t.shape.iter().product::<usize>())
+        .sum();
+    if args.json {
+        let tensors: serde_json::Map<String, serde_json::Value> = file
+            .tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), serde_json::json!(t.shape)))
+            .collect();
+        super::print_json(&serde_json::json!({
+            "format": file.format,
+            "output": args.output,
+            "tensors": tensors,
+            "classes": file.classes,
+            "elements": parameters,
+        }))?;
+    } else {
+        println!(
+            "{}: {} format, {} tensors, {} elements{} -> {}",
+            args.file.display(),
+            file.format,
+            file.tensors.len(),
+            parameters,
+            file.classes
+                .get("")
+                .map(|c| format!(", a pickled {c}"))
+                .unwrap_or_default(),
+            args.output.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
