@@ -1,0 +1,172 @@
+//! GR-ConvNet (Kumra, Joshi, Sahin, "Antipodal robotic grasping using generative residual convolutional
+//! neural network", IROS 2020), its authors' version 3 (`GenerativeResnet` of their
+//! `inference/models/grconvnet3.py`), as a baseline beside CFRA, in Candle.
+//!
+//! Layout (C = the channel size, 32 by default, 16 in the published Cornell RGB-D weights):
+//! a 9x9 convolution to C, two 4x4 stride-2 convolutions to 2C and 4C (each + batch norm + ReLU); five
+//! residual blocks (3x3 conv + BN + ReLU, 3x3 conv + BN, plus the input, no ReLU after the sum); a 4x4
+//! stride-2 transposed convolution to 2C (padding 1, output padding 1) and another to C (padding 2, output
+//! padding 1), each + BN + ReLU, giving S + 1 pixels; a 9x9 transposed convolution (C to C, no BN or
+//! ReLU); four 2x2 convolutions (q, cos, sin, width) back to S x S, each behind a dropout at training.
+//! Every convolution has a bias. Parameter names are the authors' (`conv1.weight`, `res3.bn2.running_var`,
+//! `pos_output.bias`), so `cfra import` output loads as it is.
+//!
+//! This runs through candle's own ops (inference only for now): the fast CPU kernels and training of
+//! this network are not written yet.
+
+use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_nn::{
+    batch_norm, conv2d, conv_transpose2d, BatchNorm, BatchNormConfig, Conv2d, Conv2dConfig,
+    ConvTranspose2d, ConvTranspose2dConfig, VarBuilder,
+};
+
+/// Sizes of a GR-ConvNet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GrConfig {
+    /// Input channels: 1 (depth), 3 (RGB) or 4 (depth, R, G, B, in the authors' order).
+    pub input_channels: usize,
+    pub channel_size: usize,
+}
+
+#[derive(Debug, Clone)]
+struct ResidualBlock {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+}
+
+impl ResidualBlock {
+    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
+        let same = Conv2dConfig {
+            padding: 1,
+            ..Default::default()
+        };
+        Ok(ResidualBlock {
+            conv1: conv2d(c, c, 3, same, vb.pp("conv1"))?,
+            bn1: batch_norm(c, BatchNormConfig::default(), vb.pp("bn1"))?,
+            conv2: conv2d(c, c, 3, same, vb.pp("conv2"))?,
+            bn2: batch_norm(c, BatchNormConfig::default(), vb.pp("bn2"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.bn1.forward_t(&self.conv1.forward(x)?, false)?.relu()?;
+        let y = self.bn2.forward_t(&self.conv2.forward(&y)?, false)?;
+        y + x
+    }
+}
+
+/// The network.
+#[derive(Debug, Clone)]
+pub struct GrConvNet {
+    pub config: GrConfig,
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+    conv3: Conv2d,
+    bn3: BatchNorm,
+    res: Vec<ResidualBlock>,
+    conv4: ConvTranspose2d,
+    bn4: BatchNorm,
+    conv5: ConvTranspose2d,
+    bn5: BatchNorm,
+    conv6: ConvTranspose2d,
+    heads: [Conv2d; 4],
+}
+
+impl GrConvNet {
+    pub fn new(config: GrConfig, vb: VarBuilder) -> Result<Self> {
+        let c = config.channel_size;
+        let bn = |n: usize, name: &str| batch_norm(n, BatchNormConfig::default(), vb.pp(name));
+        let down = Conv2dConfig {
+            padding: 1,
+            stride: 2,
+            ..Default::default()
+        };
+        let up = |padding: usize| ConvTranspose2dConfig {
+            padding,
+            output_padding: 1,
+            stride: 2,
+            dilation: 1,
+        };
+        let head = |name: &str| conv2d(c, 1, 2, Default::default(), vb.pp(name));
+        Ok(GrConvNet {
+            config,
+            conv1: conv2d(
+                config.input_channels,
+                c,
+                9,
+                Conv2dConfig {
+                    padding: 4,
+                    ..Default::default()
+                },
+                vb.pp("conv1"),
+            )?,
+            bn1: bn(c, "bn1")?,
+            conv2: conv2d(c, 2 * c, 4, down, vb.pp("conv2"))?,
+            bn2: bn(2 * c, "bn2")?,
+            conv3: conv2d(2 * c, 4 * c, 4, down, vb.pp("conv3"))?,
+            bn3: bn(4 * c, "bn3")?,
+            res: (1..=5)
+                .map(|i| ResidualBlock::new(4 * c, vb.pp(format!("res{i}"))))
+                .collect::<Result<_>>()?,
+            conv4: conv_transpose2d(4 * c, 2 * c, 4, up(1), vb.pp("conv4"))?,
+            bn4: bn(2 * c, "bn4")?,
+            conv5: conv_transpose2d(2 * c, c, 4, up(2), vb.pp("conv5"))?,
+            bn5: bn(c, "bn5")?,
+            conv6: conv_transpose2d(
+                c,
+                c,
+                9,
+                ConvTranspose2dConfig {
+                    padding: 4,
+                    output_padding: 0,
+                    stride: 1,
+                    dilation: 1,
+                },
+                vb.pp("conv6"),
+            )?,
+            heads: [
+                head("pos_output")?,
+                head("cos_output")?,
+                head("sin_output")?,
+                head("width_output")?,
+            ],
+        })
+    }
+
+    /// Reads the sizes from a weight file's tensors (`conv1.weight` is (C, input channels, 9, 9)).
+    pub fn config_of(vb: &VarBuilder) -> Option<GrConfig> {
+        let w = vb.get_unchecked("conv1.weight").ok()?;
+        let (c, cin, kh, kw) = w.dims4().ok()?;
+        (kh == 9 && kw == 9).then_some(GrConfig {
+            input_channels: cin,
+            channel_size: c,
+        })
+    }
+
+    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width (inference: batch norms use
+    /// their running statistics, dropout is off).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let cbr = |conv: &Conv2d, bn: &BatchNorm, x: &Tensor| -> Result<Tensor> {
+            bn.forward_t(&conv.forward(x)?, false)?.relu()
+        };
+        let mut y = cbr(&self.conv1, &self.bn1, x)?;
+        y = cbr(&self.conv2, &self.bn2, &y)?;
+        y = cbr(&self.conv3, &self.bn3, &y)?;
+        for block in &self.res {
+            y = block.forward(&y)?;
+        }
+        y = self.bn4.forward_t(&self.conv4.forward(&y)?, false)?.relu()?;
+        y = self.bn5.forward_t(&self.conv5.forward(&y)?, false)?.relu()?;
+        y = self.conv6.forward(&y)?;
+        let maps: Vec<Tensor> = self
+            .heads
+            .iter()
+            .map(|h| h.forward(&y))
+            .collect::<Result<_>>()?;
+        Tensor::cat(&maps, 1)
+    }
+}

@@ -1,0 +1,89 @@
+//! GR-ConvNet on its authors' published Cornell RGB-D weights (`../shared/models`, imported with
+//! `cfra import`): the input the compat pipeline builds for a `cornell-80` sample (label-centred 224 crop,
+//! depth minus its mean clipped to [-1, 1], RGB / 255 minus one mean over the three planes, channels in
+//! the authors' order depth, R, G, B) gives the raw maps their own code gives (`reference-maps/`, within
+//! 1e-4), and the crop is theirs (`reference-decisions.json`).
+
+mod common;
+
+use candle_core::{DType, Device, Tensor};
+use cfra::dataset::{Dataset, FormatChoice};
+use cfra::model::grconvnet::GrConvNet;
+use cfra::model::{Input, Normalisation};
+use cfra::pipeline::{load_example, ViewPolicy};
+use cfra::Protocol;
+use common::*;
+
+#[test]
+fn published_weights_give_the_authors_raw_maps() {
+    let (Some(models), Some(data)) = (
+        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
+        shared_dataset("cornell-80"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("gr.safetensors");
+    let file = cfra::torch_file::read(&models.join("epoch_30_iou_0.97")).unwrap();
+    cfra::torch_file::write_safetensors(&weights, &file).unwrap();
+    let dev = Device::Cpu;
+    let tensors = candle_core::safetensors::load(&weights, &dev).unwrap();
+    let vb = candle_nn::VarBuilder::from_tensors(tensors, DType::F32, &dev);
+    let config = GrConvNet::config_of(&vb).unwrap();
+    assert_eq!((config.input_channels, config.channel_size), (4, 16));
+    let net = GrConvNet::new(config, vb).unwrap();
+
+    let decisions: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
+    )
+    .unwrap();
+    let dataset = Dataset::open(&data, FormatChoice::Auto).unwrap();
+    let policy = ViewPolicy {
+        protocol: Protocol::Compat,
+        input_size: 224,
+        augment: false,
+        normalisation: Normalisation::SharedMean,
+    };
+    let mut compared = 0;
+    for entry in std::fs::read_dir(models.join("reference-maps")).unwrap() {
+        let path = entry.unwrap().path();
+        let id = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let sample = dataset.sample(&id).unwrap();
+        let ex = load_example(&dataset, sample, Input::Rgbd, &policy, None).unwrap();
+        // The crop: a 224 window whose top-left is the reference's crop offset.
+        let reference = &decisions["per_image"][&id];
+        // The view's centre is that of the crop's pixel grid: first pixel = centre - (side / 2 - 0.5).
+        let left = ex.view.cx - (ex.view.side / 2.0 - 0.5);
+        let top = ex.view.cy - (ex.view.side / 2.0 - 0.5);
+        assert_eq!(left, reference["crop_left"].as_f64().unwrap(), "{id}");
+        assert_eq!(top, reference["crop_top"].as_f64().unwrap(), "{id}");
+        // Our planes are R, G, B, depth; the authors' network takes depth first.
+        let plane = 224 * 224;
+        let mut x = ex.input[3 * plane..].to_vec();
+        x.extend_from_slice(&ex.input[..3 * plane]);
+        let x = Tensor::from_vec(x, (1, 4, 224, 224), &dev).unwrap();
+        let y = net.forward(&x).unwrap();
+        let expected = cfra::npz::read_npz(&path).unwrap();
+        for (k, name) in ["q", "cos", "sin", "width"].iter().enumerate() {
+            let ours = y
+                .get(0)
+                .unwrap()
+                .get(k)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let theirs = &expected[*name].data;
+            assert_eq!(ours.len(), theirs.len());
+            let worst = ours
+                .iter()
+                .zip(theirs)
+                .map(|(a, b)| (*a as f64 - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst <= 1e-4, "{id} {name}: maps differ by {worst}");
+        }
+        compared += 1;
+    }
+    assert_eq!(compared, 6);
+}
