@@ -159,8 +159,14 @@ impl GrConvNet {
         for block in &self.res {
             y = block.forward(&y)?;
         }
-        y = self.bn4.forward_t(&self.conv4.forward(&y)?, false)?.relu()?;
-        y = self.bn5.forward_t(&self.conv5.forward(&y)?, false)?.relu()?;
+        y = self
+            .bn4
+            .forward_t(&self.conv4.forward(&y)?, false)?
+            .relu()?;
+        y = self
+            .bn5
+            .forward_t(&self.conv5.forward(&y)?, false)?
+            .relu()?;
         y = self.conv6.forward(&y)?;
         let maps: Vec<Tensor> = self
             .heads
