@@ -1,5 +1,9 @@
-//! Helpers shared by the integration tests: where the golden files and the shared real samples are, and
-//! running the binary.
+//! Helpers shared by the integration tests: where the golden files, the project's fixtures and the shared
+//! real samples are, and running the binary.
+//!
+//! The genuine samples in `../shared/datasets` are not part of the repository: where they are missing a
+//! test of them prints `skipped: ...` and returns, except under `CI=true` (CI always has them), where their
+//! absence fails the test. The real formats are also covered on a fresh clone by `fixtures/`.
 
 #![allow(dead_code)]
 
@@ -12,13 +16,33 @@ pub fn golden(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `fixtures/<name>`: the project's own small files in the real formats (see `fixtures/README.md`).
+pub fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+/// Whether this is a CI run (`CI=true`), where the shared samples must be there.
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v.eq_ignore_ascii_case("true") || v == "1")
+}
+
 /// `../shared/datasets/<name>` if it is there; otherwise prints that the test skipped and returns None.
+/// Under `CI=true` a missing folder panics instead: CI has the samples, so their absence is a broken
+/// setup, never a silent pass.
 pub fn shared_dataset(name: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/datasets")
         .join(name);
     if p.is_dir() {
         Some(p)
+    } else if in_ci() {
+        panic!(
+            "{} is missing, and CI=true: CI runs with the real samples beside the repository \
+             (../shared/datasets), so their absence is an error, not a skip",
+            p.display()
+        );
     } else {
         eprintln!(
             "skipped: {} is missing (the real samples live beside the repository)",
