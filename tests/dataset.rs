@@ -387,3 +387,272 @@ fn broken_files_are_problems_and_good_samples_survive() {
     let out = cfra(&["dataset", "check", empty.path().to_str().unwrap()]);
     assert!(!out.status.success() && stderr(&out).contains("no dataset found"));
 }
+
+// The project's own fixtures (`fixtures/`, written by `tests/fixtures.rs`): the same formats and quirks
+// as the genuine samples, on a fresh clone. Every expected count below is read off the fixture files as
+// `tests/fixtures.rs` spells them out (four lines a Cornell rectangle, one line a Jacquard grasp).
+
+/// Every line ending of `bytes` is CRLF, and there is at least one.
+fn all_crlf(bytes: &[u8]) -> bool {
+    let lf = bytes.iter().filter(|&&b| b == b'\n').count();
+    lf > 0 && bytes.windows(2).filter(|w| w == b"\r\n").count() == lf
+}
+
+#[test]
+fn fixture_cornell_quirks_counts_and_check() {
+    let root = fixture("cornell");
+    // The quirks are in the files themselves, so a generator that lost one fails here.
+    for id in ["pcd0100", "pcd0101", "pcd0102"] {
+        let cpos = fs::read(root.join(format!("01/{id}cpos.txt"))).unwrap();
+        assert!(all_crlf(&cpos), "{id}: CRLF endings");
+        assert!(
+            cpos.windows(3).any(|w| w == b" \r\n"),
+            "{id}: a trailing space after y"
+        );
+    }
+    let nan = fs::read_to_string(root.join("01/pcd0101cpos.txt")).unwrap();
+    assert_eq!(nan.lines().nth(8), Some("NaN NaN "), "line 9");
+    assert_eq!(nan.lines().nth(11), Some("NaN NaN"), "line 12");
+    assert_eq!(
+        fs::metadata(root.join("01/pcd0102cneg.txt")).unwrap().len(),
+        0
+    );
+
+    let d = Dataset::open(&root, FormatChoice::Auto).unwrap();
+    assert_eq!(d.format, Format::Cornell);
+    let ids: Vec<&str> = d.samples.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(ids, ["pcd0100", "pcd0101", "pcd0102"]);
+    // cpos: 12, 16 and 4 lines, the NaN group of pcd0101 skipped; cneg: 4, 8 and 0 lines.
+    let counts: Vec<(usize, usize)> = d
+        .samples
+        .iter()
+        .map(|s| (s.positives.len(), s.negatives.len()))
+        .collect();
+    assert_eq!(counts, [(3, 1), (3, 2), (1, 0)]);
+    assert_eq!(d.skipped, 1, "the NaN rectangle");
+    assert_eq!(d.problems.len(), 1, "{:?}", d.problems);
+    assert!(d.problems[0].file.ends_with("01/pcd0101cpos.txt"));
+    assert_eq!(d.problems[0].line, Some(9));
+    // Corners as written (trailing spaces gone, half pixels kept: compat rounds them when scoring), and
+    // the rectangle after the NaN one read.
+    let s0 = &d.samples[0];
+    assert_eq!(
+        s0.positives[0].corners,
+        [
+            [300.0, 220.0],
+            [340.0, 220.0],
+            [340.0, 240.0],
+            [300.0, 240.0]
+        ]
+    );
+    assert_eq!(s0.positives[1].corners[0], [320.5, 200.5]);
+    assert_eq!(s0.positives[1].rounded().corners[0], [320.0, 200.0]);
+    assert_eq!(s0.positives[1].rounded().corners[1], [320.0, 260.0]);
+    assert_eq!(d.samples[1].positives[2].corners[0], [397.361, 144.17]);
+    assert_eq!(d.samples[1].positives[2].corners[3], [389.691, 158.212]);
+    // Files found beside the annotations.
+    assert!(s0.rgb.is_some() && s0.depth.is_some() && s0.point_cloud.is_none());
+    let s1 = &d.samples[1];
+    assert!(s1.rgb.is_some() && s1.depth.is_none() && s1.point_cloud.is_some());
+    assert!(d.samples[2].rgb.is_none() && d.samples[2].depth.is_none());
+    let rgb = images::read_rgb(s0.rgb.as_ref().unwrap()).unwrap();
+    assert_eq!((rgb.width, rgb.height), (640, 480));
+    assert_eq!(&rgb.data[..3], &[156, 128, 96], "the table colour");
+    let depth = images::read_depth_tiff(s0.depth.as_ref().unwrap()).unwrap();
+    assert_eq!((depth.width, depth.height), (640, 480));
+    assert_eq!((depth.at(0, 0), depth.at(230, 320)), (0.7, 0.65));
+
+    // check: r.png + d.tiff of pcd0100, r.png + the point cloud of pcd0101 = 4 files read; problems: the
+    // NaN line, pcd0101's missing d.tiff, pcd0102's missing r.png and d.tiff = 4.
+    let report = check::check(&d);
+    assert_eq!(report.images_read, 4);
+    let text: Vec<String> = report.problems.iter().map(|p| p.to_string()).collect();
+    assert_eq!(text.len(), 4, "{text:?}");
+    assert!(text
+        .iter()
+        .any(|t| t.contains("pcd0101 has no depth image") && t.contains("cfra dataset depth")));
+    let out = cfra(&["dataset", "check", root.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(
+        (
+            &v["format"],
+            &v["samples"],
+            &v["positive"],
+            &v["negative"],
+            &v["skipped"]
+        ),
+        (
+            &"cornell".into(),
+            &3.into(),
+            &7.into(),
+            &3.into(),
+            &1.into()
+        )
+    );
+    assert_eq!(v["images_read"], 4);
+    assert_eq!(v["problems"].as_array().unwrap().len(), 4);
+}
+
+#[test]
+fn fixture_point_cloud_without_version_line_makes_its_depth_image() {
+    let root = fixture("cornell");
+    let text = fs::read_to_string(root.join("01/pcd0101.txt")).unwrap();
+    let header: Vec<&str> = text.lines().take(10).collect();
+    assert_eq!(header[0], "# .PCD v.7 - Point Cloud Data file format");
+    assert_eq!(header[1], "FIELDS x y z rgb index");
+    assert_eq!(header[9], "DATA ascii");
+    assert!(header.contains(&"VIEWPOINT 0 0 0 1 0 0 0") && !text.contains("VERSION"));
+    // `dataset depth` on a copy: the one cloud becomes pcd0101d.tiff, the other two samples have none.
+    let dir = tempfile::tempdir().unwrap();
+    fs::create_dir(dir.path().join("01")).unwrap();
+    for entry in fs::read_dir(root.join("01")).unwrap() {
+        let entry = entry.unwrap();
+        fs::copy(entry.path(), dir.path().join("01").join(entry.file_name())).unwrap();
+    }
+    let out = cfra(&["dataset", "depth", dir.path().to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).starts_with(
+            "1 depth image(s) written, 0 kept (use --force to rewrite), 2 sample(s) without a point cloud, 0 problem(s)"
+        ),
+        "{}",
+        stdout(&out)
+    );
+    let depth = images::read_depth_tiff(&dir.path().join("01/pcd0101d.tiff")).unwrap();
+    assert_eq!((depth.width, depth.height), (640, 480));
+    // Each point's pixel holds |xyz| / 1000, and the fixture's points have norms of 600, 630 and 700 mm
+    // (Pythagorean quadruples: 200-400-400, 280-280-490, 200-300-600).
+    let mut points = 0;
+    for line in text.lines().skip(10) {
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(|t| t.parse().unwrap())
+            .collect();
+        let norm_mm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        assert!([600.0, 630.0, 700.0].contains(&norm_mm), "{line}");
+        assert_eq!(
+            depth.data[v[4] as usize],
+            (norm_mm / 1000.0) as f32,
+            "{line}"
+        );
+        points += 1;
+    }
+    assert_eq!(points, 25);
+    // Every other pixel is filled by averaging, so it lies between the nearest and farthest point.
+    assert!(depth
+        .data
+        .iter()
+        .all(|&d| (0.6 - 1e-6..=0.7 + 1e-6).contains(&d)));
+}
+
+#[test]
+fn fixture_jacquard_keeps_repeated_lines_and_reads_stereo_minus_one() {
+    let root = fixture("jacquard");
+    let d = Dataset::open(&root, FormatChoice::Auto).unwrap();
+    assert_eq!(d.format, Format::Jacquard);
+    let a = "a5e1b2c3d4e5f60718293a4b5c6d7e8f";
+    let b = "c0ffee00d15ea5e0fa11ab1e00b0a710";
+    let ids: Vec<String> = d.samples.iter().map(|s| s.id.clone()).collect();
+    assert_eq!(ids, [format!("0_{a}"), format!("1_{a}"), format!("0_{b}")]);
+    let objects: BTreeSet<_> = d
+        .samples
+        .iter()
+        .map(|s| s.object.clone().unwrap())
+        .collect();
+    assert_eq!(objects, BTreeSet::from([a.to_string(), b.to_string()]));
+    for s in &d.samples {
+        let bytes = fs::read(&s.annotation).unwrap();
+        assert!(all_crlf(&bytes), "{}: CRLF", s.id);
+        // x;y;theta of each line: some consecutive lines repeat it with another jaw size.
+        let text = String::from_utf8(bytes).unwrap();
+        let keys: Vec<&str> = text
+            .lines()
+            .map(|l| l.rsplitn(3, ';').nth(2).unwrap())
+            .collect();
+        assert!(keys.windows(2).any(|w| w[0] == w[1]), "{}", s.id);
+    }
+    // 6, 3 and 2 lines: one rectangle each, repeats kept.
+    let counts: Vec<usize> = d.samples.iter().map(|s| s.positives.len()).collect();
+    assert_eq!(counts, [6, 3, 2]);
+    assert_eq!((d.skipped, d.problems.len()), (0, 0));
+    // Line 1, 512;512;0;80;20: the opening runs along x, so the corners are 512 -/+ 40 and 512 -/+ 10.
+    let first = &d.samples[0];
+    assert_eq!(
+        first.positives[0].corners,
+        [
+            [472.0, 502.0],
+            [552.0, 502.0],
+            [552.0, 522.0],
+            [472.0, 522.0]
+        ]
+    );
+    // Line 4, theta 90 degrees: angle -pi/2 (image y down), centre, opening and jaw as written.
+    let g = first.positives[3].to_grasp();
+    assert!((g.x - 430.25).abs() < 1e-9 && (g.y - 600.5).abs() < 1e-9);
+    assert!((g.opening - 60.5).abs() < 1e-9 && (g.jaw - 24.0).abs() < 1e-9);
+    assert!((g.angle.abs() - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+    // The repeated lines differ in the jaw alone.
+    assert_eq!(first.positives[0].to_grasp().jaw.round(), 20.0);
+    assert_eq!(first.positives[1].to_grasp().jaw.round(), 40.0);
+
+    // Images of view 0: 1024x1024; the object covers rows 472..552 and columns 452..572.
+    let rgb = images::read_rgb(first.rgb.as_ref().unwrap()).unwrap();
+    assert_eq!((rgb.width, rgb.height), (1024, 1024));
+    let mask = images::read_gray_png(first.mask.as_ref().unwrap()).unwrap();
+    assert!(mask.data.iter().all(|&v| v == 0.0 || v == 1.0));
+    assert_eq!(mask.data.iter().filter(|&&v| v == 1.0).count(), 80 * 120);
+    let perfect = images::read_depth_tiff(first.depth.as_ref().unwrap()).unwrap();
+    assert_eq!((perfect.width, perfect.height), (1024, 1024));
+    assert_eq!((perfect.at(0, 0), perfect.at(500, 500)), (1.5, 1.45));
+    assert!(perfect.data.iter().all(|v| v.is_finite() && *v > 0.0));
+    let stereo = images::read_depth_tiff(first.stereo_depth.as_ref().unwrap()).unwrap();
+    // -1 where stereo saw nothing: the shadow band (12 rows x 120 columns) and a 4 x 10 patch.
+    assert_eq!(
+        stereo.data.iter().filter(|&&v| v == -1.0).count(),
+        12 * 120 + 4 * 10
+    );
+    assert_eq!((stereo.at(560, 500), stereo.at(101, 905)), (-1.0, -1.0));
+    assert!(stereo.data.iter().all(|&v| v == -1.0 || v > 1.0));
+
+    // check: 4 files of view 0 read; view 1 of A and view 0 of B miss all 4 = 8 problems.
+    let report = check::check(&d);
+    assert_eq!((report.images_read, report.problems.len()), (4, 8));
+    assert_eq!(report.objects, Some(2));
+    assert_eq!(report.positive, 11);
+    let out = cfra(&["dataset", "check", root.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!((&v["samples"], &v["objects"]), (&3.into(), &2.into()));
+}
+
+#[test]
+fn fixture_clutter_reads_cornell_format_with_lf_and_finds_its_image() {
+    let root = fixture("clutter");
+    let d = Dataset::open(&root, FormatChoice::Auto).unwrap();
+    assert_eq!(d.format, Format::Clutter);
+    let ids: Vec<&str> = d.samples.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(ids, ["rgb_0000", "rgb_0001"]);
+    for s in &d.samples {
+        let bytes = fs::read(&s.annotation).unwrap();
+        assert!(!bytes.contains(&b'\r') && !bytes.windows(2).any(|w| w == b" \n"));
+        let lines = bytes.iter().filter(|&&b| b == b'\n').count();
+        assert_eq!(s.positives.len() * 4, lines, "{}", s.id);
+        assert!(s.negatives.is_empty());
+    }
+    assert_eq!(d.samples[0].positives.len(), 3);
+    assert_eq!(d.samples[0].positives[1].corners[0], [401.5, 232.5]);
+    assert_eq!(d.skipped, 0);
+    assert!(d.samples[0]
+        .rgb
+        .as_ref()
+        .is_some_and(|p| p.ends_with("images/rgb_0000.png")));
+    assert!(d.samples[1].rgb.is_none());
+    let report = check::check(&d);
+    assert_eq!((report.images_read, report.problems.len()), (1, 1));
+    assert!(report.problems[0]
+        .message
+        .contains("rgb_0001 has no RGB image"));
+    let strict = cfra(&["dataset", "check", root.to_str().unwrap(), "--strict"]);
+    assert!(!strict.status.success(), "a problem fails --strict");
+}
