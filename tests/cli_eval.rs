@@ -1,5 +1,6 @@
-//! The `cfra eval --predictions` and `cfra grasps` commands, driven as a user would, on the real samples in
-//! `../shared/datasets` (skipped when absent), the golden maps, and broken inputs built in a temp dir.
+//! The `cfra eval --predictions` and `cfra grasps` commands, driven as a user would, on the project's
+//! fixtures (`fixtures/`), the real samples in `../shared/datasets` (skipped when absent, an error under
+//! `CI=true`), the golden maps, and broken inputs built in a temp dir.
 
 mod common;
 
@@ -46,50 +47,193 @@ fn eval_json(
     serde_json::from_str(&stdout(&out)).unwrap()
 }
 
+/// Every truth resubmitted matches; turned by 35 degrees or moved off the object, fewer do.
+fn resubmitted_truths_match_and_perturbed_ones_do_not(name: &str, root: &std::path::Path) {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = cfra::dataset::Dataset::open(root, Default::default()).unwrap();
+    let with_truth = dataset
+        .samples
+        .iter()
+        .filter(|s| !s.positives.is_empty())
+        .count();
+    for protocol in ["compat", "strict"] {
+        let exact = dir.path().join("exact.csv");
+        fs::write(&exact, truths_as_predictions(root, 0.0, 0.0)).unwrap();
+        let v = eval_json(root, &exact, &["--protocol", protocol]);
+        assert_eq!(v["images"], dataset.samples.len(), "{name}");
+        assert_eq!(
+            v["correct"], with_truth,
+            "{name} {protocol}: every truth resubmitted matches"
+        );
+        assert_eq!(v["protocol"], protocol);
+        // Turned by 35 degrees: beyond the 30 degree threshold, nothing may match the same rectangle.
+        // Other truths of the same image may still match, so compare with a turn of 0 per image.
+        let turned = dir.path().join("turned.csv");
+        fs::write(&turned, truths_as_predictions(root, 0.0, 35.0)).unwrap();
+        let t = eval_json(root, &turned, &["--protocol", protocol]);
+        assert!(
+            t["correct"].as_u64().unwrap() < v["correct"].as_u64().unwrap(),
+            "{name}: turned"
+        );
+        // Moved sideways by a few hundred pixels: off the object.
+        let moved = dir.path().join("moved.csv");
+        fs::write(&moved, truths_as_predictions(root, 400.0, 0.0)).unwrap();
+        let m = eval_json(root, &moved, &["--protocol", protocol]);
+        assert!(
+            m["correct"].as_u64().unwrap() * 4 < with_truth as u64,
+            "{name}: moved {m}"
+        );
+        let sweep = v["sweep"].as_array().unwrap();
+        assert_eq!(sweep.len(), 4);
+    }
+}
+
 #[test]
 fn truths_resubmitted_succeed_and_perturbed_ones_fail_on_every_real_dataset() {
-    let dir = tempfile::tempdir().unwrap();
     for name in ["cornell-sample", "jacquard-sample", "clutter-sample"] {
         let Some(root) = shared_dataset(name) else {
             return;
         };
-        let dataset = cfra::dataset::Dataset::open(&root, Default::default()).unwrap();
-        let with_truth = dataset
-            .samples
-            .iter()
-            .filter(|s| !s.positives.is_empty())
-            .count();
-        for protocol in ["compat", "strict"] {
-            let exact = dir.path().join("exact.csv");
-            fs::write(&exact, truths_as_predictions(&root, 0.0, 0.0)).unwrap();
-            let v = eval_json(&root, &exact, &["--protocol", protocol]);
-            assert_eq!(v["images"], dataset.samples.len(), "{name}");
-            assert_eq!(
-                v["correct"], with_truth,
-                "{name} {protocol}: every truth resubmitted matches"
-            );
-            assert_eq!(v["protocol"], protocol);
-            // Turned by 35 degrees: beyond the 30 degree threshold, nothing may match the same rectangle.
-            // Other truths of the same image may still match, so compare with a turn of 0 per image.
-            let turned = dir.path().join("turned.csv");
-            fs::write(&turned, truths_as_predictions(&root, 0.0, 35.0)).unwrap();
-            let t = eval_json(&root, &turned, &["--protocol", protocol]);
-            assert!(
-                t["correct"].as_u64().unwrap() < v["correct"].as_u64().unwrap(),
-                "{name}: turned"
-            );
-            // Moved sideways by a few hundred pixels: off the object.
-            let moved = dir.path().join("moved.csv");
-            fs::write(&moved, truths_as_predictions(&root, 400.0, 0.0)).unwrap();
-            let m = eval_json(&root, &moved, &["--protocol", protocol]);
-            assert!(
-                m["correct"].as_u64().unwrap() * 4 < with_truth as u64,
-                "{name}: moved {m}"
-            );
-            let sweep = v["sweep"].as_array().unwrap();
-            assert_eq!(sweep.len(), 4);
-        }
+        resubmitted_truths_match_and_perturbed_ones_do_not(name, &root);
     }
+}
+
+#[test]
+fn truths_resubmitted_succeed_and_perturbed_ones_fail_on_every_fixture() {
+    for name in ["cornell", "jacquard", "clutter"] {
+        resubmitted_truths_match_and_perturbed_ones_do_not(name, &fixture(name));
+    }
+}
+
+/// `cfra eval --per-image` on the Cornell fixture (`fixtures/predictions/cornell.csv`). The IoUs are worked
+/// out by hand from the fixture's axis-aligned rectangles; `compat` fills pixels as scikit-image does, a
+/// pixel counting when its centre is inside or on the edge, so an axis-aligned rectangle from column c0 to
+/// c1 and row r0 to r1 covers (c1 - c0 + 1)(r1 - r0 + 1) pixels; `strict` takes areas.
+/// - pcd0100: truth columns 300..340, rows 220..240 (its other two truths are turned 90 degrees and 34.4
+///   degrees, beyond the 30 degree gate); the best prediction (quality 0.9) is the same 40 x 20 rectangle
+///   10 px to the right. compat: 31 x 21 shared of 41 x 21 each, 651 / (2 * 861 - 651) = 651 / 1071 =
+///   0.607843; strict: 30 x 20 / (2 * 800 - 600) = 0.6. The second prediction (quality 0.4) is the truth
+///   itself: IoU 1 under `--top-k 2`.
+/// - pcd0101: the prediction sits on the truth at columns 250..290, rows 300..320, turned 35 degrees:
+///   gated out; the truth at 63 degrees is within 30 degrees of it but 70 px away: IoU 0 everywhere.
+/// - pcd0102: truth columns 400..440, rows 100..120, prediction 24 px to the right. compat: 17 x 21 shared,
+///   357 / (2 * 861 - 357) = 17 / 65 = 0.261538 > 0.25, a success; strict: 16 / 64 = 0.25 exactly, not
+///   above the threshold, a failure. The one decision where the protocols differ.
+#[test]
+fn fixture_eval_per_image_matches_hand_worked_ious() {
+    let root = fixture("cornell");
+    let predictions = fixture("predictions/cornell.csv");
+    let dir = tempfile::tempdir().unwrap();
+    let per_image = dir.path().join("per_image.csv");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--dataset",
+            root.to_str().unwrap(),
+            "--predictions",
+            predictions.to_str().unwrap(),
+            "--per-image",
+            per_image.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = cfra(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        (out, fs::read_to_string(&per_image).unwrap())
+    };
+    let (out, text) = run(&[]);
+    assert!(
+        stderr(&out).contains("pcd0101cpos.txt:9"),
+        "the NaN rectangle is reported: {}",
+        stderr(&out)
+    );
+    assert!(
+        stdout(&out).contains("3 images (cornell), compat protocol, top-1: 2 correct"),
+        "{}",
+        stdout(&out)
+    );
+    assert!(
+        stdout(&out).contains("truth rectangles skipped: 1"),
+        "{}",
+        stdout(&out)
+    );
+    assert_eq!(
+        text,
+        "image,success,best_iou\npcd0100,true,0.607843\npcd0101,false,0.000000\npcd0102,true,0.261538\n"
+    );
+    let (_, text) = run(&["--protocol", "strict"]);
+    assert_eq!(
+        text,
+        "image,success,best_iou\npcd0100,true,0.600000\npcd0101,false,0.000000\npcd0102,false,0.250000\n"
+    );
+    let (_, text) = run(&["--top-k", "2"]);
+    assert!(text.contains("pcd0100,true,1.000000\n"), "{text}");
+    // The JSON report: 2 of 3 above 0.25 under compat; above 0.30, 0.35 and 0.40 only pcd0100.
+    let v = eval_json(&root, &predictions, &[]);
+    assert_eq!((&v["images"], &v["correct"]), (&3.into(), &2.into()));
+    assert_eq!(
+        (&v["without_predictions"], &v["skipped_truth_rectangles"]),
+        (&0.into(), &1.into())
+    );
+    let sweep: Vec<u64> = v["sweep"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["correct"].as_u64().unwrap())
+        .collect();
+    assert_eq!(sweep, [2, 1, 1, 1]);
+    let v = eval_json(&root, &predictions, &["--protocol", "strict"]);
+    assert_eq!(v["correct"], 1);
+}
+
+/// Jacquard and multi-object fixtures: samples without a prediction fail and are counted. Jacquard view 0
+/// of object A is predicted as its first grasp line exactly (512;512;0;80;20, corners not rounded for
+/// Jacquard): IoU 1 under both protocols.
+#[test]
+fn fixture_eval_counts_samples_without_predictions() {
+    let root = fixture("jacquard");
+    let v = eval_json(&root, &fixture("predictions/jacquard.csv"), &[]);
+    assert_eq!(
+        (&v["images"], &v["without_predictions"]),
+        (&3.into(), &1.into())
+    );
+    assert_eq!(v["format"], "jacquard");
+    for protocol in ["compat", "strict"] {
+        let dir = tempfile::tempdir().unwrap();
+        let per_image = dir.path().join("p.csv");
+        let out = cfra(&[
+            "eval",
+            "--dataset",
+            root.to_str().unwrap(),
+            "--predictions",
+            fixture("predictions/jacquard.csv").to_str().unwrap(),
+            "--protocol",
+            protocol,
+            "--per-image",
+            per_image.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let text = fs::read_to_string(&per_image).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert_eq!(
+            lines[1], "0_a5e1b2c3d4e5f60718293a4b5c6d7e8f,true,1.000000",
+            "{protocol}"
+        );
+        assert!(
+            lines[3].ends_with(",false,0.000000"),
+            "{protocol}: no prediction"
+        );
+    }
+    let v = eval_json(
+        &fixture("clutter"),
+        &fixture("predictions/clutter.csv"),
+        &[],
+    );
+    assert_eq!(
+        (&v["images"], &v["without_predictions"]),
+        (&2.into(), &1.into())
+    );
+    assert_eq!(v["correct"], 1);
 }
 
 #[test]
