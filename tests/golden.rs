@@ -1,6 +1,7 @@
 //! The metric and the decoding against golden files written by `tests/golden/make_golden.py`
 //! (numpy 2.4 + scikit-image 0.26, the reference pipelines' post-processing and `GraspRectangle.iou`
-//! restated there). Rerun that script to regenerate them; CI needs no Python.
+//! restated there). Rerun that script to regenerate them; CI needs no Python. The decisions on the
+//! project's fixtures come from the same script run with `--fixtures`.
 
 mod common;
 
@@ -180,4 +181,37 @@ fn real_jacquard_compat_decisions_equal_the_reference() {
         "jacquard compat: {decisions} decisions equal the reference's; scored at 1024 (truncated there) \
          {unscaled_differ} would differ ({near_threshold} within 0.05 of the threshold)"
     );
+}
+
+/// The fixtures' decisions against `tests/golden/fixtures_expected.csv`, which `make_golden.py --fixtures`
+/// computes with the reference readers (`int(round(float))` Cornell corners, NaN rectangles skipped;
+/// Jacquard loaded at 300 / 1024 and truncated, predictions scaled the same way, as the test above) and
+/// scikit-image's `GraspRectangle.iou`.
+/// A fresh clone runs this; the genuine-sample test above needs `../shared`.
+#[test]
+fn fixture_decisions_equal_the_reference() {
+    let expected = read_csv(&golden("fixtures_expected.csv"));
+    for name in ["cornell", "jacquard", "clutter"] {
+        let dataset = Dataset::open(&fixture(name), FormatChoice::Auto).unwrap();
+        let predictions = read_predictions(&fixture(&format!("predictions/{name}.csv"))).unwrap();
+        let (report, results) =
+            evaluate(&dataset, &predictions, &EvalConfig::new(Protocol::Compat)).unwrap();
+        let rows: Vec<&Vec<String>> = expected.iter().filter(|e| e[0] == name).collect();
+        assert_eq!(results.len(), rows.len(), "{name}");
+        let mut correct = 0;
+        for (r, e) in results.iter().zip(&rows) {
+            assert_eq!(r.image, e[1], "{name}");
+            let best: f64 = e[2].parse().unwrap();
+            assert!(
+                (r.best_iou - best).abs() < 1e-12,
+                "{name} {}: {} vs {best}",
+                r.image,
+                r.best_iou
+            );
+            assert_eq!(r.success, best > 0.25, "{name} {}", r.image);
+            correct += usize::from(best > 0.25);
+        }
+        assert_eq!(report.correct, correct, "{name}");
+        assert!(correct > 0, "{name}: some prediction should match");
+    }
 }

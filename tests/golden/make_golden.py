@@ -10,6 +10,10 @@ cornell_expected.csv, jacquard_compat.csv, shuffle.json}. The Cornell files need
 ../shared/datasets/cornell-sample, the Jacquard file ../shared/datasets/jacquard-sample.
 `python3 tests/golden/make_golden.py jacquard` writes the Jacquard file alone.
 Versions used for the committed files are printed into tests/golden/VERSIONS.txt.
+
+With --fixtures it writes only tests/golden/fixtures_expected.csv: the best IoU of every sample of the
+project's fixtures (fixtures/{cornell,jacquard,clutter}) under the reference metric, for the predictions in
+fixtures/predictions/, read with the reference readers below (written by `tests/fixtures.rs`).
 """
 
 import glob
@@ -242,6 +246,43 @@ def write_jacquard(size=300, rounds=30):
         f.write("\n".join(rows) + "\n")
 
 
+def read_predictions(path):
+    """image -> [(x, y, angle, opening, jaw)], best quality first (ties in file order, as cfra ranks them)."""
+    import csv
+
+    rows = {}
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            g = tuple(float(r[k]) for k in ("x", "y", "angle", "width", "height"))
+            rows.setdefault(r["image"], []).append((float(r["quality"]), g))
+    return {k: [g for _, g in sorted(v, key=lambda t: -t[0])] for k, v in rows.items()}
+
+
+def write_fixtures_expected():
+    fixtures = os.path.join(HERE, "..", "..", "fixtures")
+    layouts = [
+        ("cornell", os.path.join("cornell", "*", "pcd*cpos.txt"), "cpos.txt", load_cornell),
+        # Jacquard under compat is scored in the network's frame (300 / 1024), truths truncated there.
+        ("jacquard", os.path.join("jacquard", "*", "*_grasps.txt"), "_grasps.txt", lambda p: load_jacquard(p, 300)),
+        ("clutter", os.path.join("clutter", "annotations", "*_annotations.txt"), "_annotations.txt", load_cornell),
+    ]
+    out = ["dataset,image,best_iou"]
+    for name, pattern, suffix, load in layouts:
+        preds = read_predictions(os.path.join(fixtures, "predictions", name + ".csv"))
+        root = os.path.join(fixtures, name)
+        files = sorted(glob.glob(os.path.join(fixtures, pattern)), key=lambda p: os.path.relpath(p, root))
+        for path in files:
+            sid = os.path.basename(path)[: -len(suffix)]
+            truths = load(path)
+            best = 0.0
+            for x, y, a, opening, jaw in preds.get(sid, [])[:1]:
+                p = grasp_corners(x, y, a, opening, jaw) * (300 / 1024.0 if name == "jacquard" else 1.0)
+                best = max([reference_iou(p, t) for t in truths], default=0.0)
+            out.append(f"{name},{sid},{best!r}")
+    with open(os.path.join(HERE, "fixtures_expected.csv"), "w") as f:
+        f.write("\n".join(out) + "\n")
+
+
 def write_shuffles():
     """The reference image-wise split order: np.random.seed(S); np.random.shuffle(list(range(n)))."""
     import json
@@ -259,6 +300,9 @@ def write_shuffles():
 def main():
     if sys.argv[1:] == ["jacquard"]:
         write_jacquard()
+        return
+    if "--fixtures" in sys.argv[1:]:
+        write_fixtures_expected()
         return
     rng = np.random.default_rng(20241213)
     write_raster_iou(rng)
