@@ -1,5 +1,7 @@
-//! The dataset layer: the real samples' quirks, the synthetic generator, depth from point clouds, splits
-//! (the image-wise one against numpy's shuffle, `tests/golden/shuffle.json`), and broken inputs.
+//! The dataset layer: the real formats' quirks on the project's fixtures (`fixtures/`, always) and on the
+//! genuine samples (`../shared/datasets`: skipped when absent, an error under `CI=true`), the synthetic
+//! generator, depth from point clouds, splits (the image-wise one against numpy's shuffle,
+//! `tests/golden/shuffle.json`), and broken inputs.
 
 mod common;
 
