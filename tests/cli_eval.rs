@@ -186,8 +186,11 @@ fn fixture_eval_per_image_matches_hand_worked_ious() {
 }
 
 /// Jacquard and multi-object fixtures: samples without a prediction fail and are counted. Jacquard view 0
-/// of object A is predicted as its first grasp line exactly (512;512;0;80;20, corners not rounded for
-/// Jacquard): IoU 1 under both protocols.
+/// of object A is predicted as its first grasp line exactly (512;512;0;80;20). `strict` scores in the file's
+/// pixels: IoU 1. `compat` scores where the reference does, at 300/1024 with the truth's corners then
+/// truncated: the truth columns 472..552 and rows 502..522 become 138..161 and 147..152 (24 x 6 = 144
+/// pixels), the prediction 138.28..161.72 and 147.07..152.93 covers the pixel centres 139..161 and
+/// 148..152 (23 x 5 = 115, all inside the truth): IoU 115 / 144 = 0.798611.
 #[test]
 fn fixture_eval_counts_samples_without_predictions() {
     let root = fixture("jacquard");
@@ -197,7 +200,7 @@ fn fixture_eval_counts_samples_without_predictions() {
         (&3.into(), &1.into())
     );
     assert_eq!(v["format"], "jacquard");
-    for protocol in ["compat", "strict"] {
+    for (protocol, first) in [("compat", "0.798611"), ("strict", "1.000000")] {
         let dir = tempfile::tempdir().unwrap();
         let per_image = dir.path().join("p.csv");
         let out = cfra(&[
@@ -216,7 +219,8 @@ fn fixture_eval_counts_samples_without_predictions() {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 4);
         assert_eq!(
-            lines[1], "0_a5e1b2c3d4e5f60718293a4b5c6d7e8f,true,1.000000",
+            lines[1],
+            format!("0_a5e1b2c3d4e5f60718293a4b5c6d7e8f,true,{first}"),
             "{protocol}"
         );
         assert!(
