@@ -364,7 +364,7 @@ pub fn peak_local_max(
     }
     // Highest first; the sort is stable so ties stay in row-major order, like numpy's stable argsort.
     candidates.sort_by(|a, b| img[b.0 * width + b.1].total_cmp(&img[a.0 * width + a.1]));
-    let mut accepted: Vec<(usize, usize)> = Vec::with_capacity(k);
+    let mut accepted: Vec<(usize, usize)> = Vec::with_capacity(k.min(candidates.len()));
     for &(y, x) in &candidates {
         let near = accepted
             .iter()

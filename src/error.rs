@@ -29,6 +29,9 @@ pub enum Error {
     /// Arguments or data that do not fit together.
     #[error("{0}")]
     Invalid(String),
+    /// Ctrl-C stopped the work at a safe point; the message says what is kept.
+    #[error("interrupted: {0}")]
+    Interrupted(String),
     /// An error from the tensor library.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
@@ -67,6 +70,31 @@ impl Error {
 /// Reads a whole file, naming it in the error.
 pub fn read_file(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Removes the temporary files [`write_atomic`] leaves in `dir` when a process is killed mid-write, for
+/// the given file names only (`.log.csv.<pid>.tmp` for `log.csv`).
+pub fn remove_stale_temporaries(dir: &Path, names: &[&str]) -> Result<()> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(dir, e)),
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let file_name = file_name.to_string_lossy();
+        let ours = names.iter().any(|n| {
+            file_name
+                .strip_prefix(&format!(".{n}."))
+                .and_then(|rest| rest.strip_suffix(".tmp"))
+                .is_some_and(|pid| pid.bytes().all(|b| b.is_ascii_digit()))
+        });
+        if ours {
+            let path = entry.path();
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a reader never sees

@@ -92,6 +92,9 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
             },
             quality: number(6)?,
         };
+        let g = &prediction.grasp;
+        crate::limits::check_grasp(g.x, g.y, g.opening, g.jaw)
+            .map_err(|m| Error::parse(path, line, m))?;
         out.entry(image.to_string()).or_default().push(prediction);
     }
     for list in out.values_mut() {

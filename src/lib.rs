@@ -12,9 +12,12 @@ pub mod decode;
 pub mod error;
 pub mod eval;
 pub mod grasp;
+pub mod interrupt;
+pub mod limits;
 pub mod metric;
 pub mod model;
 pub mod npz;
+pub mod output;
 pub mod pipeline;
 pub mod progress;
 pub mod protocol;
@@ -23,4 +26,20 @@ pub mod train;
 pub mod visualize;
 
 pub use error::{Error, Result};
+
+/// The crate's version.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The git commit the tool was built from (`abc123def456`, `-modified` appended when tracked files had
+/// changes), or empty when it was not built from a git checkout.
+pub const GIT_COMMIT: &str = env!("CFRA_GIT_COMMIT");
+
+/// The version and, where known, the commit: `0.1.0 (abc123def456)`.
+pub fn build_id() -> String {
+    if GIT_COMMIT.is_empty() {
+        VERSION.to_string()
+    } else {
+        format!("{VERSION} ({GIT_COMMIT})")
+    }
+}
 pub use protocol::Protocol;

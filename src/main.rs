@@ -11,11 +11,23 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     use clap::Parser;
     cfra::allocator::keep_freed_memory();
+    cfra::interrupt::install();
+    // Usage errors exit with 2 (clap), other errors with 1, Ctrl-C with 130 (docs/reliability.md).
     let args = cli::Cli::parse();
     match cli::run(args) {
         Ok(code) => code,
         Err(e) => {
+            let interrupted = e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<cfra::Error>(),
+                    Some(cfra::Error::Interrupted(_))
+                )
+            });
             eprintln!("error: {e:#}");
+            if interrupted {
+                eprintln!("resume with: {}", cli::resume_command());
+                return ExitCode::from(130);
+            }
             ExitCode::FAILURE
         }
     }

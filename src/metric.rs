@@ -84,7 +84,16 @@ impl Raster {
     /// is slow, so per row this computes where the edges cross it; only the pixels within one of a
     /// crossing are tested exactly, and each run between them takes the answer of one pixel of the run
     /// (the answer cannot change away from a crossing).
+    ///
+    /// Only pixels with both coordinates in `[0, RASTER_CANVAS)` are counted (`crate::limits`): every
+    /// image is far smaller, so a rectangle inside its image is filled exactly as scikit-image fills it,
+    /// and one with a side of `1e12` costs at most the canvas's rows of work instead of never ending.
     pub fn fill(corners: &[Point]) -> Raster {
+        Self::fill_within(corners, crate::limits::RASTER_CANVAS - 1)
+    }
+
+    /// [`Raster::fill`] counting pixels with coordinates up to `last` (inclusive) only.
+    fn fill_within(corners: &[Point], last: i64) -> Raster {
         let n = corners.len();
         if n == 0 || corners.iter().flatten().any(|v| !v.is_finite()) {
             return Raster::default();
@@ -98,9 +107,9 @@ impl Raster {
         }
         // skimage: minr = int(max(0, r.min())), maxr = int(ceil(r.max())), likewise for columns.
         let row_lo = min_r.max(0.0) as i64;
-        let row_hi = max_r.ceil() as i64;
+        let row_hi = (max_r.ceil() as i64).min(last);
         let col_lo = min_c.max(0.0) as i64;
-        let col_hi = max_c.ceil() as i64;
+        let col_hi = (max_c.ceil() as i64).min(last);
         let mut spans = Vec::with_capacity((row_hi - row_lo + 1).max(0) as usize);
         let mut area = 0;
         let mut zones: Vec<(i64, i64)> = Vec::with_capacity(2 * n);
@@ -110,12 +119,19 @@ impl Raster {
             let mut j = n - 1;
             for i in 0..n {
                 let ([xi, yi], [xj, yj]) = (corners[i], corners[j]);
+                // Saturating: a far-off corner must not overflow (its zone lies off the canvas anyway).
+                let zone = |x: f64| {
+                    (
+                        (x.floor() as i64).saturating_sub(1),
+                        (x.ceil() as i64).saturating_add(1),
+                    )
+                };
                 if (yi - y).abs() < VERTEX_EPS {
-                    zones.push((xi.floor() as i64 - 1, xi.ceil() as i64 + 1));
+                    zones.push(zone(xi));
                 }
                 if (yi > y) != (yj > y) || (yi < y) != (yj < y) {
                     let x = xi + (y - yi) * (xj - xi) / (yj - yi);
-                    zones.push((x.floor() as i64 - 1, x.ceil() as i64 + 1));
+                    zones.push(zone(x));
                 }
                 j = i;
             }
@@ -618,6 +634,40 @@ mod tests {
         assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 1.0);
     }
 
+    #[test]
+    fn raster_work_is_bounded_by_the_canvas() {
+        // `pcd0100,300,200,0.1,50,1e12,0.9`: the jaw of 1e12 pixels used to make the fill walk 1e12 rows.
+        let g = Grasp {
+            x: 300.0,
+            y: 200.0,
+            angle: 0.1,
+            opening: 50.0,
+            jaw: 1e12,
+        };
+        let start = std::time::Instant::now();
+        let huge = Raster::fill(&g.to_rect().corners);
+        let canvas = crate::limits::RASTER_CANVAS;
+        assert!(huge.area() > 0 && huge.area() <= canvas * canvas);
+        assert!(huge
+            .pixels()
+            .all(|(r, c)| (0..canvas).contains(&r) && (0..canvas).contains(&c)));
+        let truth = Raster::fill(&square(280.0, 180.0, 40.0).corners);
+        assert!(huge.iou(&truth) < 0.01);
+        assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
+        // Corners at +-1e300 and infinities must not overflow.
+        let far = [
+            [-1e300, -1e300],
+            [1e300, -1e300],
+            [1e300, 1e300],
+            [-1e300, 1e300],
+        ];
+        assert!(Raster::fill(&far).area() <= canvas * canvas);
+        assert_eq!(
+            Raster::fill(&[[0.0, 0.0], [f64::INFINITY, 0.0], [0.0, 1.0]]).area(),
+            0
+        );
+    }
+
     fn arb_grasp() -> impl Strategy<Value = Grasp> {
         (
             // Centres far enough from 0 that no corner goes negative, even moved by 15 px.
@@ -645,6 +695,31 @@ mod tests {
                 prop_assert!((ab - ba).abs() < 1e-9, "{mode:?}: {ab} vs {ba}");
                 prop_assert!((0.0..=1.0).contains(&ab));
             }
+        }
+
+        /// The bounded fill equals the unbounded one (scikit-image's) for any rectangle inside its image,
+        /// even with the canvas cut down to the image itself.
+        #[test]
+        fn bounded_raster_equals_unbounded_inside_the_image(
+            size in 16i64..1024,
+            fx in 0.0..1.0f64, fy in 0.0..1.0f64,
+            angle in -3.2..3.2f64, fo in 0.0..1.0f64, fj in 0.0..1.0f64,
+        ) {
+            let side = size as f64 - 1.0;
+            let (opening, jaw) = (fo * side * 0.7, fj * side * 0.7);
+            let reach = 0.5 * opening.hypot(jaw); // centre to corner, at any angle
+            let g = Grasp {
+                x: reach + fx * (side - 2.0 * reach),
+                y: reach + fy * (side - 2.0 * reach),
+                angle,
+                opening,
+                jaw,
+            };
+            let r = g.to_rect();
+            prop_assume!(r.corners.iter().flatten().all(|&v| (0.0..=side).contains(&v)));
+            let unbounded = Raster::fill_within(&r.corners, i64::MAX / 2);
+            prop_assert_eq!(&Raster::fill_within(&r.corners, size - 1), &unbounded);
+            prop_assert_eq!(&Raster::fill(&r.corners), &unbounded);
         }
 
         #[test]

@@ -20,6 +20,11 @@ pub struct Array {
 
 /// Reads every array of an `.npz` file, keyed by name without the `.npy` suffix.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, Array>> {
+    read_npz_within(path, crate::limits::MAX_MEMBER_BYTES)
+}
+
+/// [`read_npz`] with members of at most `limit` uncompressed bytes.
+fn read_npz_within(path: &Path, limit: u64) -> Result<BTreeMap<String, Array>> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut archive = zip::ZipArchive::new(file)
         .map_err(|e| Error::format(path, format!("not an npz (zip) archive: {e}")))?;
@@ -29,10 +34,28 @@ pub fn read_npz(path: &Path) -> Result<BTreeMap<String, Array>> {
             .by_index(i)
             .map_err(|e| Error::format(path, format!("archive member {i}: {e}")))?;
         let name = member.name().to_string();
-        let mut bytes = Vec::new();
-        member
+        // Never trust the declared size alone: read at most the limit plus one byte, so a member that
+        // inflates past it (whatever its header says) is refused without being held in memory.
+        if member.size() > limit {
+            return Err(Error::format(
+                path,
+                format!(
+                    "member {name:?}: {} bytes uncompressed, over the limit of {limit}",
+                    member.size()
+                ),
+            ));
+        }
+        let mut bytes = Vec::with_capacity(member.size().min(limit) as usize);
+        (&mut member)
+            .take(limit + 1)
             .read_to_end(&mut bytes)
             .map_err(|e| Error::format(path, format!("member {name:?}: {e}")))?;
+        if bytes.len() as u64 > limit {
+            return Err(Error::format(
+                path,
+                format!("member {name:?}: inflates past the limit of {limit} bytes"),
+            ));
+        }
         let key = name.strip_suffix(".npy").unwrap_or(&name).to_string();
         let array = parse_npy(&bytes)
             .map_err(|message| Error::format(path, format!("array {key:?}: {message}")))?;
@@ -48,7 +71,7 @@ pub fn parse_npy(bytes: &[u8]) -> std::result::Result<Array, String> {
     }
     let major = bytes[6];
     let (header_len, start) = match major {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10usize),
         2 | 3 => {
             if bytes.len() < 12 {
                 return Err("truncated header".into());
@@ -61,7 +84,7 @@ pub fn parse_npy(bytes: &[u8]) -> std::result::Result<Array, String> {
         v => return Err(format!("unsupported .npy version {v}")),
     };
     let header = bytes
-        .get(start..start + header_len)
+        .get(start..start.saturating_add(header_len))
         .ok_or("truncated header")?;
     let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
     let descr = header_value(header, "descr").ok_or("header has no 'descr'")?;
@@ -71,7 +94,16 @@ pub fn parse_npy(bytes: &[u8]) -> std::result::Result<Array, String> {
         .starts_with("True");
     let shape_text = header_value(header, "shape").ok_or("header has no 'shape'")?;
     let shape = parse_shape(shape_text)?;
-    let count: usize = shape.iter().product();
+    let count = shape
+        .iter()
+        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+        .filter(|&c| c <= crate::limits::MAX_ARRAY_ELEMENTS)
+        .ok_or_else(|| {
+            format!(
+                "shape {shape:?} has more than {} elements",
+                crate::limits::MAX_ARRAY_ELEMENTS
+            )
+        })?;
     let payload = &bytes[start + header_len..];
     let (size, big_endian, is_f32) = match descr {
         "<f4" | "=f4" => (4, false, true),
@@ -120,6 +152,9 @@ fn header_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
 
 fn parse_shape(text: &str) -> std::result::Result<Vec<usize>, String> {
     let inner = text.trim().trim_start_matches('(').trim_end_matches(')');
+    if inner.matches(',').count() > 32 {
+        return Err(format!("shape {text} has more than 32 dimensions"));
+    }
     inner
         .split(',')
         .map(str::trim)
@@ -217,5 +252,32 @@ mod tests {
         let mut b = npy_bytes(&[4, 4], &[0.0; 16]);
         b.truncate(b.len() - 8);
         assert!(parse_npy(&b).unwrap_err().contains("needs 64 bytes"));
+    }
+
+    #[test]
+    fn hostile_shapes_are_refused_without_allocating() {
+        // 2^32 x 2^32 overflows usize on multiplication; 2^20 x 2^20 is past the element limit.
+        for shape in ["(4294967296, 4294967296)", "(1048576, 1048576)"] {
+            let header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+            let mut b = b"\x93NUMPY\x01\x00".to_vec();
+            b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+            b.extend_from_slice(header.as_bytes());
+            let e = parse_npy(&b).unwrap_err();
+            assert!(e.contains("more than"), "{shape}: {e}");
+        }
+        // A header length past the end of the bytes.
+        let mut b = b"\x93NUMPY\x02\x00".to_vec();
+        b.extend_from_slice(&u32::MAX.to_le_bytes());
+        assert!(parse_npy(&b).unwrap_err().contains("truncated"));
+    }
+
+    #[test]
+    fn members_past_the_size_limit_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.npz");
+        write_npz(&path, &[("q", &[64, 64], &[0.5; 64 * 64])]).unwrap();
+        assert!(read_npz_within(&path, 1 << 20).is_ok());
+        let e = read_npz_within(&path, 1000).unwrap_err().to_string();
+        assert!(e.contains("big.npz") && e.contains("limit"), "{e}");
     }
 }

@@ -9,6 +9,13 @@
 //! A NaN or infinite loss stops the run with an error; the last good checkpoint stays. The learning rate
 //! is constant (the paper's setting) or, with `cosine`, decays as a half cosine from `lr` to 0 over all
 //! the run's steps (a function of the step count, so resuming keeps it).
+//!
+//! A run folder is claimed like any output (`crate::output`): a folder holding a run is continued with
+//! `resume` or started again with `overwrite`, never silently replaced. `resume` refuses settings that
+//! would change the trajectory (seed, lr, batch, fold, protocol, network, augmentation, schedule, the
+//! fold's ids and the annotations' contents), naming each; the number of epochs may grow under a constant
+//! rate. Ctrl-C (`crate::interrupt`) stops after the current step: the epoch in progress is dropped and
+//! `last` stays the newest whole epoch, from which `resume` continues bit for bit.
 
 use crate::dataset::split::Split;
 use crate::dataset::synth::Rng;
@@ -16,7 +23,7 @@ use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode, DecodeParams, Maps};
 use crate::eval::{summarize, ImageResult};
 use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
-use crate::model::checkpoint::{self, Sidecar};
+use crate::model::checkpoint::{self, RunSettings, Sidecar};
 use crate::model::kernels::Kernels;
 use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
@@ -42,6 +49,8 @@ pub struct TrainConfig {
     pub protocol: Protocol,
     pub out: PathBuf,
     pub resume: bool,
+    /// Start again in a folder that holds a run (its run files are removed; nothing else is).
+    pub overwrite: bool,
     pub augment: bool,
     /// Cosine decay of the learning rate from `lr` to 0 over the run (the paper's is constant).
     pub cosine: bool,
@@ -240,8 +249,144 @@ pub fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
         .collect()
 }
 
+/// Checks the settings a run is started with against the stated limits (`crate::limits`).
+fn check_settings(cfg: &TrainConfig) -> Result<()> {
+    use crate::limits::{check_count, MAX_BATCH, MAX_EPOCHS};
+    checkpoint::check_config(&cfg.config).map_err(Error::Invalid)?;
+    check_count(cfg.batch, MAX_BATCH, "batch")?;
+    check_count(cfg.epochs, MAX_EPOCHS, "epochs")?;
+    // An infinite rate is let through: it is how the tests make a loss diverge on purpose.
+    if cfg.lr.is_nan() || cfg.lr <= 0.0 {
+        return Err(Error::Invalid(format!("lr {}: must be positive", cfg.lr)));
+    }
+    crate::output::check_not_input(
+        ("the run folder", &cfg.out),
+        &[("the dataset", &cfg.dataset), ("the split", &cfg.split)],
+    )
+}
+
+/// A folder that already holds a run is continued (`resume`) or started again (`overwrite`: its run
+/// files go, nothing else does); without either it is refused. Stale staging folders and temporary
+/// files of a killed run are finished or removed.
+fn claim_run_folder(cfg: &TrainConfig) -> Result<()> {
+    let existing = crate::output::existing_run(&cfg.out);
+    if !existing.is_empty() && !cfg.resume {
+        if !cfg.overwrite {
+            let names: Vec<String> = existing
+                .iter()
+                .filter_map(|p| p.file_name())
+                .map(|n| n.to_string_lossy().into_owned())
+                .collect();
+            return Err(Error::Invalid(format!(
+                "{}: already holds a training run ({}); give --resume to continue it or \
+                 --overwrite to start it again",
+                cfg.out.display(),
+                names.join(", ")
+            )));
+        }
+        for path in &existing {
+            std::fs::remove_file(path).map_err(|e| Error::io(path, e))?;
+        }
+        for stem in ["last", "best"] {
+            let next = checkpoint::staging(&cfg.out, stem);
+            if next.is_dir() {
+                std::fs::remove_dir_all(&next).map_err(|e| Error::io(&next, e))?;
+            }
+        }
+    }
+    for stem in ["last", "best"] {
+        checkpoint::recover(&cfg.out, stem)?;
+    }
+    crate::error::remove_stale_temporaries(&cfg.out, &crate::output::RUN_FILES)
+}
+
+/// Why a run cannot be resumed with `cfg`, naming each setting that differs; `Ok` when it can.
+/// The number of epochs may change under a constant learning rate (each epoch's order and augmentation
+/// depend on the seed and the epoch alone, so the first N epochs of a longer run are the N epochs of a
+/// shorter one), but not below the epochs already done, and not under `cosine`, whose schedule spans
+/// the whole run.
+fn check_resume(
+    side: &Sidecar,
+    cfg: &TrainConfig,
+    split_dataset: &str,
+    now: &RunSettings,
+) -> std::result::Result<(), String> {
+    let Some(then) = &side.run else {
+        return Err(
+            "the checkpoint does not record its training settings (made by an older cfra); \
+                    start a new run folder"
+                .into(),
+        );
+    };
+    let mut differences = Vec::new();
+    let mut differ = |name: &str, was: String, is: String| {
+        if was != is {
+            differences.push(format!("{name} was {was}, now {is}"));
+        }
+    };
+    differ(
+        "preset/network",
+        format!("{:?}", side.config),
+        format!("{:?}", cfg.config),
+    );
+    differ(
+        "variant",
+        side.variant.name().into(),
+        cfg.variant.name().into(),
+    );
+    differ(
+        "input",
+        format!("{:?}", side.input),
+        format!("{:?}", cfg.input),
+    );
+    differ(
+        "protocol",
+        side.protocol.name().into(),
+        cfg.protocol.name().into(),
+    );
+    differ("fold", side.fold.to_string(), cfg.fold.to_string());
+    differ("seed", side.seed.to_string(), cfg.seed.to_string());
+    differ("lr", then.lr.to_string(), now.lr.to_string());
+    differ("batch", then.batch.to_string(), now.batch.to_string());
+    differ("cosine", then.cosine.to_string(), now.cosine.to_string());
+    differ("augment", then.augment.to_string(), now.augment.to_string());
+    differ(
+        "split dataset",
+        side.split_dataset.clone(),
+        split_dataset.to_string(),
+    );
+    differ("fold samples", then.fold_ids.clone(), now.fold_ids.clone());
+    differ(
+        "annotations",
+        then.annotations.clone(),
+        now.annotations.clone(),
+    );
+    if then.epochs != now.epochs {
+        if then.cosine {
+            differences.push(format!(
+                "epochs was {}, now {} (the cosine schedule spans the whole run)",
+                then.epochs, now.epochs
+            ));
+        } else if now.epochs < side.epoch {
+            differences.push(format!(
+                "epochs is {}, but the run has done {} already",
+                now.epochs, side.epoch
+            ));
+        }
+    }
+    if differences.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}; resume with the run's settings or start a new run folder",
+            differences.join("; ")
+        ))
+    }
+}
+
 /// Trains (or resumes) a run.
 pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
+    check_settings(cfg)?;
     let started = Instant::now();
     let dataset = Dataset::open(&cfg.dataset, Default::default())?;
     let split = Split::read(&cfg.split)?;
@@ -261,6 +406,21 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     if train_samples.is_empty() {
         return Err(Error::Invalid("the fold has no train samples".into()));
     }
+    let run_settings = RunSettings {
+        epochs: cfg.epochs,
+        batch: cfg.batch,
+        lr: cfg.lr,
+        cosine: cfg.cosine,
+        augment: cfg.augment,
+        fold_ids: crate::dataset::split::fingerprint(
+            fold.train
+                .iter()
+                .chain(&fold.val)
+                .chain(&fold.test)
+                .map(String::as_str),
+        ),
+        annotations: dataset.annotation_fingerprint(),
+    };
     let (net, varmap) = cfra::build(&cfg.config, cfg.variant, cfg.input, cfg.seed, device)?;
     let mut adam = Adam::new(&varmap, cfg.lr)?;
     let log_path = cfg.out.join("log.csv");
@@ -268,18 +428,11 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     let mut log: Vec<EpochLog> = Vec::new();
     let mut start_epoch = 0;
     let (mut best_epoch, mut best_acc) = (0usize, f64::NEG_INFINITY);
+    claim_run_folder(cfg)?;
     if cfg.resume && last_j.is_file() {
         let side = checkpoint::read_sidecar(&last_j)?;
-        if side.config != cfg.config
-            || side.variant != cfg.variant
-            || side.input != cfg.input
-            || side.split_dataset != split.dataset
-        {
-            return Err(Error::Invalid(format!(
-                "{}: the run was made with other settings; start a new run folder",
-                last_j.display()
-            )));
-        }
+        check_resume(&side, cfg, &split.dataset, &run_settings)
+            .map_err(|m| Error::Invalid(format!("{}: cannot resume: {m}", cfg.out.display())))?;
         checkpoint::load_into(&varmap, &last_w, device)?;
         adam.load_state(
             &checkpoint::load_tensors(&last_o, device)?,
@@ -346,6 +499,14 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                 adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
             }
             adam.backward_step(&total)?;
+            if crate::interrupt::requested() {
+                bar.finish_and_clear();
+                return Err(Error::Interrupted(format!(
+                    "Ctrl-C in epoch {} (the epoch is dropped); {} holds the last whole epoch",
+                    epoch + 1,
+                    cfg.out.join("last").display()
+                )));
+            }
             sums[0] += value * chunk.len() as f64;
             for k in 0..4 {
                 sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
@@ -401,6 +562,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             best_epoch,
             best_val_accuracy: Some(best_acc),
             train_loss: row.loss,
+            run: Some(run_settings.clone()),
         };
         log.push(row);
         let state = adam.state();

@@ -37,6 +37,7 @@ fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
         best_epoch: 0,
         best_val_accuracy: None,
         train_loss: 0.0,
+        run: None,
     }
 }
 

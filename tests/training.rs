@@ -44,26 +44,29 @@ fn dataset(dir: &Path, images: usize) -> (String, String) {
     )
 }
 
+/// Trains the tiny network for 2 epochs; `extra` adds flags or overrides these.
 fn train(ds: &str, split: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let defaults = [
+        ("--preset", "tiny"),
+        ("--input-size", "64"),
+        ("--batch", "4"),
+        ("--lr", "1e-3"),
+        ("--epochs", "2"),
+    ];
     let mut args = vec![
         "train",
         "--dataset",
         ds,
         "--split",
         split,
-        "--preset",
-        "tiny",
-        "--input-size",
-        "64",
-        "--batch",
-        "4",
-        "--lr",
-        "1e-3",
-        "--epochs",
-        "2",
         "-o",
         out.to_str().unwrap(),
     ];
+    for (flag, value) in defaults {
+        if !extra.contains(&flag) {
+            args.extend([flag, value]);
+        }
+    }
     args.extend_from_slice(extra);
     cfra(&args)
 }
@@ -101,31 +104,42 @@ fn resumed_run_ends_with_the_same_weights() {
     assert_eq!(log.lines().count(), 3, "header + 2 epochs: {log}");
     assert!(log.lines().next().unwrap().contains("val_accuracy"));
 
-    // A diverging loss stops with an error and leaves the last good checkpoint.
+    // An existing run is not restarted without --resume or --overwrite, and --resume refuses settings
+    // that would change the trajectory, naming each; the checkpoint is left as it was.
     let before = fs::read(resumed.join("last.safetensors")).unwrap();
-    let out = cfra(&[
-        "train",
-        "--dataset",
-        &ds,
-        "--split",
-        &split,
-        "--preset",
-        "tiny",
-        "--input-size",
-        "64",
-        "--batch",
-        "4",
-        "--lr",
-        "inf",
-        "--epochs",
-        "4",
-        "--resume",
-        "-o",
-        resumed.to_str().unwrap(),
-    ]);
+    let out = train(&ds, &split, &resumed, &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--resume"), "{}", stderr(&out));
+    for (flag, value, named) in [
+        ("--lr", "2e-3", "lr was 0.001, now 0.002"),
+        ("--seed", "5", "seed was 0, now 5"),
+        ("--batch", "3", "batch was 4, now 3"),
+        ("--input-size", "32", "preset/network"),
+    ] {
+        let out = train(&ds, &split, &resumed, &["--resume", flag, value]);
+        assert_eq!(out.status.code(), Some(1), "{flag}");
+        assert!(stderr(&out).contains(named), "{flag}: {}", stderr(&out));
+    }
+    let out = train(&ds, &split, &resumed, &["--resume", "--no-augment"]);
+    assert!(
+        stderr(&out).contains("augment was true"),
+        "{}",
+        stderr(&out)
+    );
+    let out = train(&ds, &split, &resumed, &["--resume", "--cosine"]);
+    assert!(
+        stderr(&out).contains("cosine was false"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(fs::read(resumed.join("last.safetensors")).unwrap(), before);
+
+    // A diverging loss stops with an error and writes no checkpoint.
+    let diverged = dir.path().join("diverged");
+    let out = train(&ds, &split, &diverged, &["--lr", "inf"]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("loss is"), "{}", stderr(&out));
-    assert_eq!(fs::read(resumed.join("last.safetensors")).unwrap(), before);
+    assert!(!diverged.join("last.safetensors").exists());
 
     // Model evaluation is deterministic and reports timing.
     let eval = || {
@@ -182,6 +196,27 @@ fn resumed_run_ends_with_the_same_weights() {
     assert!(predicted.as_array().unwrap().len() <= 3);
     let out = cfra(&["grasps", "--maps", maps.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
+
+    // A finished run extends with more epochs under a constant rate (one epoch more here) ...
+    let out = train(&ds, &split, &resumed, &["--resume", "--epochs", "3"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let log = fs::read_to_string(resumed.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 4, "header + 3 epochs: {log}");
+    // ... but not with fewer epochs than it has done, and not after its annotations changed.
+    let out = train(&ds, &split, &resumed, &["--resume", "--epochs", "1"]);
+    assert!(
+        stderr(&out).contains("has done 3 already"),
+        "{}",
+        stderr(&out)
+    );
+    let cpos = Path::new(&ds).join("01/pcd0100cpos.txt");
+    let text = fs::read_to_string(&cpos).unwrap();
+    let (first, rest) = text.split_once(' ').unwrap();
+    let moved = first.parse::<f64>().unwrap() + 1.0;
+    fs::write(&cpos, format!("{moved} {rest}")).unwrap();
+    let out = train(&ds, &split, &resumed, &["--resume", "--epochs", "3"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("annotations was"), "{}", stderr(&out));
 }
 
 #[test]

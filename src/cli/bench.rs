@@ -20,7 +20,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "full")]
     variants: String,
     /// Timed runs of each network figure (after one warm-up).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = super::bounded(cfra::limits::MAX_BENCH_RUNS))]
     runs: usize,
     /// Skip the network timings (data figures and sizes only).
     #[arg(long)]

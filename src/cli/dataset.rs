@@ -30,7 +30,7 @@ enum DatasetCommand {
     Depth {
         dir: PathBuf,
         /// Worker threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = super::bounded(cfra::limits::MAX_JOBS))]
         jobs: Option<usize>,
         /// Rewrite depth images that already exist.
         #[arg(long)]

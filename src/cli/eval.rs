@@ -24,7 +24,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     fold: usize,
     /// Images per forward pass (with --model).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: usize,
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -35,7 +35,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "compat")]
     protocol: Protocol,
     /// An image succeeds if any of its k best predictions matches.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
     /// A match needs IoU strictly above this.
     #[arg(long, default_value_t = 0.25)]
@@ -52,6 +52,19 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    if let Some(out) = &args.per_image {
+        let inputs = [
+            ("--dataset", Some(&args.dataset)),
+            ("--predictions", args.predictions.as_ref()),
+            ("--model", args.model.as_ref()),
+            ("--split", args.split.as_ref()),
+        ];
+        let inputs: Vec<(&str, &std::path::Path)> = inputs
+            .iter()
+            .filter_map(|(flag, p)| p.map(|p| (*flag, p.as_path())))
+            .collect();
+        cfra::output::check_not_input(("--per-image", out), &inputs)?;
+    }
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let mut config = EvalConfig::new(args.protocol);

@@ -12,7 +12,7 @@ pub struct GraspsArgs {
     #[arg(long)]
     maps: PathBuf,
     /// How many grasps at most.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
     /// compat (blur the angle map, as the reference) or strict (blur cos and sin).
     #[arg(long, default_value = "compat")]

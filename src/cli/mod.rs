@@ -64,6 +64,33 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// A count flag's parser: `1..=max` (the limits of `cfra::limits`), so a value past it is a usage error
+/// naming the flag (exit code 2) instead of an allocation that cannot succeed.
+pub fn bounded(max: usize) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..=max as u64)
+}
+
+/// The command line that continues an interrupted run: this one, with `--resume` for `train` and
+/// without `--overwrite` (the output is this command's own by now).
+pub fn resume_command() -> String {
+    let mut args: Vec<String> = std::env::args().filter(|a| a != "--overwrite").collect();
+    if args.get(1).is_some_and(|c| c == "train") && !args.iter().any(|a| a == "--resume") {
+        args.push("--resume".into());
+    }
+    args.iter()
+        .map(|a| {
+            if a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./=:,".contains(c))
+            {
+                a.clone()
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Prints a value as pretty JSON on stdout.
 pub fn print_json(value: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(value)?);

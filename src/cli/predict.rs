@@ -15,7 +15,7 @@ pub struct PredictArgs {
     /// Depth image (float TIFF), for depth or RGB-D models.
     #[arg(long)]
     depth: Option<PathBuf>,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
     /// Decoding: compat (blur the angle) or strict (blur cos and sin).
     #[arg(long, default_value = "strict")]
@@ -30,6 +30,16 @@ pub struct PredictArgs {
 }
 
 pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
+    if let Some(maps) = &args.maps {
+        let mut inputs = vec![
+            ("--model", args.model.as_path()),
+            ("IMAGE", args.image.as_path()),
+        ];
+        if let Some(depth) = &args.depth {
+            inputs.push(("--depth", depth.as_path()));
+        }
+        cfra::output::check_not_input(("--maps", maps), &inputs)?;
+    }
     let device = super::device(&args.device)?;
     let (net, _) = checkpoint::load_model(&args.model, &device)?;
     let (grasps, maps) = cfra::train::predict_image(

@@ -18,6 +18,10 @@ pub struct ReproduceArgs {
     quick: bool,
     #[arg(short = 'o', long)]
     output: PathBuf,
+    /// Write into a non-empty folder that is not an earlier reproduction, and let generated data replace
+    /// a folder in its way (OUT_DIR/data/<name>).
+    #[arg(long)]
+    overwrite: bool,
     #[arg(long, default_value = "cpu")]
     device: String,
 }
@@ -36,9 +40,12 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         ),
         _ => bail!("give --config FILE or --quick"),
     };
+    if let Some(config) = &args.config {
+        cfra::output::check_not_input(("-o", &args.output), &[("--config", config)])?;
+    }
     let cfg = ReproConfig::parse(&text, &origin)?;
     let device = super::device(&args.device)?;
-    let outcome = reproduce::run(&cfg, &base, &args.output, &device)?;
+    let outcome = reproduce::run(&cfg, &base, &args.output, args.overwrite, &device)?;
     let report_path = report::write_report(&args.output, &cfg.name, &outcome, &text)?;
     println!(
         "## Table I\n\n{}",
@@ -73,6 +80,9 @@ pub struct AblateArgs {
     options: super::train::TrainOptions,
     #[arg(short = 'o', long)]
     output: PathBuf,
+    /// Write into a non-empty folder that is not an earlier `cfra ablate` output.
+    #[arg(long)]
+    overwrite: bool,
     #[arg(long, default_value = "cpu")]
     device: String,
 }
@@ -95,6 +105,11 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         cosine: o.cosine,
         augment: !o.no_augment,
     };
+    cfra::output::check_not_input(
+        ("-o", &args.output),
+        &[("--dataset", &args.dataset), ("--split", &args.split)],
+    )?;
+    cfra::output::claim(&args.output, "ablate", args.overwrite)?;
     let device = super::device(&args.device)?;
     let name = reproduce::paper_dataset(dataset.format);
     let mut results = Vec::new();

@@ -17,7 +17,7 @@ pub struct SplitArgs {
     /// order) or object-wise (grouped by object id).
     #[arg(long)]
     mode: SplitMode,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_FOLDS))]
     folds: usize,
     #[arg(long, default_value_t = 123)]
     seed: u32,
@@ -34,6 +34,11 @@ pub struct SplitArgs {
 }
 
 pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
+    let mut inputs = vec![("--dataset", args.dataset.as_path())];
+    if let Some(objects) = &args.objects {
+        inputs.push(("--objects", objects.as_path()));
+    }
+    cfra::output::check_not_input(("-o", &args.output), &inputs)?;
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let objects = if args.mode == SplitMode::ObjectWise {

@@ -11,7 +11,7 @@ pub struct SynthArgs {
     layout: Layout,
     #[arg(short = 'o', long)]
     output: PathBuf,
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 40, value_parser = super::bounded(cfra::limits::MAX_SYNTH_IMAGES))]
     images: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -21,6 +21,10 @@ pub struct SynthArgs {
     /// Write the annotation files only (no images, depth or point clouds): for metric experiments.
     #[arg(long)]
     annotations_only: bool,
+    /// Write into a non-empty folder that is not an earlier `cfra synth` output (files of the same names
+    /// are replaced, nothing else is removed).
+    #[arg(long)]
+    overwrite: bool,
     #[arg(long)]
     json: bool,
 }
@@ -33,7 +37,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
         point_clouds: !args.no_point_clouds,
         annotations_only: args.annotations_only,
     };
-    let summary = synth::generate(&args.output, &cfg)?;
+    let summary = synth::generate_into(&args.output, &cfg, args.overwrite)?;
     if args.json {
         super::print_json(&summary)?;
     } else {

@@ -18,9 +18,9 @@ pub struct TrainOptions {
     /// rgb, depth or rgbd.
     #[arg(long, default_value = "rgb")]
     pub input: Input,
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = super::bounded(cfra::limits::MAX_EPOCHS))]
     pub epochs: usize,
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     pub batch: usize,
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
@@ -39,8 +39,11 @@ impl TrainOptions {
     pub fn config(&self) -> anyhow::Result<Config> {
         let mut config = Config::preset(&self.preset).map_err(anyhow::Error::msg)?;
         if let Some(s) = self.input_size {
+            cfra::limits::check_input_size(s, "--input-size")?;
             config.input_size = s;
         }
+        cfra::limits::check_count(self.batch, cfra::limits::MAX_BATCH, "--batch")?;
+        cfra::limits::check_count(self.epochs, cfra::limits::MAX_EPOCHS, "--epochs")?;
         Ok(config)
     }
 }
@@ -63,9 +66,12 @@ pub struct TrainArgs {
     protocol: Protocol,
     #[arg(short = 'o', long)]
     output: PathBuf,
-    /// Continue from RUN_DIR/last.
+    /// Continue from RUN_DIR/last (refused when a setting that decides the trajectory differs).
     #[arg(long)]
     resume: bool,
+    /// Start again in a folder that holds a run: its run files (best.*, last.*, log.csv) are removed.
+    #[arg(long, conflicts_with = "resume")]
+    overwrite: bool,
     /// Stop after this many epochs (the run can be resumed).
     #[arg(long)]
     stop_after: Option<usize>,
@@ -92,6 +98,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         protocol: args.protocol,
         out: args.output.clone(),
         resume: args.resume,
+        overwrite: args.overwrite,
         augment: !o.no_augment,
         cosine: o.cosine,
         stop_after: args.stop_after,

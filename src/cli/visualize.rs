@@ -34,10 +34,10 @@ pub struct VisualizeArgs {
     #[arg(long, default_value_t = 0)]
     fold: usize,
     /// How many images (from the split's test set, or the dataset's first).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_PANELS))]
     count: usize,
     /// Predicted rectangles drawn (and scored) per image.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
     /// compat or strict: the view, the decoding and the metric.
     #[arg(long, default_value = "compat")]

@@ -165,6 +165,29 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// Fingerprint of what the samples' annotation files say: each id with the exact bits of its
+    /// positive and negative rectangles, in sample order (16 hex digits). An edited annotation changes
+    /// it even where the ids stay; images are not read.
+    pub fn annotation_fingerprint(&self) -> String {
+        let texts: Vec<String> = self
+            .samples
+            .iter()
+            .map(|s| {
+                let mut text = s.id.clone();
+                for (sign, rects) in [('+', &s.positives), ('-', &s.negatives)] {
+                    for r in rects {
+                        text.push(sign);
+                        for v in r.corners.iter().flatten() {
+                            text.push_str(&format!("{:x},", v.to_bits()));
+                        }
+                    }
+                }
+                text
+            })
+            .collect();
+        split::fingerprint(texts.iter().map(String::as_str))
+    }
+
     /// Discovers and reads the annotations under `root`.
     pub fn open(root: &Path, choice: FormatChoice) -> Result<Dataset> {
         if !root.is_dir() {

@@ -42,7 +42,13 @@ fn finite_numbers(line: &[u8], separator: Option<u8>) -> Result<Vec<f64>, String
     let mut values = Vec::with_capacity(fields.len());
     for f in fields {
         match f.parse::<f64>() {
-            Ok(v) if v.is_finite() => values.push(v),
+            Ok(v) if v.is_finite() && v.abs() <= crate::limits::MAX_COORDINATE => values.push(v),
+            Ok(v) if v.is_finite() => {
+                return Err(format!(
+                    "{v} is beyond the limit of {} pixels (docs/reliability.md)",
+                    crate::limits::MAX_COORDINATE
+                ))
+            }
             _ => return Err(format!("unreadable number {f:?} in {:?}", text.trim())),
         }
     }

@@ -186,8 +186,13 @@ pub fn make_split(
     if n < 2 {
         return Err(Error::Invalid(format!("{n} sample(s): too few to split")));
     }
-    if cfg.folds == 0 {
-        return Err(Error::Invalid("--folds must be at least 1".into()));
+    if cfg.folds == 0 || cfg.folds > crate::limits::MAX_FOLDS.min(n) {
+        return Err(Error::Invalid(format!(
+            "--folds {}: must be in 1..={} (at most {} and at most the {n} samples)",
+            cfg.folds,
+            crate::limits::MAX_FOLDS.min(n),
+            crate::limits::MAX_FOLDS
+        )));
     }
     if !(0.0..1.0).contains(&cfg.test_fraction) {
         return Err(Error::Invalid("--test-fraction must be in [0, 1)".into()));

@@ -67,6 +67,18 @@ pub struct SynthSummary {
     pub negative: usize,
 }
 
+/// [`generate`] into a folder `cfra synth` owns (see `crate::output`): an absent or empty folder, or an
+/// earlier output of `synth` (marked by `.cfra-synth.json`), which is emptied first so no stale file stays.
+/// Any other folder is refused unless `overwrite`; then files of the same names are replaced and nothing
+/// else is removed.
+pub fn generate_into(out: &Path, cfg: &SynthConfig, overwrite: bool) -> Result<SynthSummary> {
+    if crate::output::is_owned(out, "synth") {
+        crate::output::remove_owned(out, "synth", false)?;
+    }
+    crate::output::claim(out, "synth", overwrite)?;
+    generate(out, cfg)
+}
+
 /// SplitMix64: small, fast and the same on every platform.
 #[derive(Debug, Clone)]
 pub struct Rng(u64);
@@ -429,9 +441,7 @@ fn cornell_rect_text(grasps: &[Grasp]) -> String {
 
 /// Generates the dataset under `out`.
 pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
-    if cfg.images == 0 {
-        return Err(Error::Invalid("--images must be at least 1".into()));
-    }
+    crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "--images")?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let (poses, scale) = match cfg.layout {
         Layout::Cornell => (4, 1.0),

@@ -1,7 +1,16 @@
 //! Checkpoints: the weights as safetensors (keys = the `vb.pp` paths, so PyTorch reads them with
 //! `safetensors.torch.load_file`), the optimiser moments in a second safetensors file, and a JSON sidecar
-//! with everything needed to rebuild the network and judge it. Every file is written to a temporary name
-//! and renamed, so an interrupted write leaves the previous checkpoint whole.
+//! with everything needed to rebuild the network and judge it.
+//!
+//! The three files are one unit on disk, whatever instant a run is killed at. A checkpoint `stem` is
+//! first written whole into a staging folder `.<stem>.next/` beside it (each file fsynced, the sidecar
+//! last, then the folder), which makes the new checkpoint *committed*; its files are then renamed into
+//! place one by one, the sidecar last, and the staging folder removed. A reader ([`read_sidecar`],
+//! [`load_tensors`]) takes each file from a committed staging folder when it is still there, so it sees
+//! either the old checkpoint (staging not committed) or the new one (committed, wherever its files are
+//! at that moment), never a mix. [`recover`] finishes an interrupted save (or drops an uncommitted
+//! one) before a run resumes. The layout of a settled run is the plain `stem.safetensors`,
+//! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
 use super::{Config, Input, Variant};
 use crate::{Error, Result};
@@ -31,6 +40,25 @@ pub struct Sidecar {
     pub best_epoch: usize,
     pub best_val_accuracy: Option<f64>,
     pub train_loss: f64,
+    /// The settings that decide the trajectory, checked by `--resume` (absent in checkpoints of cfra
+    /// before 0.1.0's reliability work, which cannot be resumed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run: Option<RunSettings>,
+}
+
+/// What, besides the network, decides a training's trajectory: `--resume` refuses to continue a run
+/// when any of it differs (epochs may grow under a constant learning rate; see `train`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSettings {
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub cosine: bool,
+    pub augment: bool,
+    /// Fingerprint of the fold's sample ids (train, val, test, in order).
+    pub fold_ids: String,
+    /// Fingerprint of the annotation contents of the dataset's samples.
+    pub annotations: String,
 }
 
 /// Paths of the checkpoint named `stem` in `dir`.
@@ -43,10 +71,85 @@ pub fn paths(dir: &Path, stem: &str) -> (PathBuf, PathBuf, PathBuf) {
 }
 
 fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
-    candle_core::safetensors::save(tensors, &tmp)
-        .map_err(|e| Error::format(&tmp, e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    candle_core::safetensors::save(tensors, path)
+        .map_err(|e| Error::format(path, e.to_string()))?;
+    sync_file(path)
+}
+
+fn sync_file(path: &Path) -> Result<()> {
+    std::fs::File::open(path)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| Error::io(path, e))
+}
+
+/// Makes a folder's entries (renames, removals) durable.
+fn sync_dir(dir: &Path) -> Result<()> {
+    match std::fs::File::open(dir).and_then(|f| f.sync_all()) {
+        Ok(()) => Ok(()),
+        // Some file systems refuse to fsync a directory; the renames are still atomic there.
+        Err(e) if e.kind() == std::io::ErrorKind::InvalidInput => Ok(()),
+        Err(e) => Err(Error::io(dir, e)),
+    }
+}
+
+/// The staging folder of checkpoint `stem` in `dir`.
+pub fn staging(dir: &Path, stem: &str) -> PathBuf {
+    dir.join(format!(".{stem}.next"))
+}
+
+/// The file names of checkpoint `stem`, the sidecar last (the order they are written and moved in).
+fn file_names(stem: &str) -> [String; 3] {
+    [
+        format!("{stem}.safetensors"),
+        format!("{stem}.optim.safetensors"),
+        format!("{stem}.json"),
+    ]
+}
+
+/// Whether a staging folder holds a whole new checkpoint (its sidecar, written last, is there).
+fn committed(staging: &Path, stem: &str) -> bool {
+    staging.join(format!("{stem}.json")).is_file()
+}
+
+/// Finishes or drops an interrupted save of checkpoint `stem`: a committed staging folder's remaining
+/// files are moved into place; an uncommitted one is removed (the previous checkpoint is whole).
+pub fn recover(dir: &Path, stem: &str) -> Result<()> {
+    let next = staging(dir, stem);
+    if !next.is_dir() {
+        return Ok(());
+    }
+    if committed(&next, stem) {
+        for name in file_names(stem) {
+            let from = next.join(&name);
+            if from.is_file() {
+                let to = dir.join(&name);
+                std::fs::rename(&from, &to).map_err(|e| Error::io(&to, e))?;
+            }
+        }
+        sync_dir(dir)?;
+    }
+    std::fs::remove_dir_all(&next).map_err(|e| Error::io(&next, e))?;
+    sync_dir(dir)
+}
+
+/// Where a checkpoint file is to be read: from a committed staging folder while it still holds the
+/// file, else at its place.
+fn settled(path: &Path) -> PathBuf {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else {
+        return path.to_path_buf();
+    };
+    let stem = name
+        .strip_suffix(".optim.safetensors")
+        .or_else(|| name.strip_suffix(".safetensors"))
+        .or_else(|| name.strip_suffix(".json"))
+        .unwrap_or(name);
+    let next = staging(dir, stem);
+    let staged = next.join(name);
+    if committed(&next, stem) && staged.is_file() {
+        staged
+    } else {
+        path.to_path_buf()
+    }
 }
 
 /// The weights of a var map by name.
@@ -57,7 +160,7 @@ pub fn weights(varmap: &VarMap) -> HashMap<String, Tensor> {
         .collect()
 }
 
-/// Writes weights, optimiser state and sidecar (the sidecar last: it marks the checkpoint complete).
+/// Writes weights, optimiser state and sidecar as one unit (see the module documentation).
 pub fn save(
     dir: &Path,
     stem: &str,
@@ -66,21 +169,58 @@ pub fn save(
     sidecar: &Sidecar,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let (w, o, j) = paths(dir, stem);
-    save_tensors(&w, &weights(varmap))?;
-    save_tensors(&o, optimiser)?;
+    // A staging folder left by a killed save: finish it or drop it first, so it cannot be mistaken for
+    // the checkpoint being written now.
+    recover(dir, stem)?;
+    let next = staging(dir, stem);
+    std::fs::create_dir_all(&next).map_err(|e| Error::io(&next, e))?;
+    let [w, o, j] = file_names(stem);
+    save_tensors(&next.join(&w), &weights(varmap))?;
+    save_tensors(&next.join(&o), optimiser)?;
     let text = serde_json::to_string_pretty(sidecar).expect("sidecar serialises");
-    crate::error::write_atomic(&j, text.as_bytes())
+    crate::error::write_atomic(&next.join(&j), text.as_bytes())?;
+    sync_dir(&next)?;
+    // Committed: from here on the new checkpoint is the one readers see.
+    recover(dir, stem)
 }
 
 /// Reads a sidecar.
 pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
+    let path = &settled(path);
     let bytes = crate::error::read_file(path)?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))
+    let sidecar: Sidecar =
+        serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))?;
+    check_config(&sidecar.config).map_err(|m| Error::format(path, m))?;
+    Ok(sidecar)
+}
+
+/// Bounds the network sizes a sidecar may ask for (a hostile file must not make the tool allocate
+/// without bound): every width in `1..=MAX_CHANNELS`, the input size as `--input-size` allows.
+pub fn check_config(config: &Config) -> std::result::Result<(), String> {
+    use crate::limits::MAX_CHANNELS;
+    for (name, value) in [
+        ("stem", config.stem),
+        ("cf", config.cf),
+        ("mid", config.mid),
+        ("memory", config.memory),
+        ("decoder", config.decoder),
+    ] {
+        if value == 0 || value > MAX_CHANNELS {
+            return Err(format!(
+                "config.{name} is {value}: must be in 1..={MAX_CHANNELS}"
+            ));
+        }
+    }
+    if config.decoder < 2 {
+        return Err("config.decoder must be at least 2 (the second upsampling halves it)".into());
+    }
+    crate::limits::check_input_size(config.input_size, "config.input_size")
+        .map_err(|e| e.to_string())
 }
 
 /// Loads tensors from a safetensors file.
 pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>> {
+    let path = &settled(path);
     if !path.is_file() {
         return Err(Error::io(
             path,

@@ -215,6 +215,9 @@ pub struct Row {
     pub epochs: usize,
     /// The run folder the row was measured from.
     pub run: String,
+    /// When the number was computed, if it was taken from the cache of an earlier run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cached: Option<String>,
 }
 
 /// A trained and evaluated configuration: its summary and its two evaluations.
@@ -233,12 +236,19 @@ pub struct Evaluation {
     pub summary: crate::metric::Summary,
     pub network_ms_per_image: f64,
     pub end_to_end_ms_per_image: f64,
+    /// Set when the evaluation was read from the cache: when it was computed (UTC).
+    #[serde(default, skip)]
+    pub cached_at: Option<String>,
 }
 
-/// Everything that decides a training's result (its stage key).
+/// Everything that decides a training's result (its stage key): the data (sample ids and annotation
+/// contents), the split, the settings, and the build of the tool (version and git commit), so an upgrade
+/// or an edited annotation never reuses an old number.
 #[derive(Debug, Clone, Serialize)]
 struct StageKey<'a> {
     dataset: &'a str,
+    annotations: String,
+    build: String,
     split: &'a str,
     fold: usize,
     variant: Variant,
@@ -284,6 +294,8 @@ pub fn train_and_evaluate(
     );
     let key = StageKey {
         dataset: &split.dataset,
+        annotations: dataset.annotation_fingerprint(),
+        build: crate::build_id(),
         split: &split_id,
         fold,
         variant,
@@ -314,6 +326,7 @@ pub fn train_and_evaluate(
             protocol: Protocol::Compat,
             out: run.clone(),
             resume: true,
+            overwrite: false,
             augment: settings.augment,
             cosine: settings.cosine,
             stop_after: None,
@@ -325,7 +338,12 @@ pub fn train_and_evaluate(
     let evaluate = |protocol: Protocol, stem: &str| -> Result<Evaluation> {
         let path = run.join(format!("eval-{}.json", protocol.name()));
         if path.is_file() {
-            return read_json(&path);
+            let mut cached: Evaluation = read_json(&path)?;
+            cached.cached_at = std::fs::metadata(&path)
+                .and_then(|m| m.modified())
+                .ok()
+                .map(utc_time);
+            return Ok(cached);
         }
         let (w, _, _) = checkpoint::paths(&run, stem);
         let (net, _) = checkpoint::load_model(&w, device)?;
@@ -345,6 +363,7 @@ pub fn train_and_evaluate(
             summary,
             network_ms_per_image: timing.network_ms_per_image,
             end_to_end_ms_per_image: timing.end_to_end_ms_per_image,
+            cached_at: None,
         };
         write_json(&path, &e)?;
         Ok(e)
@@ -355,6 +374,28 @@ pub fn train_and_evaluate(
         run,
         train: summary,
     })
+}
+
+/// A time as `2026-12-16 07:40 UTC` (days to a civil date by Howard Hinnant's algorithm).
+pub fn utc_time(t: std::time::SystemTime) -> String {
+    let secs = t
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
+    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02} UTC",
+        rest / 3600,
+        rest % 3600 / 60
+    )
 }
 
 /// The dataset name the paper's columns use for a layout.
@@ -390,6 +431,7 @@ fn dataset_folder(
     settings: &DatasetSettings,
     base: &Path,
     out: &Path,
+    overwrite: bool,
 ) -> Result<PathBuf> {
     match (&settings.path, &settings.synthetic) {
         (Some(p), None) => Ok(if p.is_absolute() {
@@ -413,15 +455,15 @@ fn dataset_folder(
             let done = marker.is_file()
                 && read_json::<serde_json::Value>(&marker).ok().as_ref() == Some(&wanted);
             if !done {
-                if dir.exists() {
-                    std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-                }
+                // Only a folder this tool generated is replaced; anything else in the way (a real
+                // dataset kept at OUT_DIR/data/<name>, say) is an error unless --overwrite.
+                crate::output::remove_owned(&dir, "synth", overwrite)?;
                 eprintln!(
                     "generating {} synthetic {name} images in {}",
                     s.images,
                     dir.display()
                 );
-                synth::generate(
+                synth::generate_into(
                     &dir,
                     &SynthConfig {
                         layout,
@@ -430,6 +472,7 @@ fn dataset_folder(
                         point_clouds: false,
                         annotations_only: false,
                     },
+                    false,
                 )?;
                 write_json(&marker, &wanted)?;
             }
@@ -500,10 +543,18 @@ pub struct Outcome {
     pub figures: Vec<(String, PathBuf)>,
 }
 
-/// Runs a whole reproduction into `out`; `base` resolves relative dataset paths.
-pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Result<Outcome> {
+/// Runs a whole reproduction into `out`; `base` resolves relative dataset paths. `out` must be absent,
+/// empty or an earlier reproduction's folder (marked `.cfra-reproduce.json`) unless `overwrite`, which
+/// also lets a generated dataset replace a folder in its way (`OUT_DIR/data/<name>`).
+pub fn run(
+    cfg: &ReproConfig,
+    base: &Path,
+    out: &Path,
+    overwrite: bool,
+    device: &Device,
+) -> Result<Outcome> {
     let started = std::time::Instant::now();
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    crate::output::claim(out, "reproduce", overwrite)?;
     let runs = out.join("runs");
     let figures_dir = out.join("figures");
     std::fs::create_dir_all(&figures_dir).map_err(|e| Error::io(&figures_dir, e))?;
@@ -513,7 +564,7 @@ pub fn run(cfg: &ReproConfig, base: &Path, out: &Path, device: &Device) -> Resul
         figures: Vec::new(),
     };
     for (name, d) in cfg.datasets() {
-        let dir = dataset_folder(name, d, base, out)?;
+        let dir = dataset_folder(name, d, base, out, overwrite)?;
         let dataset = Dataset::open(&dir, Default::default())?;
         let settings = settings_for(&cfg.train, d);
         let table = match name {

@@ -38,8 +38,17 @@ pub fn rows_of(
             parameters: e.train.parameters,
             epochs: e.train.epochs,
             run: e.run.display().to_string(),
+            cached: ev.cached_at.clone(),
         })
         .collect()
+}
+
+/// An accuracy cell, marked when the number was taken from the cache.
+fn accuracy(r: &Row) -> String {
+    match &r.cached {
+        Some(at) => format!("{:.1} (cached: computed {at})", r.accuracy),
+        None => format!("{:.1}", r.accuracy),
+    }
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -55,11 +64,11 @@ pub fn dataset_table(rows: &[Row], table: &str) -> String {
         let sweep: Vec<String> = r.sweep.iter().map(|a| format!("{a:.1}")).collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {:.1} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
             r.dataset,
             r.split,
             r.protocol,
-            r.accuracy,
+            accuracy(r),
             sweep.join(" / "),
             r.test_images,
             r.ms_per_image,
@@ -78,11 +87,11 @@ pub fn ablation_table(rows: &[Row]) -> String {
     for r in rows.iter().filter(|r| r.table == "III") {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {:.1} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {:.1} | {} | {} | {} |",
             r.dataset,
             r.variant,
             r.protocol,
-            r.accuracy,
+            accuracy(r),
             opt(r.paper_accuracy, 1),
             r.ms_per_image,
             opt(r.paper_ms, 0),
@@ -154,7 +163,16 @@ pub fn write_report(
     config_text: &str,
 ) -> Result<PathBuf> {
     let rows = &outcome.rows;
-    let mut md = format!("# {title}\n\nWritten by `cfra reproduce`; every number below was computed by this run.\n\n{PROTOCOLS}\n\n");
+    let provenance = if rows.iter().any(|r| r.cached.is_some()) {
+        "numbers marked `cached` were computed by an earlier run with the same settings, data and build \
+         (the time says when); every other number was computed by this run"
+    } else {
+        "every number below was computed by this run"
+    };
+    let mut md = format!(
+        "# {title}\n\nWritten by `cfra reproduce` {}; {provenance}.\n\n{PROTOCOLS}\n\n",
+        crate::build_id()
+    );
     md.push_str("## Table I: Cornell (and multi-object)\n\n");
     md.push_str(&dataset_table(rows, "I"));
     md.push_str("\n## Table II: Jacquard\n\n");

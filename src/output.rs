@@ -1,0 +1,188 @@
+//! Output folders a command owns, and the rule that nothing else is replaced unasked.
+//!
+//! A command that writes a folder (`synth -o`, `reproduce -o`, `ablate -o`) first claims it: an absent or
+//! empty folder gets a marker file, `.cfra-<command>.json`, and from then on is that command's own
+//! output, which it may replace or refill. A folder that is neither empty nor marked by the same command
+//! is someone else's: writing into it is an error naming the folder and `--overwrite`, the flag that
+//! allows it. A training run is recognised by its own files instead (`last.json`, `log.csv`, ...; see
+//! [`existing_run`]). [`check_not_input`] refuses an output path that is one of the command's inputs.
+//!
+//! Not covered: a file inside an owned folder that the user put there after the command ran is replaced
+//! if it has the name of one of the command's outputs.
+
+use crate::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// The marker of `command`'s output in `dir`.
+pub fn marker(dir: &Path, command: &str) -> PathBuf {
+    dir.join(format!(".cfra-{command}.json"))
+}
+
+/// Whether `dir` holds `command`'s marker.
+pub fn is_owned(dir: &Path, command: &str) -> bool {
+    marker(dir, command).is_file()
+}
+
+/// Whether `dir` is absent or an empty folder.
+pub fn is_empty_or_absent(dir: &Path) -> Result<bool> {
+    match std::fs::read_dir(dir) {
+        Ok(mut entries) => Ok(entries.next().is_none()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(true),
+        Err(e) => Err(Error::io(dir, e)),
+    }
+}
+
+/// Claims `dir` as `command`'s output: creates it and its marker when it is absent or empty, accepts it
+/// when the marker is there, and otherwise refuses unless `overwrite`. Returns whether the folder was
+/// already this command's output.
+pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::Invalid(format!(
+            "{}: exists and is not a folder",
+            dir.display()
+        )));
+    }
+    let owned = is_owned(dir, command);
+    if !owned && !is_empty_or_absent(dir)? && !overwrite {
+        return Err(Error::Invalid(format!(
+            "{}: the folder is not empty and was not written by `cfra {command}` (no {}); \
+             choose another output folder or give --overwrite to write into it",
+            dir.display(),
+            marker(dir, command)
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    if !owned {
+        let text = serde_json::json!({
+            "command": command,
+            "version": crate::VERSION,
+        });
+        crate::error::write_atomic(&marker(dir, command), text.to_string().as_bytes())?;
+    }
+    Ok(owned)
+}
+
+/// Removes `dir` only when it holds `command`'s marker (it is that command's output); a folder without it
+/// is refused unless `overwrite`.
+pub fn remove_owned(dir: &Path, command: &str, overwrite: bool) -> Result<()> {
+    if !dir.exists() {
+        return Ok(());
+    }
+    if !is_owned(dir, command) && !is_empty_or_absent(dir)? && !overwrite {
+        return Err(Error::Invalid(format!(
+            "{}: exists and was not written by `cfra {command}` (no {}); \
+             move it away or give --overwrite to replace it",
+            dir.display(),
+            marker(dir, command)
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+        )));
+    }
+    std::fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// The files that make `dir` a training run, those present.
+pub fn existing_run(dir: &Path) -> Vec<PathBuf> {
+    RUN_FILES
+        .iter()
+        .map(|f| dir.join(f))
+        .filter(|p| p.exists())
+        .collect()
+}
+
+/// What `cfra train` writes in a run folder (and nothing else).
+pub const RUN_FILES: [&str; 7] = [
+    "last.json",
+    "last.safetensors",
+    "last.optim.safetensors",
+    "best.json",
+    "best.safetensors",
+    "best.optim.safetensors",
+    "log.csv",
+];
+
+/// The absolute, symlink-free form of `path`, also when it does not exist yet (its nearest existing
+/// ancestor is resolved and the rest appended).
+pub fn resolved(path: &Path) -> PathBuf {
+    let absolute = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
+    };
+    let mut tail = Vec::new();
+    let mut head = absolute.as_path();
+    loop {
+        if let Ok(real) = head.canonicalize() {
+            let mut out = real;
+            for part in tail.iter().rev() {
+                out.push(part);
+            }
+            return out;
+        }
+        match (head.parent(), head.file_name()) {
+            (Some(parent), Some(name)) => {
+                tail.push(name.to_os_string());
+                head = parent;
+            }
+            _ => return absolute,
+        }
+    }
+}
+
+/// Refuses an output that is one of the inputs (the same file or folder, however spelled).
+/// `output` is `(flag, path)`; each input is `(flag, path)`.
+pub fn check_not_input(output: (&str, &Path), inputs: &[(&str, &Path)]) -> Result<()> {
+    let out = resolved(output.1);
+    for (flag, input) in inputs {
+        if resolved(input) == out {
+            return Err(Error::Invalid(format!(
+                "{} {}: the output is the input given to {flag}",
+                output.0,
+                output.1.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn claims_empty_and_own_folders_only() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("out");
+        assert!(!claim(&dir, "synth", false).unwrap());
+        assert!(claim(&dir, "synth", false).unwrap());
+        // Another command's output, or a user's folder, is refused without --overwrite.
+        let e = claim(&dir, "reproduce", false).unwrap_err().to_string();
+        assert!(e.contains("--overwrite") && e.contains("out"), "{e}");
+        let user = tmp.path().join("user");
+        std::fs::create_dir_all(&user).unwrap();
+        std::fs::write(user.join("notes.txt"), "mine").unwrap();
+        assert!(claim(&user, "synth", false).is_err());
+        assert!(remove_owned(&user, "synth", false).is_err());
+        assert!(user.join("notes.txt").is_file());
+        assert!(!claim(&user, "synth", true).unwrap());
+        assert!(user.join("notes.txt").is_file());
+    }
+
+    #[test]
+    fn output_may_not_be_an_input() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = tmp.path().join("a.csv");
+        std::fs::write(&a, "x").unwrap();
+        let same = tmp.path().join(".").join("a.csv");
+        let e = check_not_input(("--per-image", &same), &[("--predictions", &a)]).unwrap_err();
+        assert!(e.to_string().contains("--predictions"), "{e}");
+        let other = tmp.path().join("b.csv");
+        assert!(check_not_input(("--per-image", &other), &[("--predictions", &a)]).is_ok());
+        let e = check_not_input(("-o", tmp.path()), &[("--dataset", tmp.path())]).unwrap_err();
+        assert!(e.to_string().contains("--dataset"), "{e}");
+    }
+}
