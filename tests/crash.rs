@@ -216,3 +216,64 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+#[test]
+fn ctrl_c_stops_after_a_step_and_the_printed_command_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path());
+    let straight = dir.path().join("straight");
+    let start = Instant::now();
+    assert!(train_command(&ds, &split, &straight, &[])
+        .status()
+        .unwrap()
+        .success());
+    let whole = start.elapsed();
+
+    let run = dir.path().join("interrupted");
+    let child = train_command(&ds, &split, &run, &[])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(whole.mul_f64(0.4));
+    // SAFETY: sends SIGINT to the child we spawned (its pid is ours to signal).
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted: Ctrl-C in epoch"), "{err}");
+    let resume = err
+        .lines()
+        .find_map(|l| l.strip_prefix("resume with: "))
+        .unwrap_or_else(|| panic!("no resume command in {err}"));
+    assert!(
+        resume.contains(" train ") && resume.contains("--resume"),
+        "{resume}"
+    );
+    // No temporary file or staging folder is left, and `last` is a whole checkpoint.
+    let leftovers: Vec<String> = fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let side = cfra::model::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
+    assert!(side.epoch < 10, "stopped at epoch {}", side.epoch);
+
+    // The printed command (its arguments after the program) continues to the same weights.
+    let args: Vec<&str> = resume.split(' ').skip(1).collect();
+    let out = Command::new(env!("CARGO_BIN_EXE_cfra"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        tensors(&straight.join("last.safetensors")),
+        tensors(&run.join("last.safetensors"))
+    );
+}
