@@ -48,6 +48,9 @@ pub struct VisualizeArgs {
     device: String,
     #[arg(short, long)]
     output: PathBuf,
+    /// Write into a non-empty folder that is not an earlier `cfra visualize` output.
+    #[arg(long)]
+    overwrite: bool,
 }
 
 fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<&'a Sample>> {
@@ -116,8 +119,7 @@ fn write_views(dir: &Path, views: &[ImageView], written: &mut Vec<PathBuf>) -> a
 
 pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
     let mut written = Vec::new();
-    std::fs::create_dir_all(&args.output)
-        .with_context(|| format!("cannot create {}", args.output.display()))?;
+    cfra::output::claim(&args.output, "visualize", args.overwrite)?;
     if let Some(run) = &args.run {
         let log = cfra::train::read_log(&run.join("log.csv"))?;
         if log.is_empty() {
