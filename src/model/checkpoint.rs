@@ -280,3 +280,122 @@ pub fn load_model(model: &Path, device: &Device) -> Result<(super::Cfra, Sidecar
     load_into(&varmap, &weights_path, device)?;
     Ok((net, sidecar))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::Init;
+
+    /// A one-tensor var map whose values are all `value`, and a sidecar of `epoch`.
+    fn state(value: f64, epoch: usize) -> (VarMap, HashMap<String, Tensor>, Sidecar) {
+        let varmap = VarMap::new();
+        varmap
+            .get(
+                (2, 2),
+                "w",
+                Init::Const(value),
+                candle_core::DType::F32,
+                &Device::Cpu,
+            )
+            .unwrap();
+        let moments = HashMap::from([(
+            "m.w".to_string(),
+            Tensor::full(value as f32, (2, 2), &Device::Cpu).unwrap(),
+        )]);
+        let sidecar = Sidecar {
+            config: Config::tiny(),
+            variant: Variant::Full,
+            input: Input::Rgb,
+            protocol: crate::Protocol::Compat,
+            split_dataset: String::new(),
+            fold: 0,
+            epoch,
+            optimiser_step: epoch as u64,
+            seed: 0,
+            val_accuracy: None,
+            val_set: String::new(),
+            best_epoch: epoch,
+            best_val_accuracy: None,
+            train_loss: 0.0,
+            run: None,
+        };
+        (varmap, moments, sidecar)
+    }
+
+    /// (sidecar epoch, weight value, moment value) of `last` as a reader sees it.
+    fn seen(dir: &Path) -> (usize, f32, f32) {
+        let (w, o, j) = paths(dir, "last");
+        let first = |path: &Path, key: &str| {
+            load_tensors(path, &Device::Cpu).unwrap()[key]
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()[0]
+        };
+        (
+            read_sidecar(&j).unwrap().epoch,
+            first(&w, "w"),
+            first(&o, "m.w"),
+        )
+    }
+
+    #[test]
+    fn an_interrupted_save_shows_the_old_or_the_new_checkpoint_never_a_mix() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        for epoch in [1, 2] {
+            let (v, m, s) = state(epoch as f64, epoch);
+            save(&dir, "last", &v, &m, &s).unwrap();
+        }
+        assert_eq!(seen(&dir), (2, 2.0, 2.0));
+        assert!(!staging(&dir, "last").exists());
+
+        // Epoch 3's files, as a save writes them into the staging folder.
+        let scratch = tmp.path().join("scratch");
+        let (v, m, s) = state(3.0, 3);
+        save(&scratch, "last", &v, &m, &s).unwrap();
+        let next = staging(&dir, "last");
+        let [w, o, j] = file_names("last");
+
+        // Killed while staging, before the sidecar: the old checkpoint, and recovery drops the rest.
+        std::fs::create_dir_all(&next).unwrap();
+        std::fs::copy(scratch.join(&w), next.join(&w)).unwrap();
+        std::fs::copy(scratch.join(&o), next.join(&o)).unwrap();
+        assert_eq!(seen(&dir), (2, 2.0, 2.0));
+        recover(&dir, "last").unwrap();
+        assert!(!next.exists());
+        assert_eq!(seen(&dir), (2, 2.0, 2.0));
+
+        // Killed after the commit, with the weights already moved: the new checkpoint, whole.
+        std::fs::create_dir_all(&next).unwrap();
+        for name in [&w, &o, &j] {
+            std::fs::copy(scratch.join(name), next.join(name)).unwrap();
+        }
+        std::fs::rename(next.join(&w), dir.join(&w)).unwrap();
+        assert_eq!(seen(&dir), (3, 3.0, 3.0));
+        // ... and with weights and moments moved, the sidecar not yet.
+        std::fs::rename(next.join(&o), dir.join(&o)).unwrap();
+        assert_eq!(seen(&dir), (3, 3.0, 3.0));
+        recover(&dir, "last").unwrap();
+        assert!(!next.exists());
+        assert_eq!(seen(&dir), (3, 3.0, 3.0));
+
+        // Killed after the last move, before the staging folder went: nothing left to do.
+        std::fs::create_dir_all(&next).unwrap();
+        assert_eq!(seen(&dir), (3, 3.0, 3.0));
+        let (v, m, s) = state(4.0, 4);
+        save(&dir, "last", &v, &m, &s).unwrap();
+        assert_eq!(seen(&dir), (4, 4.0, 4.0));
+    }
+
+    #[test]
+    fn hostile_network_sizes_are_refused() {
+        let mut c = Config::tiny();
+        assert!(check_config(&c).is_ok());
+        c.memory = usize::MAX;
+        assert!(check_config(&c).unwrap_err().contains("config.memory"));
+        let mut c = Config::tiny();
+        c.input_size = 1 << 40;
+        assert!(check_config(&c).unwrap_err().contains("config.input_size"));
+    }
+}
