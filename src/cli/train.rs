@@ -83,6 +83,10 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    cfra::output::check_not_input(
+        ("-o", &args.output),
+        &[("--dataset", &args.dataset), ("--split", &args.split)],
+    )?;
     let o = &args.options;
     let cfg = TrainConfig {
         dataset: args.dataset,

@@ -441,7 +441,7 @@ fn cornell_rect_text(grasps: &[Grasp]) -> String {
 
 /// Generates the dataset under `out`.
 pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
-    crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "--images")?;
+    crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "images")?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let (poses, scale) = match cfg.layout {
         Layout::Cornell => (4, 1.0),
