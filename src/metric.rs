@@ -364,11 +364,14 @@ impl Prepared {
                 } else {
                     Vec::new()
                 };
+                // An area that overflows (corners near 1e300) counts as no rectangle, like a
+                // non-finite one: its IoU would be inf / inf.
                 let area = if hull.len() >= 3 {
                     signed_area(&hull).abs()
                 } else {
                     0.0
                 };
+                let area = if area.is_finite() { area } else { 0.0 };
                 Shape::Exact { hull, area }
             }
         };
@@ -391,7 +394,13 @@ impl Prepared {
                 if union <= 0.0 {
                     0.0
                 } else {
-                    (inter / union).clamp(0.0, 1.0)
+                    let v = inter / union;
+                    // Clipping far-off polygons can lose precision into NaN: no overlap then.
+                    if v.is_nan() {
+                        0.0
+                    } else {
+                        v.clamp(0.0, 1.0)
+                    }
                 }
             }
             _ => panic!("Prepared::iou: rectangles prepared in different modes"),
@@ -666,6 +675,29 @@ mod tests {
             Raster::fill(&[[0.0, 0.0], [f64::INFINITY, 0.0], [0.0, 1.0]]).area(),
             0
         );
+    }
+
+    #[test]
+    fn exact_iou_of_overflowing_rectangles_is_zero_not_nan() {
+        // Found by tests/robustness.rs: corners near 1e300 made the areas infinite and the IoU NaN.
+        let a = Grasp {
+            x: 1e12,
+            y: -1e300,
+            angle: 1e12,
+            opening: -1e300,
+            jaw: -1e300,
+        };
+        let b = Grasp {
+            x: 0.0,
+            y: 0.0,
+            angle: 0.0,
+            opening: 2026.000819700392,
+            jaw: 1e12,
+        };
+        for mode in [IouMode::Exact, IouMode::Raster] {
+            let v = iou(&a.to_rect(), &b.to_rect(), mode);
+            assert!((0.0..=1.0).contains(&v), "{mode:?}: {v}");
+        }
     }
 
     fn arb_grasp() -> impl Strategy<Value = Grasp> {
