@@ -1,6 +1,7 @@
 //! Ctrl-C: a request to stop at the next safe point instead of dying mid-write.
 //!
-//! [`install`] replaces the default SIGINT action by a handler that only sets a flag (nothing else is
+//! The binary installs it for the commands that train (`train`, `ablate`, `reproduce`); the others keep
+//! the default action. [`install`] replaces the default SIGINT action by a handler that only sets a flag (nothing else is
 //! safe inside a signal handler); long loops (training steps, reproduction stages) poll [`requested`]
 //! and return [`crate::Error::Interrupted`], so no file is left half written and the newest checkpoint
 //! is whole. A second Ctrl-C restores the default action and ends the process at once. Elsewhere than

@@ -11,7 +11,6 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     use clap::Parser;
     cfra::allocator::keep_freed_memory();
-    cfra::interrupt::install();
     // Usage errors exit with 2 (clap), other errors with 1, Ctrl-C with 130 (docs/reliability.md).
     let args = cli::Cli::parse();
     match cli::run(args) {

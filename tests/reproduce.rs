@@ -166,3 +166,46 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("test.toml:2"), "{}", stderr(&out));
 }
+
+#[test]
+fn ctrl_c_stops_a_reproduction_and_the_same_command_finishes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("test.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let out_dir = dir.path().join("out");
+    let args = [
+        "reproduce",
+        "--config",
+        config.to_str().unwrap(),
+        "-o",
+        out_dir.to_str().unwrap(),
+    ];
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once the first training has started.
+    let started = std::time::Instant::now();
+    while !out_dir.join("runs").is_dir() && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: signals the child this test spawned.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted: "), "{err}");
+    assert!(
+        err.contains("resume with: ") && err.contains(" reproduce "),
+        "{err}"
+    );
+    assert!(!out_dir.join("report.md").exists());
+    let out = cfra(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(out_dir.join("report.md").is_file());
+}

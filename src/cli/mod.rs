@@ -16,7 +16,7 @@ mod visualize;
 
 /// Planar robotic grasp detection toolkit: datasets, splits, the rectangle metric and the CFRA network.
 #[derive(Debug, Parser)]
-#[command(name = "cfra", version, about)]
+#[command(name = "cfra", version = concat!(env!("CARGO_PKG_VERSION"), " ", env!("CFRA_GIT_COMMIT")), about)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -49,6 +49,14 @@ pub enum Command {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    // Commands that train stop at a safe point on Ctrl-C; every other command keeps its default action
+    // (its writes are atomic, so a plain interrupt loses nothing).
+    if matches!(
+        cli.command,
+        Command::Train(_) | Command::Ablate(_) | Command::Reproduce(_)
+    ) {
+        cfra::interrupt::install();
+    }
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),

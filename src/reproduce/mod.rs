@@ -284,6 +284,12 @@ pub fn train_and_evaluate(
     label: &str,
     device: &Device,
 ) -> Result<Evaluated> {
+    if crate::interrupt::requested() {
+        return Err(Error::Interrupted(format!(
+            "before the stage {label}-{}; every finished stage is kept",
+            variant.name()
+        )));
+    }
     let fold_ids = split.fold(fold)?;
     let split_id = split::fingerprint(
         fold_ids
@@ -344,6 +350,12 @@ pub fn train_and_evaluate(
                 .ok()
                 .map(utc_time);
             return Ok(cached);
+        }
+        if crate::interrupt::requested() {
+            return Err(Error::Interrupted(format!(
+                "before evaluating {}; the trained run is kept",
+                run.display()
+            )));
         }
         let (w, _, _) = checkpoint::paths(&run, stem);
         let (net, _) = checkpoint::load_model(&w, device)?;
