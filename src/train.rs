@@ -14,8 +14,8 @@
 //! `resume` or started again with `overwrite`, never silently replaced. `resume` refuses settings that
 //! would change the trajectory (seed, lr, batch, fold, protocol, network, augmentation, schedule, the
 //! fold's ids and the annotations' contents), naming each; the number of epochs may grow under a constant
-//! rate. Ctrl-C (`crate::interrupt`) stops after the current step: the epoch in progress is dropped and
-//! `last` stays the newest whole epoch, from which `resume` continues bit for bit.
+//! rate. Ctrl-C (`crate::interrupt`) stops after the current step and saves `last` there (its sidecar's
+//! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
 use crate::dataset::split::Split;
 use crate::dataset::synth::Rng;
@@ -23,7 +23,7 @@ use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode, DecodeParams, Maps};
 use crate::eval::{summarize, ImageResult};
 use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
-use crate::model::checkpoint::{self, RunSettings, Sidecar};
+use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
 use crate::model::kernels::Kernels;
 use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
@@ -428,6 +428,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     let mut log: Vec<EpochLog> = Vec::new();
     let mut start_epoch = 0;
     let (mut best_epoch, mut best_acc) = (0usize, f64::NEG_INFINITY);
+    let mut partial: Option<Partial> = None;
     claim_run_folder(cfg)?;
     if cfg.resume && last_j.is_file() {
         let side = checkpoint::read_sidecar(&last_j)?;
@@ -439,6 +440,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             side.optimiser_step,
         )?;
         start_epoch = side.epoch;
+        partial = side.partial.clone();
         best_epoch = side.best_epoch;
         best_acc = side.best_val_accuracy.unwrap_or(f64::NEG_INFINITY);
         log = read_log(&log_path)?;
@@ -464,8 +466,13 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             order.swap(i, order_rng.below(i + 1));
         }
         let bar = crate::progress::bar(batches as u64, &format!("epoch {}", epoch + 1));
-        let mut sums = [0f64; 5];
-        for chunk in order.chunks(cfg.batch.max(1)) {
+        // A checkpoint taken at Ctrl-C inside this epoch: skip the steps it had done.
+        let (done, mut sums) = match partial.take() {
+            Some(p) => (p.steps, p.sums),
+            None => (0, [0f64; 5]),
+        };
+        bar.inc(done as u64);
+        for (step, chunk) in order.chunks(cfg.batch.max(1)).enumerate().skip(done) {
             let examples: Vec<Example> = chunk
                 .par_iter()
                 .map(|&i| {
@@ -499,17 +506,40 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                 adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
             }
             adam.backward_step(&total)?;
-            if crate::interrupt::requested() {
-                bar.finish_and_clear();
-                return Err(Error::Interrupted(format!(
-                    "Ctrl-C in epoch {} (the epoch is dropped); {} holds the last whole epoch",
-                    epoch + 1,
-                    cfg.out.join("last").display()
-                )));
-            }
             sums[0] += value * chunk.len() as f64;
             for k in 0..4 {
                 sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            }
+            if crate::interrupt::requested() {
+                bar.finish_and_clear();
+                let sidecar = Sidecar {
+                    config: cfg.config.clone(),
+                    variant: cfg.variant,
+                    input: cfg.input,
+                    protocol: cfg.protocol,
+                    split_dataset: split.dataset.clone(),
+                    fold: cfg.fold,
+                    epoch,
+                    optimiser_step: adam.step,
+                    seed: cfg.seed,
+                    val_accuracy: None,
+                    val_set: val_set.clone(),
+                    best_epoch,
+                    best_val_accuracy: Some(best_acc).filter(|a| a.is_finite()),
+                    train_loss: sums[0] / train_samples.len() as f64,
+                    run: Some(run_settings.clone()),
+                    partial: Some(Partial {
+                        steps: step + 1,
+                        sums,
+                    }),
+                };
+                checkpoint::save(&cfg.out, "last", &varmap, &adam.state(), &sidecar)?;
+                return Err(Error::Interrupted(format!(
+                    "Ctrl-C after step {} of epoch {}; {} holds the run up to it",
+                    step + 1,
+                    epoch + 1,
+                    cfg.out.join("last").display()
+                )));
             }
             bar.set_message(format!("loss {:.4}", value));
             bar.inc(1);
@@ -563,6 +593,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             best_val_accuracy: Some(best_acc),
             train_loss: row.loss,
             run: Some(run_settings.clone()),
+            partial: None,
         };
         log.push(row);
         let state = adam.state();

@@ -2,6 +2,7 @@
 //! included), resumed after each kill, ends with weights equal bit for bit to an uninterrupted run's, and
 //! after every kill the run's `last` checkpoint is whole (its weights, optimiser state and sidecar from
 //! one epoch). The moments are drawn from a seed printed at the start; `CFRA_CRASH_SEED=N` replays one.
+//! Ctrl-C (SIGINT) saves `last` at the current step, and resuming from it ends at the same weights.
 
 mod common;
 
@@ -242,7 +243,7 @@ fn ctrl_c_stops_after_a_step_and_the_printed_command_resumes() {
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(130), "{err}");
-    assert!(err.contains("interrupted: Ctrl-C in epoch"), "{err}");
+    assert!(err.contains("interrupted: Ctrl-C after step"), "{err}");
     let resume = err
         .lines()
         .find_map(|l| l.strip_prefix("resume with: "))
@@ -260,6 +261,9 @@ fn ctrl_c_stops_after_a_step_and_the_printed_command_resumes() {
     assert!(leftovers.is_empty(), "{leftovers:?}");
     let side = cfra::model::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
     assert!(side.epoch < 10, "stopped at epoch {}", side.epoch);
+    // Saved inside an epoch: the resume below continues that epoch from the step after it.
+    let partial = side.partial.expect("a checkpoint taken at the step");
+    assert!(partial.steps >= 1);
 
     // The printed command (its arguments after the program) continues to the same weights.
     let args: Vec<&str> = resume.split(' ').skip(1).collect();

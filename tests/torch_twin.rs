@@ -38,6 +38,7 @@ fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
         best_val_accuracy: None,
         train_loss: 0.0,
         run: None,
+        partial: None,
     }
 }
 

@@ -44,6 +44,17 @@ pub struct Sidecar {
     /// before 0.1.0's reliability work, which cannot be resumed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub run: Option<RunSettings>,
+    /// Set when the checkpoint was taken inside an epoch (Ctrl-C): how far into epoch `epoch + 1`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partial: Option<Partial>,
+}
+
+/// How far into an epoch a checkpoint taken at Ctrl-C is: the steps done and the running loss sums
+/// (total, q, cos, sin, width; each weighted by its batch's size), so the epoch resumes exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Partial {
+    pub steps: usize,
+    pub sums: [f64; 5],
 }
 
 /// What, besides the network, decides a training's trajectory: `--resume` refuses to continue a run
@@ -318,6 +329,7 @@ mod tests {
             best_val_accuracy: None,
             train_loss: 0.0,
             run: None,
+            partial: None,
         };
         (varmap, moments, sidecar)
     }
