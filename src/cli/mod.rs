@@ -17,7 +17,7 @@ mod visualize;
 
 /// Planar robotic grasp detection toolkit: datasets, splits, the rectangle metric and the CFRA network.
 #[derive(Debug, Parser)]
-#[command(name = "cfra", version, about)]
+#[command(name = "cfra", version = concat!(env!("CARGO_PKG_VERSION"), " ", env!("CFRA_GIT_COMMIT")), about)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -52,6 +52,14 @@ pub enum Command {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    // Commands that train stop at a safe point on Ctrl-C; every other command keeps its default action
+    // (its writes are atomic, so a plain interrupt loses nothing).
+    if matches!(
+        cli.command,
+        Command::Train(_) | Command::Ablate(_) | Command::Reproduce(_)
+    ) {
+        cfra::interrupt::install();
+    }
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),
@@ -66,6 +74,33 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Ablate(args) => reproduce::ablate(args),
         Command::Reproduce(args) => reproduce::run(args),
     }
+}
+
+/// A count flag's parser: `1..=max` (the limits of `cfra::limits`), so a value past it is a usage error
+/// naming the flag (exit code 2) instead of an allocation that cannot succeed.
+pub fn bounded(max: usize) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..=max as u64)
+}
+
+/// The command line that continues an interrupted run: this one, with `--resume` for `train` and
+/// without `--overwrite` (the output is this command's own by now).
+pub fn resume_command() -> String {
+    let mut args: Vec<String> = std::env::args().filter(|a| a != "--overwrite").collect();
+    if args.get(1).is_some_and(|c| c == "train") && !args.iter().any(|a| a == "--resume") {
+        args.push("--resume".into());
+    }
+    args.iter()
+        .map(|a| {
+            if a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./=:,".contains(c))
+            {
+                a.clone()
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Prints a value as pretty JSON on stdout.

@@ -34,10 +34,10 @@ pub struct VisualizeArgs {
     #[arg(long, default_value_t = 0)]
     fold: usize,
     /// How many images (from the split's test set, or the dataset's first).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_PANELS))]
     count: usize,
     /// Predicted rectangles drawn (and scored) per image.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
     /// compat or strict: the view, the decoding and the metric.
     #[arg(long, default_value = "compat")]
@@ -48,6 +48,9 @@ pub struct VisualizeArgs {
     device: String,
     #[arg(short, long)]
     output: PathBuf,
+    /// Write into a non-empty folder that is not an earlier `cfra visualize` output.
+    #[arg(long)]
+    overwrite: bool,
 }
 
 fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<&'a Sample>> {
@@ -116,8 +119,7 @@ fn write_views(dir: &Path, views: &[ImageView], written: &mut Vec<PathBuf>) -> a
 
 pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
     let mut written = Vec::new();
-    std::fs::create_dir_all(&args.output)
-        .with_context(|| format!("cannot create {}", args.output.display()))?;
+    cfra::output::claim(&args.output, "visualize", args.overwrite)?;
     if let Some(run) = &args.run {
         let log = cfra::train::read_log(&run.join("log.csv"))?;
         if log.is_empty() {
