@@ -13,37 +13,7 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 fn dataset(dir: &Path) -> (String, String) {
-    let ds = dir.join("ds");
-    let out = cfra(&[
-        "synth",
-        "--layout",
-        "cornell",
-        "--images",
-        "12",
-        "--no-point-clouds",
-        "--seed",
-        "11",
-        "-o",
-        ds.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let split = dir.join("split.json");
-    let out = cfra(&[
-        "split",
-        "--dataset",
-        ds.to_str().unwrap(),
-        "--mode",
-        "image-wise",
-        "--test-fraction",
-        "0.25",
-        "-o",
-        split.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    (
-        ds.to_str().unwrap().to_string(),
-        split.to_str().unwrap().to_string(),
-    )
+    synth_with_split(dir, 12, &[])
 }
 
 fn train_command(ds: &str, split: &str, out: &Path, extra: &[&str]) -> Command {

@@ -14,14 +14,10 @@ use cfra::pipeline::{load_example, ViewPolicy};
 use cfra::Protocol;
 use common::*;
 
-#[test]
-fn published_weights_give_the_authors_raw_maps() {
-    let (Some(models), Some(data)) = (
-        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
-        shared_dataset("cornell-80"),
-    ) else {
-        return;
-    };
+/// The shared model folder, `cornell-80`, and the network built from the imported weights.
+fn published() -> Option<(std::path::PathBuf, std::path::PathBuf, GrConvNet)> {
+    let models = shared_dataset("../models/grconvnet3-cornell-rgbd-ch16")?;
+    let data = shared_dataset("cornell-80")?;
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("gr.safetensors");
     let file = cfra::torch_file::read(&models.join("epoch_30_iou_0.97")).unwrap();
@@ -29,9 +25,20 @@ fn published_weights_give_the_authors_raw_maps() {
     let dev = Device::Cpu;
     let tensors = candle_core::safetensors::load(&weights, &dev).unwrap();
     let vb = candle_nn::VarBuilder::from_tensors(tensors, DType::F32, &dev);
-    let config = GrConvNet::config_of(&vb).unwrap();
-    assert_eq!((config.input_channels, config.channel_size), (4, 16));
-    let net = GrConvNet::new(config, vb).unwrap();
+    let net = GrConvNet::new(GrConvNet::config_of(&vb).unwrap(), vb).unwrap();
+    Some((models, data, net))
+}
+
+#[test]
+fn published_weights_give_the_authors_raw_maps() {
+    let Some((models, data, net)) = published() else {
+        return;
+    };
+    let dev = Device::Cpu;
+    assert_eq!(
+        (net.config.input_channels, net.config.channel_size),
+        (4, 16)
+    );
 
     let decisions: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
@@ -92,20 +99,10 @@ fn published_weights_give_the_authors_raw_maps() {
 /// decided as the authors' evaluation decides it (`reference-decisions.json`: 65 of 80).
 #[test]
 fn published_weights_decide_every_cornell_80_image_as_their_authors() {
-    let (Some(models), Some(data)) = (
-        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
-        shared_dataset("cornell-80"),
-    ) else {
+    let Some((models, data, net)) = published() else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
-    let weights = dir.path().join("gr.safetensors");
-    let file = cfra::torch_file::read(&models.join("epoch_30_iou_0.97")).unwrap();
-    cfra::torch_file::write_safetensors(&weights, &file).unwrap();
     let dev = Device::Cpu;
-    let tensors = candle_core::safetensors::load(&weights, &dev).unwrap();
-    let vb = candle_nn::VarBuilder::from_tensors(tensors, DType::F32, &dev);
-    let net = GrConvNet::new(GrConvNet::config_of(&vb).unwrap(), vb).unwrap();
     let decisions: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
     )

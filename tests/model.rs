@@ -85,7 +85,7 @@ fn deterministic_initialisation_and_checkpoint_round_trip() {
         "cf.coarse1.conv.weight",
         "ra.attention.mk.weight",
         "heads.q.bias",
-        "fr0.b1_depth.bn.running_var",
+        "fr0.b1_conv.bn.running_var",
     ] {
         assert!(keys.iter().any(|x| x == k), "{k} missing from {keys:?}");
     }

@@ -28,18 +28,6 @@ fn import_json(file: &Path, out: &Path) -> serde_json::Value {
     serde_json::from_str(&stdout(&o)).unwrap()
 }
 
-fn torch_available() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import torch, safetensors"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        eprintln!("skipped: python3 with torch and safetensors is not installed");
-    }
-    ok
-}
-
 #[test]
 fn published_grconvnet_weights_read_as_their_authors_count_them() {
     let Some(model) = shared_model() else {
@@ -73,7 +61,7 @@ fn published_grconvnet_weights_read_as_their_authors_count_them() {
     // arch.txt beside the weights, the authors' torchsummary table: "Trainable params: 479,156".
     assert_eq!(trainable, 479_156);
 
-    if !torch_available() {
+    if !python_has("torch, safetensors") {
         return;
     }
     let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/import_check.py");
@@ -106,6 +94,14 @@ fn state_dict_pickle() -> Vec<u8> {
     p.extend(b"K\x00K\x02K\x02\x86K\x01K\x02\x86\x89ccollections\nOrderedDict\n)Rt");
     p.extend(b"Ru.");
     p
+}
+
+/// The storage of `state_dict_pickle`: 1, 2, 3, 4 as little-endian f32.
+fn storage_bytes() -> Vec<u8> {
+    [1f32, 2., 3., 4.]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect()
 }
 
 fn write_zip(path: &Path, pickle: &[u8], storage: &[u8]) {

@@ -2,24 +2,15 @@
 //! maps on both sides, and weights written back by PyTorch load here and give them again. Skips when
 //! python3 with torch and safetensors is not installed.
 
+mod common;
+
 use candle_core::{Device, Tensor};
 use cfra::model::cfra as net;
 use cfra::model::checkpoint::{self, Sidecar};
 use cfra::model::{Config, FrLayout, Input, Variant};
+use common::python_has;
 use std::path::Path;
 use std::process::Command;
-
-fn torch_available() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import torch, safetensors, numpy"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        eprintln!("skipped: python3 with torch, safetensors and numpy is not installed");
-    }
-    ok
-}
 
 fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
     Sidecar {
@@ -77,7 +68,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn pytorch_twin_gives_the_same_maps_both_ways() {
-    if !torch_available() {
+    if !python_has("torch, safetensors, numpy") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

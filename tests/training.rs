@@ -9,39 +9,7 @@ use std::fs;
 use std::path::Path;
 
 fn dataset(dir: &Path, images: usize) -> (String, String) {
-    let ds = dir.join("ds");
-    let out = cfra(&[
-        "synth",
-        "--layout",
-        "cornell",
-        "--images",
-        &images.to_string(),
-        "--no-point-clouds",
-        "--seed",
-        "11",
-        "-o",
-        ds.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let split = dir.join("split.json");
-    let out = cfra(&[
-        "split",
-        "--dataset",
-        ds.to_str().unwrap(),
-        "--mode",
-        "image-wise",
-        "--test-fraction",
-        "0.25",
-        "--val-fraction",
-        "0.2",
-        "-o",
-        split.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    (
-        ds.to_str().unwrap().to_string(),
-        split.to_str().unwrap().to_string(),
-    )
+    synth_with_split(dir, images, &["--val-fraction", "0.2"])
 }
 
 /// Trains the tiny network for 2 epochs; `extra` adds flags or overrides these.

@@ -77,3 +77,55 @@ pub fn read_csv(path: &Path) -> Vec<Vec<String>> {
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect()
 }
+
+/// Whether python3 with the given modules (e.g. "torch, safetensors") is installed; prints why a test
+/// skips when not.
+pub fn python_has(modules: &str) -> bool {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        eprintln!("skipped: python3 with {modules} is not installed");
+    }
+    ok
+}
+
+/// A generated Cornell-layout dataset of `images` samples (seed 11, no point clouds) in `dir/ds` and an
+/// image-wise split of it with a quarter for testing (`split_extra` adds flags, e.g. a val fraction) in
+/// `dir/split.json`; returns both paths.
+pub fn synth_with_split(dir: &Path, images: usize, split_extra: &[&str]) -> (String, String) {
+    let ds = dir.join("ds");
+    let out = cfra(&[
+        "synth",
+        "--layout",
+        "cornell",
+        "--images",
+        &images.to_string(),
+        "--no-point-clouds",
+        "--seed",
+        "11",
+        "-o",
+        ds.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let split = dir.join("split.json");
+    let mut args = vec![
+        "split",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--mode",
+        "image-wise",
+        "--test-fraction",
+        "0.25",
+    ];
+    args.extend_from_slice(split_extra);
+    args.extend(["-o", split.to_str().unwrap()]);
+    let out = cfra(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    (
+        ds.to_str().unwrap().to_string(),
+        split.to_str().unwrap().to_string(),
+    )
+}
