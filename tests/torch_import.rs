@@ -118,10 +118,7 @@ fn write_zip(path: &Path, pickle: &[u8], storage: &[u8]) {
 fn a_zip_state_dict_reads_with_its_strides() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("sd.pt");
-    let storage: Vec<u8> = [1f32, 2., 3., 4.]
-        .iter()
-        .flat_map(|v| v.to_le_bytes())
-        .collect();
+    let storage = storage_bytes();
     write_zip(&file, &state_dict_pickle(), &storage);
     let out = dir.path().join("sd.safetensors");
     let v = import_json(&file, &out);
@@ -195,10 +192,7 @@ fn malicious_truncated_and_foreign_files_are_refused() {
     // An existing output is not replaced without --overwrite.
     std::fs::write(&out, b"mine").unwrap();
     let file = dir.path().join("sd.pt");
-    let storage: Vec<u8> = [1f32, 2., 3., 4.]
-        .iter()
-        .flat_map(|v| v.to_le_bytes())
-        .collect();
+    let storage = storage_bytes();
     write_zip(&file, &state_dict_pickle(), &storage);
     let o = cfra(&[
         "import",
