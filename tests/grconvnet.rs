@@ -15,7 +15,17 @@ use cfra::Protocol;
 use common::*;
 
 /// The shared model folder, `cornell-80`, and the network built from the imported weights.
-fn published() -> Option<(std::path::PathBuf, std::path::PathBuf, GrConvNet)> {
+struct Published {
+    models: std::path::PathBuf,
+    dataset: Dataset,
+    net: GrConvNet,
+    /// `reference-decisions.json`.
+    decisions: serde_json::Value,
+    /// The authors' compat input: label-centred 224 crop, one RGB mean.
+    policy: ViewPolicy,
+}
+
+fn published() -> Option<Published> {
     let models = shared_dataset("../models/grconvnet3-cornell-rgbd-ch16")?;
     let data = shared_dataset("cornell-80")?;
     let dir = tempfile::tempdir().unwrap();
@@ -26,12 +36,35 @@ fn published() -> Option<(std::path::PathBuf, std::path::PathBuf, GrConvNet)> {
     let tensors = candle_core::safetensors::load(&weights, &dev).unwrap();
     let vb = candle_nn::VarBuilder::from_tensors(tensors, DType::F32, &dev);
     let net = GrConvNet::new(GrConvNet::config_of(&vb).unwrap(), vb).unwrap();
-    Some((models, data, net))
+    let decisions = serde_json::from_str(
+        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
+    )
+    .unwrap();
+    let policy = ViewPolicy {
+        protocol: Protocol::Compat,
+        input_size: 224,
+        augment: false,
+        normalisation: Normalisation::SharedMean,
+    };
+    Some(Published {
+        models,
+        dataset: Dataset::open(&data, FormatChoice::Auto).unwrap(),
+        net,
+        decisions,
+        policy,
+    })
 }
 
 #[test]
 fn published_weights_give_the_authors_raw_maps() {
-    let Some((models, data, net)) = published() else {
+    let Some(Published {
+        models,
+        dataset,
+        net,
+        decisions,
+        policy,
+    }) = published()
+    else {
         return;
     };
     let dev = Device::Cpu;
@@ -40,17 +73,6 @@ fn published_weights_give_the_authors_raw_maps() {
         (4, 16)
     );
 
-    let decisions: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
-    )
-    .unwrap();
-    let dataset = Dataset::open(&data, FormatChoice::Auto).unwrap();
-    let policy = ViewPolicy {
-        protocol: Protocol::Compat,
-        input_size: 224,
-        augment: false,
-        normalisation: Normalisation::SharedMean,
-    };
     let mut compared = 0;
     for entry in std::fs::read_dir(models.join("reference-maps")).unwrap() {
         let path = entry.unwrap().path();
@@ -99,21 +121,17 @@ fn published_weights_give_the_authors_raw_maps() {
 /// decided as the authors' evaluation decides it (`reference-decisions.json`: 65 of 80).
 #[test]
 fn published_weights_decide_every_cornell_80_image_as_their_authors() {
-    let Some((models, data, net)) = published() else {
+    let Some(Published {
+        models: _,
+        dataset,
+        net,
+        decisions,
+        policy,
+    }) = published()
+    else {
         return;
     };
     let dev = Device::Cpu;
-    let decisions: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
-    )
-    .unwrap();
-    let dataset = Dataset::open(&data, FormatChoice::Auto).unwrap();
-    let policy = ViewPolicy {
-        protocol: Protocol::Compat,
-        input_size: 224,
-        augment: false,
-        normalisation: Normalisation::SharedMean,
-    };
     let params = Protocol::Compat.metric();
     let plane = 224 * 224;
     let (mut correct, mut agree) = (0, 0);

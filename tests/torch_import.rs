@@ -15,15 +15,21 @@ fn shared_model() -> Option<PathBuf> {
     Some(dir.join("epoch_30_iou_0.97"))
 }
 
-fn import_json(file: &Path, out: &Path) -> serde_json::Value {
-    let o = cfra(&[
+/// Runs `cfra import FILE -o OUT --overwrite` with `extra` flags.
+fn import(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
         "import",
         file.to_str().unwrap(),
         "-o",
         out.to_str().unwrap(),
         "--overwrite",
-        "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    cfra(&args)
+}
+
+fn import_json(file: &Path, out: &Path) -> serde_json::Value {
+    let o = import(file, out, &["--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     serde_json::from_str(&stdout(&o)).unwrap()
 }
@@ -131,13 +137,7 @@ fn a_zip_state_dict_reads_with_its_strides() {
 
     // A storage shorter than the tensor needs is refused, naming the file.
     write_zip(&file, &state_dict_pickle(), &storage[..8]);
-    let o = cfra(&[
-        "import",
-        file.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--overwrite",
-    ]);
+    let o = import(&file, &out, &[]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("sd.pt"), "{}", stderr(&o));
 }
