@@ -32,7 +32,7 @@ use crate::eval::{summarize, ImageResult};
 use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
 use crate::model::kernels::Kernels;
-use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
+use crate::model::{adam::Adam, cfra, Cfra, Config, GraspNet, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
@@ -204,9 +204,9 @@ pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
 
 /// The network's maps of a batch of examples (inference mode; the network's time includes moving the
 /// output to the CPU).
-pub fn infer(net: &Cfra, examples: &[Example], device: &Device) -> Result<Vec<Maps>> {
-    let (x, _) = batch_tensors(examples, net.input.channels(), device)?;
-    let out = net.forward_t(&x, false)?.to_device(&Device::Cpu)?;
+pub fn infer(net: &dyn GraspNet, examples: &[Example], device: &Device) -> Result<Vec<Maps>> {
+    let (x, _) = batch_tensors(examples, net.input().channels(), device)?;
+    let out = net.infer_maps(&x)?.to_device(&Device::Cpu)?;
     (0..examples.len()).map(|i| maps_of(&out, i)).collect()
 }
 
@@ -221,7 +221,7 @@ pub struct Timing {
 
 /// Runs the network on samples, decodes and scores them in the view's frame.
 pub fn evaluate_samples(
-    net: &Cfra,
+    net: &dyn GraspNet,
     dataset: &Dataset,
     samples: &[&Sample],
     protocol: Protocol,
@@ -231,10 +231,11 @@ pub fn evaluate_samples(
 ) -> Result<(Vec<ImageResult>, Timing)> {
     let policy = ViewPolicy {
         protocol,
-        input_size: net.config.input_size,
+        input_size: net.input_size(),
         augment: false,
-        normalisation: net.config.normalisation,
+        normalisation: net.normalisation(),
     };
+    let input = net.input();
     let decode_params: DecodeParams = protocol.decode();
     let mut results = Vec::with_capacity(samples.len());
     let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
@@ -242,7 +243,7 @@ pub fn evaluate_samples(
         let start = Instant::now();
         let examples: Vec<Example> = chunk
             .par_iter()
-            .map(|s| load_example(dataset, s, net.input, &policy, None))
+            .map(|s| load_example(dataset, s, input, &policy, None))
             .collect::<Result<_>>()?;
         let t = Instant::now();
         let all_maps = infer(net, &examples, device)?;
@@ -697,7 +698,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
 
 /// Evaluates a trained model on a fold's test set: the summary and the per-image results.
 pub fn evaluate_model(
-    net: &Cfra,
+    net: &dyn GraspNet,
     dataset: &Dataset,
     ids: &[String],
     protocol: Protocol,

@@ -117,47 +117,49 @@ fn published_weights_give_the_authors_raw_maps() {
     assert_eq!(compared, 6);
 }
 
-/// Every sample of `cornell-80` through the published weights, decoded and scored under `compat`, is
-/// decided as the authors' evaluation decides it (`reference-decisions.json`: 65 of 80).
+/// `cfra eval --model <the PyTorch file> --arch grconvnet --dataset cornell-80 --input rgbd`: every sample
+/// decoded and scored under `compat` is decided as the authors' evaluation decides it
+/// (`reference-decisions.json`: 65 of 80).
 #[test]
 fn published_weights_decide_every_cornell_80_image_as_their_authors() {
-    let Some(Published {
-        models: _,
-        dataset,
-        net,
-        decisions,
-        policy,
-    }) = published()
-    else {
+    let (Some(models), Some(data)) = (
+        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
+        shared_dataset("cornell-80"),
+    ) else {
         return;
     };
-    let dev = Device::Cpu;
-    let params = Protocol::Compat.metric();
-    let plane = 224 * 224;
-    let (mut correct, mut agree) = (0, 0);
-    for chunk in dataset.samples.chunks(8) {
-        let examples: Vec<_> = chunk
-            .iter()
-            .map(|s| load_example(&dataset, s, Input::Rgbd, &policy, None).unwrap())
-            .collect();
-        let mut x = Vec::with_capacity(examples.len() * 4 * plane);
-        for ex in &examples {
-            x.extend_from_slice(&ex.input[3 * plane..]);
-            x.extend_from_slice(&ex.input[..3 * plane]);
-        }
-        let x = Tensor::from_vec(x, (examples.len(), 4, 224, 224), &dev).unwrap();
-        let y = net.forward(&x).unwrap();
-        for (i, ex) in examples.iter().enumerate() {
-            let maps = cfra::train::maps_of(&y, i).unwrap();
-            let grasps = cfra::decode::decode(&maps, &Protocol::Compat.decode(), 1);
-            let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
-            let truths = cfra::metric::prepare_all(&ex.truths, params.iou_mode);
-            let success = cfra::metric::image_best_iou(&rects, &truths, &params) > 0.25;
-            let reference = decisions["per_image"][&ex.id]["success"].as_bool().unwrap();
-            correct += usize::from(success);
-            agree += usize::from(success == reference);
-            assert_eq!(success, reference, "{}", ex.id);
-        }
+    let dir = tempfile::tempdir().unwrap();
+    let per_image = dir.path().join("per-image.csv");
+    let out = cfra(&[
+        "eval",
+        "--model",
+        models.join("epoch_30_iou_0.97").to_str().unwrap(),
+        "--arch",
+        "grconvnet",
+        "--input",
+        "rgbd",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--per-image",
+        per_image.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(
+        (report["images"].as_u64(), report["correct"].as_u64()),
+        (Some(80), Some(65))
+    );
+    let decisions: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = read_csv(&per_image);
+    assert_eq!(rows.len(), 80);
+    for row in rows {
+        let reference = decisions["per_image"][&row[0]]["success"]
+            .as_bool()
+            .unwrap();
+        assert_eq!(row[1] == "true", reference, "{}", row[0]);
     }
-    assert_eq!((correct, agree), (65, 80));
 }

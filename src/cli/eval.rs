@@ -15,10 +15,19 @@ pub struct EvalArgs {
     /// Predictions CSV: image,x,y,angle,width,height,quality.
     #[arg(long, required_unless_present = "model", conflicts_with = "model")]
     predictions: Option<PathBuf>,
-    /// A trained model (run folder or checkpoint) to run on the split's test set instead.
-    #[arg(long, requires = "split")]
+    /// A trained model to run instead: a cfra run folder or checkpoint, or (`--arch grconvnet`) GR-ConvNet
+    /// weights, a PyTorch file read without running it or its `cfra import` safetensors.
+    #[arg(long)]
     model: Option<PathBuf>,
-    /// Split file (with --model).
+    /// The model's architecture: cfra, or grconvnet (its authors' version 3, inference only).
+    #[arg(long, default_value = "cfra", value_parser = ["cfra", "grconvnet"])]
+    arch: String,
+    /// With --arch grconvnet: the input the weights take (checked against them) and the size it runs at.
+    #[arg(long)]
+    input: Option<cfra::model::Input>,
+    #[arg(long, default_value_t = 224, value_parser = super::bounded(2048))]
+    input_size: usize,
+    /// Split file (with --model: its fold's test set is scored; without, every sample).
     #[arg(long)]
     split: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
@@ -131,18 +140,22 @@ fn run_model(
     config: &EvalConfig,
 ) -> anyhow::Result<ExitCode> {
     let device = super::device(&args.device)?;
-    let split_path = args
-        .split
-        .as_ref()
-        .expect("clap requires --split with --model");
-    let split = cfra::dataset::split::Split::read(split_path)?;
-    split.check_dataset(dataset)?;
-    let fold = split.fold(args.fold)?;
+    let ids: Vec<String> = match &args.split {
+        Some(split_path) => {
+            let split = cfra::dataset::split::Split::read(split_path)?;
+            split.check_dataset(dataset)?;
+            split.fold(args.fold)?.test.clone()
+        }
+        None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
+    };
+    if args.arch == "grconvnet" {
+        return run_grconvnet(args, model, dataset, config, &ids, &device);
+    }
     let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
     let (summary, results, timing) = cfra::train::evaluate_model(
         &net,
         dataset,
-        &fold.test,
+        &ids,
         config.protocol,
         &config.metric,
         args.batch,
@@ -179,6 +192,71 @@ fn run_model(
             100.0 * summary.accuracy,
             timing.network_ms_per_image,
             timing.end_to_end_ms_per_image
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `eval --model --arch grconvnet`: GR-ConvNet weights (a PyTorch file or its import) on the samples.
+fn run_grconvnet(
+    args: &EvalArgs,
+    model: &std::path::Path,
+    dataset: &Dataset,
+    config: &EvalConfig,
+    ids: &[String],
+    device: &candle_core::Device,
+) -> anyhow::Result<ExitCode> {
+    use cfra::model::GraspNet;
+    let mut net = cfra::model::grconvnet::GrConvNet::load(model, device)?;
+    cfra::limits::check_input_size(args.input_size, "--input-size")?;
+    net.input_size = args.input_size;
+    if let Some(input) = args.input {
+        if input != net.input() {
+            anyhow::bail!(
+                "--input {input:?} but {} takes {} channels",
+                model.display(),
+                net.config.input_channels
+            );
+        }
+    }
+    let (summary, results, timing) = cfra::train::evaluate_model(
+        &net,
+        dataset,
+        ids,
+        config.protocol,
+        &config.metric,
+        args.batch,
+        device,
+    )?;
+    if let Some(path) = &args.per_image {
+        eval::write_per_image(path, &results)?;
+    }
+    if args.json {
+        super::print_json(&serde_json::json!({
+            "images": summary.images,
+            "correct": summary.correct,
+            "accuracy": summary.accuracy,
+            "protocol": config.protocol,
+            "top_k": config.metric.top_k,
+            "iou_threshold": config.metric.iou_threshold,
+            "iou_mode": config.metric.iou_mode,
+            "sweep": summary.sweep,
+            "format": dataset.format,
+            "arch": "grconvnet",
+            "input": net.input(),
+            "channel_size": net.config.channel_size,
+            "timing": timing,
+        }))?;
+    } else {
+        println!(
+            "{} images, GR-ConvNet ({} channels), {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image",
+            summary.images,
+            net.config.channel_size,
+            config.protocol,
+            config.metric.top_k,
+            summary.correct,
+            100.0 * summary.accuracy,
+            timing.network_ms_per_image
         );
     }
     Ok(ExitCode::SUCCESS)

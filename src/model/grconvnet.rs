@@ -12,7 +12,8 @@
 //! `pos_output.bias`), so `cfra import` output loads as it is.
 //!
 //! This runs through candle's own ops (inference only for now): the fast CPU kernels and training of
-//! this network are not written yet.
+//! this network are not written yet. Its authors feed RGB-D as depth, R, G, B; [`super::GraspNet`]
+//! reorders the pipeline's R, G, B, depth planes to that.
 
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::{
@@ -61,6 +62,8 @@ impl ResidualBlock {
 #[derive(Debug, Clone)]
 pub struct GrConvNet {
     pub config: GrConfig,
+    /// The input size it is run at (it is fully convolutional; its authors' Cornell setting is 224).
+    pub input_size: usize,
     conv1: Conv2d,
     bn1: BatchNorm,
     conv2: Conv2d,
@@ -94,6 +97,7 @@ impl GrConvNet {
         let head = |name: &str| conv2d(c, 1, 2, Default::default(), vb.pp(name));
         Ok(GrConvNet {
             config,
+            input_size: 224,
             conv1: conv2d(
                 config.input_channels,
                 c,
@@ -174,5 +178,49 @@ impl GrConvNet {
             .map(|h| h.forward(&y))
             .collect::<Result<_>>()?;
         Tensor::cat(&maps, 1)
+    }
+}
+
+impl GrConvNet {
+    /// The network of a weight file: safetensors under the authors' names (`cfra import` output), or a
+    /// PyTorch checkpoint read directly (`crate::torch_file`, nothing executed).
+    pub fn load(path: &std::path::Path, device: &candle_core::Device) -> crate::Result<Self> {
+        let is_safetensors = path.extension().is_some_and(|e| e == "safetensors");
+        let tensors = if is_safetensors {
+            candle_core::safetensors::load(path, device)
+                .map_err(|e| crate::Error::format(path, e.to_string()))?
+        } else {
+            crate::torch_file::to_candle(&crate::torch_file::read(path)?, device)?
+        };
+        let vb = VarBuilder::from_tensors(tensors, candle_core::DType::F32, device);
+        let config = Self::config_of(&vb).ok_or_else(|| {
+            crate::Error::format(path, "not GR-ConvNet weights (no 9x9 conv1.weight)")
+        })?;
+        Self::new(config, vb).map_err(|e| crate::Error::format(path, e.to_string()))
+    }
+}
+
+impl super::GraspNet for GrConvNet {
+    fn input(&self) -> super::Input {
+        match self.config.input_channels {
+            1 => super::Input::Depth,
+            3 => super::Input::Rgb,
+            _ => super::Input::Rgbd,
+        }
+    }
+    fn input_size(&self) -> usize {
+        self.input_size
+    }
+    fn normalisation(&self) -> super::Normalisation {
+        super::Normalisation::SharedMean
+    }
+    /// The pipeline's R, G, B, depth planes reordered to the authors' depth, R, G, B.
+    fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
+        if self.config.input_channels == 4 {
+            let reordered = Tensor::cat(&[x.narrow(1, 3, 1)?, x.narrow(1, 0, 3)?], 1)?;
+            self.forward(&reordered)
+        } else {
+            self.forward(x)
+        }
     }
 }

@@ -340,23 +340,32 @@ fn half_to_f64(h: u16) -> f64 {
     }
 }
 
-/// Writes the tensors as safetensors (floats as f32, integers as i64), atomically.
-pub fn write_safetensors(path: &Path, file: &TorchFile) -> Result<()> {
+/// The tensors as candle tensors on `device` (floats as f32, integers as i64).
+pub fn to_candle(
+    file: &TorchFile,
+    device: &candle_core::Device,
+) -> Result<std::collections::HashMap<String, candle_core::Tensor>> {
     let mut tensors = std::collections::HashMap::new();
     for (name, t) in &file.tensors {
         let tensor = match t.dtype {
             DType::I64 | DType::I32 | DType::I16 | DType::I8 | DType::U8 | DType::Bool => {
                 let v: Vec<i64> = t.values.iter().map(|&x| x as i64).collect();
-                candle_core::Tensor::from_vec(v, t.shape.as_slice(), &candle_core::Device::Cpu)
+                candle_core::Tensor::from_vec(v, t.shape.as_slice(), device)
             }
             _ => {
                 let v: Vec<f32> = t.values.iter().map(|&x| x as f32).collect();
-                candle_core::Tensor::from_vec(v, t.shape.as_slice(), &candle_core::Device::Cpu)
+                candle_core::Tensor::from_vec(v, t.shape.as_slice(), device)
             }
         }
         .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
         tensors.insert(name.clone(), tensor);
     }
+    Ok(tensors)
+}
+
+/// Writes the tensors as safetensors (floats as f32, integers as i64), atomically.
+pub fn write_safetensors(path: &Path, file: &TorchFile) -> Result<()> {
+    let tensors = to_candle(file, &candle_core::Device::Cpu)?;
     let tmp = path.with_extension("safetensors.tmp");
     candle_core::safetensors::save(&tensors, &tmp)
         .map_err(|e| Error::format(&tmp, e.to_string()))?;
