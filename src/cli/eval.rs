@@ -3,6 +3,7 @@
 use anyhow::Context;
 use cfra::dataset::{Dataset, FormatChoice};
 use cfra::eval::{self, EvalConfig};
+use cfra::model::GraspNet;
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -148,12 +149,40 @@ fn run_model(
         }
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
     };
-    if args.arch == "grconvnet" {
-        return run_grconvnet(args, model, dataset, config, &ids, &device);
-    }
-    let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
+    // The network, what the report says of it, and how the text line names the images.
+    let (net, about, label): (Box<dyn GraspNet>, serde_json::Value, String) =
+        if args.arch == "grconvnet" {
+            let mut net = cfra::model::grconvnet::GrConvNet::load(model, &device)?;
+            cfra::limits::check_input_size(args.input_size, "--input-size")?;
+            net.input_size = args.input_size;
+            if let Some(input) = args.input {
+                if input != net.input() {
+                    anyhow::bail!(
+                        "--input {input:?} but {} takes {} channels",
+                        model.display(),
+                        net.config.input_channels
+                    );
+                }
+            }
+            let about = serde_json::json!({
+                "arch": "grconvnet",
+                "input": net.input(),
+                "channel_size": net.config.channel_size,
+            });
+            let label = format!("images, GR-ConvNet ({} channels),", net.config.channel_size);
+            (Box::new(net), about, label)
+        } else {
+            let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
+            let about = serde_json::json!({
+                "variant": sidecar.variant,
+                "input": sidecar.input,
+                "preset": sidecar.config.preset,
+                "checkpoint_epoch": sidecar.epoch,
+            });
+            (Box::new(net), about, "test images,".to_string())
+        };
     let (summary, results, timing) = cfra::train::evaluate_model(
-        &net,
+        net.as_ref(),
         dataset,
         &ids,
         config.protocol,
@@ -164,7 +193,7 @@ fn run_model(
     if let Some(path) = &args.per_image {
         eval::write_per_image(path, &results)?;
     }
-    let report = serde_json::json!({
+    let mut report = serde_json::json!({
         "images": summary.images,
         "correct": summary.correct,
         "accuracy": summary.accuracy,
@@ -174,17 +203,16 @@ fn run_model(
         "iou_mode": config.metric.iou_mode,
         "sweep": summary.sweep,
         "format": dataset.format,
-        "variant": sidecar.variant,
-        "input": sidecar.input,
-        "preset": sidecar.config.preset,
-        "checkpoint_epoch": sidecar.epoch,
         "timing": timing,
     });
+    if let (Some(r), serde_json::Value::Object(extra)) = (report.as_object_mut(), about) {
+        r.extend(extra);
+    }
     if args.json {
         super::print_json(&report)?;
     } else {
         println!(
-            "{} test images, {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image, end to end {:.1} ms/image",
+            "{} {label} {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image, end to end {:.1} ms/image",
             summary.images,
             config.protocol,
             config.metric.top_k,
@@ -192,71 +220,6 @@ fn run_model(
             100.0 * summary.accuracy,
             timing.network_ms_per_image,
             timing.end_to_end_ms_per_image
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// `eval --model --arch grconvnet`: GR-ConvNet weights (a PyTorch file or its import) on the samples.
-fn run_grconvnet(
-    args: &EvalArgs,
-    model: &std::path::Path,
-    dataset: &Dataset,
-    config: &EvalConfig,
-    ids: &[String],
-    device: &candle_core::Device,
-) -> anyhow::Result<ExitCode> {
-    use cfra::model::GraspNet;
-    let mut net = cfra::model::grconvnet::GrConvNet::load(model, device)?;
-    cfra::limits::check_input_size(args.input_size, "--input-size")?;
-    net.input_size = args.input_size;
-    if let Some(input) = args.input {
-        if input != net.input() {
-            anyhow::bail!(
-                "--input {input:?} but {} takes {} channels",
-                model.display(),
-                net.config.input_channels
-            );
-        }
-    }
-    let (summary, results, timing) = cfra::train::evaluate_model(
-        &net,
-        dataset,
-        ids,
-        config.protocol,
-        &config.metric,
-        args.batch,
-        device,
-    )?;
-    if let Some(path) = &args.per_image {
-        eval::write_per_image(path, &results)?;
-    }
-    if args.json {
-        super::print_json(&serde_json::json!({
-            "images": summary.images,
-            "correct": summary.correct,
-            "accuracy": summary.accuracy,
-            "protocol": config.protocol,
-            "top_k": config.metric.top_k,
-            "iou_threshold": config.metric.iou_threshold,
-            "iou_mode": config.metric.iou_mode,
-            "sweep": summary.sweep,
-            "format": dataset.format,
-            "arch": "grconvnet",
-            "input": net.input(),
-            "channel_size": net.config.channel_size,
-            "timing": timing,
-        }))?;
-    } else {
-        println!(
-            "{} images, GR-ConvNet ({} channels), {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image",
-            summary.images,
-            net.config.channel_size,
-            config.protocol,
-            config.metric.top_k,
-            summary.correct,
-            100.0 * summary.accuracy,
-            timing.network_ms_per_image
         );
     }
     Ok(ExitCode::SUCCESS)
