@@ -7,10 +7,9 @@
 
 use crate::dataset::synth::{self, Layout, Rng, SynthConfig};
 use crate::dataset::{pcd, Dataset, FormatChoice};
-use crate::decode::{decode, DecodeParams, Maps};
-use crate::eval::score_rects;
+use crate::decode::{decode_rects, DecodeParams, Maps};
 use crate::grasp::Grasp;
-use crate::metric::MetricParams;
+use crate::metric::{score_image, MetricParams};
 use crate::Result;
 use serde::Serialize;
 use std::time::Instant;
@@ -101,9 +100,8 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
     let params = MetricParams::compat();
     let decode_params = DecodeParams::compat();
     let decode_score_ms = median_ms(201, || {
-        let grasps = decode(&maps, &decode_params, 1);
-        let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
-        std::hint::black_box(score_rects(&rects, &truth_rects, &params));
+        let rects = decode_rects(&maps, &decode_params, 1);
+        std::hint::black_box(score_image("bench", &rects, &truth_rects, &params));
     });
 
     // A cloud with as many points as the dataset's pcd0100.txt, in the dataset's text format.

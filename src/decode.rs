@@ -379,6 +379,14 @@ pub fn peak_local_max(
     accepted
 }
 
+/// The rectangles of up to `k` decoded grasps, best first: what the metric scores.
+pub fn decode_rects(maps: &Maps, params: &DecodeParams, k: usize) -> Vec<crate::grasp::Rect> {
+    decode(maps, params, k)
+        .iter()
+        .map(|g| g.grasp.to_rect())
+        .collect()
+}
+
 /// Decodes up to `k` grasps from the maps, best first.
 pub fn decode(maps: &Maps, params: &DecodeParams, k: usize) -> Vec<ScoredGrasp> {
     let (h, w) = (maps.height, maps.width);

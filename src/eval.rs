@@ -16,7 +16,8 @@
 
 use crate::dataset::{Dataset, Sample};
 use crate::grasp::{Grasp, Rect};
-use crate::metric::{self, Accumulator, MetricParams, Summary, SweepPoint};
+pub use crate::metric::ImageResult;
+use crate::metric::{self, MetricParams, Summary, SweepPoint};
 use crate::protocol::Protocol;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -151,15 +152,8 @@ pub fn compat_resized_truths(
     }
 }
 
-/// The outcome for one image.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ImageResult {
-    pub image: String,
-    pub success: bool,
-    pub best_iou: f64,
-}
-
-/// What `cfra eval` reports.
+/// What `cfra eval` reports, for predictions read from a CSV and for a network run here alike: one set of
+/// JSON field names (docs/cli.md lists them); `model` and `timing` appear for a network only.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
     pub protocol: Protocol,
@@ -172,12 +166,96 @@ pub struct EvalReport {
     pub angle_threshold_deg: f64,
     pub iou_mode: metric::IouMode,
     pub sweep: Vec<SweepPoint>,
-    /// Samples that had no prediction at all (they count as failures).
+    /// Scored samples that had no prediction at all (they count as failures).
     pub without_predictions: usize,
-    /// Samples without any readable truth rectangle (they count as failures).
+    /// Scored samples without any readable truth rectangle (they count as failures).
     pub without_truth: usize,
     /// Truth rectangles skipped as unreadable while reading the dataset.
     pub skipped_truth_rectangles: usize,
+    /// The network that made the predictions, where one ran here.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelInfo>,
+    /// How long the network took, where one ran here.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<Timing>,
+}
+
+/// What a report says of the network it evaluated.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelInfo {
+    /// `cfra` or `grconvnet`.
+    pub arch: String,
+    /// The channels it reads: `rgb`, `depth` or `rgbd`.
+    pub input: String,
+    /// CFRA's ablation variant and preset, and the epoch its checkpoint was saved at.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checkpoint_epoch: Option<usize>,
+    /// GR-ConvNet's channel width.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub channel_size: Option<usize>,
+}
+
+/// Timing of a model evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    /// Median milliseconds per image of the network alone (forward of a batch / its size).
+    pub network_ms_per_image: f64,
+    /// Median milliseconds per image from reading the files to the score.
+    pub end_to_end_ms_per_image: f64,
+}
+
+impl EvalReport {
+    /// The report of `results`, scored under `config` on samples of `dataset`; `without_predictions` of
+    /// them had no prediction.
+    pub fn new(
+        dataset: &Dataset,
+        config: &EvalConfig,
+        results: &[ImageResult],
+        without_predictions: usize,
+    ) -> EvalReport {
+        let params = &config.metric;
+        let summary = metric::summarize(results);
+        let truthless: std::collections::HashSet<&str> = dataset
+            .samples
+            .iter()
+            .filter(|s| s.positives.is_empty())
+            .map(|s| s.id.as_str())
+            .collect();
+        EvalReport {
+            protocol: config.protocol,
+            format: dataset.format.name().to_string(),
+            images: summary.images,
+            correct: summary.correct,
+            accuracy: summary.accuracy,
+            top_k: params.top_k,
+            iou_threshold: params.iou_threshold,
+            angle_threshold_deg: params.angle_threshold.to_degrees(),
+            iou_mode: params.iou_mode,
+            sweep: summary.sweep,
+            without_predictions,
+            without_truth: results
+                .iter()
+                .filter(|r| truthless.contains(r.image.as_str()))
+                .count(),
+            skipped_truth_rectangles: dataset.skipped,
+            model: None,
+            timing: None,
+        }
+    }
+
+    /// The accuracy and the sweep.
+    pub fn summary(&self) -> Summary {
+        Summary {
+            images: self.images,
+            correct: self.correct,
+            accuracy: self.accuracy,
+            sweep: self.sweep.clone(),
+        }
+    }
 }
 
 /// The truth rectangles of a sample as the protocol scores them.
@@ -187,12 +265,6 @@ pub fn truth_rects(dataset: &Dataset, sample: &Sample, protocol: Protocol) -> Ve
     } else {
         sample.positives.clone()
     }
-}
-
-/// Best angle-gated IoU of ranked predicted rectangles against a sample's truths.
-pub fn score_rects(predicted: &[Rect], truths: &[Rect], params: &MetricParams) -> f64 {
-    let prepared = metric::prepare_all(truths, params.iou_mode);
-    metric::image_best_iou(predicted, &prepared, params)
 }
 
 /// Scores predictions against every sample of the dataset.
@@ -240,48 +312,16 @@ pub fn evaluate(
                 .map(|r| r.scaled(scale))
                 .collect();
             let truths = compat_resized_truths(dataset.format, config.protocol, &truths);
-            let best_iou = score_rects(&predicted, &truths, params);
-            ImageResult {
-                image: sample.id.clone(),
-                success: best_iou > params.iou_threshold,
-                best_iou,
-            }
+            metric::score_image(&sample.id, &predicted, &truths, params)
         })
         .collect();
-    let summary = summarize(&results, params);
-    let report = EvalReport {
-        protocol: config.protocol,
-        format: dataset.format.name().to_string(),
-        images: summary.images,
-        correct: summary.correct,
-        accuracy: summary.accuracy,
-        top_k: params.top_k,
-        iou_threshold: params.iou_threshold,
-        angle_threshold_deg: params.angle_threshold.to_degrees(),
-        iou_mode: params.iou_mode,
-        sweep: summary.sweep,
-        without_predictions: dataset
-            .samples
-            .iter()
-            .filter(|s| !predictions.contains_key(&s.id))
-            .count(),
-        without_truth: dataset
-            .samples
-            .iter()
-            .filter(|s| s.positives.is_empty())
-            .count(),
-        skipped_truth_rectangles: dataset.skipped,
-    };
+    let without_predictions = dataset
+        .samples
+        .iter()
+        .filter(|s| !predictions.contains_key(&s.id))
+        .count();
+    let report = EvalReport::new(dataset, config, &results, without_predictions);
     Ok((report, results))
-}
-
-/// Accumulates per-image results.
-pub fn summarize(results: &[ImageResult], params: &MetricParams) -> Summary {
-    let mut acc = Accumulator::new(params);
-    for r in results {
-        acc.update(r.best_iou);
-    }
-    acc.finish()
 }
 
 /// Writes `image,success,best_iou` atomically.

@@ -14,6 +14,10 @@
 //! and the IoU is strictly greater than the IoU threshold; an image succeeds when any of its top-k
 //! predictions matches any truth. An image whose rectangle pair fails the angle test counts IoU 0 for that
 //! pair, as the reference does. All thresholds live in [`MetricParams`].
+//!
+//! [`score_image`] is the one place an image is decided: every command that scores (eval from a CSV or a
+//! model, training's validation, visualize, bench, reproduce) hands it the image's ranked predicted
+//! rectangles and its truths, and the [`Accumulator`] sums the [`ImageResult`]s it returns.
 
 use crate::grasp::{angle_difference, Point, Rect};
 use serde::Serialize;
@@ -66,6 +70,11 @@ impl MetricParams {
     pub fn with_angle_deg(mut self, deg: f64) -> Self {
         self.angle_threshold = deg.to_radians();
         self
+    }
+
+    /// Whether an image with this best angle-gated IoU succeeds: strictly above the threshold.
+    pub fn succeeds(&self, best_iou: f64) -> bool {
+        best_iou > self.iou_threshold
     }
 }
 
@@ -445,10 +454,41 @@ pub fn prepare_all(rects: &[Rect], mode: IouMode) -> Vec<Prepared> {
     rects.iter().map(|r| Prepared::new(r, mode)).collect()
 }
 
+/// The outcome for one image.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImageResult {
+    pub image: String,
+    pub success: bool,
+    pub best_iou: f64,
+}
+
+/// Scores one image: its predicted rectangles, best first (the first `top_k` count), against its truths.
+pub fn score_image(
+    image: &str,
+    predictions: &[Rect],
+    truths: &[Rect],
+    params: &MetricParams,
+) -> ImageResult {
+    let best_iou = image_best_iou(predictions, &prepare_all(truths, params.iou_mode), params);
+    ImageResult {
+        image: image.to_string(),
+        success: params.succeeds(best_iou),
+        best_iou,
+    }
+}
+
+/// Sums scored images into the accuracy and the sweep.
+pub fn summarize(results: &[ImageResult]) -> Summary {
+    let mut acc = Accumulator::default();
+    for r in results {
+        acc.update(r);
+    }
+    acc.finish()
+}
+
 /// Collects per-image results into the accuracy and the sweep.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Accumulator {
-    iou_threshold: f64,
     images: usize,
     correct: usize,
     sweep_correct: [usize; SWEEP_THRESHOLDS.len()],
@@ -472,24 +512,13 @@ pub struct SweepPoint {
 }
 
 impl Accumulator {
-    pub fn new(params: &MetricParams) -> Self {
-        Accumulator {
-            iou_threshold: params.iou_threshold,
-            images: 0,
-            correct: 0,
-            sweep_correct: [0; SWEEP_THRESHOLDS.len()],
-        }
-    }
-
-    /// Adds one image by its best IoU; returns whether it succeeded at the main threshold.
-    pub fn update(&mut self, best_iou: f64) -> bool {
+    /// Adds one scored image.
+    pub fn update(&mut self, result: &ImageResult) {
         self.images += 1;
         for (count, &t) in self.sweep_correct.iter_mut().zip(&SWEEP_THRESHOLDS) {
-            *count += usize::from(best_iou > t);
+            *count += usize::from(result.best_iou > t);
         }
-        let success = best_iou > self.iou_threshold;
-        self.correct += usize::from(success);
-        success
+        self.correct += usize::from(result.success);
     }
 
     pub fn finish(&self) -> Summary {
@@ -623,10 +652,14 @@ mod tests {
         assert_eq!(at(180.0 - 31.0), 0.0);
         assert!(at(180.0 - 29.0) > 0.25);
         // Exactly at the IoU threshold is not a match.
-        let mut acc = Accumulator::new(&params);
-        assert!(!acc.update(0.25));
-        assert!(acc.update(0.2500001));
-        let s = acc.finish();
+        assert!(!params.succeeds(0.25));
+        assert!(params.succeeds(0.2500001));
+        let scored = |best_iou: f64| ImageResult {
+            image: String::new(),
+            success: params.succeeds(best_iou),
+            best_iou,
+        };
+        let s = summarize(&[scored(0.25), scored(0.2500001)]);
         assert_eq!((s.images, s.correct), (2, 1));
         assert_eq!(s.sweep[0].correct, 1);
         assert_eq!(s.sweep[1].correct, 0);

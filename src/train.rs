@@ -27,9 +27,9 @@
 use crate::dataset::split::Split;
 use crate::dataset::synth::Rng;
 use crate::dataset::{Dataset, Sample};
-use crate::decode::{decode, DecodeParams, Maps};
-use crate::eval::{summarize, ImageResult};
-use crate::metric::{image_best_iou, prepare_all, MetricParams, Summary};
+use crate::decode::{decode, decode_rects, DecodeParams, Maps};
+use crate::eval::{EvalConfig, EvalReport, ImageResult, Timing};
+use crate::metric::{self, MetricParams};
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
 use crate::model::kernels::Kernels;
 use crate::model::{adam::Adam, cfra, Cfra, Config, GraspNet, Input, Variant};
@@ -210,15 +210,6 @@ pub fn infer(net: &dyn GraspNet, examples: &[Example], device: &Device) -> Resul
     (0..examples.len()).map(|i| maps_of(&out, i)).collect()
 }
 
-/// Timing of a model evaluation.
-#[derive(Debug, Clone, Serialize)]
-pub struct Timing {
-    /// Median milliseconds per image of the network alone (forward of a batch / its size).
-    pub network_ms_per_image: f64,
-    /// Median milliseconds per image from reading the files to the score.
-    pub end_to_end_ms_per_image: f64,
-}
-
 /// Runs the network on samples, decodes and scores them in the view's frame.
 pub fn evaluate_samples(
     net: &dyn GraspNet,
@@ -249,15 +240,9 @@ pub fn evaluate_samples(
         let all_maps = infer(net, &examples, device)?;
         net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
         for (ex, maps) in examples.iter().zip(&all_maps) {
-            let grasps = decode(maps, &decode_params, params.top_k);
-            let rects: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
+            let rects = decode_rects(maps, &decode_params, params.top_k);
             let truths = crate::eval::compat_resized_truths(dataset.format, protocol, &ex.truths);
-            let best_iou = image_best_iou(&rects, &prepare_all(&truths, params.iou_mode), params);
-            results.push(ImageResult {
-                image: ex.id.clone(),
-                success: best_iou > params.iou_threshold,
-                best_iou,
-            });
+            results.push(metric::score_image(&ex.id, &rects, &truths, params));
         }
         all_ms.push(start.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
     }
@@ -635,7 +620,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             cfg.batch,
             device,
         )?;
-        let val_accuracy = summarize(&results, &params).accuracy;
+        let val_accuracy = metric::summarize(&results).accuracy;
         let row = EpochLog {
             epoch: epoch + 1,
             loss: sums[0] / n,
@@ -696,20 +681,29 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     })
 }
 
-/// Evaluates a trained model on a fold's test set: the summary and the per-image results.
+/// Evaluates a network on the samples `ids` of a dataset under `config` (its protocol's view and
+/// metric): the report, with the network's timing, and the per-image results.
 pub fn evaluate_model(
     net: &dyn GraspNet,
     dataset: &Dataset,
     ids: &[String],
-    protocol: Protocol,
-    params: &MetricParams,
+    config: &EvalConfig,
     batch: usize,
     device: &Device,
-) -> Result<(Summary, Vec<ImageResult>, Timing)> {
+) -> Result<(EvalReport, Vec<ImageResult>)> {
     let samples = pick(dataset, ids)?;
-    let (results, timing) =
-        evaluate_samples(net, dataset, &samples, protocol, params, batch, device)?;
-    Ok((summarize(&results, params), results, timing))
+    let (results, timing) = evaluate_samples(
+        net,
+        dataset,
+        &samples,
+        config.protocol,
+        &config.metric,
+        batch,
+        device,
+    )?;
+    let mut report = EvalReport::new(dataset, config, &results, 0);
+    report.timing = Some(timing);
+    Ok((report, results))
 }
 
 /// The decoded grasps of one image, in original pixels, and the raw maps.

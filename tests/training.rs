@@ -131,6 +131,28 @@ fn resumed_run_ends_with_the_same_weights() {
     assert_eq!(a, b);
     assert_eq!(a["images"], 3);
     assert_eq!(a["sweep"].as_array().unwrap().len(), 4);
+    assert_eq!(a["model"]["arch"], "cfra");
+    // Both kinds of evaluation print one report: a predictions file's has the same fields, less the
+    // network's own.
+    let empty = dir.path().join("no-predictions.csv");
+    fs::write(&empty, "image,x,y,angle,width,height,quality\n").unwrap();
+    let out = cfra(&[
+        "eval",
+        "--predictions",
+        empty.to_str().unwrap(),
+        "--dataset",
+        &ds,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let from_csv: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let keys = |v: &serde_json::Value| -> Vec<String> {
+        let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        k.retain(|k| k != "model");
+        k.sort();
+        k
+    };
+    assert_eq!(keys(&a), keys(&from_csv));
 
     // Strict training needs a val set, and uses it.
     let strict = dir.path().join("strict");

@@ -99,41 +99,70 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let predictions = eval::read_predictions(predictions_path)
         .with_context(|| "cannot read the predictions".to_string())?;
     let (report, results) = eval::evaluate(&dataset, &predictions, &config)?;
+    finish(&args, &dataset, &report, &results)
+}
+
+/// Writes the per-image CSV and prints the report: JSON, or the text lines (the dataset's reading
+/// problems first).
+fn finish(
+    args: &EvalArgs,
+    dataset: &Dataset,
+    report: &eval::EvalReport,
+    results: &[eval::ImageResult],
+) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.per_image {
-        eval::write_per_image(path, &results)?;
+        eval::write_per_image(path, results)?;
     }
     if args.json {
-        super::print_json(&report)?;
-    } else {
-        for p in &dataset.problems {
-            eprintln!("warning: {p}");
-        }
+        super::print_json(report)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    for p in &dataset.problems {
+        eprintln!("warning: {p}");
+    }
+    let model = match &report.model {
+        Some(m) if m.arch == "grconvnet" => format!(
+            ", GR-ConvNet ({} channels)",
+            m.channel_size.unwrap_or_default()
+        ),
+        Some(m) => format!(
+            ", CFRA {} {}",
+            m.preset.as_deref().unwrap_or("custom"),
+            m.variant.as_deref().unwrap_or("")
+        ),
+        None => String::new(),
+    };
+    println!(
+        "{} images ({}){model}, {} protocol, top-{}: {} correct, accuracy {:.2}% (IoU > {}, angle <= {} deg)",
+        report.images,
+        report.format,
+        report.protocol,
+        report.top_k,
+        report.correct,
+        100.0 * report.accuracy,
+        report.iou_threshold,
+        args.angle_threshold
+    );
+    let sweep: Vec<String> = report
+        .sweep
+        .iter()
+        .map(|s| format!("{:.2}: {:.2}%", s.iou_threshold, 100.0 * s.accuracy))
+        .collect();
+    println!("IoU sweep  {}", sweep.join("  "));
+    println!(
+        "without predictions: {}, without truth: {}, truth rectangles skipped: {}",
+        report.without_predictions, report.without_truth, report.skipped_truth_rectangles
+    );
+    if let Some(t) = &report.timing {
         println!(
-            "{} images ({}), {} protocol, top-{}: {} correct, accuracy {:.2}% (IoU > {}, angle <= {} deg)",
-            report.images,
-            report.format,
-            report.protocol,
-            report.top_k,
-            report.correct,
-            100.0 * report.accuracy,
-            report.iou_threshold,
-            args.angle_threshold
-        );
-        let sweep: Vec<String> = report
-            .sweep
-            .iter()
-            .map(|s| format!("{:.2}: {:.2}%", s.iou_threshold, 100.0 * s.accuracy))
-            .collect();
-        println!("IoU sweep  {}", sweep.join("  "));
-        println!(
-            "without predictions: {}, without truth: {}, truth rectangles skipped: {}",
-            report.without_predictions, report.without_truth, report.skipped_truth_rectangles
+            "network {:.1} ms/image, end to end {:.1} ms/image",
+            t.network_ms_per_image, t.end_to_end_ms_per_image
         );
     }
     Ok(ExitCode::SUCCESS)
 }
 
-/// `eval --model`: run the network on the split's test set and score it.
+/// `eval --model`: run the network on the split's test set (every sample without a split) and score it.
 fn run_model(
     args: &EvalArgs,
     model: &std::path::Path,
@@ -149,78 +178,42 @@ fn run_model(
         }
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
     };
-    // The network, what the report says of it, and how the text line names the images.
-    let (net, about, label): (Box<dyn GraspNet>, serde_json::Value, String) =
-        if args.arch == "grconvnet" {
-            let mut net = cfra::model::grconvnet::GrConvNet::load(model, &device)?;
-            cfra::limits::check_input_size(args.input_size, "--input-size")?;
-            net.input_size = args.input_size;
-            if let Some(input) = args.input {
-                if input != net.input() {
-                    anyhow::bail!(
-                        "--input {input:?} but {} takes {} channels",
-                        model.display(),
-                        net.config.input_channels
-                    );
-                }
+    let (net, info): (Box<dyn GraspNet>, eval::ModelInfo) = if args.arch == "grconvnet" {
+        let mut net = cfra::model::grconvnet::GrConvNet::load(model, &device)?;
+        cfra::limits::check_input_size(args.input_size, "--input-size")?;
+        net.input_size = args.input_size;
+        if let Some(input) = args.input {
+            if input != net.input() {
+                anyhow::bail!(
+                    "--input {input:?} but {} takes {} channels",
+                    model.display(),
+                    net.config.input_channels
+                );
             }
-            let about = serde_json::json!({
-                "arch": "grconvnet",
-                "input": net.input(),
-                "channel_size": net.config.channel_size,
-            });
-            let label = format!("images, GR-ConvNet ({} channels),", net.config.channel_size);
-            (Box::new(net), about, label)
-        } else {
-            let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
-            let about = serde_json::json!({
-                "variant": sidecar.variant,
-                "input": sidecar.input,
-                "preset": sidecar.config.preset,
-                "checkpoint_epoch": sidecar.epoch,
-            });
-            (Box::new(net), about, "test images,".to_string())
+        }
+        let info = eval::ModelInfo {
+            arch: "grconvnet".into(),
+            input: net.input().name().into(),
+            variant: None,
+            preset: None,
+            checkpoint_epoch: None,
+            channel_size: Some(net.config.channel_size),
         };
-    let (summary, results, timing) = cfra::train::evaluate_model(
-        net.as_ref(),
-        dataset,
-        &ids,
-        config.protocol,
-        &config.metric,
-        args.batch,
-        &device,
-    )?;
-    if let Some(path) = &args.per_image {
-        eval::write_per_image(path, &results)?;
-    }
-    let mut report = serde_json::json!({
-        "images": summary.images,
-        "correct": summary.correct,
-        "accuracy": summary.accuracy,
-        "protocol": config.protocol,
-        "top_k": config.metric.top_k,
-        "iou_threshold": config.metric.iou_threshold,
-        "iou_mode": config.metric.iou_mode,
-        "sweep": summary.sweep,
-        "format": dataset.format,
-        "timing": timing,
-    });
-    if let (Some(r), serde_json::Value::Object(extra)) = (report.as_object_mut(), about) {
-        r.extend(extra);
-    }
-    if args.json {
-        super::print_json(&report)?;
+        (Box::new(net), info)
     } else {
-        println!(
-            "{} {label} {} protocol, top-{}: {} correct, accuracy {:.2}%; network {:.1} ms/image, end to end {:.1} ms/image",
-            summary.images,
-            config.protocol,
-            config.metric.top_k,
-            summary.correct,
-            100.0 * summary.accuracy,
-            timing.network_ms_per_image,
-            timing.end_to_end_ms_per_image
-        );
-    }
-    Ok(ExitCode::SUCCESS)
+        let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
+        let info = eval::ModelInfo {
+            arch: "cfra".into(),
+            input: sidecar.input.name().into(),
+            variant: Some(sidecar.variant.name().into()),
+            preset: Some(sidecar.config.preset.clone()),
+            checkpoint_epoch: Some(sidecar.epoch),
+            channel_size: None,
+        };
+        (Box::new(net), info)
+    };
+    let (mut report, results) =
+        cfra::train::evaluate_model(net.as_ref(), dataset, &ids, config, args.batch, &device)?;
+    report.model = Some(info);
+    finish(args, dataset, &report, &results)
 }

@@ -408,20 +408,20 @@ pub fn train_and_evaluate(
         }
         let (w, _, _) = checkpoint::paths(&run, stem);
         let (net, _) = checkpoint::load_model(&w, device)?;
-        let params = protocol.metric();
-        let (summary, _, timing) = train::evaluate_model(
+        let config = crate::eval::EvalConfig::new(protocol);
+        let (report, _) = train::evaluate_model(
             &net,
             dataset,
             &fold_ids.test,
-            protocol,
-            &params,
+            &config,
             settings.batch,
             device,
         )?;
+        let timing = report.timing.clone().expect("a model evaluation is timed");
         let e = Evaluation {
             protocol,
             checkpoint: stem.to_string(),
-            summary,
+            summary: report.summary(),
             network_ms_per_image: timing.network_ms_per_image,
             end_to_end_ms_per_image: timing.end_to_end_ms_per_image,
             cached_at: None,

@@ -5,9 +5,9 @@
 
 use super::ImageView;
 use crate::dataset::{Dataset, Sample};
-use crate::decode::{decode, Maps};
-use crate::eval::{score_rects, truth_rects, Predictions};
-use crate::metric::MetricParams;
+use crate::decode::{decode_rects, Maps};
+use crate::eval::{truth_rects, Predictions};
+use crate::metric::{score_image, MetricParams};
 use crate::model::Cfra;
 use crate::pipeline::{display_view, load_example, View, ViewPolicy};
 use crate::Protocol;
@@ -44,15 +44,20 @@ pub fn from_predictions(
                         .collect()
                 })
                 .unwrap_or_default();
-            let best_iou = score_rects(&original, &truth_rects(dataset, s, protocol), &params);
+            let score = score_image(
+                &s.id,
+                &original,
+                &truth_rects(dataset, s, protocol),
+                &params,
+            );
             Ok(ImageView {
                 id: s.id.clone(),
                 rgb,
                 truths,
                 predicted: original.iter().map(|r| view.rect_to_view(r)).collect(),
                 maps: None,
-                success: best_iou > params.iou_threshold,
-                best_iou,
+                success: score.success,
+                best_iou: score.best_iou,
             })
         })
         .collect()
@@ -67,17 +72,16 @@ fn view_of_maps(
     protocol: Protocol,
     params: &MetricParams,
 ) -> ImageView {
-    let grasps = decode(&maps, &protocol.decode(), params.top_k);
-    let predicted: Vec<_> = grasps.iter().map(|g| g.grasp.to_rect()).collect();
-    let best_iou = score_rects(&predicted, &truths, params);
+    let predicted = decode_rects(&maps, &protocol.decode(), params.top_k);
+    let score = score_image(id, &predicted, &truths, params);
     ImageView {
         id: id.to_string(),
         rgb,
         truths,
         predicted,
         maps: Some(maps),
-        success: best_iou > params.iou_threshold,
-        best_iou,
+        success: score.success,
+        best_iou: score.best_iou,
     }
 }
 
