@@ -26,24 +26,24 @@ fn main() -> anyhow::Result<()> {
     });
     let pred = model.forward_t(&x, true)?;
     let loss = cfra::bench::median_ms(5, || {
-        cfra::train::loss(&pred, &y).unwrap();
+        cfra::model::loss::loss(&pred, &y).unwrap();
     });
     let bwd = cfra::bench::median_ms(5, || {
         let pred = model.forward_t(&x, true).unwrap();
-        let (total, _) = cfra::train::loss(&pred, &y).unwrap();
+        let (total, _) = cfra::model::loss::loss(&pred, &y).unwrap();
         total.backward().unwrap();
     }) - fwd
         - loss;
     let step = cfra::bench::median_ms(5, || {
         let pred = model.forward_t(&x, true).unwrap();
-        let (total, _) = cfra::train::loss(&pred, &y).unwrap();
+        let (total, _) = cfra::model::loss::loss(&pred, &y).unwrap();
         adam.backward_step(&total).unwrap();
     });
     // One more step with the kernels' own timers on: what the ops cost, and what candle's graph adds.
     cfra::model::kernels::profile::enable(true);
     let start = std::time::Instant::now();
     let pred = model.forward_t(&x, true)?;
-    let (total, _) = cfra::train::loss(&pred, &y)?;
+    let (total, _) = cfra::model::loss::loss(&pred, &y)?;
     adam.backward_step(&total)?;
     let whole = start.elapsed().as_secs_f64() * 1e3;
     cfra::model::kernels::profile::enable(false);

@@ -5,11 +5,12 @@
 //! samples. Inputs are generated here, deterministically, so the figures are comparable between runs.
 //! Timings are wall-clock medians; the machine's other load shows in them, so compare figures from one run.
 
-use crate::dataset::synth::{self, Layout, Rng, SynthConfig};
+use crate::dataset::synth::{self, Layout, SynthConfig};
 use crate::dataset::{pcd, Dataset, FormatChoice};
-use crate::decode::{decode_rects, DecodeParams, Maps};
+use crate::decode::{decode_rects, DecodeParams};
 use crate::grasp::Grasp;
 use crate::metric::{score_image, MetricParams};
+use crate::rng::Rng;
 use crate::Result;
 use serde::Serialize;
 use std::time::Instant;
@@ -43,59 +44,9 @@ pub struct DataBench {
     pub visualize_grid_ms: f64,
 }
 
-/// Network-like maps: a few Gaussian blobs of quality with a constant angle and width each.
-pub fn synthetic_maps(size: usize, seed: u64) -> (Maps, Vec<Grasp>) {
-    let mut rng = Rng::new(seed);
-    let n = size * size;
-    let (mut q, mut cos, mut sin, mut width) =
-        (vec![0.0; n], vec![1.0; n], vec![0.0; n], vec![0.1; n]);
-    let mut truths = Vec::new();
-    for _ in 0..5 {
-        let (cy, cx) = (
-            rng.uniform(30.0, size as f64 - 30.0),
-            rng.uniform(30.0, size as f64 - 30.0),
-        );
-        let (angle, opening, peak) = (
-            rng.uniform(-1.5, 1.5),
-            rng.uniform(20.0, 60.0),
-            rng.uniform(0.4, 1.0),
-        );
-        for r in 0..size {
-            for c in 0..size {
-                let g = peak * (-((r as f64 - cy).powi(2) + (c as f64 - cx).powi(2)) / 60.0).exp();
-                let i = r * size + c;
-                if g > q[i] {
-                    q[i] = g;
-                    cos[i] = (2.0 * angle).cos();
-                    sin[i] = (2.0 * angle).sin();
-                    width[i] = opening / 150.0;
-                }
-            }
-        }
-        truths.push(Grasp {
-            x: cx,
-            y: cy,
-            angle,
-            opening,
-            jaw: opening / 2.0,
-        });
-    }
-    (
-        Maps {
-            height: size,
-            width: size,
-            q,
-            cos,
-            sin,
-            opening: width,
-        },
-        truths,
-    )
-}
-
 /// Runs the data benchmarks; `scratch` is a folder for generated files.
 pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
-    let (maps, truths) = synthetic_maps(224, 1);
+    let (maps, truths) = synth::synthetic_maps(224, 1);
     let truth_rects: Vec<_> = truths.iter().map(Grasp::to_rect).collect();
     let params = MetricParams::compat();
     let decode_params = DecodeParams::compat();
@@ -235,7 +186,7 @@ pub fn model_speed(
     let b8 = timed(runs, &mut || net.forward_t(&x8, false).map(drop));
     let mut adam = Adam::new(&varmap, 1e-4)?;
     let step = timed(runs, &mut || {
-        let (total, _) = crate::train::loss(&net.forward_t(&x8, true)?, &y8)?;
+        let (total, _) = crate::model::loss::loss(&net.forward_t(&x8, true)?, &y8)?;
         adam.backward_step(&total)
     });
     if let Some(e) = failure {

@@ -153,7 +153,7 @@ pub fn compat_resized_truths(
 }
 
 /// What `cfra eval` reports, for predictions read from a CSV and for a network run here alike: one set of
-/// JSON field names (docs/cli.md lists them); `model` and `timing` appear for a network only.
+/// JSON field names (docs/protocol.md lists them); `model` and `timing` appear for a network only.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
     pub protocol: Protocol,

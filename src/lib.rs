@@ -22,6 +22,7 @@ pub mod pipeline;
 pub mod progress;
 pub mod protocol;
 pub mod reproduce;
+pub mod rng;
 pub mod torch_file;
 pub mod train;
 pub mod visualize;

@@ -19,12 +19,68 @@
 //! crop; [`View::to_original`] maps decoded grasps back to the original image's pixels for `predict`.
 
 use crate::dataset::images::{self, Gray, Rgb};
-use crate::dataset::synth::Rng;
 use crate::dataset::{Dataset, Format, Sample};
 use crate::grasp::{Grasp, Rect};
 use crate::metric::Raster;
-use crate::model::{Input, Normalisation};
+use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which image channels go in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Input {
+    Rgb,
+    Depth,
+    Rgbd,
+}
+
+impl Input {
+    pub fn channels(self) -> usize {
+        match self {
+            Input::Rgb => 3,
+            Input::Depth => 1,
+            Input::Rgbd => 4,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Input::Rgb => "rgb",
+            Input::Depth => "depth",
+            Input::Rgbd => "rgbd",
+        }
+    }
+
+    pub fn needs_depth(self) -> bool {
+        self != Input::Rgb
+    }
+}
+
+impl std::str::FromStr for Input {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "rgb" => Ok(Input::Rgb),
+            "depth" => Ok(Input::Depth),
+            "rgbd" => Ok(Input::Rgbd),
+            other => Err(format!(
+                "unknown input {other:?}: expected rgb, depth or rgbd"
+            )),
+        }
+    }
+}
+
+/// How the RGB planes of an input are centred (after dividing by 255).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normalisation {
+    /// One mean over the three planes, as the reference's `Image.normalise`.
+    SharedMean,
+    /// One mean a plane (the first releases).
+    #[default]
+    PerChannelMean,
+}
 
 /// Width targets are opening / this, and decoding multiplies by it.
 pub const WIDTH_SCALE: f64 = 150.0;

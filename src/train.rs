@@ -25,15 +25,14 @@
 //! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
 use crate::dataset::split::Split;
-use crate::dataset::synth::Rng;
 use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode, decode_rects, DecodeParams, Maps};
 use crate::eval::{EvalConfig, EvalReport, ImageResult, Timing};
 use crate::metric::{self, MetricParams};
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
-use crate::model::kernels::Kernels;
 use crate::model::{adam::Adam, cfra, Cfra, Config, GraspNet, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
+use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
@@ -142,26 +141,7 @@ fn pass_order(samples: usize, seed: u64, epoch: usize, pass: usize) -> Vec<usize
     order
 }
 
-const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
-
-/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means); one fused op on the
-/// CPU (see `model::kernels::fused`).
-pub fn loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, [Tensor; 4])> {
-    loss_with(pred, target, Kernels::Fast)
-}
-
-/// [`loss`] with the kernels chosen (`Kernels::Candle`: candle's tensor ops, the reference).
-pub fn loss_with(
-    pred: &Tensor,
-    target: &Tensor,
-    kernels: Kernels,
-) -> candle_core::Result<(Tensor, [Tensor; 4])> {
-    let means = crate::model::kernels::smooth_l1_means(pred, target, kernels)?;
-    let weights = Tensor::new(&LOSS_WEIGHTS.map(|w| w as f32), means.device())?;
-    let total = (&means * weights)?.sum_all()?;
-    let map = |k: usize| means.narrow(0, k, 1)?.squeeze(0);
-    Ok((total, [map(0)?, map(1)?, map(2)?, map(3)?]))
-}
+pub use crate::model::loss::{loss, loss_with};
 
 /// Stacks examples into (input, target) tensors.
 pub fn batch_tensors(

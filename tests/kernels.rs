@@ -17,7 +17,7 @@ const CANDLE: Ctx = Ctx {
 };
 
 fn random(dims: &[usize], seed: u64) -> Tensor {
-    let mut rng = cfra::dataset::synth::Rng::new(seed);
+    let mut rng = cfra::rng::Rng::new(seed);
     let n: usize = dims.iter().product();
     let v: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
     Tensor::from_vec(v, dims, &Device::Cpu).unwrap()

@@ -79,37 +79,7 @@ pub fn generate_into(out: &Path, cfg: &SynthConfig, overwrite: bool) -> Result<S
     generate(out, cfg)
 }
 
-/// SplitMix64: small, fast and the same on every platform.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9e37_79b9_7f4a_7c15)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-
-    /// Roughly normal (sum of uniforms), mean 0, deviation 1.
-    pub fn normal(&mut self) -> f64 {
-        (0..4).map(|_| self.uniform(-1.0, 1.0)).sum::<f64>() * (3.0f64 / 4.0).sqrt()
-    }
-}
+pub use crate::rng::Rng;
 
 /// Object shapes in local coordinates: u along the main axis, v across it, v pointing up on screen.
 #[derive(Debug, Clone, Copy)]
@@ -632,4 +602,53 @@ fn write_jacquard_grasps(path: &Path, grasps: &[Grasp], rng: &mut Rng) -> Result
         }
     }
     crate::error::write_atomic(path, text.as_bytes())
+}
+/// Network-like maps (for the decoder's and the drawing's benchmarks and golden images): a few Gaussian blobs of quality with a constant angle and width each.
+pub fn synthetic_maps(size: usize, seed: u64) -> (crate::decode::Maps, Vec<Grasp>) {
+    let mut rng = Rng::new(seed);
+    let n = size * size;
+    let (mut q, mut cos, mut sin, mut width) =
+        (vec![0.0; n], vec![1.0; n], vec![0.0; n], vec![0.1; n]);
+    let mut truths = Vec::new();
+    for _ in 0..5 {
+        let (cy, cx) = (
+            rng.uniform(30.0, size as f64 - 30.0),
+            rng.uniform(30.0, size as f64 - 30.0),
+        );
+        let (angle, opening, peak) = (
+            rng.uniform(-1.5, 1.5),
+            rng.uniform(20.0, 60.0),
+            rng.uniform(0.4, 1.0),
+        );
+        for r in 0..size {
+            for c in 0..size {
+                let g = peak * (-((r as f64 - cy).powi(2) + (c as f64 - cx).powi(2)) / 60.0).exp();
+                let i = r * size + c;
+                if g > q[i] {
+                    q[i] = g;
+                    cos[i] = (2.0 * angle).cos();
+                    sin[i] = (2.0 * angle).sin();
+                    width[i] = opening / 150.0;
+                }
+            }
+        }
+        truths.push(Grasp {
+            x: cx,
+            y: cy,
+            angle,
+            opening,
+            jaw: opening / 2.0,
+        });
+    }
+    (
+        crate::decode::Maps {
+            height: size,
+            width: size,
+            q,
+            cos,
+            sin,
+            opening: width,
+        },
+        truths,
+    )
 }

@@ -30,6 +30,7 @@
 //! backward fails on non-square inputs).
 
 use super::kernels::{self, Ctx, Kernels};
+pub use crate::pipeline::{Input, Normalisation};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{
     batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, BatchNorm,
@@ -71,51 +72,6 @@ impl std::str::FromStr for Variant {
     }
 }
 
-/// Which image channels go in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Input {
-    Rgb,
-    Depth,
-    Rgbd,
-}
-
-impl Input {
-    pub fn channels(self) -> usize {
-        match self {
-            Input::Rgb => 3,
-            Input::Depth => 1,
-            Input::Rgbd => 4,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Input::Rgb => "rgb",
-            Input::Depth => "depth",
-            Input::Rgbd => "rgbd",
-        }
-    }
-
-    pub fn needs_depth(self) -> bool {
-        self != Input::Rgb
-    }
-}
-
-impl std::str::FromStr for Input {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "rgb" => Ok(Input::Rgb),
-            "depth" => Ok(Input::Depth),
-            "rgbd" => Ok(Input::Rgbd),
-            other => Err(format!(
-                "unknown input {other:?}: expected rgb, depth or rgbd"
-            )),
-        }
-    }
-}
-
 /// Channel widths and sizes; presets [`Config::paper`] and [`Config::tiny`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Config {
@@ -138,17 +94,6 @@ pub struct Config {
     /// How the RGB input is centred; sidecars written before it existed were trained per channel.
     #[serde(default)]
     pub normalisation: Normalisation,
-}
-
-/// How the RGB planes of an input are centred (after dividing by 255).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Normalisation {
-    /// One mean over the three planes, as the reference's `Image.normalise`.
-    SharedMean,
-    /// One mean a plane (the first releases).
-    #[default]
-    PerChannelMean,
 }
 
 /// How an FR branch is built.
@@ -710,7 +655,7 @@ pub fn build(
     Ok((model, varmap))
 }
 
-/// The training loss (see `train::loss`), re-exported for tests of the network alone.
+/// The training loss (`model::loss`), here for tests of the network alone.
 pub fn train_loss(pred: &Tensor, target: &Tensor) -> Result<(Tensor, [Tensor; 4])> {
-    crate::train::loss(pred, target)
+    super::loss::loss(pred, target)
 }

@@ -6,7 +6,7 @@
 //! head's bias 1 (the target where no rectangle is drawn). With He-scaled heads the first hundreds of
 //! steps went into shrinking outputs of order 1 everywhere, and the sparse grasp regions were learnt late.
 
-use crate::dataset::synth::Rng;
+use crate::rng::Rng;
 use candle_core::{Result, Tensor};
 use candle_nn::VarMap;
 

@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod grconvnet;
 pub mod init;
 pub mod kernels;
+pub mod loss;
 
 pub use cfra::{Cfra, Config, FrLayout, Input, Normalisation, Variant};
 

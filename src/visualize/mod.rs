@@ -383,7 +383,7 @@ pub fn save_png(path: &std::path::Path, img: &RgbImage) -> crate::Result<()> {
 /// A deterministic synthetic image view (a gradient, one truth and one predicted rectangle, blob maps)
 /// for golden-image tests and the rendering benchmark.
 pub fn synthetic_view(id: &str, size: usize, seed: u64) -> ImageView {
-    let (maps, truths) = crate::bench::synthetic_maps(size, seed);
+    let (maps, truths) = crate::dataset::synth::synthetic_maps(size, seed);
     let data = (0..size * size)
         .flat_map(|i| {
             let (r, c) = (i / size, i % size);

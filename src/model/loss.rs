@@ -1,0 +1,28 @@
+//! The training loss: smooth L1 (beta 1) of each of the four output maps (quality, cos 2θ, sin 2θ,
+//! opening) against its target, weighted and summed. Computed as one fused op on the CPU
+//! (`kernels::smooth_l1_means`); `Kernels::Candle` gives candle's tensor ops, the reference the fused
+//! kernel is tested against.
+
+use super::kernels::Kernels;
+use candle_core::Tensor;
+
+const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
+
+/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means); one fused op on the
+/// CPU (see `model::kernels::fused`).
+pub fn loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, [Tensor; 4])> {
+    loss_with(pred, target, Kernels::Fast)
+}
+
+/// [`loss`] with the kernels chosen (`Kernels::Candle`: candle's tensor ops, the reference).
+pub fn loss_with(
+    pred: &Tensor,
+    target: &Tensor,
+    kernels: Kernels,
+) -> candle_core::Result<(Tensor, [Tensor; 4])> {
+    let means = super::kernels::smooth_l1_means(pred, target, kernels)?;
+    let weights = Tensor::new(&LOSS_WEIGHTS.map(|w| w as f32), means.device())?;
+    let total = (&means * weights)?.sum_all()?;
+    let map = |k: usize| means.narrow(0, k, 1)?.squeeze(0);
+    Ok((total, [map(0)?, map(1)?, map(2)?, map(3)?]))
+}
