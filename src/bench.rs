@@ -98,7 +98,7 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
             point_clouds: false,
             annotations_only: true,
         };
-        synth::generate(&ann, &cfg)?;
+        synth::generate(&ann, &cfg, &crate::progress::Quiet)?;
     }
     let annotation_scan_1000_ms = median_ms(7, || {
         std::hint::black_box(Dataset::open(&ann, FormatChoice::Auto).expect("bench annotations"));

@@ -4,6 +4,11 @@
 //! metric under the reference protocol (`compat`) or the corrected one (`strict`), and decodes network
 //! output maps into grasps. The conventions are those of docs/protocol.md; each module's
 //! documentation says which reference behaviour it reproduces and where it departs from it.
+//!
+//! The library never prints: long work reports through `progress::Progress` (training through
+//! `train::Observer`), results come back as values, and the command line (`src/cli/`) shows them.
+
+#![deny(clippy::print_stdout, clippy::print_stderr)]
 
 pub mod allocator;
 pub mod bench;

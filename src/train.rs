@@ -32,6 +32,7 @@ use crate::metric::{self, MetricParams};
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
 use crate::model::{adam::Adam, cfra, Cfra, Config, GraspNet, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
+use crate::progress::Progress;
 use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
@@ -66,6 +67,15 @@ pub struct TrainConfig {
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
 }
+
+/// What training reports as it goes: each epoch a stage of its optimiser steps (`Progress`), then the
+/// epoch's log row. The command line prints the row as a line; `Quiet` reports nothing.
+pub trait Observer: Progress {
+    /// An epoch ended: its row of the log, the run's number of epochs, and whether it is the best so far.
+    fn on_epoch(&self, _row: &EpochLog, _epochs: usize, _best: bool) {}
+}
+
+impl Observer for crate::progress::Quiet {}
 
 /// One row of the training log.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
@@ -416,7 +426,7 @@ fn check_resume(
 }
 
 /// Trains (or resumes) a run.
-pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
+pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
     check_settings(cfg)?;
     let started = Instant::now();
     let dataset = Dataset::open(&cfg.dataset, Default::default())?;
@@ -499,13 +509,13 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
     }
     for epoch in start_epoch..end_epoch {
         let t0 = Instant::now();
-        let bar = crate::progress::bar(plan.len() as u64, &format!("epoch {}", epoch + 1));
+        observer.start(&format!("epoch {}", epoch + 1), plan.len() as u64);
         // A checkpoint taken at Ctrl-C inside this epoch: skip the steps it had done.
         let (done, mut sums) = match partial.take() {
             Some(p) => (p.steps, p.sums),
             None => (0, [0f64; 5]),
         };
-        bar.inc(done as u64);
+        observer.advance(done as u64);
         let mut order = Vec::new();
         for (step, planned) in plan.iter().enumerate() {
             if planned.start == 0 {
@@ -556,7 +566,7 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                 sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
             }
             if crate::interrupt::requested() {
-                bar.finish_and_clear();
+                observer.finish();
                 let sidecar = Sidecar {
                     config: cfg.config.clone(),
                     variant: cfg.variant,
@@ -586,10 +596,10 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
                     cfg.out.join("last").display()
                 )));
             }
-            bar.set_message(format!("loss {:.4}", value));
-            bar.inc(1);
+            observer.status(&format!("loss {value:.4}"));
+            observer.advance(1);
         }
-        bar.finish_and_clear();
+        observer.finish();
         let n = images_per_epoch as f64;
         let (results, _) = evaluate_samples(
             &net,
@@ -612,16 +622,12 @@ pub fn train(cfg: &TrainConfig, device: &Device) -> Result<TrainSummary> {
             val_set: val_set.clone(),
             seconds: t0.elapsed().as_secs_f64(),
         };
-        eprintln!(
-            "epoch {:>3}/{}: loss {:.4} (q {:.4}, cos {:.4}, sin {:.4}, width {:.4}), {} accuracy {:.1}%, {:.1}s",
-            row.epoch, cfg.epochs, row.loss, row.loss_q, row.loss_cos, row.loss_sin, row.loss_width,
-            if cfg.protocol == Protocol::Strict { "val" } else { "test" }, 100.0 * val_accuracy, row.seconds
-        );
         let is_best = val_accuracy > best_acc;
         if is_best {
             best_acc = val_accuracy;
             best_epoch = epoch + 1;
         }
+        observer.on_epoch(&row, cfg.epochs, is_best);
         let sidecar = Sidecar {
             config: cfg.config.clone(),
             variant: cfg.variant,

@@ -8,6 +8,7 @@ mod common;
 use cfra::dataset::split::{make_split, shuffled_indices, SplitConfig, SplitMode};
 use cfra::dataset::synth::{generate, Layout, SynthConfig};
 use cfra::dataset::{check, images, Dataset, Format, FormatChoice};
+use cfra::progress::Quiet;
 use common::*;
 use std::collections::BTreeSet;
 use std::fs;
@@ -21,7 +22,7 @@ fn synth(dir: &Path, layout: Layout, images: usize, seed: u64, point_clouds: boo
         point_clouds,
         annotations_only: false,
     };
-    generate(dir, &cfg).unwrap();
+    generate(dir, &cfg, &Quiet).unwrap();
 }
 
 #[test]
@@ -41,7 +42,7 @@ fn real_cornell_sample_counts_and_quirks() {
         .any(|p| p.file.ends_with("pcd0165cpos.txt") && p.line == Some(9)));
     let empty = d.sample("pcd0154").unwrap();
     assert!(empty.negatives.is_empty() && !empty.positives.is_empty());
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     // Six samples have r.png and d.tiff; the other 74 miss both.
     assert_eq!(report.images_read, 12);
     assert_eq!(
@@ -79,7 +80,7 @@ fn real_jacquard_sample_reads_lzw_depth_and_keeps_duplicates() {
         lines,
         "every line is one rectangle, duplicates kept"
     );
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert_eq!(
         report.images_read, 40,
         "2 complete objects x 5 views x 4 files"
@@ -142,7 +143,7 @@ fn synthetic_cornell_is_deterministic_clean_and_consistent_with_its_point_clouds
         );
     }
     let d = Dataset::open(a.path(), FormatChoice::Auto).unwrap();
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.samples, 5);
     assert!(report.positive >= 15 && report.negative >= 10);
@@ -185,7 +186,7 @@ fn synthetic_jacquard_is_clean_with_objects_in_several_views() {
     synth(a.path(), Layout::Jacquard, 10, 3, false);
     let d = Dataset::open(a.path(), FormatChoice::Auto).unwrap();
     assert_eq!(d.format, Format::Jacquard);
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     assert_eq!(report.objects, Some(2));
     assert_eq!(report.images_read, 40);
@@ -273,6 +274,7 @@ fn splits_on_a_synthetic_dataset() {
             point_clouds: false,
             annotations_only: true,
         },
+        &Quiet,
     )
     .unwrap();
     let d = Dataset::open(a.path(), FormatChoice::Auto).unwrap();
@@ -372,7 +374,7 @@ fn broken_files_are_problems_and_good_samples_survive() {
     fs::write(a.path().join("01/pcd0102d.tiff"), b"").unwrap();
     let d = Dataset::open(a.path(), FormatChoice::Auto).unwrap();
     assert_eq!(d.samples.len(), 3);
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     let text: Vec<String> = report.problems.iter().map(|p| p.to_string()).collect();
     assert!(text.iter().any(|t| t.contains("pcd0100r.png")), "{text:?}");
     assert!(
@@ -466,7 +468,7 @@ fn fixture_cornell_quirks_counts_and_check() {
 
     // check: r.png + d.tiff of pcd0100, r.png + the point cloud of pcd0101 = 4 files read; problems: the
     // NaN line, pcd0101's missing d.tiff, pcd0102's missing r.png and d.tiff = 4.
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert_eq!(report.images_read, 4);
     let text: Vec<String> = report.problems.iter().map(|p| p.to_string()).collect();
     assert_eq!(text.len(), 4, "{text:?}");
@@ -618,7 +620,7 @@ fn fixture_jacquard_keeps_repeated_lines_and_reads_stereo_minus_one() {
     assert!(stereo.data.iter().all(|&v| v == -1.0 || v > 1.0));
 
     // check: 4 files of view 0 read; view 1 of A and view 0 of B miss all 4 = 8 problems.
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert_eq!((report.images_read, report.problems.len()), (4, 8));
     assert_eq!(report.objects, Some(2));
     assert_eq!(report.positive, 11);
@@ -650,7 +652,7 @@ fn fixture_clutter_reads_cornell_format_with_lf_and_finds_its_image() {
         .as_ref()
         .is_some_and(|p| p.ends_with("images/rgb_0000.png")));
     assert!(d.samples[1].rgb.is_none());
-    let report = check::check(&d);
+    let report = check::check(&d, &Quiet);
     assert_eq!((report.images_read, report.problems.len()), (1, 1));
     assert!(report.problems[0]
         .message

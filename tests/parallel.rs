@@ -11,6 +11,7 @@ mod common;
 use cfra::dataset::synth::{generate, Layout, SynthConfig};
 use cfra::dataset::{check, pcd, Dataset, FormatChoice};
 use cfra::eval::{evaluate, read_predictions, EvalConfig};
+use cfra::progress::Quiet;
 use cfra::Protocol;
 use common::*;
 use std::collections::BTreeMap;
@@ -52,7 +53,8 @@ fn dataset_check_and_eval_equal_their_serial_runs() {
         assert_eq!(a.samples, b.samples, "{name}: samples");
         assert_eq!((a.skipped, &a.problems), (b.skipped, &b.problems), "{name}");
         assert!(!a.samples.is_empty());
-        let (ca, cb) = serial_and_parallel(|| serde_json::to_string(&check::check(&a)).unwrap());
+        let (ca, cb) =
+            serial_and_parallel(|| serde_json::to_string(&check::check(&a, &Quiet)).unwrap());
         assert_eq!(ca, cb, "{name}: check");
         let predictions = read_predictions(&fixture(&format!("predictions/{name}.csv"))).unwrap();
         for protocol in [Protocol::Compat, Protocol::Strict] {
@@ -78,10 +80,10 @@ fn synthetic_generation_and_depth_images_equal_their_serial_runs() {
             point_clouds: true,
             annotations_only: false,
         };
-        in_pool(threads, || generate(dir.path(), &cfg).unwrap());
+        in_pool(threads, || generate(dir.path(), &cfg, &Quiet).unwrap());
         // Depth images again from the point clouds, in the pool (they replace the generator's own).
         let dataset = Dataset::open(dir.path(), FormatChoice::Auto).unwrap();
-        let summary = in_pool(threads, || pcd::write_depth_images(&dataset, true));
+        let summary = in_pool(threads, || pcd::write_depth_images(&dataset, true, &Quiet));
         assert_eq!((summary.written, summary.problems.len()), (3, 0));
     }
     let (a, b) = (tree(dirs[0].path()), tree(dirs[1].path()));

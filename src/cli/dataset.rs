@@ -48,7 +48,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
         } => {
             let dataset = Dataset::open(&dir, format)
                 .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
-            let report = check::check(&dataset);
+            let report = check::check(&dataset, &super::progress::Bars::default());
             if json {
                 super::print_json(&report)?;
             } else {
@@ -77,7 +77,9 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
         DatasetCommand::Depth { dir, jobs, force } => {
             let dataset = Dataset::open(&dir, FormatChoice::Given(Format::Cornell))
                 .with_context(|| format!("{} is not a Cornell dataset", dir.display()))?;
-            let summary = super::with_threads(jobs, || pcd::write_depth_images(&dataset, force))?;
+            let summary = super::with_threads(jobs, || {
+                pcd::write_depth_images(&dataset, force, &super::progress::Bars::default())
+            })?;
             for p in &summary.problems {
                 eprintln!("problem: {p}");
             }

@@ -9,6 +9,7 @@ mod eval;
 mod grasps;
 mod import;
 mod predict;
+mod progress;
 mod reproduce;
 mod split;
 mod synth;

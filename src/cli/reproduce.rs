@@ -45,7 +45,14 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     }
     let cfg = ReproConfig::parse(&text, &origin)?;
     let device = super::device(&args.device)?;
-    let outcome = reproduce::run(&cfg, &base, &args.output, args.overwrite, &device)?;
+    let outcome = reproduce::run(
+        &cfg,
+        &base,
+        &args.output,
+        args.overwrite,
+        &device,
+        &super::progress::Bars::default(),
+    )?;
     let report_path = report::write_report(&args.output, &cfg.name, &outcome, &text)?;
     println!(
         "## Table I\n\n{}",
@@ -102,6 +109,7 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
     let device = super::device(&args.device)?;
     let name = reproduce::paper_dataset(dataset.format);
     let mut results = Vec::new();
+    let bars = super::progress::Bars::default();
     for v in Variant::ALL {
         let e = reproduce::train_and_evaluate(
             &args.dataset,
@@ -114,6 +122,7 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
             &args.output.join("runs"),
             "ablate",
             &device,
+            &bars,
         )?;
         results.push((v, e));
     }

@@ -37,7 +37,12 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
         point_clouds: !args.no_point_clouds,
         annotations_only: args.annotations_only,
     };
-    let summary = synth::generate_into(&args.output, &cfg, args.overwrite)?;
+    let summary = synth::generate_into(
+        &args.output,
+        &cfg,
+        args.overwrite,
+        &super::progress::Bars::default(),
+    )?;
     if args.json {
         super::print_json(&summary)?;
     } else {

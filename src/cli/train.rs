@@ -138,7 +138,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         stop_after: args.stop_after,
     };
     let device = super::device(&args.device)?;
-    let summary = train::train(&cfg, &device)?;
+    let summary = train::train(&cfg, &device, &super::progress::Bars::default())?;
     if args.json {
         super::print_json(&summary)?;
     } else {

@@ -6,6 +6,7 @@
 //! reports its first few and a count, so one broken file cannot flood the report.
 
 use super::{images, pcd, Dataset, Format, Problem, Sample};
+use crate::progress::Progress;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -30,18 +31,18 @@ pub struct CheckReport {
 }
 
 /// Checks every sample's files.
-pub fn check(dataset: &Dataset) -> CheckReport {
-    let progress = crate::progress::bar(dataset.samples.len() as u64, "check");
+pub fn check(dataset: &Dataset, progress: &dyn Progress) -> CheckReport {
+    progress.start("check", dataset.samples.len() as u64);
     let per_sample: Vec<(usize, Vec<Problem>)> = dataset
         .samples
         .par_iter()
         .map(|s| {
             let r = check_sample(dataset.format, s);
-            progress.inc(1);
+            progress.advance(1);
             r
         })
         .collect();
-    progress.finish_and_clear();
+    progress.finish();
     let (positive, negative) = dataset.rect_counts();
     let mut problems = dataset.problems.clone();
     let mut images_read = 0;

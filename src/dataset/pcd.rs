@@ -307,7 +307,11 @@ pub struct DepthSummary {
 }
 
 /// Writes `pcdXXXXd.tiff` beside every point cloud of a Cornell dataset, in parallel, atomically.
-pub fn write_depth_images(dataset: &super::Dataset, force: bool) -> DepthSummary {
+pub fn write_depth_images(
+    dataset: &super::Dataset,
+    force: bool,
+    progress: &dyn crate::progress::Progress,
+) -> DepthSummary {
     use rayon::prelude::*;
     let todo: Vec<_> = dataset
         .samples
@@ -318,7 +322,7 @@ pub fn write_depth_images(dataset: &super::Dataset, force: bool) -> DepthSummary
         without_cloud: dataset.samples.len() - todo.len(),
         ..Default::default()
     };
-    let progress = crate::progress::bar(todo.len() as u64, "depth");
+    progress.start("depth", todo.len() as u64);
     let results: Vec<(bool, Vec<Problem>)> = todo
         .par_iter()
         .map(|(sample, cloud)| {
@@ -333,11 +337,11 @@ pub fn write_depth_images(dataset: &super::Dataset, force: bool) -> DepthSummary
                     Err(e) => (false, vec![Problem::from_error(cloud, &e)]),
                 }
             };
-            progress.inc(1);
+            progress.advance(1);
             result
         })
         .collect();
-    progress.finish_and_clear();
+    progress.finish();
     for (written, problems) in results {
         if written {
             summary.written += 1;

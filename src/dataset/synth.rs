@@ -20,6 +20,7 @@
 use super::images::{self, Gray, Rgb};
 use super::pcd;
 use crate::grasp::{Grasp, Rect};
+use crate::progress::Progress;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -71,12 +72,17 @@ pub struct SynthSummary {
 /// earlier output of `synth` (marked by `.cfra-synth.json`), which is emptied first so no stale file stays.
 /// Any other folder is refused unless `overwrite`; then files of the same names are replaced and nothing
 /// else is removed.
-pub fn generate_into(out: &Path, cfg: &SynthConfig, overwrite: bool) -> Result<SynthSummary> {
+pub fn generate_into(
+    out: &Path,
+    cfg: &SynthConfig,
+    overwrite: bool,
+    progress: &dyn Progress,
+) -> Result<SynthSummary> {
     if crate::output::is_owned(out, "synth") {
         crate::output::remove_owned(out, "synth", false)?;
     }
     crate::output::claim(out, "synth", overwrite)?;
-    generate(out, cfg)
+    generate(out, cfg, progress)
 }
 
 pub use crate::rng::Rng;
@@ -416,7 +422,7 @@ pub fn is_generated(dir: &Path) -> bool {
 }
 
 /// Generates the dataset under `out`.
-pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
+pub fn generate(out: &Path, cfg: &SynthConfig, progress: &dyn Progress) -> Result<SynthSummary> {
     crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "images")?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let (poses, scale) = match cfg.layout {
@@ -427,7 +433,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
     let objects: Vec<Object> = (0..object_count)
         .map(|k| Object::new(cfg.seed, k, scale))
         .collect();
-    let progress = crate::progress::bar(cfg.images as u64, "synth");
+    progress.start("synth", cfg.images as u64);
     let counts: Vec<Result<(usize, usize)>> = (0..cfg.images)
         .into_par_iter()
         .map(|k| {
@@ -443,11 +449,11 @@ pub fn generate(out: &Path, cfg: &SynthConfig) -> Result<SynthSummary> {
                     write_jacquard_view(out, k / object_count, object, &mut rng, cfg)
                 }
             };
-            progress.inc(1);
+            progress.advance(1);
             result
         })
         .collect();
-    progress.finish_and_clear();
+    progress.finish();
     let mut summary = SynthSummary {
         layout: cfg.layout,
         images: cfg.images,

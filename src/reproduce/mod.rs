@@ -328,6 +328,7 @@ pub fn train_and_evaluate(
     runs: &Path,
     label: &str,
     device: &Device,
+    observer: &dyn train::Observer,
 ) -> Result<Evaluated> {
     if crate::interrupt::requested() {
         return Err(Error::Interrupted(format!(
@@ -355,7 +356,7 @@ pub fn train_and_evaluate(
     let run = runs.join(format!("{label}-{}-{}", variant.name(), stage_hash(&key)));
     let summary_path = run.join("summary.json");
     let summary: TrainSummary = if summary_path.is_file() {
-        eprintln!("reusing {}", run.display());
+        observer.note(&format!("reusing {}", run.display()));
         read_json(&summary_path)?
     } else {
         let mut config = Config::preset(&settings.preset).map_err(Error::Invalid)?;
@@ -365,7 +366,7 @@ pub fn train_and_evaluate(
         if let Some(fr) = settings.fr_layout {
             config.fr = fr;
         }
-        eprintln!("training {} -> {}", variant.name(), run.display());
+        observer.note(&format!("training {} -> {}", variant.name(), run.display()));
         let cfg = TrainConfig {
             dataset: dataset_dir.to_path_buf(),
             split: split_path.to_path_buf(),
@@ -386,7 +387,7 @@ pub fn train_and_evaluate(
             batches_per_epoch: settings.batches_per_epoch,
             stop_after: None,
         };
-        let s = train::train(&cfg, device)?;
+        let s = train::train(&cfg, device, observer)?;
         write_json(&summary_path, &s)?;
         s
     };
@@ -499,6 +500,7 @@ fn dataset_folder(
     base: &Path,
     out: &Path,
     overwrite: bool,
+    observer: &dyn train::Observer,
 ) -> Result<PathBuf> {
     match (&settings.path, &settings.synthetic) {
         (Some(p), None) => Ok(if p.is_absolute() {
@@ -525,11 +527,11 @@ fn dataset_folder(
                 // Only a folder this tool generated is replaced; anything else in the way (a real
                 // dataset kept at OUT_DIR/data/<name>, say) is an error unless --overwrite.
                 crate::output::remove_owned(&dir, "synth", overwrite)?;
-                eprintln!(
+                observer.note(&format!(
                     "generating {} synthetic {name} images in {}",
                     s.images,
                     dir.display()
-                );
+                ));
                 synth::generate_into(
                     &dir,
                     &SynthConfig {
@@ -540,6 +542,7 @@ fn dataset_folder(
                         annotations_only: false,
                     },
                     false,
+                    observer,
                 )?;
                 write_json(&marker, &wanted)?;
             }
@@ -621,6 +624,7 @@ pub fn run(
     out: &Path,
     overwrite: bool,
     device: &Device,
+    observer: &dyn train::Observer,
 ) -> Result<Outcome> {
     let started = std::time::Instant::now();
     crate::output::claim(out, "reproduce", overwrite)?;
@@ -633,7 +637,7 @@ pub fn run(
         figures: Vec::new(),
     };
     for (name, d) in cfg.datasets() {
-        let dir = dataset_folder(name, d, base, out, overwrite)?;
+        let dir = dataset_folder(name, d, base, out, overwrite, observer)?;
         let dataset = Dataset::open(&dir, Default::default())?;
         let kind = if d.synthetic.is_some() {
             DataKind::Synthetic
@@ -682,6 +686,7 @@ pub fn run(
                 &runs,
                 &label,
                 device,
+                observer,
             )?;
             if tabled.contains(&mode) {
                 let cx = report::RowContext {
@@ -725,6 +730,7 @@ pub fn run(
                             &runs,
                             &label,
                             device,
+                            observer,
                         )?
                     };
                     results.push((v, e));
