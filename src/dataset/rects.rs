@@ -123,14 +123,21 @@ pub fn parse_jacquard(path: &Path, bytes: &[u8]) -> Parsed {
                     opening: v[3],
                     jaw: v[4],
                 };
+                // Each value is within its limit, but a corner (centre + half the diagonal) can
+                // still reach past the coordinate limit (a fuzzing finding: x 65430, opening 89551).
                 let rect = grasp.to_rect();
-                if rect.is_finite() {
+                let limit = crate::limits::MAX_COORDINATE;
+                if rect.corners.iter().flatten().all(|v| v.abs() <= limit) {
                     parsed.rects.push(rect);
                 } else {
                     parsed.skipped += 1;
-                    parsed
-                        .problems
-                        .push(Problem::at(path, i + 1, "grasp out of range; skipped"));
+                    parsed.problems.push(Problem::at(
+                        path,
+                        i + 1,
+                        format!(
+                            "a corner lies past the coordinate limit of {limit} pixels; grasp skipped"
+                        ),
+                    ));
                 }
             }
             Ok(v) => {
