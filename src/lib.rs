@@ -24,6 +24,7 @@ pub mod model;
 pub mod npz;
 pub mod output;
 pub mod pipeline;
+pub mod predictor;
 pub mod progress;
 pub mod protocol;
 pub mod reproduce;

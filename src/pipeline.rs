@@ -88,6 +88,59 @@ pub const WIDTH_SCALE: f64 = 150.0;
 /// Cornell's crop size in the reference.
 pub const CORNELL_CROP: usize = 224;
 
+/// How an image becomes the network's square input: a [`CORNELL_CROP`]-pixel window (Cornell and the
+/// multi-object set: 640 x 480 pictures of one small scene) or the whole image resized (Jacquard's
+/// 1024 x 1024 renders). A dataset's format decides it (`Format::framing`); a lone image is framed as
+/// its caller says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Framing {
+    Crop,
+    Resize,
+}
+
+impl Framing {
+    /// The framing of a dataset format.
+    pub fn of(format: Format) -> Framing {
+        match format {
+            Format::Jacquard => Framing::Resize,
+            Format::Cornell | Format::Clutter => Framing::Crop,
+        }
+    }
+
+    /// A guess for a picture of no known dataset (`cfra predict --framing auto`): a square image larger
+    /// than the window is resized whole (Jacquard's renders are 1024 x 1024), anything else cropped.
+    pub fn guess(width: usize, height: usize) -> Framing {
+        if width == height && width > CORNELL_CROP {
+            Framing::Resize
+        } else {
+            Framing::Crop
+        }
+    }
+}
+
+/// The image files of one picture: what the network reads.
+#[derive(Debug, Clone, Copy)]
+pub struct ImageFiles<'a> {
+    /// The picture's name in errors and results (a sample id).
+    pub id: &'a str,
+    /// The file an error about a missing channel names (a sample's annotation file).
+    pub origin: &'a std::path::Path,
+    pub rgb: Option<&'a std::path::Path>,
+    pub depth: Option<&'a std::path::Path>,
+}
+
+impl<'a> ImageFiles<'a> {
+    /// A sample's files.
+    pub fn of(sample: &'a Sample) -> ImageFiles<'a> {
+        ImageFiles {
+            id: &sample.id,
+            origin: &sample.annotation,
+            rgb: sample.rgb.as_deref(),
+            depth: sample.depth.as_deref(),
+        }
+    }
+}
+
 /// A square window of the original image seen at the network's size.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct View {
@@ -159,16 +212,16 @@ pub struct ViewPolicy {
     pub normalisation: Normalisation,
 }
 
-/// The window for a sample (before augmentation).
+/// The window for a picture (before augmentation).
 pub fn base_view(
-    format: Format,
+    framing: Framing,
     width: usize,
     height: usize,
     truths: &[Rect],
     policy: &ViewPolicy,
 ) -> View {
     let size = policy.input_size;
-    if format == Format::Jacquard {
+    if framing == Framing::Resize {
         return View {
             cx: width as f64 / 2.0 - 0.5,
             cy: height as f64 / 2.0 - 0.5,
@@ -258,28 +311,25 @@ pub struct Example {
     pub truths: Vec<Rect>,
 }
 
-/// Reads a sample's image channels as an interleaved float image.
-fn read_channels(sample: &Sample, input: Input) -> Result<(usize, usize, Vec<f32>)> {
+/// Reads a picture's image channels as an interleaved float image.
+fn read_channels(files: ImageFiles, input: Input) -> Result<(usize, usize, Vec<f32>)> {
     let missing = |what: &str| {
         Error::Invalid(format!(
-            "{}: sample {} has no {what}",
-            sample.annotation.display(),
-            sample.id
+            "{}: {} has no {what}",
+            files.origin.display(),
+            files.id
         ))
     };
     let rgb: Option<Rgb> = match input {
         Input::Depth => None,
         _ => Some(images::read_rgb(
-            sample.rgb.as_ref().ok_or_else(|| missing("RGB image"))?,
+            files.rgb.ok_or_else(|| missing("RGB image"))?,
         )?),
     };
     let depth: Option<Gray> = match input {
         Input::Rgb => None,
         _ => Some(images::read_depth_tiff(
-            sample
-                .depth
-                .as_ref()
-                .ok_or_else(|| missing("depth image"))?,
+            files.depth.ok_or_else(|| missing("depth image"))?,
         )?),
     };
     let (w, h) = match (&rgb, &depth) {
@@ -291,7 +341,7 @@ fn read_channels(sample: &Sample, input: Input) -> Result<(usize, usize, Vec<f32
         if (r.width, r.height) != (d.width, d.height) {
             return Err(Error::Invalid(format!(
                 "{}: RGB is {}x{} but depth is {}x{}",
-                sample.id, r.width, r.height, d.width, d.height
+                files.id, r.width, r.height, d.width, d.height
             )));
         }
     }
@@ -312,7 +362,8 @@ fn read_channels(sample: &Sample, input: Input) -> Result<(usize, usize, Vec<f32
     Ok((w, h, data))
 }
 
-/// Loads one example. `rng` is given for training (augmentation), None for evaluation.
+/// Loads one example of a dataset's sample (its framing and its truths under the protocol). `rng` is
+/// given for training (augmentation), None for evaluation.
 pub fn load_example(
     dataset: &Dataset,
     sample: &Sample,
@@ -320,9 +371,24 @@ pub fn load_example(
     policy: &ViewPolicy,
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
-    let (w, h, data) = read_channels(sample, input)?;
-    let truths_orig = crate::eval::truth_rects(dataset, sample, policy.protocol);
-    let mut view = base_view(dataset.format, w, h, &truths_orig, policy);
+    let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
+    let framing = Framing::of(dataset.format);
+    load_picture(ImageFiles::of(sample), framing, &truths, input, policy, rng)
+}
+
+/// Loads one example of any picture: its files, how it is framed and its truth rectangles in its own
+/// pixels (none for a picture without labels: it then has no targets to learn, and `compat`'s
+/// label-centred crop falls back to the centre).
+pub fn load_picture(
+    files: ImageFiles,
+    framing: Framing,
+    truths_orig: &[Rect],
+    input: Input,
+    policy: &ViewPolicy,
+    rng: Option<&mut Rng>,
+) -> Result<Example> {
+    let (w, h, data) = read_channels(files, input)?;
+    let mut view = base_view(framing, w, h, truths_orig, policy);
     if let (true, Some(rng)) = (policy.augment, rng) {
         view = augment(view, rng);
     }
@@ -346,7 +412,7 @@ pub fn load_example(
     }
     let truths: Vec<Rect> = truths_orig.iter().map(|r| view.rect_to_view(r)).collect();
     Ok(Example {
-        id: sample.id.clone(),
+        id: files.id.to_string(),
         input: planar,
         target: targets(&truths, s),
         view,
@@ -362,7 +428,7 @@ pub fn display_view(
     protocol: Protocol,
     size: usize,
 ) -> Result<(View, Rgb, Vec<Rect>)> {
-    let (w, h, data) = read_channels(sample, Input::Rgb)?;
+    let (w, h, data) = read_channels(ImageFiles::of(sample), Input::Rgb)?;
     let truths = crate::eval::truth_rects(dataset, sample, protocol);
     let policy = ViewPolicy {
         protocol,
@@ -370,7 +436,7 @@ pub fn display_view(
         augment: false,
         normalisation: Normalisation::default(),
     };
-    let view = base_view(dataset.format, w, h, &truths, &policy);
+    let view = base_view(Framing::of(dataset.format), w, h, &truths, &policy);
     let planar = resample(&data, w, h, 3, &view);
     let plane = size * size;
     let data = (0..plane)

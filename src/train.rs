@@ -25,17 +25,16 @@
 //! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
 use crate::dataset::split::Split;
-use crate::dataset::{Dataset, Sample};
-use crate::decode::{decode, decode_rects, DecodeParams, Maps};
-use crate::eval::{EvalConfig, EvalReport, ImageResult, Timing};
-use crate::metric::{self, MetricParams};
+use crate::dataset::Dataset;
+use crate::metric;
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
-use crate::model::{adam::Adam, cfra, Cfra, Config, GraspNet, Input, Variant};
+use crate::model::{adam::Adam, cfra, Config, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
+use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
 use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
-use candle_core::{Device, Tensor};
+use candle_core::Device;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -152,117 +151,6 @@ fn pass_order(samples: usize, seed: u64, epoch: usize, pass: usize) -> Vec<usize
 }
 
 pub use crate::model::loss::{loss, loss_with};
-
-/// Stacks examples into (input, target) tensors.
-pub fn batch_tensors(
-    examples: &[Example],
-    channels: usize,
-    device: &Device,
-) -> candle_core::Result<(Tensor, Tensor)> {
-    let s = examples[0].view.size;
-    let b = examples.len();
-    let input: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.input.iter().copied())
-        .collect();
-    let target: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.target.iter().copied())
-        .collect();
-    Ok((
-        Tensor::from_vec(input, (b, channels, s, s), device)?,
-        Tensor::from_vec(target, (b, 4, s, s), device)?,
-    ))
-}
-
-/// Maps of image `i` of a (B, 4, S, S) output.
-pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
-    let (_, _, h, w) = output.dims4()?;
-    let planes: Vec<Vec<f32>> = (0..4)
-        .map(|k| output.get(i)?.get(k)?.flatten_all()?.to_vec1::<f32>())
-        .collect::<candle_core::Result<_>>()?;
-    let widen = |v: &Vec<f32>| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-    Maps::new(
-        h,
-        w,
-        widen(&planes[0]),
-        widen(&planes[1]),
-        widen(&planes[2]),
-        widen(&planes[3]),
-    )
-}
-
-/// The network's maps of a batch of examples (inference mode; the network's time includes moving the
-/// output to the CPU).
-pub fn infer(net: &dyn GraspNet, examples: &[Example], device: &Device) -> Result<Vec<Maps>> {
-    let (x, _) = batch_tensors(examples, net.input().channels(), device)?;
-    let out = net.infer_maps(&x)?.to_device(&Device::Cpu)?;
-    (0..examples.len()).map(|i| maps_of(&out, i)).collect()
-}
-
-/// Runs the network on samples, decodes and scores them in the view's frame.
-pub fn evaluate_samples(
-    net: &dyn GraspNet,
-    dataset: &Dataset,
-    samples: &[&Sample],
-    protocol: Protocol,
-    params: &MetricParams,
-    batch: usize,
-    device: &Device,
-) -> Result<(Vec<ImageResult>, Timing)> {
-    let policy = ViewPolicy {
-        protocol,
-        input_size: net.input_size(),
-        augment: false,
-        normalisation: net.normalisation(),
-    };
-    let input = net.input();
-    let decode_params: DecodeParams = protocol.decode();
-    let mut results = Vec::with_capacity(samples.len());
-    let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
-    for chunk in samples.chunks(batch.max(1)) {
-        let start = Instant::now();
-        let examples: Vec<Example> = chunk
-            .par_iter()
-            .map(|s| load_example(dataset, s, input, &policy, None))
-            .collect::<Result<_>>()?;
-        let t = Instant::now();
-        let all_maps = infer(net, &examples, device)?;
-        net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
-        for (ex, maps) in examples.iter().zip(&all_maps) {
-            let rects = decode_rects(maps, &decode_params, params.top_k);
-            let truths = crate::eval::compat_resized_truths(dataset.format, protocol, &ex.truths);
-            results.push(metric::score_image(&ex.id, &rects, &truths, params));
-        }
-        all_ms.push(start.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
-    }
-    Ok((
-        results,
-        Timing {
-            network_ms_per_image: median(&mut net_ms),
-            end_to_end_ms_per_image: median(&mut all_ms),
-        },
-    ))
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-/// Samples of the dataset by id, in the order given.
-pub fn pick<'a>(dataset: &'a Dataset, ids: &[String]) -> Result<Vec<&'a Sample>> {
-    ids.iter()
-        .map(|id| {
-            dataset.sample(id).ok_or_else(|| {
-                Error::Invalid(format!("the split names {id}, which the dataset lacks"))
-            })
-        })
-        .collect()
-}
 
 fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -601,14 +489,12 @@ pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Res
         }
         observer.finish();
         let n = images_per_epoch as f64;
-        let (results, _) = evaluate_samples(
-            &net,
+        let (results, _) = Predictor::new(&net, device).evaluate_samples(
             &dataset,
             &val_samples,
             cfg.protocol,
             &params,
             cfg.batch,
-            device,
         )?;
         let val_accuracy = metric::summarize(&results).accuracy;
         let row = EpochLog {
@@ -665,92 +551,6 @@ pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Res
         steps: adam.step,
         images_seen: (log.len() * images_per_epoch) as u64,
     })
-}
-
-/// Evaluates a network on the samples `ids` of a dataset under `config` (its protocol's view and
-/// metric): the report, with the network's timing, and the per-image results.
-pub fn evaluate_model(
-    net: &dyn GraspNet,
-    dataset: &Dataset,
-    ids: &[String],
-    config: &EvalConfig,
-    batch: usize,
-    device: &Device,
-) -> Result<(EvalReport, Vec<ImageResult>)> {
-    let samples = pick(dataset, ids)?;
-    let (results, timing) = evaluate_samples(
-        net,
-        dataset,
-        &samples,
-        config.protocol,
-        &config.metric,
-        batch,
-        device,
-    )?;
-    let mut report = EvalReport::new(dataset, config, &results, 0);
-    report.timing = Some(timing);
-    Ok((report, results))
-}
-
-/// The decoded grasps of one image, in original pixels, and the raw maps.
-pub fn predict_image(
-    net: &Cfra,
-    rgb_path: &Path,
-    depth_path: Option<&Path>,
-    top_k: usize,
-    protocol: Protocol,
-    device: &Device,
-) -> Result<(Vec<crate::decode::ScoredGrasp>, Maps)> {
-    let sample = Sample {
-        id: rgb_path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-        annotation: rgb_path.to_path_buf(),
-        object: None,
-        rgb: Some(rgb_path.to_path_buf()),
-        depth: depth_path.map(Path::to_path_buf),
-        point_cloud: None,
-        stereo_depth: None,
-        mask: None,
-        positives: Vec::new(),
-        negatives: Vec::new(),
-    };
-    // Jacquard-sized images (square, larger than the crop) are resized whole, as in training. Only the
-    // header is read here; `load_example` decodes the image once.
-    let (width, height) = image::image_dimensions(rgb_path)
-        .map_err(|e| Error::format(rgb_path, format!("cannot read the image: {e}")))?;
-    let format = if width == height && width as usize > crate::pipeline::CORNELL_CROP {
-        crate::dataset::Format::Jacquard
-    } else {
-        crate::dataset::Format::Cornell
-    };
-    let dataset = Dataset {
-        root: PathBuf::new(),
-        format,
-        samples: Vec::new(),
-        skipped: 0,
-        problems: Vec::new(),
-    };
-    // No labels at prediction time: the strict (label-free) view.
-    let policy = ViewPolicy {
-        protocol: Protocol::Strict,
-        input_size: net.config.input_size,
-        augment: false,
-        normalisation: net.config.normalisation,
-    };
-    let ex = load_example(&dataset, &sample, net.input, &policy, None)?;
-    let (x, _) = batch_tensors(std::slice::from_ref(&ex), net.input.channels(), device)?;
-    let out = net.forward_t(&x, false)?.to_device(&Device::Cpu)?;
-    let maps = maps_of(&out, 0)?;
-    let grasps = decode(&maps, &protocol.decode(), top_k)
-        .into_iter()
-        .map(|g| crate::decode::ScoredGrasp {
-            grasp: ex.view.grasp_to_original(&g.grasp),
-            quality: g.quality,
-        })
-        .collect();
-    Ok((grasps, maps))
 }
 
 #[cfg(test)]

@@ -212,8 +212,8 @@ fn run_model(
         };
         (Box::new(net), info)
     };
-    let (mut report, results) =
-        cfra::train::evaluate_model(net.as_ref(), dataset, &ids, config, args.batch, &device)?;
+    let (mut report, results) = cfra::predictor::Predictor::new(net.as_ref(), &device)
+        .evaluate(dataset, &ids, config, args.batch)?;
     report.model = Some(info);
     finish(args, dataset, &report, &results)
 }

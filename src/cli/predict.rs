@@ -1,6 +1,8 @@
 //! `cfra predict`: grasps for one image from a trained model, in the image's own pixels.
 
 use cfra::model::checkpoint;
+use cfra::pipeline::{Framing, ImageFiles};
+use cfra::predictor::Predictor;
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,6 +27,11 @@ pub struct PredictArgs {
     /// Save the raw maps in the `cfra grasps` npz format.
     #[arg(long)]
     maps: Option<PathBuf>,
+    /// How the image becomes the network's input: crop (a centred 224-pixel window, as Cornell and
+    /// multi-object pictures), resize (the whole image, as Jacquard's renders), or auto: resize for a
+    /// square image larger than the window, crop otherwise.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "crop", "resize"])]
+    framing: String,
     #[arg(long, default_value = "cpu")]
     device: String,
 }
@@ -42,14 +49,24 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     let device = super::device(&args.device)?;
     let (net, _) = checkpoint::load_model(&args.model, &device)?;
-    let (grasps, maps) = cfra::train::predict_image(
-        &net,
-        &args.image,
-        args.depth.as_deref(),
-        args.top_k,
-        args.protocol,
-        &device,
-    )?;
+    let framing = match args.framing.as_str() {
+        "crop" => Framing::Crop,
+        "resize" => Framing::Resize,
+        _ => {
+            let (width, height) = image::image_dimensions(&args.image).map_err(|e| {
+                anyhow::anyhow!("{}: cannot read the image: {e}", args.image.display())
+            })?;
+            Framing::guess(width as usize, height as usize)
+        }
+    };
+    let files = ImageFiles {
+        id: &args.image.to_string_lossy(),
+        origin: &args.image,
+        rgb: Some(&args.image),
+        depth: args.depth.as_deref(),
+    };
+    let (grasps, maps) =
+        Predictor::new(&net, &device).predict(files, framing, args.top_k, args.protocol)?;
     if let Some(path) = &args.maps {
         let shape = [maps.height, maps.width];
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();

@@ -70,7 +70,7 @@ fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<
     } else {
         ids
     };
-    let picked = cfra::train::pick(dataset, &ids)?;
+    let picked = cfra::predictor::pick(dataset, &ids)?;
     let (with, without): (Vec<&Sample>, Vec<&Sample>) =
         picked.into_iter().partition(|s| s.rgb.is_some());
     if !without.is_empty() {

@@ -410,13 +410,11 @@ pub fn train_and_evaluate(
         let (w, _, _) = checkpoint::paths(&run, stem);
         let (net, _) = checkpoint::load_model(&w, device)?;
         let config = crate::eval::EvalConfig::new(protocol);
-        let (report, _) = train::evaluate_model(
-            &net,
+        let (report, _) = crate::predictor::Predictor::new(&net, device).evaluate(
             dataset,
             &fold_ids.test,
             &config,
             settings.batch,
-            device,
         )?;
         let timing = report.timing.clone().expect("a model evaluation is timed");
         let e = Evaluation {
@@ -769,7 +767,7 @@ fn figures(
     if ids.is_empty() {
         return Ok(out);
     }
-    let samples = train::pick(dataset, &ids)?;
+    let samples = crate::predictor::pick(dataset, &ids)?;
     let (w, _, _) = checkpoint::paths(&e.run, "best");
     let (net, _) = checkpoint::load_model(&w, device)?;
     let views =

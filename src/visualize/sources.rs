@@ -8,8 +8,9 @@ use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode_rects, Maps};
 use crate::eval::{truth_rects, Predictions};
 use crate::metric::{score_image, MetricParams};
-use crate::model::Cfra;
-use crate::pipeline::{display_view, load_example, View, ViewPolicy};
+use crate::model::GraspNet;
+use crate::pipeline::{display_view, View};
+use crate::predictor::Predictor;
 use crate::Protocol;
 use crate::Result;
 use candle_core::Device;
@@ -113,35 +114,36 @@ pub fn from_maps(
         .collect()
 }
 
-/// Views of images run through a model, in the protocol's view at the network's input size.
+/// Views of images run through a model, in the protocol's view at the network's input size, each
+/// decided as `cfra eval --model` decides it (the predictor's scoring).
 pub fn from_model(
     dataset: &Dataset,
     samples: &[&Sample],
-    net: &Cfra,
+    net: &dyn GraspNet,
     protocol: Protocol,
     top_k: usize,
     device: &Device,
 ) -> Result<Vec<ImageView>> {
     let params = metric(protocol, top_k);
-    let policy = ViewPolicy {
-        protocol,
-        input_size: net.config.input_size,
-        augment: false,
-        normalisation: net.config.normalisation,
-    };
-    let mut out = Vec::with_capacity(samples.len());
-    for chunk in samples.chunks(8) {
-        let examples = chunk
-            .iter()
-            .map(|s| load_example(dataset, s, net.input, &policy, None))
-            .collect::<Result<Vec<_>>>()?;
-        let maps = crate::train::infer(net, &examples, device)?;
-        for ((s, ex), m) in chunk.iter().zip(examples).zip(maps) {
+    let predictor = Predictor::new(net, device);
+    let mut scored = Vec::with_capacity(samples.len());
+    predictor.run(dataset, samples, protocol, &params, 8, |s| scored.push(s))?;
+    samples
+        .iter()
+        .zip(scored)
+        .map(|(s, scored)| {
             let (view, rgb, _): (View, _, _) =
-                display_view(dataset, s, protocol, net.config.input_size)?;
-            debug_assert_eq!(view, ex.view);
-            out.push(view_of_maps(&s.id, rgb, ex.truths, m, protocol, &params));
-        }
-    }
-    Ok(out)
+                display_view(dataset, s, protocol, net.input_size())?;
+            debug_assert_eq!(view, scored.example.view);
+            Ok(ImageView {
+                id: s.id.clone(),
+                rgb,
+                truths: scored.example.truths,
+                predicted: scored.predicted,
+                maps: Some(scored.maps),
+                success: scored.result.success,
+                best_iou: scored.result.best_iou,
+            })
+        })
+        .collect()
 }

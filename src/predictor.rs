@@ -1,0 +1,220 @@
+//! One predictor: a network on a device, with the preprocessing of the protocol it runs under and the
+//! decoding of its maps. Every command that runs a network goes through it: training's validation,
+//! `eval --model`, `reproduce`, `visualize --model` (dataset samples, scored exactly as evaluation scores
+//! them) and `predict` (a lone picture, no dataset and no labels).
+//!
+//! Samples are viewed as the protocol views them (`pipeline`), batched, run in inference mode, decoded
+//! into the first `top_k` grasps and scored in the view's frame by `metric::score_image`, Jacquard's
+//! truths truncated under `compat` as the reference holds them (`eval::compat_resized_truths`). A lone
+//! picture is viewed label-free (the `strict` view: centred crop or whole image) and its grasps are
+//! mapped back to the picture's own pixels.
+
+use crate::dataset::{Dataset, Sample};
+use crate::decode::{decode, decode_rects, Maps, ScoredGrasp};
+use crate::eval::{compat_resized_truths, EvalConfig, EvalReport, ImageResult, Timing};
+use crate::grasp::Rect;
+use crate::metric::{self, MetricParams};
+use crate::model::GraspNet;
+use crate::pipeline::{load_example, load_picture, Example, Framing, ImageFiles, ViewPolicy};
+use crate::{Error, Protocol, Result};
+use candle_core::{Device, Tensor};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// A network ready to predict.
+pub struct Predictor<'a> {
+    net: &'a dyn GraspNet,
+    device: &'a Device,
+}
+
+/// One sample through the network: its example (view, truths in the view), maps, the decoded
+/// rectangles (in the view's frame, best first) and the score.
+pub struct Scored {
+    pub example: Example,
+    pub maps: Maps,
+    pub predicted: Vec<Rect>,
+    pub result: ImageResult,
+}
+
+impl<'a> Predictor<'a> {
+    pub fn new(net: &'a dyn GraspNet, device: &'a Device) -> Predictor<'a> {
+        Predictor { net, device }
+    }
+
+    /// How this network's inputs are viewed under `protocol` (no augmentation).
+    pub fn policy(&self, protocol: Protocol) -> ViewPolicy {
+        ViewPolicy {
+            protocol,
+            input_size: self.net.input_size(),
+            augment: false,
+            normalisation: self.net.normalisation(),
+        }
+    }
+
+    /// The network's maps of a batch of examples (inference mode; the time includes moving the output
+    /// to the CPU).
+    pub fn maps(&self, examples: &[Example]) -> Result<Vec<Maps>> {
+        let (x, _) = batch_tensors(examples, self.net.input().channels(), self.device)?;
+        let out = self.net.infer_maps(&x)?.to_device(&Device::Cpu)?;
+        (0..examples.len()).map(|i| maps_of(&out, i)).collect()
+    }
+
+    /// Runs samples in batches of `batch` and scores each as evaluation does, handing every image to
+    /// `visit` in order; returns the timing.
+    pub fn run(
+        &self,
+        dataset: &Dataset,
+        samples: &[&Sample],
+        protocol: Protocol,
+        params: &MetricParams,
+        batch: usize,
+        mut visit: impl FnMut(Scored),
+    ) -> Result<Timing> {
+        let policy = self.policy(protocol);
+        let input = self.net.input();
+        let decode_params = protocol.decode();
+        let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
+        for chunk in samples.chunks(batch.max(1)) {
+            let start = Instant::now();
+            let examples: Vec<Example> = chunk
+                .par_iter()
+                .map(|s| load_example(dataset, s, input, &policy, None))
+                .collect::<Result<_>>()?;
+            let t = Instant::now();
+            let all_maps = self.maps(&examples)?;
+            net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
+            for (example, maps) in examples.into_iter().zip(all_maps) {
+                let rects = decode_rects(&maps, &decode_params, params.top_k);
+                let truths = compat_resized_truths(dataset.format, protocol, &example.truths);
+                let result = metric::score_image(&example.id, &rects, &truths, params);
+                visit(Scored {
+                    example,
+                    maps,
+                    predicted: rects,
+                    result,
+                });
+            }
+            all_ms.push(start.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
+        }
+        Ok(Timing {
+            network_ms_per_image: median(&mut net_ms),
+            end_to_end_ms_per_image: median(&mut all_ms),
+        })
+    }
+
+    /// The per-image results of samples, and the timing.
+    pub fn evaluate_samples(
+        &self,
+        dataset: &Dataset,
+        samples: &[&Sample],
+        protocol: Protocol,
+        params: &MetricParams,
+        batch: usize,
+    ) -> Result<(Vec<ImageResult>, Timing)> {
+        let mut results = Vec::with_capacity(samples.len());
+        let timing = self.run(dataset, samples, protocol, params, batch, |s| {
+            results.push(s.result)
+        })?;
+        Ok((results, timing))
+    }
+
+    /// Evaluates the samples `ids` of a dataset under `config`: the report, with the timing, and the
+    /// per-image results.
+    pub fn evaluate(
+        &self,
+        dataset: &Dataset,
+        ids: &[String],
+        config: &EvalConfig,
+        batch: usize,
+    ) -> Result<(EvalReport, Vec<ImageResult>)> {
+        let samples = pick(dataset, ids)?;
+        let (results, timing) =
+            self.evaluate_samples(dataset, &samples, config.protocol, &config.metric, batch)?;
+        let mut report = EvalReport::new(dataset, config, &results, 0);
+        report.timing = Some(timing);
+        Ok((report, results))
+    }
+
+    /// The best `top_k` grasps of a lone picture, in its own pixels, decoded under `protocol`, and the
+    /// raw maps. Without labels the picture is viewed label-free (the `strict` view).
+    pub fn predict(
+        &self,
+        files: ImageFiles,
+        framing: Framing,
+        top_k: usize,
+        protocol: Protocol,
+    ) -> Result<(Vec<ScoredGrasp>, Maps)> {
+        let policy = self.policy(Protocol::Strict);
+        let ex = load_picture(files, framing, &[], self.net.input(), &policy, None)?;
+        let maps = self
+            .maps(std::slice::from_ref(&ex))?
+            .pop()
+            .expect("one map a picture");
+        let grasps = decode(&maps, &protocol.decode(), top_k)
+            .into_iter()
+            .map(|g| ScoredGrasp {
+                grasp: ex.view.grasp_to_original(&g.grasp),
+                quality: g.quality,
+            })
+            .collect();
+        Ok((grasps, maps))
+    }
+}
+
+/// Stacks examples into (input, target) tensors.
+pub fn batch_tensors(
+    examples: &[Example],
+    channels: usize,
+    device: &Device,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let s = examples[0].view.size;
+    let b = examples.len();
+    let input: Vec<f32> = examples
+        .iter()
+        .flat_map(|e| e.input.iter().copied())
+        .collect();
+    let target: Vec<f32> = examples
+        .iter()
+        .flat_map(|e| e.target.iter().copied())
+        .collect();
+    Ok((
+        Tensor::from_vec(input, (b, channels, s, s), device)?,
+        Tensor::from_vec(target, (b, 4, s, s), device)?,
+    ))
+}
+
+/// Maps of image `i` of a (B, 4, S, S) output.
+pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
+    let (_, _, h, w) = output.dims4()?;
+    let planes: Vec<Vec<f32>> = (0..4)
+        .map(|k| output.get(i)?.get(k)?.flatten_all()?.to_vec1::<f32>())
+        .collect::<candle_core::Result<_>>()?;
+    let widen = |v: &Vec<f32>| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    Maps::new(
+        h,
+        w,
+        widen(&planes[0]),
+        widen(&planes[1]),
+        widen(&planes[2]),
+        widen(&planes[3]),
+    )
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Samples of the dataset by id, in the order given.
+pub fn pick<'a>(dataset: &'a Dataset, ids: &[String]) -> Result<Vec<&'a Sample>> {
+    ids.iter()
+        .map(|id| {
+            dataset.sample(id).ok_or_else(|| {
+                Error::Invalid(format!("the split names {id}, which the dataset lacks"))
+            })
+        })
+        .collect()
+}
