@@ -25,10 +25,10 @@
 //! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
 use crate::dataset::split::Split;
-use crate::dataset::Dataset;
+use crate::dataset::{Dataset, Sample};
 use crate::metric;
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
-use crate::model::{adam::Adam, cfra, Config, Input, Variant};
+use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
@@ -313,170 +313,53 @@ fn check_resume(
     }
 }
 
-/// Trains (or resumes) a run.
+/// Trains a run as `cfg` says, reading its dataset and split from their files.
 pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
     check_settings(cfg)?;
-    let started = Instant::now();
     let dataset = Dataset::open(&cfg.dataset, Default::default())?;
     let split = Split::read(&cfg.split)?;
-    split.check_dataset(&dataset)?;
-    let fold = split.fold(cfg.fold)?;
-    let train_samples = pick(&dataset, &fold.train)?;
-    let (val_ids, val_set) = match cfg.protocol {
-        Protocol::Strict if fold.val.is_empty() => {
-            return Err(Error::Invalid(
-                "strict training selects epochs on the split's val set, which is empty: make the split with --val-fraction".into(),
-            ))
-        }
-        Protocol::Strict => (&fold.val, "val".to_string()),
-        Protocol::Compat => (&fold.test, "test (compat: the reference selects epochs on the test set)".to_string()),
-    };
-    let val_samples = pick(&dataset, val_ids)?;
-    if train_samples.is_empty() {
-        return Err(Error::Invalid("the fold has no train samples".into()));
-    }
-    let run_settings = RunSettings {
-        epochs: cfg.epochs,
-        batch: cfg.batch,
-        lr: cfg.lr,
-        cosine: cfg.cosine,
-        augment: cfg.augment,
-        batches_per_epoch: cfg.batches_per_epoch,
-        fold_ids: crate::dataset::split::fingerprint(
-            fold.train
-                .iter()
-                .chain(&fold.val)
-                .chain(&fold.test)
-                .map(String::as_str),
-        ),
-        annotations: dataset.annotation_fingerprint(),
-    };
-    let (net, varmap) = cfra::build(&cfg.config, cfg.variant, cfg.input, cfg.seed, device)?;
-    let mut adam = Adam::new(&varmap, cfg.lr)?;
-    let log_path = cfg.out.join("log.csv");
-    let (last_w, last_o, last_j) = checkpoint::paths(&cfg.out, "last");
-    let mut log: Vec<EpochLog> = Vec::new();
-    let mut start_epoch = 0;
-    let (mut best_epoch, mut best_acc) = (0usize, f64::NEG_INFINITY);
-    let mut partial: Option<Partial> = None;
-    claim_run_folder(cfg)?;
-    if cfg.resume && last_j.is_file() {
-        let side = checkpoint::read_sidecar(&last_j)?;
-        check_resume(&side, cfg, &split.dataset, &run_settings)
-            .map_err(|m| Error::Invalid(format!("{}: cannot resume: {m}", cfg.out.display())))?;
-        checkpoint::load_into(&varmap, &last_w, device)?;
-        adam.load_state(
-            &checkpoint::load_tensors(&last_o, device)?,
-            side.optimiser_step,
-        )?;
-        start_epoch = side.epoch;
-        partial = side.partial.clone();
-        best_epoch = side.best_epoch;
-        best_acc = side.best_val_accuracy.unwrap_or(f64::NEG_INFINITY);
-        log = read_log(&log_path)?;
-        log.retain(|r| r.epoch <= start_epoch);
-    }
-    let policy = ViewPolicy {
-        protocol: cfg.protocol,
-        input_size: cfg.config.input_size,
-        augment: cfg.augment,
-        normalisation: cfg.config.normalisation,
-    };
-    let params = cfg.protocol.metric();
-    let parameters = cfra::parameter_count(&varmap);
+    train_on(&dataset, &split, cfg, device, observer)
+}
+
+/// Trains a run on a dataset and split already read (`cfg.dataset` and `cfg.split` name where they came
+/// from). The loop: for each epoch, its order of batches, a step a batch, validation, then the save;
+/// Ctrl-C saves a partial epoch after the current step.
+pub fn train_on(
+    dataset: &Dataset,
+    split: &Split,
+    cfg: &TrainConfig,
+    device: &Device,
+    observer: &dyn Observer,
+) -> Result<TrainSummary> {
+    check_settings(cfg)?;
+    split.check_dataset(dataset)?;
+    let started = Instant::now();
+    let mut run = Run::open(dataset, split, cfg, device)?;
     let end_epoch = cfg
         .stop_after
-        .map_or(cfg.epochs, |n| (start_epoch + n).min(cfg.epochs));
-    let plan = epoch_plan(train_samples.len(), cfg.batch, cfg.batches_per_epoch);
-    let images_per_epoch: usize = plan.iter().map(|b| b.len).sum();
-    if plan.is_empty() {
-        return Err(Error::Invalid(
-            "batches_per_epoch 1 trains on no batch (the reference's epoch of N batches is N - 1 steps)"
-                .into(),
-        ));
-    }
-    for epoch in start_epoch..end_epoch {
+        .map_or(cfg.epochs, |n| (run.start_epoch + n).min(cfg.epochs));
+    for epoch in run.start_epoch..end_epoch {
         let t0 = Instant::now();
-        observer.start(&format!("epoch {}", epoch + 1), plan.len() as u64);
+        observer.start(&format!("epoch {}", epoch + 1), run.plan.len() as u64);
         // A checkpoint taken at Ctrl-C inside this epoch: skip the steps it had done.
-        let (done, mut sums) = match partial.take() {
+        let (done, mut sums) = match run.partial.take() {
             Some(p) => (p.steps, p.sums),
             None => (0, [0f64; 5]),
         };
         observer.advance(done as u64);
         let mut order = Vec::new();
-        for (step, planned) in plan.iter().enumerate() {
+        for (step, planned) in run.plan.clone().iter().enumerate() {
             if planned.start == 0 {
-                order = pass_order(train_samples.len(), cfg.seed, epoch, planned.pass);
+                order = pass_order(run.train.len(), cfg.seed, epoch, planned.pass);
             }
             if step < done {
                 continue;
             }
             let chunk = &order[planned.start..planned.start + planned.len];
-            let examples: Vec<Example> = chunk
-                .par_iter()
-                .map(|&i| {
-                    let mut rng = Rng::new(
-                        cfg.seed
-                            .wrapping_mul(31)
-                            .wrapping_add((epoch * 1_000_003 + i) as u64)
-                            .wrapping_add(
-                                (planned.pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
-                            ),
-                    );
-                    load_example(
-                        &dataset,
-                        train_samples[i],
-                        cfg.input,
-                        &policy,
-                        Some(&mut rng),
-                    )
-                })
-                .collect::<Result<_>>()?;
-            let (x, y) = batch_tensors(&examples, cfg.input.channels(), device)?;
-            let out = net.forward_t(&x, true)?;
-            let (total, parts) = loss(&out, &y)?;
-            let value = total.to_scalar::<f32>()? as f64;
-            if !value.is_finite() {
-                return Err(Error::Invalid(format!(
-                    "epoch {}: the loss is {value}; stopped (the last good checkpoint is {})",
-                    epoch + 1,
-                    last_w.display()
-                )));
-            }
-            if cfg.cosine {
-                let progress = adam.step as f64 / (cfg.epochs * plan.len()).max(1) as f64;
-                adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
-            }
-            adam.backward_step(&total)?;
-            sums[0] += value * chunk.len() as f64;
-            for k in 0..4 {
-                sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
-            }
+            let value = run.step(epoch, planned.pass, chunk, &mut sums)?;
             if crate::interrupt::requested() {
                 observer.finish();
-                let sidecar = Sidecar {
-                    config: cfg.config.clone(),
-                    variant: cfg.variant,
-                    input: cfg.input,
-                    protocol: cfg.protocol,
-                    split_dataset: split.dataset.clone(),
-                    fold: cfg.fold,
-                    epoch,
-                    optimiser_step: adam.step,
-                    seed: cfg.seed,
-                    val_accuracy: None,
-                    val_set: val_set.clone(),
-                    best_epoch,
-                    best_val_accuracy: Some(best_acc).filter(|a| a.is_finite()),
-                    train_loss: sums[0] / images_per_epoch as f64,
-                    run: Some(run_settings.clone()),
-                    partial: Some(Partial {
-                        steps: step + 1,
-                        sums,
-                    }),
-                };
-                checkpoint::save(&cfg.out, "last", &varmap, &adam.state(), &sidecar)?;
+                run.save_partial(epoch, step + 1, sums)?;
                 return Err(Error::Interrupted(format!(
                     "Ctrl-C after step {} of epoch {}; {} holds the run up to it",
                     step + 1,
@@ -488,15 +371,8 @@ pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Res
             observer.advance(1);
         }
         observer.finish();
-        let n = images_per_epoch as f64;
-        let (results, _) = Predictor::new(&net, device).evaluate_samples(
-            &dataset,
-            &val_samples,
-            cfg.protocol,
-            &params,
-            cfg.batch,
-        )?;
-        let val_accuracy = metric::summarize(&results).accuracy;
+        let val_accuracy = run.validate()?;
+        let n = run.images_per_epoch as f64;
         let row = EpochLog {
             epoch: epoch + 1,
             loss: sums[0] / n,
@@ -505,52 +381,282 @@ pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Res
             loss_sin: sums[3] / n,
             loss_width: sums[4] / n,
             val_accuracy,
-            val_set: val_set.clone(),
+            val_set: run.val_set.clone(),
             seconds: t0.elapsed().as_secs_f64(),
         };
-        let is_best = val_accuracy > best_acc;
-        if is_best {
-            best_acc = val_accuracy;
-            best_epoch = epoch + 1;
+        let is_best = run.save_epoch(row)?;
+        observer.on_epoch(
+            run.log.last().expect("the row just saved"),
+            cfg.epochs,
+            is_best,
+        );
+    }
+    Ok(TrainSummary {
+        epochs: run.log.len(),
+        best_epoch: run.best_epoch,
+        best_val_accuracy: run.best_acc.max(0.0),
+        val_set: run.val_set.clone(),
+        final_loss: run.log.last().map_or(f64::NAN, |r| r.loss),
+        seconds: started.elapsed().as_secs_f64(),
+        parameters: cfra::parameter_count(&run.varmap),
+        steps: run.adam.step,
+        images_seen: (run.log.len() * run.images_per_epoch) as u64,
+    })
+}
+
+/// A run being trained: its data, network, optimiser, log and best epoch so far.
+struct Run<'a> {
+    cfg: &'a TrainConfig,
+    device: &'a Device,
+    dataset: &'a Dataset,
+    split: &'a Split,
+    train: Vec<&'a Sample>,
+    val: Vec<&'a Sample>,
+    val_set: String,
+    run_settings: RunSettings,
+    net: Cfra,
+    varmap: candle_nn::VarMap,
+    adam: Adam,
+    policy: ViewPolicy,
+    plan: Vec<PlannedBatch>,
+    images_per_epoch: usize,
+    log: Vec<EpochLog>,
+    start_epoch: usize,
+    best_epoch: usize,
+    best_acc: f64,
+    partial: Option<Partial>,
+}
+
+impl<'a> Run<'a> {
+    /// Picks the fold's samples, builds the network and claims the run folder, resuming from `last`
+    /// where asked.
+    fn open(
+        dataset: &'a Dataset,
+        split: &'a Split,
+        cfg: &'a TrainConfig,
+        device: &'a Device,
+    ) -> Result<Run<'a>> {
+        let fold = split.fold(cfg.fold)?;
+        let train = pick(dataset, &fold.train)?;
+        let (val_ids, val_set) = match cfg.protocol {
+            Protocol::Strict if fold.val.is_empty() => {
+                return Err(Error::Invalid(
+                    "strict training selects epochs on the split's val set, which is empty: make the split with --val-fraction".into(),
+                ))
+            }
+            Protocol::Strict => (&fold.val, "val".to_string()),
+            Protocol::Compat => (&fold.test, "test (compat: the reference selects epochs on the test set)".to_string()),
+        };
+        let val = pick(dataset, val_ids)?;
+        if train.is_empty() {
+            return Err(Error::Invalid("the fold has no train samples".into()));
         }
-        observer.on_epoch(&row, cfg.epochs, is_best);
-        let sidecar = Sidecar {
+        let run_settings = RunSettings {
+            epochs: cfg.epochs,
+            batch: cfg.batch,
+            lr: cfg.lr,
+            cosine: cfg.cosine,
+            augment: cfg.augment,
+            batches_per_epoch: cfg.batches_per_epoch,
+            fold_ids: crate::dataset::split::fingerprint(
+                fold.train
+                    .iter()
+                    .chain(&fold.val)
+                    .chain(&fold.test)
+                    .map(String::as_str),
+            ),
+            annotations: dataset.annotation_fingerprint(),
+        };
+        let plan = epoch_plan(train.len(), cfg.batch, cfg.batches_per_epoch);
+        if plan.is_empty() {
+            return Err(Error::Invalid(
+                "batches_per_epoch 1 trains on no batch (the reference's epoch of N batches is N - 1 steps)"
+                    .into(),
+            ));
+        }
+        let (net, varmap) = cfra::build(&cfg.config, cfg.variant, cfg.input, cfg.seed, device)?;
+        let adam = Adam::new(&varmap, cfg.lr)?;
+        let mut run = Run {
+            cfg,
+            device,
+            dataset,
+            split,
+            train,
+            val,
+            val_set,
+            run_settings,
+            net,
+            varmap,
+            adam,
+            policy: ViewPolicy {
+                protocol: cfg.protocol,
+                input_size: cfg.config.input_size,
+                augment: cfg.augment,
+                normalisation: cfg.config.normalisation,
+            },
+            images_per_epoch: plan.iter().map(|b| b.len).sum(),
+            plan,
+            log: Vec::new(),
+            start_epoch: 0,
+            best_epoch: 0,
+            best_acc: f64::NEG_INFINITY,
+            partial: None,
+        };
+        claim_run_folder(cfg)?;
+        run.resume()?;
+        Ok(run)
+    }
+
+    /// Continues from the `last` checkpoint where `resume` is asked and one exists.
+    fn resume(&mut self) -> Result<()> {
+        let cfg = self.cfg;
+        let (last_w, last_o, last_j) = checkpoint::paths(&cfg.out, "last");
+        if !(cfg.resume && last_j.is_file()) {
+            return Ok(());
+        }
+        let side = checkpoint::read_sidecar(&last_j)?;
+        check_resume(&side, cfg, &self.split.dataset, &self.run_settings)
+            .map_err(|m| Error::Invalid(format!("{}: cannot resume: {m}", cfg.out.display())))?;
+        checkpoint::load_into(&self.varmap, &last_w, self.device)?;
+        self.adam.load_state(
+            &checkpoint::load_tensors(&last_o, self.device)?,
+            side.optimiser_step,
+        )?;
+        self.start_epoch = side.epoch;
+        self.partial = side.partial.clone();
+        self.best_epoch = side.best_epoch;
+        self.best_acc = side.best_val_accuracy.unwrap_or(f64::NEG_INFINITY);
+        self.log = read_log(&cfg.out.join("log.csv"))?;
+        self.log.retain(|r| r.epoch <= self.start_epoch);
+        Ok(())
+    }
+
+    /// One optimiser step on the train samples `chunk` (indices into the fold's train set) of `pass`:
+    /// augmented examples, forward, loss (a non-finite one stops the run), schedule, backward. Adds
+    /// the batch's losses, weighted by its size, to `sums`; returns the loss.
+    fn step(
+        &mut self,
+        epoch: usize,
+        pass: usize,
+        chunk: &[usize],
+        sums: &mut [f64; 5],
+    ) -> Result<f64> {
+        let cfg = self.cfg;
+        let examples: Vec<Example> = chunk
+            .par_iter()
+            .map(|&i| {
+                let mut rng = Rng::new(
+                    cfg.seed
+                        .wrapping_mul(31)
+                        .wrapping_add((epoch * 1_000_003 + i) as u64)
+                        .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+                );
+                load_example(
+                    self.dataset,
+                    self.train[i],
+                    cfg.input,
+                    &self.policy,
+                    Some(&mut rng),
+                )
+            })
+            .collect::<Result<_>>()?;
+        let (x, y) = batch_tensors(&examples, cfg.input.channels(), self.device)?;
+        let out = self.net.forward_t(&x, true)?;
+        let (total, parts) = loss(&out, &y)?;
+        let value = total.to_scalar::<f32>()? as f64;
+        if !value.is_finite() {
+            return Err(Error::Invalid(format!(
+                "epoch {}: the loss is {value}; stopped (the last good checkpoint is {})",
+                epoch + 1,
+                checkpoint::paths(&cfg.out, "last").0.display()
+            )));
+        }
+        if cfg.cosine {
+            let progress = self.adam.step as f64 / (cfg.epochs * self.plan.len()).max(1) as f64;
+            self.adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
+        }
+        self.adam.backward_step(&total)?;
+        sums[0] += value * chunk.len() as f64;
+        for k in 0..4 {
+            sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
+        }
+        Ok(value)
+    }
+
+    /// The accuracy on the validation set (the test set under `compat`, as the reference selects).
+    fn validate(&self) -> Result<f64> {
+        let params = self.cfg.protocol.metric();
+        let (results, _) = Predictor::new(&self.net, self.device).evaluate_samples(
+            self.dataset,
+            &self.val,
+            self.cfg.protocol,
+            &params,
+            self.cfg.batch,
+        )?;
+        Ok(metric::summarize(&results).accuracy)
+    }
+
+    /// The sidecar of a checkpoint after `epoch` whole epochs (and `partial` steps of the next).
+    fn sidecar(
+        &self,
+        epoch: usize,
+        val_accuracy: Option<f64>,
+        train_loss: f64,
+        partial: Option<Partial>,
+    ) -> Sidecar {
+        let cfg = self.cfg;
+        Sidecar {
             config: cfg.config.clone(),
             variant: cfg.variant,
             input: cfg.input,
             protocol: cfg.protocol,
-            split_dataset: split.dataset.clone(),
+            split_dataset: self.split.dataset.clone(),
             fold: cfg.fold,
-            epoch: epoch + 1,
-            optimiser_step: adam.step,
+            epoch,
+            optimiser_step: self.adam.step,
             seed: cfg.seed,
-            val_accuracy: Some(val_accuracy),
-            val_set: val_set.clone(),
-            best_epoch,
-            best_val_accuracy: Some(best_acc),
-            train_loss: row.loss,
-            run: Some(run_settings.clone()),
-            partial: None,
-        };
-        log.push(row);
-        let state = adam.state();
-        if is_best {
-            checkpoint::save(&cfg.out, "best", &varmap, &state, &sidecar)?;
+            val_accuracy,
+            val_set: self.val_set.clone(),
+            best_epoch: self.best_epoch,
+            best_val_accuracy: Some(self.best_acc).filter(|a| a.is_finite()),
+            train_loss,
+            run: Some(self.run_settings.clone()),
+            partial,
         }
-        write_log(&log_path, &log)?;
-        checkpoint::save(&cfg.out, "last", &varmap, &state, &sidecar)?;
     }
-    Ok(TrainSummary {
-        epochs: log.len(),
-        best_epoch,
-        best_val_accuracy: best_acc.max(0.0),
-        val_set,
-        final_loss: log.last().map_or(f64::NAN, |r| r.loss),
-        seconds: started.elapsed().as_secs_f64(),
-        parameters,
-        steps: adam.step,
-        images_seen: (log.len() * images_per_epoch) as u64,
-    })
+
+    /// Saves `last` in the middle of `epoch` (0-based), `steps` steps into it (Ctrl-C).
+    fn save_partial(&self, epoch: usize, steps: usize, sums: [f64; 5]) -> Result<()> {
+        let train_loss = sums[0] / self.images_per_epoch as f64;
+        let sidecar = self.sidecar(epoch, None, train_loss, Some(Partial { steps, sums }));
+        checkpoint::save(
+            &self.cfg.out,
+            "last",
+            &self.varmap,
+            &self.adam.state(),
+            &sidecar,
+        )
+    }
+
+    /// Records a finished epoch: the best so far, the log, and the checkpoints (`best` when it is the
+    /// best, `last` always). Returns whether it is the best.
+    fn save_epoch(&mut self, row: EpochLog) -> Result<bool> {
+        let is_best = row.val_accuracy > self.best_acc;
+        if is_best {
+            self.best_acc = row.val_accuracy;
+            self.best_epoch = row.epoch;
+        }
+        let sidecar = self.sidecar(row.epoch, Some(row.val_accuracy), row.loss, None);
+        self.log.push(row);
+        let state = self.adam.state();
+        let out = &self.cfg.out;
+        if is_best {
+            checkpoint::save(out, "best", &self.varmap, &state, &sidecar)?;
+        }
+        write_log(&out.join("log.csv"), &self.log)?;
+        checkpoint::save(out, "last", &self.varmap, &state, &sidecar)?;
+        Ok(is_best)
+    }
 }
 
 #[cfg(test)]

@@ -12,6 +12,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
+/// Epochs of the run the tests train and kill.
+const EPOCHS: usize = 16;
+
 fn dataset(dir: &Path) -> (String, String) {
     synth_with_split(dir, 12, &[])
 }
@@ -33,7 +36,7 @@ fn train_command(ds: &str, split: &str, out: &Path, extra: &[&str]) -> Command {
         "--lr",
         "1e-3",
         "--epochs",
-        "10",
+        &EPOCHS.to_string(),
         "--resume",
         "-o",
         out.to_str().unwrap(),
@@ -81,7 +84,7 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
     let stepped = dir.path().join("stepped");
     let mut by_epoch = vec![None];
     let mut steps = Vec::new();
-    for _ in 0..10 {
+    for _ in 0..EPOCHS {
         let start = Instant::now();
         let status = train_command(&ds, &split, &stepped, &["--stop-after", "1"])
             .status()
@@ -94,9 +97,12 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
         )));
     }
 
-    // One invocation that does one epoch: start-up, the epoch, its evaluation and its save.
+    // One invocation that does one epoch: start-up, the epoch, its evaluation and its save; the epoch
+    // alone from the uninterrupted run.
     steps.sort();
     let step = steps[steps.len() / 2];
+    let epoch = whole.saturating_sub(step) / (EPOCHS as u32 - 1);
+    let window = step.saturating_sub(epoch) + epoch.mul_f64(1.5);
 
     let mut seed: u64 = std::env::var("CFRA_CRASH_SEED")
         .ok()
@@ -108,20 +114,21 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
                 .as_nanos() as u64
         });
     eprintln!(
-        "uninterrupted run {whole:?}, one-epoch invocation {step:?}; kill moments from CFRA_CRASH_SEED={seed}"
+        "uninterrupted run {whole:?}, one-epoch invocation {step:?}, kills within {window:?}; kill moments from CFRA_CRASH_SEED={seed}"
     );
     let killed = dir.path().join("killed");
     // Twelve kills of an unfinished run (a kill after the run finished does not count; at most 60 tries).
     let kills = 12;
     let mut epochs_seen: Vec<usize> = Vec::new();
     let mut attempts = 0;
-    while epochs_seen.iter().filter(|&&e| e < 10).count() < kills && attempts < 60 {
+    while epochs_seen.iter().filter(|&&e| e < EPOCHS).count() < kills && attempts < 60 {
         attempts += 1;
         let mut child = train_command(&ds, &split, &killed, &[]).spawn().unwrap();
         // Anywhere from start-up to one and a half epochs in, so kills land in start-up, in epochs and
-        // in saves, and the run still advances about one time in three.
+        // in saves, and an invocation finishes at most one epoch: the run advances about one time in
+        // three and cannot end before the last kill (fewer kills than epochs).
         let fraction = (next(&mut seed) % 10_000) as f64 / 10_000.0;
-        std::thread::sleep(step.mul_f64(1.5 * fraction));
+        std::thread::sleep(window.mul_f64(fraction));
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
         // Whatever the moment, `last` is a whole checkpoint: sidecar, weights and optimiser state of one
@@ -163,7 +170,7 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
     }
     eprintln!("epochs done at each kill: {epochs_seen:?}");
     assert!(
-        epochs_seen.iter().filter(|&&e| e < 10).count() >= kills,
+        epochs_seen.iter().filter(|&&e| e < EPOCHS).count() >= kills,
         "only {epochs_seen:?} in {attempts} tries"
     );
     let status = train_command(&ds, &split, &killed, &[]).status().unwrap();
@@ -179,7 +186,7 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
     );
     // The log has each epoch once, and no staging folder or temporary file is left.
     let log = fs::read_to_string(killed.join("log.csv")).unwrap();
-    assert_eq!(log.lines().count(), 11, "{log}");
+    assert_eq!(log.lines().count(), EPOCHS + 1, "{log}");
     let leftovers: Vec<String> = fs::read_dir(&killed)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -230,7 +237,7 @@ fn ctrl_c_stops_after_a_step_and_the_printed_command_resumes() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     let side = cfra::model::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
-    assert!(side.epoch < 10, "stopped at epoch {}", side.epoch);
+    assert!(side.epoch < EPOCHS, "stopped at epoch {}", side.epoch);
     // Saved inside an epoch: the resume below continues that epoch from the step after it.
     let partial = side.partial.expect("a checkpoint taken at the step");
     assert!(partial.steps >= 1);

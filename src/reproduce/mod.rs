@@ -387,7 +387,7 @@ pub fn train_and_evaluate(
             batches_per_epoch: settings.batches_per_epoch,
             stop_after: None,
         };
-        let s = train::train(&cfg, device, observer)?;
+        let s = train::train_on(dataset, split, &cfg, device, observer)?;
         write_json(&summary_path, &s)?;
         s
     };
