@@ -172,8 +172,13 @@ pub fn pcd(_cx: &Context, data: &[u8]) {
     {
         assert_eq!((cloud.depth.width, cloud.depth.height), (width, height));
         assert_eq!(cloud.depth.data.len(), width * height);
-        cfra::dataset::pcd::inpaint(&mut cloud.depth);
-        assert!(cloud.depth.data.iter().all(|v| v.is_finite()));
+        // Inpainting is linear in the pixels but 30 relaxation passes over a whole Cornell frame take
+        // most of a second in the instrumented build: only the small images are inpainted here (the
+        // first run, inpainting every frame, managed 2 inputs a second).
+        if width * height <= 64 * 64 {
+            cfra::dataset::pcd::inpaint(&mut cloud.depth);
+            assert!(cloud.depth.data.iter().all(|v| v.is_finite()));
+        }
     }
 }
 
