@@ -3,6 +3,12 @@
 //! Every variant that concerns a file carries its path (and the line, where there is one), so a message
 //! printed at the top level always says where the problem is: `01/pcd0165cpos.txt:9: expected two numbers`.
 //! The binary wraps these in `anyhow` with more context; the library never prints.
+//!
+//! A message that asks for a setting names it as the settings structs and TOML files spell it, in
+//! backticks: "give `overwrite` to replace it", "make the split with a `val_fraction`". The same code runs
+//! from flags and from a `reproduce` configuration, so the library cannot know which the user wrote; the
+//! command line turns each backticked name that is one of the running command's flags into the flag
+//! (`--overwrite`, `--val-fraction`), and leaves the rest as the configuration's key (`cli::flag_names`).
 
 use std::path::{Path, PathBuf};
 

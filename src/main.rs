@@ -22,7 +22,8 @@ fn main() -> ExitCode {
                     Some(cfra::Error::Interrupted(_))
                 )
             });
-            eprintln!("error: {e:#}");
+            let args: Vec<String> = std::env::args().collect();
+            eprintln!("error: {}", cli::flag_names(&format!("{e:#}"), &args));
             if interrupted {
                 eprintln!("resume with: {}", cli::resume_command());
                 return ExitCode::from(130);

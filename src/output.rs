@@ -3,7 +3,7 @@
 //! A command that writes a folder (`synth -o`, `reproduce -o`, `ablate -o`) first claims it: an absent or
 //! empty folder gets a marker file, `.cfra-<command>.json`, and from then on is that command's own
 //! output, which it may replace or refill. A folder that is neither empty nor marked by the same command
-//! is someone else's: writing into it is an error naming the folder and `--overwrite`, the flag that
+//! is someone else's: writing into it is an error naming the folder and `overwrite` (`--overwrite`), the setting that
 //! allows it. A training run is recognised by its own files instead (`last.json`, `log.csv`, ...; see
 //! [`existing_run`]). [`check_not_input`] refuses an output path that is one of the command's inputs.
 //!
@@ -46,7 +46,7 @@ pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
     if !owned && !is_empty_or_absent(dir)? && !overwrite {
         return Err(Error::Invalid(format!(
             "{}: the folder is not empty and was not written by `cfra {command}` (no {}); \
-             choose another output folder or give --overwrite to write into it",
+             choose another output folder or give `overwrite` to write into it",
             dir.display(),
             marker(dir, command)
                 .file_name()
@@ -74,7 +74,7 @@ pub fn remove_owned(dir: &Path, command: &str, overwrite: bool) -> Result<()> {
     if !is_owned(dir, command) && !is_empty_or_absent(dir)? && !overwrite {
         return Err(Error::Invalid(format!(
             "{}: exists and was not written by `cfra {command}` (no {}); \
-             move it away or give --overwrite to replace it",
+             move it away or give `overwrite` to replace it",
             dir.display(),
             marker(dir, command)
                 .file_name()

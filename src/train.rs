@@ -202,8 +202,8 @@ fn claim_run_folder(cfg: &TrainConfig) -> Result<()> {
                 .map(|n| n.to_string_lossy().into_owned())
                 .collect();
             return Err(Error::Invalid(format!(
-                "{}: already holds a training run ({}); give --resume to continue it or \
-                 --overwrite to start it again",
+                "{}: already holds a training run ({}); give `resume` to continue it or \
+                 `overwrite` to start it again",
                 cfg.out.display(),
                 names.join(", ")
             )));
@@ -441,7 +441,7 @@ impl<'a> Run<'a> {
         let (val_ids, val_set) = match cfg.protocol {
             Protocol::Strict if fold.val.is_empty() => {
                 return Err(Error::Invalid(
-                    "strict training selects epochs on the split's val set, which is empty: make the split with --val-fraction".into(),
+                    "strict training selects epochs on the split's val set, which is empty: make the split with a `val_fraction`".into(),
                 ))
             }
             Protocol::Strict => (&fold.val, "val".to_string()),

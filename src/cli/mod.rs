@@ -151,3 +151,88 @@ pub fn print_grasps(grasps: &[cfra::decode::ScoredGrasp]) {
         );
     }
 }
+
+/// The long flags of the subcommand `path` (`["dataset", "check"]`) and of the subcommands below it.
+fn long_flags(path: &[&str]) -> Vec<String> {
+    use clap::CommandFactory;
+    let mut command = Cli::command();
+    for name in path {
+        match command.find_subcommand(name) {
+            Some(sub) => command = sub.clone(),
+            None => break,
+        }
+    }
+    fn collect(command: &clap::Command, out: &mut Vec<String>) {
+        out.extend(
+            command
+                .get_arguments()
+                .filter_map(|a| a.get_long().map(String::from)),
+        );
+        for sub in command.get_subcommands() {
+            collect(sub, out);
+        }
+    }
+    let mut out = Vec::new();
+    collect(&command, &mut out);
+    out
+}
+
+/// A library message for the command line: each setting it names in backticks (`cfra::error`) that is
+/// a flag of the running command (`args`: the command line) becomes the flag, `val_fraction` ->
+/// `--val-fraction`; other backticked names stay as they are (a configuration's key, a command).
+pub fn flag_names(message: &str, args: &[String]) -> String {
+    let path: Vec<&str> = args
+        .iter()
+        .skip(1)
+        .take_while(|a| !a.starts_with('-'))
+        .map(String::as_str)
+        .collect();
+    let flags = long_flags(&path);
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(open) = rest.find('`') {
+        let Some(close) = rest[open + 1..].find('`') else {
+            break;
+        };
+        let name = &rest[open + 1..open + 1 + close];
+        let flag = name.replace('_', "-");
+        out.push_str(&rest[..open]);
+        if flags.contains(&flag) {
+            out.push_str("--");
+            out.push_str(&flag);
+        } else {
+            out.push_str(&rest[open..open + close + 2]);
+        }
+        rest = &rest[open + close + 2..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::flag_names;
+
+    #[test]
+    fn settings_become_the_running_commands_flags() {
+        let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let message = "give `resume` to continue, `overwrite` to restart; `cfra synth` wrote it";
+        assert_eq!(
+            flag_names(message, &args(&["cfra", "train", "--dataset", "d"])),
+            "give --resume to continue, --overwrite to restart; `cfra synth` wrote it"
+        );
+        // `reproduce` has no --resume: the configuration's key stays.
+        assert_eq!(
+            flag_names("`resume` and `val_fraction`", &args(&["cfra", "reproduce"])),
+            "`resume` and `val_fraction`"
+        );
+        assert_eq!(
+            flag_names("a `val_fraction`", &args(&["cfra", "split"])),
+            "a --val-fraction"
+        );
+        assert_eq!(
+            flag_names("one ` only", &args(&["cfra", "split"])),
+            "one ` only"
+        );
+    }
+}

@@ -188,14 +188,14 @@ pub fn make_split(
     }
     if cfg.folds == 0 || cfg.folds > crate::limits::MAX_FOLDS.min(n) {
         return Err(Error::Invalid(format!(
-            "--folds {}: must be in 1..={} (at most {} and at most the {n} samples)",
+            "`folds` {}: must be in 1..={} (at most {} and at most the {n} samples)",
             cfg.folds,
             crate::limits::MAX_FOLDS.min(n),
             crate::limits::MAX_FOLDS
         )));
     }
     if !(0.0..1.0).contains(&cfg.test_fraction) {
-        return Err(Error::Invalid("--test-fraction must be in [0, 1)".into()));
+        return Err(Error::Invalid("`test_fraction` must be in [0, 1)".into()));
     }
     let train_len = ((1.0 - cfg.test_fraction) * n as f64).floor() as usize;
     let name = |i: &usize| ids[*i].to_string();
@@ -252,7 +252,7 @@ pub fn make_split(
             }
             if by_object.is_empty() {
                 return Err(Error::Invalid(format!(
-                    "{}: no object ids: this layout has none, so give an --objects CSV (image,object) \
+                    "{}: no object ids: this layout has none, so give an `objects` CSV (image,object) \
                      or put objects.csv or z.txt in the dataset folder",
                     dataset.root.display()
                 )));
