@@ -57,6 +57,12 @@ impl Input {
     }
 }
 
+impl std::fmt::Display for Input {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Input {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {

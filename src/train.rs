@@ -28,7 +28,7 @@ use crate::dataset::split::Split;
 use crate::dataset::{Dataset, Sample};
 use crate::metric;
 use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
-use crate::model::{adam::Adam, cfra, Cfra, Config, Input, Variant};
+use crate::model::{adam::Adam, cfra, Cfra, Config, FrLayout, Input, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
@@ -36,35 +36,81 @@ use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use candle_core::Device;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// One training run: its settings (`TrainSettings`, read alike from flags, a `reproduce` configuration
+/// and a sidecar's record), the network they give, and where and how this run goes.
 #[derive(Debug, Clone)]
 pub struct TrainConfig {
     pub dataset: PathBuf,
     pub split: PathBuf,
     pub fold: usize,
+    /// The network `settings.network()` gives.
     pub config: Config,
+    pub settings: TrainSettings,
     pub variant: Variant,
-    pub input: Input,
-    pub epochs: usize,
-    pub batch: usize,
-    pub lr: f64,
-    pub seed: u64,
     pub protocol: Protocol,
     pub out: PathBuf,
     pub resume: bool,
     /// Start again in a folder that holds a run (its run files are removed; nothing else is).
     pub overwrite: bool,
-    pub augment: bool,
-    /// Cosine decay of the learning rate from `lr` to 0 over the run (the paper's is constant).
-    pub cosine: bool,
-    /// An epoch of this many batches drawn as the reference scripts draw them (module doc); `None`: one
-    /// pass over the train samples.
-    pub batches_per_epoch: Option<usize>,
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
+}
+
+/// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
+/// its per-dataset overrides) and `ablate`; the defaults, written here only, are the paper's (Cornell).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    pub preset: String,
+    pub input_size: Option<usize>,
+    pub input: Input,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub seed: u64,
+    pub cosine: bool,
+    pub augment: bool,
+    /// The reference scripts' epoch of N batches (`train::epoch_plan`); none: one pass.
+    pub batches_per_epoch: Option<usize>,
+    /// The FR layout (default: the preset's, the paper's Eq. 5).
+    pub fr_layout: Option<FrLayout>,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            preset: "paper".into(),
+            input_size: None,
+            input: Input::Rgb,
+            epochs: 50,
+            batch: 8,
+            lr: 1e-4,
+            seed: 0,
+            cosine: false,
+            augment: true,
+            batches_per_epoch: None,
+            fr_layout: None,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// The network these settings train: the preset, with the input size and the FR layout where given.
+    pub fn network(&self) -> std::result::Result<Config, String> {
+        let mut config = Config::preset(&self.preset)?;
+        if let Some(s) = self.input_size {
+            crate::limits::check_input_size(s, "`input_size`").map_err(|e| e.to_string())?;
+            config.input_size = s;
+        }
+        if let Some(fr) = self.fr_layout {
+            config.fr = fr;
+        }
+        Ok(config)
+    }
 }
 
 /// What training reports as it goes: each epoch a stage of its optimiser steps (`Progress`), then the
@@ -177,11 +223,14 @@ pub fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
 fn check_settings(cfg: &TrainConfig) -> Result<()> {
     use crate::limits::{check_count, MAX_BATCH, MAX_EPOCHS};
     checkpoint::check_config(&cfg.config).map_err(Error::Invalid)?;
-    check_count(cfg.batch, MAX_BATCH, "batch")?;
-    check_count(cfg.epochs, MAX_EPOCHS, "epochs")?;
+    check_count(cfg.settings.batch, MAX_BATCH, "batch")?;
+    check_count(cfg.settings.epochs, MAX_EPOCHS, "epochs")?;
     // An infinite rate is let through: it is how the tests make a loss diverge on purpose.
-    if cfg.lr.is_nan() || cfg.lr <= 0.0 {
-        return Err(Error::Invalid(format!("lr {}: must be positive", cfg.lr)));
+    if cfg.settings.lr.is_nan() || cfg.settings.lr <= 0.0 {
+        return Err(Error::Invalid(format!(
+            "lr {}: must be positive",
+            cfg.settings.lr
+        )));
     }
     crate::output::check_not_input(
         ("the run folder", &cfg.out),
@@ -261,7 +310,7 @@ fn check_resume(
     differ(
         "input",
         format!("{:?}", side.input),
-        format!("{:?}", cfg.input),
+        format!("{:?}", cfg.settings.input),
     );
     differ(
         "protocol",
@@ -269,7 +318,7 @@ fn check_resume(
         cfg.protocol.name().into(),
     );
     differ("fold", side.fold.to_string(), cfg.fold.to_string());
-    differ("seed", side.seed.to_string(), cfg.seed.to_string());
+    differ("seed", side.seed.to_string(), cfg.settings.seed.to_string());
     differ("lr", then.lr.to_string(), now.lr.to_string());
     differ("batch", then.batch.to_string(), now.batch.to_string());
     differ("cosine", then.cosine.to_string(), now.cosine.to_string());
@@ -335,9 +384,9 @@ pub fn train_on(
     split.check_dataset(dataset)?;
     let started = Instant::now();
     let mut run = Run::open(dataset, split, cfg, device)?;
-    let end_epoch = cfg
-        .stop_after
-        .map_or(cfg.epochs, |n| (run.start_epoch + n).min(cfg.epochs));
+    let end_epoch = cfg.stop_after.map_or(cfg.settings.epochs, |n| {
+        (run.start_epoch + n).min(cfg.settings.epochs)
+    });
     for epoch in run.start_epoch..end_epoch {
         let t0 = Instant::now();
         observer.start(&format!("epoch {}", epoch + 1), run.plan.len() as u64);
@@ -350,7 +399,7 @@ pub fn train_on(
         let mut order = Vec::new();
         for (step, planned) in run.plan.clone().iter().enumerate() {
             if planned.start == 0 {
-                order = pass_order(run.train.len(), cfg.seed, epoch, planned.pass);
+                order = pass_order(run.train.len(), cfg.settings.seed, epoch, planned.pass);
             }
             if step < done {
                 continue;
@@ -387,7 +436,7 @@ pub fn train_on(
         let is_best = run.save_epoch(row)?;
         observer.on_epoch(
             run.log.last().expect("the row just saved"),
-            cfg.epochs,
+            cfg.settings.epochs,
             is_best,
         );
     }
@@ -452,12 +501,12 @@ impl<'a> Run<'a> {
             return Err(Error::Invalid("the fold has no train samples".into()));
         }
         let run_settings = RunSettings {
-            epochs: cfg.epochs,
-            batch: cfg.batch,
-            lr: cfg.lr,
-            cosine: cfg.cosine,
-            augment: cfg.augment,
-            batches_per_epoch: cfg.batches_per_epoch,
+            epochs: cfg.settings.epochs,
+            batch: cfg.settings.batch,
+            lr: cfg.settings.lr,
+            cosine: cfg.settings.cosine,
+            augment: cfg.settings.augment,
+            batches_per_epoch: cfg.settings.batches_per_epoch,
             fold_ids: crate::dataset::split::fingerprint(
                 fold.train
                     .iter()
@@ -467,15 +516,25 @@ impl<'a> Run<'a> {
             ),
             annotations: dataset.annotation_fingerprint(),
         };
-        let plan = epoch_plan(train.len(), cfg.batch, cfg.batches_per_epoch);
+        let plan = epoch_plan(
+            train.len(),
+            cfg.settings.batch,
+            cfg.settings.batches_per_epoch,
+        );
         if plan.is_empty() {
             return Err(Error::Invalid(
                 "batches_per_epoch 1 trains on no batch (the reference's epoch of N batches is N - 1 steps)"
                     .into(),
             ));
         }
-        let (net, varmap) = cfra::build(&cfg.config, cfg.variant, cfg.input, cfg.seed, device)?;
-        let adam = Adam::new(&varmap, cfg.lr)?;
+        let (net, varmap) = cfra::build(
+            &cfg.config,
+            cfg.variant,
+            cfg.settings.input,
+            cfg.settings.seed,
+            device,
+        )?;
+        let adam = Adam::new(&varmap, cfg.settings.lr)?;
         let mut run = Run {
             cfg,
             device,
@@ -491,7 +550,7 @@ impl<'a> Run<'a> {
             policy: ViewPolicy {
                 protocol: cfg.protocol,
                 input_size: cfg.config.input_size,
-                augment: cfg.augment,
+                augment: cfg.settings.augment,
                 normalisation: cfg.config.normalisation,
             },
             images_per_epoch: plan.iter().map(|b| b.len).sum(),
@@ -546,7 +605,8 @@ impl<'a> Run<'a> {
             .par_iter()
             .map(|&i| {
                 let mut rng = Rng::new(
-                    cfg.seed
+                    cfg.settings
+                        .seed
                         .wrapping_mul(31)
                         .wrapping_add((epoch * 1_000_003 + i) as u64)
                         .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
@@ -554,13 +614,13 @@ impl<'a> Run<'a> {
                 load_example(
                     self.dataset,
                     self.train[i],
-                    cfg.input,
+                    cfg.settings.input,
                     &self.policy,
                     Some(&mut rng),
                 )
             })
             .collect::<Result<_>>()?;
-        let (x, y) = batch_tensors(&examples, cfg.input.channels(), self.device)?;
+        let (x, y) = batch_tensors(&examples, cfg.settings.input.channels(), self.device)?;
         let out = self.net.forward_t(&x, true)?;
         let (total, parts) = loss(&out, &y)?;
         let value = total.to_scalar::<f32>()? as f64;
@@ -571,9 +631,10 @@ impl<'a> Run<'a> {
                 checkpoint::paths(&cfg.out, "last").0.display()
             )));
         }
-        if cfg.cosine {
-            let progress = self.adam.step as f64 / (cfg.epochs * self.plan.len()).max(1) as f64;
-            self.adam.lr = cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
+        if cfg.settings.cosine {
+            let progress =
+                self.adam.step as f64 / (cfg.settings.epochs * self.plan.len()).max(1) as f64;
+            self.adam.lr = cfg.settings.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
         }
         self.adam.backward_step(&total)?;
         sums[0] += value * chunk.len() as f64;
@@ -591,7 +652,7 @@ impl<'a> Run<'a> {
             &self.val,
             self.cfg.protocol,
             &params,
-            self.cfg.batch,
+            self.cfg.settings.batch,
         )?;
         Ok(metric::summarize(&results).accuracy)
     }
@@ -608,13 +669,13 @@ impl<'a> Run<'a> {
         Sidecar {
             config: cfg.config.clone(),
             variant: cfg.variant,
-            input: cfg.input,
+            input: cfg.settings.input,
             protocol: cfg.protocol,
             split_dataset: self.split.dataset.clone(),
             fold: cfg.fold,
             epoch,
             optimiser_step: self.adam.step,
-            seed: cfg.seed,
+            seed: cfg.settings.seed,
             val_accuracy,
             val_set: self.val_set.clone(),
             best_epoch: self.best_epoch,

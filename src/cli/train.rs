@@ -1,7 +1,7 @@
 //! `cfra train`: train (or resume) CFRA on a dataset split.
 
-use cfra::model::{Config, FrLayout, Input, Variant};
-use cfra::train::{self, TrainConfig};
+use cfra::model::{FrLayout, Input, Variant};
+use cfra::train::{self, TrainConfig, TrainSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,21 +10,21 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct TrainOptions {
     /// paper or tiny.
-    #[arg(long, default_value = "paper")]
+    #[arg(long, default_value_t = TrainSettings::default().preset)]
     pub preset: String,
     /// Network input size (default: the preset's; 300 for Jacquard in the paper).
     #[arg(long)]
     pub input_size: Option<usize>,
     /// rgb, depth or rgbd.
-    #[arg(long, default_value = "rgb")]
+    #[arg(long, default_value_t = TrainSettings::default().input)]
     pub input: Input,
-    #[arg(long, default_value_t = 50, value_parser = super::bounded(cfra::limits::MAX_EPOCHS))]
+    #[arg(long, default_value_t = TrainSettings::default().epochs, value_parser = super::bounded(cfra::limits::MAX_EPOCHS))]
     pub epochs: usize,
-    #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
+    #[arg(long, default_value_t = TrainSettings::default().batch, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     pub batch: usize,
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = TrainSettings::default().lr)]
     pub lr: f64,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = TrainSettings::default().seed)]
     pub seed: u64,
     /// Turn off the training augmentation (zoom and quarter turns).
     #[arg(long)]
@@ -43,25 +43,9 @@ pub struct TrainOptions {
 }
 
 impl TrainOptions {
-    /// The preset with the input size applied.
-    pub fn config(&self) -> anyhow::Result<Config> {
-        let mut config = Config::preset(&self.preset).map_err(anyhow::Error::msg)?;
-        if let Some(s) = self.input_size {
-            cfra::limits::check_input_size(s, "--input-size")?;
-            config.input_size = s;
-        }
-        if let Some(fr) = self.fr_layout {
-            config.fr = fr;
-        }
-        cfra::limits::check_count(self.batch, cfra::limits::MAX_BATCH, "--batch")?;
-        cfra::limits::check_count(self.epochs, cfra::limits::MAX_EPOCHS, "--epochs")?;
-        Ok(config)
-    }
-
-    /// The settings as `reproduce` and `ablate` take them.
-    pub fn settings(&self) -> anyhow::Result<cfra::reproduce::TrainSettings> {
-        self.config()?; // the preset must exist
-        Ok(cfra::reproduce::TrainSettings {
+    /// The settings the flags give (`TrainSettings`, whose defaults the flags show), checked.
+    pub fn settings(&self) -> anyhow::Result<TrainSettings> {
+        let settings = TrainSettings {
             preset: self.preset.clone(),
             input_size: self.input_size,
             input: self.input,
@@ -73,7 +57,9 @@ impl TrainOptions {
             augment: !self.no_augment,
             batches_per_epoch: self.batches_per_epoch,
             fr_layout: self.fr_layout,
-        })
+        };
+        settings.network().map_err(anyhow::Error::msg)?;
+        Ok(settings)
     }
 }
 
@@ -116,25 +102,18 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         ("-o", &args.output),
         &[("--dataset", &args.dataset), ("--split", &args.split)],
     )?;
-    let o = &args.options;
+    let settings = args.options.settings()?;
     let cfg = TrainConfig {
         dataset: args.dataset,
         split: args.split,
         fold: args.fold,
-        config: o.config()?,
+        config: settings.network().map_err(anyhow::Error::msg)?,
+        settings,
         variant: args.variant,
-        input: o.input,
-        epochs: o.epochs,
-        batch: o.batch,
-        lr: o.lr,
-        seed: o.seed,
         protocol: args.protocol,
         out: args.output.clone(),
         resume: args.resume,
         overwrite: args.overwrite,
-        augment: !o.no_augment,
-        cosine: o.cosine,
-        batches_per_epoch: o.batches_per_epoch,
         stop_after: args.stop_after,
     };
     let device = super::device(&args.device)?;

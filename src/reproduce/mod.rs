@@ -23,7 +23,7 @@ use crate::dataset::split::{self, Split, SplitConfig, SplitMode};
 use crate::dataset::synth::{self, Layout, SynthConfig};
 use crate::dataset::{Dataset, Format};
 use crate::model::checkpoint;
-use crate::model::{Config, FrLayout, Input, Variant};
+use crate::model::Variant;
 use crate::train::{self, TrainConfig, TrainSummary};
 use crate::{Error, Protocol, Result};
 use candle_core::Device;
@@ -58,42 +58,7 @@ fn default_panels() -> usize {
     4
 }
 
-/// Training settings; the defaults are the paper's (Cornell).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainSettings {
-    pub preset: String,
-    pub input_size: Option<usize>,
-    pub input: Input,
-    pub epochs: usize,
-    pub batch: usize,
-    pub lr: f64,
-    pub seed: u64,
-    pub cosine: bool,
-    pub augment: bool,
-    /// The reference scripts' epoch of N batches (`train::epoch_plan`); none: one pass.
-    pub batches_per_epoch: Option<usize>,
-    /// The FR layout (default: the preset's, the paper's Eq. 5).
-    pub fr_layout: Option<FrLayout>,
-}
-
-impl Default for TrainSettings {
-    fn default() -> Self {
-        TrainSettings {
-            preset: "paper".into(),
-            input_size: None,
-            input: Input::Rgb,
-            epochs: 50,
-            batch: 8,
-            lr: 1e-4,
-            seed: 0,
-            cosine: false,
-            augment: true,
-            batches_per_epoch: None,
-            fr_layout: None,
-        }
-    }
-}
+pub use crate::train::TrainSettings;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -359,32 +324,19 @@ pub fn train_and_evaluate(
         observer.note(&format!("reusing {}", run.display()));
         read_json(&summary_path)?
     } else {
-        let mut config = Config::preset(&settings.preset).map_err(Error::Invalid)?;
-        if let Some(s) = settings.input_size {
-            config.input_size = s;
-        }
-        if let Some(fr) = settings.fr_layout {
-            config.fr = fr;
-        }
+        let config = settings.network().map_err(Error::Invalid)?;
         observer.note(&format!("training {} -> {}", variant.name(), run.display()));
         let cfg = TrainConfig {
             dataset: dataset_dir.to_path_buf(),
             split: split_path.to_path_buf(),
             fold,
             config,
+            settings: settings.clone(),
             variant,
-            input: settings.input,
-            epochs: settings.epochs,
-            batch: settings.batch,
-            lr: settings.lr,
-            seed: settings.seed,
             protocol: Protocol::Compat,
             out: run.clone(),
             resume: true,
             overwrite: false,
-            augment: settings.augment,
-            cosine: settings.cosine,
-            batches_per_epoch: settings.batches_per_epoch,
             stop_after: None,
         };
         let s = train::train_on(dataset, split, &cfg, device, observer)?;
