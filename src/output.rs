@@ -159,9 +159,9 @@ mod tests {
         let dir = tmp.path().join("out");
         assert!(!claim(&dir, "synth", false).unwrap());
         assert!(claim(&dir, "synth", false).unwrap());
-        // Another command's output, or a user's folder, is refused without --overwrite.
+        // Another command's output, or a user's folder, is refused without `overwrite`.
         let e = claim(&dir, "reproduce", false).unwrap_err().to_string();
-        assert!(e.contains("--overwrite") && e.contains("out"), "{e}");
+        assert!(e.contains("`overwrite`") && e.contains("out"), "{e}");
         let user = tmp.path().join("user");
         std::fs::create_dir_all(&user).unwrap();
         std::fs::write(user.join("notes.txt"), "mine").unwrap();

@@ -19,7 +19,8 @@
 //! crop; [`View::to_original`] maps decoded grasps back to the original image's pixels for `predict`.
 
 use crate::dataset::images::{self, Gray, Rgb};
-use crate::dataset::{Dataset, Format, Sample};
+use crate::dataset::{Dataset, Sample};
+pub use crate::dataset::{Framing, CORNELL_CROP};
 use crate::grasp::{Grasp, Rect};
 use crate::metric::Raster;
 use crate::rng::Rng;
@@ -90,39 +91,6 @@ pub enum Normalisation {
 
 /// Width targets are opening / this, and decoding multiplies by it.
 pub const WIDTH_SCALE: f64 = 150.0;
-
-/// Cornell's crop size in the reference.
-pub const CORNELL_CROP: usize = 224;
-
-/// How an image becomes the network's square input: a [`CORNELL_CROP`]-pixel window (Cornell and the
-/// multi-object set: 640 x 480 pictures of one small scene) or the whole image resized (Jacquard's
-/// 1024 x 1024 renders). A dataset's format decides it (`Format::framing`); a lone image is framed as
-/// its caller says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Framing {
-    Crop,
-    Resize,
-}
-
-impl Framing {
-    /// The framing of a dataset format.
-    pub fn of(format: Format) -> Framing {
-        match format {
-            Format::Jacquard => Framing::Resize,
-            Format::Cornell | Format::Clutter => Framing::Crop,
-        }
-    }
-
-    /// A guess for a picture of no known dataset (`cfra predict --framing auto`): a square image larger
-    /// than the window is resized whole (Jacquard's renders are 1024 x 1024), anything else cropped.
-    pub fn guess(width: usize, height: usize) -> Framing {
-        if width == height && width > CORNELL_CROP {
-            Framing::Resize
-        } else {
-            Framing::Crop
-        }
-    }
-}
 
 /// The image files of one picture: what the network reads.
 #[derive(Debug, Clone, Copy)]
@@ -378,7 +346,7 @@ pub fn load_example(
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
     let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
-    let framing = Framing::of(dataset.format);
+    let framing = dataset.format.framing();
     load_picture(ImageFiles::of(sample), framing, &truths, input, policy, rng)
 }
 
@@ -442,7 +410,7 @@ pub fn display_view(
         augment: false,
         normalisation: Normalisation::default(),
     };
-    let view = base_view(Framing::of(dataset.format), w, h, &truths, &policy);
+    let view = base_view(dataset.format.framing(), w, h, &truths, &policy);
     let planar = resample(&data, w, h, 3, &view);
     let plane = size * size;
     let data = (0..plane)

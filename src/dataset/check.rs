@@ -5,6 +5,7 @@
 //! unreadable file is a problem of that sample, which still counts. A point cloud with many bad lines
 //! reports its first few and a count, so one broken file cannot flood the report.
 
+use super::layout::FileKind;
 use super::{images, pcd, Dataset, Format, Problem, Sample};
 use crate::progress::Progress;
 use rayon::prelude::*;
@@ -91,43 +92,13 @@ fn check_sample(format: Format, s: &Sample) -> (usize, Vec<Problem>) {
             },
         }
     };
-    let rgb = |p: &std::path::Path| images::read_rgb(p).map(drop);
-    let depth = |p: &std::path::Path| images::read_depth_tiff(p).map(drop);
-    let mask = |p: &std::path::Path| images::read_gray_png(p).map(drop);
-    match format {
-        Format::Cornell => {
-            need(&s.rgb, "RGB image", format!("{}r.png", s.id), &rgb);
-            let hint = if s.point_cloud.is_some() {
-                "; `cfra dataset depth` makes it from the point cloud"
-            } else {
-                ""
-            };
-            need(
-                &s.depth,
-                "depth image",
-                format!("{}d.tiff{hint}", s.id),
-                &depth,
-            );
-        }
-        Format::Jacquard => {
-            need(&s.rgb, "RGB image", format!("{}_RGB.png", s.id), &rgb);
-            need(
-                &s.depth,
-                "perfect depth",
-                format!("{}_perfect_depth.tiff", s.id),
-                &depth,
-            );
-            need(
-                &s.stereo_depth,
-                "stereo depth",
-                format!("{}_stereo_depth.tiff", s.id),
-                &depth,
-            );
-            need(&s.mask, "mask", format!("{}_mask.png", s.id), &mask);
-        }
-        Format::Clutter => {
-            need(&s.rgb, "RGB image", format!("{}.png or .jpg", s.id), &rgb);
-        }
+    for r in format.layout().required(s) {
+        let load = |p: &std::path::Path| match r.kind {
+            FileKind::Rgb => images::read_rgb(p).map(drop),
+            FileKind::Depth => images::read_depth_tiff(p).map(drop),
+            FileKind::Mask => images::read_gray_png(p).map(drop),
+        };
+        need(&r.path, r.what, r.expected, &load);
     }
     if let Some(cloud) = &s.point_cloud {
         match pcd::cloud_depth(cloud, pcd::CORNELL_WIDTH, pcd::CORNELL_HEIGHT) {

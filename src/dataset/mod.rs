@@ -8,9 +8,16 @@
 //! A file that cannot be read, or a rectangle that cannot, is a [`Problem`] with file and line; the sample
 //! or rectangle is skipped and counted and everything good is kept. Image and depth files are located here
 //! (missing ones are `None`) but not opened: scoring needs the annotations alone.
+//!
+//! What differs between formats lives in one file a format (`cornell.rs`, `jacquard.rs`, `clutter.rs`,
+//! each a [`Layout`]); this module discovers, reads and counts for all of them alike.
 
 pub mod check;
+pub mod clutter;
+pub mod cornell;
 pub mod images;
+pub mod jacquard;
+pub mod layout;
 pub mod pcd;
 pub mod rects;
 pub mod split;
@@ -18,6 +25,7 @@ pub mod synth;
 
 use crate::grasp::Rect;
 use crate::{Error, Result};
+pub use layout::{Framing, Layout, CORNELL_CROP};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -32,32 +40,35 @@ pub enum Format {
 }
 
 impl Format {
+    /// Every format, in the order detection tries them.
+    pub const ALL: [Format; 3] = [Format::Cornell, Format::Jacquard, Format::Clutter];
+
+    /// Everything the tool knows of the format (`dataset/cornell.rs`, `jacquard.rs`, `clutter.rs`).
+    pub fn layout(self) -> &'static dyn Layout {
+        match self {
+            Format::Cornell => &cornell::Cornell,
+            Format::Jacquard => &jacquard::Jacquard,
+            Format::Clutter => &clutter::Clutter,
+        }
+    }
+
     pub fn name(self) -> &'static str {
-        match self {
-            Format::Cornell => "cornell",
-            Format::Jacquard => "jacquard",
-            Format::Clutter => "clutter",
-        }
+        self.layout().name()
     }
 
-    /// The suffix of this layout's annotation files.
-    fn annotation_suffix(self) -> &'static str {
-        match self {
-            Format::Cornell => "cpos.txt",
-            Format::Jacquard => "_grasps.txt",
-            Format::Clutter => "_annotations.txt",
-        }
-    }
-
-    /// The side of this layout's images where the reference scores in a resized frame instead of the
-    /// file's pixels: Jacquard's 1024 (truths scaled by input size / 1024).
+    /// See [`Layout::resized_from`].
     pub fn resized_from(self) -> Option<f64> {
-        matches!(self, Format::Jacquard).then_some(1024.0)
+        self.layout().resized_from()
     }
 
-    /// Whether the reference reader rounds this layout's corners to integers.
+    /// See [`Layout::rounds_corners`].
     pub fn rounds_corners(self) -> bool {
-        matches!(self, Format::Cornell | Format::Clutter)
+        self.layout().rounds_corners()
+    }
+
+    /// See [`Layout::framing`].
+    pub fn framing(self) -> Framing {
+        self.layout().framing()
     }
 }
 
@@ -78,15 +89,20 @@ pub enum FormatChoice {
 impl std::str::FromStr for FormatChoice {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "auto" => Ok(FormatChoice::Auto),
-            "cornell" => Ok(FormatChoice::Given(Format::Cornell)),
-            "jacquard" => Ok(FormatChoice::Given(Format::Jacquard)),
-            "clutter" => Ok(FormatChoice::Given(Format::Clutter)),
-            other => Err(format!(
-                "unknown format {other:?}: expected auto, cornell, jacquard or clutter"
-            )),
+        if s == "auto" {
+            return Ok(FormatChoice::Auto);
         }
+        Format::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .map(FormatChoice::Given)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Format::ALL.iter().map(|f| f.name()).collect();
+                format!(
+                    "unknown format {s:?}: expected auto or {}",
+                    names.join(", ")
+                )
+            })
     }
 }
 
@@ -213,10 +229,11 @@ impl Dataset {
                 ))
             })?,
         };
-        let suffix = format.annotation_suffix();
+        let layout = format.layout();
+        let suffix = layout.annotation_suffix();
         let mut chosen: Vec<(String, PathBuf)> = files
             .into_iter()
-            .filter(|(rel, path)| rel.ends_with(suffix) && layout_accepts(format, path))
+            .filter(|(rel, path)| rel.ends_with(suffix) && layout.accepts(path))
             .collect();
         chosen.sort();
         if chosen.is_empty() {
@@ -291,43 +308,23 @@ fn annotation_files(root: &Path) -> Result<Vec<(String, PathBuf)>> {
 }
 
 fn detect(files: &[(String, PathBuf)]) -> Option<Format> {
-    [Format::Cornell, Format::Jacquard, Format::Clutter]
-        .into_iter()
-        .find(|&f| {
-            files
-                .iter()
-                .any(|(rel, path)| rel.ends_with(f.annotation_suffix()) && layout_accepts(f, path))
-        })
-}
-
-/// Layout rules beyond the suffix: Cornell files are `pcd*cpos.txt`; multi-object files sit in `annotations/`.
-fn layout_accepts(format: Format, path: &Path) -> bool {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy())
-        .unwrap_or_default();
-    match format {
-        Format::Cornell => name.starts_with("pcd"),
-        Format::Jacquard => true,
-        Format::Clutter => path
-            .parent()
-            .and_then(Path::file_name)
-            .is_some_and(|d| d == "annotations"),
-    }
-}
-
-fn existing(path: PathBuf) -> Option<PathBuf> {
-    path.is_file().then_some(path)
+    Format::ALL.into_iter().find(|&f| {
+        let layout = f.layout();
+        files
+            .iter()
+            .any(|(rel, path)| rel.ends_with(layout.annotation_suffix()) && layout.accepts(path))
+    })
 }
 
 /// Reads one sample's annotations; `None` when its annotation file cannot be read at all.
 fn read_sample(format: Format, annotation: &Path) -> (Option<Sample>, usize, Vec<Problem>) {
+    let layout = format.layout();
     let name = annotation
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let id = name
-        .strip_suffix(format.annotation_suffix())
+        .strip_suffix(layout.annotation_suffix())
         .unwrap_or(&name)
         .to_string();
     let dir = annotation.parent().unwrap_or(Path::new("."));
@@ -340,18 +337,15 @@ fn read_sample(format: Format, annotation: &Path) -> (Option<Sample>, usize, Vec
             return (None, 0, problems);
         }
     };
-    let parse = |path: &Path, bytes: &[u8], skipped: &mut usize, problems: &mut Vec<Problem>| {
-        let parsed = match format {
-            Format::Jacquard => rects::parse_jacquard(path, bytes),
-            Format::Cornell | Format::Clutter => rects::parse_cornell(path, bytes),
-        };
-        *skipped += parsed.skipped;
+    let mut parse = |path: &Path, bytes: &[u8]| {
+        let parsed = layout.parse(path, bytes);
+        skipped += parsed.skipped;
         problems.extend(parsed.problems);
         parsed.rects
     };
-    let positives = parse(annotation, &bytes, &mut skipped, &mut problems);
+    let positives = parse(annotation, &bytes);
     let mut sample = Sample {
-        id: id.clone(),
+        id,
         annotation: annotation.to_path_buf(),
         object: None,
         rgb: None,
@@ -362,38 +356,16 @@ fn read_sample(format: Format, annotation: &Path) -> (Option<Sample>, usize, Vec
         positives,
         negatives: Vec::new(),
     };
-    match format {
-        Format::Cornell => {
-            let neg = dir.join(format!("{id}cneg.txt"));
-            match std::fs::read(&neg) {
-                Ok(b) => sample.negatives = parse(&neg, &b, &mut skipped, &mut problems),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => problems.push(Problem::file(&neg, format!("cannot read: {e}"))),
-            }
-            sample.rgb = existing(dir.join(format!("{id}r.png")));
-            sample.depth = existing(dir.join(format!("{id}d.tiff")));
-            sample.point_cloud = existing(dir.join(format!("{id}.txt")));
+    let mut unreadable = Vec::new();
+    let mut read_rects = |path: &Path| match std::fs::read(path) {
+        Ok(b) => Some(parse(path, &b)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            unreadable.push(Problem::file(path, format!("cannot read: {e}")));
+            None
         }
-        Format::Jacquard => {
-            sample.object = dir.file_name().map(|d| d.to_string_lossy().into_owned());
-            sample.rgb = existing(dir.join(format!("{id}_RGB.png")));
-            sample.depth = existing(dir.join(format!("{id}_perfect_depth.tiff")));
-            sample.stereo_depth = existing(dir.join(format!("{id}_stereo_depth.tiff")));
-            sample.mask = existing(dir.join(format!("{id}_mask.png")));
-        }
-        Format::Clutter => {
-            let base = dir.parent().unwrap_or(Path::new("."));
-            let places = [base.to_path_buf(), base.join("images"), dir.to_path_buf()];
-            sample.rgb = places
-                .iter()
-                .flat_map(|p| ["png", "jpg"].map(|ext| p.join(format!("{id}.{ext}"))))
-                .find(|p| p.is_file());
-            let depth_id = id.replacen("rgb_", "depth_", 1);
-            sample.depth = places
-                .iter()
-                .flat_map(|p| ["tiff", "png"].map(|ext| p.join(format!("{depth_id}.{ext}"))))
-                .find(|p| p.is_file());
-        }
-    }
+    };
+    layout.locate(&mut sample, dir, &mut read_rects);
+    problems.extend(unreadable);
     (Some(sample), skipped, problems)
 }

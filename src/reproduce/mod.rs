@@ -410,13 +410,9 @@ pub fn utc_time(t: std::time::SystemTime) -> String {
     )
 }
 
-/// The dataset name the paper's columns use for a layout.
+/// The dataset name the paper's columns use for a layout (the format's own name).
 pub fn paper_dataset(format: Format) -> &'static str {
-    match format {
-        Format::Jacquard => "jacquard",
-        Format::Cornell => "cornell",
-        _ => "clutter",
-    }
+    format.name()
 }
 
 /// Table III's rows (both protocols) of an ablation on one dataset.

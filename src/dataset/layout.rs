@@ -1,0 +1,100 @@
+//! What a dataset format is: one [`Layout`] a format, in a file of its own (`cornell.rs`, `jacquard.rs`,
+//! `clutter.rs`), holding everything the tool knows of it: its annotation files' suffix and the layout
+//! rules beyond it, how its rectangles are read, which files sit beside an annotation, which of them
+//! `cfra dataset check` requires, how the reference scores it (corners rounded, a resized frame) and how
+//! its pictures become the network's square (cropped or resized).
+//!
+//! Adding a fourth format: write its file with a unit struct implementing [`Layout`], and register it in
+//! `dataset/mod.rs` (a `Format` variant and its arm in `Format::layout`, an entry of `Format::ALL`).
+
+use super::rects::Parsed;
+use super::Sample;
+use crate::grasp::Rect;
+use std::path::{Path, PathBuf};
+
+/// The side of the window a cropped picture is viewed through (Cornell and the multi-object set).
+pub const CORNELL_CROP: usize = 224;
+
+/// How a picture becomes the network's square input: a [`CORNELL_CROP`]-pixel window (640 x 480
+/// pictures of one small scene) or the whole image resized (Jacquard's 1024 x 1024 renders).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Framing {
+    Crop,
+    Resize,
+}
+
+impl Framing {
+    /// A guess for a picture of no known dataset (`cfra predict --framing auto`): a square image larger
+    /// than the window is resized whole (Jacquard's renders are square), anything else cropped.
+    pub fn guess(width: usize, height: usize) -> Framing {
+        if width == height && width > CORNELL_CROP {
+            Framing::Resize
+        } else {
+            Framing::Crop
+        }
+    }
+}
+
+/// What kind of file a required file is, so `check` can decode it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileKind {
+    Rgb,
+    Depth,
+    Mask,
+}
+
+/// A file `cfra dataset check` requires of a sample: what it is, where it was found (or not), the name
+/// it is expected under (with a hint where one helps), and how to decode it.
+#[derive(Debug, Clone)]
+pub struct Required {
+    pub what: &'static str,
+    pub path: Option<PathBuf>,
+    pub expected: String,
+    pub kind: FileKind,
+}
+
+/// One dataset format.
+pub trait Layout: Sync {
+    /// Its name: the `--format` value and what reports print.
+    fn name(&self) -> &'static str;
+
+    /// The suffix of its annotation files; a sample's id is the file name without it.
+    fn annotation_suffix(&self) -> &'static str;
+
+    /// Whether an annotation file with the suffix is one of this layout's (rules beyond the suffix).
+    fn accepts(&self, _path: &Path) -> bool {
+        true
+    }
+
+    /// The rectangles of one of its annotation files, with what was skipped.
+    fn parse(&self, path: &Path, bytes: &[u8]) -> Parsed;
+
+    /// Fills in the files beside a sample's annotation (in `dir`): images, depth, extra annotations, which
+    /// `read_rects` reads (a missing file gives `None`, an unreadable one a problem).
+    fn locate(
+        &self,
+        sample: &mut Sample,
+        dir: &Path,
+        read_rects: &mut dyn FnMut(&Path) -> Option<Vec<Rect>>,
+    );
+
+    /// The files `cfra dataset check` requires of a sample.
+    fn required(&self, sample: &Sample) -> Vec<Required>;
+
+    /// Whether the reference reader rounds its corners to integers.
+    fn rounds_corners(&self) -> bool;
+
+    /// The side of its images where the reference scores in a resized frame instead of the file's
+    /// pixels (truths scaled by input size / side), if it does.
+    fn resized_from(&self) -> Option<f64> {
+        None
+    }
+
+    /// How its pictures become the network's input.
+    fn framing(&self) -> Framing;
+}
+
+/// `path` where it is a file.
+pub fn existing(path: PathBuf) -> Option<PathBuf> {
+    path.is_file().then_some(path)
+}
