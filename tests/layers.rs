@@ -1,0 +1,125 @@
+//! The library's modules stand on floors, and a module uses only what stands below it (or its own
+//! submodules): the basics (errors, limits, the grasp geometry, the RNG, progress reporting, output
+//! claiming, npz, PyTorch files), then the metric and the decoder, the protocols, the datasets, scoring
+//! a dataset (`eval`), the view pipeline, the networks, the predictor, training, drawing, and at the top
+//! the commands' engines (`bench`, `reproduce`). The command line (`src/cli/`) stands on all of it.
+//! This test reads every library file's `crate::<module>` paths (tests excluded) and fails on an arrow
+//! that points up or sideways, or on a module the table does not place.
+
+use std::collections::BTreeMap;
+
+const FLOORS: &[&[&str]] = &[
+    &["allocator", "error", "limits"],
+    &[
+        "grasp",
+        "rng",
+        "progress",
+        "output",
+        "interrupt",
+        "npz",
+        "torch_file",
+    ],
+    &["metric", "decode"],
+    &["protocol"],
+    &["dataset"],
+    &["eval"],
+    &["pipeline"],
+    &["model"],
+    &["predictor"],
+    &["train"],
+    &["visualize"],
+    &["bench", "reproduce"],
+];
+
+/// Items of the crate root everyone may use (`crate::Result`, `crate::VERSION`, ...).
+const ROOT_ITEMS: &[&str] = &[
+    "Result",
+    "Error",
+    "Protocol",
+    "VERSION",
+    "GIT_COMMIT",
+    "build_id",
+];
+
+fn floor(module: &str) -> Option<usize> {
+    FLOORS.iter().position(|f| f.contains(&module))
+}
+
+#[test]
+fn every_module_uses_only_what_stands_below_it() {
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut wrong: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for entry in walkdir::WalkDir::new(&src).sort_by_file_name() {
+        let entry = entry.unwrap();
+        let rel = entry
+            .path()
+            .strip_prefix(&src)
+            .unwrap()
+            .to_string_lossy()
+            .replace('\\', "/");
+        if !rel.ends_with(".rs") || rel.starts_with("cli/") || rel == "main.rs" || rel == "lib.rs" {
+            continue;
+        }
+        let module = rel
+            .split('/')
+            .next()
+            .unwrap()
+            .trim_end_matches(".rs")
+            .to_string();
+        let Some(own) = floor(&module) else {
+            wrong
+                .entry(rel)
+                .or_default()
+                .push(format!("{module} is on no floor"));
+            continue;
+        };
+        let text = std::fs::read_to_string(entry.path()).unwrap();
+        let code = text.split("#[cfg(test)]").next().unwrap();
+        for name in used_modules(code) {
+            if name == module || ROOT_ITEMS.contains(&name.as_str()) {
+                continue;
+            }
+            match floor(&name) {
+                Some(f) if f < own => {}
+                Some(_) => wrong
+                    .entry(rel.clone())
+                    .or_default()
+                    .push(format!("uses {name}")),
+                None => wrong
+                    .entry(rel.clone())
+                    .or_default()
+                    .push(format!("uses {name}, on no floor")),
+            }
+        }
+    }
+    for list in wrong.values_mut() {
+        list.dedup();
+    }
+    assert!(
+        wrong.is_empty(),
+        "arrows that do not point down: {wrong:#?}"
+    );
+}
+
+/// The first path segment after each `crate::`, and each of a `crate::{a, b::c}` group's.
+fn used_modules(code: &str) -> Vec<String> {
+    let ident = |s: &str| -> String {
+        s.trim_start()
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (i, _) in code.match_indices("crate::") {
+        let rest = &code[i + 7..];
+        if let Some(group) = rest.strip_prefix('{') {
+            let inner = &group[..group.find('}').unwrap_or(group.len())];
+            out.extend(inner.split(',').map(ident).filter(|n| !n.is_empty()));
+        } else {
+            out.push(ident(rest));
+        }
+    }
+    out.sort();
+    out.dedup();
+    out
+}
