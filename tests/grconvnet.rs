@@ -163,3 +163,56 @@ fn published_weights_decide_every_cornell_80_image_as_their_authors() {
         assert_eq!(row[1] == "true", reference, "{}", row[0]);
     }
 }
+
+/// The same weights through `visualize` and `predict`: the panels carry eval's decisions, and a lone
+/// picture gets a grasp in its own pixels.
+#[test]
+fn published_weights_draw_and_predict_through_the_same_predictor() {
+    let (Some(models), Some(data)) = (
+        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
+        shared_dataset("cornell-80"),
+    ) else {
+        return;
+    };
+    let weights = models.join("epoch_30_iou_0.97");
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("panels");
+    let out = cfra(&[
+        "visualize",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--model",
+        weights.to_str().unwrap(),
+        "--arch",
+        "grconvnet",
+        "--images",
+        "pcd0100,pcd0101",
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for name in ["pcd0100.png", "pcd0101.png", "grid.png"] {
+        assert!(out_dir.join(name).is_file(), "{name}");
+    }
+    let sample = data.join("01/pcd0100");
+    let out = cfra(&[
+        "predict",
+        "--model",
+        weights.to_str().unwrap(),
+        "--arch",
+        "grconvnet",
+        &format!("{}r.png", sample.display()),
+        "--depth",
+        &format!("{}d.tiff", sample.display()),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let grasps: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let first = &grasps.as_array().unwrap()[0];
+    let (x, y) = (first["x"].as_f64().unwrap(), first["y"].as_f64().unwrap());
+    // In the 640 x 480 picture's pixels, on the object (the label-free centred crop spans 208..432).
+    assert!(
+        (208.0..432.0).contains(&x) && (128.0..352.0).contains(&y),
+        "{x} {y}"
+    );
+}

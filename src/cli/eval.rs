@@ -3,7 +3,6 @@
 use anyhow::Context;
 use cfra::dataset::{Dataset, FormatChoice};
 use cfra::eval::{self, EvalConfig};
-use cfra::model::GraspNet;
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,14 +19,8 @@ pub struct EvalArgs {
     /// weights, a PyTorch file read without running it or its `cfra import` safetensors.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// The model's architecture: cfra, or grconvnet (its authors' version 3, inference only).
-    #[arg(long, default_value = "cfra", value_parser = ["cfra", "grconvnet"])]
-    arch: String,
-    /// With --arch grconvnet: the input the weights take (checked against them) and the size it runs at.
-    #[arg(long)]
-    input: Option<cfra::model::Input>,
-    #[arg(long, default_value_t = 224, value_parser = super::bounded(2048))]
-    input_size: usize,
+    #[command(flatten)]
+    network: super::network::NetworkArgs,
     /// Split file (with --model: its fold's test set is scored; without, every sample).
     #[arg(long)]
     split: Option<PathBuf>,
@@ -178,40 +171,7 @@ fn run_model(
         }
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
     };
-    let (net, info): (Box<dyn GraspNet>, eval::ModelInfo) = if args.arch == "grconvnet" {
-        let mut net = cfra::model::grconvnet::GrConvNet::load(model, &device)?;
-        cfra::limits::check_input_size(args.input_size, "--input-size")?;
-        net.input_size = args.input_size;
-        if let Some(input) = args.input {
-            if input != net.input() {
-                anyhow::bail!(
-                    "--input {input:?} but {} takes {} channels",
-                    model.display(),
-                    net.config.input_channels
-                );
-            }
-        }
-        let info = eval::ModelInfo {
-            arch: "grconvnet".into(),
-            input: net.input().name().into(),
-            variant: None,
-            preset: None,
-            checkpoint_epoch: None,
-            channel_size: Some(net.config.channel_size),
-        };
-        (Box::new(net), info)
-    } else {
-        let (net, sidecar) = cfra::model::checkpoint::load_model(model, &device)?;
-        let info = eval::ModelInfo {
-            arch: "cfra".into(),
-            input: sidecar.input.name().into(),
-            variant: Some(sidecar.variant.name().into()),
-            preset: Some(sidecar.config.preset.clone()),
-            checkpoint_epoch: Some(sidecar.epoch),
-            channel_size: None,
-        };
-        (Box::new(net), info)
-    };
+    let (net, info) = super::network::load(model, &args.network, &device)?;
     let (mut report, results) = cfra::predictor::Predictor::new(net.as_ref(), &device)
         .evaluate(dataset, &ids, config, args.batch)?;
     report.model = Some(info);

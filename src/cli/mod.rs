@@ -8,6 +8,7 @@ mod dataset;
 mod eval;
 mod grasps;
 mod import;
+mod network;
 mod predict;
 mod progress;
 mod reproduce;

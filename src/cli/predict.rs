@@ -1,6 +1,5 @@
 //! `cfra predict`: grasps for one image from a trained model, in the image's own pixels.
 
-use cfra::model::checkpoint;
 use cfra::pipeline::{Framing, ImageFiles};
 use cfra::predictor::Predictor;
 use cfra::Protocol;
@@ -9,9 +8,12 @@ use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
 pub struct PredictArgs {
-    /// A run folder (its best checkpoint) or a checkpoint (.safetensors or .json).
+    /// A run folder (its best checkpoint) or a checkpoint (.safetensors or .json), or (`--arch
+    /// grconvnet`) GR-ConvNet weights.
     #[arg(long)]
     model: PathBuf,
+    #[command(flatten)]
+    network: super::network::NetworkArgs,
     /// The RGB image.
     image: PathBuf,
     /// Depth image (float TIFF), for depth or RGB-D models.
@@ -48,7 +50,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
         cfra::output::check_not_input(("--maps", maps), &inputs)?;
     }
     let device = super::device(&args.device)?;
-    let (net, _) = checkpoint::load_model(&args.model, &device)?;
+    let (net, _) = super::network::load(&args.model, &args.network, &device)?;
     let framing = match args.framing.as_str() {
         "crop" => Framing::Crop,
         "resize" => Framing::Resize,
@@ -66,7 +68,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
         depth: args.depth.as_deref(),
     };
     let (grasps, maps) =
-        Predictor::new(&net, &device).predict(files, framing, args.top_k, args.protocol)?;
+        Predictor::new(net.as_ref(), &device).predict(files, framing, args.top_k, args.protocol)?;
     if let Some(path) = &args.maps {
         let shape = [maps.height, maps.width];
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();

@@ -19,9 +19,12 @@ pub struct VisualizeArgs {
     /// Maps npz files as `cfra predict --maps` writes them, each named <image id>.npz.
     #[arg(long, num_args = 1.., conflicts_with = "model")]
     maps: Vec<PathBuf>,
-    /// Trained models (run folders or checkpoints); two or more also give compare.png.
+    /// Trained models (run folders or checkpoints, or GR-ConvNet weights with --arch grconvnet); two or
+    /// more also give compare.png.
     #[arg(long, num_args = 1..)]
     model: Vec<PathBuf>,
+    #[command(flatten)]
+    network: super::network::NetworkArgs,
     /// A training run folder: draw its log as curves.png.
     #[arg(long)]
     run: Option<PathBuf>,
@@ -157,12 +160,12 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
             let device = super::device(&args.device)?;
             let mut models = Vec::new();
             for m in &args.model {
-                let (net, _) = cfra::model::checkpoint::load_model(m, &device)
+                let (net, _) = super::network::load(m, &args.network, &device)
                     .with_context(|| format!("cannot load the model {}", m.display()))?;
                 let views = sources::from_model(
                     &dataset,
                     &samples,
-                    &net,
+                    net.as_ref(),
                     args.protocol,
                     args.top_k,
                     &device,
