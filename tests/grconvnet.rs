@@ -176,24 +176,56 @@ fn published_weights_draw_and_predict_through_the_same_predictor() {
     };
     let weights = models.join("epoch_30_iou_0.97");
     let dir = tempfile::tempdir().unwrap();
+    // A CFRA run beside the published weights: `--arch auto` tells them apart (a sidecar, or weights
+    // recognised by their names), and the comparison has a column of rows per network.
+    let split = dir.path().join("split.json");
+    let run = dir.path().join("cfra");
+    let ok = |out: std::process::Output| assert!(out.status.success(), "{}", stderr(&out));
+    ok(cfra(&[
+        "split",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--mode",
+        "sequential",
+        "-o",
+        split.to_str().unwrap(),
+    ]));
+    ok(cfra(&[
+        "train",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--input",
+        "rgbd",
+        "--epochs",
+        "1",
+        "-o",
+        run.to_str().unwrap(),
+    ]));
     let out_dir = dir.path().join("panels");
     let out = cfra(&[
         "visualize",
         "--dataset",
         data.to_str().unwrap(),
         "--model",
+        run.to_str().unwrap(),
         weights.to_str().unwrap(),
-        "--arch",
-        "grconvnet",
         "--images",
         "pcd0100,pcd0101",
         "-o",
         out_dir.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    for name in ["pcd0100.png", "pcd0101.png", "grid.png"] {
-        assert!(out_dir.join(name).is_file(), "{name}");
-    }
+    assert!(out_dir.join("compare.png").is_file());
+    let folders: Vec<_> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().join("pcd0101.png").is_file())
+        .collect();
+    assert_eq!(folders.len(), 2, "a folder of panels per network");
     let sample = data.join("01/pcd0100");
     let out = cfra(&[
         "predict",

@@ -9,8 +9,10 @@ use std::path::Path;
 /// The flags that choose and size the network (`eval`, `predict`, `visualize`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct NetworkArgs {
-    /// The model's architecture: cfra, or grconvnet (its authors' version 3, inference only).
-    #[arg(long, default_value = "cfra", value_parser = ["cfra", "grconvnet"])]
+    /// The model's architecture: cfra, grconvnet (its authors' version 3, inference only), or auto:
+    /// cfra where the model has a sidecar (a run folder or checkpoint), else weights recognised by their
+    /// parameter names and shapes.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "cfra", "grconvnet"])]
     pub arch: String,
     /// With --arch grconvnet: the input the weights take (checked against them) and the size it runs at.
     #[arg(long)]
@@ -25,8 +27,24 @@ pub fn load(
     args: &NetworkArgs,
     device: &candle_core::Device,
 ) -> anyhow::Result<(Box<dyn GraspNet>, ModelInfo)> {
-    if args.arch == "grconvnet" {
-        let mut net = cfra::model::grconvnet::GrConvNet::load(model, device)?;
+    let (_, sidecar) = cfra::model::checkpoint::resolve(model)?;
+    let arch = match args.arch.as_str() {
+        "auto" if sidecar.is_file() => "cfra",
+        "auto" => "grconvnet",
+        given => given,
+    };
+    if arch == "grconvnet" {
+        let mut net = cfra::model::grconvnet::GrConvNet::load(model, device).map_err(|e| {
+            if args.arch == "auto" {
+                anyhow::anyhow!(
+                    "{}: not a cfra run or checkpoint (no {}), and not weights of a known network: {e}",
+                    model.display(),
+                    sidecar.display()
+                )
+            } else {
+                e.into()
+            }
+        })?;
         cfra::limits::check_input_size(args.input_size, "--input-size")?;
         net.input_size = args.input_size;
         if let Some(input) = args.input {

@@ -160,7 +160,7 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
             let device = super::device(&args.device)?;
             let mut models = Vec::new();
             for m in &args.model {
-                let (net, _) = super::network::load(m, &args.network, &device)
+                let (net, info) = super::network::load(m, &args.network, &device)
                     .with_context(|| format!("cannot load the model {}", m.display()))?;
                 let views = sources::from_model(
                     &dataset,
@@ -176,7 +176,12 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                     args.output.join(model_name(m))
                 };
                 write_views(&dir, &views, &mut written)?;
-                models.push((model_name(m), views));
+                let arch = if info.arch == "grconvnet" {
+                    "GR-ConvNet"
+                } else {
+                    "CFRA"
+                };
+                models.push((format!("{arch} {}", model_name(m)), views));
             }
             if models.len() > 1 {
                 let path = args.output.join("compare.png");
