@@ -53,6 +53,16 @@ pub const MAX_ARRAY_ELEMENTS: usize = 1 << 26;
 /// [`MAX_ARRAY_ELEMENTS`] float64 values plus its header).
 pub const MAX_MEMBER_BYTES: u64 = (MAX_ARRAY_ELEMENTS as u64) * 8 + 65_536;
 
+/// The most memory reserved ahead for data a file announces (a zip member's stated size): reading
+/// grows past it as the bytes really arrive, so a header that lies costs no memory (a fuzzing finding:
+/// a 300-byte zip whose member claims 4 GiB).
+pub const MAX_PREALLOCATION: u64 = 16 << 20;
+
+/// The capacity to reserve for `declared` bytes a file announces.
+pub fn preallocation(declared: u64) -> usize {
+    declared.min(MAX_PREALLOCATION) as usize
+}
+
 /// Largest `cfra synth --images`.
 pub const MAX_SYNTH_IMAGES: usize = 100_000;
 

@@ -45,7 +45,7 @@ fn read_npz_within(path: &Path, limit: u64) -> Result<BTreeMap<String, Array>> {
                 ),
             ));
         }
-        let mut bytes = Vec::with_capacity(member.size().min(limit) as usize);
+        let mut bytes = Vec::with_capacity(crate::limits::preallocation(member.size()));
         (&mut member)
             .take(limit + 1)
             .read_to_end(&mut bytes)

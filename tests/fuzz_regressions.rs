@@ -1,12 +1,43 @@
 //! Replays the inputs kept from fuzzing through the fuzz targets' own bodies (`fuzz/harness.rs`), on the
 //! stable toolchain: every input a fuzzer found a fault with (`fuzz/regressions/<target>/`, each fixed),
 //! and the fixtures the fuzzers start from. A body asserts what must hold for any input (no panic, sizes
-//! within the limits, IoUs in [0, 1]), so a fault that comes back fails here, naming the file.
+//! within the limits, IoUs in [0, 1]), so a fault that comes back fails here, naming the file. An input
+//! that makes the tool ask for one block of more than [`MAX_BLOCK`] bytes fails too, as libFuzzer's
+//! malloc limit fails it (this file's allocator records the largest request), although the system
+//! would grant it lazily.
 
 #[path = "../fuzz/harness.rs"]
 mod harness;
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The largest single allocation an input may ask for: far above what any kept input needs, far below
+/// the gigabytes a lying header asks for.
+const MAX_BLOCK: usize = 1 << 30;
+
+/// The system allocator, recording the largest block asked for since the last reset.
+struct Recording;
+
+static LARGEST: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Recording {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+        System.alloc(layout)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        LARGEST.fetch_max(new_size, Ordering::Relaxed);
+        System.realloc(ptr, layout, new_size)
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Recording = Recording;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -23,9 +54,16 @@ fn replay(
     let cx = harness::Context::new(scratch.path().to_path_buf(), root().join("fixtures"));
     for file in files {
         let bytes = std::fs::read(file).unwrap();
+        LARGEST.store(0, Ordering::Relaxed);
         let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| body(&cx, &bytes)));
+        let largest = LARGEST.load(Ordering::Relaxed);
         if run.is_err() {
             failures.push(format!("{target}: {}", file.display()));
+        } else if largest > MAX_BLOCK {
+            failures.push(format!(
+                "{target}: {}: asked for a block of {largest} bytes",
+                file.display()
+            ));
         }
     }
 }

@@ -137,7 +137,7 @@ fn read_zip(path: &Path, data: &[u8]) -> Result<TorchFile> {
         if size > limit.min(MAX_RECORD) {
             return Err(format!("record {name} is {size} bytes, over its limit"));
         }
-        let mut out = Vec::with_capacity(size as usize);
+        let mut out = Vec::with_capacity(crate::limits::preallocation(size));
         file.take(size)
             .read_to_end(&mut out)
             .map_err(|e| format!("record {name}: {e}"))?;
