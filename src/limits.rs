@@ -21,6 +21,9 @@ pub const MAX_RECT_SIDE: f64 = 100_000.0;
 /// rectangle reaching past the canvas costs at most this many rows of work.
 pub const RASTER_CANVAS: i64 = 1 << 15;
 
+/// Largest distance of a point-cloud point from the camera, in metres (Cornell's are under 1 m).
+pub const MAX_DEPTH_M: f64 = 1000.0;
+
 /// Largest `--top-k` (grasps per image).
 pub const MAX_TOP_K: usize = 10_000;
 

@@ -148,7 +148,21 @@ pub fn cloud_depth_from_bytes(
                     continue;
                 }
                 let [x, y, z, _] = values;
-                depth.data[pixel] = ((x * x + y * y + z * z).sqrt() / 1000.0) as f32;
+                // Millimetres to metres. A point past the depth limit (a fuzzing finding: x = 4e55,
+                // whose distance is infinite as f32) would put a non-finite depth in the image.
+                let metres = (x * x + y * y + z * z).sqrt() / 1000.0;
+                if !(metres <= crate::limits::MAX_DEPTH_M) {
+                    problems.push(Problem::at(
+                        path,
+                        line_no,
+                        format!(
+                            "point at {metres:.3e} m, past the depth limit of {} m; point skipped",
+                            crate::limits::MAX_DEPTH_M
+                        ),
+                    ));
+                    continue;
+                }
+                depth.data[pixel] = metres as f32;
                 placed += 1;
             }
             Err(message) => problems.push(Problem::at(
