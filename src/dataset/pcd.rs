@@ -151,7 +151,7 @@ pub fn cloud_depth_from_bytes(
                 // Millimetres to metres. A point past the depth limit (a fuzzing finding: x = 4e55,
                 // whose distance is infinite as f32) would put a non-finite depth in the image.
                 let metres = (x * x + y * y + z * z).sqrt() / 1000.0;
-                if !(metres <= crate::limits::MAX_DEPTH_M) {
+                if metres.is_nan() || metres > crate::limits::MAX_DEPTH_M {
                     problems.push(Problem::at(
                         path,
                         line_no,
