@@ -27,8 +27,9 @@
 use crate::dataset::split::Split;
 use crate::dataset::{Dataset, Sample};
 use crate::metric;
-use crate::model::checkpoint::{self, Partial, RunSettings, Sidecar};
-use crate::model::{adam::Adam, cfra, Cfra, Config, FrLayout, Input, Variant};
+use crate::model::checkpoint::{self, Partial, RunRecord, Sidecar};
+pub use crate::model::settings::TrainSettings;
+use crate::model::{adam::Adam, cfra, Cfra, Config, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
@@ -36,7 +37,7 @@ use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use candle_core::Device;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -58,59 +59,6 @@ pub struct TrainConfig {
     pub overwrite: bool,
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
-}
-
-/// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
-/// its per-dataset overrides) and `ablate`; the defaults, written here only, are the paper's (Cornell).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainSettings {
-    pub preset: String,
-    pub input_size: Option<usize>,
-    pub input: Input,
-    pub epochs: usize,
-    pub batch: usize,
-    pub lr: f64,
-    pub seed: u64,
-    pub cosine: bool,
-    pub augment: bool,
-    /// The reference scripts' epoch of N batches (`train::epoch_plan`); none: one pass.
-    pub batches_per_epoch: Option<usize>,
-    /// The FR layout (default: the preset's, the paper's Eq. 5).
-    pub fr_layout: Option<FrLayout>,
-}
-
-impl Default for TrainSettings {
-    fn default() -> Self {
-        TrainSettings {
-            preset: "paper".into(),
-            input_size: None,
-            input: Input::Rgb,
-            epochs: 50,
-            batch: 8,
-            lr: 1e-4,
-            seed: 0,
-            cosine: false,
-            augment: true,
-            batches_per_epoch: None,
-            fr_layout: None,
-        }
-    }
-}
-
-impl TrainSettings {
-    /// The network these settings train: the preset, with the input size and the FR layout where given.
-    pub fn network(&self) -> std::result::Result<Config, String> {
-        let mut config = Config::preset(&self.preset)?;
-        if let Some(s) = self.input_size {
-            crate::limits::check_input_size(s, "`input_size`").map_err(|e| e.to_string())?;
-            config.input_size = s;
-        }
-        if let Some(fr) = self.fr_layout {
-            config.fr = fr;
-        }
-        Ok(config)
-    }
 }
 
 /// What training reports as it goes: each epoch a stage of its optimiser steps (`Progress`), then the
@@ -282,12 +230,12 @@ fn check_resume(
     side: &Sidecar,
     cfg: &TrainConfig,
     split_dataset: &str,
-    now: &RunSettings,
+    now: &RunRecord,
 ) -> std::result::Result<(), String> {
     let Some(then) = &side.run else {
         return Err(
-            "the checkpoint does not record its training settings (made by an older cfra); \
-                    start a new run folder"
+            "the checkpoint does not record its training settings in this cfra's shape (made by an \
+             older cfra); start a new run folder"
                 .into(),
         );
     };
@@ -308,25 +256,26 @@ fn check_resume(
         cfg.variant.name().into(),
     );
     differ(
-        "input",
-        format!("{:?}", side.input),
-        format!("{:?}", cfg.settings.input),
-    );
-    differ(
         "protocol",
         side.protocol.name().into(),
         cfg.protocol.name().into(),
     );
     differ("fold", side.fold.to_string(), cfg.fold.to_string());
-    differ("seed", side.seed.to_string(), cfg.settings.seed.to_string());
-    differ("lr", then.lr.to_string(), now.lr.to_string());
-    differ("batch", then.batch.to_string(), now.batch.to_string());
-    differ("cosine", then.cosine.to_string(), now.cosine.to_string());
-    differ("augment", then.augment.to_string(), now.augment.to_string());
+    let (was, is) = (&then.settings, &now.settings);
+    differ(
+        "input",
+        format!("{:?}", was.input),
+        format!("{:?}", is.input),
+    );
+    differ("seed", was.seed.to_string(), is.seed.to_string());
+    differ("lr", was.lr.to_string(), is.lr.to_string());
+    differ("batch", was.batch.to_string(), is.batch.to_string());
+    differ("cosine", was.cosine.to_string(), is.cosine.to_string());
+    differ("augment", was.augment.to_string(), is.augment.to_string());
     differ(
         "batches_per_epoch",
-        format!("{:?}", then.batches_per_epoch),
-        format!("{:?}", now.batches_per_epoch),
+        format!("{:?}", was.batches_per_epoch),
+        format!("{:?}", is.batches_per_epoch),
     );
     differ(
         "split dataset",
@@ -339,16 +288,16 @@ fn check_resume(
         then.annotations.clone(),
         now.annotations.clone(),
     );
-    if then.epochs != now.epochs {
-        if then.cosine {
+    if was.epochs != is.epochs {
+        if was.cosine {
             differences.push(format!(
                 "epochs was {}, now {} (the cosine schedule spans the whole run)",
-                then.epochs, now.epochs
+                was.epochs, is.epochs
             ));
-        } else if now.epochs < side.epoch {
+        } else if is.epochs < side.epoch {
             differences.push(format!(
                 "epochs is {}, but the run has done {} already",
-                now.epochs, side.epoch
+                is.epochs, side.epoch
             ));
         }
     }
@@ -462,7 +411,7 @@ struct Run<'a> {
     train: Vec<&'a Sample>,
     val: Vec<&'a Sample>,
     val_set: String,
-    run_settings: RunSettings,
+    run_record: RunRecord,
     net: Cfra,
     varmap: candle_nn::VarMap,
     adam: Adam,
@@ -500,13 +449,8 @@ impl<'a> Run<'a> {
         if train.is_empty() {
             return Err(Error::Invalid("the fold has no train samples".into()));
         }
-        let run_settings = RunSettings {
-            epochs: cfg.settings.epochs,
-            batch: cfg.settings.batch,
-            lr: cfg.settings.lr,
-            cosine: cfg.settings.cosine,
-            augment: cfg.settings.augment,
-            batches_per_epoch: cfg.settings.batches_per_epoch,
+        let run_record = RunRecord {
+            settings: cfg.settings.clone(),
             fold_ids: crate::dataset::split::fingerprint(
                 fold.train
                     .iter()
@@ -543,7 +487,7 @@ impl<'a> Run<'a> {
             train,
             val,
             val_set,
-            run_settings,
+            run_record,
             net,
             varmap,
             adam,
@@ -574,7 +518,7 @@ impl<'a> Run<'a> {
             return Ok(());
         }
         let side = checkpoint::read_sidecar(&last_j)?;
-        check_resume(&side, cfg, &self.split.dataset, &self.run_settings)
+        check_resume(&side, cfg, &self.split.dataset, &self.run_record)
             .map_err(|m| Error::Invalid(format!("{}: cannot resume: {m}", cfg.out.display())))?;
         checkpoint::load_into(&self.varmap, &last_w, self.device)?;
         self.adam.load_state(
@@ -681,7 +625,7 @@ impl<'a> Run<'a> {
             best_epoch: self.best_epoch,
             best_val_accuracy: Some(self.best_acc).filter(|a| a.is_finite()),
             train_loss,
-            run: Some(self.run_settings.clone()),
+            run: Some(self.run_record.clone()),
             partial,
         }
     }

@@ -12,6 +12,7 @@
 //! one) before a run resumes. The layout of a settled run is the plain `stem.safetensors`,
 //! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
+use super::settings::TrainSettings;
 use super::{Config, Input, Variant};
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
@@ -40,10 +41,14 @@ pub struct Sidecar {
     pub best_epoch: usize,
     pub best_val_accuracy: Option<f64>,
     pub train_loss: f64,
-    /// The settings that decide the trajectory, checked by `--resume` (absent in checkpoints of cfra
-    /// before 0.1.0's reliability work, which cannot be resumed).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub run: Option<RunSettings>,
+    /// The run's settings and data fingerprints, checked by `--resume` (absent, or of an older shape,
+    /// in checkpoints of older cfra builds, which cannot be resumed).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "lenient_record"
+    )]
+    pub run: Option<RunRecord>,
     /// Set when the checkpoint was taken inside an epoch (Ctrl-C): how far into epoch `epoch + 1`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub partial: Option<Partial>,
@@ -57,23 +62,26 @@ pub struct Partial {
     pub sums: [f64; 5],
 }
 
-/// What, besides the network, decides a training's trajectory: `--resume` refuses to continue a run
-/// when any of it differs (epochs may grow under a constant learning rate; see `train`).
+/// What decides a training's trajectory besides the weights: the run's settings as given (the same
+/// shape as the flags and the TOML) and fingerprints of the data it ran on. `--resume` refuses to
+/// continue a run when any of it differs (epochs may grow under a constant learning rate; see `train`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunSettings {
-    pub epochs: usize,
-    pub batch: usize,
-    pub lr: f64,
-    pub cosine: bool,
-    pub augment: bool,
-    /// The reference scripts' epoch of N batches, if the run used it (checkpoints from before the
-    /// setting existed: none).
-    #[serde(default)]
-    pub batches_per_epoch: Option<usize>,
+pub struct RunRecord {
+    pub settings: TrainSettings,
     /// Fingerprint of the fold's sample ids (train, val, test, in order).
     pub fold_ids: String,
     /// Fingerprint of the annotation contents of the dataset's samples.
     pub annotations: String,
+}
+
+/// A sidecar's `run` record, or none where it has another shape (written by an older cfra, whose
+/// record held a subset of the settings): such a checkpoint still loads for evaluation, but cannot be
+/// resumed.
+fn lenient_record<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Option<RunRecord>, D::Error> {
+    let value = Option::<serde_json::Value>::deserialize(d)?;
+    Ok(value.and_then(|v| serde_json::from_value(v).ok()))
 }
 
 /// Paths of the checkpoint named `stem` in `dir`.
@@ -353,6 +361,31 @@ mod tests {
             first(&w, "w"),
             first(&o, "m.w"),
         )
+    }
+
+    #[test]
+    fn the_run_record_round_trips_and_an_older_shape_reads_as_none() {
+        let (_, _, mut sidecar) = state(1.0, 3);
+        let record = RunRecord {
+            settings: TrainSettings {
+                preset: "tiny".into(),
+                epochs: 7,
+                ..TrainSettings::default()
+            },
+            fold_ids: "f".into(),
+            annotations: "a".into(),
+        };
+        sidecar.run = Some(record.clone());
+        let text = serde_json::to_string(&sidecar).unwrap();
+        let back: Sidecar = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.run, Some(record));
+        // The record of cfra builds before the settings had one shape: a subset, flat.
+        let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        value["run"] = serde_json::json!({"epochs": 7, "batch": 8, "lr": 1e-4, "cosine": false,
+            "augment": true, "fold_ids": "f", "annotations": "a"});
+        let old: Sidecar = serde_json::from_value(value).unwrap();
+        assert_eq!(old.run, None);
+        assert_eq!(old.epoch, 3);
     }
 
     #[test]

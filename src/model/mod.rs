@@ -9,6 +9,7 @@ pub mod grconvnet;
 pub mod init;
 pub mod kernels;
 pub mod loss;
+pub mod settings;
 
 pub use cfra::{Cfra, Config, FrLayout, Input, Normalisation, Variant};
 

@@ -1,0 +1,62 @@
+//! The settings of a training run in the one shape that the command line's flags, `reproduce`'s TOML
+//! (`[train]` and its per-dataset overrides) and a checkpoint's sidecar (`Sidecar::run`) all carry:
+//! which network (preset, input size, FR layout, input channels) and the run's trajectory (epochs,
+//! batch, learning rate and schedule, seed, augmentation, the reference's epoch of N batches). Its
+//! defaults, written here only, are the paper's (Cornell). It sits with the model because the sidecar,
+//! which the model's checkpoints write, records it; `train` re-exports it.
+
+use super::{Config, FrLayout, Input};
+use serde::{Deserialize, Serialize};
+
+/// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
+/// its per-dataset overrides) and `ablate`; the defaults, written here only, are the paper's (Cornell).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    pub preset: String,
+    pub input_size: Option<usize>,
+    pub input: Input,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub seed: u64,
+    pub cosine: bool,
+    pub augment: bool,
+    /// The reference scripts' epoch of N batches (`train::epoch_plan`); none: one pass.
+    pub batches_per_epoch: Option<usize>,
+    /// The FR layout (default: the preset's, the paper's Eq. 5).
+    pub fr_layout: Option<FrLayout>,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            preset: "paper".into(),
+            input_size: None,
+            input: Input::Rgb,
+            epochs: 50,
+            batch: 8,
+            lr: 1e-4,
+            seed: 0,
+            cosine: false,
+            augment: true,
+            batches_per_epoch: None,
+            fr_layout: None,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// The network these settings train: the preset, with the input size and the FR layout where given.
+    pub fn network(&self) -> std::result::Result<Config, String> {
+        let mut config = Config::preset(&self.preset)?;
+        if let Some(s) = self.input_size {
+            crate::limits::check_input_size(s, "`input_size`").map_err(|e| e.to_string())?;
+            config.input_size = s;
+        }
+        if let Some(fr) = self.fr_layout {
+            config.fr = fr;
+        }
+        Ok(config)
+    }
+}
