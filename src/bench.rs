@@ -147,6 +147,8 @@ pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
 pub struct ModelSpeed {
     pub preset: String,
     pub variant: String,
+    /// `cpu` or `cuda:N`.
+    pub device: String,
     pub input_size: usize,
     pub threads: usize,
     /// Median ms of a batch-1 forward pass (inference mode).
@@ -157,27 +159,28 @@ pub struct ModelSpeed {
     pub train_step_b8_s: f64,
 }
 
-/// Times forward passes and training steps of a variant on random input (`runs` runs after a warm-up).
+/// Times forward passes and training steps of a variant on random input (`runs` runs after a warm-up),
+/// on `dev` (each run waits for the device to finish its work: on a GPU, launches are asynchronous).
 pub fn model_speed(
     config: &crate::model::Config,
     variant: crate::model::Variant,
     runs: usize,
+    dev: &candle_core::Device,
 ) -> Result<ModelSpeed> {
     use crate::model::{adam::Adam, cfra, Input};
-    use candle_core::{Device, Tensor};
-    let dev = Device::Cpu;
-    let (net, varmap) = cfra::build(config, variant, Input::Rgb, 0, &dev)?;
+    use candle_core::Tensor;
+    let (net, varmap) = cfra::build(config, variant, Input::Rgb, 0, dev)?;
     let s = config.input_size;
     let mut rng = Rng::new(7);
     let mut random =
         |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect() };
-    let x1 = Tensor::from_vec(random(3 * s * s), (1, 3, s, s), &dev)?;
-    let x8 = Tensor::from_vec(random(8 * 3 * s * s), (8, 3, s, s), &dev)?;
-    let y8 = Tensor::from_vec(random(8 * 4 * s * s), (8, 4, s, s), &dev)?;
+    let x1 = Tensor::from_vec(random(3 * s * s), (1, 3, s, s), dev)?;
+    let x8 = Tensor::from_vec(random(8 * 3 * s * s), (8, 3, s, s), dev)?;
+    let y8 = Tensor::from_vec(random(8 * 4 * s * s), (8, 4, s, s), dev)?;
     let mut failure = None;
     let mut timed = |runs: usize, f: &mut dyn FnMut() -> candle_core::Result<()>| {
         median_ms(runs, || {
-            if let Err(e) = f() {
+            if let Err(e) = f().and_then(|()| dev.synchronize()) {
                 failure.get_or_insert(e);
             }
         })
@@ -195,12 +198,22 @@ pub fn model_speed(
     Ok(ModelSpeed {
         preset: config.preset.clone(),
         variant: variant.name().to_string(),
+        device: device_name(dev),
         input_size: s,
         threads: rayon::current_num_threads(),
         forward_b1_ms: b1,
         forward_b8_ms_per_image: b8 / 8.0,
         train_step_b8_s: step / 1e3,
     })
+}
+
+/// A device as `--device` names it.
+pub fn device_name(dev: &candle_core::Device) -> String {
+    match dev.location() {
+        candle_core::DeviceLocation::Cpu => "cpu".into(),
+        candle_core::DeviceLocation::Cuda { gpu_id } => format!("cuda:{gpu_id}"),
+        candle_core::DeviceLocation::Metal { gpu_id } => format!("metal:{gpu_id}"),
+    }
 }
 
 /// This machine's dense single-precision GEMM rate in GFLOP/s: median of 5 products of two 1024 x 1024

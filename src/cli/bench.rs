@@ -25,6 +25,9 @@ pub struct BenchArgs {
     /// Skip the network timings (data figures and sizes only).
     #[arg(long)]
     no_model: bool,
+    /// Where the network timings run: cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 fn variants(list: &str) -> anyhow::Result<Vec<Variant>> {
@@ -41,6 +44,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .scratch
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
     let config = Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
+    let device = super::device(&args.device)?;
     let data = bench::data(&scratch)?;
     let mut models = bench::model_sizes(&Config::paper())?;
     models.extend(bench::model_sizes(&Config::tiny())?);
@@ -48,7 +52,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let gemm_gflops = (!args.no_model).then(bench::gemm_gflops);
     if !args.no_model {
         for v in variants(&args.variants)? {
-            speed.push(bench::model_speed(&config, v, args.runs)?);
+            speed.push(bench::model_speed(&config, v, args.runs, &device)?);
         }
     }
     if args.json {
@@ -94,8 +98,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         );
         for s in &speed {
             println!(
-                "{} {} {}x{}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
-                s.preset, s.variant, s.input_size, s.input_size, s.forward_b1_ms,
+                "{} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
+                s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
                 s.forward_b8_ms_per_image, s.train_step_b8_s
             );
         }

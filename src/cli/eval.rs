@@ -29,6 +29,7 @@ pub struct EvalArgs {
     /// Images per forward pass (with --model).
     #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: usize,
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
     /// auto, cornell, jacquard or clutter.

@@ -125,13 +125,25 @@ pub fn with_threads<T: Send>(
     }
 }
 
-/// The device named by `--device`.
+/// The device named by `--device`: `cpu`, `cuda` (the first GPU) or `cuda:N`.
 pub fn device(name: &str) -> anyhow::Result<candle_core::Device> {
-    match name {
-        "cpu" => Ok(candle_core::Device::Cpu),
-        "cuda" => Ok(candle_core::Device::new_cuda(0)?),
-        other => anyhow::bail!("unknown device {other:?}: expected cpu or cuda"),
+    let ordinal = match name {
+        "cpu" => return Ok(candle_core::Device::Cpu),
+        "cuda" => 0,
+        other => match other.strip_prefix("cuda:").map(str::parse::<usize>) {
+            Some(Ok(n)) => n,
+            _ => anyhow::bail!("`--device {other}`: expected cpu, cuda or cuda:N"),
+        },
+    };
+    if !candle_core::utils::cuda_is_available() {
+        anyhow::bail!(
+            "`--device {name}`: this cfra was built without CUDA; build it with \
+             `cargo build --release --features cuda` (tools/gpu/setup.sh installs the compiler)"
+        );
     }
+    candle_core::Device::new_cuda(ordinal).map_err(|e| {
+        anyhow::anyhow!("`--device {name}`: no CUDA device {ordinal} could be opened: {e}")
+    })
 }
 
 /// Prints grasps as a table, best first.
@@ -212,7 +224,31 @@ pub fn flag_names(message: &str, args: &[String]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::flag_names;
+    use super::{device, flag_names};
+
+    #[test]
+    fn devices_are_named_cpu_cuda_or_cuda_n() {
+        assert!(device("cpu").unwrap().is_cpu());
+        let message = device("gpu").unwrap_err().to_string();
+        assert!(
+            message.contains("`--device gpu`: expected cpu, cuda or cuda:N"),
+            "{message}"
+        );
+        assert!(device("cuda:x").is_err());
+        // Without the feature, or without a GPU, the flag is named and the reason given.
+        for name in ["cuda", "cuda:1"] {
+            if let Err(e) = device(name) {
+                let message = e.to_string();
+                assert!(
+                    message.starts_with(&format!("`--device {name}`: ")),
+                    "{message}"
+                );
+                if !candle_core::utils::cuda_is_available() {
+                    assert!(message.contains("built without CUDA"), "{message}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn settings_become_the_running_commands_flags() {

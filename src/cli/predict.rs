@@ -34,6 +34,7 @@ pub struct PredictArgs {
     /// square image larger than the window, crop otherwise.
     #[arg(long, default_value = "auto", value_parser = ["auto", "crop", "resize"])]
     framing: String,
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
 }

@@ -22,6 +22,7 @@ pub struct ReproduceArgs {
     /// a folder in its way (OUT_DIR/data/<name>).
     #[arg(long)]
     overwrite: bool,
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
 }
@@ -90,6 +91,7 @@ pub struct AblateArgs {
     /// Write into a non-empty folder that is not an earlier `cfra ablate` output.
     #[arg(long)]
     overwrite: bool,
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
 }

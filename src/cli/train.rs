@@ -90,7 +90,7 @@ pub struct TrainArgs {
     /// Stop after this many epochs (the run can be resumed).
     #[arg(long)]
     stop_after: Option<usize>,
-    /// cpu or cuda (cuda needs the `cuda` feature).
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
     #[arg(long)]

@@ -47,6 +47,7 @@ pub struct VisualizeArgs {
     protocol: Protocol,
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
     #[arg(short, long)]
