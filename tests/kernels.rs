@@ -308,6 +308,77 @@ fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
     }
 }
 
+/// GR-ConvNet's layers have a bias before each batch norm: in training the fast path leaves it out (the
+/// normalisation removes it, its gradient is zero) and adds it to the running mean.
+#[test]
+fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
+    use cfra::model::grconvnet::{GrConfig, GrConvNet};
+    let config = GrConfig {
+        input_channels: 4,
+        channel_size: 8,
+    };
+    let build = || {
+        let varmap = candle_nn::VarMap::new();
+        let vb = candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &Device::Cpu);
+        let model = GrConvNet::new(config, vb).unwrap();
+        (model, varmap)
+    };
+    let (model, varmap) = build();
+    // The two paths' running statistics after one training pass: a twin with the same weights.
+    let (twin, twin_vars) = build();
+    for (name, v) in twin_vars.data().lock().unwrap().iter() {
+        v.set(varmap.data().lock().unwrap()[name].as_tensor())
+            .unwrap();
+    }
+    let x = random(&[2, 4, 64, 64], 31);
+    for train in [false, true] {
+        let ctx = |kernels| Ctx { train, kernels };
+        let a = model.run(&x, ctx(Kernels::Fast)).unwrap();
+        let b = twin.run(&x, ctx(Kernels::Candle)).unwrap();
+        assert_eq!(a.dims(), &[2, 4, 64, 64]);
+        let d = max_diff(&a, &b);
+        assert!(d < 1e-4, "train={train}: maps differ by {d}");
+        if !train {
+            continue;
+        }
+        let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+        let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+        let twins = twin_vars.data().lock().unwrap().clone();
+        for (name, v) in cfra::model::adam::trainable(&varmap) {
+            let q = gb.get(twins[&name].as_tensor()).unwrap();
+            let scale = q.abs().unwrap().max_all().unwrap();
+            let scale = scale.to_scalar::<f32>().unwrap();
+            let d = match ga.get(v.as_tensor()) {
+                Some(p) => max_diff(p, q),
+                // A bias before a batch norm: candle's gradient is zero up to rounding.
+                None => q
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap(),
+            };
+            assert!(
+                d <= 1e-6 + 1e-2 * scale.max(1e-4),
+                "gradient of {name} differs by {d} (largest {scale})"
+            );
+        }
+        let vars = varmap.data().lock().unwrap().clone();
+        let mut compared = 0;
+        for (name, v) in vars.iter().filter(|(n, _)| n.contains("running_")) {
+            let d = max_diff(v.as_tensor(), twins[name].as_tensor());
+            assert!(d < 1e-4, "{name} differs by {d} after a training pass");
+            compared += 1;
+        }
+        assert_eq!(
+            compared,
+            2 * 15,
+            "running mean and variance of 15 batch norms"
+        );
+    }
+}
+
 #[test]
 fn fused_element_wise_ops_match_candle_and_finite_differences() {
     let dims = [2, 3, 5, 4];

@@ -11,11 +11,14 @@
 //! Every convolution has a bias. Parameter names are the authors' (`conv1.weight`, `res3.bn2.running_var`,
 //! `pos_output.bias`), so `cfra import` output loads as it is.
 //!
-//! This runs through candle's own ops (inference only for now): the fast CPU kernels and training of
-//! this network are not written yet. Its authors feed RGB-D as depth, R, G, B; [`super::GraspNet`]
+//! It runs through the fast CPU kernels (`super::kernels`: each convolution + batch norm + ReLU one op,
+//! the four heads one convolution), forward and backward, or candle's own ops (`Kernels::Candle`, the
+//! reference, and on other devices). Training it is not wired into `cfra train` yet, and the authors'
+//! dropout before the heads (used in their training only) is not written. Its authors feed RGB-D as depth, R, G, B; [`super::GraspNet`]
 //! reorders the pipeline's R, G, B, depth planes to that.
 
-use candle_core::{Module, ModuleT, Result, Tensor};
+use super::kernels::{self, Ctx, Kernels};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{
     batch_norm, conv2d, conv_transpose2d, BatchNorm, BatchNormConfig, Conv2d, Conv2dConfig,
     ConvTranspose2d, ConvTranspose2dConfig, VarBuilder,
@@ -51,9 +54,9 @@ impl ResidualBlock {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.bn1.forward_t(&self.conv1.forward(x)?, false)?.relu()?;
-        let y = self.bn2.forward_t(&self.conv2.forward(&y)?, false)?;
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let y = kernels::conv_bn(&self.conv1, &self.bn1, true, x, ctx)?;
+        let y = kernels::conv_bn(&self.conv2, &self.bn2, false, &y, ctx)?;
         y + x
     }
 }
@@ -151,33 +154,49 @@ impl GrConvNet {
         })
     }
 
-    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width (inference: batch norms use
-    /// their running statistics, dropout is off).
+    /// (B, C, S, S) -> (B, 4, S, S): q, cos 2 theta, sin 2 theta, width, with the fast kernels on the
+    /// CPU (candle's ops elsewhere). At inference the batch norms use their running statistics; in
+    /// training their batch statistics (and update the running ones).
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let kernels = Kernels::Fast;
+        self.run(x, Ctx { train, kernels })
+    }
+
+    /// Inference (`forward_t(x, false)`).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let cbr = |conv: &Conv2d, bn: &BatchNorm, x: &Tensor| -> Result<Tensor> {
-            bn.forward_t(&conv.forward(x)?, false)?.relu()
-        };
-        let mut y = cbr(&self.conv1, &self.bn1, x)?;
-        y = cbr(&self.conv2, &self.bn2, &y)?;
-        y = cbr(&self.conv3, &self.bn3, &y)?;
+        self.forward_t(x, false)
+    }
+
+    /// The forward pass with the kernels chosen.
+    pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let mut y = kernels::conv_bn(&self.conv1, &self.bn1, true, x, ctx)?;
+        y = kernels::conv_bn(&self.conv2, &self.bn2, true, &y, ctx)?;
+        y = kernels::conv_bn(&self.conv3, &self.bn3, true, &y, ctx)?;
         for block in &self.res {
-            y = block.forward(&y)?;
+            y = block.run(&y, ctx)?;
         }
-        y = self
-            .bn4
-            .forward_t(&self.conv4.forward(&y)?, false)?
-            .relu()?;
-        y = self
-            .bn5
-            .forward_t(&self.conv5.forward(&y)?, false)?
-            .relu()?;
-        y = self.conv6.forward(&y)?;
-        let maps: Vec<Tensor> = self
-            .heads
-            .iter()
-            .map(|h| h.forward(&y))
-            .collect::<Result<_>>()?;
-        Tensor::cat(&maps, 1)
+        y = kernels::conv_transpose_bn(&self.conv4, &self.bn4, true, &y, ctx)?;
+        y = kernels::conv_transpose_bn(&self.conv5, &self.bn5, true, &y, ctx)?;
+        y = kernels::conv_transpose2d(&self.conv6, &y, ctx)?;
+        if ctx.kernels == Kernels::Candle {
+            let maps: Vec<Tensor> = self
+                .heads
+                .iter()
+                .map(|h| h.forward(&y))
+                .collect::<Result<_>>()?;
+            return Tensor::cat(&maps, 1);
+        }
+        // The four heads as one 4-channel 2x2 convolution.
+        let cat = |f: &dyn Fn(&Conv2d) -> Option<Tensor>| -> Result<Tensor> {
+            let parts: Vec<Tensor> = self.heads.iter().filter_map(f).collect();
+            Tensor::cat(&parts, 0)
+        };
+        let head = Conv2d::new(
+            cat(&|h| Some(h.weight().clone()))?,
+            Some(cat(&|h| h.bias().cloned())?),
+            Default::default(),
+        );
+        kernels::conv2d(&head, &y, ctx)
     }
 }
 

@@ -152,7 +152,7 @@ pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result
     linear_with_bias(x, layer.weight(), layer.bias(), linear)
 }
 
-/// Convolution (no bias) + batch normalisation (+ ReLU).
+/// Convolution + batch normalisation (+ ReLU).
 pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if !ctx.fast(x) {
         return candle_bn(&conv.forward(x)?, bn, relu, ctx);
@@ -165,7 +165,7 @@ pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) 
     layer_bn(layer, bn, relu, x, ctx)
 }
 
-/// Transposed convolution (no bias) + batch normalisation (+ ReLU).
+/// Transposed convolution + batch normalisation (+ ReLU).
 pub fn conv_transpose_bn(
     conv: &ConvTranspose2d,
     bn: &BatchNorm,
@@ -205,9 +205,6 @@ struct Layer<'a> {
 /// the running statistics (and any bias) as a per-channel scale and shift in the layer's epilogue.
 fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if ctx.train {
-        if layer.bias.is_some() {
-            candle_core::bail!("the fast batch norm follows a layer without bias");
-        }
         return layer_bn_train(&layer, bn, relu, x);
     }
     // Inference: the running statistics as a per-channel scale and shift, applied in the layer's
@@ -230,7 +227,9 @@ fn layer_bn(layer: Layer, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) -> R
 }
 
 /// Training: the fused layer + batch norm op; updates the running statistics as candle-nn does
-/// (momentum, unbiased variance).
+/// (momentum, unbiased variance). A bias before the batch norm (GR-ConvNet's layers have one) changes
+/// nothing the normalisation lets through, and its gradient is exactly zero, so the op leaves it out and
+/// adds it to the running mean only, which is where it shows; the bias gets no gradient.
 fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Result<Tensor> {
     let Some((gamma, beta)) = bn.weight_and_bias() else {
         candle_core::bail!("the fast batch norm needs an affine batch norm");
@@ -254,7 +253,13 @@ fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Resu
     let m = bn.momentum();
     let dev = x.device();
     let to_t = |v: Vec<f32>| Tensor::from_vec(v, stats.mean.len(), dev);
-    let mean = stats.mean.iter().map(|&v| v as f32).collect();
+    let bias = layer
+        .bias
+        .map(|b| b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>())
+        .transpose()?;
+    let mean = (stats.mean.iter().enumerate())
+        .map(|(c, &v)| (v + bias.as_ref().map_or(0.0, |b| b[c])) as f32)
+        .collect();
     let unbiased = stats
         .var
         .iter()
