@@ -89,7 +89,8 @@ pub enum Normalisation {
     PerChannelMean,
 }
 
-/// Width targets are opening / this, and decoding multiplies by it.
+/// Decoding multiplies the width map by this, and width targets are opening / this unless a network's
+/// recipe says otherwise.
 pub const WIDTH_SCALE: f64 = 150.0;
 
 /// The image files of one picture: what the network reads.
@@ -184,6 +185,9 @@ pub struct ViewPolicy {
     pub augment: bool,
     /// How the RGB planes are centred (the network's, from its configuration).
     pub normalisation: Normalisation,
+    /// The opening (view pixels) that a width target of 1 stands for: [`WIDTH_SCALE`] for CFRA; the
+    /// network's `Recipe` says (GR-ConvNet's authors train on half the output size).
+    pub target_width: f64,
 }
 
 /// The window for a picture (before augmentation).
@@ -278,7 +282,7 @@ pub struct Example {
     pub id: String,
     /// c x size x size.
     pub input: Vec<f32>,
-    /// 4 x size x size: q, cos, sin, width / 150.
+    /// 4 x size x size: q, cos, sin, width / the policy's `target_width`.
     pub target: Vec<f32>,
     pub view: View,
     /// Truth rectangles in the view's frame (for scoring).
@@ -388,7 +392,7 @@ pub fn load_picture(
     Ok(Example {
         id: files.id.to_string(),
         input: planar,
-        target: targets(&truths, s),
+        target: targets(&truths, s, policy.target_width),
         view,
         truths,
     })
@@ -409,6 +413,7 @@ pub fn display_view(
         input_size: size,
         augment: false,
         normalisation: Normalisation::default(),
+        target_width: WIDTH_SCALE,
     };
     let view = base_view(dataset.format.framing(), w, h, &truths, &policy);
     let planar = resample(&data, w, h, 3, &view);
@@ -438,8 +443,9 @@ fn normalise(channel: &mut [f32], clip: bool) {
     }
 }
 
-/// Training targets for rectangles in the view's frame.
-pub fn targets(truths: &[Rect], size: usize) -> Vec<f32> {
+/// Training targets for rectangles in the view's frame; the width target is the opening / `target_width`,
+/// clipped to [0, 1].
+pub fn targets(truths: &[Rect], size: usize, target_width: f64) -> Vec<f32> {
     let plane = size * size;
     let mut t = vec![0f32; 4 * plane];
     // Where no rectangle is drawn the reference's angle map is 0, so its cos 2 theta target is 1.
@@ -452,7 +458,7 @@ pub fn targets(truths: &[Rect], size: usize) -> Vec<f32> {
         }
         .to_rect();
         let (c2, s2) = ((2.0 * g.angle).cos() as f32, (2.0 * g.angle).sin() as f32);
-        let width = (g.opening / WIDTH_SCALE).clamp(0.0, 1.0) as f32;
+        let width = (g.opening / target_width).clamp(0.0, 1.0) as f32;
         for (r, c) in Raster::fill(&centre_third.corners).pixels() {
             if r < 0 || c < 0 || r >= size as i64 || c >= size as i64 {
                 continue;
@@ -523,7 +529,7 @@ mod tests {
             opening: 30.0,
             jaw: 10.0,
         };
-        let t = targets(&[g.to_rect()], 100);
+        let t = targets(&[g.to_rect()], 100, WIDTH_SCALE);
         let q = &t[..10000];
         assert_eq!(q[40 * 100 + 50], 1.0);
         assert_eq!(

@@ -48,6 +48,7 @@ impl<'a> Predictor<'a> {
             input_size: self.net.input_size(),
             augment: false,
             normalisation: self.net.normalisation(),
+            target_width: self.net.recipe(protocol).target_width,
         }
     }
 

@@ -28,8 +28,9 @@ use crate::dataset::split::Split;
 use crate::dataset::{Dataset, Sample};
 use crate::metric;
 use crate::model::checkpoint::{self, Partial, RunRecord, Sidecar};
+use crate::model::kernels::Kernels;
 pub use crate::model::settings::TrainSettings;
-use crate::model::{adam::Adam, cfra, Cfra, Config, Variant};
+use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
@@ -262,6 +263,13 @@ fn check_resume(
     );
     differ("fold", side.fold.to_string(), cfg.fold.to_string());
     let (was, is) = (&then.settings, &now.settings);
+    differ("arch", was.arch.to_string(), is.arch.to_string());
+    differ(
+        "channel_size",
+        was.channel_size.to_string(),
+        is.channel_size.to_string(),
+    );
+    differ("dropout", was.dropout.to_string(), is.dropout.to_string());
     differ(
         "input",
         format!("{:?}", was.input),
@@ -412,7 +420,10 @@ struct Run<'a> {
     val: Vec<&'a Sample>,
     val_set: String,
     run_record: RunRecord,
-    net: Cfra,
+    spec: NetworkSpec,
+    net: Box<dyn GraspNet>,
+    /// The loss weights the network's authors train with.
+    loss_weights: [f64; 4],
     varmap: candle_nn::VarMap,
     adam: Adam,
     policy: ViewPolicy,
@@ -471,13 +482,12 @@ impl<'a> Run<'a> {
                     .into(),
             ));
         }
-        let (net, varmap) = cfra::build(
-            &cfg.config,
-            cfg.variant,
-            cfg.settings.input,
-            cfg.settings.seed,
-            device,
-        )?;
+        let spec = NetworkSpec {
+            config: cfg.config.clone(),
+            ..cfg.settings.spec(cfg.variant).map_err(Error::Invalid)?
+        };
+        let (net, varmap) = spec.build(cfg.settings.seed, device)?;
+        let recipe = net.recipe(cfg.protocol);
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
         let mut run = Run {
             cfg,
@@ -488,15 +498,18 @@ impl<'a> Run<'a> {
             val,
             val_set,
             run_record,
-            net,
-            varmap,
-            adam,
             policy: ViewPolicy {
                 protocol: cfg.protocol,
-                input_size: cfg.config.input_size,
+                input_size: net.input_size(),
                 augment: cfg.settings.augment,
-                normalisation: cfg.config.normalisation,
+                normalisation: net.normalisation(),
+                target_width: recipe.target_width,
             },
+            spec,
+            net,
+            loss_weights: recipe.loss_weights,
+            varmap,
+            adam,
             images_per_epoch: plan.iter().map(|b| b.len).sum(),
             plan,
             log: Vec::new(),
@@ -565,8 +578,13 @@ impl<'a> Run<'a> {
             })
             .collect::<Result<_>>()?;
         let (x, y) = batch_tensors(&examples, cfg.settings.input.channels(), self.device)?;
-        let out = self.net.forward_t(&x, true)?;
-        let (total, parts) = loss(&out, &y)?;
+        // The network's noise (GR-ConvNet's dropout) from the seed and the optimiser step, which a
+        // resumed run restores.
+        let noise =
+            Rng::new(cfg.settings.seed ^ self.adam.step.wrapping_mul(0x2545_f491_4f6c_dd1d))
+                .next_u64();
+        let out = self.net.train_maps(&x, noise)?;
+        let (total, parts) = loss_with(&out, &y, self.loss_weights, Kernels::Fast)?;
         let value = total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(Error::Invalid(format!(
@@ -591,7 +609,7 @@ impl<'a> Run<'a> {
     /// The accuracy on the validation set (the test set under `compat`, as the reference selects).
     fn validate(&self) -> Result<f64> {
         let params = self.cfg.protocol.metric();
-        let (results, _) = Predictor::new(&self.net, self.device).evaluate_samples(
+        let (results, _) = Predictor::new(self.net.as_ref(), self.device).evaluate_samples(
             self.dataset,
             &self.val,
             self.cfg.protocol,
@@ -611,9 +629,12 @@ impl<'a> Run<'a> {
     ) -> Sidecar {
         let cfg = self.cfg;
         Sidecar {
-            config: cfg.config.clone(),
-            variant: cfg.variant,
-            input: cfg.settings.input,
+            arch: self.spec.arch,
+            config: self.spec.config.clone(),
+            variant: self.spec.variant,
+            input: self.spec.input,
+            channel_size: self.spec.channel_size,
+            dropout: self.spec.dropout,
             protocol: cfg.protocol,
             split_dataset: self.split.dataset.clone(),
             fold: cfg.fold,

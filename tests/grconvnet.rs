@@ -45,6 +45,7 @@ fn published() -> Option<Published> {
         input_size: 224,
         augment: false,
         normalisation: Normalisation::SharedMean,
+        target_width: cfra::pipeline::WIDTH_SCALE,
     };
     Some(Published {
         models,

@@ -14,9 +14,12 @@ use std::process::Command;
 
 fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
     Sidecar {
+        arch: cfra::model::Arch::Cfra,
         config: config.clone(),
         variant,
         input,
+        channel_size: None,
+        dropout: None,
         protocol: cfra::Protocol::Compat,
         split_dataset: String::new(),
         fold: 0,
@@ -53,8 +56,8 @@ fn maps_of_python(dir: &Path, stem: &str, input: &Path, resave: &Path) -> Vec<f3
 }
 
 /// The network's inference maps of `x`, flattened.
-fn maps(net: &cfra::model::Cfra, x: &Tensor) -> Vec<f32> {
-    let y = net.forward_t(x, false).unwrap();
+fn maps(net: &dyn cfra::model::GraspNet, x: &Tensor) -> Vec<f32> {
+    let y = net.infer_maps(x).unwrap();
     y.flatten_all().unwrap().to_vec1::<f32>().unwrap()
 }
 
@@ -120,7 +123,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         )
         .unwrap();
         let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
-        let again = maps(&back, &x);
+        let again = maps(back.as_ref(), &x);
         assert!(
             max_diff(&again, &ours) <= 1e-6,
             "{variant:?}: resaved weights differ"

@@ -283,3 +283,84 @@ fn tiny_network_learns_a_handful_of_samples() {
         "accuracy on the training images {accuracy}"
     );
 }
+
+#[test]
+fn gr_convnet_trains_resumes_exactly_and_evaluates_as_its_sidecar_says() {
+    // GR-ConvNet (8 channels, its authors' dropout 0.1) on the synthetic set: the loss falls, a run
+    // stopped after one epoch and resumed ends with the same weights (the dropout masks follow the
+    // optimiser step), and `eval --model` finds the architecture in the sidecar.
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path(), 12);
+    let gr = [
+        "--arch",
+        "grconvnet",
+        "--channel-size",
+        "8",
+        "--epochs",
+        "4",
+    ];
+    let straight = dir.path().join("straight");
+    let out = train(&ds, &split, &straight, &gr);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let log = fs::read_to_string(straight.join("log.csv")).unwrap();
+    let losses: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(losses[3] < losses[0], "loss {losses:?}");
+    let resumed = dir.path().join("resumed");
+    let out = train(
+        &ds,
+        &split,
+        &resumed,
+        &[&gr[..], &["--stop-after", "1"]].concat(),
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = train(&ds, &split, &resumed, &[&gr[..], &["--resume"]].concat());
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        tensors(&straight.join("last.safetensors")),
+        tensors(&resumed.join("last.safetensors"))
+    );
+    let side: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(straight.join("best.json")).unwrap()).unwrap();
+    assert_eq!(side["arch"], "grconvnet");
+    assert_eq!(side["channel_size"], 8);
+    // Resuming as another network is refused, naming the setting.
+    let out = train(&ds, &split, &resumed, &["--resume", "--epochs", "4"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("arch was grconvnet, now cfra"),
+        "{}",
+        stderr(&out)
+    );
+    let out = cfra(&[
+        "eval",
+        "--model",
+        straight.to_str().unwrap(),
+        "--dataset",
+        &ds,
+        "--split",
+        &split,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(report["model"]["arch"], "grconvnet");
+    assert_eq!(report["model"]["channel_size"], 8);
+    // Naming the other architecture is an error, not a silent reinterpretation.
+    let out = cfra(&[
+        "eval",
+        "--model",
+        straight.to_str().unwrap(),
+        "--arch",
+        "cfra",
+        "--dataset",
+        &ds,
+        "--split",
+        &split,
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--arch cfra but"), "{}", stderr(&out));
+}

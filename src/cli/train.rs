@@ -1,6 +1,6 @@
-//! `cfra train`: train (or resume) CFRA on a dataset split.
+//! `cfra train`: train (or resume) a network (CFRA or GR-ConvNet) on a dataset split.
 
-use cfra::model::{FrLayout, Input, Variant};
+use cfra::model::{Arch, FrLayout, Input, Variant};
 use cfra::train::{self, TrainConfig, TrainSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
@@ -9,7 +9,10 @@ use std::process::ExitCode;
 /// The training settings `cfra train` and `cfra ablate` share.
 #[derive(Debug, clap::Args)]
 pub struct TrainOptions {
-    /// paper or tiny.
+    /// The network: cfra or grconvnet (GR-ConvNet, its authors' version 3).
+    #[arg(long, default_value_t = TrainSettings::default().arch)]
+    pub arch: Arch,
+    /// CFRA's size: paper or tiny.
     #[arg(long, default_value_t = TrainSettings::default().preset)]
     pub preset: String,
     /// Network input size (default: the preset's; 300 for Jacquard in the paper).
@@ -40,12 +43,19 @@ pub struct TrainOptions {
     /// releases' layout).
     #[arg(long)]
     pub fr_layout: Option<FrLayout>,
+    /// GR-ConvNet's channel size (its authors train 32; their published Cornell RGB-D weights have 16).
+    #[arg(long, default_value_t = TrainSettings::default().channel_size, value_parser = super::bounded(cfra::limits::MAX_CHANNELS))]
+    pub channel_size: usize,
+    /// GR-ConvNet's dropout probability before each head in training (its authors': 0.1).
+    #[arg(long, default_value_t = TrainSettings::default().dropout)]
+    pub dropout: f64,
 }
 
 impl TrainOptions {
     /// The settings the flags give (`TrainSettings`, whose defaults the flags show), checked.
     pub fn settings(&self) -> anyhow::Result<TrainSettings> {
         let settings = TrainSettings {
+            arch: self.arch,
             preset: self.preset.clone(),
             input_size: self.input_size,
             input: self.input,
@@ -57,8 +67,10 @@ impl TrainOptions {
             augment: !self.no_augment,
             batches_per_epoch: self.batches_per_epoch,
             fr_layout: self.fr_layout,
+            channel_size: self.channel_size,
+            dropout: self.dropout,
         };
-        settings.network().map_err(anyhow::Error::msg)?;
+        settings.spec(Variant::Full).map_err(anyhow::Error::msg)?;
         Ok(settings)
     }
 }

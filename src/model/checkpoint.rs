@@ -13,7 +13,7 @@
 //! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
 use super::settings::TrainSettings;
-use super::{Config, Input, Variant};
+use super::{Arch, Config, GraspNet, Input, NetworkSpec, Variant};
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
@@ -24,9 +24,17 @@ use std::path::{Path, PathBuf};
 /// The JSON beside a checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Sidecar {
+    /// The architecture (absent in checkpoints from before baselines were trained: CFRA).
+    #[serde(default)]
+    pub arch: Arch,
     pub config: Config,
     pub variant: Variant,
     pub input: Input,
+    /// GR-ConvNet's channel size and dropout probability.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel_size: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropout: Option<f64>,
     pub protocol: crate::Protocol,
     /// Fingerprint of the split's dataset.
     pub split_dataset: String,
@@ -214,6 +222,21 @@ pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
     let sidecar: Sidecar =
         serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))?;
     check_config(&sidecar.config).map_err(|m| Error::format(path, m))?;
+    if let Some(c) = sidecar.channel_size {
+        if c == 0 || c > crate::limits::MAX_CHANNELS {
+            let limit = crate::limits::MAX_CHANNELS;
+            let m = format!("channel_size is {c}: must be in 1..={limit}");
+            return Err(Error::format(path, m));
+        }
+    }
+    if let Some(p) = sidecar.dropout {
+        if !(0.0..1.0).contains(&p) {
+            return Err(Error::format(
+                path,
+                format!("dropout is {p}: must be in [0, 1)"),
+            ));
+        }
+    }
     Ok(sidecar)
 }
 
@@ -295,13 +318,26 @@ pub fn resolve(model: &Path) -> Result<(PathBuf, PathBuf)> {
 }
 
 /// Loads a network for inference from `--model`.
-pub fn load_model(model: &Path, device: &Device) -> Result<(super::Cfra, Sidecar)> {
+pub fn load_model(model: &Path, device: &Device) -> Result<(Box<dyn GraspNet>, Sidecar)> {
     let (weights_path, sidecar_path) = resolve(model)?;
     let sidecar = read_sidecar(&sidecar_path)?;
-    let (net, varmap) =
-        super::cfra::build(&sidecar.config, sidecar.variant, sidecar.input, 0, device)?;
+    let (net, varmap) = sidecar.spec().build(0, device)?;
     load_into(&varmap, &weights_path, device)?;
     Ok((net, sidecar))
+}
+
+impl Sidecar {
+    /// The network this checkpoint holds.
+    pub fn spec(&self) -> NetworkSpec {
+        NetworkSpec {
+            arch: self.arch,
+            config: self.config.clone(),
+            variant: self.variant,
+            input: self.input,
+            channel_size: self.channel_size,
+            dropout: self.dropout,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -326,9 +362,12 @@ mod tests {
             Tensor::full(value as f32, (2, 2), &Device::Cpu).unwrap(),
         )]);
         let sidecar = Sidecar {
+            arch: Arch::Cfra,
             config: Config::tiny(),
             variant: Variant::Full,
             input: Input::Rgb,
+            channel_size: None,
+            dropout: None,
             protocol: crate::Protocol::Compat,
             split_dataset: String::new(),
             fold: 0,

@@ -32,6 +32,11 @@ pub struct GrConfig {
     pub channel_size: usize,
 }
 
+/// The authors' training script's defaults (`train_network.py`: `--channel-size 32`, `--use-dropout 1`,
+/// `--dropout-prob 0.1`).
+pub const DEFAULT_CHANNEL_SIZE: usize = 32;
+pub const DEFAULT_DROPOUT: f64 = 0.1;
+
 #[derive(Debug, Clone)]
 struct ResidualBlock {
     conv1: Conv2d,
@@ -67,6 +72,8 @@ pub struct GrConvNet {
     pub config: GrConfig,
     /// The input size it is run at (it is fully convolutional; its authors' Cornell setting is 224).
     pub input_size: usize,
+    /// The probability of dropping a feature before each head in training (0: none).
+    pub dropout: f64,
     conv1: Conv2d,
     bn1: BatchNorm,
     conv2: Conv2d,
@@ -101,6 +108,7 @@ impl GrConvNet {
         Ok(GrConvNet {
             config,
             input_size: 224,
+            dropout: 0.0,
             conv1: conv2d(
                 config.input_channels,
                 c,
@@ -167,8 +175,14 @@ impl GrConvNet {
         self.forward_t(x, false)
     }
 
-    /// The forward pass with the kernels chosen.
+    /// The forward pass with the kernels chosen (no dropout).
     pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        self.run_with(x, ctx, None)
+    }
+
+    /// The forward pass; in training with `noise_seed` given and a dropout probability set, each head
+    /// sees its own dropped-out copy of the features (the masks drawn from the seed).
+    pub fn run_with(&self, x: &Tensor, ctx: Ctx, noise_seed: Option<u64>) -> Result<Tensor> {
         let mut y = kernels::conv_bn(&self.conv1, &self.bn1, true, x, ctx)?;
         y = kernels::conv_bn(&self.conv2, &self.bn2, true, &y, ctx)?;
         y = kernels::conv_bn(&self.conv3, &self.bn3, true, &y, ctx)?;
@@ -178,6 +192,15 @@ impl GrConvNet {
         y = kernels::conv_transpose_bn(&self.conv4, &self.bn4, true, &y, ctx)?;
         y = kernels::conv_transpose_bn(&self.conv5, &self.bn5, true, &y, ctx)?;
         y = kernels::conv_transpose2d(&self.conv6, &y, ctx)?;
+        if let Some(seed) = noise_seed.filter(|_| ctx.train && self.dropout > 0.0) {
+            let maps: Vec<Tensor> = (self.heads.iter().enumerate())
+                .map(|(k, h)| {
+                    let mask = dropout_mask(y.dims(), self.dropout, seed, k as u64, y.device())?;
+                    kernels::conv2d(h, &(&y * mask)?, ctx)
+                })
+                .collect::<Result<_>>()?;
+            return Tensor::cat(&maps, 1);
+        }
         if ctx.kernels == Kernels::Candle {
             let maps: Vec<Tensor> = self
                 .heads
@@ -200,6 +223,97 @@ impl GrConvNet {
     }
 }
 
+/// A dropout mask: each element 0 with probability `p`, else 1 / (1 - p) (PyTorch's inverted dropout),
+/// drawn from (`seed`, `head`) in parallel blocks, each block from a generator of its own.
+fn dropout_mask(
+    dims: &[usize],
+    p: f64,
+    seed: u64,
+    head: u64,
+    device: &candle_core::Device,
+) -> Result<Tensor> {
+    use rayon::prelude::*;
+    const BLOCK: usize = 1 << 16;
+    let n: usize = dims.iter().product();
+    let keep = (1.0 / (1.0 - p)) as f32;
+    let mut values = vec![0f32; n];
+    values
+        .par_chunks_mut(BLOCK)
+        .enumerate()
+        .for_each(|(b, block)| {
+            let mut rng = crate::rng::Rng::new(
+                seed ^ head.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                    ^ (b as u64).wrapping_mul(0xbf58_476d_1ce4_e5b9),
+            );
+            for v in block {
+                *v = if rng.uniform(0.0, 1.0) < p { 0.0 } else { keep };
+            }
+        });
+    Tensor::from_vec(values, dims, device)
+}
+
+/// A GR-ConvNet for training: built on `varmap`'s variables and initialised from `seed` as its authors
+/// do (`nn.init.xavier_uniform_` on every convolution and transposed convolution weight; biases as
+/// PyTorch's default, uniform within 1 / sqrt(fan in); batch norms 1 and 0, running statistics 0 and 1).
+pub fn build(
+    config: GrConfig,
+    input_size: usize,
+    dropout: f64,
+    seed: u64,
+    device: &candle_core::Device,
+) -> Result<(GrConvNet, candle_nn::VarMap)> {
+    let varmap = candle_nn::VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
+    let mut net = GrConvNet::new(config, vb)?;
+    net.input_size = input_size;
+    net.dropout = dropout;
+    initialise(&varmap, seed)?;
+    Ok((net, varmap))
+}
+
+/// The authors' initialisation (see [`build`]), in name order from one generator.
+fn initialise(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
+    let data = varmap.data().lock().expect("var map lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = crate::rng::Rng::new(seed);
+    // PyTorch's fans of a (dim 0, dim 1, k, k) weight: fan in = dim 1 x k x k, fan out = dim 0 x k x k
+    // (for a transposed convolution, whose weight is (in, out, k, k), the same rule).
+    let fans = |name: &str| -> Option<(f64, f64)> {
+        let weight = data.get(&name.replace(".bias", ".weight"))?;
+        let d = weight.dims();
+        (d.len() == 4).then(|| {
+            let k = (d[2] * d[3]) as f64;
+            (d[1] as f64 * k, d[0] as f64 * k)
+        })
+    };
+    for name in names {
+        let var = &data[name];
+        let n = var.elem_count();
+        let is_bn = name.contains("bn");
+        let uniform = |rng: &mut crate::rng::Rng, bound: f64| -> Vec<f32> {
+            (0..n).map(|_| rng.uniform(-bound, bound) as f32).collect()
+        };
+        let values: Vec<f32> =
+            if name.ends_with("running_var") || (is_bn && name.ends_with("weight")) {
+                vec![1.0; n]
+            } else if name.ends_with("running_mean") || (is_bn && name.ends_with("bias")) {
+                vec![0.0; n]
+            } else {
+                let Some((fan_in, fan_out)) = fans(name) else {
+                    candle_core::bail!("GR-ConvNet has no rule to initialise {name}");
+                };
+                if name.ends_with("weight") {
+                    uniform(&mut rng, (6.0 / (fan_in + fan_out)).sqrt())
+                } else {
+                    uniform(&mut rng, 1.0 / fan_in.sqrt())
+                }
+            };
+        var.set(&Tensor::from_vec(values, var.shape(), var.device())?)?;
+    }
+    Ok(())
+}
+
 impl GrConvNet {
     /// The network of a weight file: safetensors under the authors' names (`cfra import` output), or a
     /// PyTorch checkpoint read directly (`crate::torch_file`, nothing executed).
@@ -219,7 +333,21 @@ impl GrConvNet {
     }
 }
 
+impl GrConvNet {
+    /// The pipeline's R, G, B, depth planes reordered to the authors' depth, R, G, B.
+    fn authors_order(&self, x: &Tensor) -> Result<Tensor> {
+        if self.config.input_channels == 4 {
+            Tensor::cat(&[x.narrow(1, 3, 1)?, x.narrow(1, 0, 3)?], 1)
+        } else {
+            Ok(x.clone())
+        }
+    }
+}
+
 impl super::GraspNet for GrConvNet {
+    fn arch(&self) -> super::Arch {
+        super::Arch::GrConvNet
+    }
     fn input(&self) -> super::Input {
         match self.config.input_channels {
             1 => super::Input::Depth,
@@ -233,13 +361,26 @@ impl super::GraspNet for GrConvNet {
     fn normalisation(&self) -> super::Normalisation {
         super::Normalisation::SharedMean
     }
-    /// The pipeline's R, G, B, depth planes reordered to the authors' depth, R, G, B.
     fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
-        if self.config.input_channels == 4 {
-            let reordered = Tensor::cat(&[x.narrow(1, 3, 1)?, x.narrow(1, 0, 3)?], 1)?;
-            self.forward(&reordered)
-        } else {
-            self.forward(x)
+        self.forward(&self.authors_order(x)?)
+    }
+    fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor> {
+        let ctx = Ctx {
+            train: true,
+            kernels: Kernels::Fast,
+        };
+        self.run_with(&self.authors_order(x)?, ctx, Some(noise_seed))
+    }
+    /// The authors' loss (the four smooth L1 terms unweighted) and, under `compat`, their width target:
+    /// the opening over half the output size (`strict`: over the width scale that decoding multiplies
+    /// by, so decoded widths are the openings trained on).
+    fn recipe(&self, protocol: crate::Protocol) -> super::Recipe {
+        super::Recipe {
+            loss_weights: [1.0; 4],
+            target_width: match protocol {
+                crate::Protocol::Compat => self.input_size as f64 / 2.0,
+                crate::Protocol::Strict => crate::pipeline::WIDTH_SCALE,
+            },
         }
     }
 }

@@ -6,22 +6,25 @@
 use super::kernels::Kernels;
 use candle_core::Tensor;
 
-const LOSS_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
+/// The paper's weights (q, cos, sin, width).
+pub const CFRA_WEIGHTS: [f64; 4] = [1.2, 1.0, 1.0, 1.0];
 
-/// Smooth L1 (beta 1) of each of the four maps, as (weighted total, per-map means); one fused op on the
-/// CPU (see `model::kernels::fused`).
+/// Smooth L1 (beta 1) of each of the four maps, as (total under the paper's weights, per-map means);
+/// one fused op on the CPU (see `model::kernels::fused`).
 pub fn loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, [Tensor; 4])> {
-    loss_with(pred, target, Kernels::Fast)
+    loss_with(pred, target, CFRA_WEIGHTS, Kernels::Fast)
 }
 
-/// [`loss`] with the kernels chosen (`Kernels::Candle`: candle's tensor ops, the reference).
+/// [`loss`] with the weights and the kernels chosen (`Kernels::Candle`: candle's tensor ops, the
+/// reference).
 pub fn loss_with(
     pred: &Tensor,
     target: &Tensor,
+    weights: [f64; 4],
     kernels: Kernels,
 ) -> candle_core::Result<(Tensor, [Tensor; 4])> {
     let means = super::kernels::smooth_l1_means(pred, target, kernels)?;
-    let weights = Tensor::new(&LOSS_WEIGHTS.map(|w| w as f32), means.device())?;
+    let weights = Tensor::new(&weights.map(|w| w as f32), means.device())?;
     let total = (&means * weights)?.sum_all()?;
     let map = |k: usize| means.narrow(0, k, 1)?.squeeze(0);
     Ok((total, [map(0)?, map(1)?, map(2)?, map(3)?]))

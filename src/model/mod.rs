@@ -1,6 +1,7 @@
 //! The networks and what they need: [`cfra`] (the architecture and its variants), [`grconvnet`] (the
-//! GR-ConvNet baseline, inference on imported weights), [`init`] (deterministic initialisation),
-//! [`adam`] (the optimiser, with state that checkpoints can hold), [`checkpoint`].
+//! GR-ConvNet baseline), [`GraspNet`] (what training and evaluation need of either), [`init`]
+//! (deterministic initialisation), [`adam`] (the optimiser, with state that checkpoints can hold),
+//! [`checkpoint`], [`settings`] (a training run's settings).
 
 pub mod adam;
 pub mod cfra;
@@ -11,20 +12,124 @@ pub mod kernels;
 pub mod loss;
 pub mod settings;
 
+use candle_core::{Result, Tensor};
 pub use cfra::{Cfra, Config, FrLayout, Input, Normalisation, Variant};
+use serde::{Deserialize, Serialize};
 
-/// What evaluation needs of a grasp network, whichever architecture: the input it takes (channels as the
-/// pipeline builds them: R, G, B, then depth), its input size and RGB centring, and its maps at inference.
+/// The architectures `cfra` builds, trains and loads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Arch {
+    #[default]
+    Cfra,
+    GrConvNet,
+}
+
+impl Arch {
+    pub const ALL: [Arch; 2] = [Arch::Cfra, Arch::GrConvNet];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::Cfra => "cfra",
+            Arch::GrConvNet => "grconvnet",
+        }
+    }
+
+    /// How it is named in captions and tables.
+    pub fn title(self) -> &'static str {
+        match self {
+            Arch::Cfra => "CFRA",
+            Arch::GrConvNet => "GR-ConvNet",
+        }
+    }
+}
+
+impl std::str::FromStr for Arch {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Arch::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| format!("unknown architecture {s:?}: expected cfra or grconvnet"))
+    }
+}
+
+impl std::fmt::Display for Arch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What builds a network: what a checkpoint's sidecar records of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetworkSpec {
+    pub arch: Arch,
+    /// CFRA's widths and layout; for every architecture the input size and the RGB centring.
+    pub config: Config,
+    /// CFRA's ablation variant (`full` for other architectures).
+    pub variant: Variant,
+    pub input: Input,
+    /// GR-ConvNet's channel size and dropout probability.
+    pub channel_size: Option<usize>,
+    pub dropout: Option<f64>,
+}
+
+impl NetworkSpec {
+    /// The network, its variables initialised from `seed` as its architecture's authors do.
+    pub fn build(
+        &self,
+        seed: u64,
+        device: &candle_core::Device,
+    ) -> Result<(Box<dyn GraspNet>, candle_nn::VarMap)> {
+        match self.arch {
+            Arch::Cfra => {
+                let (net, varmap) =
+                    cfra::build(&self.config, self.variant, self.input, seed, device)?;
+                Ok((Box::new(net), varmap))
+            }
+            Arch::GrConvNet => {
+                let config = grconvnet::GrConfig {
+                    input_channels: self.input.channels(),
+                    channel_size: self.channel_size.unwrap_or(grconvnet::DEFAULT_CHANNEL_SIZE),
+                };
+                let dropout = self.dropout.unwrap_or(0.0);
+                let (net, varmap) =
+                    grconvnet::build(config, self.config.input_size, dropout, seed, device)?;
+                Ok((Box::new(net), varmap))
+            }
+        }
+    }
+}
+
+/// How a network is trained, as its authors did: the loss weights of the four maps (q, cos, sin,
+/// width) and the opening a width target of 1 stands for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Recipe {
+    pub loss_weights: [f64; 4],
+    pub target_width: f64,
+}
+
+/// What training and evaluation need of a grasp network, whichever architecture: the input it takes
+/// (channels as the pipeline builds them: R, G, B, then depth), its input size and RGB centring, its
+/// maps at inference and in training, and how it is trained.
 pub trait GraspNet {
+    fn arch(&self) -> Arch;
     fn input(&self) -> Input;
     fn input_size(&self) -> usize;
     fn normalisation(&self) -> Normalisation;
     /// (B, C, S, S) in the pipeline's channel order -> (B, 4, S, S): q, cos 2 theta, sin 2 theta and
-    /// width / 150.
-    fn infer_maps(&self, x: &candle_core::Tensor) -> candle_core::Result<candle_core::Tensor>;
+    /// width / the recipe's `target_width`.
+    fn infer_maps(&self, x: &Tensor) -> Result<Tensor>;
+    /// The maps in training mode (batch statistics; any noise the network trains with, such as
+    /// GR-ConvNet's dropout, drawn from `noise_seed`, so a resumed run draws the same).
+    fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor>;
+    fn recipe(&self, protocol: crate::Protocol) -> Recipe;
 }
 
 impl GraspNet for Cfra {
+    fn arch(&self) -> Arch {
+        Arch::Cfra
+    }
     fn input(&self) -> Input {
         self.input
     }
@@ -34,7 +139,17 @@ impl GraspNet for Cfra {
     fn normalisation(&self) -> Normalisation {
         self.config.normalisation
     }
-    fn infer_maps(&self, x: &candle_core::Tensor) -> candle_core::Result<candle_core::Tensor> {
+    fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
         self.forward_t(x, false)
+    }
+    fn train_maps(&self, x: &Tensor, _noise_seed: u64) -> Result<Tensor> {
+        self.forward_t(x, true)
+    }
+    /// The paper's loss weights (Q 1.2) and the reference's width scale.
+    fn recipe(&self, _protocol: crate::Protocol) -> Recipe {
+        Recipe {
+            loss_weights: loss::CFRA_WEIGHTS,
+            target_width: crate::pipeline::WIDTH_SCALE,
+        }
     }
 }

@@ -5,7 +5,7 @@
 //! defaults, written here only, are the paper's (Cornell). It sits with the model because the sidecar,
 //! which the model's checkpoints write, records it; `train` re-exports it.
 
-use super::{Config, FrLayout, Input};
+use super::{Arch, Config, FrLayout, Input, NetworkSpec, Variant};
 use serde::{Deserialize, Serialize};
 
 /// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
@@ -13,6 +13,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSettings {
+    /// Which network: CFRA (the preset and FR layout below say which) or GR-ConvNet (`channel_size`,
+    /// `dropout`).
+    pub arch: Arch,
     pub preset: String,
     pub input_size: Option<usize>,
     pub input: Input,
@@ -26,11 +29,16 @@ pub struct TrainSettings {
     pub batches_per_epoch: Option<usize>,
     /// The FR layout (default: the preset's, the paper's Eq. 5).
     pub fr_layout: Option<FrLayout>,
+    /// GR-ConvNet's channel size and the probability of its dropout before the heads (its authors'
+    /// defaults, 32 and 0.1); CFRA has neither.
+    pub channel_size: usize,
+    pub dropout: f64,
 }
 
 impl Default for TrainSettings {
     fn default() -> Self {
         TrainSettings {
+            arch: Arch::Cfra,
             preset: "paper".into(),
             input_size: None,
             input: Input::Rgb,
@@ -42,6 +50,8 @@ impl Default for TrainSettings {
             augment: true,
             batches_per_epoch: None,
             fr_layout: None,
+            channel_size: super::grconvnet::DEFAULT_CHANNEL_SIZE,
+            dropout: super::grconvnet::DEFAULT_DROPOUT,
         }
     }
 }
@@ -58,5 +68,28 @@ impl TrainSettings {
             config.fr = fr;
         }
         Ok(config)
+    }
+
+    /// What the sidecar records of the network these settings train (CFRA's `variant` as given).
+    pub fn spec(&self, variant: Variant) -> std::result::Result<NetworkSpec, String> {
+        let grconvnet = self.arch == Arch::GrConvNet;
+        if grconvnet && !(1..=crate::limits::MAX_CHANNELS).contains(&self.channel_size) {
+            return Err(format!(
+                "`channel_size` is {}: must be in 1..={}",
+                self.channel_size,
+                crate::limits::MAX_CHANNELS
+            ));
+        }
+        if grconvnet && !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("`dropout` is {}: must be in [0, 1)", self.dropout));
+        }
+        Ok(NetworkSpec {
+            arch: self.arch,
+            config: self.network()?,
+            variant,
+            input: self.input,
+            channel_size: grconvnet.then_some(self.channel_size),
+            dropout: grconvnet.then_some(self.dropout),
+        })
     }
 }

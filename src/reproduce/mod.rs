@@ -362,7 +362,7 @@ pub fn train_and_evaluate(
         let (w, _, _) = checkpoint::paths(&run, stem);
         let (net, _) = checkpoint::load_model(&w, device)?;
         let config = crate::eval::EvalConfig::new(protocol);
-        let (report, _) = crate::predictor::Predictor::new(&net, device).evaluate(
+        let (report, _) = crate::predictor::Predictor::new(net.as_ref(), device).evaluate(
             dataset,
             &fold_ids.test,
             &config,
@@ -718,8 +718,14 @@ fn figures(
     let samples = crate::predictor::pick(dataset, &ids)?;
     let (w, _, _) = checkpoint::paths(&e.run, "best");
     let (net, _) = checkpoint::load_model(&w, device)?;
-    let views =
-        visualize::sources::from_model(dataset, &samples, &net, Protocol::Compat, 1, device)?;
+    let views = visualize::sources::from_model(
+        dataset,
+        &samples,
+        net.as_ref(),
+        Protocol::Compat,
+        1,
+        device,
+    )?;
     let grid = dir.join(format!("{label}-panels.png"));
     visualize::save_png(&grid, &visualize::grid(&views))?;
     out.push((
