@@ -301,6 +301,13 @@ pub fn train_and_evaluate(
             variant.name()
         )));
     }
+    if settings.arch != crate::model::Arch::Cfra {
+        return Err(Error::Invalid(format!(
+            "`arch` is {}: the reproduction's tables and ablations train CFRA (baseline rows are not \
+             written yet; train a baseline with `cfra train`)",
+            settings.arch
+        )));
+    }
     let fold_ids = split.fold(fold)?;
     let split_id = split::fingerprint(
         fold_ids
