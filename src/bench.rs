@@ -145,8 +145,12 @@ pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
 /// Speed of one network variant at its preset's input size (RGB), the keys of the fast-CPU issue.
 #[derive(Debug, Clone, Serialize)]
 pub struct ModelSpeed {
+    pub arch: String,
     pub preset: String,
     pub variant: String,
+    /// GR-ConvNet's channel size.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub channel_size: Option<usize>,
     /// `cpu` or `cuda:N`.
     pub device: String,
     pub input_size: usize,
@@ -159,17 +163,20 @@ pub struct ModelSpeed {
     pub train_step_b8_s: f64,
 }
 
-/// Times forward passes and training steps of a variant on random input (`runs` runs after a warm-up),
-/// on `dev` (each run waits for the device to finish its work: on a GPU, launches are asynchronous).
+/// Times forward passes and training steps of a network (RGB input) on random input (`runs` runs after
+/// a warm-up), on `dev` (each run waits for the device to finish its work: on a GPU, launches are
+/// asynchronous). The training step is the network's own: its loss weights, its dropout.
 pub fn model_speed(
-    config: &crate::model::Config,
-    variant: crate::model::Variant,
+    spec: &crate::model::NetworkSpec,
     runs: usize,
     dev: &candle_core::Device,
 ) -> Result<ModelSpeed> {
-    use crate::model::{adam::Adam, cfra, Input};
+    use crate::model::adam::Adam;
+    use crate::model::kernels::Kernels;
     use candle_core::Tensor;
-    let (net, varmap) = cfra::build(config, variant, Input::Rgb, 0, dev)?;
+    let config = &spec.config;
+    let (net, varmap) = spec.build(0, dev)?;
+    let weights = net.recipe(crate::Protocol::Compat).loss_weights;
     let s = config.input_size;
     let mut rng = Rng::new(7);
     let mut random =
@@ -185,19 +192,22 @@ pub fn model_speed(
             }
         })
     };
-    let b1 = timed(runs, &mut || net.forward_t(&x1, false).map(drop));
-    let b8 = timed(runs, &mut || net.forward_t(&x8, false).map(drop));
+    let b1 = timed(runs, &mut || net.infer_maps(&x1).map(drop));
+    let b8 = timed(runs, &mut || net.infer_maps(&x8).map(drop));
     let mut adam = Adam::new(&varmap, 1e-4)?;
     let step = timed(runs, &mut || {
-        let (total, _) = crate::model::loss::loss(&net.forward_t(&x8, true)?, &y8)?;
+        let out = net.train_maps(&x8, adam.step)?;
+        let (total, _) = crate::model::loss::loss_with(&out, &y8, weights, Kernels::Fast)?;
         adam.backward_step(&total)
     });
     if let Some(e) = failure {
         return Err(e.into());
     }
     Ok(ModelSpeed {
+        arch: spec.arch.name().to_string(),
         preset: config.preset.clone(),
-        variant: variant.name().to_string(),
+        variant: spec.variant.name().to_string(),
+        channel_size: spec.channel_size,
         device: device_name(dev),
         input_size: s,
         threads: rayon::current_num_threads(),

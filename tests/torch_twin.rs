@@ -1,6 +1,6 @@
-//! The PyTorch twin (tools/torch/cfra.py) against the Candle network: the same checkpoint gives the same
-//! maps on both sides, and weights written back by PyTorch load here and give them again. Skips when
-//! python3 with torch and safetensors is not installed.
+//! The PyTorch twins (tools/torch/cfra.py, tools/torch/grconvnet.py) against the Candle networks: the
+//! same checkpoint gives the same maps on both sides, and weights written back by PyTorch load here and
+//! give them again. Skips when python3 with torch and safetensors is not installed.
 
 mod common;
 
@@ -128,5 +128,65 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
             max_diff(&again, &ours) <= 1e-6,
             "{variant:?}: resaved weights differ"
         );
+    }
+}
+
+#[test]
+fn gr_convnet_twin_gives_the_same_maps_both_ways() {
+    if !python_has("torch, safetensors, numpy") {
+        return;
+    }
+    use cfra::model::{Arch, NetworkSpec};
+    let dir = tempfile::tempdir().unwrap();
+    let dev = Device::Cpu;
+    for (k, input) in [Input::Rgbd, Input::Rgb, Input::Depth]
+        .into_iter()
+        .enumerate()
+    {
+        let config = Config {
+            input_size: 64,
+            ..Config::tiny()
+        };
+        let spec = NetworkSpec {
+            arch: Arch::GrConvNet,
+            config: config.clone(),
+            variant: Variant::Full,
+            input,
+            channel_size: Some(8),
+            dropout: Some(0.1),
+        };
+        let (model, varmap) = spec.build(21 + k as u64, &dev).unwrap();
+        let c = input.channels();
+        let x = Tensor::randn(0f32, 1f32, (2, c, 64, 64), &dev).unwrap();
+        // Training-mode passes (dropout on) give the batch norms non-trivial running statistics.
+        for step in 0..3 {
+            model.train_maps(&(&x * 1.5).unwrap(), step).unwrap();
+        }
+        let stem = &format!("grconvnet-{}", input.name());
+        let side = Sidecar {
+            arch: Arch::GrConvNet,
+            channel_size: Some(8),
+            dropout: Some(0.1),
+            ..sidecar(&config, Variant::Full, input)
+        };
+        checkpoint::save(dir.path(), stem, &varmap, &Default::default(), &side).unwrap();
+        let input_path = dir.path().join(format!("{stem}.input.npz"));
+        let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        cfra::npz::write_npz(&input_path, &[("x", &[2, c, 64, 64], &xs)]).unwrap();
+        let resaved = dir.path().join(format!("{stem}-torch.safetensors"));
+        let theirs = maps_of_python(dir.path(), stem, &input_path, &resaved);
+        let ours = maps(model.as_ref(), &x);
+        let d = max_diff(&ours, &theirs);
+        assert!(
+            d <= 1e-4,
+            "{input:?}: Candle and PyTorch maps differ by {d}"
+        );
+        std::fs::copy(
+            dir.path().join(format!("{stem}.json")),
+            dir.path().join(format!("{stem}-torch.json")),
+        )
+        .unwrap();
+        let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
+        assert!(max_diff(&maps(back.as_ref(), &x), &ours) <= 1e-6);
     }
 }

@@ -1,7 +1,7 @@
 //! `cfra bench`: print the speed figures (medians) as a table or JSON.
 
 use cfra::bench;
-use cfra::model::{Config, Variant};
+use cfra::model::{Arch, Config, Input, NetworkSpec, Variant};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -25,6 +25,12 @@ pub struct BenchArgs {
     /// Skip the network timings (data figures and sizes only).
     #[arg(long)]
     no_model: bool,
+    /// The network timed: cfra (the variants above) or grconvnet (at the preset's input size).
+    #[arg(long, default_value = "cfra")]
+    arch: Arch,
+    /// GR-ConvNet's channel size.
+    #[arg(long, default_value_t = cfra::model::grconvnet::DEFAULT_CHANNEL_SIZE, value_parser = super::bounded(cfra::limits::MAX_CHANNELS))]
+    channel_size: usize,
     /// Where the network timings run: cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -51,8 +57,21 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut speed = Vec::new();
     let gemm_gflops = (!args.no_model).then(bench::gemm_gflops);
     if !args.no_model {
-        for v in variants(&args.variants)? {
-            speed.push(bench::model_speed(&config, v, args.runs, &device)?);
+        let variants = match args.arch {
+            Arch::Cfra => variants(&args.variants)?,
+            Arch::GrConvNet => vec![Variant::Full],
+        };
+        for variant in variants {
+            let grconvnet = args.arch == Arch::GrConvNet;
+            let spec = NetworkSpec {
+                arch: args.arch,
+                config: config.clone(),
+                variant,
+                input: Input::Rgb,
+                channel_size: grconvnet.then_some(args.channel_size),
+                dropout: grconvnet.then_some(cfra::model::grconvnet::DEFAULT_DROPOUT),
+            };
+            speed.push(bench::model_speed(&spec, args.runs, &device)?);
         }
     }
     if args.json {
@@ -98,8 +117,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         );
         for s in &speed {
             println!(
-                "{} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
-                s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
+                "{} {} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
+                s.arch, s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
                 s.forward_b8_ms_per_image, s.train_step_b8_s
             );
         }

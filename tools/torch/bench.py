@@ -1,9 +1,11 @@
 """Time the PyTorch twin with the shapes and keys of `cfra bench --json`.
 
   python3 tools/torch/bench.py [--json] [--preset paper] [--variant full] [--threads 2] [--runs 5]
+                               [--arch cfra|grconvnet] [--channel-size 32]
 
 Keys: threads, forward_b1_ms (inference, batch 1), forward_b8_ms_per_image (inference, batch 8),
-train_step_b8_s (forward in training mode, the weighted smooth-L1 loss, backward, Adam step), and
+train_step_b8_s (forward in training mode, the network's smooth-L1 loss: CFRA's weighted, GR-ConvNet's
+unweighted with its dropout 0.1, backward, Adam step), and
 decode_score_ms (the reference decoding with scipy/scikit-image and the scikit-image rectangle metric on one
 224x224 image, top-1 against 5 truths). Each is the median of --runs runs after one warm-up, on random input.
 """
@@ -23,8 +25,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "..", "tests", "golden"))
 from cfra import PRESETS, Cfra  # noqa: E402
+from grconvnet import GrConvNet  # noqa: E402
 
-WEIGHTS = (1.2, 1.0, 1.0, 1.0)
+WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0)}
 
 
 def median_ms(runs, f):
@@ -37,9 +40,9 @@ def median_ms(runs, f):
     return statistics.median(times)
 
 
-def loss(pred, target):
+def loss(pred, target, weights):
     per = F.smooth_l1_loss(pred, target, reduction="none", beta=1.0)
-    return sum(w * per[:, k].mean() for k, w in enumerate(WEIGHTS))
+    return sum(w * per[:, k].mean() for k, w in enumerate(weights))
 
 
 def decode_score_ms(runs):
@@ -67,12 +70,17 @@ def main():
     ap.add_argument("--variant", default="full")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet"])
+    ap.add_argument("--channel-size", type=int, default=32)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = PRESETS[args.preset]
     s = cfg["input_size"]
-    model = Cfra(cfg, args.variant, 3)
+    if args.arch == "grconvnet":
+        model = GrConvNet(3, args.channel_size, 0.1)
+    else:
+        model = Cfra(cfg, args.variant, 3)
     x1, x8 = torch.randn(1, 3, s, s), torch.randn(8, 3, s, s)
     y8 = torch.randn(8, 4, s, s)
     model.eval()
@@ -84,12 +92,13 @@ def main():
 
     def step():
         opt.zero_grad(set_to_none=True)
-        loss(model(x8), y8).backward()
+        loss(model(x8), y8, WEIGHTS[args.arch]).backward()
         opt.step()
 
     train = median_ms(args.runs, step)
     out = {
         "implementation": f"pytorch {torch.__version__}",
+        "arch": args.arch,
         "preset": args.preset,
         "variant": args.variant,
         "threads": torch.get_num_threads(),

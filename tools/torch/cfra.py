@@ -1,5 +1,6 @@
 """The PyTorch twin of cfra's CFRA network (src/model/cfra.rs): the same layers, the same parameter names, the
-same safetensors checkpoints, so weights trained by either side run on the other.
+same safetensors checkpoints, so weights trained by either side run on the other. Checkpoints of cfra's
+GR-ConvNet run through its twin, tools/torch/grconvnet.py.
 
   python3 tools/torch/cfra.py maps CHECKPOINT.safetensors INPUT.npz OUTPUT.npz [--resave OUT.safetensors]
 
@@ -201,11 +202,35 @@ def save(model, path):
     os.replace(tmp, path)
 
 
+class InPipelineOrder(nn.Module):
+    """A GR-ConvNet fed cfra's channel order, as cfra's predictor feeds it; keeps its parameter names."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x):
+        return self.net(self.net.pipeline_order(x))
+
+    def state_dict(self, *args, **kwargs):
+        return self.net.state_dict(*args, **kwargs)
+
+    def load_state_dict(self, *args, **kwargs):
+        return self.net.load_state_dict(*args, **kwargs)
+
+
 def load(path):
-    """The network of a cfra checkpoint (weights + its JSON sidecar)."""
+    """The network of a cfra checkpoint (weights + its JSON sidecar): CFRA, or GR-ConvNet (the sidecar's
+    `arch`; tools/torch/grconvnet.py) fed in cfra's channel order."""
     sidecar = json.load(open(os.path.splitext(path)[0] + ".json"))
     cfg = sidecar["config"]
-    model = Cfra(cfg, sidecar["variant"], CHANNELS[sidecar["input"]])
+    if sidecar.get("arch", "cfra") == "grconvnet":
+        from grconvnet import GrConvNet
+
+        net = GrConvNet(CHANNELS[sidecar["input"]], sidecar["channel_size"], sidecar.get("dropout", 0.0))
+        model = InPipelineOrder(net)
+    else:
+        model = Cfra(cfg, sidecar["variant"], CHANNELS[sidecar["input"]])
     tensors = load_file(path)
     missing, unexpected = model.load_state_dict(tensors, strict=False)
     missing = [k for k in missing if not k.endswith("num_batches_tracked")]
