@@ -10,6 +10,7 @@ use std::fs;
 const CONFIG: &str = r#"
 name = "test-scale reproduction"
 panels = 2
+baselines = ["grconvnet"]
 
 [train]
 preset = "tiny"
@@ -18,6 +19,7 @@ epochs = 2
 batch = 4
 lr = 3e-3
 augment = false
+channel_size = 4
 
 [cornell]
 synthetic = { images = 12, seed = 1 }
@@ -68,9 +70,9 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     let t1 = rows(&results, "I");
     let t2 = rows(&results, "II");
     let t3 = rows(&results, "III");
-    // Cornell image-wise and object-wise, each under compat and strict.
-    assert_eq!(t1.len(), 4, "{t1:?}");
-    assert_eq!(t2.len(), 2, "{t2:?}");
+    // Cornell image-wise and object-wise, CFRA and the GR-ConvNet baseline, each under compat and strict.
+    assert_eq!(t1.len(), 8, "{t1:?}");
+    assert_eq!(t2.len(), 4, "{t2:?}");
     // Four variants, each under compat and strict.
     assert_eq!(t3.len(), 8, "{t3:?}");
     for r in t1.iter().chain(&t2).chain(&t3) {
@@ -90,9 +92,28 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     // Jacquard: one epoch of the reference's 3 batches is 2 optimiser steps.
     assert!(t2.iter().all(|r| r["steps"] == 2), "{t2:?}");
     // The true object-wise split goes beyond the paper: no paper value beside it.
-    assert_eq!(t1[2]["split"], "object-wise");
-    assert_eq!(t1[2]["beyond_paper"], true);
-    assert!(t1[2]["paper_accuracy"].is_null());
+    assert_eq!(t1[4]["split"], "object-wise");
+    assert_eq!(t1[4]["beyond_paper"], true);
+    assert!(t1[4]["paper_accuracy"].is_null());
+    // The baseline's rows: its own network, trained with the same budget, beside its paper row.
+    let networks: Vec<&str> = t1.iter().map(|r| r["network"].as_str().unwrap()).collect();
+    assert_eq!(
+        networks,
+        [
+            "cfra",
+            "cfra",
+            "grconvnet",
+            "grconvnet",
+            "cfra",
+            "cfra",
+            "grconvnet",
+            "grconvnet"
+        ]
+    );
+    assert_eq!(t1[2]["paper_accuracy"].as_f64(), Some(91.5));
+    assert_eq!(t1[2]["steps"], t1[0]["steps"]);
+    assert_ne!(t1[2]["parameters"], t1[0]["parameters"]);
+    assert_eq!(t2[2]["paper_accuracy"].as_f64(), Some(91.8));
     // The Cornell ablation runs on the reference's OW split (`sequential`), beside Table III's 98.9.
     assert!(t3.iter().all(|r| r["split"] == "sequential"), "{t3:?}");
     assert_eq!(t3[0]["paper_accuracy"].as_f64(), Some(98.9));
@@ -101,7 +122,7 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         Some("Table III, CFRA (full), Cornell")
     );
     let protocols: Vec<&str> = t1.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
-    assert_eq!(protocols, ["compat", "strict", "compat", "strict"]);
+    assert_eq!(protocols, ["compat", "strict"].repeat(4));
     assert_eq!(t1[0]["paper_accuracy"].as_f64(), Some(94.4));
     let variants: Vec<&str> = t3
         .iter()
@@ -116,9 +137,10 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         "Table III",
         "generated Cornell-layout data",
         "generated Jacquard-layout data",
-        "| cornell (generated) | image-wise | compat |",
-        "| cornell (generated) | object-wise (beyond the paper) | compat |",
-        "| jacquard (generated) | image-wise | strict |",
+        "| cornell (generated) | image-wise | CFRA | compat |",
+        "| cornell (generated) | image-wise | GR-ConvNet | compat |",
+        "| cornell (generated) | object-wise (beyond the paper) | CFRA | compat |",
+        "| jacquard (generated) | image-wise | GR-ConvNet | strict |",
         "| cornell (generated) | sequential | no-ra | compat |",
         "panels.png",
         "curves.png",

@@ -103,6 +103,9 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
     split.check_dataset(&dataset)?;
     let o = &args.options;
     let settings = o.settings()?;
+    if settings.arch != cfra::model::Arch::Cfra {
+        anyhow::bail!("--arch {}: ablate trains CFRA's variants", settings.arch);
+    }
     cfra::output::check_not_input(
         ("-o", &args.output),
         &[("--dataset", &args.dataset), ("--split", &args.split)],

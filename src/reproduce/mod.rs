@@ -23,7 +23,7 @@ use crate::dataset::split::{self, Split, SplitConfig, SplitMode};
 use crate::dataset::synth::{self, Layout, SynthConfig};
 use crate::dataset::{Dataset, Format};
 use crate::model::checkpoint;
-use crate::model::Variant;
+use crate::model::{Arch, Variant};
 use crate::train::{self, TrainConfig, TrainSummary};
 use crate::{Error, Protocol, Result};
 use candle_core::Device;
@@ -46,6 +46,10 @@ pub struct ReproConfig {
     pub clutter: Option<DatasetSettings>,
     #[serde(default)]
     pub ablation: AblationSettings,
+    /// Networks trained and evaluated beside CFRA on every split of Tables I and II, with the same data,
+    /// split, budget and protocol (`["grconvnet"]`).
+    #[serde(default)]
+    pub baselines: Vec<Arch>,
     /// Test images in each dataset's figure of sample panels.
     #[serde(default = "default_panels")]
     pub panels: usize,
@@ -150,13 +154,27 @@ impl Default for AblationSettings {
 
 impl ReproConfig {
     pub fn parse(text: &str, origin: &Path) -> Result<Self> {
-        toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start].lines().count().max(1))
-                .unwrap_or(0);
-            Error::parse(origin, line, e.message().to_string())
-        })
+        toml::from_str(text)
+            .map_err(|e| {
+                let line = e
+                    .span()
+                    .map(|s| text[..s.start].lines().count().max(1))
+                    .unwrap_or(0);
+                Error::parse(origin, line, e.message().to_string())
+            })
+            .and_then(|cfg: ReproConfig| {
+                let problem = if cfg.train.arch != Arch::Cfra {
+                    Some("`train.arch`: the tables' network is CFRA; list others in `baselines`")
+                } else if cfg.baselines.contains(&Arch::Cfra) {
+                    Some("`baselines`: CFRA is the tables' own network, not a baseline")
+                } else {
+                    None
+                };
+                match problem {
+                    Some(p) => Err(Error::format(origin, p)),
+                    None => Ok(cfg),
+                }
+            })
     }
 
     /// The configured datasets by name, in table order.
@@ -178,6 +196,9 @@ pub struct Row {
     pub table: String,
     pub dataset: String,
     pub split: String,
+    /// The network (`cfra`, or a baseline such as `grconvnet`; rows of older reports: `cfra`).
+    #[serde(default)]
+    pub network: Arch,
     pub protocol: String,
     pub variant: String,
     pub accuracy: f64,
@@ -301,10 +322,9 @@ pub fn train_and_evaluate(
             variant.name()
         )));
     }
-    if settings.arch != crate::model::Arch::Cfra {
+    if settings.arch != Arch::Cfra && variant != Variant::Full {
         return Err(Error::Invalid(format!(
-            "`arch` is {}: the reproduction's tables and ablations train CFRA (baseline rows are not \
-             written yet; train a baseline with `cfra train`)",
+            "`arch` is {}: the ablation variants are CFRA's",
             settings.arch
         )));
     }
@@ -436,6 +456,7 @@ pub fn ablation_rows(
                 table: "III",
                 dataset,
                 split,
+                network: Arch::Cfra,
                 variant: v.name(),
                 data,
                 paper_accuracy: paper::ablation(dataset, split, v.name()),
@@ -646,12 +667,39 @@ pub fn run(
                     table,
                     dataset: name,
                     split: mode_name(mode),
+                    network: Arch::Cfra,
                     variant: "full",
                     data: &data,
                     paper_accuracy: paper::accuracy(name, mode_name(mode)),
                     paper_ms: Some(paper::FULL_MS),
                 };
                 outcome.rows.extend(report::rows_of(&cx, &full));
+                for &arch in &cfg.baselines {
+                    let baseline = TrainSettings {
+                        arch,
+                        ..settings.clone()
+                    };
+                    let e = train_and_evaluate(
+                        &dir,
+                        &dataset,
+                        &split_path,
+                        &split,
+                        0,
+                        Variant::Full,
+                        &baseline,
+                        &runs,
+                        &format!("{label}-{}", arch.name()),
+                        device,
+                        observer,
+                    )?;
+                    let cx = report::RowContext {
+                        network: arch,
+                        paper_accuracy: paper::baseline_accuracy(arch, name, mode_name(mode)),
+                        paper_ms: None,
+                        ..cx
+                    };
+                    outcome.rows.extend(report::rows_of(&cx, &e));
+                }
                 outcome.figures.extend(figures(
                     &full,
                     &dataset,

@@ -12,6 +12,7 @@
 //!
 //! Where the paper contradicts itself (docs/reproduction.md lists each case) the tables' value is used.
 
+use crate::model::Arch;
 use serde::Serialize;
 
 /// One number the paper prints.
@@ -34,6 +35,18 @@ pub fn accuracy(dataset: &str, split: &str) -> Option<PaperValue> {
         ("cornell", "image-wise") => Some(value("I", "CFRA (ours), IW", 94.4)),
         ("cornell", "sequential") => Some(value("I", "CFRA (ours), OW", 98.9)),
         ("jacquard", "image-wise") => Some(value("II", "CFRA (ours)", 94.2)),
+        _ => None,
+    }
+}
+
+/// Tables I and II's rows for the baselines, beside our run of the same network on `split` (values as
+/// the baselines issue quotes the paper's tables: GR-ConvNet 91.5 IW / 95.5 OW on Cornell, 91.8 on
+/// Jacquard with RGB input; the paper gives no time for them).
+pub fn baseline_accuracy(arch: Arch, dataset: &str, split: &str) -> Option<PaperValue> {
+    match (arch, dataset, split) {
+        (Arch::GrConvNet, "cornell", "image-wise") => Some(value("I", "GR-ConvNet, IW", 91.5)),
+        (Arch::GrConvNet, "cornell", "sequential") => Some(value("I", "GR-ConvNet, OW", 95.5)),
+        (Arch::GrConvNet, "jacquard", "image-wise") => Some(value("II", "GR-ConvNet (RGB)", 91.8)),
         _ => None,
     }
 }

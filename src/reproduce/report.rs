@@ -8,10 +8,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// What a row is measured on and what it stands beside.
+#[derive(Clone, Copy)]
 pub struct RowContext<'a> {
     pub table: &'a str,
     pub dataset: &'a str,
     pub split: &'a str,
+    pub network: crate::model::Arch,
     pub variant: &'a str,
     pub data: &'a DataInfo,
     pub paper_accuracy: Option<PaperValue>,
@@ -26,6 +28,7 @@ pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
             table: cx.table.to_string(),
             dataset: cx.dataset.to_string(),
             split: cx.split.to_string(),
+            network: cx.network,
             protocol: ev.protocol.name().to_string(),
             variant: cx.variant.to_string(),
             accuracy: 100.0 * ev.summary.accuracy,
@@ -121,23 +124,25 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
 }
 
-/// Table I or II: one line a (dataset, split, protocol).
+/// Table I or II: one line a (dataset, split, network, protocol).
 pub fn dataset_table(rows: &[Row], table: &str) -> String {
     let rows: Vec<&Row> = rows.iter().filter(|r| r.table == table).collect();
     let mut s = data_line(&rows);
-    s.push_str("| dataset | split | protocol | accuracy % | IoU 0.25 / 0.30 / 0.35 / 0.40 % | test images | optimiser steps | images seen | network ms / image (this CPU) | paper accuracy % (table, row) | paper ms (RTX 3090) |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| dataset | split | network | protocol | accuracy % | IoU 0.25 / 0.30 / 0.35 / 0.40 % | test images | parameters | optimiser steps | images seen | network ms / image (this CPU) | paper accuracy % (table, row) | paper ms (RTX 3090) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let sweep: Vec<String> = r.sweep.iter().map(|a| format!("{a:.1}")).collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
             dataset_cell(r),
             split_cell(r),
+            r.network.title(),
             r.protocol,
             accuracy(r),
             sweep.join(" / "),
             r.test_images,
+            r.parameters,
             r.steps,
             r.images_seen,
             r.ms_per_image,
