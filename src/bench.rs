@@ -176,7 +176,7 @@ pub fn model_speed(
     use candle_core::Tensor;
     let config = &spec.config;
     let (net, varmap) = spec.build(0, dev)?;
-    let weights = net.recipe(crate::Protocol::Compat).loss_weights;
+    let recipe = net.recipe(crate::Protocol::Compat);
     let s = config.input_size;
     let mut rng = Rng::new(7);
     let mut random =
@@ -197,7 +197,13 @@ pub fn model_speed(
     let mut adam = Adam::new(&varmap, 1e-4)?;
     let step = timed(runs, &mut || {
         let out = net.train_maps(&x8, adam.step)?;
-        let (total, _) = crate::model::loss::loss_with(&out, &y8, weights, Kernels::Fast)?;
+        let (total, _) = crate::model::loss::loss_with(
+            &out,
+            &y8,
+            recipe.loss,
+            recipe.loss_weights,
+            Kernels::Fast,
+        )?;
         adam.backward_step(&total)
     });
     if let Some(e) = failure {

@@ -188,6 +188,9 @@ pub struct ViewPolicy {
     /// The opening (view pixels) that a width target of 1 stands for: [`WIDTH_SCALE`] for CFRA; the
     /// network's `Recipe` says (GR-ConvNet's authors train on half the output size).
     pub target_width: f64,
+    /// The side (image pixels) of the window cropped from a Cornell-style image: [`CORNELL_CROP`] for
+    /// CFRA and GR-ConvNet, 300 for GG-CNN (the network's `Recipe`).
+    pub window: usize,
 }
 
 /// The window for a picture (before augmentation).
@@ -208,7 +211,7 @@ pub fn base_view(
             size,
         };
     }
-    let crop = CORNELL_CROP.min(width).min(height);
+    let crop = policy.window.min(width).min(height);
     let (cx, cy) = match policy.protocol {
         Protocol::Compat if !truths.is_empty() => {
             // The reference: centre = mean of all corners, truncated; left = max(0, min(cx - 112, W - 224)).
@@ -414,6 +417,7 @@ pub fn display_view(
         augment: false,
         normalisation: Normalisation::default(),
         target_width: WIDTH_SCALE,
+        window: CORNELL_CROP,
     };
     let view = base_view(dataset.format.framing(), w, h, &truths, &policy);
     let planar = resample(&data, w, h, 3, &view);

@@ -49,6 +49,7 @@ impl<'a> Predictor<'a> {
             augment: false,
             normalisation: self.net.normalisation(),
             target_width: self.net.recipe(protocol).target_width,
+            window: self.net.recipe(protocol).window,
         }
     }
 

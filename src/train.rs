@@ -30,7 +30,7 @@ use crate::metric;
 use crate::model::checkpoint::{self, Partial, RunRecord, Sidecar};
 use crate::model::kernels::Kernels;
 pub use crate::model::settings::TrainSettings;
-use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Variant};
+use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
 use crate::pipeline::{load_example, Example, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
@@ -422,8 +422,8 @@ struct Run<'a> {
     run_record: RunRecord,
     spec: NetworkSpec,
     net: Box<dyn GraspNet>,
-    /// The loss weights the network's authors train with.
-    loss_weights: [f64; 4],
+    /// How the network's authors train it (its loss and weights).
+    recipe: Recipe,
     varmap: candle_nn::VarMap,
     adam: Adam,
     policy: ViewPolicy,
@@ -504,10 +504,11 @@ impl<'a> Run<'a> {
                 augment: cfg.settings.augment,
                 normalisation: net.normalisation(),
                 target_width: recipe.target_width,
+                window: recipe.window,
             },
             spec,
             net,
-            loss_weights: recipe.loss_weights,
+            recipe,
             varmap,
             adam,
             images_per_epoch: plan.iter().map(|b| b.len).sum(),
@@ -584,7 +585,8 @@ impl<'a> Run<'a> {
             Rng::new(cfg.settings.seed ^ self.adam.step.wrapping_mul(0x2545_f491_4f6c_dd1d))
                 .next_u64();
         let out = self.net.train_maps(&x, noise)?;
-        let (total, parts) = loss_with(&out, &y, self.loss_weights, Kernels::Fast)?;
+        let recipe = &self.recipe;
+        let (total, parts) = loss_with(&out, &y, recipe.loss, recipe.loss_weights, Kernels::Fast)?;
         let value = total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(Error::Invalid(format!(

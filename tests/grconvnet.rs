@@ -46,6 +46,7 @@ fn published() -> Option<Published> {
         augment: false,
         normalisation: Normalisation::SharedMean,
         target_width: cfra::pipeline::WIDTH_SCALE,
+        window: cfra::pipeline::CORNELL_CROP,
     };
     Some(Published {
         models,

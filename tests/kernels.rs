@@ -380,6 +380,40 @@ fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
 }
 
 #[test]
+fn gg_cnn_gives_the_same_maps_and_gradients_on_both_paths() {
+    let (model, varmap) = cfra::model::ggcnn::build(1, 96, 5, &Device::Cpu).unwrap();
+    let x = random(&[2, 1, 96, 96], 41);
+    for train in [false, true] {
+        let ctx = |kernels| Ctx { train, kernels };
+        let a = model.run(&x, ctx(Kernels::Fast)).unwrap();
+        let b = model.run(&x, ctx(Kernels::Candle)).unwrap();
+        assert_eq!(a.dims(), &[2, 4, 96, 96]);
+        let d = max_diff(&a, &b);
+        assert!(d < 1e-4, "train={train}: maps differ by {d}");
+        if !train {
+            continue;
+        }
+        let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+        let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+        for (name, v) in cfra::model::adam::trainable(&varmap) {
+            let (p, q) = (
+                ga.get(v.as_tensor()).unwrap(),
+                gb.get(v.as_tensor()).unwrap(),
+            );
+            let scale = q.abs().unwrap().max_all().unwrap();
+            let scale = scale.to_scalar::<f32>().unwrap();
+            let d = max_diff(p, q);
+            assert!(
+                d <= 1e-6 + 1e-2 * scale,
+                "gradient of {name} differs by {d} (largest {scale})"
+            );
+        }
+    }
+    // Its layers give back only a multiple of 12.
+    assert!(cfra::model::ggcnn::build(1, 224, 5, &Device::Cpu).is_err());
+}
+
+#[test]
 fn fused_element_wise_ops_match_candle_and_finite_differences() {
     let dims = [2, 3, 5, 4];
     let (a, b, c) = (var(&dims, 21), var(&dims, 22), var(&dims, 23));

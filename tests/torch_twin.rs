@@ -1,4 +1,4 @@
-//! The PyTorch twins (tools/torch/cfra.py, tools/torch/grconvnet.py) against the Candle networks: the
+//! The PyTorch twins (tools/torch/cfra.py, grconvnet.py, ggcnn.py) against the Candle networks: the
 //! same checkpoint gives the same maps on both sides, and weights written back by PyTorch load here and
 //! give them again. Skips when python3 with torch and safetensors is not installed.
 
@@ -189,4 +189,34 @@ fn gr_convnet_twin_gives_the_same_maps_both_ways() {
         let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
         assert!(max_diff(&maps(back.as_ref(), &x), &ours) <= 1e-6);
     }
+}
+
+#[test]
+fn gg_cnn_twin_gives_the_same_maps() {
+    if !python_has("torch, safetensors, numpy") {
+        return;
+    }
+    use cfra::model::Arch;
+    let dir = tempfile::tempdir().unwrap();
+    let dev = Device::Cpu;
+    let input = Input::Depth;
+    let (model, varmap) = cfra::model::ggcnn::build(1, 96, 31, &dev).unwrap();
+    let x = Tensor::randn(0f32, 1f32, (2, 1, 96, 96), &dev).unwrap();
+    let config = Config {
+        input_size: 96,
+        ..Config::tiny()
+    };
+    let side = Sidecar {
+        arch: Arch::GgCnn,
+        ..sidecar(&config, Variant::Full, input)
+    };
+    checkpoint::save(dir.path(), "ggcnn", &varmap, &Default::default(), &side).unwrap();
+    let input_path = dir.path().join("ggcnn.input.npz");
+    let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    cfra::npz::write_npz(&input_path, &[("x", &[2, 1, 96, 96], &xs)]).unwrap();
+    let resaved = dir.path().join("ggcnn-torch.safetensors");
+    let theirs = maps_of_python(dir.path(), "ggcnn", &input_path, &resaved);
+    let ours = maps(&model, &x);
+    let d = max_diff(&ours, &theirs);
+    assert!(d <= 1e-4, "Candle and PyTorch maps differ by {d}");
 }

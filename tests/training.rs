@@ -364,3 +364,38 @@ fn gr_convnet_trains_resumes_exactly_and_evaluates_as_its_sidecar_says() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("--arch cfra but"), "{}", stderr(&out));
 }
+
+#[test]
+fn gg_cnn_trains_at_a_size_its_layers_close_on_and_evaluates_from_its_sidecar() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path(), 12);
+    let run = dir.path().join("ggcnn");
+    // 64 is not a multiple of 12: refused before anything is written, naming the setting.
+    let out = train(&ds, &split, &run, &["--arch", "ggcnn"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--input-size"), "{}", stderr(&out));
+    assert!(!run.exists());
+    let args = ["--arch", "ggcnn", "--input-size", "96", "--epochs", "3"];
+    let out = train(&ds, &split, &run, &args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let log = fs::read_to_string(run.join("log.csv")).unwrap();
+    let losses: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(losses[2] < losses[0], "loss {losses:?}");
+    let out = cfra(&[
+        "eval",
+        "--model",
+        run.to_str().unwrap(),
+        "--dataset",
+        &ds,
+        "--split",
+        &split,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(report["model"]["arch"], "ggcnn");
+}

@@ -25,7 +25,8 @@ pub struct BenchArgs {
     /// Skip the network timings (data figures and sizes only).
     #[arg(long)]
     no_model: bool,
-    /// The network timed: cfra (the variants above) or grconvnet (at the preset's input size).
+    /// The network timed: cfra (the variants above), grconvnet (at the preset's input size) or ggcnn
+    /// (at its authors' 300).
     #[arg(long, default_value = "cfra")]
     arch: Arch,
     /// GR-ConvNet's channel size.
@@ -59,8 +60,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if !args.no_model {
         let variants = match args.arch {
             Arch::Cfra => variants(&args.variants)?,
-            Arch::GrConvNet => vec![Variant::Full],
+            _ => vec![Variant::Full],
         };
+        // GG-CNN runs at its authors' size (its layers close only on multiples of 12).
+        let mut config = config.clone();
+        if args.arch == Arch::GgCnn {
+            config.input_size = cfra::model::ggcnn::AUTHORS_SIZE;
+        }
         for variant in variants {
             let grconvnet = args.arch == Arch::GrConvNet;
             let spec = NetworkSpec {

@@ -556,27 +556,7 @@ impl Cfra {
             y = ra.run(&y, ctx)?;
         }
         let y = self.up2.run(&self.up1.run(&y, ctx)?, ctx)?;
-        if ctx.kernels == Kernels::Candle {
-            let maps: Vec<Tensor> = self
-                .heads
-                .iter()
-                .map(|h| h.forward(&y))
-                .collect::<Result<_>>()?;
-            return Tensor::cat(&maps, 1);
-        }
-        // Fused heads: one 4-channel 1x1 convolution with the four heads' weights.
-        let weights: Vec<Tensor> = self.heads.iter().map(|h| h.weight().clone()).collect();
-        let biases: Vec<Tensor> = self
-            .heads
-            .iter()
-            .filter_map(|h| h.bias().cloned())
-            .collect();
-        let head = Conv2d::new(
-            Tensor::cat(&weights, 0)?,
-            Some(Tensor::cat(&biases, 0)?),
-            Default::default(),
-        );
-        kernels::conv2d(&head, &y, ctx)
+        kernels::heads(&self.heads, &y, ctx)
     }
 }
 

@@ -18,7 +18,7 @@
 //! reorders the pipeline's R, G, B, depth planes to that.
 
 use super::kernels::{self, Ctx, Kernels};
-use candle_core::{Module, Result, Tensor};
+use candle_core::{Result, Tensor};
 use candle_nn::{
     batch_norm, conv2d, conv_transpose2d, BatchNorm, BatchNormConfig, Conv2d, Conv2dConfig,
     ConvTranspose2d, ConvTranspose2dConfig, VarBuilder,
@@ -201,25 +201,7 @@ impl GrConvNet {
                 .collect::<Result<_>>()?;
             return Tensor::cat(&maps, 1);
         }
-        if ctx.kernels == Kernels::Candle {
-            let maps: Vec<Tensor> = self
-                .heads
-                .iter()
-                .map(|h| h.forward(&y))
-                .collect::<Result<_>>()?;
-            return Tensor::cat(&maps, 1);
-        }
-        // The four heads as one 4-channel 2x2 convolution.
-        let cat = |f: &dyn Fn(&Conv2d) -> Option<Tensor>| -> Result<Tensor> {
-            let parts: Vec<Tensor> = self.heads.iter().filter_map(f).collect();
-            Tensor::cat(&parts, 0)
-        };
-        let head = Conv2d::new(
-            cat(&|h| Some(h.weight().clone()))?,
-            Some(cat(&|h| h.bias().cloned())?),
-            Default::default(),
-        );
-        kernels::conv2d(&head, &y, ctx)
+        kernels::heads(&self.heads, &y, ctx)
     }
 }
 
@@ -271,8 +253,9 @@ pub fn build(
     Ok((net, varmap))
 }
 
-/// The authors' initialisation (see [`build`]), in name order from one generator.
-fn initialise(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
+/// The authors' initialisation (see [`build`]), in name order from one generator; GG-CNN's authors
+/// use the same rule.
+pub(super) fn initialise(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
     let data = varmap.data().lock().expect("var map lock");
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
@@ -376,11 +359,13 @@ impl super::GraspNet for GrConvNet {
     /// by, so decoded widths are the openings trained on).
     fn recipe(&self, protocol: crate::Protocol) -> super::Recipe {
         super::Recipe {
+            loss: super::LossKind::SmoothL1,
             loss_weights: [1.0; 4],
             target_width: match protocol {
                 crate::Protocol::Compat => self.input_size as f64 / 2.0,
                 crate::Protocol::Strict => crate::pipeline::WIDTH_SCALE,
             },
+            window: crate::pipeline::CORNELL_CROP,
         }
     }
 }

@@ -1,11 +1,12 @@
 //! The networks and what they need: [`cfra`] (the architecture and its variants), [`grconvnet`] (the
-//! GR-ConvNet baseline), [`GraspNet`] (what training and evaluation need of either), [`init`]
+//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN baseline), [`GraspNet`] (what training and evaluation need of either), [`init`]
 //! (deterministic initialisation), [`adam`] (the optimiser, with state that checkpoints can hold),
 //! [`checkpoint`], [`settings`] (a training run's settings).
 
 pub mod adam;
 pub mod cfra;
 pub mod checkpoint;
+pub mod ggcnn;
 pub mod grconvnet;
 pub mod init;
 pub mod kernels;
@@ -23,15 +24,17 @@ pub enum Arch {
     #[default]
     Cfra,
     GrConvNet,
+    GgCnn,
 }
 
 impl Arch {
-    pub const ALL: [Arch; 2] = [Arch::Cfra, Arch::GrConvNet];
+    pub const ALL: [Arch; 3] = [Arch::Cfra, Arch::GrConvNet, Arch::GgCnn];
 
     pub fn name(self) -> &'static str {
         match self {
             Arch::Cfra => "cfra",
             Arch::GrConvNet => "grconvnet",
+            Arch::GgCnn => "ggcnn",
         }
     }
 
@@ -40,6 +43,7 @@ impl Arch {
         match self {
             Arch::Cfra => "CFRA",
             Arch::GrConvNet => "GR-ConvNet",
+            Arch::GgCnn => "GG-CNN",
         }
     }
 }
@@ -50,7 +54,7 @@ impl std::str::FromStr for Arch {
         Arch::ALL
             .into_iter()
             .find(|a| a.name() == s)
-            .ok_or_else(|| format!("unknown architecture {s:?}: expected cfra or grconvnet"))
+            .ok_or_else(|| format!("unknown architecture {s:?}: expected cfra, grconvnet or ggcnn"))
     }
 }
 
@@ -97,16 +101,33 @@ impl NetworkSpec {
                     grconvnet::build(config, self.config.input_size, dropout, seed, device)?;
                 Ok((Box::new(net), varmap))
             }
+            Arch::GgCnn => {
+                let channels = self.input.channels();
+                let (net, varmap) = ggcnn::build(channels, self.config.input_size, seed, device)?;
+                Ok((Box::new(net), varmap))
+            }
         }
     }
 }
 
-/// How a network is trained, as its authors did: the loss weights of the four maps (q, cos, sin,
-/// width) and the opening a width target of 1 stands for.
+/// The per-map loss a network trains with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossKind {
+    /// Smooth L1 (beta 1): CFRA, GR-ConvNet.
+    SmoothL1,
+    /// Mean squared error: GG-CNN.
+    SquaredError,
+}
+
+/// How a network is trained and fed, as its authors did: the loss and its weights of the four maps (q,
+/// cos, sin, width), the opening a width target of 1 stands for, and the side of the window cropped
+/// from a Cornell-style image (before resampling to the input size).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Recipe {
+    pub loss: LossKind,
     pub loss_weights: [f64; 4],
     pub target_width: f64,
+    pub window: usize,
 }
 
 /// What training and evaluation need of a grasp network, whichever architecture: the input it takes
@@ -148,8 +169,10 @@ impl GraspNet for Cfra {
     /// The paper's loss weights (Q 1.2) and the reference's width scale.
     fn recipe(&self, _protocol: crate::Protocol) -> Recipe {
         Recipe {
+            loss: LossKind::SmoothL1,
             loss_weights: loss::CFRA_WEIGHTS,
             target_width: crate::pipeline::WIDTH_SCALE,
+            window: crate::pipeline::CORNELL_CROP,
         }
     }
 }

@@ -83,9 +83,14 @@ impl TrainSettings {
         if grconvnet && !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("`dropout` is {}: must be in [0, 1)", self.dropout));
         }
+        let config = self.network()?;
+        if self.arch == Arch::GgCnn {
+            super::ggcnn::check_input_size(config.input_size)
+                .map_err(|e| format!("`input_size`: {e}"))?;
+        }
         Ok(NetworkSpec {
             arch: self.arch,
-            config: self.network()?,
+            config,
             variant,
             input: self.input,
             channel_size: grconvnet.then_some(self.channel_size),

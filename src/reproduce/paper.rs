@@ -41,12 +41,15 @@ pub fn accuracy(dataset: &str, split: &str) -> Option<PaperValue> {
 
 /// Tables I and II's rows for the baselines, beside our run of the same network on `split` (values as
 /// the baselines issue quotes the paper's tables: GR-ConvNet 91.5 IW / 95.5 OW on Cornell, 91.8 on
-/// Jacquard with RGB input; the paper gives no time for them).
+/// Jacquard with RGB input; GG-CNN 73.0 / 69.0 and 84.0; the paper gives no time for them).
 pub fn baseline_accuracy(arch: Arch, dataset: &str, split: &str) -> Option<PaperValue> {
     match (arch, dataset, split) {
         (Arch::GrConvNet, "cornell", "image-wise") => Some(value("I", "GR-ConvNet, IW", 91.5)),
         (Arch::GrConvNet, "cornell", "sequential") => Some(value("I", "GR-ConvNet, OW", 95.5)),
         (Arch::GrConvNet, "jacquard", "image-wise") => Some(value("II", "GR-ConvNet (RGB)", 91.8)),
+        (Arch::GgCnn, "cornell", "image-wise") => Some(value("I", "GG-CNN, IW", 73.0)),
+        (Arch::GgCnn, "cornell", "sequential") => Some(value("I", "GG-CNN, OW", 69.0)),
+        (Arch::GgCnn, "jacquard", "image-wise") => Some(value("II", "GG-CNN", 84.0)),
         _ => None,
     }
 }

@@ -4,8 +4,8 @@
                                [--arch cfra|grconvnet] [--channel-size 32]
 
 Keys: threads, forward_b1_ms (inference, batch 1), forward_b8_ms_per_image (inference, batch 8),
-train_step_b8_s (forward in training mode, the network's smooth-L1 loss: CFRA's weighted, GR-ConvNet's
-unweighted with its dropout 0.1, backward, Adam step), and
+train_step_b8_s (forward in training mode, the network's loss: CFRA's weighted smooth L1, GR-ConvNet's
+unweighted with its dropout 0.1, GG-CNN's squared error at 300 x 300; backward, Adam step), and
 decode_score_ms (the reference decoding with scipy/scikit-image and the scikit-image rectangle metric on one
 224x224 image, top-1 against 5 truths). Each is the median of --runs runs after one warm-up, on random input.
 """
@@ -25,9 +25,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "..", "tests", "golden"))
 from cfra import PRESETS, Cfra  # noqa: E402
+from ggcnn import GgCnn  # noqa: E402
 from grconvnet import GrConvNet  # noqa: E402
 
-WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0)}
+WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0), "ggcnn": (1.0, 1.0, 1.0, 1.0)}
 
 
 def median_ms(runs, f):
@@ -40,8 +41,11 @@ def median_ms(runs, f):
     return statistics.median(times)
 
 
-def loss(pred, target, weights):
-    per = F.smooth_l1_loss(pred, target, reduction="none", beta=1.0)
+def loss(pred, target, weights, squared=False):
+    if squared:
+        per = F.mse_loss(pred, target, reduction="none")
+    else:
+        per = F.smooth_l1_loss(pred, target, reduction="none", beta=1.0)
     return sum(w * per[:, k].mean() for k, w in enumerate(weights))
 
 
@@ -70,15 +74,17 @@ def main():
     ap.add_argument("--variant", default="full")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet"])
+    ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet", "ggcnn"])
     ap.add_argument("--channel-size", type=int, default=32)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = PRESETS[args.preset]
-    s = cfg["input_size"]
+    s = 300 if args.arch == "ggcnn" else cfg["input_size"]
     if args.arch == "grconvnet":
         model = GrConvNet(3, args.channel_size, 0.1)
+    elif args.arch == "ggcnn":
+        model = GgCnn(3)
     else:
         model = Cfra(cfg, args.variant, 3)
     x1, x8 = torch.randn(1, 3, s, s), torch.randn(8, 3, s, s)
@@ -92,7 +98,7 @@ def main():
 
     def step():
         opt.zero_grad(set_to_none=True)
-        loss(model(x8), y8, WEIGHTS[args.arch]).backward()
+        loss(model(x8), y8, WEIGHTS[args.arch], args.arch == "ggcnn").backward()
         opt.step()
 
     train = median_ms(args.runs, step)

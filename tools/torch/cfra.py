@@ -1,6 +1,6 @@
 """The PyTorch twin of cfra's CFRA network (src/model/cfra.rs): the same layers, the same parameter names, the
 same safetensors checkpoints, so weights trained by either side run on the other. Checkpoints of cfra's
-GR-ConvNet run through its twin, tools/torch/grconvnet.py.
+GR-ConvNet and GG-CNN run through their twins, tools/torch/grconvnet.py and tools/torch/ggcnn.py.
 
   python3 tools/torch/cfra.py maps CHECKPOINT.safetensors INPUT.npz OUTPUT.npz [--resave OUT.safetensors]
 
@@ -229,6 +229,10 @@ def load(path):
 
         net = GrConvNet(CHANNELS[sidecar["input"]], sidecar["channel_size"], sidecar.get("dropout", 0.0))
         model = InPipelineOrder(net)
+    elif sidecar.get("arch") == "ggcnn":
+        from ggcnn import GgCnn
+
+        model = GgCnn(CHANNELS[sidecar["input"]])
     else:
         model = Cfra(cfg, sidecar["variant"], CHANNELS[sidecar["input"]])
     tensors = load_file(path)

@@ -316,6 +316,23 @@ pub fn smooth_l1_means(pred: &Tensor, target: &Tensor, kernels: Kernels) -> Resu
     per.mean(3)?.mean(2)?.mean(0)
 }
 
+/// Four one-channel output heads (q, cos, sin, width; the same kernel size) on `y`, as (B, 4, H, W): on
+/// the fast path one 4-channel convolution with the four heads' weights, else each head and a
+/// concatenation.
+pub fn heads(heads: &[Conv2d; 4], y: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(y) {
+        let maps: Vec<Tensor> = heads.iter().map(|h| h.forward(y)).collect::<Result<_>>()?;
+        return Tensor::cat(&maps, 1);
+    }
+    let weights: Vec<Tensor> = heads.iter().map(|h| h.weight().clone()).collect();
+    let biases: Vec<Tensor> = heads.iter().filter_map(|h| h.bias().cloned()).collect();
+    let bias = (biases.len() == 4)
+        .then(|| Tensor::cat(&biases, 0))
+        .transpose()?;
+    let head = Conv2d::new(Tensor::cat(&weights, 0)?, bias, *heads[0].config());
+    conv2d(&head, y, ctx)
+}
+
 /// External attention's double normalisation of logits (B, N positions, S slots): softmax over the
 /// positions, then division by the sum over the slots (+ 1e-9).
 pub fn attention_norm(logits: &Tensor, ctx: Ctx) -> Result<Tensor> {

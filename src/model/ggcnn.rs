@@ -1,0 +1,167 @@
+//! GG-CNN (Morrison, Corke, Leitner, "Closing the loop for robotic grasping: a real-time, generative
+//! grasp synthesis approach", RSS 2018) as its authors' PyTorch port (`GGCNN` of their `models/ggcnn.py`,
+//! read for its layers), a baseline beside CFRA.
+//!
+//! Layout: three convolutions (9x9 stride 3 to 32 channels, padding 3; 5x5 stride 2 to 16, padding 2;
+//! 3x3 stride 2 to 8, padding 1), three transposed convolutions (3x3 stride 2 to 8, padding 1; 5x5
+//! stride 2 to 16, padding 2; 9x9 stride 3 to 32, padding 3; each with output padding 1), every one with
+//! a bias and a ReLU, no batch norm, then four 2x2 heads (q, cos, sin, width). The sizes close (output
+//! = input) when the input size is a multiple of 12: its authors run it at 300. Parameter names are
+//! theirs (`conv1.weight`, `convt3.bias`, `pos_output.weight`). It runs through the fast CPU kernels
+//! (forward and backward) or candle's own ops; it takes the pipeline's channels as they are (its authors
+//! feed depth alone).
+
+use super::kernels::{self, Ctx, Kernels};
+use candle_core::{Result, Tensor};
+use candle_nn::{
+    conv2d, conv_transpose2d, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig,
+    VarBuilder,
+};
+
+/// The window GG-CNN's authors crop from a Cornell image, and the input size they run it at.
+pub const AUTHORS_SIZE: usize = 300;
+
+/// Why GG-CNN cannot run at `size`, if it cannot.
+pub fn check_input_size(size: usize) -> std::result::Result<(), String> {
+    if size % 12 == 0 && size >= 12 {
+        Ok(())
+    } else {
+        Err(format!(
+            "GG-CNN's layers give back its input size only for a multiple of 12 (its authors': \
+             {AUTHORS_SIZE}), not {size}"
+        ))
+    }
+}
+
+/// The network.
+#[derive(Debug, Clone)]
+pub struct GgCnn {
+    pub input_channels: usize,
+    pub input_size: usize,
+    convs: [Conv2d; 3],
+    convts: [ConvTranspose2d; 3],
+    heads: [Conv2d; 4],
+}
+
+impl GgCnn {
+    pub fn new(input_channels: usize, input_size: usize, vb: VarBuilder) -> Result<Self> {
+        let conv =
+            |cin: usize, cout: usize, k: usize, stride: usize, padding: usize, name: &str| {
+                let cfg = Conv2dConfig {
+                    stride,
+                    padding,
+                    ..Default::default()
+                };
+                conv2d(cin, cout, k, cfg, vb.pp(name))
+            };
+        let convt =
+            |cin: usize, cout: usize, k: usize, stride: usize, padding: usize, name: &str| {
+                let cfg = ConvTranspose2dConfig {
+                    stride,
+                    padding,
+                    output_padding: 1,
+                    dilation: 1,
+                };
+                conv_transpose2d(cin, cout, k, cfg, vb.pp(name))
+            };
+        let head = |name: &str| conv2d(32, 1, 2, Default::default(), vb.pp(name));
+        Ok(GgCnn {
+            input_channels,
+            input_size,
+            convs: [
+                conv(input_channels, 32, 9, 3, 3, "conv1")?,
+                conv(32, 16, 5, 2, 2, "conv2")?,
+                conv(16, 8, 3, 2, 1, "conv3")?,
+            ],
+            convts: [
+                convt(8, 8, 3, 2, 1, "convt1")?,
+                convt(8, 16, 5, 2, 2, "convt2")?,
+                convt(16, 32, 9, 3, 3, "convt3")?,
+            ],
+            heads: [
+                head("pos_output")?,
+                head("cos_output")?,
+                head("sin_output")?,
+                head("width_output")?,
+            ],
+        })
+    }
+
+    /// (B, C, S, S) -> (B, 4, S, S) with the kernels chosen (no batch norm: training and inference
+    /// differ only in that gradients are kept).
+    pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let mut y = x.clone();
+        for conv in &self.convs {
+            y = kernels::conv2d(conv, &y, ctx)?.relu()?;
+        }
+        for convt in &self.convts {
+            y = kernels::conv_transpose2d(convt, &y, ctx)?.relu()?;
+        }
+        kernels::heads(&self.heads, &y, ctx)
+    }
+}
+
+/// A GG-CNN for training, initialised from `seed` as its authors do (see `grconvnet::build`: the same
+/// rule, Xavier uniform weights and PyTorch's default biases).
+pub fn build(
+    input_channels: usize,
+    input_size: usize,
+    seed: u64,
+    device: &candle_core::Device,
+) -> Result<(GgCnn, candle_nn::VarMap)> {
+    check_input_size(input_size).map_err(candle_core::Error::Msg)?;
+    let varmap = candle_nn::VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
+    let net = GgCnn::new(input_channels, input_size, vb)?;
+    super::grconvnet::initialise(&varmap, seed)?;
+    Ok((net, varmap))
+}
+
+impl super::GraspNet for GgCnn {
+    fn arch(&self) -> super::Arch {
+        super::Arch::GgCnn
+    }
+    fn input(&self) -> super::Input {
+        match self.input_channels {
+            1 => super::Input::Depth,
+            3 => super::Input::Rgb,
+            _ => super::Input::Rgbd,
+        }
+    }
+    fn input_size(&self) -> usize {
+        self.input_size
+    }
+    fn normalisation(&self) -> super::Normalisation {
+        super::Normalisation::SharedMean
+    }
+    fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
+        let kernels = Kernels::Fast;
+        self.run(
+            x,
+            Ctx {
+                train: false,
+                kernels,
+            },
+        )
+    }
+    fn train_maps(&self, x: &Tensor, _noise_seed: u64) -> Result<Tensor> {
+        let kernels = Kernels::Fast;
+        self.run(
+            x,
+            Ctx {
+                train: true,
+                kernels,
+            },
+        )
+    }
+    /// Its authors' loss (`compute_loss`: the four mean squared errors, unweighted), width target
+    /// opening / 150, and their 300-pixel Cornell window.
+    fn recipe(&self, _protocol: crate::Protocol) -> super::Recipe {
+        super::Recipe {
+            loss: super::LossKind::SquaredError,
+            loss_weights: [1.0; 4],
+            target_width: crate::pipeline::WIDTH_SCALE,
+            window: AUTHORS_SIZE,
+        }
+    }
+}

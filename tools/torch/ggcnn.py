@@ -1,0 +1,28 @@
+"""The PyTorch twin of cfra's GG-CNN (src/model/ggcnn.rs): its authors' layers and parameter names, so a
+cfra checkpoint of it loads here and gives the same maps. `tools/torch/cfra.py maps` uses it for
+checkpoints whose sidecar says `"arch": "ggcnn"`. As a library: `GgCnn(input_channels)`.
+"""
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class GgCnn(nn.Module):
+    HEADS = ("pos_output", "cos_output", "sin_output", "width_output")
+
+    def __init__(self, input_channels=1):
+        super().__init__()
+        self.conv1 = nn.Conv2d(input_channels, 32, 9, stride=3, padding=3)
+        self.conv2 = nn.Conv2d(32, 16, 5, stride=2, padding=2)
+        self.conv3 = nn.Conv2d(16, 8, 3, stride=2, padding=1)
+        self.convt1 = nn.ConvTranspose2d(8, 8, 3, stride=2, padding=1, output_padding=1)
+        self.convt2 = nn.ConvTranspose2d(8, 16, 5, stride=2, padding=2, output_padding=1)
+        self.convt3 = nn.ConvTranspose2d(16, 32, 9, stride=3, padding=3, output_padding=1)
+        for name in self.HEADS:
+            setattr(self, name, nn.Conv2d(32, 1, 2))
+
+    def forward(self, x):
+        for layer in (self.conv1, self.conv2, self.conv3, self.convt1, self.convt2, self.convt3):
+            x = F.relu(layer(x))
+        return torch.cat([getattr(self, n)(x) for n in self.HEADS], 1)
