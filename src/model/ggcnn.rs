@@ -23,7 +23,7 @@ pub const AUTHORS_SIZE: usize = 300;
 
 /// Why GG-CNN cannot run at `size`, if it cannot.
 pub fn check_input_size(size: usize) -> std::result::Result<(), String> {
-    if size % 12 == 0 && size >= 12 {
+    if size.is_multiple_of(12) && size >= 12 {
         Ok(())
     } else {
         Err(format!(
