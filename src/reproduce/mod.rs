@@ -675,8 +675,15 @@ pub fn run(
                 };
                 outcome.rows.extend(report::rows_of(&cx, &full));
                 for &arch in &cfg.baselines {
+                    // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard
+                    // resize), which its layers also need (a multiple of 12).
+                    let input_size = match arch {
+                        Arch::GgCnn => Some(crate::model::ggcnn::AUTHORS_SIZE),
+                        _ => settings.input_size,
+                    };
                     let baseline = TrainSettings {
                         arch,
+                        input_size,
                         ..settings.clone()
                     };
                     let e = train_and_evaluate(
