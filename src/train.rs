@@ -543,7 +543,13 @@ impl<'a> Run<'a> {
         self.partial = side.partial.clone();
         self.best_epoch = side.best_epoch;
         self.best_acc = side.best_val_accuracy.unwrap_or(f64::NEG_INFINITY);
-        self.log = read_log(&cfg.out.join("log.csv"))?;
+        // A run stopped (Ctrl-C) inside its first epoch has a `last` checkpoint but no log yet.
+        let log = cfg.out.join("log.csv");
+        self.log = if self.start_epoch == 0 && !log.exists() {
+            Vec::new()
+        } else {
+            read_log(&log)?
+        };
         self.log.retain(|r| r.epoch <= self.start_epoch);
         Ok(())
     }

@@ -144,6 +144,8 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         "| cornell (generated) | sequential | no-ra | compat |",
         "panels.png",
         "curves.png",
+        "cornell-image-wise-compare.png",
+        "jacquard-image-wise-compare.png",
     ] {
         assert!(
             report.contains(needle),

@@ -177,11 +177,10 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                     args.output.join(model_name(m))
                 };
                 write_views(&dir, &views, &mut written)?;
-                let arch = if info.arch == "grconvnet" {
-                    "GR-ConvNet"
-                } else {
-                    "CFRA"
-                };
+                let arch = info
+                    .arch
+                    .parse::<cfra::model::Arch>()
+                    .map_or("?", |a| a.title());
                 models.push((format!("{arch} {}", model_name(m)), views));
             }
             if models.len() > 1 {

@@ -630,6 +630,7 @@ pub fn run(
             _ => "I",
         };
         let mut entries = d.splits.clone();
+        let mut drawn_comparison = false;
         let ablation_here = cfg.ablation.datasets.iter().any(|n| n == name);
         let tabled: Vec<SplitMode> = entries.iter().map(SplitEntry::mode).collect();
         if ablation_here && !tabled.contains(&ablation_split) {
@@ -674,6 +675,7 @@ pub fn run(
                     paper_ms: Some(paper::FULL_MS),
                 };
                 outcome.rows.extend(report::rows_of(&cx, &full));
+                let mut compared = vec![(Arch::Cfra, full.clone())];
                 for &arch in &cfg.baselines {
                     // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard
                     // resize), which its layers also need (a multiple of 12).
@@ -706,6 +708,23 @@ pub fn run(
                         ..cx
                     };
                     outcome.rows.extend(report::rows_of(&cx, &e));
+                    compared.push((arch, e));
+                }
+                // One comparison a dataset, on its first tabled split.
+                if !drawn_comparison {
+                    let networks: Vec<(Arch, &Evaluated)> =
+                        compared.iter().map(|(a, e)| (*a, e)).collect();
+                    let figure = comparison_figure(
+                        &networks,
+                        &dataset,
+                        &split,
+                        cfg.panels,
+                        &figures_dir,
+                        &label,
+                        device,
+                    )?;
+                    drawn_comparison = figure.is_some();
+                    outcome.figures.extend(figure);
                 }
                 outcome.figures.extend(figures(
                     &full,
@@ -757,6 +776,54 @@ pub fn run(
     Ok(outcome)
 }
 
+/// A run's `best` checkpoint on the samples `ids` (compat view, its best grasp).
+fn test_views(
+    e: &Evaluated,
+    dataset: &Dataset,
+    ids: &[String],
+    device: &Device,
+) -> Result<Vec<crate::visualize::ImageView>> {
+    let samples = crate::predictor::pick(dataset, ids)?;
+    let (w, _, _) = checkpoint::paths(&e.run, "best");
+    let (net, _) = checkpoint::load_model(&w, device)?;
+    let net = net.as_ref();
+    crate::visualize::sources::from_model(dataset, &samples, net, Protocol::Compat, 1, device)
+}
+
+/// The comparison figure (Figures 6 and 8): each network's best grasp and Q map on the first test
+/// images of a split, one row pair a network.
+fn comparison_figure(
+    networks: &[(Arch, &Evaluated)],
+    dataset: &Dataset,
+    split: &Split,
+    panels: usize,
+    dir: &Path,
+    label: &str,
+    device: &Device,
+) -> Result<Option<(String, PathBuf)>> {
+    let ids: Vec<String> = split.fold(0)?.test.iter().take(panels).cloned().collect();
+    if ids.is_empty() || networks.len() < 2 {
+        return Ok(None);
+    }
+    let models = networks
+        .iter()
+        .map(|(arch, e)| {
+            Ok((
+                arch.title().to_string(),
+                test_views(e, dataset, &ids, device)?,
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let path = dir.join(format!("{label}-compare.png"));
+    crate::visualize::save_png(&path, &crate::visualize::comparison(&models))?;
+    let names: Vec<&str> = networks.iter().map(|(a, _)| a.title()).collect();
+    let caption = format!(
+        "{label}: {} on the same test images (compat view)",
+        names.join(", ")
+    );
+    Ok(Some((caption, path)))
+}
+
 /// The sample panels (first test images, compat view) and the training curves of a run.
 fn figures(
     e: &Evaluated,
@@ -777,17 +844,7 @@ fn figures(
     if ids.is_empty() {
         return Ok(out);
     }
-    let samples = crate::predictor::pick(dataset, &ids)?;
-    let (w, _, _) = checkpoint::paths(&e.run, "best");
-    let (net, _) = checkpoint::load_model(&w, device)?;
-    let views = visualize::sources::from_model(
-        dataset,
-        &samples,
-        net.as_ref(),
-        Protocol::Compat,
-        1,
-        device,
-    )?;
+    let views = test_views(e, dataset, &ids, device)?;
     let grid = dir.join(format!("{label}-panels.png"));
     visualize::save_png(&grid, &visualize::grid(&views))?;
     out.push((
