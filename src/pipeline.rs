@@ -56,6 +56,15 @@ impl Input {
     pub fn needs_depth(self) -> bool {
         self != Input::Rgb
     }
+
+    /// The input of a network that takes `channels` channels (1 depth, 3 RGB, 4 RGB-D).
+    pub fn of_channels(channels: usize) -> Input {
+        match channels {
+            1 => Input::Depth,
+            3 => Input::Rgb,
+            _ => Input::Rgbd,
+        }
+    }
 }
 
 impl std::fmt::Display for Input {

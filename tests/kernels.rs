@@ -269,6 +269,41 @@ fn convolution_and_batch_norm_match_candle_in_training_and_inference() {
     }
 }
 
+/// The gradients of mean(a^2) and of mean(b^2) agree for every trainable variable of `vars`: sums over
+/// whole batches of float32 terms in different orders, so within 1% of the largest. `twin` names the
+/// variable of `b`'s network (the same one where both paths ran on one network). A gradient the fast
+/// path does not give (a bias before a batch norm) must be zero on candle's side, up to rounding.
+fn assert_same_gradients(
+    a: &Tensor,
+    b: &Tensor,
+    vars: &candle_nn::VarMap,
+    twin: &dyn Fn(&str, &Var) -> Var,
+    what: &str,
+) {
+    let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+    let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+    let largest = |t: &Tensor| {
+        t.abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    for (name, v) in cfra::model::adam::trainable(vars) {
+        let q = gb.get(twin(&name, &v).as_tensor()).unwrap();
+        let scale = largest(q);
+        let d = match ga.get(v.as_tensor()) {
+            Some(p) => max_diff(p, q),
+            None => scale,
+        };
+        assert!(
+            d <= 1e-6 + 1e-2 * scale.max(1e-4),
+            "{what}: gradient of {name} differs by {d} (largest {scale})"
+        );
+    }
+}
+
 #[test]
 fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
     let config = net::Config::tiny();
@@ -282,27 +317,8 @@ fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
             let d = max_diff(&a, &b);
             assert!(d < 1e-4, "{variant:?} train={train}: maps differ by {d}");
             if train {
-                let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
-                let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
-                for (name, v) in cfra::model::adam::trainable(&varmap) {
-                    let (p, q) = (
-                        ga.get(v.as_tensor()).unwrap(),
-                        gb.get(v.as_tensor()).unwrap(),
-                    );
-                    // Sums over whole batches of float32 terms in different orders: relative 1%.
-                    let scale = q
-                        .abs()
-                        .unwrap()
-                        .max_all()
-                        .unwrap()
-                        .to_scalar::<f32>()
-                        .unwrap();
-                    let d = max_diff(p, q);
-                    assert!(
-                        d <= 1e-6 + 1e-2 * scale,
-                        "{variant:?}: gradient of {name} differs by {d} (largest {scale})"
-                    );
-                }
+                let what = format!("{variant:?}");
+                assert_same_gradients(&a, &b, &varmap, &|_, v| v.clone(), &what);
             }
         }
     }
@@ -341,29 +357,14 @@ fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
         if !train {
             continue;
         }
-        let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
-        let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
         let twins = twin_vars.data().lock().unwrap().clone();
-        for (name, v) in cfra::model::adam::trainable(&varmap) {
-            let q = gb.get(twins[&name].as_tensor()).unwrap();
-            let scale = q.abs().unwrap().max_all().unwrap();
-            let scale = scale.to_scalar::<f32>().unwrap();
-            let d = match ga.get(v.as_tensor()) {
-                Some(p) => max_diff(p, q),
-                // A bias before a batch norm: candle's gradient is zero up to rounding.
-                None => q
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap(),
-            };
-            assert!(
-                d <= 1e-6 + 1e-2 * scale.max(1e-4),
-                "gradient of {name} differs by {d} (largest {scale})"
-            );
-        }
+        assert_same_gradients(
+            &a,
+            &b,
+            &varmap,
+            &|name, _| twins[name].clone(),
+            "GR-ConvNet",
+        );
         let vars = varmap.data().lock().unwrap().clone();
         let mut compared = 0;
         for (name, v) in vars.iter().filter(|(n, _)| n.contains("running_")) {
@@ -393,21 +394,7 @@ fn gg_cnn_gives_the_same_maps_and_gradients_on_both_paths() {
         if !train {
             continue;
         }
-        let ga = a.sqr().unwrap().mean_all().unwrap().backward().unwrap();
-        let gb = b.sqr().unwrap().mean_all().unwrap().backward().unwrap();
-        for (name, v) in cfra::model::adam::trainable(&varmap) {
-            let (p, q) = (
-                ga.get(v.as_tensor()).unwrap(),
-                gb.get(v.as_tensor()).unwrap(),
-            );
-            let scale = q.abs().unwrap().max_all().unwrap();
-            let scale = scale.to_scalar::<f32>().unwrap();
-            let d = max_diff(p, q);
-            assert!(
-                d <= 1e-6 + 1e-2 * scale,
-                "gradient of {name} differs by {d} (largest {scale})"
-            );
-        }
+        assert_same_gradients(&a, &b, &varmap, &|_, v| v.clone(), "GG-CNN");
     }
     // Its layers give back only a multiple of 12.
     assert!(cfra::model::ggcnn::build(1, 224, 5, &Device::Cpu).is_err());

@@ -39,6 +39,33 @@ fn train(ds: &str, split: &str, out: &Path, extra: &[&str]) -> std::process::Out
     cfra(&args)
 }
 
+/// The training loss of each epoch in a run's log.
+fn epoch_losses(run: &Path) -> Vec<f64> {
+    let log = fs::read_to_string(run.join("log.csv")).unwrap();
+    log.lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// `cfra eval --model RUN --json` on the split's test set, as JSON.
+fn eval_json(run: &Path, ds: &str, split: &str) -> serde_json::Value {
+    let model = run.to_str().unwrap();
+    let args = [
+        "eval",
+        "--model",
+        model,
+        "--dataset",
+        ds,
+        "--split",
+        split,
+        "--json",
+    ];
+    let out = cfra(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    serde_json::from_str(&stdout(&out)).unwrap()
+}
+
 fn tensors(path: &Path) -> Vec<(String, Vec<f32>)> {
     let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu).unwrap();
     let mut v: Vec<(String, Vec<f32>)> = map
@@ -248,12 +275,7 @@ fn tiny_network_learns_a_handful_of_samples() {
         run.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    let log = fs::read_to_string(run.join("log.csv")).unwrap();
-    let losses: Vec<f64> = log
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
+    let losses = epoch_losses(&run);
     assert_eq!(losses.len(), 120);
     assert!(
         losses[119] < 0.5 * losses[0],
@@ -302,12 +324,7 @@ fn gr_convnet_trains_resumes_exactly_and_evaluates_as_its_sidecar_says() {
     let straight = dir.path().join("straight");
     let out = train(&ds, &split, &straight, &gr);
     assert!(out.status.success(), "{}", stderr(&out));
-    let log = fs::read_to_string(straight.join("log.csv")).unwrap();
-    let losses: Vec<f64> = log
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
+    let losses = epoch_losses(&straight);
     assert!(losses[3] < losses[0], "loss {losses:?}");
     let resumed = dir.path().join("resumed");
     let out = train(
@@ -335,18 +352,7 @@ fn gr_convnet_trains_resumes_exactly_and_evaluates_as_its_sidecar_says() {
         "{}",
         stderr(&out)
     );
-    let out = cfra(&[
-        "eval",
-        "--model",
-        straight.to_str().unwrap(),
-        "--dataset",
-        &ds,
-        "--split",
-        &split,
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let report = eval_json(&straight, &ds, &split);
     assert_eq!(report["model"]["arch"], "grconvnet");
     assert_eq!(report["model"]["channel_size"], 8);
     // Naming the other architecture is an error, not a silent reinterpretation.
@@ -378,24 +384,8 @@ fn gg_cnn_trains_at_a_size_its_layers_close_on_and_evaluates_from_its_sidecar() 
     let args = ["--arch", "ggcnn", "--input-size", "96", "--epochs", "3"];
     let out = train(&ds, &split, &run, &args);
     assert!(out.status.success(), "{}", stderr(&out));
-    let log = fs::read_to_string(run.join("log.csv")).unwrap();
-    let losses: Vec<f64> = log
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
+    let losses = epoch_losses(&run);
     assert!(losses[2] < losses[0], "loss {losses:?}");
-    let out = cfra(&[
-        "eval",
-        "--model",
-        run.to_str().unwrap(),
-        "--dataset",
-        &ds,
-        "--split",
-        &split,
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let report = eval_json(&run, &ds, &split);
     assert_eq!(report["model"]["arch"], "ggcnn");
 }

@@ -122,11 +122,7 @@ impl super::GraspNet for GgCnn {
         super::Arch::GgCnn
     }
     fn input(&self) -> super::Input {
-        match self.input_channels {
-            1 => super::Input::Depth,
-            3 => super::Input::Rgb,
-            _ => super::Input::Rgbd,
-        }
+        super::Input::of_channels(self.input_channels)
     }
     fn input_size(&self) -> usize {
         self.input_size

@@ -332,11 +332,7 @@ impl super::GraspNet for GrConvNet {
         super::Arch::GrConvNet
     }
     fn input(&self) -> super::Input {
-        match self.config.input_channels {
-            1 => super::Input::Depth,
-            3 => super::Input::Rgb,
-            _ => super::Input::Rgbd,
-        }
+        super::Input::of_channels(self.config.input_channels)
     }
     fn input_size(&self) -> usize {
         self.input_size
