@@ -41,11 +41,18 @@ fn pictures_match_their_golden_images() {
     let mut no_maps = b.clone();
     no_maps.maps = None;
     check("grid-rectangles", &visualize::grid(&[no_maps]));
+    // A second network's output on the same two pictures: other predictions and maps.
+    let other = |v: &visualize::ImageView, seed: u64| visualize::ImageView {
+        rgb: v.rgb.clone(),
+        truths: v.truths.clone(),
+        ..synthetic_view(&v.id, 96, seed)
+    };
+    let (a2, b2) = (other(&a, 4), other(&b, 5));
     check(
         "compare",
         &visualize::comparison(&[
             ("model-a".into(), vec![a.clone(), b.clone()]),
-            ("model-b".into(), vec![b, a]),
+            ("model-b".into(), vec![a2, b2]),
         ]),
     );
     let log: Vec<EpochLog> = (1..=12)

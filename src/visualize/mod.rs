@@ -326,15 +326,18 @@ pub fn grid(views: &[ImageView]) -> RgbImage {
     layout(&headers, &rows)
 }
 
-/// Figures 6 and 8: for each model (name, its views of the same images) a rectangle row with each
-/// cell's success and IoU, and a Q row when it has maps; columns images.
+/// Figures 6, 8 and 9: a column a network (its name above), and for each image (its id beside) a row of
+/// the networks' best rectangles (each cell with its success and IoU) and, where they have maps, rows
+/// Q, angle and width on one scale a map. `models` pairs each name with its views of the same images.
 pub fn comparison(models: &[(String, Vec<ImageView>)]) -> RgbImage {
-    let headers: Vec<Vec<String>> = models
-        .first()
-        .map(|(_, vs)| vs.iter().map(|v| vec![v.id.clone()]).collect())
-        .unwrap_or_default();
+    let headers: Vec<Vec<String>> = models.iter().map(|(name, _)| vec![name.clone()]).collect();
+    let all: Vec<ImageView> = models.iter().flat_map(|(_, vs)| vs.iter().cloned()).collect();
+    let width_hi = width_range(&all);
+    let images = models.iter().map(|(_, vs)| vs.len()).min().unwrap_or(0);
     let mut rows = Vec::new();
-    for (name, views) in models {
+    for i in 0..images {
+        let views: Vec<&ImageView> = models.iter().map(|(_, vs)| &vs[i]).collect();
+        let id = views[0].id.clone();
         let cells = views
             .iter()
             .map(|v| {
@@ -351,19 +354,18 @@ pub fn comparison(models: &[(String, Vec<ImageView>)]) -> RgbImage {
             })
             .collect();
         rows.push(Row {
-            label: vec![name.clone(), "rectangles".into()],
+            label: vec![id.clone(), "rectangles".into()],
             cells,
             bar: None,
         });
         if views.iter().any(|v| v.maps.is_some()) {
-            rows.push(Row {
-                label: vec![name.clone(), "Q".into()],
-                cells: views
-                    .iter()
-                    .map(|v| map_cell(v, MapKind::Quality, 1.0))
-                    .collect(),
-                bar: Some((MapKind::Quality, 1.0)),
-            });
+            for kind in MapKind::ALL {
+                rows.push(Row {
+                    label: vec![id.clone(), kind.label().into()],
+                    cells: views.iter().map(|v| map_cell(v, kind, width_hi)).collect(),
+                    bar: Some((kind, width_hi)),
+                });
+            }
         }
     }
     layout(&headers, &rows)
