@@ -331,7 +331,10 @@ pub fn grid(views: &[ImageView]) -> RgbImage {
 /// Q, angle and width on one scale a map. `models` pairs each name with its views of the same images.
 pub fn comparison(models: &[(String, Vec<ImageView>)]) -> RgbImage {
     let headers: Vec<Vec<String>> = models.iter().map(|(name, _)| vec![name.clone()]).collect();
-    let all: Vec<ImageView> = models.iter().flat_map(|(_, vs)| vs.iter().cloned()).collect();
+    let all: Vec<ImageView> = models
+        .iter()
+        .flat_map(|(_, vs)| vs.iter().cloned())
+        .collect();
     let width_hi = width_range(&all);
     let images = models.iter().map(|(_, vs)| vs.len()).min().unwrap_or(0);
     let mut rows = Vec::new();
