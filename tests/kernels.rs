@@ -381,23 +381,32 @@ fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
 }
 
 #[test]
-fn gg_cnn_gives_the_same_maps_and_gradients_on_both_paths() {
-    let (model, varmap) = cfra::model::ggcnn::build(1, 96, 5, &Device::Cpu).unwrap();
+fn gg_cnn_and_gg_cnn2_give_the_same_maps_and_gradients_on_both_paths() {
+    use cfra::model::ggcnn;
+    let (one, one_vars) = ggcnn::build(1, 96, 5, &Device::Cpu).unwrap();
+    let (two, two_vars) = ggcnn::build2(1, 96, 6, &Device::Cpu).unwrap();
     let x = random(&[2, 1, 96, 96], 41);
-    for train in [false, true] {
+    /// A network's name, its forward pass in a context, and its variables.
+    type Net<'a> = (&'a str, &'a dyn Fn(Ctx) -> Tensor, &'a candle_nn::VarMap);
+    let nets: [Net; 2] = [
+        ("GG-CNN", &|ctx| one.run(&x, ctx).unwrap(), &one_vars),
+        ("GG-CNN2", &|ctx| two.run(&x, ctx).unwrap(), &two_vars),
+    ];
+    for ((what, run, varmap), train) in nets.iter().flat_map(|n| [(n, false), (n, true)]) {
         let ctx = |kernels| Ctx { train, kernels };
-        let a = model.run(&x, ctx(Kernels::Fast)).unwrap();
-        let b = model.run(&x, ctx(Kernels::Candle)).unwrap();
+        let a = run(ctx(Kernels::Fast));
+        let b = run(ctx(Kernels::Candle));
         assert_eq!(a.dims(), &[2, 4, 96, 96]);
         let d = max_diff(&a, &b);
-        assert!(d < 1e-4, "train={train}: maps differ by {d}");
+        assert!(d < 1e-4, "{what} train={train}: maps differ by {d}");
         if !train {
             continue;
         }
-        assert_same_gradients(&a, &b, &varmap, &|_, v| v.clone(), "GG-CNN");
+        assert_same_gradients(&a, &b, varmap, &|_, v| v.clone(), what);
     }
-    // Its layers give back only a multiple of 12.
-    assert!(cfra::model::ggcnn::build(1, 224, 5, &Device::Cpu).is_err());
+    // Their layers give back only a multiple of 12 (GG-CNN) or 4 (GG-CNN2).
+    assert!(ggcnn::build(1, 224, 5, &Device::Cpu).is_err());
+    assert!(ggcnn::build2(1, 226, 5, &Device::Cpu).is_err());
 }
 
 #[test]

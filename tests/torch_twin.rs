@@ -192,31 +192,41 @@ fn gr_convnet_twin_gives_the_same_maps_both_ways() {
 }
 
 #[test]
-fn gg_cnn_twin_gives_the_same_maps() {
+fn gg_cnn_twins_give_the_same_maps() {
     if !python_has("torch, safetensors, numpy") {
         return;
     }
-    use cfra::model::Arch;
+    use cfra::model::{Arch, NetworkSpec};
     let dir = tempfile::tempdir().unwrap();
     let dev = Device::Cpu;
-    let input = Input::Depth;
-    let (model, varmap) = cfra::model::ggcnn::build(1, 96, 31, &dev).unwrap();
-    let x = Tensor::randn(0f32, 1f32, (2, 1, 96, 96), &dev).unwrap();
     let config = Config {
         input_size: 96,
         ..Config::tiny()
     };
-    let side = Sidecar {
-        arch: Arch::GgCnn,
-        ..sidecar(&config, Variant::Full, input)
-    };
-    checkpoint::save(dir.path(), "ggcnn", &varmap, &Default::default(), &side).unwrap();
-    let input_path = dir.path().join("ggcnn.input.npz");
-    let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    cfra::npz::write_npz(&input_path, &[("x", &[2, 1, 96, 96], &xs)]).unwrap();
-    let resaved = dir.path().join("ggcnn-torch.safetensors");
-    let theirs = maps_of_python(dir.path(), "ggcnn", &input_path, &resaved);
-    let ours = maps(&model, &x);
-    let d = max_diff(&ours, &theirs);
-    assert!(d <= 1e-4, "Candle and PyTorch maps differ by {d}");
+    for arch in [Arch::GgCnn, Arch::GgCnn2] {
+        let spec = NetworkSpec {
+            arch,
+            config: config.clone(),
+            variant: Variant::Full,
+            input: Input::Depth,
+            channel_size: None,
+            dropout: None,
+        };
+        let (model, varmap) = spec.build(31, &dev).unwrap();
+        let x = Tensor::randn(0f32, 1f32, (2, 1, 96, 96), &dev).unwrap();
+        let side = Sidecar {
+            arch,
+            ..sidecar(&config, Variant::Full, Input::Depth)
+        };
+        let stem = arch.name();
+        checkpoint::save(dir.path(), stem, &varmap, &Default::default(), &side).unwrap();
+        let input_path = dir.path().join(format!("{stem}.input.npz"));
+        let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        cfra::npz::write_npz(&input_path, &[("x", &[2, 1, 96, 96], &xs)]).unwrap();
+        let resaved = dir.path().join(format!("{stem}-torch.safetensors"));
+        let theirs = maps_of_python(dir.path(), stem, &input_path, &resaved);
+        let ours = maps(model.as_ref(), &x);
+        let d = max_diff(&ours, &theirs);
+        assert!(d <= 1e-4, "{arch}: Candle and PyTorch maps differ by {d}");
+    }
 }

@@ -372,7 +372,7 @@ fn gr_convnet_trains_resumes_exactly_and_evaluates_as_its_sidecar_says() {
 }
 
 #[test]
-fn gg_cnn_trains_at_a_size_its_layers_close_on_and_evaluates_from_its_sidecar() {
+fn gg_cnns_train_at_sizes_their_layers_close_on_and_evaluate_from_their_sidecars() {
     let dir = tempfile::tempdir().unwrap();
     let (ds, split) = dataset(dir.path(), 12);
     let run = dir.path().join("ggcnn");
@@ -388,4 +388,9 @@ fn gg_cnn_trains_at_a_size_its_layers_close_on_and_evaluates_from_its_sidecar() 
     assert!(losses[2] < losses[0], "loss {losses:?}");
     let report = eval_json(&run, &ds, &split);
     assert_eq!(report["model"]["arch"], "ggcnn");
+    // GG-CNN2 closes on multiples of 4: the default 64 trains.
+    let run2 = dir.path().join("ggcnn2");
+    let out = train(&ds, &split, &run2, &["--arch", "ggcnn2", "--epochs", "1"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(eval_json(&run2, &ds, &split)["model"]["arch"], "ggcnn2");
 }

@@ -25,8 +25,8 @@ pub struct BenchArgs {
     /// Skip the network timings (data figures and sizes only).
     #[arg(long)]
     no_model: bool,
-    /// The network timed: cfra (the variants above), grconvnet (at the preset's input size) or ggcnn
-    /// (at its authors' 300).
+    /// The network timed: cfra (the variants above), grconvnet (at the preset's input size), ggcnn or
+    /// ggcnn2 (at their authors' 300).
     #[arg(long, default_value = "cfra")]
     arch: Arch,
     /// GR-ConvNet's channel size.
@@ -64,7 +64,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         };
         // GG-CNN runs at its authors' size (its layers close only on multiples of 12).
         let mut config = config.clone();
-        if args.arch == Arch::GgCnn {
+        if matches!(args.arch, Arch::GgCnn | Arch::GgCnn2) {
             config.input_size = cfra::model::ggcnn::AUTHORS_SIZE;
         }
         for variant in variants {

@@ -12,7 +12,7 @@ pub struct NetworkArgs {
     /// The model's architecture: cfra, grconvnet (its authors' version 3), or auto: the one a run
     /// folder's or checkpoint's sidecar names, else weights recognised by their parameter names and
     /// shapes (published GR-ConvNet weights, a PyTorch file or its `cfra import` output).
-    #[arg(long, default_value = "auto", value_parser = ["auto", "cfra", "grconvnet", "ggcnn"])]
+    #[arg(long, default_value = "auto", value_parser = ["auto", "cfra", "grconvnet", "ggcnn", "ggcnn2"])]
     pub arch: String,
     /// With --arch grconvnet: the input the weights take (checked against them) and the size it runs at.
     #[arg(long)]

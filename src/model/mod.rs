@@ -25,16 +25,18 @@ pub enum Arch {
     Cfra,
     GrConvNet,
     GgCnn,
+    GgCnn2,
 }
 
 impl Arch {
-    pub const ALL: [Arch; 3] = [Arch::Cfra, Arch::GrConvNet, Arch::GgCnn];
+    pub const ALL: [Arch; 4] = [Arch::Cfra, Arch::GrConvNet, Arch::GgCnn, Arch::GgCnn2];
 
     pub fn name(self) -> &'static str {
         match self {
             Arch::Cfra => "cfra",
             Arch::GrConvNet => "grconvnet",
             Arch::GgCnn => "ggcnn",
+            Arch::GgCnn2 => "ggcnn2",
         }
     }
 
@@ -44,6 +46,7 @@ impl Arch {
             Arch::Cfra => "CFRA",
             Arch::GrConvNet => "GR-ConvNet",
             Arch::GgCnn => "GG-CNN",
+            Arch::GgCnn2 => "GG-CNN2",
         }
     }
 }
@@ -54,7 +57,9 @@ impl std::str::FromStr for Arch {
         Arch::ALL
             .into_iter()
             .find(|a| a.name() == s)
-            .ok_or_else(|| format!("unknown architecture {s:?}: expected cfra, grconvnet or ggcnn"))
+            .ok_or_else(|| {
+                format!("unknown architecture {s:?}: expected cfra, grconvnet, ggcnn or ggcnn2")
+            })
     }
 }
 
@@ -104,6 +109,11 @@ impl NetworkSpec {
             Arch::GgCnn => {
                 let channels = self.input.channels();
                 let (net, varmap) = ggcnn::build(channels, self.config.input_size, seed, device)?;
+                Ok((Box::new(net), varmap))
+            }
+            Arch::GgCnn2 => {
+                let channels = self.input.channels();
+                let (net, varmap) = ggcnn::build2(channels, self.config.input_size, seed, device)?;
                 Ok((Box::new(net), varmap))
             }
         }

@@ -84,10 +84,12 @@ impl TrainSettings {
             return Err(format!("`dropout` is {}: must be in [0, 1)", self.dropout));
         }
         let config = self.network()?;
-        if self.arch == Arch::GgCnn {
-            super::ggcnn::check_input_size(config.input_size)
-                .map_err(|e| format!("`input_size`: {e}"))?;
-        }
+        let size = match self.arch {
+            Arch::GgCnn => super::ggcnn::check_input_size(config.input_size),
+            Arch::GgCnn2 => super::ggcnn::check_input_size2(config.input_size),
+            _ => Ok(()),
+        };
+        size.map_err(|e| format!("`input_size`: {e}"))?;
         Ok(NetworkSpec {
             arch: self.arch,
             config,

@@ -680,7 +680,7 @@ pub fn run(
                     // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard
                     // resize), which its layers also need (a multiple of 12).
                     let input_size = match arch {
-                        Arch::GgCnn => Some(crate::model::ggcnn::AUTHORS_SIZE),
+                        Arch::GgCnn | Arch::GgCnn2 => Some(crate::model::ggcnn::AUTHORS_SIZE),
                         _ => settings.input_size,
                     };
                     let baseline = TrainSettings {

@@ -1,7 +1,7 @@
 """Time the PyTorch twin with the shapes and keys of `cfra bench --json`.
 
   python3 tools/torch/bench.py [--json] [--preset paper] [--variant full] [--threads 2] [--runs 5]
-                               [--arch cfra|grconvnet] [--channel-size 32]
+                               [--arch cfra|grconvnet|ggcnn|ggcnn2] [--channel-size 32]
 
 Keys: threads, forward_b1_ms (inference, batch 1), forward_b8_ms_per_image (inference, batch 8),
 train_step_b8_s (forward in training mode, the network's loss: CFRA's weighted smooth L1, GR-ConvNet's
@@ -25,10 +25,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "..", "tests", "golden"))
 from cfra import PRESETS, Cfra  # noqa: E402
-from ggcnn import GgCnn  # noqa: E402
+from ggcnn import GgCnn, GgCnn2  # noqa: E402
 from grconvnet import GrConvNet  # noqa: E402
 
-WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0), "ggcnn": (1.0, 1.0, 1.0, 1.0)}
+WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0), "ggcnn": (1.0, 1.0, 1.0, 1.0), "ggcnn2": (1.0, 1.0, 1.0, 1.0)}
 
 
 def median_ms(runs, f):
@@ -74,17 +74,19 @@ def main():
     ap.add_argument("--variant", default="full")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet", "ggcnn"])
+    ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet", "ggcnn", "ggcnn2"])
     ap.add_argument("--channel-size", type=int, default=32)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = PRESETS[args.preset]
-    s = 300 if args.arch == "ggcnn" else cfg["input_size"]
+    s = 300 if args.arch in ("ggcnn", "ggcnn2") else cfg["input_size"]
     if args.arch == "grconvnet":
         model = GrConvNet(3, args.channel_size, 0.1)
     elif args.arch == "ggcnn":
         model = GgCnn(3)
+    elif args.arch == "ggcnn2":
+        model = GgCnn2(3)
     else:
         model = Cfra(cfg, args.variant, 3)
     x1, x8 = torch.randn(1, 3, s, s), torch.randn(8, 3, s, s)
@@ -98,7 +100,7 @@ def main():
 
     def step():
         opt.zero_grad(set_to_none=True)
-        loss(model(x8), y8, WEIGHTS[args.arch], args.arch == "ggcnn").backward()
+        loss(model(x8), y8, WEIGHTS[args.arch], args.arch.startswith("ggcnn")).backward()
         opt.step()
 
     train = median_ms(args.runs, step)

@@ -229,10 +229,10 @@ def load(path):
 
         net = GrConvNet(CHANNELS[sidecar["input"]], sidecar["channel_size"], sidecar.get("dropout", 0.0))
         model = InPipelineOrder(net)
-    elif sidecar.get("arch") == "ggcnn":
-        from ggcnn import GgCnn
+    elif sidecar.get("arch") in ("ggcnn", "ggcnn2"):
+        from ggcnn import GgCnn, GgCnn2
 
-        model = GgCnn(CHANNELS[sidecar["input"]])
+        model = (GgCnn if sidecar["arch"] == "ggcnn" else GgCnn2)(CHANNELS[sidecar["input"]])
     else:
         model = Cfra(cfg, sidecar["variant"], CHANNELS[sidecar["input"]])
     tensors = load_file(path)

@@ -1,6 +1,7 @@
-"""The PyTorch twin of cfra's GG-CNN (src/model/ggcnn.rs): its authors' layers and parameter names, so a
-cfra checkpoint of it loads here and gives the same maps. `tools/torch/cfra.py maps` uses it for
-checkpoints whose sidecar says `"arch": "ggcnn"`. As a library: `GgCnn(input_channels)`.
+"""The PyTorch twins of cfra's GG-CNN and GG-CNN2 (src/model/ggcnn.rs): their authors' layers and
+parameter names, so a cfra checkpoint of either loads here and gives the same maps. `tools/torch/cfra.py
+maps` uses them for checkpoints whose sidecar says `"arch": "ggcnn"` or `"ggcnn2"`. As a library:
+`GgCnn(input_channels)`, `GgCnn2(input_channels)`.
 """
 
 import torch
@@ -25,4 +26,39 @@ class GgCnn(nn.Module):
     def forward(self, x):
         for layer in (self.conv1, self.conv2, self.conv3, self.convt1, self.convt2, self.convt3):
             x = F.relu(layer(x))
+        return torch.cat([getattr(self, n)(x) for n in self.HEADS], 1)
+
+
+class GgCnn2(nn.Module):
+    """GG-CNN2 with its authors' default sizes; parameter names `features.<index>` as their Sequential's."""
+
+    HEADS = GgCnn.HEADS
+
+    def __init__(self, input_channels=1):
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(input_channels, 16, 11, padding=5),
+            nn.ReLU(),
+            nn.Conv2d(16, 16, 5, padding=2),
+            nn.ReLU(),
+            nn.MaxPool2d(2, 2),
+            nn.Conv2d(16, 16, 5, padding=2),
+            nn.ReLU(),
+            nn.Conv2d(16, 16, 5, padding=2),
+            nn.ReLU(),
+            nn.MaxPool2d(2, 2),
+            nn.Conv2d(16, 32, 5, dilation=2, padding=4),
+            nn.ReLU(),
+            nn.Conv2d(32, 32, 5, dilation=4, padding=8),
+            nn.ReLU(),
+            nn.ConvTranspose2d(32, 16, 3, stride=2, padding=1, output_padding=1),
+            nn.ReLU(),
+            nn.ConvTranspose2d(16, 16, 3, stride=2, padding=1, output_padding=1),
+            nn.ReLU(),
+        )
+        for name in self.HEADS:
+            setattr(self, name, nn.Conv2d(16, 1, 1))
+
+    def forward(self, x):
+        x = self.features(x)
         return torch.cat([getattr(self, n)(x) for n in self.HEADS], 1)
