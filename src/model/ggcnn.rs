@@ -1,15 +1,13 @@
-//! GG-CNN and GG-CNN2 (Morrison, Corke, Leitner, "Closing the loop for robotic grasping: a real-time, generative
-//! grasp synthesis approach", RSS 2018) as its authors' PyTorch port (`GGCNN` of their `models/ggcnn.py`,
-//! read for its layers), a baseline beside CFRA.
-//!
-//! Layout: three convolutions (9x9 stride 3 to 32 channels, padding 3; 5x5 stride 2 to 16, padding 2;
-//! 3x3 stride 2 to 8, padding 1), three transposed convolutions (3x3 stride 2 to 8, padding 1; 5x5
-//! stride 2 to 16, padding 2; 9x9 stride 3 to 32, padding 3; each with output padding 1), every one with
-//! a bias and a ReLU, no batch norm, then four 2x2 heads (q, cos, sin, width). The sizes close (output
-//! = input) when the input size is a multiple of 12: its authors run it at 300. Parameter names are
-//! theirs (`conv1.weight`, `convt3.bias`, `pos_output.weight`). It runs through the fast CPU kernels
-//! (forward and backward) or candle's own ops; it takes the pipeline's channels as they are (its authors
-//! feed depth alone).
+//! GG-CNN and GG-CNN2 (Morrison, Corke, Leitner, "Closing the loop for robotic grasping: a real-time,
+//! generative grasp synthesis approach", RSS 2018; GG-CNN2 from the same authors' later work) as their
+//! authors' PyTorch code has them (`GGCNN` of `models/ggcnn.py`, `GGCNN2` of `models/ggcnn2.py`, read
+//! for their layers), baselines beside CFRA. One type, [`GgCnn`], with the two layouts ([`Body`]):
+//! convolutions and transposed convolutions with a bias and a ReLU each, no batch norm, four
+//! one-channel heads (q, cos, sin, width). Parameter names are theirs (`conv1.weight`, `convt3.bias`,
+//! `features.12.weight`, `pos_output.weight`). The sizes close (output = input) on a multiple of 12
+//! (GG-CNN) or 4 (GG-CNN2); their authors run both at 300. They run through the fast CPU kernels
+//! (forward and backward; GG-CNN2's pools are candle's `max_pool2d`) or candle's own ops, and take the
+//! pipeline's channels as they are (their authors feed depth alone).
 
 use super::kernels::{self, Ctx, Kernels};
 use candle_core::{Result, Tensor};
@@ -18,66 +16,160 @@ use candle_nn::{
     VarBuilder,
 };
 
-/// The window GG-CNN's authors crop from a Cornell image, and the input size they run it at.
+/// The window GG-CNN's authors crop from a Cornell image, and the input size they run both networks at.
 pub const AUTHORS_SIZE: usize = 300;
 
-/// Why GG-CNN cannot run at `size`, if it cannot.
-pub fn check_input_size(size: usize) -> std::result::Result<(), String> {
-    if size.is_multiple_of(12) && size >= 12 {
+/// Which of the two networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Version {
+    /// GG-CNN (`models/ggcnn.py`).
+    One,
+    /// GG-CNN2 (`models/ggcnn2.py`, its default sizes).
+    Two,
+}
+
+impl Version {
+    /// The multiple of which the input size must be for the layers to give it back.
+    fn size_step(self) -> usize {
+        match self {
+            Version::One => 12,
+            Version::Two => 4,
+        }
+    }
+
+    fn title(self) -> &'static str {
+        match self {
+            Version::One => "GG-CNN",
+            Version::Two => "GG-CNN2",
+        }
+    }
+}
+
+/// Why the network cannot run at `size`, if it cannot.
+pub fn check_input_size(version: Version, size: usize) -> std::result::Result<(), String> {
+    let step = version.size_step();
+    if size.is_multiple_of(step) && size >= step {
         Ok(())
     } else {
         Err(format!(
-            "GG-CNN's layers give back its input size only for a multiple of 12 (its authors': \
-             {AUTHORS_SIZE}), not {size}"
+            "{}'s layers give back its input size only for a multiple of {step} (its authors': \
+             {AUTHORS_SIZE}), not {size}",
+            version.title()
         ))
     }
 }
 
-/// The network.
+/// The layers between the input and the heads.
+#[derive(Debug, Clone)]
+enum Body {
+    /// GG-CNN: three convolutions (9x9 stride 3 to 32 channels, padding 3; 5x5 stride 2 to 16, padding
+    /// 2; 3x3 stride 2 to 8, padding 1) and three transposed convolutions (3x3 stride 2 to 8, padding
+    /// 1; 5x5 stride 2 to 16, padding 2; 9x9 stride 3 to 32, padding 3; output padding 1 each); 2x2
+    /// heads. Sizes close on a multiple of 12.
+    One {
+        convs: [Conv2d; 3],
+        convts: [ConvTranspose2d; 3],
+    },
+    /// GG-CNN2: an 11x11 and a 5x5 convolution to 16, a 2x2 max pool, two 5x5 convolutions (16), a max
+    /// pool, two 5x5 dilated convolutions to 32 (dilation 2 and 4, padding keeping the size), two 3x3
+    /// stride-2 transposed convolutions to 16 (padding 1, output padding 1); 1x1 heads. Names
+    /// `features.<index>` of their `nn.Sequential`. Sizes close on a multiple of 4.
+    Two {
+        stages: [Vec<Conv2d>; 3],
+        convts: [ConvTranspose2d; 2],
+    },
+}
+
+/// GG-CNN or GG-CNN2: a ReLU after every convolution and transposed convolution, no batch norm, four
+/// one-channel heads.
 #[derive(Debug, Clone)]
 pub struct GgCnn {
+    pub version: Version,
     pub input_channels: usize,
     pub input_size: usize,
-    convs: [Conv2d; 3],
-    convts: [ConvTranspose2d; 3],
+    body: Body,
     heads: [Conv2d; 4],
 }
 
+fn conv(cin: usize, cout: usize, k: usize, cfg: Conv2dConfig, vb: VarBuilder) -> Result<Conv2d> {
+    conv2d(cin, cout, k, cfg, vb)
+}
+
+/// A transposed convolution with output padding 1.
+fn convt(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    padding: usize,
+    vb: VarBuilder,
+) -> Result<ConvTranspose2d> {
+    let cfg = ConvTranspose2dConfig {
+        stride,
+        padding,
+        output_padding: 1,
+        dilation: 1,
+    };
+    conv_transpose2d(cin, cout, k, cfg, vb)
+}
+
 impl GgCnn {
-    pub fn new(input_channels: usize, input_size: usize, vb: VarBuilder) -> Result<Self> {
-        let conv =
-            |cin: usize, cout: usize, k: usize, stride: usize, padding: usize, name: &str| {
-                let cfg = Conv2dConfig {
-                    stride,
-                    padding,
-                    ..Default::default()
+    pub fn new(
+        version: Version,
+        input_channels: usize,
+        input_size: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let strided = |stride: usize, padding: usize| Conv2dConfig {
+            stride,
+            padding,
+            ..Default::default()
+        };
+        let (body, head_in, head_k) = match version {
+            Version::One => (
+                Body::One {
+                    convs: [
+                        conv(input_channels, 32, 9, strided(3, 3), vb.pp("conv1"))?,
+                        conv(32, 16, 5, strided(2, 2), vb.pp("conv2"))?,
+                        conv(16, 8, 3, strided(2, 1), vb.pp("conv3"))?,
+                    ],
+                    convts: [
+                        convt(8, 8, 3, 2, 1, vb.pp("convt1"))?,
+                        convt(8, 16, 5, 2, 2, vb.pp("convt2"))?,
+                        convt(16, 32, 9, 3, 3, vb.pp("convt3"))?,
+                    ],
+                },
+                32,
+                2,
+            ),
+            Version::Two => {
+                let f = vb.pp("features");
+                let same = |cin: usize, cout: usize, k: usize, dilation: usize, index: usize| {
+                    let cfg = Conv2dConfig {
+                        padding: k / 2 * dilation,
+                        dilation,
+                        ..Default::default()
+                    };
+                    conv(cin, cout, k, cfg, f.pp(index.to_string()))
                 };
-                conv2d(cin, cout, k, cfg, vb.pp(name))
-            };
-        let convt =
-            |cin: usize, cout: usize, k: usize, stride: usize, padding: usize, name: &str| {
-                let cfg = ConvTranspose2dConfig {
-                    stride,
-                    padding,
-                    output_padding: 1,
-                    dilation: 1,
-                };
-                conv_transpose2d(cin, cout, k, cfg, vb.pp(name))
-            };
-        let head = |name: &str| conv2d(32, 1, 2, Default::default(), vb.pp(name));
+                let stages = [
+                    vec![same(input_channels, 16, 11, 1, 0)?, same(16, 16, 5, 1, 2)?],
+                    vec![same(16, 16, 5, 1, 5)?, same(16, 16, 5, 1, 7)?],
+                    vec![same(16, 32, 5, 2, 10)?, same(32, 32, 5, 4, 12)?],
+                ];
+                let convts = [
+                    convt(32, 16, 3, 2, 1, f.pp("14"))?,
+                    convt(16, 16, 3, 2, 1, f.pp("16"))?,
+                ];
+                (Body::Two { stages, convts }, 16, 1)
+            }
+        };
+        let head = |name: &str| conv2d(head_in, 1, head_k, Default::default(), vb.pp(name));
         Ok(GgCnn {
+            version,
             input_channels,
             input_size,
-            convs: [
-                conv(input_channels, 32, 9, 3, 3, "conv1")?,
-                conv(32, 16, 5, 2, 2, "conv2")?,
-                conv(16, 8, 3, 2, 1, "conv3")?,
-            ],
-            convts: [
-                convt(8, 8, 3, 2, 1, "convt1")?,
-                convt(8, 16, 5, 2, 2, "convt2")?,
-                convt(16, 32, 9, 3, 3, "convt3")?,
-            ],
+            body,
             heads: [
                 head("pos_output")?,
                 head("cos_output")?,
@@ -91,35 +183,55 @@ impl GgCnn {
     /// differ only in that gradients are kept).
     pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         let mut y = x.clone();
-        for conv in &self.convs {
-            y = kernels::conv2d(conv, &y, ctx)?.relu()?;
-        }
-        for convt in &self.convts {
-            y = kernels::conv_transpose2d(convt, &y, ctx)?.relu()?;
+        let convts: &[ConvTranspose2d] = match &self.body {
+            Body::One { convs, convts } => {
+                for c in convs {
+                    y = kernels::conv2d(c, &y, ctx)?.relu()?;
+                }
+                convts
+            }
+            Body::Two { stages, convts } => {
+                for (k, stage) in stages.iter().enumerate() {
+                    for c in stage {
+                        y = kernels::conv2d(c, &y, ctx)?.relu()?;
+                    }
+                    if k < 2 {
+                        y = y.max_pool2d(2)?;
+                    }
+                }
+                convts
+            }
+        };
+        for c in convts {
+            y = kernels::conv_transpose2d(c, &y, ctx)?.relu()?;
         }
         kernels::heads(&self.heads, &y, ctx)
     }
 }
 
-/// A GG-CNN for training, initialised from `seed` as its authors do (see `grconvnet::build`: the same
+/// A network for training, initialised from `seed` as its authors do (see `grconvnet::build`: the same
 /// rule, Xavier uniform weights and PyTorch's default biases).
 pub fn build(
+    version: Version,
     input_channels: usize,
     input_size: usize,
     seed: u64,
     device: &candle_core::Device,
 ) -> Result<(GgCnn, candle_nn::VarMap)> {
-    check_input_size(input_size).map_err(candle_core::Error::Msg)?;
+    check_input_size(version, input_size).map_err(candle_core::Error::Msg)?;
     let varmap = candle_nn::VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
-    let net = GgCnn::new(input_channels, input_size, vb)?;
+    let net = GgCnn::new(version, input_channels, input_size, vb)?;
     super::grconvnet::initialise(&varmap, seed)?;
     Ok((net, varmap))
 }
 
 impl super::GraspNet for GgCnn {
     fn arch(&self) -> super::Arch {
-        super::Arch::GgCnn
+        match self.version {
+            Version::One => super::Arch::GgCnn,
+            Version::Two => super::Arch::GgCnn2,
+        }
     }
     fn input(&self) -> super::Input {
         super::Input::of_channels(self.input_channels)
@@ -153,154 +265,11 @@ impl super::GraspNet for GgCnn {
     /// Its authors' loss (`compute_loss`: the four mean squared errors, unweighted), width target
     /// opening / 150, and their 300-pixel Cornell window.
     fn recipe(&self, _protocol: crate::Protocol) -> super::Recipe {
-        recipe()
-    }
-}
-
-/// GG-CNN2 (`GGCNN2` of the same authors' `models/ggcnn2.py`, their default sizes): an 11x11 and a 5x5
-/// convolution to 16 channels, a 2x2 max pool, two 5x5 convolutions (16), a max pool, two 5x5 dilated
-/// convolutions to 32 (dilation 2 and 4, padding keeping the size), two 3x3 stride-2 transposed
-/// convolutions to 16 (padding 1, output padding 1), a ReLU after each, and four 1x1 heads. Sizes close
-/// on a multiple of 4. Parameter names are theirs (`features.0.weight` ... `features.16.bias`, the index
-/// in their `nn.Sequential`).
-#[derive(Debug, Clone)]
-pub struct GgCnn2 {
-    pub input_channels: usize,
-    pub input_size: usize,
-    /// The convolutions before each pool, the dilated ones, and the transposed ones.
-    stages: [Vec<Conv2d>; 3],
-    convts: [ConvTranspose2d; 2],
-    heads: [Conv2d; 4],
-}
-
-/// Why GG-CNN2 cannot run at `size`, if it cannot.
-pub fn check_input_size2(size: usize) -> std::result::Result<(), String> {
-    if size.is_multiple_of(4) && size >= 4 {
-        Ok(())
-    } else {
-        Err(format!(
-            "GG-CNN2's layers give back its input size only for a multiple of 4 (its authors': \
-             {AUTHORS_SIZE}), not {size}"
-        ))
-    }
-}
-
-impl GgCnn2 {
-    pub fn new(input_channels: usize, input_size: usize, vb: VarBuilder) -> Result<Self> {
-        let f = vb.pp("features");
-        let conv = |cin: usize, cout: usize, k: usize, dilation: usize, index: usize| {
-            let cfg = Conv2dConfig {
-                padding: k / 2 * dilation,
-                dilation,
-                ..Default::default()
-            };
-            conv2d(cin, cout, k, cfg, f.pp(index.to_string()))
-        };
-        let convt = |cin: usize, cout: usize, index: usize| {
-            let cfg = ConvTranspose2dConfig {
-                stride: 2,
-                padding: 1,
-                output_padding: 1,
-                dilation: 1,
-            };
-            conv_transpose2d(cin, cout, 3, cfg, f.pp(index.to_string()))
-        };
-        let head = |name: &str| conv2d(16, 1, 1, Default::default(), vb.pp(name));
-        Ok(GgCnn2 {
-            input_channels,
-            input_size,
-            stages: [
-                vec![conv(input_channels, 16, 11, 1, 0)?, conv(16, 16, 5, 1, 2)?],
-                vec![conv(16, 16, 5, 1, 5)?, conv(16, 16, 5, 1, 7)?],
-                vec![conv(16, 32, 5, 2, 10)?, conv(32, 32, 5, 4, 12)?],
-            ],
-            convts: [convt(32, 16, 14)?, convt(16, 16, 16)?],
-            heads: [
-                head("pos_output")?,
-                head("cos_output")?,
-                head("sin_output")?,
-                head("width_output")?,
-            ],
-        })
-    }
-
-    /// (B, C, S, S) -> (B, 4, S, S) with the kernels chosen.
-    pub fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        let mut y = x.clone();
-        for (k, stage) in self.stages.iter().enumerate() {
-            for conv in stage {
-                y = kernels::conv2d(conv, &y, ctx)?.relu()?;
-            }
-            if k < 2 {
-                y = y.max_pool2d(2)?;
-            }
+        super::Recipe {
+            loss: super::LossKind::SquaredError,
+            loss_weights: [1.0; 4],
+            target_width: crate::pipeline::WIDTH_SCALE,
+            window: AUTHORS_SIZE,
         }
-        for convt in &self.convts {
-            y = kernels::conv_transpose2d(convt, &y, ctx)?.relu()?;
-        }
-        kernels::heads(&self.heads, &y, ctx)
-    }
-}
-
-/// A GG-CNN2 for training, initialised as GG-CNN.
-pub fn build2(
-    input_channels: usize,
-    input_size: usize,
-    seed: u64,
-    device: &candle_core::Device,
-) -> Result<(GgCnn2, candle_nn::VarMap)> {
-    check_input_size2(input_size).map_err(candle_core::Error::Msg)?;
-    let varmap = candle_nn::VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
-    let net = GgCnn2::new(input_channels, input_size, vb)?;
-    super::grconvnet::initialise(&varmap, seed)?;
-    Ok((net, varmap))
-}
-
-/// GG-CNN's and GG-CNN2's shared recipe (see [`GgCnn`]'s).
-fn recipe() -> super::Recipe {
-    super::Recipe {
-        loss: super::LossKind::SquaredError,
-        loss_weights: [1.0; 4],
-        target_width: crate::pipeline::WIDTH_SCALE,
-        window: AUTHORS_SIZE,
-    }
-}
-
-impl super::GraspNet for GgCnn2 {
-    fn arch(&self) -> super::Arch {
-        super::Arch::GgCnn2
-    }
-    fn input(&self) -> super::Input {
-        super::Input::of_channels(self.input_channels)
-    }
-    fn input_size(&self) -> usize {
-        self.input_size
-    }
-    fn normalisation(&self) -> super::Normalisation {
-        super::Normalisation::SharedMean
-    }
-    fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
-        let kernels = Kernels::Fast;
-        self.run(
-            x,
-            Ctx {
-                train: false,
-                kernels,
-            },
-        )
-    }
-    fn train_maps(&self, x: &Tensor, _noise_seed: u64) -> Result<Tensor> {
-        let kernels = Kernels::Fast;
-        self.run(
-            x,
-            Ctx {
-                train: true,
-                kernels,
-            },
-        )
-    }
-    fn recipe(&self, _protocol: crate::Protocol) -> super::Recipe {
-        recipe()
     }
 }

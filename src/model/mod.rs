@@ -106,14 +106,13 @@ impl NetworkSpec {
                     grconvnet::build(config, self.config.input_size, dropout, seed, device)?;
                 Ok((Box::new(net), varmap))
             }
-            Arch::GgCnn => {
-                let channels = self.input.channels();
-                let (net, varmap) = ggcnn::build(channels, self.config.input_size, seed, device)?;
-                Ok((Box::new(net), varmap))
-            }
-            Arch::GgCnn2 => {
-                let channels = self.input.channels();
-                let (net, varmap) = ggcnn::build2(channels, self.config.input_size, seed, device)?;
+            Arch::GgCnn | Arch::GgCnn2 => {
+                let version = match self.arch {
+                    Arch::GgCnn => ggcnn::Version::One,
+                    _ => ggcnn::Version::Two,
+                };
+                let (channels, size) = (self.input.channels(), self.config.input_size);
+                let (net, varmap) = ggcnn::build(version, channels, size, seed, device)?;
                 Ok((Box::new(net), varmap))
             }
         }

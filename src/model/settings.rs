@@ -5,6 +5,7 @@
 //! defaults, written here only, are the paper's (Cornell). It sits with the model because the sidecar,
 //! which the model's checkpoints write, records it; `train` re-exports it.
 
+use super::ggcnn::{check_input_size, Version};
 use super::{Arch, Config, FrLayout, Input, NetworkSpec, Variant};
 use serde::{Deserialize, Serialize};
 
@@ -85,8 +86,8 @@ impl TrainSettings {
         }
         let config = self.network()?;
         let size = match self.arch {
-            Arch::GgCnn => super::ggcnn::check_input_size(config.input_size),
-            Arch::GgCnn2 => super::ggcnn::check_input_size2(config.input_size),
+            Arch::GgCnn => check_input_size(Version::One, config.input_size),
+            Arch::GgCnn2 => check_input_size(Version::Two, config.input_size),
             _ => Ok(()),
         };
         size.map_err(|e| format!("`input_size`: {e}"))?;
