@@ -382,9 +382,9 @@ fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
 
 #[test]
 fn gg_cnn_and_gg_cnn2_give_the_same_maps_and_gradients_on_both_paths() {
-    use cfra::model::ggcnn;
-    let (one, one_vars) = ggcnn::build(ggcnn::Version::One, 1, 96, 5, &Device::Cpu).unwrap();
-    let (two, two_vars) = ggcnn::build(ggcnn::Version::Two, 1, 96, 6, &Device::Cpu).unwrap();
+    use cfra::model::{ggcnn, Arch};
+    let (one, one_vars) = ggcnn::build(Arch::GgCnn, 1, 96, 5, &Device::Cpu).unwrap();
+    let (two, two_vars) = ggcnn::build(Arch::GgCnn2, 1, 96, 6, &Device::Cpu).unwrap();
     let x = random(&[2, 1, 96, 96], 41);
     /// A network's name, its forward pass in a context, and its variables.
     type Net<'a> = (&'a str, &'a dyn Fn(Ctx) -> Tensor, &'a candle_nn::VarMap);
@@ -405,8 +405,8 @@ fn gg_cnn_and_gg_cnn2_give_the_same_maps_and_gradients_on_both_paths() {
         assert_same_gradients(&a, &b, varmap, &|_, v| v.clone(), what);
     }
     // Their layers give back only a multiple of 12 (GG-CNN) or 4 (GG-CNN2).
-    assert!(ggcnn::build(ggcnn::Version::One, 1, 224, 5, &Device::Cpu).is_err());
-    assert!(ggcnn::build(ggcnn::Version::Two, 1, 226, 5, &Device::Cpu).is_err());
+    assert!(ggcnn::build(Arch::GgCnn, 1, 224, 5, &Device::Cpu).is_err());
+    assert!(ggcnn::build(Arch::GgCnn2, 1, 226, 5, &Device::Cpu).is_err());
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! `cfra bench`: print the speed figures (medians) as a table or JSON.
 
 use cfra::bench;
-use cfra::model::{Arch, Config, Input, NetworkSpec, Variant};
+use cfra::model::{Arch, Config, Variant};
+use cfra::train::TrainSettings;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -50,7 +51,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let scratch = args
         .scratch
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
-    let config = Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
+    // The preset is checked before any timing, also with --no-model.
+    Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
     let device = super::device(&args.device)?;
     let data = bench::data(&scratch)?;
     let mut models = bench::model_sizes(&Config::paper())?;
@@ -62,21 +64,16 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             Arch::Cfra => variants(&args.variants)?,
             _ => vec![Variant::Full],
         };
-        // GG-CNN runs at its authors' size (its layers close only on multiples of 12).
-        let mut config = config.clone();
-        if matches!(args.arch, Arch::GgCnn | Arch::GgCnn2) {
-            config.input_size = cfra::model::ggcnn::AUTHORS_SIZE;
-        }
+        // The network as training would build it (RGB); a GG-CNN at its authors' size.
+        let settings = TrainSettings {
+            arch: args.arch,
+            preset: args.preset.clone(),
+            input_size: cfra::model::ggcnn::authors_input_size(args.arch),
+            channel_size: args.channel_size,
+            ..TrainSettings::default()
+        };
         for variant in variants {
-            let grconvnet = args.arch == Arch::GrConvNet;
-            let spec = NetworkSpec {
-                arch: args.arch,
-                config: config.clone(),
-                variant,
-                input: Input::Rgb,
-                channel_size: grconvnet.then_some(args.channel_size),
-                dropout: grconvnet.then_some(cfra::model::grconvnet::DEFAULT_DROPOUT),
-            };
+            let spec = settings.spec(variant).map_err(anyhow::Error::msg)?;
             speed.push(bench::model_speed(&spec, args.runs, &device)?);
         }
     }

@@ -1,6 +1,7 @@
-//! The networks a command can run from `--model`: a run or checkpoint of ours (CFRA or GR-ConvNet, as
-//! its sidecar says), or published GR-ConvNet weights (a PyTorch file, read without running it, or its `cfra import` safetensors). Each
-//! loads into one `GraspNet`, which the predictor runs alike, with what reports say of it.
+//! The networks a command can run from `--model`: a run or checkpoint of ours (any architecture, as its
+//! sidecar says), or published GR-ConvNet weights (a PyTorch file, read without running it, or its
+//! `cfra import` safetensors). Each loads into one `GraspNet`, which the predictor runs alike, with
+//! what reports say of it.
 
 use cfra::eval::ModelInfo;
 use cfra::model::{Arch, GraspNet, Input};

@@ -10,6 +10,7 @@
 //! pipeline's channels as they are (their authors feed depth alone).
 
 use super::kernels::{self, Ctx, Kernels};
+use super::Arch;
 use candle_core::{Result, Tensor};
 use candle_nn::{
     conv2d, conv_transpose2d, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig,
@@ -19,43 +20,29 @@ use candle_nn::{
 /// The window GG-CNN's authors crop from a Cornell image, and the input size they run both networks at.
 pub const AUTHORS_SIZE: usize = 300;
 
-/// Which of the two networks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Version {
-    /// GG-CNN (`models/ggcnn.py`).
-    One,
-    /// GG-CNN2 (`models/ggcnn2.py`, its default sizes).
-    Two,
+/// The input size a GG-CNN runs at unless told otherwise: its authors' (other architectures: none).
+pub fn authors_input_size(arch: Arch) -> Option<usize> {
+    size_step(arch).map(|_| AUTHORS_SIZE)
 }
 
-impl Version {
-    /// The multiple of which the input size must be for the layers to give it back.
-    fn size_step(self) -> usize {
-        match self {
-            Version::One => 12,
-            Version::Two => 4,
-        }
-    }
-
-    fn title(self) -> &'static str {
-        match self {
-            Version::One => "GG-CNN",
-            Version::Two => "GG-CNN2",
-        }
+/// The multiple of which a GG-CNN's input size must be for its layers to give it back.
+fn size_step(arch: Arch) -> Option<usize> {
+    match arch {
+        Arch::GgCnn => Some(12),
+        Arch::GgCnn2 => Some(4),
+        Arch::Cfra | Arch::GrConvNet => None,
     }
 }
 
-/// Why the network cannot run at `size`, if it cannot.
-pub fn check_input_size(version: Version, size: usize) -> std::result::Result<(), String> {
-    let step = version.size_step();
-    if size.is_multiple_of(step) && size >= step {
-        Ok(())
-    } else {
-        Err(format!(
+/// Why `arch` cannot run at `size`, if it is a GG-CNN that cannot (other architectures take any size).
+pub fn check_input_size(arch: Arch, size: usize) -> std::result::Result<(), String> {
+    match size_step(arch) {
+        Some(step) if !(size.is_multiple_of(step) && size >= step) => Err(format!(
             "{}'s layers give back its input size only for a multiple of {step} (its authors': \
              {AUTHORS_SIZE}), not {size}",
-            version.title()
-        ))
+            arch.title()
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -84,7 +71,8 @@ enum Body {
 /// one-channel heads.
 #[derive(Debug, Clone)]
 pub struct GgCnn {
-    pub version: Version,
+    /// `Arch::GgCnn` or `Arch::GgCnn2`.
+    pub arch: Arch,
     pub input_channels: usize,
     pub input_size: usize,
     body: Body,
@@ -115,7 +103,7 @@ fn convt(
 
 impl GgCnn {
     pub fn new(
-        version: Version,
+        arch: Arch,
         input_channels: usize,
         input_size: usize,
         vb: VarBuilder,
@@ -125,8 +113,8 @@ impl GgCnn {
             padding,
             ..Default::default()
         };
-        let (body, head_in, head_k) = match version {
-            Version::One => (
+        let (body, head_in, head_k) = match arch {
+            Arch::GgCnn => (
                 Body::One {
                     convs: [
                         conv(input_channels, 32, 9, strided(3, 3), vb.pp("conv1"))?,
@@ -142,7 +130,7 @@ impl GgCnn {
                 32,
                 2,
             ),
-            Version::Two => {
+            Arch::GgCnn2 => {
                 let f = vb.pp("features");
                 let same = |cin: usize, cout: usize, k: usize, dilation: usize, index: usize| {
                     let cfg = Conv2dConfig {
@@ -163,10 +151,11 @@ impl GgCnn {
                 ];
                 (Body::Two { stages, convts }, 16, 1)
             }
+            other => candle_core::bail!("{} is not a GG-CNN", other.title()),
         };
         let head = |name: &str| conv2d(head_in, 1, head_k, Default::default(), vb.pp(name));
         Ok(GgCnn {
-            version,
+            arch,
             input_channels,
             input_size,
             body,
@@ -212,26 +201,23 @@ impl GgCnn {
 /// A network for training, initialised from `seed` as its authors do (see `grconvnet::build`: the same
 /// rule, Xavier uniform weights and PyTorch's default biases).
 pub fn build(
-    version: Version,
+    arch: Arch,
     input_channels: usize,
     input_size: usize,
     seed: u64,
     device: &candle_core::Device,
 ) -> Result<(GgCnn, candle_nn::VarMap)> {
-    check_input_size(version, input_size).map_err(candle_core::Error::Msg)?;
+    check_input_size(arch, input_size).map_err(candle_core::Error::Msg)?;
     let varmap = candle_nn::VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
-    let net = GgCnn::new(version, input_channels, input_size, vb)?;
+    let net = GgCnn::new(arch, input_channels, input_size, vb)?;
     super::grconvnet::initialise(&varmap, seed)?;
     Ok((net, varmap))
 }
 
 impl super::GraspNet for GgCnn {
     fn arch(&self) -> super::Arch {
-        match self.version {
-            Version::One => super::Arch::GgCnn,
-            Version::Two => super::Arch::GgCnn2,
-        }
+        self.arch
     }
     fn input(&self) -> super::Input {
         super::Input::of_channels(self.input_channels)

@@ -13,9 +13,9 @@
 //!
 //! It runs through the fast CPU kernels (`super::kernels`: each convolution + batch norm + ReLU one op,
 //! the four heads one convolution), forward and backward, or candle's own ops (`Kernels::Candle`, the
-//! reference, and on other devices). Training it is not wired into `cfra train` yet, and the authors'
-//! dropout before the heads (used in their training only) is not written. Its authors feed RGB-D as depth, R, G, B; [`super::GraspNet`]
-//! reorders the pipeline's R, G, B, depth planes to that.
+//! reference, and on other devices). [`build`] initialises it as its authors do for `cfra train`, and
+//! in training each head sees its own seeded dropout mask ([`GrConvNet::run_with`]). Its authors feed
+//! RGB-D as depth, R, G, B; [`super::GraspNet`] reorders the pipeline's R, G, B, depth planes to that.
 
 use super::kernels::{self, Ctx, Kernels};
 use candle_core::{Result, Tensor};

@@ -1,7 +1,7 @@
 //! The networks and what they need: [`cfra`] (the architecture and its variants), [`grconvnet`] (the
-//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN baseline), [`GraspNet`] (what training and evaluation need of either), [`init`]
-//! (deterministic initialisation), [`adam`] (the optimiser, with state that checkpoints can hold),
-//! [`checkpoint`], [`settings`] (a training run's settings).
+//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines), [`GraspNet`] (what training and
+//! evaluation need of any of them), [`init`] (deterministic initialisation), [`adam`] (the optimiser,
+//! with state that checkpoints can hold), [`checkpoint`], [`settings`] (a training run's settings).
 
 pub mod adam;
 pub mod cfra;
@@ -107,12 +107,8 @@ impl NetworkSpec {
                 Ok((Box::new(net), varmap))
             }
             Arch::GgCnn | Arch::GgCnn2 => {
-                let version = match self.arch {
-                    Arch::GgCnn => ggcnn::Version::One,
-                    _ => ggcnn::Version::Two,
-                };
                 let (channels, size) = (self.input.channels(), self.config.input_size);
-                let (net, varmap) = ggcnn::build(version, channels, size, seed, device)?;
+                let (net, varmap) = ggcnn::build(self.arch, channels, size, seed, device)?;
                 Ok((Box::new(net), varmap))
             }
         }

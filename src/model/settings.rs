@@ -5,7 +5,7 @@
 //! defaults, written here only, are the paper's (Cornell). It sits with the model because the sidecar,
 //! which the model's checkpoints write, records it; `train` re-exports it.
 
-use super::ggcnn::{check_input_size, Version};
+use super::ggcnn::check_input_size;
 use super::{Arch, Config, FrLayout, Input, NetworkSpec, Variant};
 use serde::{Deserialize, Serialize};
 
@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSettings {
-    /// Which network: CFRA (the preset and FR layout below say which) or GR-ConvNet (`channel_size`,
-    /// `dropout`).
+    /// Which network: CFRA (the preset and FR layout below say which), GR-ConvNet (`channel_size`,
+    /// `dropout`), GG-CNN or GG-CNN2 (an `input_size` their layers close on).
     pub arch: Arch,
     pub preset: String,
     pub input_size: Option<usize>,
@@ -85,12 +85,7 @@ impl TrainSettings {
             return Err(format!("`dropout` is {}: must be in [0, 1)", self.dropout));
         }
         let config = self.network()?;
-        let size = match self.arch {
-            Arch::GgCnn => check_input_size(Version::One, config.input_size),
-            Arch::GgCnn2 => check_input_size(Version::Two, config.input_size),
-            _ => Ok(()),
-        };
-        size.map_err(|e| format!("`input_size`: {e}"))?;
+        check_input_size(self.arch, config.input_size).map_err(|e| format!("`input_size`: {e}"))?;
         Ok(NetworkSpec {
             arch: self.arch,
             config,

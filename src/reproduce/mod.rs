@@ -679,10 +679,8 @@ pub fn run(
                 for &arch in &cfg.baselines {
                     // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard
                     // resize), which its layers also need (a multiple of 12).
-                    let input_size = match arch {
-                        Arch::GgCnn | Arch::GgCnn2 => Some(crate::model::ggcnn::AUTHORS_SIZE),
-                        _ => settings.input_size,
-                    };
+                    let input_size =
+                        crate::model::ggcnn::authors_input_size(arch).or(settings.input_size);
                     let baseline = TrainSettings {
                         arch,
                         input_size,
@@ -712,10 +710,8 @@ pub fn run(
                 }
                 // One comparison a dataset, on its first tabled split.
                 if !drawn_comparison {
-                    let networks: Vec<(Arch, &Evaluated)> =
-                        compared.iter().map(|(a, e)| (*a, e)).collect();
                     let figure = comparison_figure(
-                        &networks,
+                        &compared,
                         &dataset,
                         &split,
                         cfg.panels,
@@ -776,6 +772,11 @@ pub fn run(
     Ok(outcome)
 }
 
+/// The test images the figures show: the first `panels` of fold 0's test set.
+fn panel_ids(split: &Split, panels: usize) -> Result<Vec<String>> {
+    Ok(split.fold(0)?.test.iter().take(panels).cloned().collect())
+}
+
 /// A run's `best` checkpoint on the samples `ids` (compat view, its best grasp).
 fn test_views(
     e: &Evaluated,
@@ -793,7 +794,7 @@ fn test_views(
 /// The comparison figure (Figures 6 and 8): each network's best grasp and Q map on the first test
 /// images of a split, one row pair a network.
 fn comparison_figure(
-    networks: &[(Arch, &Evaluated)],
+    networks: &[(Arch, Evaluated)],
     dataset: &Dataset,
     split: &Split,
     panels: usize,
@@ -801,7 +802,7 @@ fn comparison_figure(
     label: &str,
     device: &Device,
 ) -> Result<Option<(String, PathBuf)>> {
-    let ids: Vec<String> = split.fold(0)?.test.iter().take(panels).cloned().collect();
+    let ids = panel_ids(split, panels)?;
     if ids.is_empty() || networks.len() < 2 {
         return Ok(None);
     }
@@ -840,7 +841,7 @@ fn figures(
     let log = train::read_log(&e.run.join("log.csv"))?;
     visualize::save_png(&curves, &visualize::curves(&log))?;
     out.push((format!("{label}: training curves"), curves));
-    let ids: Vec<String> = split.fold(0)?.test.iter().take(panels).cloned().collect();
+    let ids = panel_ids(split, panels)?;
     if ids.is_empty() {
         return Ok(out);
     }
