@@ -1,6 +1,8 @@
 //! `cfra import`: a PyTorch checkpoint (zip or legacy format, a state dict or a whole pickled module)
-//! to safetensors, read without running it (`cfra::torch_file`).
+//! to safetensors, read without running it (`cfra::torch_file`), its names mapped to ours and its
+//! architecture recognised where it is a known network's (`cfra::model::published`).
 
+use cfra::model::published;
 use cfra::torch_file;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -30,7 +32,14 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
     if args.output.canonicalize().ok() == args.file.canonicalize().ok() && args.output.exists() {
         anyhow::bail!("-o {} is the input file", args.output.display());
     }
-    let file = torch_file::read(&args.file)?;
+    let mut file = torch_file::read(&args.file)?;
+    file.tensors = published::map_names(file.tensors);
+    let shapes = file
+        .tensors
+        .iter()
+        .map(|(k, t)| (k.clone(), t.shape.clone()))
+        .collect();
+    let recognised = published::recognise(&shapes);
     torch_file::write_safetensors(&args.output, &file)?;
     let parameters: usize = file
         .tensors
@@ -45,6 +54,8 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
             .collect();
         super::print_json(&serde_json::json!({
             "format": file.format,
+            "arch": recognised.map(|(arch, _)| arch.name()),
+            "input_channels": recognised.map(|(_, channels)| channels),
             "output": args.output,
             "tensors": tensors,
             "classes": file.classes,
@@ -52,7 +63,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
         }))?;
     } else {
         println!(
-            "{}: {} format, {} tensors, {} elements{} -> {}",
+            "{}: {} format, {} tensors, {} elements{}, {} -> {}",
             args.file.display(),
             file.format,
             file.tensors.len(),
@@ -61,6 +72,11 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
                 .get("")
                 .map(|c| format!(", a pickled {c}"))
                 .unwrap_or_default(),
+            match recognised {
+                Some((arch, channels)) =>
+                    format!("{} weights ({channels} input channels)", arch.title()),
+                None => "not a network cfra knows".into(),
+            },
             args.output.display()
         );
     }

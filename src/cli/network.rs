@@ -1,6 +1,6 @@
 //! The networks a command can run from `--model`: a run or checkpoint of ours (any architecture, as its
-//! sidecar says), or published GR-ConvNet weights (a PyTorch file, read without running it, or its
-//! `cfra import` safetensors). Each loads into one `GraspNet`, which the predictor runs alike, with
+//! sidecar says), or weights published by a baseline's authors (GR-ConvNet, GG-CNN, GG-CNN2: a PyTorch
+//! file, read without running it, or its `cfra import` safetensors; `cfra::model::published`). Each loads into one `GraspNet`, which the predictor runs alike, with
 //! what reports say of it.
 
 use cfra::eval::ModelInfo;
@@ -10,16 +10,17 @@ use std::path::Path;
 /// The flags that choose and size the network (`eval`, `predict`, `visualize`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct NetworkArgs {
-    /// The model's architecture: cfra, grconvnet (its authors' version 3), or auto: the one a run
-    /// folder's or checkpoint's sidecar names, else weights recognised by their parameter names and
-    /// shapes (published GR-ConvNet weights, a PyTorch file or its `cfra import` output).
+    /// The model's architecture: cfra, grconvnet (its authors' version 3), ggcnn, ggcnn2, or auto: the
+    /// one a run folder's or checkpoint's sidecar names, else published weights recognised by their
+    /// parameter names and shapes (a PyTorch file or its `cfra import` output).
     #[arg(long, default_value = "auto", value_parser = ["auto", "cfra", "grconvnet", "ggcnn", "ggcnn2"])]
     pub arch: String,
-    /// With --arch grconvnet: the input the weights take (checked against them) and the size it runs at.
+    /// With published weights: the input they take (checked against them).
     #[arg(long)]
     pub input: Option<Input>,
-    #[arg(long, default_value_t = 224, value_parser = super::bounded(2048))]
-    pub input_size: usize,
+    /// With published weights: the size they run at (default: GG-CNN's authors' 300, else 224).
+    #[arg(long, value_parser = super::bounded(2048))]
+    pub input_size: Option<usize>,
 }
 
 /// Loads the network `model` names, as `args` say.
@@ -52,10 +53,14 @@ pub fn load(
         };
         return Ok((net, info));
     }
-    let mut net = cfra::model::grconvnet::GrConvNet::load(model, device).map_err(|e| {
+    let size = args.input_size;
+    if let Some(size) = size {
+        cfra::limits::check_input_size(size, "--input-size")?;
+    }
+    let published = cfra::model::published::load(model, given, size, device).map_err(|e| {
         if given.is_none() {
             anyhow::anyhow!(
-                "{}: not a cfra run or checkpoint (no {}), and not weights of a known network: {e}",
+                "{}: not a cfra run or checkpoint (no {}); as published weights: {e}",
                 model.display(),
                 sidecar.display()
             )
@@ -63,24 +68,23 @@ pub fn load(
             e.into()
         }
     })?;
-    cfra::limits::check_input_size(args.input_size, "--input-size")?;
-    net.input_size = args.input_size;
-    if let Some(input) = args.input {
-        if input != net.input() {
-            anyhow::bail!(
-                "--input {input:?} but {} takes {} channels",
-                model.display(),
-                net.config.input_channels
-            );
-        }
+    let net = published.net;
+    if let Some(input) = args.input.filter(|&i| i != net.input()) {
+        anyhow::bail!(
+            "--input {} but {} takes {} channels ({})",
+            input.name(),
+            model.display(),
+            net.input().channels(),
+            net.input().name()
+        );
     }
     let info = ModelInfo {
-        arch: Arch::GrConvNet.name().into(),
+        arch: net.arch().name().into(),
         input: net.input().name().into(),
         variant: None,
         preset: None,
         checkpoint_epoch: None,
-        channel_size: Some(net.config.channel_size),
+        channel_size: published.channel_size,
     };
-    Ok((Box::new(net), info))
+    Ok((net, info))
 }

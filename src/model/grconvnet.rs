@@ -298,25 +298,6 @@ pub(super) fn initialise(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
 }
 
 impl GrConvNet {
-    /// The network of a weight file: safetensors under the authors' names (`cfra import` output), or a
-    /// PyTorch checkpoint read directly (`crate::torch_file`, nothing executed).
-    pub fn load(path: &std::path::Path, device: &candle_core::Device) -> crate::Result<Self> {
-        let is_safetensors = path.extension().is_some_and(|e| e == "safetensors");
-        let tensors = if is_safetensors {
-            candle_core::safetensors::load(path, device)
-                .map_err(|e| crate::Error::format(path, e.to_string()))?
-        } else {
-            crate::torch_file::to_candle(&crate::torch_file::read(path)?, device)?
-        };
-        let vb = VarBuilder::from_tensors(tensors, candle_core::DType::F32, device);
-        let config = Self::config_of(&vb).ok_or_else(|| {
-            crate::Error::format(path, "not GR-ConvNet weights (no 9x9 conv1.weight)")
-        })?;
-        Self::new(config, vb).map_err(|e| crate::Error::format(path, e.to_string()))
-    }
-}
-
-impl GrConvNet {
     /// The pipeline's R, G, B, depth planes reordered to the authors' depth, R, G, B.
     fn authors_order(&self, x: &Tensor) -> Result<Tensor> {
         if self.config.input_channels == 4 {

@@ -1,7 +1,8 @@
 //! The networks and what they need: [`cfra`] (the architecture and its variants), [`grconvnet`] (the
-//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines), [`GraspNet`] (what training and
-//! evaluation need of any of them), [`init`] (deterministic initialisation), [`adam`] (the optimiser,
-//! with state that checkpoints can hold), [`checkpoint`], [`settings`] (a training run's settings).
+//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines), [`published`] (their authors'
+//! weights, recognised by their names), [`GraspNet`] (what training and evaluation need of any of
+//! them), [`init`] (deterministic initialisation), [`adam`] (the optimiser, with state that checkpoints
+//! can hold), [`checkpoint`], [`settings`] (a training run's settings).
 
 pub mod adam;
 pub mod cfra;
@@ -11,6 +12,7 @@ pub mod grconvnet;
 pub mod init;
 pub mod kernels;
 pub mod loss;
+pub mod published;
 pub mod settings;
 
 use candle_core::{Result, Tensor};

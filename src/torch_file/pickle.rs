@@ -3,7 +3,7 @@
 //!
 //! Python's `pickle` runs whatever a file names: `REDUCE` calls a callable with arguments, `GLOBAL`
 //! imports it. Here `GLOBAL` only yields a name, and a name is accepted only if it is one PyTorch files
-//! need: `collections.OrderedDict`, the tensor and parameter rebuild functions of `torch._utils`, the
+//! need: `collections.OrderedDict`, `set` and `frozenset` (built as lists), the tensor and parameter rebuild functions of `torch._utils`, the
 //! storage types (`torch.FloatStorage`, ...), and classes, which become inert [`Value::Object`] records
 //! (class name plus the state `BUILD` gives them) so that a whole pickled `nn.Module` can be walked for its
 //! parameters. Names in modules that run code (`builtins`, `os`, `subprocess`, `sys`, `posix`, `nt`,
@@ -319,6 +319,8 @@ impl Machine<'_> {
     fn global(&self, module: String, name: String) -> Res<Value> {
         let allowed = match module.as_str() {
             "collections" => name == "OrderedDict",
+            // Containers (a module's `_non_persistent_buffers_set`), built as lists.
+            "builtins" | "__builtin__" if matches!(name.as_str(), "set" | "frozenset") => true,
             "torch._utils" => matches!(
                 name.as_str(),
                 "_rebuild_tensor_v2" | "_rebuild_parameter" | "_rebuild_parameter_with_state"
@@ -347,6 +349,11 @@ impl Machine<'_> {
         };
         match (module.as_str(), name.as_str()) {
             ("collections", "OrderedDict") if args.is_empty() => Ok(Value::Dict(Vec::new())),
+            ("builtins" | "__builtin__", "set" | "frozenset") => match args.as_slice() {
+                [] => Ok(Value::List(Vec::new())),
+                [Value::List(items) | Value::Tuple(items)] => Ok(Value::List(items.clone())),
+                _ => Err(self.err(format!("{module}.{name} of something that is not a list"))),
+            },
             ("torch._utils", "_rebuild_tensor_v2") => self.rebuild_tensor(&args),
             ("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state") => {
                 match args.into_iter().next() {
@@ -774,6 +781,16 @@ mod tests {
         let p = b"cmymodel\nNet\n)R.";
         let e = read(p, 0, &no_pid).unwrap_err();
         assert!(e.message.contains("calls mymodel.Net"), "{e}");
+        // A set is a container (a module's `_non_persistent_buffers_set`): built as a list, but a
+        // builtin beside it is still refused.
+        let p = b"c__builtin__\nset\n(]K\x01atR.";
+        assert_eq!(
+            read(p, 0, &no_pid).unwrap().0,
+            Value::List(vec![Value::Int(1)])
+        );
+        let p = b"c__builtin__\ngetattr\n.";
+        let e = read(p, 0, &no_pid).unwrap_err();
+        assert!(e.message.contains("__builtin__.getattr"), "{e}");
     }
 
     #[test]

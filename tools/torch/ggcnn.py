@@ -2,8 +2,21 @@
 parameter names, so a cfra checkpoint of either loads here and gives the same maps. `tools/torch/cfra.py
 maps` uses them for checkpoints whose sidecar says `"arch": "ggcnn"` or `"ggcnn2"`. As a library:
 `GgCnn(input_channels)`, `GgCnn2(input_channels)`.
+
+  python3 tools/torch/ggcnn.py publish ggcnn|ggcnn2 CHANNELS SEED INPUT.npz OUTDIR
+
+writes seeded weights as their authors' scripts publish them, for `cfra` to read without a sidecar:
+OUTDIR/state_dict.pt (a state dict, zip format), OUTDIR/module.pt (the whole pickled module, as
+`torch.save(net)` does, legacy format), OUTDIR/parallel.pt (an `nn.DataParallel` state dict, names
+under `module.`, inside a `{"model_state_dict": ...}` dict), and OUTDIR/maps.npz (`y`: the maps of
+INPUT's `x`).
 """
 
+import argparse
+import os
+import sys
+
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -62,3 +75,36 @@ class GgCnn2(nn.Module):
     def forward(self, x):
         x = self.features(x)
         return torch.cat([getattr(self, n)(x) for n in self.HEADS], 1)
+
+
+def publish(args):
+    torch.manual_seed(args.seed)
+    net = (GgCnn if args.arch == "ggcnn" else GgCnn2)(args.channels).eval()
+    os.makedirs(args.outdir, exist_ok=True)
+    out = lambda name: os.path.join(args.outdir, name)
+    torch.save(net.state_dict(), out("state_dict.pt"))
+    torch.save(net, out("module.pt"), _use_new_zipfile_serialization=False)
+    parallel = {"module." + k: v for k, v in net.state_dict().items()}
+    torch.save({"model_state_dict": parallel}, out("parallel.pt"))
+    x = torch.from_numpy(np.load(args.input)["x"].astype(np.float32))
+    with torch.no_grad():
+        np.savez(out("maps.npz"), y=net(x).numpy())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("publish")
+    p.add_argument("arch", choices=["ggcnn", "ggcnn2"])
+    p.add_argument("channels", type=int)
+    p.add_argument("seed", type=int)
+    p.add_argument("input")
+    p.add_argument("outdir")
+    args = ap.parse_args()
+    torch.set_num_threads(int(os.environ.get("CFRA_TORCH_THREADS", "2")))
+    publish(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
