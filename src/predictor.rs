@@ -15,7 +15,7 @@ use crate::eval::{compat_resized_truths, EvalConfig, EvalReport, ImageResult, Ti
 use crate::grasp::Rect;
 use crate::metric::{self, MetricParams};
 use crate::model::GraspNet;
-use crate::pipeline::{load_example, load_picture, Example, Framing, ImageFiles, ViewPolicy};
+use crate::pipeline::{load_picture, Example, Framing, ImageFiles, Source, ViewPolicy};
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
@@ -25,6 +25,8 @@ use std::time::Instant;
 pub struct Predictor<'a> {
     net: &'a dyn GraspNet,
     device: &'a Device,
+    /// Where dataset samples' examples come from (the pictures, or an input cache).
+    source: Source<'a>,
 }
 
 /// One sample through the network: its example (view, truths in the view), maps, the decoded
@@ -38,7 +40,17 @@ pub struct Scored {
 
 impl<'a> Predictor<'a> {
     pub fn new(net: &'a dyn GraspNet, device: &'a Device) -> Predictor<'a> {
-        Predictor { net, device }
+        Predictor {
+            net,
+            device,
+            source: Source::Files,
+        }
+    }
+
+    /// The same network reading dataset samples from `source` (an input cache checked for this
+    /// network's views by `Cache::check`).
+    pub fn with_source(self, source: Source<'a>) -> Predictor<'a> {
+        Predictor { source, ..self }
     }
 
     /// How this network's inputs are viewed under `protocol` (no augmentation).
@@ -74,13 +86,14 @@ impl<'a> Predictor<'a> {
     ) -> Result<Timing> {
         let policy = self.policy(protocol);
         let input = self.net.input();
+        let source = self.source;
         let decode_params = protocol.decode();
         let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
         for chunk in samples.chunks(batch.max(1)) {
             let start = Instant::now();
             let examples: Vec<Example> = chunk
                 .par_iter()
-                .map(|s| load_example(dataset, s, input, &policy, None))
+                .map(|s| source.load(dataset, s, input, &policy, None))
                 .collect::<Result<_>>()?;
             let t = Instant::now();
             let all_maps = self.maps(&examples)?;

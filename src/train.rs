@@ -31,7 +31,8 @@ use crate::model::checkpoint::{self, Partial, RunRecord, Sidecar};
 use crate::model::kernels::Kernels;
 pub use crate::model::settings::TrainSettings;
 use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
-use crate::pipeline::{load_example, Example, ViewPolicy};
+use crate::pipeline::cache::Cache;
+use crate::pipeline::{Example, Source, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
 use crate::rng::Rng;
@@ -60,6 +61,8 @@ pub struct TrainConfig {
     pub overwrite: bool,
     /// Stop after this many epochs in this invocation (tests of resuming).
     pub stop_after: Option<usize>,
+    /// Read the examples from this input cache (`pipeline::cache`) instead of the pictures.
+    pub cache: Option<PathBuf>,
 }
 
 /// What training reports as it goes: each epoch a stage of its optimiser steps (`Progress`), then the
@@ -427,6 +430,8 @@ struct Run<'a> {
     varmap: candle_nn::VarMap,
     adam: Adam,
     policy: ViewPolicy,
+    /// The input cache the examples come from, if any.
+    cache: Option<Cache>,
     plan: Vec<PlannedBatch>,
     images_per_epoch: usize,
     log: Vec<EpochLog>,
@@ -489,6 +494,23 @@ impl<'a> Run<'a> {
         let (net, varmap) = spec.build(cfg.settings.seed, device)?;
         let recipe = net.recipe(cfg.protocol);
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
+        let policy = ViewPolicy {
+            protocol: cfg.protocol,
+            input_size: net.input_size(),
+            augment: cfg.settings.augment,
+            normalisation: net.normalisation(),
+            target_width: recipe.target_width,
+            window: recipe.window,
+        };
+        let cache = match &cfg.cache {
+            Some(path) => {
+                let cache = Cache::open(path)?;
+                let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
+                cache.check(dataset, &all, cfg.settings.input, &policy)?;
+                Some(cache)
+            }
+            None => None,
+        };
         let mut run = Run {
             cfg,
             device,
@@ -498,14 +520,8 @@ impl<'a> Run<'a> {
             val,
             val_set,
             run_record,
-            policy: ViewPolicy {
-                protocol: cfg.protocol,
-                input_size: net.input_size(),
-                augment: cfg.settings.augment,
-                normalisation: net.normalisation(),
-                target_width: recipe.target_width,
-                window: recipe.window,
-            },
+            policy,
+            cache,
             spec,
             net,
             recipe,
@@ -565,6 +581,7 @@ impl<'a> Run<'a> {
         sums: &mut [f64; 5],
     ) -> Result<f64> {
         let cfg = self.cfg;
+        let (source, dataset, train) = (self.source(), self.dataset, &self.train);
         let examples: Vec<Example> = chunk
             .par_iter()
             .map(|&i| {
@@ -575,9 +592,9 @@ impl<'a> Run<'a> {
                         .wrapping_add((epoch * 1_000_003 + i) as u64)
                         .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
                 );
-                load_example(
-                    self.dataset,
-                    self.train[i],
+                source.load(
+                    dataset,
+                    train[i],
                     cfg.settings.input,
                     &self.policy,
                     Some(&mut rng),
@@ -614,16 +631,23 @@ impl<'a> Run<'a> {
         Ok(value)
     }
 
+    /// Where the examples come from.
+    fn source(&self) -> Source<'_> {
+        self.cache.as_ref().map_or(Source::Files, Source::Cache)
+    }
+
     /// The accuracy on the validation set (the test set under `compat`, as the reference selects).
     fn validate(&self) -> Result<f64> {
         let params = self.cfg.protocol.metric();
-        let (results, _) = Predictor::new(self.net.as_ref(), self.device).evaluate_samples(
-            self.dataset,
-            &self.val,
-            self.cfg.protocol,
-            &params,
-            self.cfg.settings.batch,
-        )?;
+        let (results, _) = Predictor::new(self.net.as_ref(), self.device)
+            .with_source(self.source())
+            .evaluate_samples(
+                self.dataset,
+                &self.val,
+                self.cfg.protocol,
+                &params,
+                self.cfg.settings.batch,
+            )?;
         Ok(metric::summarize(&results).accuracy)
     }
 

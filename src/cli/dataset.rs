@@ -1,7 +1,10 @@
-//! `cfra dataset check` and `cfra dataset depth`.
+//! `cfra dataset check`, `cfra dataset depth` and `cfra dataset cache`.
 
 use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
+use cfra::model::Input;
+use cfra::pipeline::cache::{self, CacheSpec};
+use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -35,6 +38,39 @@ enum DatasetCommand {
         /// Rewrite depth images that already exist.
         #[arg(long)]
         force: bool,
+    },
+    /// Write every sample's network-ready view once (an input cache) for `train --cache` and
+    /// `eval --model --cache` to read instead of decoding the pictures.
+    Cache {
+        dir: PathBuf,
+        /// The cache file to write.
+        #[arg(short = 'o', long)]
+        output: PathBuf,
+        /// The network's input size (the paper: 224 on Cornell, 300 on Jacquard).
+        #[arg(long, value_parser = super::bounded(2048))]
+        size: usize,
+        /// rgb, depth or rgbd.
+        #[arg(long, default_value = "rgb")]
+        input: Input,
+        /// Cornell-style crops: the protocol's window (compat: centred on the labels, strict: on the
+        /// image); a resized dataset (Jacquard) is viewed alike under both.
+        #[arg(long, default_value = "compat")]
+        protocol: Protocol,
+        /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).
+        #[arg(long, default_value_t = cfra::pipeline::CORNELL_CROP, value_parser = super::bounded(4096))]
+        window: usize,
+        /// auto, cornell, jacquard or clutter.
+        #[arg(long, default_value = "auto")]
+        format: FormatChoice,
+        /// Replace OUTPUT if it exists.
+        #[arg(long)]
+        overwrite: bool,
+        /// Worker threads (default: all cores).
+        #[arg(long, value_parser = super::bounded(cfra::limits::MAX_JOBS))]
+        jobs: Option<usize>,
+        /// Print the summary as one JSON object.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -90,6 +126,64 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
                 summary.without_cloud,
                 summary.problems.len()
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        DatasetCommand::Cache {
+            dir,
+            output,
+            size,
+            input,
+            protocol,
+            window,
+            format,
+            overwrite,
+            jobs,
+            json,
+        } => {
+            cfra::output::check_not_input(("-o", &output), &[("DIR", &dir)])?;
+            let dataset = Dataset::open(&dir, format)
+                .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
+            let policy = cfra::pipeline::ViewPolicy {
+                protocol,
+                input_size: size,
+                augment: false,
+                normalisation: Default::default(),
+                target_width: cfra::pipeline::WIDTH_SCALE,
+                window,
+            };
+            let spec = CacheSpec::of(dataset.format.framing(), input, &policy);
+            let started = std::time::Instant::now();
+            let summary = super::with_threads(jobs, || {
+                cache::write(
+                    &dataset,
+                    &spec,
+                    &output,
+                    overwrite,
+                    &super::progress::Bars::default(),
+                )
+            })??;
+            let seconds = started.elapsed().as_secs_f64();
+            if json {
+                let mut v = serde_json::to_value(&summary)?;
+                v["seconds"] = serde_json::json!(seconds);
+                super::print_json(&v)?;
+            } else {
+                for p in &summary.problems {
+                    eprintln!("problem: {p}");
+                }
+                println!(
+                    "{}: {} of {} samples ({} at {}), {:.1} MB, {:.1} s ({:.1} images/s), {} problem(s)",
+                    output.display(),
+                    summary.samples,
+                    dataset.samples.len(),
+                    input,
+                    size,
+                    summary.bytes as f64 / 1e6,
+                    seconds,
+                    summary.samples as f64 / seconds.max(1e-9),
+                    summary.problems.len()
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
     }

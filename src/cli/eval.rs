@@ -15,8 +15,9 @@ pub struct EvalArgs {
     /// Predictions CSV: image,x,y,angle,width,height,quality.
     #[arg(long, required_unless_present = "model", conflicts_with = "model")]
     predictions: Option<PathBuf>,
-    /// A trained model to run instead: a cfra run folder or checkpoint, or (`--arch grconvnet`) GR-ConvNet
-    /// weights, a PyTorch file read without running it or its `cfra import` safetensors.
+    /// A trained model to run instead: a cfra run folder or checkpoint, or a baseline's published weights
+    /// (GR-ConvNet, GG-CNN, GG-CNN2), a PyTorch file read without running it or its `cfra import`
+    /// safetensors.
     #[arg(long)]
     model: Option<PathBuf>,
     #[command(flatten)]
@@ -32,6 +33,10 @@ pub struct EvalArgs {
     /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// With --model: read the examples from an input cache (`cfra dataset cache`, made for this
+    /// network's views and protocol) instead of decoding the pictures.
+    #[arg(long, requires = "model")]
+    cache: Option<PathBuf>,
     /// auto, cornell, jacquard or clutter.
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
@@ -173,7 +178,22 @@ fn run_model(
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
     };
     let (net, info) = super::network::load(model, &args.network, &device)?;
-    let (mut report, results) = cfra::predictor::Predictor::new(net.as_ref(), &device)
+    let predictor = cfra::predictor::Predictor::new(net.as_ref(), &device);
+    let cache = match &args.cache {
+        Some(path) => {
+            let cache = cfra::pipeline::cache::Cache::open(path)?;
+            let samples = cfra::predictor::pick(dataset, &ids)?;
+            let policy = predictor.policy(config.protocol);
+            cache.check(dataset, &samples, net.input(), &policy)?;
+            Some(cache)
+        }
+        None => None,
+    };
+    let source = cache
+        .as_ref()
+        .map_or(cfra::pipeline::Source::Files, cfra::pipeline::Source::Cache);
+    let (mut report, results) = predictor
+        .with_source(source)
         .evaluate(dataset, &ids, config, args.batch)?;
     report.model = Some(info);
     finish(args, dataset, &report, &results)

@@ -105,6 +105,10 @@ pub struct TrainArgs {
     /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Read the examples from an input cache (`cfra dataset cache`) instead of decoding the pictures
+    /// (needs --no-augment: a cache holds unaugmented views).
+    #[arg(long)]
+    cache: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -127,6 +131,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         resume: args.resume,
         overwrite: args.overwrite,
         stop_after: args.stop_after,
+        cache: args.cache,
     };
     let device = super::device(&args.device)?;
     let summary = train::train(&cfg, &device, &super::progress::Bars::default())?;

@@ -175,6 +175,28 @@ pub struct Sample {
     pub negatives: Vec<Rect>,
 }
 
+impl Sample {
+    /// Its id with the exact bits of its positive and negative rectangles: what
+    /// [`Dataset::annotation_fingerprint`] hashes.
+    pub fn annotation_text(&self) -> String {
+        let mut text = self.id.clone();
+        for (sign, rects) in [('+', &self.positives), ('-', &self.negatives)] {
+            for r in rects {
+                text.push(sign);
+                for v in r.corners.iter().flatten() {
+                    text.push_str(&format!("{:x},", v.to_bits()));
+                }
+            }
+        }
+        text
+    }
+
+    /// The fingerprint of what its annotation file says (16 hex digits).
+    pub fn annotation_fingerprint(&self) -> String {
+        split::fingerprint([self.annotation_text().as_str()])
+    }
+}
+
 /// A dataset as read: its samples, in reference order, and what could not be read.
 #[derive(Debug, Clone)]
 pub struct Dataset {
@@ -191,22 +213,7 @@ impl Dataset {
     /// positive and negative rectangles, in sample order (16 hex digits). An edited annotation changes
     /// it even where the ids stay; images are not read.
     pub fn annotation_fingerprint(&self) -> String {
-        let texts: Vec<String> = self
-            .samples
-            .iter()
-            .map(|s| {
-                let mut text = s.id.clone();
-                for (sign, rects) in [('+', &s.positives), ('-', &s.negatives)] {
-                    for r in rects {
-                        text.push(sign);
-                        for v in r.corners.iter().flatten() {
-                            text.push_str(&format!("{:x},", v.to_bits()));
-                        }
-                    }
-                }
-                text
-            })
-            .collect();
+        let texts: Vec<String> = self.samples.iter().map(Sample::annotation_text).collect();
         split::fingerprint(texts.iter().map(String::as_str))
     }
 

@@ -365,6 +365,7 @@ pub fn train_and_evaluate(
             resume: true,
             overwrite: false,
             stop_after: None,
+            cache: None,
         };
         let s = train::train_on(dataset, split, &cfg, device, observer)?;
         write_json(&summary_path, &s)?;

@@ -27,6 +27,8 @@ use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use serde::{Deserialize, Serialize};
 
+pub mod cache;
+
 /// Which image channels go in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -126,7 +128,7 @@ impl<'a> ImageFiles<'a> {
 }
 
 /// A square window of the original image seen at the network's size.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct View {
     /// Window centre in original pixels.
     pub cx: f64,
@@ -352,6 +354,32 @@ fn read_channels(files: ImageFiles, input: Input) -> Result<(usize, usize, Vec<f
     Ok((w, h, data))
 }
 
+/// Where examples come from: the pictures (decoded and resampled), or an input cache made from them
+/// ([`cache`], checked against the run by [`cache::Cache::check`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub enum Source<'a> {
+    #[default]
+    Files,
+    Cache(&'a cache::Cache),
+}
+
+impl Source<'_> {
+    /// The example of a dataset's sample, as [`load_example`] makes it (a cache: without augmentation).
+    pub fn load(
+        self,
+        dataset: &Dataset,
+        sample: &Sample,
+        input: Input,
+        policy: &ViewPolicy,
+        rng: Option<&mut Rng>,
+    ) -> Result<Example> {
+        match self {
+            Source::Files => load_example(dataset, sample, input, policy, rng),
+            Source::Cache(cache) => cache.load(dataset, sample, policy),
+        }
+    }
+}
+
 /// Loads one example of a dataset's sample (its framing and its truths under the protocol). `rng` is
 /// given for training (augmentation), None for evaluation.
 pub fn load_example(
@@ -377,13 +405,41 @@ pub fn load_picture(
     policy: &ViewPolicy,
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
+    let augment = if policy.augment { rng } else { None };
+    let (view, planar) = resampled(files, framing, truths_orig, input, policy, augment)?;
+    Ok(example(files.id, planar, view, truths_orig, input, policy))
+}
+
+/// A picture's channels through its view (augmented when `rng` is given), planar and not yet
+/// normalised (RGB in [0, 1], depth as read): what the input cache stores.
+pub fn resampled(
+    files: ImageFiles,
+    framing: Framing,
+    truths_orig: &[Rect],
+    input: Input,
+    policy: &ViewPolicy,
+    rng: Option<&mut Rng>,
+) -> Result<(View, Vec<f32>)> {
     let (w, h, data) = read_channels(files, input)?;
     let mut view = base_view(framing, w, h, truths_orig, policy);
-    if let (true, Some(rng)) = (policy.augment, rng) {
+    if let Some(rng) = rng {
         view = augment(view, rng);
     }
+    let planar = resample(&data, w, h, input.channels(), &view);
+    Ok((view, planar))
+}
+
+/// The example of resampled planes: normalised as the policy says, with the truths in the view's frame
+/// and the training targets.
+pub fn example(
+    id: &str,
+    mut planar: Vec<f32>,
+    view: View,
+    truths_orig: &[Rect],
+    input: Input,
+    policy: &ViewPolicy,
+) -> Example {
     let c = input.channels();
-    let mut planar = resample(&data, w, h, c, &view);
     let s = view.size;
     let plane = s * s;
     if input != Input::Depth {
@@ -401,13 +457,13 @@ pub fn load_picture(
         normalise(&mut planar[k * plane..(k + 1) * plane], true);
     }
     let truths: Vec<Rect> = truths_orig.iter().map(|r| view.rect_to_view(r)).collect();
-    Ok(Example {
-        id: files.id.to_string(),
+    Example {
+        id: id.to_string(),
         input: planar,
         target: targets(&truths, s, policy.target_width),
         view,
         truths,
-    })
+    }
 }
 
 /// What a picture of a sample shows: its view (as evaluation sees it), the RGB image through that view
@@ -448,7 +504,7 @@ pub fn display_view(
 }
 
 /// Subtracts the values' mean (depth: and clips to [-1, 1]); the reference's normalisation of one image.
-fn normalise(channel: &mut [f32], clip: bool) {
+pub fn normalise(channel: &mut [f32], clip: bool) {
     let mean = channel.iter().map(|&v| v as f64).sum::<f64>() / channel.len().max(1) as f64;
     for v in channel.iter_mut() {
         let x = *v - mean as f32;
