@@ -89,15 +89,22 @@ impl<'a> Predictor<'a> {
         let source = self.source;
         let decode_params = protocol.decode();
         let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
-        for chunk in samples.chunks(batch.max(1)) {
+        // The next batch's examples load while this one runs; a batch's end-to-end time counts its
+        // loading as if it had not overlapped.
+        let chunks: Vec<&[&Sample]> = samples.chunks(batch.max(1)).collect();
+        let load = |k: usize| {
             let start = Instant::now();
-            let examples: Vec<Example> = chunk
+            let examples = chunks[k]
                 .par_iter()
                 .map(|s| source.load(dataset, s, input, &policy, None))
-                .collect::<Result<_>>()?;
-            let t = Instant::now();
+                .collect::<Result<Vec<Example>>>()?;
+            Ok::<_, Error>((examples, start.elapsed()))
+        };
+        crate::pipeline::one_ahead(0..chunks.len(), load, |_, (examples, loading)| {
+            let start = Instant::now();
+            let n = examples.len() as f64;
             let all_maps = self.maps(&examples)?;
-            net_ms.push(t.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
+            net_ms.push(start.elapsed().as_secs_f64() * 1e3 / n);
             for (example, maps) in examples.into_iter().zip(all_maps) {
                 let rects = decode_rects(&maps, &decode_params, params.top_k);
                 let truths = compat_resized_truths(dataset.format, protocol, &example.truths);
@@ -109,8 +116,9 @@ impl<'a> Predictor<'a> {
                     result,
                 });
             }
-            all_ms.push(start.elapsed().as_secs_f64() * 1e3 / chunk.len() as f64);
-        }
+            all_ms.push((start.elapsed() + loading).as_secs_f64() * 1e3 / n);
+            Ok(())
+        })?;
         Ok(Timing {
             network_ms_per_image: median(&mut net_ms),
             end_to_end_ms_per_image: median(&mut all_ms),

@@ -32,7 +32,7 @@ use crate::model::kernels::Kernels;
 pub use crate::model::settings::TrainSettings;
 use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
 use crate::pipeline::cache::Cache;
-use crate::pipeline::{Example, Source, ViewPolicy};
+use crate::pipeline::{Example, Input, Source, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
 use crate::rng::Rng;
@@ -343,7 +343,9 @@ pub fn train_on(
     check_settings(cfg)?;
     split.check_dataset(dataset)?;
     let started = Instant::now();
-    let mut run = Run::open(dataset, split, cfg, device)?;
+    let cache = cfg.cache.as_deref().map(Cache::open).transpose()?;
+    let mut run = Run::open(dataset, split, cfg, device, cache.as_ref())?;
+    let loader = run.loader.clone();
     let end_epoch = cfg.stop_after.map_or(cfg.settings.epochs, |n| {
         (run.start_epoch + n).min(cfg.settings.epochs)
     });
@@ -356,16 +358,26 @@ pub fn train_on(
             None => (0, [0f64; 5]),
         };
         observer.advance(done as u64);
+        // Each step's samples (indices into the fold's train set), every pass of the epoch reshuffled.
         let mut order = Vec::new();
-        for (step, planned) in run.plan.clone().iter().enumerate() {
-            if planned.start == 0 {
-                order = pass_order(run.train.len(), cfg.settings.seed, epoch, planned.pass);
-            }
-            if step < done {
-                continue;
-            }
-            let chunk = &order[planned.start..planned.start + planned.len];
-            let value = run.step(epoch, planned.pass, chunk, &mut sums)?;
+        let chunks: Vec<(usize, Vec<usize>)> = run
+            .plan
+            .iter()
+            .map(|planned| {
+                if planned.start == 0 {
+                    order = pass_order(run.train.len(), cfg.settings.seed, epoch, planned.pass);
+                }
+                let chunk = order[planned.start..planned.start + planned.len].to_vec();
+                (planned.pass, chunk)
+            })
+            .collect();
+        // The next step's examples load while this one runs.
+        let load = |step: usize| {
+            let (pass, chunk) = &chunks[step];
+            loader.examples(epoch, *pass, chunk)
+        };
+        crate::pipeline::one_ahead(done..chunks.len(), load, |step, examples| {
+            let value = run.step(epoch, &examples, &mut sums)?;
             if crate::interrupt::requested() {
                 observer.finish();
                 run.save_partial(epoch, step + 1, sums)?;
@@ -378,7 +390,8 @@ pub fn train_on(
             }
             observer.status(&format!("loss {value:.4}"));
             observer.advance(1);
-        }
+            Ok(())
+        })?;
         observer.finish();
         let val_accuracy = run.validate()?;
         let n = run.images_per_epoch as f64;
@@ -413,6 +426,40 @@ pub fn train_on(
     })
 }
 
+/// What loads a step's examples, apart from the run it feeds, so that the next batch loads while the
+/// run steps.
+#[derive(Clone)]
+struct Loader<'a> {
+    dataset: &'a Dataset,
+    train: Vec<&'a Sample>,
+    input: Input,
+    policy: ViewPolicy,
+    source: Source<'a>,
+    seed: u64,
+}
+
+impl Loader<'_> {
+    /// The (augmented) examples of the train samples `chunk` (indices into the fold's train set) of
+    /// `pass` of `epoch`, each drawn from a generator of (seed, epoch, sample, pass).
+    fn examples(&self, epoch: usize, pass: usize, chunk: &[usize]) -> Result<Vec<Example>> {
+        chunk
+            .par_iter()
+            .map(|&i| {
+                let mut rng = Rng::new(
+                    self.seed
+                        .wrapping_mul(31)
+                        .wrapping_add((epoch * 1_000_003 + i) as u64)
+                        .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+                );
+                let sample = self.train[i];
+                let policy = &self.policy;
+                self.source
+                    .load(self.dataset, sample, self.input, policy, Some(&mut rng))
+            })
+            .collect()
+    }
+}
+
 /// A run being trained: its data, network, optimiser, log and best epoch so far.
 struct Run<'a> {
     cfg: &'a TrainConfig,
@@ -429,9 +476,10 @@ struct Run<'a> {
     recipe: Recipe,
     varmap: candle_nn::VarMap,
     adam: Adam,
-    policy: ViewPolicy,
-    /// The input cache the examples come from, if any.
-    cache: Option<Cache>,
+    /// What loads the train examples (the pictures or an input cache).
+    loader: Loader<'a>,
+    /// Where validation reads its examples.
+    source: Source<'a>,
     plan: Vec<PlannedBatch>,
     images_per_epoch: usize,
     log: Vec<EpochLog>,
@@ -449,6 +497,7 @@ impl<'a> Run<'a> {
         split: &'a Split,
         cfg: &'a TrainConfig,
         device: &'a Device,
+        cache: Option<&'a Cache>,
     ) -> Result<Run<'a>> {
         let fold = split.fold(cfg.fold)?;
         let train = pick(dataset, &fold.train)?;
@@ -502,14 +551,18 @@ impl<'a> Run<'a> {
             target_width: recipe.target_width,
             window: recipe.window,
         };
-        let cache = match &cfg.cache {
-            Some(path) => {
-                let cache = Cache::open(path)?;
-                let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
-                cache.check(dataset, &all, cfg.settings.input, &policy)?;
-                Some(cache)
-            }
-            None => None,
+        if let Some(cache) = cache {
+            let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
+            cache.check(dataset, &all, cfg.settings.input, &policy)?;
+        }
+        let source = cache.map_or(Source::Files, Source::Cache);
+        let loader = Loader {
+            dataset,
+            train: train.clone(),
+            input: cfg.settings.input,
+            policy,
+            source,
+            seed: cfg.settings.seed,
         };
         let mut run = Run {
             cfg,
@@ -520,8 +573,8 @@ impl<'a> Run<'a> {
             val,
             val_set,
             run_record,
-            policy,
-            cache,
+            loader,
+            source,
             spec,
             net,
             recipe,
@@ -570,37 +623,11 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    /// One optimiser step on the train samples `chunk` (indices into the fold's train set) of `pass`:
-    /// augmented examples, forward, loss (a non-finite one stops the run), schedule, backward. Adds
-    /// the batch's losses, weighted by its size, to `sums`; returns the loss.
-    fn step(
-        &mut self,
-        epoch: usize,
-        pass: usize,
-        chunk: &[usize],
-        sums: &mut [f64; 5],
-    ) -> Result<f64> {
+    /// One optimiser step on a batch of epoch `epoch`: forward, loss (a non-finite one stops the
+    /// run), schedule, backward. Adds the batch's losses, weighted by its size, to `sums`; returns the
+    /// loss.
+    fn step(&mut self, epoch: usize, examples: &[Example], sums: &mut [f64; 5]) -> Result<f64> {
         let cfg = self.cfg;
-        let (source, dataset, train) = (self.source(), self.dataset, &self.train);
-        let examples: Vec<Example> = chunk
-            .par_iter()
-            .map(|&i| {
-                let mut rng = Rng::new(
-                    cfg.settings
-                        .seed
-                        .wrapping_mul(31)
-                        .wrapping_add((epoch * 1_000_003 + i) as u64)
-                        .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
-                );
-                source.load(
-                    dataset,
-                    train[i],
-                    cfg.settings.input,
-                    &self.policy,
-                    Some(&mut rng),
-                )
-            })
-            .collect::<Result<_>>()?;
         let (x, y) = batch_tensors(&examples, cfg.settings.input.channels(), self.device)?;
         // The network's noise (GR-ConvNet's dropout) from the seed and the optimiser step, which a
         // resumed run restores.
@@ -624,23 +651,19 @@ impl<'a> Run<'a> {
             self.adam.lr = cfg.settings.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
         }
         self.adam.backward_step(&total)?;
-        sums[0] += value * chunk.len() as f64;
+        let n = examples.len() as f64;
+        sums[0] += value * n;
         for k in 0..4 {
-            sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            sums[k + 1] += parts[k].to_scalar::<f32>()? as f64 * n;
         }
         Ok(value)
-    }
-
-    /// Where the examples come from.
-    fn source(&self) -> Source<'_> {
-        self.cache.as_ref().map_or(Source::Files, Source::Cache)
     }
 
     /// The accuracy on the validation set (the test set under `compat`, as the reference selects).
     fn validate(&self) -> Result<f64> {
         let params = self.cfg.protocol.metric();
         let (results, _) = Predictor::new(self.net.as_ref(), self.device)
-            .with_source(self.source())
+            .with_source(self.source)
             .evaluate_samples(
                 self.dataset,
                 &self.val,

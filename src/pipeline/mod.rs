@@ -380,6 +380,32 @@ impl Source<'_> {
     }
 }
 
+/// Runs `consume` on the items of `range` in order while the next item is made by `make` on another
+/// thread: a batch loads while the step before it runs. Stops at the first error of either (an item
+/// made ahead and not consumed is dropped).
+pub fn one_ahead<T: Send, E: Send>(
+    range: std::ops::Range<usize>,
+    make: impl Fn(usize) -> std::result::Result<T, E> + Sync,
+    mut consume: impl FnMut(usize, T) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    std::thread::scope(|scope| {
+        let make = &make;
+        let spawn = |k: usize| scope.spawn(move || make(k));
+        let mut pending = (!range.is_empty()).then(|| spawn(range.start));
+        for k in range.clone() {
+            let made = pending.take().expect("the item was started");
+            let item = made
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?;
+            if k + 1 < range.end {
+                pending = Some(spawn(k + 1));
+            }
+            consume(k, item)?;
+        }
+        Ok(())
+    })
+}
+
 /// Loads one example of a dataset's sample (its framing and its truths under the protocol). `rng` is
 /// given for training (augmentation), None for evaluation.
 pub fn load_example(
@@ -545,6 +571,45 @@ pub fn targets(truths: &[Rect], size: usize, target_width: f64) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_ahead_consumes_in_order_and_stops_at_the_first_error() {
+        let mut seen = Vec::new();
+        let r: std::result::Result<(), String> = one_ahead(
+            2..6,
+            |k| Ok(k * 10),
+            |k, v| {
+                seen.push((k, v));
+                Ok(())
+            },
+        );
+        assert!(r.is_ok());
+        assert_eq!(seen, [(2, 20), (3, 30), (4, 40), (5, 50)]);
+        let made = std::sync::atomic::AtomicUsize::new(0);
+        let r = one_ahead(
+            0..10,
+            |k| {
+                made.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                if k == 3 {
+                    Err(format!("bad {k}"))
+                } else {
+                    Ok(k)
+                }
+            },
+            |k, _| {
+                if k == 1 {
+                    Err("stop".to_string())
+                } else {
+                    Ok(())
+                }
+            },
+        );
+        assert_eq!(r, Err("stop".into()));
+        // Item 2 was made ahead of the stop; nothing after it.
+        assert_eq!(made.load(std::sync::atomic::Ordering::SeqCst), 3);
+        let r: std::result::Result<(), String> = one_ahead(0..0, |_| Ok(()), |_, ()| Ok(()));
+        assert!(r.is_ok());
+    }
 
     #[test]
     fn view_round_trips_and_turns_anticlockwise() {
