@@ -628,7 +628,7 @@ impl<'a> Run<'a> {
     /// loss.
     fn step(&mut self, epoch: usize, examples: &[Example], sums: &mut [f64; 5]) -> Result<f64> {
         let cfg = self.cfg;
-        let (x, y) = batch_tensors(&examples, cfg.settings.input.channels(), self.device)?;
+        let (x, y) = batch_tensors(examples, cfg.settings.input.channels(), self.device)?;
         // The network's noise (GR-ConvNet's dropout) from the seed and the optimiser step, which a
         // resumed run restores.
         let noise =
