@@ -2,7 +2,8 @@
 //!
 //! Data parts (no network): decode + score of one 224x224 image (compat, top-1, one thread), a
 //! 253,674-point Cornell cloud to an inpainted depth image, and reading the annotations of 1,000 Cornell
-//! samples. Inputs are generated here, deterministically, so the figures are comparable between runs.
+//! samples, and examples a second into the network from Jacquard-sized pictures and from an input
+//! cache. Inputs are generated here, deterministically, so the figures are comparable between runs.
 //! Timings are wall-clock medians; the machine's other load shows in them, so compare figures from one run.
 
 use crate::dataset::synth::{self, Layout, SynthConfig};
@@ -42,6 +43,59 @@ pub struct DataBench {
     pub annotation_scan_1000_ms: f64,
     /// Render a 4-row x 8-column grid of 224-pixel panels (rectangles, Q, angle, width), one thread.
     pub visualize_grid_ms: f64,
+    /// Examples into the network a second (all threads, files in the page cache): RGB-D at 300 from
+    /// generated Jacquard-layout pictures (1024 x 1024 PNG and float TIFF depth: decode, resample,
+    /// normalise, targets) ...
+    pub input_from_files_per_s: f64,
+    /// ... and from an input cache of the same views (`pipeline::cache`).
+    pub input_from_cache_per_s: f64,
+}
+
+/// Jacquard-layout pictures in the input benchmark.
+const INPUT_IMAGES: usize = 24;
+
+/// Examples a second into the network from the pictures and from a cache (see [`DataBench`]).
+fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
+    use crate::pipeline::cache::{self, Cache, CacheSpec};
+    use crate::pipeline::{Input, Source, ViewPolicy};
+    use rayon::prelude::*;
+    let dir = scratch.join("bench_jacquard");
+    if !dir.join("objects.csv").is_file() {
+        let cfg = SynthConfig {
+            layout: Layout::Jacquard,
+            images: INPUT_IMAGES,
+            seed: 4,
+            point_clouds: false,
+            annotations_only: false,
+        };
+        synth::generate(&dir, &cfg, &crate::progress::Quiet)?;
+    }
+    let dataset = Dataset::open(&dir, FormatChoice::Auto)?;
+    let policy = ViewPolicy {
+        protocol: crate::Protocol::Compat,
+        input_size: 300,
+        augment: false,
+        normalisation: crate::pipeline::Normalisation::SharedMean,
+        target_width: crate::pipeline::WIDTH_SCALE,
+        window: crate::pipeline::CORNELL_CROP,
+    };
+    let spec = CacheSpec::of(dataset.format.framing(), Input::Rgbd, &policy);
+    let path = scratch.join("bench_jacquard.cache");
+    cache::write(&dataset, &spec, &path, true, &crate::progress::Quiet)?;
+    let cache = Cache::open(&path)?;
+    let rate = |source: Source| {
+        let ms = median_ms(3, || {
+            let examples: Vec<_> = dataset
+                .samples
+                .par_iter()
+                .map(|s| source.load(&dataset, s, Input::Rgbd, &policy, None))
+                .collect::<Result<Vec<_>>>()
+                .expect("bench pictures");
+            std::hint::black_box(examples);
+        });
+        dataset.samples.len() as f64 / (ms / 1e3)
+    };
+    Ok((rate(Source::Files), rate(Source::Cache(&cache))))
 }
 
 /// Runs the data benchmarks; `scratch` is a folder for generated files.
@@ -103,8 +157,11 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
     let annotation_scan_1000_ms = median_ms(7, || {
         std::hint::black_box(Dataset::open(&ann, FormatChoice::Auto).expect("bench annotations"));
     });
+    let (input_from_files_per_s, input_from_cache_per_s) = input_rates(scratch)?;
     Ok(DataBench {
         threads: rayon::current_num_threads(),
+        input_from_files_per_s,
+        input_from_cache_per_s,
         decode_score_ms,
         pcd_depth_ms,
         pcd_parse_ms,

@@ -118,6 +118,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             "visualize_grid_ms             {:.1}",
             data.visualize_grid_ms
         );
+        println!(
+            "input images/s (jacquard rgbd 300)  files {:.1}, cache {:.1}",
+            data.input_from_files_per_s, data.input_from_cache_per_s
+        );
         for s in &speed {
             println!(
                 "{} {} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",

@@ -124,6 +124,8 @@ def main():
         f"| the same, parsing only | {data['pcd_parse_ms']:.1f} ms | |",
         f"| read the annotations of 1,000 Cornell samples ({data['threads']} threads) | {data['annotation_scan_1000_ms']:.1f} ms | <= 200 ms |",
         f"| render a 4 x 8 grid of 224-pixel panels (`cfra visualize`), one thread | {data['visualize_grid_ms']:.1f} ms | <= 1000 ms |",
+        f"| RGB-D examples at 300 from generated 1024x1024 Jacquard pictures (PNG + TIFF), {data['threads']} threads | {data['input_from_files_per_s']:.1f} images/s | |",
+        f"| the same from an input cache (`cfra dataset cache`) | {data['input_from_cache_per_s']:.1f} images/s | |",
         "",
         "## Scoring 2,000 Cornell-style images, side by side",
         "",
