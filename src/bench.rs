@@ -218,15 +218,25 @@ pub struct ModelSpeed {
     pub forward_b8_ms_per_image: f64,
     /// Median seconds of a batch-8 training step: forward, loss, backward and the Adam update.
     pub train_step_b8_s: f64,
+    /// With another batch asked for (`cfra bench --batch N`, 16 in the GPU check): N, and the forward
+    /// pass per image and the training step at it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub batch: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub forward_batch_ms_per_image: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub train_step_batch_s: Option<f64>,
 }
 
 /// Times forward passes and training steps of a network (RGB input) on random input (`runs` runs after
 /// a warm-up), on `dev` (each run waits for the device to finish its work: on a GPU, launches are
-/// asynchronous). The training step is the network's own: its loss weights, its dropout.
+/// asynchronous), at batches 1 and 8 and at `batch` if given. The training step is the network's own:
+/// its loss weights, its dropout.
 pub fn model_speed(
     spec: &crate::model::NetworkSpec,
     runs: usize,
     dev: &candle_core::Device,
+    batch: Option<usize>,
 ) -> Result<ModelSpeed> {
     use crate::model::adam::Adam;
     use crate::model::kernels::Kernels;
@@ -238,9 +248,15 @@ pub fn model_speed(
     let mut rng = Rng::new(7);
     let mut random =
         |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect() };
-    let x1 = Tensor::from_vec(random(3 * s * s), (1, 3, s, s), dev)?;
-    let x8 = Tensor::from_vec(random(8 * 3 * s * s), (8, 3, s, s), dev)?;
-    let y8 = Tensor::from_vec(random(8 * 4 * s * s), (8, 4, s, s), dev)?;
+    let mut batch_of = |b: usize| -> Result<(Tensor, Tensor)> {
+        Ok((
+            Tensor::from_vec(random(b * 3 * s * s), (b, 3, s, s), dev)?,
+            Tensor::from_vec(random(b * 4 * s * s), (b, 4, s, s), dev)?,
+        ))
+    };
+    let (x1, _) = batch_of(1)?;
+    let (x8, y8) = batch_of(8)?;
+    let other = batch.map(&mut batch_of).transpose()?;
     let mut failure = None;
     let mut timed = |runs: usize, f: &mut dyn FnMut() -> candle_core::Result<()>| {
         median_ms(runs, || {
@@ -252,16 +268,22 @@ pub fn model_speed(
     let b1 = timed(runs, &mut || net.infer_maps(&x1).map(drop));
     let b8 = timed(runs, &mut || net.infer_maps(&x8).map(drop));
     let mut adam = Adam::new(&varmap, 1e-4)?;
-    let step = timed(runs, &mut || {
-        let out = net.train_maps(&x8, adam.step)?;
+    let mut step = |x: &Tensor, y: &Tensor| -> candle_core::Result<()> {
+        let out = net.train_maps(x, adam.step)?;
         let (total, _) = crate::model::loss::loss_with(
             &out,
-            &y8,
+            y,
             recipe.loss,
             recipe.loss_weights,
             Kernels::Fast,
         )?;
         adam.backward_step(&total)
+    };
+    let step8 = timed(runs, &mut || step(&x8, &y8));
+    let at_batch = other.as_ref().map(|(x, y)| {
+        let forward = timed(runs, &mut || net.infer_maps(x).map(drop));
+        let train = timed(runs, &mut || step(x, y));
+        (forward / x.dims()[0] as f64, train / 1e3)
     });
     if let Some(e) = failure {
         return Err(e.into());
@@ -276,7 +298,10 @@ pub fn model_speed(
         threads: rayon::current_num_threads(),
         forward_b1_ms: b1,
         forward_b8_ms_per_image: b8 / 8.0,
-        train_step_b8_s: step / 1e3,
+        train_step_b8_s: step8 / 1e3,
+        batch,
+        forward_batch_ms_per_image: at_batch.map(|(f, _)| f),
+        train_step_batch_s: at_batch.map(|(_, t)| t),
     })
 }
 

@@ -36,6 +36,9 @@ pub struct BenchArgs {
     /// Where the network timings run: cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Also time the forward pass and the training step at this batch (the GPU check: 16).
+    #[arg(long, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
+    batch: Option<usize>,
 }
 
 fn variants(list: &str) -> anyhow::Result<Vec<Variant>> {
@@ -74,7 +77,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         };
         for variant in variants {
             let spec = settings.spec(variant).map_err(anyhow::Error::msg)?;
-            speed.push(bench::model_speed(&spec, args.runs, &device)?);
+            speed.push(bench::model_speed(&spec, args.runs, &device, args.batch)?);
         }
     }
     if args.json {
@@ -128,6 +131,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 s.arch, s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
                 s.forward_b8_ms_per_image, s.train_step_b8_s
             );
+            if let (Some(b), Some(f), Some(t)) =
+                (s.batch, s.forward_batch_ms_per_image, s.train_step_batch_s)
+            {
+                println!("  batch {b}: forward_ms_per_image {f:.2}, train_step_s {t:.3}");
+            }
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -8,6 +8,7 @@ mod dataset;
 mod eval;
 mod grasps;
 mod import;
+mod maps;
 mod network;
 mod predict;
 mod progress;
@@ -33,6 +34,8 @@ pub enum Command {
     Grasps(grasps::GraspsArgs),
     /// A PyTorch checkpoint (zip or legacy format) to safetensors, read without running it.
     Import(import::ImportArgs),
+    /// A network's raw maps of a prepared input (npz), for comparing implementations.
+    Maps(maps::MapsArgs),
     /// Check a dataset, or make Cornell depth images from point clouds.
     Dataset(dataset::DatasetArgs),
     /// Make image-wise, sequential or object-wise splits.
@@ -66,6 +69,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),
         Command::Import(args) => import::run(args),
+        Command::Maps(args) => maps::run(args),
         Command::Dataset(args) => dataset::run(args),
         Command::Split(args) => split::run(args),
         Command::Synth(args) => synth::run(args),

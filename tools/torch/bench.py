@@ -2,6 +2,7 @@
 
   python3 tools/torch/bench.py [--json] [--preset paper] [--variant full] [--threads 2] [--runs 5]
                                [--arch cfra|grconvnet|ggcnn|ggcnn2] [--channel-size 32]
+                               [--device cpu|cuda] [--batch N]
 
 Keys: threads, forward_b1_ms (inference, batch 1), forward_b8_ms_per_image (inference, batch 8),
 train_step_b8_s (forward in training mode, the network's loss: CFRA's weighted smooth L1, GR-ConvNet's
@@ -31,12 +32,17 @@ from grconvnet import GrConvNet  # noqa: E402
 WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0), "ggcnn": (1.0, 1.0, 1.0, 1.0), "ggcnn2": (1.0, 1.0, 1.0, 1.0)}
 
 
+SYNC = lambda: None
+
+
 def median_ms(runs, f):
     f()
+    SYNC()
     times = []
     for _ in range(runs):
         t = time.perf_counter()
         f()
+        SYNC()
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
 
@@ -76,9 +82,17 @@ def main():
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--arch", default="cfra", choices=["cfra", "grconvnet", "ggcnn", "ggcnn2"])
     ap.add_argument("--channel-size", type=int, default=32)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch", type=int)
     args = ap.parse_args()
+    global SYNC
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    dev = torch.device(args.device)
+    if dev.type == "cuda":
+        SYNC = torch.cuda.synchronize
+        torch.backends.cuda.matmul.allow_tf32 = False
+        torch.backends.cudnn.allow_tf32 = False
     cfg = PRESETS[args.preset]
     s = 300 if args.arch in ("ggcnn", "ggcnn2") else cfg["input_size"]
     if args.arch == "grconvnet":
@@ -89,21 +103,26 @@ def main():
         model = GgCnn2(3)
     else:
         model = Cfra(cfg, args.variant, 3)
-    x1, x8 = torch.randn(1, 3, s, s), torch.randn(8, 3, s, s)
-    y8 = torch.randn(8, 4, s, s)
+    model = model.to(dev)
+    x1, x8 = torch.randn(1, 3, s, s, device=dev), torch.randn(8, 3, s, s, device=dev)
+    y8 = torch.randn(8, 4, s, s, device=dev)
     model.eval()
     with torch.no_grad():
         b1 = median_ms(args.runs, lambda: model(x1))
         b8 = median_ms(args.runs, lambda: model(x8))
+        if args.batch:
+            xb = torch.randn(args.batch, 3, s, s, device=dev)
+            yb = torch.randn(args.batch, 4, s, s, device=dev)
+            bb = median_ms(args.runs, lambda: model(xb))
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 
-    def step():
+    def step(x, y):
         opt.zero_grad(set_to_none=True)
-        loss(model(x8), y8, WEIGHTS[args.arch], args.arch.startswith("ggcnn")).backward()
+        loss(model(x), y, WEIGHTS[args.arch], args.arch.startswith("ggcnn")).backward()
         opt.step()
 
-    train = median_ms(args.runs, step)
+    train = median_ms(args.runs, lambda: step(x8, y8))
     out = {
         "implementation": f"pytorch {torch.__version__}",
         "arch": args.arch,
@@ -114,7 +133,12 @@ def main():
         "forward_b8_ms_per_image": b8 / 8,
         "train_step_b8_s": train / 1e3,
         "decode_score_ms": decode_score_ms(args.runs),
+        "device": str(dev),
     }
+    if args.batch:
+        out["batch"] = args.batch
+        out["forward_batch_ms_per_image"] = bb / args.batch
+        out["train_step_batch_s"] = median_ms(args.runs, lambda: step(xb, yb)) / 1e3
     if args.json:
         print(json.dumps(out))
     else:

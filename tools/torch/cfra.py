@@ -251,12 +251,16 @@ def main():
     m.add_argument("input")
     m.add_argument("output")
     m.add_argument("--resave")
+    m.add_argument("--device", default="cpu", help="cpu or cuda (TF32 off, as cfra's candle build)")
     args = ap.parse_args()
     torch.set_num_threads(int(os.environ.get("CFRA_TORCH_THREADS", "2")))
-    model = load(args.checkpoint).eval()
-    x = torch.from_numpy(np.load(args.input)["x"].astype(np.float32))
+    dev = torch.device(args.device)
+    torch.backends.cuda.matmul.allow_tf32 = False
+    torch.backends.cudnn.allow_tf32 = False
+    model = load(args.checkpoint).eval().to(dev)
+    x = torch.from_numpy(np.load(args.input)["x"].astype(np.float32)).to(dev)
     with torch.no_grad():
-        y = model(x).numpy()
+        y = model(x).cpu().numpy()
     np.savez(args.output, y=y)
     if args.resave:
         save(model, args.resave)
