@@ -267,12 +267,15 @@ fn check_resume(
     differ("fold", side.fold.to_string(), cfg.fold.to_string());
     let (was, is) = (&then.settings, &now.settings);
     differ("arch", was.arch.to_string(), is.arch.to_string());
-    differ(
-        "channel_size",
-        was.channel_size.to_string(),
-        is.channel_size.to_string(),
-    );
-    differ("dropout", was.dropout.to_string(), is.dropout.to_string());
+    // GR-ConvNet's own sizes; other networks have none, so their values there mean nothing.
+    if was.arch == crate::model::Arch::GrConvNet {
+        differ(
+            "channel_size",
+            was.channel_size.to_string(),
+            is.channel_size.to_string(),
+        );
+        differ("dropout", was.dropout.to_string(), is.dropout.to_string());
+    }
     differ(
         "input",
         format!("{:?}", was.input),

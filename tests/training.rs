@@ -127,6 +127,9 @@ fn resumed_run_ends_with_the_same_weights() {
         "{}",
         stderr(&out)
     );
+    // GR-ConvNet's sizes mean nothing to a CFRA run: a resume with them is the same run.
+    let out = train(&ds, &split, &resumed, &["--resume", "--channel-size", "8"]);
+    assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(fs::read(resumed.join("last.safetensors")).unwrap(), before);
 
     // A diverging loss stops with an error and writes no checkpoint.
