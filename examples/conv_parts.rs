@@ -1,6 +1,8 @@
 //! Times the three convolution kernels (forward, input gradient, weight gradient) of each
 //! convolution shape of the paper preset on plain slices, at the batch given as the first argument:
-//! `cargo run --release --example conv_parts -- 8`.
+//! `cargo run --release --example conv_parts -- 8`; `-- 1 grconvnet` takes GR-ConvNet's shapes (channel
+//! size 32 at 224) instead, its transposed convolutions as the convolutions they are the adjoints of
+//! (their forward pass is the `dx` column).
 
 use cfra::model::kernels::conv::{self, ConvGeom};
 
@@ -14,7 +16,17 @@ fn main() {
         .map(|s| s.parse().unwrap())
         .unwrap_or(1);
     // (name, cin, cout, k, stride, pad, dil, groups, size)
-    let layers = [
+    let grconvnet = [
+        ("conv1 9x9", 3, 32, 9, 1, 4, 1, 1, 224),
+        ("conv2 4x4 s2", 32, 64, 4, 2, 1, 1, 1, 224),
+        ("conv3 4x4 s2", 64, 128, 4, 2, 1, 1, 1, 112),
+        ("res 3x3 (x10)", 128, 128, 3, 1, 1, 1, 1, 56),
+        ("conv4 T 4x4 s2", 64, 128, 4, 2, 1, 1, 1, 113),
+        ("conv5 T 4x4 s2", 32, 64, 4, 2, 2, 1, 1, 225),
+        ("conv6 T 9x9", 32, 32, 9, 1, 4, 1, 1, 225),
+        ("heads 2x2", 32, 4, 2, 1, 0, 1, 1, 225),
+    ];
+    let cfra = [
         ("coarse1 9x9", 3, 16, 9, 1, 4, 1, 1, 224),
         ("fine1 5x5", 3, 16, 5, 1, 2, 1, 1, 224),
         ("coarse2 7x7 s2", 16, 32, 7, 2, 3, 1, 1, 224),
@@ -27,7 +39,11 @@ fn main() {
         ("up2 as conv", 16, 32, 4, 2, 1, 1, 1, 224),
         ("heads 1x1", 16, 4, 1, 1, 0, 1, 1, 224),
     ];
-    for (name, cin, cout, k, stride, pad, dil, groups, s) in layers {
+    let layers: &[_] = match std::env::args().nth(2).as_deref() {
+        Some("grconvnet") => &grconvnet,
+        _ => &cfra,
+    };
+    for &(name, cin, cout, k, stride, pad, dil, groups, s) in layers {
         let g = ConvGeom::new(
             [b, cin, s, s],
             [cout, cin / groups, k, k],

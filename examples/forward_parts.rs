@@ -1,0 +1,56 @@
+//! Where a batch-1 forward pass (inference) goes, op by op, for any architecture at its benchmark
+//! size: `cargo run --release --example forward_parts -- grconvnet [channel size]`. Prints the median
+//! of 20 passes and the kernels' own timers over 20 more.
+
+use candle_core::{Device, Tensor};
+use cfra::model::{Arch, Variant};
+use cfra::train::TrainSettings;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn main() -> anyhow::Result<()> {
+    cfra::allocator::keep_freed_memory();
+    let mut args = std::env::args().skip(1);
+    let arch: Arch = args
+        .next()
+        .unwrap_or_else(|| "cfra".into())
+        .parse()
+        .map_err(anyhow::Error::msg)?;
+    let channel_size = args.next().map_or(Ok(32), |s| s.parse())?;
+    let settings = TrainSettings {
+        arch,
+        input_size: cfra::model::ggcnn::authors_input_size(arch),
+        channel_size,
+        ..TrainSettings::default()
+    };
+    let spec = settings.spec(Variant::Full).map_err(anyhow::Error::msg)?;
+    let (net, _) = spec.build(0, &Device::Cpu)?;
+    let s = net.input_size();
+    let x = Tensor::randn(0f32, 1., (1, 3, s, s), &Device::Cpu)?;
+    let runs = 20;
+    let median = cfra::bench::median_ms(runs, || {
+        net.infer_maps(&x).unwrap();
+    });
+    cfra::model::kernels::profile::enable(true);
+    let start = std::time::Instant::now();
+    for _ in 0..runs {
+        net.infer_maps(&x)?;
+    }
+    let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
+    cfra::model::kernels::profile::enable(false);
+    println!("{} at {s}: median {median:.1} ms a pass", arch.title());
+    let mut ops = 0.0;
+    for (name, calls, ms) in cfra::model::kernels::profile::take() {
+        let ms = ms / runs as f64;
+        println!("{name:<34} {:3} calls {ms:8.2} ms", calls / runs);
+        ops += ms;
+    }
+    println!(
+        "{:<34} {:>9} {:8.2} ms of {whole:.1} ms",
+        "outside the ops",
+        "",
+        whole - ops
+    );
+    Ok(())
+}
