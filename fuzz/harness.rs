@@ -249,7 +249,7 @@ pub fn checkpoint(cx: &Context, data: &[u8]) {
     let (sidecar, weights) = halves(data);
     let json = cx.put("run/best.json", sidecar);
     if let Ok(side) = checkpoint::read_sidecar(&json) {
-        assert!(checkpoint::check_config(&side.config).is_ok());
+        assert!(checkpoint::check_config(&side.network.config).is_ok());
     }
     let _ = cfra::train::read_log(&json);
     let device = candle_core::Device::Cpu;

@@ -251,12 +251,12 @@ fn check_resume(
     };
     differ(
         "preset/network",
-        format!("{:?}", side.config),
+        format!("{:?}", side.network.config),
         format!("{:?}", cfg.config),
     );
     differ(
         "variant",
-        side.variant.name().into(),
+        side.network.variant.name().into(),
         cfg.variant.name().into(),
     );
     differ(
@@ -687,12 +687,7 @@ impl<'a> Run<'a> {
     ) -> Sidecar {
         let cfg = self.cfg;
         Sidecar {
-            arch: self.spec.arch,
-            config: self.spec.config.clone(),
-            variant: self.spec.variant,
-            input: self.spec.input,
-            channel_size: self.spec.channel_size,
-            dropout: self.spec.dropout,
+            network: self.spec.clone(),
             protocol: cfg.protocol,
             split_dataset: self.split.dataset.clone(),
             fold: cfg.fold,

@@ -14,12 +14,14 @@ use std::process::Command;
 
 fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
     Sidecar {
-        arch: cfra::model::Arch::Cfra,
-        config: config.clone(),
-        variant,
-        input,
-        channel_size: None,
-        dropout: None,
+        network: cfra::model::NetworkSpec {
+            arch: cfra::model::Arch::Cfra,
+            config: config.clone(),
+            variant,
+            input,
+            channel_size: None,
+            dropout: None,
+        },
         protocol: cfra::Protocol::Compat,
         split_dataset: String::new(),
         fold: 0,
@@ -164,9 +166,7 @@ fn gr_convnet_twin_gives_the_same_maps_both_ways() {
         }
         let stem = &format!("grconvnet-{}", input.name());
         let side = Sidecar {
-            arch: Arch::GrConvNet,
-            channel_size: Some(8),
-            dropout: Some(0.1),
+            network: spec.clone(),
             ..sidecar(&config, Variant::Full, input)
         };
         checkpoint::save(dir.path(), stem, &varmap, &Default::default(), &side).unwrap();
@@ -215,7 +215,7 @@ fn gg_cnn_twins_give_the_same_maps() {
         let (model, varmap) = spec.build(31, &dev).unwrap();
         let x = Tensor::randn(0f32, 1f32, (2, 1, 96, 96), &dev).unwrap();
         let side = Sidecar {
-            arch,
+            network: spec.clone(),
             ..sidecar(&config, Variant::Full, Input::Depth)
         };
         let stem = arch.name();

@@ -35,21 +35,21 @@ pub fn load(
     if sidecar.is_file() || given == Some(Arch::Cfra) {
         // A checkpoint of ours: its sidecar names the architecture.
         let (net, sidecar) = cfra::model::checkpoint::load_model(model, device)?;
-        if let Some(arch) = given.filter(|&a| a != sidecar.arch) {
+        if let Some(arch) = given.filter(|&a| a != sidecar.network.arch) {
             anyhow::bail!(
                 "--arch {arch} but {} holds {} (its sidecar says so)",
                 model.display(),
-                sidecar.arch.title()
+                sidecar.network.arch.title()
             );
         }
-        let cfra_only = |s: String| (sidecar.arch == Arch::Cfra).then_some(s);
+        let cfra_only = |s: String| (sidecar.network.arch == Arch::Cfra).then_some(s);
         let info = ModelInfo {
-            arch: sidecar.arch.name().into(),
-            input: sidecar.input.name().into(),
-            variant: cfra_only(sidecar.variant.name().into()),
-            preset: cfra_only(sidecar.config.preset.clone()),
+            arch: sidecar.network.arch.name().into(),
+            input: sidecar.network.input.name().into(),
+            variant: cfra_only(sidecar.network.variant.name().into()),
+            preset: cfra_only(sidecar.network.config.preset.clone()),
             checkpoint_epoch: Some(sidecar.epoch),
-            channel_size: sidecar.channel_size,
+            channel_size: sidecar.network.channel_size,
         };
         return Ok((net, info));
     }

@@ -13,7 +13,7 @@
 //! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
 use super::settings::TrainSettings;
-use super::{Arch, Config, GraspNet, Input, NetworkSpec, Variant};
+use super::{Config, GraspNet, NetworkSpec};
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
@@ -24,17 +24,9 @@ use std::path::{Path, PathBuf};
 /// The JSON beside a checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Sidecar {
-    /// The architecture (absent in checkpoints from before baselines were trained: CFRA).
-    #[serde(default)]
-    pub arch: Arch,
-    pub config: Config,
-    pub variant: Variant,
-    pub input: Input,
-    /// GR-ConvNet's channel size and dropout probability.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub channel_size: Option<usize>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dropout: Option<f64>,
+    /// The network (`arch`, `config`, `variant`, `input`, `channel_size`, `dropout` at the top level).
+    #[serde(flatten)]
+    pub network: NetworkSpec,
     pub protocol: crate::Protocol,
     /// Fingerprint of the split's dataset.
     pub split_dataset: String,
@@ -221,15 +213,15 @@ pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
     let bytes = crate::error::read_file(path)?;
     let sidecar: Sidecar =
         serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))?;
-    check_config(&sidecar.config).map_err(|m| Error::format(path, m))?;
-    if let Some(c) = sidecar.channel_size {
+    check_config(&sidecar.network.config).map_err(|m| Error::format(path, m))?;
+    if let Some(c) = sidecar.network.channel_size {
         if c == 0 || c > crate::limits::MAX_CHANNELS {
             let limit = crate::limits::MAX_CHANNELS;
             let m = format!("channel_size is {c}: must be in 1..={limit}");
             return Err(Error::format(path, m));
         }
     }
-    if let Some(p) = sidecar.dropout {
+    if let Some(p) = sidecar.network.dropout {
         if !(0.0..1.0).contains(&p) {
             return Err(Error::format(
                 path,
@@ -321,23 +313,9 @@ pub fn resolve(model: &Path) -> Result<(PathBuf, PathBuf)> {
 pub fn load_model(model: &Path, device: &Device) -> Result<(Box<dyn GraspNet>, Sidecar)> {
     let (weights_path, sidecar_path) = resolve(model)?;
     let sidecar = read_sidecar(&sidecar_path)?;
-    let (net, varmap) = sidecar.spec().build(0, device)?;
+    let (net, varmap) = sidecar.network.build(0, device)?;
     load_into(&varmap, &weights_path, device)?;
     Ok((net, sidecar))
-}
-
-impl Sidecar {
-    /// The network this checkpoint holds.
-    pub fn spec(&self) -> NetworkSpec {
-        NetworkSpec {
-            arch: self.arch,
-            config: self.config.clone(),
-            variant: self.variant,
-            input: self.input,
-            channel_size: self.channel_size,
-            dropout: self.dropout,
-        }
-    }
 }
 
 #[cfg(test)]
@@ -362,12 +340,14 @@ mod tests {
             Tensor::full(value as f32, (2, 2), &Device::Cpu).unwrap(),
         )]);
         let sidecar = Sidecar {
-            arch: Arch::Cfra,
-            config: Config::tiny(),
-            variant: Variant::Full,
-            input: Input::Rgb,
-            channel_size: None,
-            dropout: None,
+            network: NetworkSpec {
+                arch: crate::model::Arch::Cfra,
+                config: Config::tiny(),
+                variant: crate::model::Variant::Full,
+                input: crate::model::Input::Rgb,
+                channel_size: None,
+                dropout: None,
+            },
             protocol: crate::Protocol::Compat,
             split_dataset: String::new(),
             fold: 0,

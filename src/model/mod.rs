@@ -71,9 +71,12 @@ impl std::fmt::Display for Arch {
     }
 }
 
-/// What builds a network: what a checkpoint's sidecar records of it.
-#[derive(Debug, Clone, PartialEq)]
+/// What builds a network: what a checkpoint's sidecar records of it (its fields sit at the sidecar's
+/// top level).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NetworkSpec {
+    /// The architecture (absent in checkpoints from before baselines were trained: CFRA).
+    #[serde(default)]
     pub arch: Arch,
     /// CFRA's widths and layout; for every architecture the input size and the RGB centring.
     pub config: Config,
@@ -81,7 +84,9 @@ pub struct NetworkSpec {
     pub variant: Variant,
     pub input: Input,
     /// GR-ConvNet's channel size and dropout probability.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub channel_size: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dropout: Option<f64>,
 }
 
