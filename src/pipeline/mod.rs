@@ -305,13 +305,7 @@ pub struct Example {
 
 /// Reads a picture's image channels as an interleaved float image.
 fn read_channels(files: ImageFiles, input: Input) -> Result<(usize, usize, Vec<f32>)> {
-    let missing = |what: &str| {
-        Error::Invalid(format!(
-            "{}: {} has no {what}",
-            files.origin.display(),
-            files.id
-        ))
-    };
+    let missing = |what: &str| Error::format(files.origin, format!("{} has no {what}", files.id));
     let rgb: Option<Rgb> = match input {
         Input::Depth => None,
         _ => Some(images::read_rgb(
