@@ -255,3 +255,31 @@ fn ctrl_c_stops_a_reproduction_and_the_same_command_finishes_it() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(out_dir.join("report.md").is_file());
 }
+
+#[test]
+fn every_shipped_configuration_parses_and_names_what_it_trains() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut names = Vec::new();
+    for entry in fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let text = fs::read_to_string(&path).unwrap();
+            let cfg = cfra::reproduce::ReproConfig::parse(&text, &path)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(!cfg.datasets().is_empty(), "{}", path.display());
+            names.push(path.file_name().unwrap().to_string_lossy().to_string());
+        }
+    }
+    names.sort();
+    assert!(names.contains(&"cornell-80.toml".to_string()), "{names:?}");
+    // cornell-80 trains the three networks on the real samples beside the repository.
+    let path = dir.join("cornell-80.toml");
+    let cfg =
+        cfra::reproduce::ReproConfig::parse(&fs::read_to_string(&path).unwrap(), &path).unwrap();
+    use cfra::model::Arch;
+    assert_eq!(cfg.baselines, [Arch::GrConvNet, Arch::GgCnn]);
+    let data = dir.join(cfg.cornell.as_ref().unwrap().path.as_ref().unwrap());
+    if let Some(shared) = shared_dataset("cornell-80") {
+        assert_eq!(data.canonicalize().unwrap(), shared.canonicalize().unwrap());
+    }
+}

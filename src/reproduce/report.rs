@@ -264,12 +264,23 @@ pub fn write_report(
         "# {title}\n\nWritten by `cfra reproduce` {}; {provenance}.\n\n{PROTOCOLS}\n\n",
         crate::build_id()
     );
-    md.push_str("## Table I: Cornell (and multi-object)\n\n");
-    md.push_str(&dataset_table(rows, "I"));
-    md.push_str("\n## Table II: Jacquard\n\n");
-    md.push_str(&dataset_table(rows, "II"));
-    md.push_str("\n## Table III: ablation\n\n");
-    md.push_str(&ablation_table(rows));
+    let tables = [
+        (
+            "I",
+            "Table I: Cornell (and multi-object)",
+            dataset_table(rows, "I"),
+        ),
+        ("II", "Table II: Jacquard", dataset_table(rows, "II")),
+        ("III", "Table III: ablation", ablation_table(rows)),
+    ];
+    for (k, (table, head, body)) in tables.into_iter().enumerate() {
+        let _ = write!(md, "{}## {head}\n\n", if k > 0 { "\n" } else { "" });
+        if rows.iter().any(|r| r.table == table) {
+            md.push_str(&body);
+        } else {
+            md.push_str("Not in this configuration.\n");
+        }
+    }
     if !outcome.figures.is_empty() {
         md.push_str("\n## Figures\n\n");
         for (caption, path) in &outcome.figures {
