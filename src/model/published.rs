@@ -8,7 +8,7 @@
 //! lacks a tensor the recognised one needs, is refused naming what is missing.
 
 use super::ggcnn::{self, GgCnn};
-use super::grconvnet::{GrConfig, GrConvNet};
+use super::grconvnet::GrConvNet;
 use super::{Arch, GraspNet};
 use crate::{Error, Result};
 use candle_core::{DType, Device};
@@ -108,10 +108,8 @@ pub fn load(
     let missing = |e: candle_core::Error| bad(format!("not {} weights: {e}", arch.title()));
     Ok(match arch {
         Arch::GrConvNet => {
-            let config = GrConfig {
-                input_channels: channels,
-                channel_size: shapes["conv1.weight"][0],
-            };
+            let config = GrConvNet::config_of(&vb)
+                .ok_or_else(|| bad("not GR-ConvNet weights (no 9x9 `conv1.weight`)".into()))?;
             let mut net = GrConvNet::new(config, vb).map_err(missing)?;
             net.input_size = size;
             Published {
