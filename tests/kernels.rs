@@ -328,24 +328,16 @@ fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
 /// normalisation removes it, its gradient is zero) and adds it to the running mean.
 #[test]
 fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
-    use cfra::model::grconvnet::{GrConfig, GrConvNet};
+    use cfra::model::grconvnet::{self, GrConfig};
     let config = GrConfig {
         input_channels: 4,
         channel_size: 8,
     };
-    let build = || {
-        let varmap = candle_nn::VarMap::new();
-        let vb = candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &Device::Cpu);
-        let model = GrConvNet::new(config, vb).unwrap();
-        (model, varmap)
-    };
+    // Seeded (its authors' initialisation), so the comparison is the same every run; the twin has the
+    // same weights, so the two paths' running statistics can be compared after a training pass.
+    let build = || grconvnet::build(config, 64, 0.0, 11, &Device::Cpu).unwrap();
     let (model, varmap) = build();
-    // The two paths' running statistics after one training pass: a twin with the same weights.
     let (twin, twin_vars) = build();
-    for (name, v) in twin_vars.data().lock().unwrap().iter() {
-        v.set(varmap.data().lock().unwrap()[name].as_tensor())
-            .unwrap();
-    }
     let x = random(&[2, 4, 64, 64], 31);
     for train in [false, true] {
         let ctx = |kernels| Ctx { train, kernels };
