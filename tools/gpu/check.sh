@@ -4,8 +4,10 @@
 #   tools/gpu/check.sh prepare      on a machine with the registries (this project's CPU machine): builds
 #                                   the `cuda` binary (tools/gpu/setup.sh, then cargo) into .gpu-check/
 #   tools/gpu/check.sh run [DEVICE] on the GPU machine (default DEVICE cuda; `cpu` rehearses the script
-#                                   anywhere): uses .gpu-check/cfra, or builds it where cargo and the
-#                                   CUDA toolkit are there
+#                                   anywhere with the plain release build): uses .gpu-check/cfra (or
+#                                   its .xz, when the binary is over the device tool's carry limit), or
+#                                   builds it where cargo and the CUDA toolkit are there; CFRA_BIN
+#                                   names another binary
 #
 # `run` does, on DEVICE, with generated Cornell-layout data (48 pictures, 36 train / 12 test):
 #   1. training: CFRA (paper preset, 224) two epochs, GR-ConvNet (channel size 32) and GG-CNN (300) one
@@ -27,10 +29,15 @@ case "${1:-}" in
 prepare)
   eval "$(tools/gpu/setup.sh)"
   CARGO_TARGET_DIR=target/cuda cargo build --locked --release --features cuda
+  rm -rf .gpu-check
   mkdir -p .gpu-check
   cp target/cuda/release/cfra .gpu-check/cfra
   strip .gpu-check/cfra 2> /dev/null || true
-  ls -la .gpu-check/cfra
+  # The device tool carries at most 64 MiB: a larger binary travels compressed.
+  if [ "$(stat -c %s .gpu-check/cfra)" -gt $((56 << 20)) ]; then
+    xz -T0 -9 .gpu-check/cfra
+  fi
+  ls -la .gpu-check
   echo "carry .gpu-check to the GPU machine and run: tools/gpu/check.sh run" >&2
   exit 0
   ;;
@@ -45,16 +52,22 @@ started=$(date +%s)
 work=$(mktemp -d)
 out=${OUT:-$work/out}
 mkdir -p "$out"
-bin=${CFRA_BIN:-$root/.gpu-check/cfra}
-if [ "$device" = cpu ] && [ -z "${CFRA_BIN:-}" ] && [ ! -x "$bin" ]; then
-  cargo build --release --quiet
-  bin=$root/target/release/cfra
-elif [ ! -x "$bin" ]; then
-  if command -v cargo > /dev/null; then
+bin=${CFRA_BIN:-}
+if [ -z "$bin" ]; then
+  if [ "$device" = cpu ]; then
+    cargo build --release --quiet
+    bin=$root/target/release/cfra
+  elif [ -x .gpu-check/cfra ]; then
+    bin=$root/.gpu-check/cfra
+  elif [ -f .gpu-check/cfra.xz ]; then
+    xz -dc .gpu-check/cfra.xz > "$work/cfra"
+    chmod +x "$work/cfra"
+    bin=$work/cfra
+  elif command -v cargo > /dev/null; then
     CARGO_TARGET_DIR=target/cuda cargo build --locked --release --features cuda
     bin=$root/target/cuda/release/cfra
   else
-    echo "no $bin and no cargo: run 'tools/gpu/check.sh prepare' where the registries are, and carry .gpu-check" >&2
+    echo "no .gpu-check/cfra and no cargo: run 'tools/gpu/check.sh prepare' where the registries are, and carry .gpu-check" >&2
     exit 1
   fi
 fi
@@ -69,6 +82,14 @@ except ImportError:
 EOF
 )
 export LD_LIBRARY_PATH=${nvlibs}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+# The driver's libcuda, where containers mount it.
+for d in /usr/local/nvidia/lib64 /usr/local/nvidia/lib /usr/lib/x86_64-linux-gnu; do
+  if [ -e "$d/libcuda.so.1" ]; then export LD_LIBRARY_PATH=$LD_LIBRARY_PATH:$d; fi
+done
+if ldd "$bin" | grep "not found" >&2; then
+  echo "$bin lacks the libraries above" >&2
+  exit 1
+fi
 gpu=cpu
 if [ "$device" != cpu ]; then
   gpu=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | head -1)
