@@ -5,7 +5,8 @@
 //! output, which it may replace or refill. A folder that is neither empty nor marked by the same command
 //! is someone else's: writing into it is an error naming the folder and `overwrite` (`--overwrite`), the setting that
 //! allows it. A training run is recognised by its own files instead (`last.json`, `log.csv`, ...; see
-//! [`existing_run`]). [`check_not_input`] refuses an output path that is one of the command's inputs.
+//! [`existing_run`]). [`check_not_input`] refuses an output path that is one of the command's inputs,
+//! [`check_file_free`] an output file that exists (unless `overwrite`).
 //!
 //! Not covered: a file inside an owned folder that the user put there after the command ran is replaced
 //! if it has the name of one of the command's outputs.
@@ -133,6 +134,18 @@ pub fn resolved(path: &Path) -> PathBuf {
     }
 }
 
+/// Refuses to replace an existing output file unless `overwrite` is set (the setting named in the
+/// error: `--overwrite` on the command line).
+pub fn check_file_free(path: &Path, overwrite: bool) -> Result<()> {
+    if path.exists() && !overwrite {
+        return Err(Error::Invalid(format!(
+            "{} exists; `overwrite` replaces it",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Refuses an output that is one of the inputs (the same file or folder, however spelled).
 /// `output` is `(flag, path)`; each input is `(flag, path)`.
 pub fn check_not_input(output: (&str, &Path), inputs: &[(&str, &Path)]) -> Result<()> {
@@ -152,6 +165,20 @@ pub fn check_not_input(output: (&str, &Path), inputs: &[(&str, &Path)]) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_existing_file_is_replaced_only_when_told() {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = tmp.path().join("out.bin");
+        assert!(check_file_free(&file, false).is_ok());
+        std::fs::write(&file, b"theirs").unwrap();
+        let e = check_file_free(&file, false).unwrap_err().to_string();
+        assert!(
+            e.contains("out.bin exists") && e.contains("`overwrite`"),
+            "{e}"
+        );
+        assert!(check_file_free(&file, true).is_ok());
+    }
 
     #[test]
     fn claims_empty_and_own_folders_only() {

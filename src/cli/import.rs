@@ -23,12 +23,7 @@ pub struct ImportArgs {
 }
 
 pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
-    if args.output.exists() && !args.overwrite {
-        anyhow::bail!(
-            "{} exists; pass --overwrite to replace it",
-            args.output.display()
-        );
-    }
+    cfra::output::check_file_free(&args.output, args.overwrite)?;
     if args.output.canonicalize().ok() == args.file.canonicalize().ok() && args.output.exists() {
         anyhow::bail!("-o {} is the input file", args.output.display());
     }

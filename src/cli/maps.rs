@@ -31,12 +31,7 @@ pub fn run(args: MapsArgs) -> anyhow::Result<ExitCode> {
         ("-o", &args.output),
         &[("X", &args.x), ("--model", &args.model)],
     )?;
-    if args.output.exists() && !args.overwrite {
-        anyhow::bail!(
-            "{} exists; pass --overwrite to replace it",
-            args.output.display()
-        );
-    }
+    cfra::output::check_file_free(&args.output, args.overwrite)?;
     let device = super::device(&args.device)?;
     let (net, _) = super::network::load(&args.model, &args.network, &device)?;
     let arrays = cfra::npz::read_npz(&args.x)?;
@@ -59,7 +54,6 @@ pub fn run(args: MapsArgs) -> anyhow::Result<ExitCode> {
             s = net.input_size()
         );
     }
-    cfra::limits::check_input_size(h, "`x`'s size")?;
     let values: Vec<f32> = x.data.iter().map(|&v| v as f32).collect();
     let x = candle_core::Tensor::from_vec(values, (b, c, h, w), &device)?;
     let y = net.infer_maps(&x)?.to_device(&candle_core::Device::Cpu)?;

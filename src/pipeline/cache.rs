@@ -170,12 +170,7 @@ pub fn write(
     progress: &dyn Progress,
 ) -> Result<CacheSummary> {
     crate::limits::check_input_size(spec.size, "`size`")?;
-    if out.exists() && !overwrite {
-        return Err(Error::Invalid(format!(
-            "{} exists; `overwrite` replaces it",
-            out.display()
-        )));
-    }
+    crate::output::check_file_free(out, overwrite)?;
     if out.is_dir() {
         return Err(Error::Invalid(format!(
             "{} is a folder, not a cache file",
