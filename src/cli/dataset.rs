@@ -143,15 +143,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             cfra::output::check_not_input(("-o", &output), &[("DIR", &dir)])?;
             let dataset = Dataset::open(&dir, format)
                 .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
-            let policy = cfra::pipeline::ViewPolicy {
-                protocol,
-                input_size: size,
-                augment: false,
-                normalisation: Default::default(),
-                target_width: cfra::pipeline::WIDTH_SCALE,
-                window,
-            };
-            let spec = CacheSpec::of(dataset.format.framing(), input, &policy);
+            let spec = CacheSpec::new(dataset.format.framing(), input, size, protocol, window);
             let started = std::time::Instant::now();
             let summary = super::with_threads(jobs, || {
                 cache::write(

@@ -21,7 +21,10 @@
 //! annotation changed since the cache was made, or that the cache lacks, is an error naming it. The
 //! file is written beside its final name and renamed into place when complete.
 
-use super::{example, resampled, Example, ImageFiles, Input, View, ViewPolicy, CORNELL_CROP};
+use super::{
+    example, normalise, resampled, to_8_bits, Example, ImageFiles, Input, View, ViewPolicy,
+    CORNELL_CROP,
+};
 use crate::dataset::{Dataset, Framing, Problem, Sample};
 use crate::progress::Progress;
 use crate::{Error, Protocol, Result};
@@ -52,13 +55,26 @@ pub struct CacheSpec {
 }
 
 impl CacheSpec {
-    /// The views `policy` makes of a dataset framed as `framing`.
-    pub fn of(framing: Framing, input: Input, policy: &ViewPolicy) -> CacheSpec {
+    /// The views of a dataset framed as `framing` at `size`; `protocol` and `window` matter only for
+    /// Cornell-style crops.
+    pub fn new(
+        framing: Framing,
+        input: Input,
+        size: usize,
+        protocol: Protocol,
+        window: usize,
+    ) -> CacheSpec {
         CacheSpec {
             input,
-            size: policy.input_size,
-            crop: (framing == Framing::Crop).then_some((policy.protocol, policy.window)),
+            size,
+            crop: (framing == Framing::Crop).then_some((protocol, window)),
         }
+    }
+
+    /// The views `policy` makes of a dataset framed as `framing`.
+    pub fn of(framing: Framing, input: Input, policy: &ViewPolicy) -> CacheSpec {
+        let p = policy;
+        CacheSpec::new(framing, input, p.input_size, p.protocol, p.window)
     }
 
     fn policy(&self) -> ViewPolicy {
@@ -118,24 +134,24 @@ pub struct CacheSummary {
     pub problems: Vec<Problem>,
 }
 
-fn encode(spec: &CacheSpec, planar: &[f32], out: &mut Vec<u8>) {
+/// A record of resampled planes: RGB in 8 bits, depth centred (the pipeline's `normalise` without its
+/// clip) in 16-bit floats.
+fn encode(spec: &CacheSpec, mut planar: Vec<f32>) -> Vec<u8> {
     let plane = spec.size * spec.size;
+    let mut out = Vec::with_capacity(spec.record_bytes() as usize);
     let mut at = 0;
     if spec.input != Input::Depth {
-        out.extend(
-            planar[..3 * plane]
-                .iter()
-                .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8),
-        );
+        out.extend(planar[..3 * plane].iter().map(|&v| to_8_bits(v)));
         at = 3 * plane;
     }
     if spec.input.needs_depth() {
-        let depth = &planar[at..at + plane];
-        let mean = depth.iter().map(|&v| v as f64).sum::<f64>() / plane.max(1) as f64;
-        for &v in depth {
-            out.extend(half::f16::from_f32(v - mean as f32).to_le_bytes());
+        let depth = &mut planar[at..at + plane];
+        normalise(depth, false);
+        for &v in depth.iter() {
+            out.extend(half::f16::from_f32(v).to_le_bytes());
         }
     }
+    out
 }
 
 fn decode(spec: &CacheSpec, record: &[u8]) -> Vec<f32> {
@@ -193,10 +209,8 @@ pub fn write(
                 let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
                 let files = ImageFiles::of(sample);
                 let (view, planar) = resampled(files, framing, &truths, spec.input, &policy, None)?;
-                let mut bytes = Vec::with_capacity(spec.record_bytes() as usize);
-                encode(spec, &planar, &mut bytes);
                 progress.advance(1);
-                Ok((view, bytes))
+                Ok((view, encode(spec, planar)))
             })
             .collect();
         for (sample, record) in chunk.iter().zip(records) {
@@ -318,17 +332,12 @@ impl Cache {
         &self.header.spec
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// The number of samples it holds.
-    pub fn len(&self) -> usize {
-        self.header.samples.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.header.samples.is_empty()
+    /// The index of `sample`'s record, or the error that it has none.
+    fn record_of(&self, sample: &Sample) -> Result<usize> {
+        self.index
+            .get(&sample.id)
+            .copied()
+            .ok_or_else(|| Error::format(&self.path, format!("it has no record of {}", sample.id)))
     }
 
     /// Whether it holds what a run viewing `samples` of `dataset` as `policy` says needs: the same
@@ -361,17 +370,13 @@ impl Cache {
             )));
         }
         for s in samples {
-            let entry = self.index.get(&s.id).map(|&i| &self.header.samples[i]);
-            match entry {
-                None => return Err(bad(format!("it has no record of {}", s.id))),
-                Some(e) if e.annotation != s.annotation_fingerprint() => {
-                    return Err(bad(format!(
-                        "{} changed since the cache was made (its rectangles differ); make the \
-                         cache again",
-                        s.annotation.display()
-                    )))
-                }
-                Some(_) => {}
+            let entry = &self.header.samples[self.record_of(s)?];
+            if entry.annotation != s.annotation_fingerprint() {
+                return Err(bad(format!(
+                    "{} changed since the cache was made (its rectangles differ); make the cache \
+                     again",
+                    s.annotation.display()
+                )));
             }
         }
         Ok(())
@@ -379,9 +384,7 @@ impl Cache {
 
     /// The example of `sample` (checked by [`Cache::check`]), normalised as `policy` says.
     pub fn load(&self, dataset: &Dataset, sample: &Sample, policy: &ViewPolicy) -> Result<Example> {
-        let i = *self.index.get(&sample.id).ok_or_else(|| {
-            Error::format(&self.path, format!("it has no record of {}", sample.id))
-        })?;
+        let i = self.record_of(sample)?;
         let spec = self.spec();
         let mut record = vec![0u8; self.header.record_bytes as usize];
         let at = DATA_OFFSET + i as u64 * self.header.record_bytes;

@@ -509,7 +509,7 @@ pub fn display_view(
     let plane = size * size;
     let data = (0..plane)
         .flat_map(|i| (0..3).map(move |k| (k, i)))
-        .map(|(k, i)| (planar[k * plane + i] * 255.0).round().clamp(0.0, 255.0) as u8)
+        .map(|(k, i)| to_8_bits(planar[k * plane + i]))
         .collect();
     let truths = truths.iter().map(|r| view.rect_to_view(r)).collect();
     Ok((
@@ -523,8 +523,13 @@ pub fn display_view(
     ))
 }
 
+/// A value in [0, 1] as an 8-bit level (rounded, clamped).
+fn to_8_bits(v: f32) -> u8 {
+    (v * 255.0).round().clamp(0.0, 255.0) as u8
+}
+
 /// Subtracts the values' mean (depth: and clips to [-1, 1]); the reference's normalisation of one image.
-pub fn normalise(channel: &mut [f32], clip: bool) {
+fn normalise(channel: &mut [f32], clip: bool) {
     let mean = channel.iter().map(|&v| v as f64).sum::<f64>() / channel.len().max(1) as f64;
     for v in channel.iter_mut() {
         let x = *v - mean as f32;
