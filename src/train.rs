@@ -479,10 +479,8 @@ struct Run<'a> {
     recipe: Recipe,
     varmap: candle_nn::VarMap,
     adam: Adam,
-    /// What loads the train examples (the pictures or an input cache).
+    /// What loads the train examples (the pictures or an input cache; validation reads the same).
     loader: Loader<'a>,
-    /// Where validation reads its examples.
-    source: Source<'a>,
     plan: Vec<PlannedBatch>,
     images_per_epoch: usize,
     log: Vec<EpochLog>,
@@ -558,13 +556,12 @@ impl<'a> Run<'a> {
             let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
             cache.check(dataset, &all, cfg.settings.input, &policy)?;
         }
-        let source = cache.map_or(Source::Files, Source::Cache);
         let loader = Loader {
             dataset,
             train: train.clone(),
             input: cfg.settings.input,
             policy,
-            source,
+            source: cache.map_or(Source::Files, Source::Cache),
             seed: cfg.settings.seed,
         };
         let mut run = Run {
@@ -577,7 +574,6 @@ impl<'a> Run<'a> {
             val_set,
             run_record,
             loader,
-            source,
             spec,
             net,
             recipe,
@@ -666,7 +662,7 @@ impl<'a> Run<'a> {
     fn validate(&self) -> Result<f64> {
         let params = self.cfg.protocol.metric();
         let (results, _) = Predictor::new(self.net.as_ref(), self.device)
-            .with_source(self.source)
+            .with_source(self.loader.source)
             .evaluate_samples(
                 self.dataset,
                 &self.val,

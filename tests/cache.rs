@@ -152,31 +152,15 @@ fn train_and_eval_read_the_cache() {
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["samples"], 8);
     let run = dir.path().join("run");
-    let train = |extra: &[&str]| {
-        let mut args = vec![
-            "train",
-            "--dataset",
-            &ds,
-            "--split",
-            &split,
-            "--preset",
-            "tiny",
-            "--input-size",
-            "48",
-            "--epochs",
-            "1",
-            "--cache",
-            c,
-            "-o",
-            run.to_str().unwrap(),
-        ];
+    let cached_run = |extra: &[&str]| {
+        let mut args = vec!["--input-size", "48", "--epochs", "1", "--cache", c];
         args.extend_from_slice(extra);
-        cfra(&args)
+        train(&ds, &split, &run, &args)
     };
-    let o = train(&[]);
+    let o = cached_run(&[]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--no-augment"), "{}", stderr(&o));
-    let o = train(&["--no-augment"]);
+    let o = cached_run(&["--no-augment"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let eval = |extra: &[&str]| {
         let mut args = vec![

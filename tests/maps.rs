@@ -10,21 +10,7 @@ fn maps_of_a_prepared_input_are_the_networks_and_bad_inputs_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (ds, split) = synth_with_split(dir.path(), 8, &[]);
     let run = dir.path().join("run");
-    let o = cfra(&[
-        "train",
-        "--dataset",
-        &ds,
-        "--split",
-        &split,
-        "--preset",
-        "tiny",
-        "--input-size",
-        "32",
-        "--epochs",
-        "1",
-        "-o",
-        run.to_str().unwrap(),
-    ]);
+    let o = train(&ds, &split, &run, &["--input-size", "32", "--epochs", "1"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let values: Vec<f32> = (0..2 * 3 * 32 * 32)
         .map(|i| (i % 17) as f32 / 8.0 - 1.0)

@@ -12,33 +12,6 @@ fn dataset(dir: &Path, images: usize) -> (String, String) {
     synth_with_split(dir, images, &["--val-fraction", "0.2"])
 }
 
-/// Trains the tiny network for 2 epochs; `extra` adds flags or overrides these.
-fn train(ds: &str, split: &str, out: &Path, extra: &[&str]) -> std::process::Output {
-    let defaults = [
-        ("--preset", "tiny"),
-        ("--input-size", "64"),
-        ("--batch", "4"),
-        ("--lr", "1e-3"),
-        ("--epochs", "2"),
-    ];
-    let mut args = vec![
-        "train",
-        "--dataset",
-        ds,
-        "--split",
-        split,
-        "-o",
-        out.to_str().unwrap(),
-    ];
-    for (flag, value) in defaults {
-        if !extra.contains(&flag) {
-            args.extend([flag, value]);
-        }
-    }
-    args.extend_from_slice(extra);
-    cfra(&args)
-}
-
 /// The training loss of each epoch in a run's log.
 fn epoch_losses(run: &Path) -> Vec<f64> {
     let log = fs::read_to_string(run.join("log.csv")).unwrap();

@@ -92,6 +92,33 @@ pub fn python_has(modules: &str) -> bool {
     ok
 }
 
+/// Trains the tiny network for 2 epochs; `extra` adds flags or overrides these.
+pub fn train(ds: &str, split: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let defaults = [
+        ("--preset", "tiny"),
+        ("--input-size", "64"),
+        ("--batch", "4"),
+        ("--lr", "1e-3"),
+        ("--epochs", "2"),
+    ];
+    let mut args = vec![
+        "train",
+        "--dataset",
+        ds,
+        "--split",
+        split,
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    for (flag, value) in defaults {
+        if !extra.contains(&flag) {
+            args.extend([flag, value]);
+        }
+    }
+    args.extend_from_slice(extra);
+    cfra(&args)
+}
+
 /// A generated Cornell-layout dataset of `images` samples (seed 11, no point clouds) in `dir/ds` and an
 /// image-wise split of it with a quarter for testing (`split_extra` adds flags, e.g. a val fraction) in
 /// `dir/split.json`; returns both paths.
