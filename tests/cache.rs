@@ -163,38 +163,18 @@ fn train_and_eval_read_the_cache() {
     let o = cached_run(&["--no-augment"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let eval = |extra: &[&str]| {
-        let mut args = vec![
-            "eval",
-            "--model",
-            run.to_str().unwrap(),
-            "--dataset",
-            &ds,
-            "--split",
-            &split,
-            "--json",
-        ];
+        let model = run.to_str().unwrap();
+        let mut args = vec!["eval", "--model", model, "--dataset", &ds, "--json"];
         args.extend_from_slice(extra);
-        let o = cfra(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
-        serde_json::from_str::<serde_json::Value>(&stdout(&o)).unwrap()
+        cfra(&args)
     };
-    let cached = eval(&["--cache", c]);
+    let o = eval(&["--split", &split, "--cache", c]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cached: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(cached["images"], 2);
     assert_eq!(cached["model"]["arch"], "cfra");
     // Strict views are centred crops, which this compat cache does not hold.
-    let mut args = vec![
-        "eval",
-        "--model",
-        run.to_str().unwrap(),
-        "--dataset",
-        &ds,
-        "--protocol",
-        "strict",
-        "--cache",
-        c,
-    ];
-    args.push("--json");
-    let o = cfra(&args);
+    let o = eval(&["--protocol", "strict", "--cache", c]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("strict crops"), "{}", stderr(&o));
 }

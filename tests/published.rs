@@ -99,30 +99,18 @@ fn published_ggcnn_weights_are_recognised_and_give_their_authors_maps() {
     // `eval --model` takes the authors' file as it is, as a depth network at 300.
     let (ds, split) = synth_with_split(dir.path(), 8, &[]);
     let model = out.join("module.pt");
-    let o = cfra(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
-        &ds,
-        "--split",
-        &split,
-        "--json",
-    ]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--model", model.to_str().unwrap(), "--dataset", &ds];
+        args.extend_from_slice(extra);
+        cfra(&args)
+    };
+    let o = eval(&["--split", &split, "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["model"]["arch"], "ggcnn", "{v}");
     assert_eq!(v["model"]["input"], "depth", "{v}");
     assert_eq!(v["images"], 2, "{v}");
-    let o = cfra(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
-        &ds,
-        "--input",
-        "rgb",
-    ]);
+    let o = eval(&["--input", "rgb"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--input rgb"), "{}", stderr(&o));
 }
