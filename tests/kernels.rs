@@ -145,6 +145,11 @@ fn convolutions_match_candle_and_finite_differences() {
         (4, 6, 3, 1, 1, 1, 2, 6, 6),
         // Kernel smaller than the stride: input phases no tap reaches get a zero gradient.
         (3, 4, 1, 2, 0, 1, 1, 7, 7),
+        // Rows 16 wide: tall kernels take the banded product (forward and input gradient), a
+        // dilated one does not.
+        (3, 5, 9, 1, 4, 1, 1, 10, 16),
+        (4, 3, 5, 1, 1, 1, 1, 9, 32),
+        (9, 4, 5, 1, 4, 2, 1, 12, 16),
     ];
     for (i, &(cin, cout, k, stride, pad, dil, groups, h, w)) in cases.iter().enumerate() {
         let x = var(&[2, cin, h, w], i as u64);
@@ -171,7 +176,7 @@ fn convolutions_match_candle_and_finite_differences() {
 #[test]
 fn transposed_convolution_matches_candle() {
     for (i, &(cin, cout, k, stride, pad, h)) in
-        [(4, 3, 4, 2, 1, 5), (3, 2, 3, 1, 1, 6), (2, 3, 4, 2, 1, 7)]
+        [(4, 3, 4, 2, 1, 5), (3, 2, 3, 1, 1, 6), (2, 3, 4, 2, 1, 7), (3, 4, 9, 1, 4, 16)]
             .iter()
             .enumerate()
     {

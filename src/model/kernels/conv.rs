@@ -24,6 +24,8 @@ use std::cell::RefCell;
 use std::mem::MaybeUninit;
 use std::ops::Range;
 
+mod banded;
+
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
 /// (batch, cout, oh, ow).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -245,6 +247,23 @@ impl Planes<'_> {
     fn plane(&self, p: usize) -> &[f32] {
         &self.data[p * self.h * self.w..(p + 1) * self.h * self.w]
     }
+
+    /// Writes to `out` the elements (iy, x + row.dx) of `row`'s plane for x in `xs`, zero where
+    /// they fall outside the plane.
+    fn read(&self, row: &Row, iy: isize, xs: Range<usize>, out: &mut [f32]) {
+        let (h, w) = (self.h as isize, self.w as isize);
+        let lo = (-row.dx).clamp(xs.start as isize, xs.end as isize) as usize;
+        let hi = (w - row.dx).clamp(lo as isize, xs.end as isize) as usize;
+        if iy < 0 || iy >= h || lo == hi {
+            out.fill(0.0);
+            return;
+        }
+        out[..lo - xs.start].fill(0.0);
+        out[hi - xs.start..].fill(0.0);
+        let start = (iy * w + lo as isize + row.dx) as usize;
+        let plane = self.plane(row.plane);
+        out[lo - xs.start..hi - xs.start].copy_from_slice(&plane[start..start + hi - lo]);
+    }
 }
 
 /// One row of an im2col matrix: the plane it reads and where, relative to the output position
@@ -258,7 +277,7 @@ struct Row {
 
 /// A convolution lowered to stride-1 taps: every row of its im2col matrix reads whole runs of one
 /// plane, so building a tile is a sequence of contiguous copies. The output grid is `gh x gw`, tiled
-/// by rows.
+/// as a [`Cut`] says.
 struct Lowered<'a> {
     src: Planes<'a>,
     rows: Vec<Row>,
@@ -266,67 +285,131 @@ struct Lowered<'a> {
     gw: usize,
 }
 
-impl Lowered<'_> {
-    /// Grid rows per tile: whole rows, at most [`TILE_COLUMNS`] columns and about [`TILE_ELEMENTS`]
-    /// elements, so that the tile the GEMM reads stays in the core's cache; and as many tiles as a
-    /// multiple of the threads, of near-equal size (56 rows in tiles of at most 8 made 7 tiles, one
-    /// thread's share a third more than the other's; now 8 tiles of 7).
-    fn tile_rows(&self) -> usize {
-        let columns = (TILE_ELEMENTS / self.rows.len().max(1)).min(TILE_COLUMNS);
-        let most = (columns / self.gw.max(1)).clamp(1, self.gh.max(1));
-        let tiles = self.gh.div_ceil(most).next_multiple_of(threads());
-        self.gh.div_ceil(tiles).max(1)
-    }
+/// How a lowering's output grid is cut into im2col tiles: each tile is a run of output positions
+/// (row-major over the grid), and every tile but the last has the same width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cut {
+    /// Whole grid rows, for products that are placed row by row (a strided input gradient) and
+    /// for the weight gradient, whose partial sums per tile must stay few.
+    Rows,
+    /// Runs of a width the GEMM runs fast ([`gemm_width`]), across rows where they must, for
+    /// products written straight into the output.
+    Columns,
+}
 
-    fn tiles(&self) -> Vec<Range<usize>> {
-        let t = self.tile_rows();
-        (0..self.gh.div_ceil(t))
-            .map(|k| k * t..((k + 1) * t).min(self.gh))
-            .collect()
-    }
+/// The least product width of at least `n` columns that the `gemm` crate runs at full speed: a
+/// multiple of 16 and not of 256. Other widths run much slower (one thread, 32 outputs from 2,592
+/// im2col rows: 71 GFLOP/s at 225 columns, one row of GR-ConvNet's last layer, against 89 at 224 and
+/// 91 at 240; 32 outputs from 512 rows: 72 at 256 columns against 90 at 240; 16 from 147: 38 at 1,024
+/// against 87 at 1,008).
+fn gemm_width(n: usize) -> usize {
+    let sixteens = n.div_ceil(16).max(1);
+    16 * if sixteens % 16 == 0 { sixteens + 1 } else { sixteens }
+}
 
-    /// Runs `f` with this thread's scratch buffers, sized for a tile of `self` and for a product of
-    /// `product` elements. They live as long as the thread, so a convolution call zeroes no tile
-    /// memory (im2col writes every element of the part it uses); a nested call (none is expected)
-    /// gets fresh buffers.
-    fn with_scratch<R>(&self, product: usize, f: impl FnOnce(&mut [f32], &mut [f32]) -> R) -> R {
-        thread_local! {
-            static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
-        }
-        let col = self.rows.len() * self.tile_rows() * self.gw;
-        SCRATCH.with(|cell| match cell.try_borrow_mut() {
-            Ok(mut bufs) => {
-                let (a, b) = &mut *bufs;
-                if a.len() < col {
-                    a.resize(col, 0.0);
-                }
-                if b.len() < product {
-                    b.resize(product, 0.0);
-                }
-                f(&mut a[..col], &mut b[..product])
+/// Runs `f` with this thread's scratch buffers of `first` and `second` elements. They live as long
+/// as the thread, so a convolution call zeroes no tile memory (the callers write every element of
+/// the parts they read); a nested call (none is expected) gets fresh buffers.
+fn with_scratch<R>(first: usize, second: usize, f: impl FnOnce(&mut [f32], &mut [f32]) -> R) -> R {
+    thread_local! {
+        static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+    }
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut bufs) => {
+            let (a, b) = &mut *bufs;
+            if a.len() < first {
+                a.resize(first, 0.0);
             }
-            Err(_) => f(&mut vec![0f32; col], &mut vec![0f32; product]),
-        })
+            if b.len() < second {
+                b.resize(second, 0.0);
+            }
+            f(&mut a[..first], &mut b[..second])
+        }
+        Err(_) => f(&mut vec![0f32; first], &mut vec![0f32; second]),
+    })
+}
+
+impl Lowered<'_> {
+    /// The output positions of the grid.
+    fn positions(&self) -> usize {
+        self.gh * self.gw
     }
 
-    /// The im2col tile (rows x ys.len()*gw) of the grid rows `ys`. Each element is written once.
-    fn im2col(&self, ys: Range<usize>, col: &mut [f32]) {
+    /// Columns per tile: at most [`TILE_COLUMNS`] and about [`TILE_ELEMENTS`] elements, so that the
+    /// tile the GEMM reads stays in the core's cache; and as many tiles as a multiple of the threads,
+    /// of near-equal size (56 rows in tiles of at most 8 made 7 tiles, one thread's share a third more
+    /// than the other's; now 8 tiles of 7). `Cut::Rows` takes whole grid rows; `Cut::Columns` a
+    /// [`gemm_width`].
+    fn tile_width(&self, cut: Cut) -> usize {
+        let most = (TILE_ELEMENTS / self.rows.len().max(1)).min(TILE_COLUMNS);
+        match cut {
+            Cut::Rows => {
+                let most = (most / self.gw.max(1)).clamp(1, self.gh.max(1));
+                let tiles = self.gh.div_ceil(most).next_multiple_of(threads());
+                self.gh.div_ceil(tiles).max(1) * self.gw
+            }
+            Cut::Columns => {
+                let tiles = self.positions().div_ceil(most.max(16)).next_multiple_of(threads());
+                gemm_width(self.positions().div_ceil(tiles))
+            }
+        }
+    }
+
+    /// The cut for products written straight into the output: whole rows where their width suits
+    /// the GEMM (a multiple of 8 and not of 256, as every layer of the paper's network at 224 x 224
+    /// has), else [`Cut::Columns`].
+    fn direct_cut(&self) -> Cut {
+        let rows = self.tile_width(Cut::Rows);
+        if rows % 8 == 0 && rows % 256 != 0 {
+            Cut::Rows
+        } else {
+            Cut::Columns
+        }
+    }
+
+    /// The tiles, as ranges of output positions.
+    fn tiles(&self, cut: Cut) -> Vec<Range<usize>> {
+        let (t, n) = (self.tile_width(cut), self.positions());
+        (0..n.div_ceil(t)).map(|k| k * t..((k + 1) * t).min(n)).collect()
+    }
+
+    /// The im2col tile (rows x positions.len()) of the output positions `positions`. Each element is
+    /// written once.
+    fn im2col(&self, positions: Range<usize>, col: &mut [f32]) {
         let (gw, h, w) = (self.gw, self.src.h as isize, self.src.w as isize);
-        let width = ys.len() * gw;
+        let width = positions.len();
+        let whole_rows = positions.start % gw == 0 && width % gw == 0;
+        let (first, last) = (positions.start / gw, (positions.end - 1) / gw);
         for (row, out) in self.rows.iter().zip(col.chunks_mut(width)) {
             let plane = self.src.plane(row.plane);
+            // The grid columns whose tap falls inside the plane.
             let lo = (-row.dx).clamp(0, gw as isize) as usize;
             let hi = (w - row.dx).clamp(lo as isize, gw as isize) as usize;
-            for (y, o) in ys.clone().zip(out.chunks_mut(gw)) {
+            // Writes to `o` grid row y's columns from x0 on, of which a..b read the plane.
+            let line = |o: &mut [f32], y: usize, x0: usize, (a, b): (usize, usize)| {
                 let iy = y as isize + row.dy;
-                if iy < 0 || iy >= h || lo == hi {
+                if iy < 0 || iy >= h || a == b {
                     o.fill(0.0);
-                    continue;
+                    return;
                 }
-                o[..lo].fill(0.0);
-                o[hi..].fill(0.0);
-                let start = (iy * w + lo as isize + row.dx) as usize;
-                o[lo..hi].copy_from_slice(&plane[start..start + hi - lo]);
+                o[..a - x0].fill(0.0);
+                o[b - x0..].fill(0.0);
+                let start = (iy * w + a as isize + row.dx) as usize;
+                o[a - x0..b - x0].copy_from_slice(&plane[start..start + b - a]);
+            };
+            if whole_rows {
+                for (y, o) in (first..=last).zip(out.chunks_mut(gw)) {
+                    line(o, y, 0, (lo, hi));
+                }
+                continue;
+            }
+            let mut at = 0;
+            for y in first..=last {
+                let x0 = if y == first { positions.start % gw } else { 0 };
+                let x1 = if y == last { (positions.end - 1) % gw + 1 } else { gw };
+                let o = &mut out[at..at + x1 - x0];
+                line(o, y, x0, (lo.clamp(x0, x1), hi.clamp(x0, x1)));
+                at += x1 - x0;
             }
         }
     }
@@ -479,32 +562,36 @@ struct Direct<'a> {
     epilogue: Option<(Epilogue<'a>, usize)>,
 }
 
-/// `a (m x rows) * tile` for every im2col tile of `low`, tiles in parallel. With `direct` the GEMM
-/// writes straight into its rows at the tile's columns; otherwise `write(tile's grid rows, product
-/// (m x width, row-major))` places each product.
+/// `a (m x rows, row-major) * tile` for every im2col tile of `low`, tiles in parallel. With `direct`
+/// the GEMM writes straight into its rows at the tile's columns (tiles cut by `direct_cut`, or
+/// no tiles at all where the lowering has a band structure: see `banded`); otherwise `write(tile's
+/// grid rows, product (m x width, row-major))` places each product (whole rows).
 fn lowered_matmul(
     low: &Lowered,
-    a: Mat,
+    a: &[f32],
     m: usize,
     direct: Option<Direct>,
     write: impl Fn(Range<usize>, &mut [f32]) + Sync,
 ) {
     let k = low.rows.len();
-    let product = if direct.is_some() {
-        0
-    } else {
-        m * low.tile_rows() * low.gw
+    if let Some((direct, band)) = direct.zip(banded::Band::of(low)) {
+        return band.matmul(low, a, m, direct);
+    }
+    let a = Mat::rows(a, k);
+    let (cut, product) = match direct {
+        Some(_) => (low.direct_cut(), 0),
+        None => (Cut::Rows, m * low.tile_width(Cut::Rows)),
     };
-    low.tiles().par_iter().for_each(|ys| {
-        low.with_scratch(product, |col, product| {
-            let width = ys.len() * low.gw;
-            low.im2col(ys.clone(), col);
+    low.tiles(cut).par_iter().for_each(|tile| {
+        with_scratch(low.rows.len() * low.tile_width(cut), product, |col, product| {
+            let width = tile.len();
+            low.im2col(tile.clone(), col);
             let b = Mat::rows(col, width);
             match direct {
                 Some(Direct { out, rs, epilogue }) => {
-                    // Each tile writes only its own columns ys.start*gw.. of every output row; the
-                    // tiles' column ranges are disjoint.
-                    let at = ys.start * low.gw;
+                    // Each tile writes only its own columns of every output row; the tiles' column
+                    // ranges are disjoint.
+                    let at = tile.start;
                     matmul(
                         out.part(at, out.len - at),
                         rs,
@@ -534,7 +621,7 @@ fn lowered_matmul(
                         b,
                         Parallelism::None,
                     );
-                    write(ys.clone(), product);
+                    write(tile.start / low.gw..tile.end / low.gw, product);
                 }
             }
         })
@@ -595,9 +682,8 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
             for gi in 0..g.groups {
                 let (xs, wg) = (group_input(g, x, n, gi), group_weight(g, w, gi));
                 let dst = y.part((n * g.cout + gi * cout_g) * hw, cout_g * hw);
-                let a = Mat::rows(wg, k_g);
                 if g.pointwise() {
-                    let b = Mat::rows(xs, hw);
+                    let (a, b) = (Mat::rows(wg, k_g), Mat::rows(xs, hw));
                     matmul(dst, hw, false, [cout_g, hw, k_g], a, b, gemm_parallelism());
                     continue;
                 }
@@ -606,7 +692,7 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
                     rs: hw,
                     epilogue: epilogue.map(|ep| (ep, gi * cout_g)),
                 };
-                lowered_matmul(&lower_input(g, xs), a, cout_g, Some(direct), |_, _| {});
+                lowered_matmul(&lower_input(g, xs), wg, cout_g, Some(direct), |_, _| {});
             }
         }
     };
@@ -668,6 +754,20 @@ impl SharedOut {
     /// (which the caller bounds: the buffer must outlive it).
     unsafe fn written<'a>(self) -> &'a mut [f32] {
         unsafe { std::slice::from_raw_parts_mut(self.ptr, self.len) }
+    }
+
+    /// Writes `values` to its first elements and returns them as a slice.
+    ///
+    /// # Safety
+    /// No other thread may touch them while the slice lives (which the caller bounds: the buffer
+    /// must outlive it).
+    unsafe fn copy_from<'a>(self, values: &[f32]) -> &'a mut [f32] {
+        assert!(values.len() <= self.len);
+        // SAFETY: in bounds (checked above), and `values` is another buffer (it is borrowed).
+        unsafe {
+            std::ptr::copy_nonoverlapping(values.as_ptr(), self.ptr, values.len());
+            std::slice::from_raw_parts_mut(self.ptr, values.len())
+        }
     }
 
     /// Writes `values` to the elements `at`, `at + step`, `at + 2 step`, ...
@@ -765,18 +865,17 @@ pub fn input_grad_with(
                     let Some((low, wt)) = lower_output_grad(g, dys, wg, phase) else {
                         continue;
                     };
-                    let a = Mat::rows(&wt, low.rows.len());
                     if s == 1 {
                         let direct = Direct {
                             out: dst,
                             rs: ip,
                             epilogue: ep,
                         };
-                        lowered_matmul(&low, a, cin_g, Some(direct), |_, _| {});
+                        lowered_matmul(&low, &wt, cin_g, Some(direct), |_, _| {});
                         continue;
                     }
                     let (py, px, gw) = (phase.0, phase.1, low.gw);
-                    lowered_matmul(&low, a, cin_g, None, |ys, product| {
+                    lowered_matmul(&low, &wt, cin_g, None, |ys, product| {
                         let width = ys.len() * gw;
                         for (c, part) in product.chunks_mut(width).enumerate() {
                             if let Some((ep, first)) = ep {
@@ -836,14 +935,14 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
             }
             let low = lower_input(g, xs);
             let parts: Vec<Vec<f32>> = low
-                .tiles()
+                .tiles(Cut::Rows)
                 .par_iter()
-                .map(|ys| {
-                    low.with_scratch(0, |col, _| {
-                        let width = ys.len() * low.gw;
-                        low.im2col(ys.clone(), col);
+                .map(|tile| {
+                    with_scratch(low.rows.len() * low.tile_width(Cut::Rows), 0, |col, _| {
+                        let width = tile.len();
+                        low.im2col(tile.clone(), col);
                         let a = Mat::rows(col, width);
-                        let b = Mat::transposed(&dys[ys.start * low.gw..], hw);
+                        let b = Mat::transposed(&dys[tile.start..], hw);
                         let mut part = vec![0f32; k_g * cout_g];
                         let shape = [k_g, cout_g, width];
                         let dst = SharedOut::new(&mut part);
