@@ -175,10 +175,14 @@ fn convolutions_match_candle_and_finite_differences() {
 
 #[test]
 fn transposed_convolution_matches_candle() {
-    for (i, &(cin, cout, k, stride, pad, h)) in
-        [(4, 3, 4, 2, 1, 5), (3, 2, 3, 1, 1, 6), (2, 3, 4, 2, 1, 7), (3, 4, 9, 1, 4, 16)]
-            .iter()
-            .enumerate()
+    for (i, &(cin, cout, k, stride, pad, h)) in [
+        (4, 3, 4, 2, 1, 5),
+        (3, 2, 3, 1, 1, 6),
+        (2, 3, 4, 2, 1, 7),
+        (3, 4, 9, 1, 4, 16),
+    ]
+    .iter()
+    .enumerate()
     {
         let x = var(&[2, cin, h, h], 10 + i as u64);
         let wt = var(&[cin, cout, k, k], 20 + i as u64);
@@ -412,6 +416,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     let (a, b, c) = (var(&dims, 21), var(&dims, 22), var(&dims, 23));
     let (la, lb) = (var(&[2, 3], 24), var(&[2, 3], 25));
     let add_relu = |ctx: Ctx| kernels::add_relu(a.as_tensor(), b.as_tensor(), ctx).unwrap();
+    let add = |ctx: Ctx| kernels::add(a.as_tensor(), b.as_tensor(), ctx).unwrap();
     let merge =
         |ctx: Ctx| kernels::cf_merge(a.as_tensor(), b.as_tensor(), c.as_tensor(), ctx).unwrap();
     let mix = |ctx: Ctx| {
@@ -422,6 +427,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     let target = (random(&dims, 26) * 2.0).unwrap();
     let loss = |ctx: Ctx| kernels::smooth_l1_means(a.as_tensor(), &target, ctx.kernels).unwrap();
     compare(&add_relu, &[&a, &b], "add-relu");
+    compare(&add, &[&a, &b], "add");
     compare(&merge, &[&a, &b, &c], "cf-merge");
     compare(&mix, &[&a, &b, &la, &lb], "branch-mix");
     compare(&loss, &[&a], "smooth-l1");
@@ -437,6 +443,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     compare(&attention, &[&logits], "attention-norm");
     for (f, v, what) in [
         (&add_relu as &dyn Fn(Ctx) -> Tensor, &b, "add-relu"),
+        (&add, &a, "add"),
         (&merge, &c, "cf-merge"),
         (&mix, &a, "branch-mix x1"),
         (&mix, &lb, "branch-mix logits"),

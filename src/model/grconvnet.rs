@@ -62,7 +62,7 @@ impl ResidualBlock {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         let y = kernels::conv_bn(&self.conv1, &self.bn1, true, x, ctx)?;
         let y = kernels::conv_bn(&self.conv2, &self.bn2, false, &y, ctx)?;
-        y + x
+        kernels::add(&y, x, ctx)
     }
 }
 

@@ -5,7 +5,9 @@
 //!
 //! Dense groups are lowered to stride-1 taps (`Lowered`): a stride-s input is split into its s x s
 //! phases, so that every row of the im2col matrix is a run of contiguous copies, and each tile of it goes
-//! through one GEMM (the `gemm` crate, the one candle itself calls). The input gradient is, for each
+//! through one GEMM (the `gemm` crate, the one candle itself calls). Tiles are whole output rows where
+//! their width suits the GEMM, else runs of positions of a width it runs fast (`gemm_width`); a
+//! stride-1 layer with a tall kernel builds no tiles at all (`banded`). The input gradient is, for each
 //! input phase, the same lowering of the output gradient with the taps that reach that phase: one GEMM
 //! writes each input element, with no col2im scatter-add. The weight gradient is computed transposed
 //! (the shape the GEMM runs fastest) and transposed back once. 1x1 stride-1 convolutions skip im2col.
@@ -304,7 +306,27 @@ enum Cut {
 /// against 87 at 1,008).
 fn gemm_width(n: usize) -> usize {
     let sixteens = n.div_ceil(16).max(1);
-    16 * if sixteens % 16 == 0 { sixteens + 1 } else { sixteens }
+    16 * if sixteens.is_multiple_of(16) {
+        sixteens + 1
+    } else {
+        sixteens
+    }
+}
+
+/// The parts of grid rows (row, columns) that the run of output positions `positions` covers on a
+/// grid `gw` wide, in order.
+fn segments(positions: Range<usize>, gw: usize) -> impl Iterator<Item = (usize, Range<usize>)> {
+    let first = positions.start / gw;
+    let end = if positions.is_empty() {
+        first
+    } else {
+        positions.end.div_ceil(gw)
+    };
+    (first..end).map(move |y| {
+        let x0 = if y == first { positions.start % gw } else { 0 };
+        let x1 = gw.min(positions.end - y * gw);
+        (y, x0..x1)
+    })
 }
 
 /// Runs `f` with this thread's scratch buffers of `first` and `second` elements. They live as long
@@ -349,18 +371,21 @@ impl Lowered<'_> {
                 self.gh.div_ceil(tiles).max(1) * self.gw
             }
             Cut::Columns => {
-                let tiles = self.positions().div_ceil(most.max(16)).next_multiple_of(threads());
+                let tiles = self
+                    .positions()
+                    .div_ceil(most.max(16))
+                    .next_multiple_of(threads());
                 gemm_width(self.positions().div_ceil(tiles))
             }
         }
     }
 
-    /// The cut for products written straight into the output: whole rows where their width suits
-    /// the GEMM (a multiple of 8 and not of 256, as every layer of the paper's network at 224 x 224
-    /// has), else [`Cut::Columns`].
-    fn direct_cut(&self) -> Cut {
+    /// The cut for products the GEMM writes whole (all but the weight gradient's): whole rows where
+    /// their width suits the GEMM (a multiple of 8 and not of 256, as every layer of the paper's
+    /// network at 224 x 224 has), else [`Cut::Columns`].
+    fn product_cut(&self) -> Cut {
         let rows = self.tile_width(Cut::Rows);
-        if rows % 8 == 0 && rows % 256 != 0 {
+        if rows.is_multiple_of(8) && !rows.is_multiple_of(256) {
             Cut::Rows
         } else {
             Cut::Columns
@@ -370,7 +395,9 @@ impl Lowered<'_> {
     /// The tiles, as ranges of output positions.
     fn tiles(&self, cut: Cut) -> Vec<Range<usize>> {
         let (t, n) = (self.tile_width(cut), self.positions());
-        (0..n.div_ceil(t)).map(|k| k * t..((k + 1) * t).min(n)).collect()
+        (0..n.div_ceil(t))
+            .map(|k| k * t..((k + 1) * t).min(n))
+            .collect()
     }
 
     /// The im2col tile (rows x positions.len()) of the output positions `positions`. Each element is
@@ -378,8 +405,8 @@ impl Lowered<'_> {
     fn im2col(&self, positions: Range<usize>, col: &mut [f32]) {
         let (gw, h, w) = (self.gw, self.src.h as isize, self.src.w as isize);
         let width = positions.len();
-        let whole_rows = positions.start % gw == 0 && width % gw == 0;
-        let (first, last) = (positions.start / gw, (positions.end - 1) / gw);
+        let whole_rows = positions.start.is_multiple_of(gw) && width.is_multiple_of(gw);
+        let ys = positions.start / gw..positions.end / gw;
         for (row, out) in self.rows.iter().zip(col.chunks_mut(width)) {
             let plane = self.src.plane(row.plane);
             // The grid columns whose tap falls inside the plane.
@@ -398,18 +425,21 @@ impl Lowered<'_> {
                 o[a - x0..b - x0].copy_from_slice(&plane[start..start + b - a]);
             };
             if whole_rows {
-                for (y, o) in (first..=last).zip(out.chunks_mut(gw)) {
+                for (y, o) in ys.clone().zip(out.chunks_mut(gw)) {
                     line(o, y, 0, (lo, hi));
                 }
                 continue;
             }
             let mut at = 0;
-            for y in first..=last {
-                let x0 = if y == first { positions.start % gw } else { 0 };
-                let x1 = if y == last { (positions.end - 1) % gw + 1 } else { gw };
-                let o = &mut out[at..at + x1 - x0];
-                line(o, y, x0, (lo.clamp(x0, x1), hi.clamp(x0, x1)));
-                at += x1 - x0;
+            for (y, xs) in segments(positions.clone(), gw) {
+                let o = &mut out[at..at + xs.len()];
+                line(
+                    o,
+                    y,
+                    xs.start,
+                    (lo.clamp(xs.start, xs.end), hi.clamp(xs.start, xs.end)),
+                );
+                at += xs.len();
             }
         }
     }
@@ -562,10 +592,10 @@ struct Direct<'a> {
     epilogue: Option<(Epilogue<'a>, usize)>,
 }
 
-/// `a (m x rows, row-major) * tile` for every im2col tile of `low`, tiles in parallel. With `direct`
-/// the GEMM writes straight into its rows at the tile's columns (tiles cut by `direct_cut`, or
-/// no tiles at all where the lowering has a band structure: see `banded`); otherwise `write(tile's
-/// grid rows, product (m x width, row-major))` places each product (whole rows).
+/// `a (m x rows, row-major) * tile` for every im2col tile of `low` (cut by `product_cut`), tiles in
+/// parallel. With `direct` the GEMM writes straight into its rows at the tile's columns (or, where
+/// the lowering has a band structure, `banded` builds no tiles at all); otherwise `write(the tile's
+/// output positions, product (m x width, row-major))` places each product.
 fn lowered_matmul(
     low: &Lowered,
     a: &[f32],
@@ -578,53 +608,59 @@ fn lowered_matmul(
         return band.matmul(low, a, m, direct);
     }
     let a = Mat::rows(a, k);
-    let (cut, product) = match direct {
-        Some(_) => (low.direct_cut(), 0),
-        None => (Cut::Rows, m * low.tile_width(Cut::Rows)),
+    let cut = low.product_cut();
+    let product = if direct.is_some() {
+        0
+    } else {
+        m * low.tile_width(cut)
     };
     low.tiles(cut).par_iter().for_each(|tile| {
-        with_scratch(low.rows.len() * low.tile_width(cut), product, |col, product| {
-            let width = tile.len();
-            low.im2col(tile.clone(), col);
-            let b = Mat::rows(col, width);
-            match direct {
-                Some(Direct { out, rs, epilogue }) => {
-                    // Each tile writes only its own columns of every output row; the tiles' column
-                    // ranges are disjoint.
-                    let at = tile.start;
-                    matmul(
-                        out.part(at, out.len - at),
-                        rs,
-                        false,
-                        [m, width, k],
-                        a,
-                        b,
-                        Parallelism::None,
-                    );
-                    if let Some((ep, first)) = epilogue {
-                        for c in 0..m {
-                            // SAFETY: the GEMM above has just written these `width` elements of
-                            // row c, and no other tile touches them.
-                            let row = unsafe { out.part(c * rs + at, width).written() };
-                            ep.apply(first + c, row);
+        with_scratch(
+            low.rows.len() * low.tile_width(cut),
+            product,
+            |col, product| {
+                let width = tile.len();
+                low.im2col(tile.clone(), col);
+                let b = Mat::rows(col, width);
+                match direct {
+                    Some(Direct { out, rs, epilogue }) => {
+                        // Each tile writes only its own columns of every output row; the tiles' column
+                        // ranges are disjoint.
+                        let at = tile.start;
+                        matmul(
+                            out.part(at, out.len - at),
+                            rs,
+                            false,
+                            [m, width, k],
+                            a,
+                            b,
+                            Parallelism::None,
+                        );
+                        if let Some((ep, first)) = epilogue {
+                            for c in 0..m {
+                                // SAFETY: the GEMM above has just written these `width` elements of
+                                // row c, and no other tile touches them.
+                                let row = unsafe { out.part(c * rs + at, width).written() };
+                                ep.apply(first + c, row);
+                            }
                         }
                     }
+                    None => {
+                        let product = &mut product[..m * width];
+                        matmul(
+                            SharedOut::new(product),
+                            width,
+                            false,
+                            [m, width, k],
+                            a,
+                            b,
+                            Parallelism::None,
+                        );
+                        write(tile.clone(), product);
+                    }
                 }
-                None => {
-                    let product = &mut product[..m * width];
-                    matmul(
-                        SharedOut::new(product),
-                        width,
-                        false,
-                        [m, width, k],
-                        a,
-                        b,
-                        Parallelism::None,
-                    );
-                    write(tile.start / low.gw..tile.end / low.gw, product);
-                }
-            }
-        })
+            },
+        )
     });
 }
 
@@ -875,17 +911,19 @@ pub fn input_grad_with(
                         continue;
                     }
                     let (py, px, gw) = (phase.0, phase.1, low.gw);
-                    lowered_matmul(&low, &wt, cin_g, None, |ys, product| {
-                        let width = ys.len() * gw;
-                        for (c, part) in product.chunks_mut(width).enumerate() {
+                    lowered_matmul(&low, &wt, cin_g, None, |tile, product| {
+                        for (c, part) in product.chunks_mut(tile.len()).enumerate() {
                             if let Some((ep, first)) = ep {
                                 ep.apply(first + c, part);
                             }
-                            for (y, line) in ys.clone().zip(part.chunks(gw)) {
-                                let at = c * ip + (s * y + py) * g.w + px;
-                                // SAFETY: this tile writes the input rows s*Y + py (Y in ys) at
-                                // the columns s*X + px of every channel; other tiles have other
-                                // Y, other phases other rows or columns.
+                            let mut rest = &part[..];
+                            for (y, xs) in segments(tile.clone(), gw) {
+                                let (line, tail) = rest.split_at(xs.len());
+                                rest = tail;
+                                let at = c * ip + (s * y + py) * g.w + s * xs.start + px;
+                                // SAFETY: this tile writes the input positions (s*Y + py, s*X +
+                                // px) of its grid positions (Y, X) in every channel; other tiles
+                                // have other grid positions, other phases other rows or columns.
                                 unsafe { dst.write_strided(at, s, line) };
                             }
                         }

@@ -5,7 +5,8 @@
 //! zero tensor to accumulate into before adding their gradient: an addition followed by a ReLU over a
 //! 3.2 M-element activation costs about 1.7 ms forward but 19 ms backward (measured at batch 8 of the
 //! paper preset). The ops here do each step in one pass forward and one or two passes backward:
-//! - [`AddRelu`]: `relu(a + b)`, the tail of the residual blocks and of the external attention;
+//! - [`Add`]: `a + b` or `relu(a + b)`, the tail of the residual blocks (GR-ConvNet's without the ReLU)
+//!   and of the external attention;
 //! - [`CfMerge`]: `0.5 coarse + 0.5 relu(fine + refined)`, the end of the coarse-to-fine stem;
 //! - [`BranchMix`]: `x1 w1 + x2 w2` with `(w1, w2)` a softmax of two logits per image and channel, the
 //!   fusion of the selective-kernel and feature-refinement branches;
@@ -42,13 +43,19 @@ fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32>
     plane_zip_map(a, b, CHUNK, |_| &f)
 }
 
-/// `relu(a + b)` for two tensors of one shape.
+/// `a + b` for two tensors of one shape, then a ReLU if `relu`.
 #[derive(Debug, Clone, Copy)]
-pub struct AddRelu;
+pub struct Add {
+    pub relu: bool,
+}
 
-impl CustomOp2 for AddRelu {
+impl CustomOp2 for Add {
     fn name(&self) -> &'static str {
-        "cfra-add-relu"
+        if self.relu {
+            "cfra-add-relu"
+        } else {
+            "cfra-add"
+        }
     }
 
     fn cpu_fwd(
@@ -58,11 +65,18 @@ impl CustomOp2 for AddRelu {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let _t = profile::scope("add-relu forward");
-        same_shape("add-relu", l1, l2)?;
-        let y = zip_map(cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, |a, b| {
-            (a + b).max(0.0)
+        let _t = profile::scope(if self.relu {
+            "add-relu forward"
+        } else {
+            "add forward"
         });
+        same_shape(self.name(), l1, l2)?;
+        let (a, b) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        let y = if self.relu {
+            zip_map(a, b, |a, b| (a + b).max(0.0))
+        } else {
+            zip_map(a, b, |a, b| a + b)
+        };
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -73,11 +87,15 @@ impl CustomOp2 for AddRelu {
         res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let _t = profile::scope("add-relu backward");
-        let g = with_f32(grad, |g| {
-            with_f32(res, |y| zip_map(g, y, |g, y| if y > 0.0 { g } else { 0.0 }))
-        })??;
-        let g = cpu_tensor(g, res.shape())?;
+        let g = if self.relu {
+            let _t = profile::scope("add-relu backward");
+            let g = with_f32(grad, |g| {
+                with_f32(res, |y| zip_map(g, y, |g, y| if y > 0.0 { g } else { 0.0 }))
+            })??;
+            cpu_tensor(g, res.shape())?
+        } else {
+            grad.clone()
+        };
         Ok((a.track_op().then(|| g.clone()), b.track_op().then_some(g)))
     }
 }

@@ -277,7 +277,20 @@ pub fn add_relu(a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if !ctx.fast(a) {
         return (a + b)?.relu();
     }
-    a.contiguous()?.apply_op2(&b.contiguous()?, fused::AddRelu)
+    a.contiguous()?
+        .apply_op2(&b.contiguous()?, fused::Add { relu: true })
+}
+
+/// `a + b`, in parallel chunks. Besides candle's own add running on one thread, the convolution that
+/// read its output ran slower: in GR-ConvNet's batch-1 forward pass the first convolution of each
+/// residual block after the first took 6.3 ms against 5.4 for the others (the cause was not found),
+/// and with this op all of them take 5.4.
+pub fn add(a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(a) {
+        return a + b;
+    }
+    a.contiguous()?
+        .apply_op2(&b.contiguous()?, fused::Add { relu: false })
 }
 
 /// The end of the coarse-to-fine stem: `0.5 coarse + 0.5 relu(fine + refined)`.

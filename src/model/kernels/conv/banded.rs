@@ -46,7 +46,7 @@ impl Band {
         let dy0 = low.rows.iter().map(|r| r.dy).min()?;
         let dy1 = low.rows.iter().map(|r| r.dy).max()?;
         let taps = (dy1 - dy0 + 1) as usize;
-        if taps < MIN_TAPS || low.rows.len() % taps != 0 {
+        if taps < MIN_TAPS || !low.rows.len().is_multiple_of(taps) {
             return None;
         }
         let mut runs = vec![Vec::with_capacity(low.rows.len() / taps); taps];
@@ -81,7 +81,9 @@ impl Band {
         let ordered: Vec<f32> = (0..m)
             .flat_map(|r| self.order.iter().map(move |&i| a[r * k + i]))
             .collect();
-        let most = (BAND_ELEMENTS / block.max(1)).saturating_sub(self.taps - 1).max(1);
+        let most = (BAND_ELEMENTS / block.max(1))
+            .saturating_sub(self.taps - 1)
+            .max(1);
         let bands = low.gh.div_ceil(most).next_multiple_of(threads());
         let rows = low.gh.div_ceil(bands).max(1);
         let starts: Vec<usize> = (0..low.gh).step_by(rows).collect();
@@ -101,7 +103,15 @@ impl Band {
                     let b = Mat::rows(&blocks[(y - ys.start) * block..], width);
                     let shape = [m, width, k];
                     let a = Mat::rows(&ordered, k);
-                    matmul(SharedOut::new(product), width, false, shape, a, b, Parallelism::None);
+                    matmul(
+                        SharedOut::new(product),
+                        width,
+                        false,
+                        shape,
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
                     for (c, values) in product.chunks(width).enumerate() {
                         let row = direct.out.part(c * direct.rs + y * gw, gw);
                         // SAFETY: output row y of channel c is this band's alone, and is written
