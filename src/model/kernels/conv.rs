@@ -604,8 +604,10 @@ fn lowered_matmul(
     write: impl Fn(Range<usize>, &mut [f32]) + Sync,
 ) {
     let k = low.rows.len();
-    if let Some((direct, band)) = direct.zip(banded::Band::of(low)) {
-        return band.matmul(low, a, m, direct);
+    if let Some(direct) = direct {
+        if let Some(band) = banded::Band::of(low) {
+            return band.matmul(low, a, m, direct);
+        }
     }
     let a = Mat::rows(a, k);
     let cut = low.product_cut();

@@ -143,13 +143,17 @@ fn infer(
     x.contiguous()?.apply_op2_no_bwd(&weight.contiguous()?, &op)
 }
 
-/// A transposed-convolution layer's forward pass.
+/// A transposed-convolution layer's forward pass (at inference with its bias in the convolution's
+/// epilogue, as [`conv2d`]).
 pub fn conv_transpose2d(layer: &ConvTranspose2d, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     if !ctx.fast(x) {
         return layer.forward(x);
     }
     let linear = transposed_linear(layer.config());
-    linear_with_bias(x, layer.weight(), layer.bias(), linear)
+    match (ctx.train, layer.bias()) {
+        (false, Some(b)) => infer(x, layer.weight(), None, b.to_vec1::<f32>()?, false, linear),
+        _ => linear_with_bias(x, layer.weight(), layer.bias(), linear),
+    }
 }
 
 /// Convolution + batch normalisation (+ ReLU).
