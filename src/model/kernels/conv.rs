@@ -424,6 +424,26 @@ impl Lowered<'_> {
                 let start = (iy * w + a as isize + row.dx) as usize;
                 o[a - x0..b - x0].copy_from_slice(&plane[start..start + b - a]);
             };
+            let (iy0, iy1) = (ys.start as isize + row.dy, ys.end as isize + row.dy);
+            if whole_rows && w == gw as isize && iy0 >= 0 && iy1 <= h && lo < hi {
+                // The plane is as wide as the grid and every row is inside it: the tile's rows are
+                // one run of the plane shifted by dx (one copy, not one a row), whose columns
+                // outside lo..hi (wrapped around from the next or previous row) are then zeroed.
+                let start = iy0 * w + row.dx;
+                let (a, b) = (
+                    start.max(0),
+                    (start + width as isize).min(plane.len() as isize),
+                );
+                let (a0, b0) = ((a - start) as usize, (b - start) as usize);
+                out[a0..b0].copy_from_slice(&plane[a as usize..b as usize]);
+                out[..a0].fill(0.0);
+                out[b0..].fill(0.0);
+                for o in out.chunks_mut(gw) {
+                    o[..lo].fill(0.0);
+                    o[hi..].fill(0.0);
+                }
+                continue;
+            }
             if whole_rows {
                 for (y, o) in ys.clone().zip(out.chunks_mut(gw)) {
                     line(o, y, 0, (lo, hi));
