@@ -300,10 +300,10 @@ enum Cut {
 }
 
 /// The least product width of at least `n` columns that the `gemm` crate runs at full speed: a
-/// multiple of 16 and not of 256. Other widths run much slower (one thread, 32 outputs from 2,592
-/// im2col rows: 71 GFLOP/s at 225 columns, one row of GR-ConvNet's last layer, against 89 at 224 and
-/// 91 at 240; 32 outputs from 512 rows: 72 at 256 columns against 90 at 240; 16 from 147: 38 at 1,024
-/// against 87 at 1,008).
+/// multiple of 16 and not of 256. Other widths run much slower (`examples/gemm_widths.rs`, one thread
+/// on an AVX2 machine: 32 outputs from 2,592 im2col rows at 72 GFLOP/s for 225 columns, one row of
+/// GR-ConvNet's last layer, against 86-88 for 224 and 88 for 240; 32 outputs from 512 rows at 79-80 for
+/// 256 columns against 93 for 240; 16 from 147 at 51-53 for 1,024 against 88-89 for 1,008).
 fn gemm_width(n: usize) -> usize {
     let sixteens = n.div_ceil(16).max(1);
     16 * if sixteens.is_multiple_of(16) {

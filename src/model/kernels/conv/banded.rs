@@ -14,12 +14,14 @@ use super::{gemm_width, matmul, threads, with_scratch, Direct, Lowered, Mat, Row
 use gemm::Parallelism;
 use rayon::prelude::*;
 
-/// Fewest tap rows for which the banded product is used: fewer share too little to pay for the
-/// padded width.
+/// Fewest tap rows for which the banded product is used. It saves copies in proportion to the tap
+/// rows and costs the padded columns; the 9 x 9 layers gain (docs/performance.md), and 3 x 3 or 4 x 4
+/// layers were not tried banded (GR-ConvNet's 56-wide rows would be computed 64 wide).
 const MIN_TAPS: usize = 5;
 /// Most padded columns, as a fraction of the row (a 224-wide row is computed 240 wide).
 const MOST_PADDING: f64 = 0.08;
-/// Elements of one thread's blocks, about (the blocks of 16 rows of GR-ConvNet's last layer).
+/// Elements of one thread's blocks, about: 30 blocks of GR-ConvNet's last layer (22 output rows and the
+/// 8 blocks they share with the next band). Of 2^19 to 2^23, this ran that layer fastest.
 const BAND_ELEMENTS: usize = 1 << 21;
 
 /// A lowering's band structure: its rows reordered tap row by tap row.
