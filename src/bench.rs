@@ -318,43 +318,52 @@ pub fn device_name(dev: &candle_core::Device) -> String {
 /// matrices through the `gemm` crate (the library our convolutions call), all threads. The reference the
 /// network's figures are put beside: what the convolutions could reach at best.
 pub fn gemm_gflops() -> f64 {
-    let n = 1024;
+    gemm_rate([1024, 1024, 1024], rayon::current_num_threads(), 5, 1)
+}
+
+/// GFLOP/s of the `gemm` crate for a row-major (m x k) times (k x n) product into a row-major m x n
+/// output, the layout of the convolutions' im2col products: the median of `runs` timings of `repeat`
+/// products each, on `threads` threads (1: the crate's sequential path).
+pub fn gemm_rate([m, n, k]: [usize; 3], threads: usize, runs: usize, repeat: usize) -> f64 {
     let mut rng = Rng::new(3);
-    let a: Vec<f32> = (0..n * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
-    let b: Vec<f32> = (0..n * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
-    let mut c = vec![0f32; n * n];
-    let par = match rayon::current_num_threads() {
-        1 => gemm::Parallelism::None,
+    let a: Vec<f32> = (0..m * k).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+    let b: Vec<f32> = (0..k * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+    let mut c = vec![0f32; m * n];
+    let par = match threads {
+        0 | 1 => gemm::Parallelism::None,
         t => gemm::Parallelism::Rayon(t),
     };
-    let ms = median_ms(5, || {
-        // SAFETY: the three buffers are n x n, row-major, and the strides say so.
-        unsafe {
-            gemm::gemm(
-                n,
-                n,
-                n,
-                c.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                a.as_ptr(),
-                1,
-                n as isize,
-                b.as_ptr(),
-                1,
-                n as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                par,
-            );
+    let ms = median_ms(runs, || {
+        for _ in 0..repeat {
+            // SAFETY: the three buffers hold the m x k, k x n and m x n matrices, row-major, at
+            // these strides.
+            unsafe {
+                gemm::gemm(
+                    m,
+                    n,
+                    k,
+                    c.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    false,
+                    a.as_ptr(),
+                    1,
+                    k as isize,
+                    b.as_ptr(),
+                    1,
+                    n as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    par,
+                );
+            }
         }
     });
     std::hint::black_box(&c);
-    2.0 * (n * n * n) as f64 / (ms * 1e6)
+    2.0 * (m * n * k * repeat.max(1)) as f64 / (ms * 1e6)
 }
 
 /// Median ms to render the paper-style grid of 8 images with maps (4 rows x 8 columns of 224 pixels).
