@@ -329,37 +329,9 @@ pub fn gemm_rate([m, n, k]: [usize; 3], threads: usize, runs: usize, repeat: usi
     let a: Vec<f32> = (0..m * k).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
     let b: Vec<f32> = (0..k * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
     let mut c = vec![0f32; m * n];
-    let par = match threads {
-        0 | 1 => gemm::Parallelism::None,
-        t => gemm::Parallelism::Rayon(t),
-    };
     let ms = median_ms(runs, || {
         for _ in 0..repeat {
-            // SAFETY: the three buffers hold the m x k, k x n and m x n matrices, row-major, at
-            // these strides.
-            unsafe {
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    c.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    false,
-                    a.as_ptr(),
-                    1,
-                    k as isize,
-                    b.as_ptr(),
-                    1,
-                    n as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    par,
-                );
-            }
+            crate::model::kernels::conv::dense_matmul(&mut c, &a, &b, [m, n, k], threads);
         }
     });
     std::hint::black_box(&c);

@@ -154,8 +154,13 @@ fn threads() -> usize {
 
 /// GEMM parallelism where a whole GEMM is the unit of work (1x1 convolutions).
 fn gemm_parallelism() -> Parallelism {
-    match threads() {
-        1 => Parallelism::None,
+    parallelism(threads())
+}
+
+/// The GEMM's own parallelism over `threads` threads (0 or 1: sequential).
+fn parallelism(threads: usize) -> Parallelism {
+    match threads {
+        0 | 1 => Parallelism::None,
         n => Parallelism::Rayon(n),
     }
 }
@@ -236,6 +241,23 @@ fn matmul(
             par,
         );
     }
+}
+
+/// `c (m x n) = a (m x k) * b (k x n)`, all dense and row-major, on `threads` threads (1: the GEMM's
+/// sequential path): the product every tile of the kernels computes, for measuring it
+/// (`bench::gemm_rate`).
+pub fn dense_matmul(c: &mut [f32], a: &[f32], b: &[f32], [m, n, k]: [usize; 3], threads: usize) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    let (a, b) = (Mat::rows(a, k), Mat::rows(b, n));
+    matmul(
+        SharedOut::new(c),
+        n,
+        false,
+        [m, n, k],
+        a,
+        b,
+        parallelism(threads),
+    );
 }
 
 /// The planes an im2col tile is read from: `count` contiguous planes of `h x w`.
@@ -408,27 +430,15 @@ impl Lowered<'_> {
         let whole_rows = positions.start.is_multiple_of(gw) && width.is_multiple_of(gw);
         let ys = positions.start / gw..positions.end / gw;
         for (row, out) in self.rows.iter().zip(col.chunks_mut(width)) {
-            let plane = self.src.plane(row.plane);
             // The grid columns whose tap falls inside the plane.
             let lo = (-row.dx).clamp(0, gw as isize) as usize;
             let hi = (w - row.dx).clamp(lo as isize, gw as isize) as usize;
-            // Writes to `o` grid row y's columns from x0 on, of which a..b read the plane.
-            let line = |o: &mut [f32], y: usize, x0: usize, (a, b): (usize, usize)| {
-                let iy = y as isize + row.dy;
-                if iy < 0 || iy >= h || a == b {
-                    o.fill(0.0);
-                    return;
-                }
-                o[..a - x0].fill(0.0);
-                o[b - x0..].fill(0.0);
-                let start = (iy * w + a as isize + row.dx) as usize;
-                o[a - x0..b - x0].copy_from_slice(&plane[start..start + b - a]);
-            };
             let (iy0, iy1) = (ys.start as isize + row.dy, ys.end as isize + row.dy);
             if whole_rows && w == gw as isize && iy0 >= 0 && iy1 <= h && lo < hi {
                 // The plane is as wide as the grid and every row is inside it: the tile's rows are
                 // one run of the plane shifted by dx (one copy, not one a row), whose columns
                 // outside lo..hi (wrapped around from the next or previous row) are then zeroed.
+                let plane = self.src.plane(row.plane);
                 let start = iy0 * w + row.dx;
                 let (a, b) = (
                     start.max(0),
@@ -444,22 +454,11 @@ impl Lowered<'_> {
                 }
                 continue;
             }
-            if whole_rows {
-                for (y, o) in ys.clone().zip(out.chunks_mut(gw)) {
-                    line(o, y, 0, (lo, hi));
-                }
-                continue;
-            }
             let mut at = 0;
             for (y, xs) in segments(positions.clone(), gw) {
                 let o = &mut out[at..at + xs.len()];
-                line(
-                    o,
-                    y,
-                    xs.start,
-                    (lo.clamp(xs.start, xs.end), hi.clamp(xs.start, xs.end)),
-                );
                 at += xs.len();
+                self.src.read(row, y as isize + row.dy, xs, o);
             }
         }
     }
@@ -631,58 +630,51 @@ fn lowered_matmul(
     }
     let a = Mat::rows(a, k);
     let cut = low.product_cut();
-    let product = if direct.is_some() {
-        0
-    } else {
-        m * low.tile_width(cut)
-    };
+    let tile_width = low.tile_width(cut);
+    let product = if direct.is_some() { 0 } else { m * tile_width };
     low.tiles(cut).par_iter().for_each(|tile| {
-        with_scratch(
-            low.rows.len() * low.tile_width(cut),
-            product,
-            |col, product| {
-                let width = tile.len();
-                low.im2col(tile.clone(), col);
-                let b = Mat::rows(col, width);
-                match direct {
-                    Some(Direct { out, rs, epilogue }) => {
-                        // Each tile writes only its own columns of every output row; the tiles' column
-                        // ranges are disjoint.
-                        let at = tile.start;
-                        matmul(
-                            out.part(at, out.len - at),
-                            rs,
-                            false,
-                            [m, width, k],
-                            a,
-                            b,
-                            Parallelism::None,
-                        );
-                        if let Some((ep, first)) = epilogue {
-                            for c in 0..m {
-                                // SAFETY: the GEMM above has just written these `width` elements of
-                                // row c, and no other tile touches them.
-                                let row = unsafe { out.part(c * rs + at, width).written() };
-                                ep.apply(first + c, row);
-                            }
+        with_scratch(k * tile_width, product, |col, product| {
+            let width = tile.len();
+            low.im2col(tile.clone(), col);
+            let b = Mat::rows(col, width);
+            match direct {
+                Some(Direct { out, rs, epilogue }) => {
+                    // Each tile writes only its own columns of every output row; the tiles' column
+                    // ranges are disjoint.
+                    let at = tile.start;
+                    matmul(
+                        out.part(at, out.len - at),
+                        rs,
+                        false,
+                        [m, width, k],
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
+                    if let Some((ep, first)) = epilogue {
+                        for c in 0..m {
+                            // SAFETY: the GEMM above has just written these `width` elements of
+                            // row c, and no other tile touches them.
+                            let row = unsafe { out.part(c * rs + at, width).written() };
+                            ep.apply(first + c, row);
                         }
                     }
-                    None => {
-                        let product = &mut product[..m * width];
-                        matmul(
-                            SharedOut::new(product),
-                            width,
-                            false,
-                            [m, width, k],
-                            a,
-                            b,
-                            Parallelism::None,
-                        );
-                        write(tile.clone(), product);
-                    }
                 }
-            },
-        )
+                None => {
+                    let product = &mut product[..m * width];
+                    matmul(
+                        SharedOut::new(product),
+                        width,
+                        false,
+                        [m, width, k],
+                        a,
+                        b,
+                        Parallelism::None,
+                    );
+                    write(tile.clone(), product);
+                }
+            }
+        })
     });
 }
 
@@ -998,7 +990,7 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                 .tiles(Cut::Rows)
                 .par_iter()
                 .map(|tile| {
-                    with_scratch(low.rows.len() * low.tile_width(Cut::Rows), 0, |col, _| {
+                    with_scratch(k_g * low.tile_width(Cut::Rows), 0, |col, _| {
                         let width = tile.len();
                         low.im2col(tile.clone(), col);
                         let a = Mat::rows(col, width);
