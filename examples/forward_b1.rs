@@ -2,7 +2,8 @@
 //! between builds (`cargo run --release --example forward_b1`).
 
 use candle_core::{Device, Tensor};
-use cfra::model::{cfra as net, Config, Input, Variant};
+use cfra::input::Input;
+use cfra::model::{cfra as net, Config, Variant};
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

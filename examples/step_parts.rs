@@ -2,7 +2,9 @@
 //! backward, Adam update) and times each: `cargo run --release --example step_parts [-- variant]`.
 
 use candle_core::{Device, Tensor};
-use cfra::model::{adam::Adam, cfra as net, Config, Input, Variant};
+use cfra::input::Input;
+use cfra::model::{cfra as net, Config, Variant};
+use cfra::train::adam::Adam;
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

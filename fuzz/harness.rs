@@ -11,8 +11,9 @@
 use cfra::dataset::{Dataset, Format, FormatChoice};
 use cfra::eval::{EvalConfig, Prediction, Predictions};
 use cfra::grasp::{Grasp, Rect};
+use cfra::input::Input;
 use cfra::metric::{iou, IouMode, Raster};
-use cfra::model::{Input, Variant};
+use cfra::model::Variant;
 use cfra::protocol::Protocol;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -245,7 +246,7 @@ pub fn split(cx: &Context, data: &[u8]) {
 /// A checkpoint: its sidecar and its safetensors weights, loaded into the tiny network, and the training
 /// log beside them (what `--resume` and `--model` read).
 pub fn checkpoint(cx: &Context, data: &[u8]) {
-    use cfra::model::checkpoint;
+    use cfra::loader::checkpoint;
     let (sidecar, weights) = halves(data);
     let json = cx.put("run/best.json", sidecar);
     if let Ok(side) = checkpoint::read_sidecar(&json) {

@@ -26,8 +26,7 @@ pub fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
             t.elapsed().as_secs_f64() * 1e3
         })
         .collect();
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    crate::stats::median(&mut times)
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -56,8 +55,9 @@ const INPUT_IMAGES: usize = 24;
 
 /// Examples a second into the network from the pictures and from a cache (see [`DataBench`]).
 fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
+    use crate::input::Input;
     use crate::pipeline::cache::{self, Cache, CacheSpec};
-    use crate::pipeline::{Input, Source, ViewPolicy};
+    use crate::pipeline::{Source, ViewPolicy};
     use rayon::prelude::*;
     let dir = scratch.join("bench_jacquard");
     if !dir.join("objects.csv").is_file() {
@@ -75,9 +75,9 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
         protocol: crate::Protocol::Compat,
         input_size: 300,
         augment: false,
-        normalisation: crate::pipeline::Normalisation::SharedMean,
-        target_width: crate::pipeline::WIDTH_SCALE,
-        window: crate::pipeline::CORNELL_CROP,
+        normalisation: crate::input::Normalisation::SharedMean,
+        target_width: crate::input::WIDTH_SCALE,
+        window: crate::input::CORNELL_CROP,
     };
     let spec = CacheSpec::of(dataset.format.framing(), Input::Rgbd, &policy);
     let path = scratch.join("bench_jacquard.cache");
@@ -135,7 +135,7 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
         .collect();
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let cloud = scratch.join("bench_cloud.txt");
-    crate::error::write_atomic(&cloud, pcd::cornell_pcd_text(&points).as_bytes())?;
+    crate::files::write_atomic(&cloud, pcd::cornell_pcd_text(&points).as_bytes())?;
     let pcd_depth_ms = median_ms(7, || {
         std::hint::black_box(pcd::depth_from_point_cloud(&cloud).expect("bench cloud"));
     });
@@ -183,7 +183,8 @@ pub struct ModelSize {
 
 /// Parameter and MAC counts of every variant of a preset (RGB input).
 pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
-    use crate::model::{cfra, Input, Variant};
+    use crate::input::Input;
+    use crate::model::{cfra, Variant};
     Variant::ALL
         .iter()
         .map(|&v| {
@@ -238,12 +239,12 @@ pub fn model_speed(
     dev: &candle_core::Device,
     batch: Option<usize>,
 ) -> Result<ModelSpeed> {
-    use crate::model::adam::Adam;
     use crate::model::kernels::Kernels;
+    use crate::train::adam::Adam;
     use candle_core::Tensor;
     let config = &spec.config;
     let (net, varmap) = spec.build(0, dev)?;
-    let recipe = net.recipe(crate::Protocol::Compat);
+    let recipe = net.recipe();
     let s = config.input_size;
     let mut rng = Rng::new(7);
     let mut random =

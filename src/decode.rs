@@ -60,52 +60,6 @@ impl Maps {
     }
 }
 
-/// Reads maps from an `.npz` holding `q`, `cos`, `sin` and `width` (float32 or float64), each of shape
-/// HxW, 1xHxW or 1x1xHxW, all the same.
-pub fn load_maps(path: &std::path::Path) -> Result<Maps> {
-    let mut arrays = crate::npz::read_npz(path)?;
-    let mut take = |name: &str| -> Result<(usize, usize, Vec<f64>)> {
-        let a = arrays.remove(name).ok_or_else(|| {
-            Error::format(
-                path,
-                format!("no array {name:?} (expected q, cos, sin and width)"),
-            )
-        })?;
-        let hw = match a.shape.as_slice() {
-            [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
-            other => {
-                return Err(Error::format(
-                    path,
-                    format!("array {name:?} has shape {other:?}; expected HxW, 1xHxW or 1x1xHxW"),
-                ))
-            }
-        };
-        if a.data.iter().any(|v| !v.is_finite()) {
-            return Err(Error::format(
-                path,
-                format!("array {name:?} holds NaN or infinite values"),
-            ));
-        }
-        Ok((hw.0, hw.1, a.data))
-    };
-    let (h, w, q) = take("q")?;
-    let mut rest = Vec::new();
-    for name in ["cos", "sin", "width"] {
-        let (mh, mw, data) = take(name)?;
-        if (mh, mw) != (h, w) {
-            return Err(Error::format(
-                path,
-                format!("array {name:?} is {mh}x{mw} but q is {h}x{w}"),
-            ));
-        }
-        rest.push(data);
-    }
-    let opening = rest.pop().unwrap();
-    let sin = rest.pop().unwrap();
-    let cos = rest.pop().unwrap();
-    Maps::new(h, w, q, cos, sin, opening)
-}
-
 /// Every setting of the decoding, in one place.
 #[derive(Debug, Clone, Serialize)]
 pub struct DecodeParams {

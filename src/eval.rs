@@ -14,8 +14,9 @@
 //! integers as the reference's test-time `rotate(0)` / `zoom(1)` leave them. `strict` scores in the file's
 //! pixels (its exact IoU does not change under a uniform scaling).
 
-use crate::dataset::{Dataset, Sample};
+use crate::dataset::Dataset;
 use crate::grasp::{Grasp, Rect};
+use crate::loader::ModelInfo;
 pub use crate::metric::ImageResult;
 use crate::metric::{self, MetricParams, Summary, SweepPoint};
 use crate::protocol::Protocol;
@@ -39,7 +40,7 @@ const COLUMNS: [&str; 7] = ["image", "x", "y", "angle", "width", "height", "qual
 
 /// Reads a predictions CSV.
 pub fn read_predictions(path: &Path) -> Result<Predictions> {
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(true)
@@ -180,25 +181,6 @@ pub struct EvalReport {
     pub timing: Option<Timing>,
 }
 
-/// What a report says of the network it evaluated.
-#[derive(Debug, Clone, Serialize)]
-pub struct ModelInfo {
-    /// `cfra` or `grconvnet`.
-    pub arch: String,
-    /// The channels it reads: `rgb`, `depth` or `rgbd`.
-    pub input: String,
-    /// CFRA's ablation variant and preset, and the epoch its checkpoint was saved at.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub variant: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub preset: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub checkpoint_epoch: Option<usize>,
-    /// GR-ConvNet's channel width.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub channel_size: Option<usize>,
-}
-
 /// Timing of a model evaluation.
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
@@ -258,15 +240,6 @@ impl EvalReport {
     }
 }
 
-/// The truth rectangles of a sample as the protocol scores them.
-pub fn truth_rects(dataset: &Dataset, sample: &Sample, protocol: Protocol) -> Vec<Rect> {
-    if protocol.rounds_cornell_corners() && dataset.format.rounds_corners() {
-        sample.positives.iter().map(Rect::rounded).collect()
-    } else {
-        sample.positives.clone()
-    }
-}
-
 /// Scores predictions against every sample of the dataset.
 pub fn evaluate(
     dataset: &Dataset,
@@ -307,7 +280,9 @@ pub fn evaluate(
                         .collect()
                 })
                 .unwrap_or_default();
-            let truths: Vec<Rect> = truth_rects(dataset, sample, config.protocol)
+            let truths: Vec<Rect> = config
+                .protocol
+                .truth_rects(dataset, sample)
                 .iter()
                 .map(|r| r.scaled(scale))
                 .collect();
@@ -330,5 +305,5 @@ pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
     for r in results {
         text.push_str(&format!("{},{},{:.6}\n", r.image, r.success, r.best_iou));
     }
-    crate::error::write_atomic(path, text.as_bytes())
+    crate::files::write_atomic(path, text.as_bytes())
 }

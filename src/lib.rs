@@ -16,9 +16,12 @@ pub mod dataset;
 pub mod decode;
 pub mod error;
 pub mod eval;
+pub mod files;
 pub mod grasp;
+pub mod input;
 pub mod interrupt;
 pub mod limits;
+pub mod loader;
 pub mod metric;
 pub mod model;
 pub mod npz;
@@ -29,11 +32,13 @@ pub mod progress;
 pub mod protocol;
 pub mod reproduce;
 pub mod rng;
+pub mod stats;
 pub mod torch_file;
 pub mod train;
 pub mod visualize;
 
 pub use error::{Error, Result};
+pub use protocol::Protocol;
 
 /// The crate's version.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -50,4 +55,3 @@ pub fn build_id() -> String {
         format!("{VERSION} ({GIT_COMMIT})")
     }
 }
-pub use protocol::Protocol;

@@ -5,7 +5,9 @@
 //! little- or big-endian float32 / float64, C or Fortran order (Fortran arrays are transposed into C
 //! order on reading), stored or deflated archive members. Arrays are widened to f64 on reading; writing
 //! produces float32 arrays in an uncompressed archive, which numpy's `np.load` reads.
+//! [`load_maps`] reads the four output maps (`q`, `cos`, `sin`, `width`) that `cfra maps` writes.
 
+use crate::decode::Maps;
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::io::{Read, Write};
@@ -222,7 +224,53 @@ pub fn write_npz(path: &Path, arrays: &[(&str, &[usize], &[f32])]) -> Result<()>
         zip.finish()
             .map_err(|e| Error::format(path, e.to_string()))?;
     }
-    crate::error::write_atomic(path, &buffer.into_inner())
+    crate::files::write_atomic(path, &buffer.into_inner())
+}
+
+/// Reads maps from an `.npz` holding `q`, `cos`, `sin` and `width` (float32 or float64), each of shape
+/// HxW, 1xHxW or 1x1xHxW, all the same.
+pub fn load_maps(path: &Path) -> Result<Maps> {
+    let mut arrays = read_npz(path)?;
+    let mut take = |name: &str| -> Result<(usize, usize, Vec<f64>)> {
+        let a = arrays.remove(name).ok_or_else(|| {
+            Error::format(
+                path,
+                format!("no array {name:?} (expected q, cos, sin and width)"),
+            )
+        })?;
+        let hw = match a.shape.as_slice() {
+            [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
+            other => {
+                return Err(Error::format(
+                    path,
+                    format!("array {name:?} has shape {other:?}; expected HxW, 1xHxW or 1x1xHxW"),
+                ))
+            }
+        };
+        if a.data.iter().any(|v| !v.is_finite()) {
+            return Err(Error::format(
+                path,
+                format!("array {name:?} holds NaN or infinite values"),
+            ));
+        }
+        Ok((hw.0, hw.1, a.data))
+    };
+    let (h, w, q) = take("q")?;
+    let mut rest = Vec::new();
+    for name in ["cos", "sin", "width"] {
+        let (mh, mw, data) = take(name)?;
+        if (mh, mw) != (h, w) {
+            return Err(Error::format(
+                path,
+                format!("array {name:?} is {mh}x{mw} but q is {h}x{w}"),
+            ));
+        }
+        rest.push(data);
+    }
+    let opening = rest.pop().unwrap();
+    let sin = rest.pop().unwrap();
+    let cos = rest.pop().unwrap();
+    Maps::new(h, w, q, cos, sin, opening)
 }
 
 #[cfg(test)]

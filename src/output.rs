@@ -61,7 +61,7 @@ pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
             "command": command,
             "version": crate::VERSION,
         });
-        crate::error::write_atomic(&marker(dir, command), text.to_string().as_bytes())?;
+        crate::files::write_atomic(&marker(dir, command), text.to_string().as_bytes())?;
     }
     Ok(owned)
 }

@@ -55,13 +55,15 @@ impl<'a> Predictor<'a> {
 
     /// How this network's inputs are viewed under `protocol` (no augmentation).
     pub fn policy(&self, protocol: Protocol) -> ViewPolicy {
+        let recipe = self.net.recipe();
         ViewPolicy {
             protocol,
             input_size: self.net.input_size(),
             augment: false,
             normalisation: self.net.normalisation(),
-            target_width: self.net.recipe(protocol).target_width,
-            window: self.net.recipe(protocol).window,
+            target_width: protocol
+                .choose(recipe.target_width.authors, recipe.target_width.corrected),
+            window: recipe.window,
         }
     }
 
@@ -120,8 +122,8 @@ impl<'a> Predictor<'a> {
             Ok(())
         })?;
         Ok(Timing {
-            network_ms_per_image: median(&mut net_ms),
-            end_to_end_ms_per_image: median(&mut all_ms),
+            network_ms_per_image: crate::stats::median(&mut net_ms),
+            end_to_end_ms_per_image: crate::stats::median(&mut all_ms),
         })
     }
 
@@ -221,14 +223,6 @@ pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
         widen(&planes[2]),
         widen(&planes[3]),
     )
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Samples of the dataset by id, in the order given.

@@ -5,7 +5,9 @@
 //! corrected protocol: exact IoU on the annotated coordinates, cos and sin blurred before the angle is taken,
 //! crops that use no label, and epochs selected on a validation set that is not the test set.
 
+use crate::dataset::{Dataset, Sample};
 use crate::decode::DecodeParams;
+use crate::grasp::Rect;
 use crate::metric::MetricParams;
 use serde::{Deserialize, Serialize};
 
@@ -37,6 +39,25 @@ impl Protocol {
     /// Whether truth corners of Cornell-format files are rounded to integers, as the reference reader does.
     pub fn rounds_cornell_corners(self) -> bool {
         self == Protocol::Compat
+    }
+
+    /// `compat` under the reference protocol, `strict` under the corrected one: how a caller picks what
+    /// a lower layer states both ways (a network's width target, for one).
+    pub fn choose<T>(self, compat: T, strict: T) -> T {
+        match self {
+            Protocol::Compat => compat,
+            Protocol::Strict => strict,
+        }
+    }
+
+    /// The truth rectangles of a sample as this protocol scores them (and trains on them): Cornell-format
+    /// corners rounded under `compat`, as given otherwise.
+    pub fn truth_rects(self, dataset: &Dataset, sample: &Sample) -> Vec<Rect> {
+        if self.rounds_cornell_corners() && dataset.format.rounds_corners() {
+            sample.positives.iter().map(Rect::rounded).collect()
+        } else {
+            sample.positives.clone()
+        }
     }
 
     pub fn name(self) -> &'static str {

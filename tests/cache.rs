@@ -6,9 +6,10 @@
 mod common;
 
 use cfra::dataset::{Dataset, FormatChoice};
-use cfra::model::Input;
+use cfra::input::Input;
+use cfra::input::{Normalisation, WIDTH_SCALE};
 use cfra::pipeline::cache::{self, Cache, CacheSpec};
-use cfra::pipeline::{load_example, Normalisation, ViewPolicy, WIDTH_SCALE};
+use cfra::pipeline::{load_example, ViewPolicy};
 use cfra::progress::Quiet;
 use cfra::Protocol;
 use common::*;
@@ -39,7 +40,7 @@ fn policy(protocol: Protocol, size: usize) -> ViewPolicy {
         augment: false,
         normalisation: Normalisation::SharedMean,
         target_width: WIDTH_SCALE,
-        window: cfra::pipeline::CORNELL_CROP,
+        window: cfra::input::CORNELL_CROP,
     }
 }
 

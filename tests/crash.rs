@@ -136,11 +136,11 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
         let last = killed.join("last.json");
         let committed = killed.join(".last.next/last.json").exists();
         if last.exists() || committed {
-            let side = cfra::model::checkpoint::read_sidecar(&last).unwrap();
-            let (w, o, _) = cfra::model::checkpoint::paths(&killed, "last");
+            let side = cfra::loader::checkpoint::read_sidecar(&last).unwrap();
+            let (w, o, _) = cfra::loader::checkpoint::paths(&killed, "last");
             let device = candle_core::Device::Cpu;
-            cfra::model::checkpoint::load_tensors(&w, &device).unwrap();
-            cfra::model::checkpoint::load_tensors(&o, &device).unwrap();
+            cfra::loader::checkpoint::load_tensors(&w, &device).unwrap();
+            cfra::loader::checkpoint::load_tensors(&o, &device).unwrap();
             // Read as the tool reads them (a committed staging folder first), the weights and the
             // moments are those of the sidecar's epoch.
             let at = |path: &Path| {
@@ -236,7 +236,7 @@ fn ctrl_c_stops_after_a_step_and_the_printed_command_resumes() {
         .filter(|n| n.starts_with('.'))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
-    let side = cfra::model::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
+    let side = cfra::loader::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
     assert!(side.epoch < EPOCHS, "stopped at epoch {}", side.epoch);
     // Saved inside an epoch: the resume below continues that epoch from the step after it.
     let partial = side.partial.expect("a checkpoint taken at the step");

@@ -6,10 +6,11 @@
 mod common;
 
 use cfra::dataset::{Dataset, FormatChoice};
-use cfra::decode::{decode, load_maps, DecodeParams};
+use cfra::decode::{decode, DecodeParams};
 use cfra::eval::{evaluate, read_predictions, EvalConfig};
 use cfra::grasp::Rect;
 use cfra::metric::{prepare_all, IouMode, MetricParams, Raster};
+use cfra::npz::load_maps;
 use cfra::Protocol;
 use common::*;
 

@@ -8,8 +8,8 @@ mod common;
 
 use candle_core::{DType, Device, Tensor};
 use cfra::dataset::{Dataset, FormatChoice};
+use cfra::input::{Input, Normalisation};
 use cfra::model::grconvnet::GrConvNet;
-use cfra::model::{Input, Normalisation};
 use cfra::pipeline::{load_example, ViewPolicy};
 use cfra::Protocol;
 use common::*;
@@ -45,8 +45,8 @@ fn published() -> Option<Published> {
         input_size: 224,
         augment: false,
         normalisation: Normalisation::SharedMean,
-        target_width: cfra::pipeline::WIDTH_SCALE,
-        window: cfra::pipeline::CORNELL_CROP,
+        target_width: cfra::input::WIDTH_SCALE,
+        window: cfra::input::CORNELL_CROP,
     };
     Some(Published {
         models,

@@ -3,9 +3,10 @@
 
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use cfra::input::Input;
 use cfra::model::cfra as net;
 use cfra::model::kernels::{self, Ctx, Kernels};
-use cfra::model::{Input, Variant};
+use cfra::model::Variant;
 
 const FAST: Ctx = Ctx {
     train: true,
@@ -299,7 +300,7 @@ fn assert_same_gradients(
             .to_scalar::<f32>()
             .unwrap()
     };
-    for (name, v) in cfra::model::adam::trainable(vars) {
+    for (name, v) in cfra::train::adam::trainable(vars) {
         let q = gb.get(twin(&name, &v).as_tensor()).unwrap();
         let scale = largest(q);
         let d = match ga.get(v.as_tensor()) {

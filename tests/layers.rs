@@ -1,35 +1,55 @@
 //! The library's modules stand on floors, and a module uses only what stands below it (or its own
-//! submodules): the basics (errors, limits, the grasp geometry, the RNG, progress reporting, output
-//! claiming, npz, PyTorch files), then the metric and the decoder, the protocols, the datasets, scoring
-//! a dataset (`eval`), the view pipeline, the networks, the predictor, training, drawing, and at the top
-//! the commands' engines (`bench`, `reproduce`). The command line (`src/cli/`) stands on all of it.
+//! submodules): the basics (errors, limits, files, the grasp geometry, a network's input words, the RNG,
+//! the median, progress reporting, output claiming, PyTorch files), then the metric and the decoder,
+//! the networks and the npz reader, the datasets, the protocols, the loader of models, scoring a
+//! dataset (`eval`), the view pipeline, the predictor, training, drawing, and at the top the commands'
+//! engines (`bench`, `reproduce`). The command line (`src/cli/`) stands on all of it. docs/architecture.md
+//! draws the same picture; a second test names the lines the networks must never cross.
 //! This test reads every library file's `crate::<module>` paths (tests excluded) and fails on an arrow
 //! that points up or sideways, or on a module the table does not place.
 
 use std::collections::BTreeMap;
 
 const FLOORS: &[&[&str]] = &[
-    &["allocator", "error", "limits"],
+    &["allocator", "error", "files", "limits"],
     &[
         "grasp",
+        "input",
         "rng",
+        "stats",
         "progress",
         "output",
         "interrupt",
-        "npz",
         "torch_file",
     ],
     &["metric", "decode"],
-    &["protocol"],
+    &["model", "npz"],
     &["dataset"],
+    &["protocol"],
+    &["loader"],
     &["eval"],
     &["pipeline"],
-    &["model"],
     &["predictor"],
     &["train"],
     &["visualize"],
     &["bench", "reproduce"],
 ];
+
+/// Lines that must hold whatever the floors become: the networks know no data, protocol, scoring,
+/// training or loading (docs/architecture.md).
+const FORBIDDEN: &[(&str, &[&str])] = &[(
+    "model",
+    &[
+        "pipeline",
+        "protocol",
+        "Protocol",
+        "dataset",
+        "train",
+        "eval",
+        "loader",
+        "predictor",
+    ],
+)];
 
 /// Items of the crate root everyone may use (`crate::Result`, `crate::VERSION`, ...).
 const ROOT_ITEMS: &[&str] = &[
@@ -99,6 +119,28 @@ fn every_module_uses_only_what_stands_below_it() {
         wrong.is_empty(),
         "arrows that do not point down: {wrong:#?}"
     );
+}
+
+#[test]
+fn the_networks_name_no_data_protocol_training_or_loading() {
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut crossed = Vec::new();
+    for (module, banned) in FORBIDDEN {
+        for entry in walkdir::WalkDir::new(src.join(module)).sort_by_file_name() {
+            let entry = entry.unwrap();
+            if entry.path().extension().is_none_or(|e| e != "rs") {
+                continue;
+            }
+            // Tests included: a network's own tests must not need the layers above it either.
+            let text = std::fs::read_to_string(entry.path()).unwrap();
+            for name in used_modules(&text) {
+                if banned.contains(&name.as_str()) {
+                    crossed.push(format!("{}: uses {name}", entry.path().display()));
+                }
+            }
+        }
+    }
+    assert!(crossed.is_empty(), "forbidden lines crossed: {crossed:#?}");
 }
 
 /// The first path segment after each `crate::`, and each of a `crate::{a, b::c}` group's.

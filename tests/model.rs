@@ -2,8 +2,11 @@
 //! trip, and (in `tests/training.rs`) learning, resuming and evaluation on synthetic data.
 
 use candle_core::{DType, Device, Tensor};
+use cfra::input::Input;
+use cfra::loader::checkpoint;
 use cfra::model::cfra as net;
-use cfra::model::{adam, checkpoint, Config, Input, Variant};
+use cfra::model::{Config, Variant};
+use cfra::train::adam;
 
 #[test]
 fn every_variant_and_input_gives_four_maps_of_the_input_size() {

@@ -6,7 +6,8 @@
 mod common;
 
 use candle_core::{Device, Tensor};
-use cfra::model::{published, Arch};
+use cfra::loader::published;
+use cfra::model::Arch;
 use common::*;
 use std::path::Path;
 use std::process::Command;

@@ -96,7 +96,7 @@ proptest! {
             let _ = cfra::train::read_log(&path);
             let _ = cfra::dataset::split::read_object_map(&path);
             let _ = cfra::dataset::split::Split::read(&path);
-            let _ = cfra::model::checkpoint::read_sidecar(&path);
+            let _ = cfra::loader::checkpoint::read_sidecar(&path);
             let _ = cfra::npz::read_npz(&path);
             let _ = cfra::dataset::images::read_rgb(&path);
             let _ = cfra::dataset::images::read_depth_tiff(&path);

@@ -5,9 +5,10 @@
 mod common;
 
 use candle_core::{Device, Tensor};
+use cfra::input::Input;
+use cfra::loader::checkpoint::{self, Sidecar};
 use cfra::model::cfra as net;
-use cfra::model::checkpoint::{self, Sidecar};
-use cfra::model::{Config, FrLayout, Input, Variant};
+use cfra::model::{Config, FrLayout, Variant};
 use common::python_has;
 use std::path::Path;
 use std::process::Command;

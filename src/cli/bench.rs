@@ -28,14 +28,13 @@ pub struct BenchArgs {
     no_model: bool,
     /// The network timed: cfra (the variants above), grconvnet (at the preset's input size), ggcnn or
     /// ggcnn2 (at their authors' 300).
-    #[arg(long, default_value = "cfra")]
+    #[arg(long, default_value = "cfra", value_parser = super::flags::arch())]
     arch: Arch,
     /// GR-ConvNet's channel size.
     #[arg(long, default_value_t = cfra::model::grconvnet::DEFAULT_CHANNEL_SIZE, value_parser = super::bounded(cfra::limits::MAX_CHANNELS))]
     channel_size: usize,
-    /// Where the network timings run: cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
     /// Also time the forward pass and the training step at this batch (the GPU check: 16).
     #[arg(long, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: Option<usize>,
@@ -56,7 +55,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
     // The preset is checked before any timing, also with --no-model.
     Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
-    let device = super::device(&args.device)?;
+    let device = args.device.open()?;
     let data = bench::data(&scratch)?;
     let mut models = bench::model_sizes(&Config::paper())?;
     models.extend(bench::model_sizes(&Config::tiny())?);

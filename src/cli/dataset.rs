@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
-use cfra::model::Input;
+use cfra::input::Input;
 use cfra::pipeline::cache::{self, CacheSpec};
 use cfra::Protocol;
 use std::path::PathBuf;
@@ -43,9 +43,9 @@ enum DatasetCommand {
     /// `eval --model --cache` to read instead of decoding the pictures.
     Cache {
         dir: PathBuf,
-        /// The cache file to write.
-        #[arg(short = 'o', long)]
-        output: PathBuf,
+        /// The cache file to write (-o), and whether to replace it (--overwrite).
+        #[command(flatten)]
+        out: super::flags::OutputArgs,
         /// The network's input size (the paper: 224 on Cornell, 300 on Jacquard).
         #[arg(long, value_parser = super::bounded(2048))]
         size: usize,
@@ -57,14 +57,11 @@ enum DatasetCommand {
         #[arg(long, default_value = "compat")]
         protocol: Protocol,
         /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).
-        #[arg(long, default_value_t = cfra::pipeline::CORNELL_CROP, value_parser = super::bounded(4096))]
+        #[arg(long, default_value_t = cfra::input::CORNELL_CROP, value_parser = super::bounded(4096))]
         window: usize,
         /// auto, cornell, jacquard or clutter.
         #[arg(long, default_value = "auto")]
         format: FormatChoice,
-        /// Replace OUTPUT if it exists.
-        #[arg(long)]
-        overwrite: bool,
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = super::bounded(cfra::limits::MAX_JOBS))]
         jobs: Option<usize>,
@@ -130,13 +127,12 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
         }
         DatasetCommand::Cache {
             dir,
-            output,
+            out: super::flags::OutputArgs { output, overwrite },
             size,
             input,
             protocol,
             window,
             format,
-            overwrite,
             jobs,
             json,
         } => {

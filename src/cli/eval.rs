@@ -30,9 +30,8 @@ pub struct EvalArgs {
     /// Images per forward pass (with --model).
     #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: usize,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
     /// With --model: read the examples from an input cache (`cfra dataset cache`, made for this
     /// network's views and protocol) instead of decoding the pictures.
     #[arg(long, requires = "model")]
@@ -168,7 +167,7 @@ fn run_model(
     dataset: &Dataset,
     config: &EvalConfig,
 ) -> anyhow::Result<ExitCode> {
-    let device = super::device(&args.device)?;
+    let device = args.device.open()?;
     let ids: Vec<String> = match &args.split {
         Some(split_path) => {
             let split = cfra::dataset::split::Split::read(split_path)?;
@@ -177,7 +176,8 @@ fn run_model(
         }
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
     };
-    let (net, info) = super::network::load(model, &args.network, &device)?;
+    let cfra::loader::Loaded { net, info, .. } =
+        super::network::load(model, &args.network, &device)?;
     let predictor = cfra::predictor::Predictor::new(net.as_ref(), &device);
     let cache = match &args.cache {
         Some(path) => {

@@ -23,7 +23,7 @@ pub struct GraspsArgs {
 }
 
 pub fn run(args: GraspsArgs) -> anyhow::Result<ExitCode> {
-    let maps = decode::load_maps(&args.maps).context("cannot read the maps")?;
+    let maps = cfra::npz::load_maps(&args.maps).context("cannot read the maps")?;
     let grasps = decode::decode(&maps, &args.protocol.decode(), args.top_k);
     if args.json {
         super::print_json(&grasps)?;

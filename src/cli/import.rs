@@ -1,8 +1,8 @@
 //! `cfra import`: a PyTorch checkpoint (zip or legacy format, a state dict or a whole pickled module)
 //! to safetensors, read without running it (`cfra::torch_file`), its names mapped to ours and its
-//! architecture recognised where it is a known network's (`cfra::model::published`).
+//! architecture recognised where it is a known network's (`cfra::loader::published`).
 
-use cfra::model::published;
+use cfra::loader::published;
 use cfra::torch_file;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,20 +12,19 @@ pub struct ImportArgs {
     /// The PyTorch file (`torch.save` output, either format).
     file: PathBuf,
     /// Where to write the tensors (safetensors, PyTorch's parameter names).
-    #[arg(short = 'o', long)]
-    output: PathBuf,
-    /// Replace OUTPUT if it exists.
-    #[arg(long)]
-    overwrite: bool,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
     /// Print the tensors and classes as one JSON object.
     #[arg(long)]
     json: bool,
 }
 
 pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
-    cfra::output::check_file_free(&args.output, args.overwrite)?;
-    if args.output.canonicalize().ok() == args.file.canonicalize().ok() && args.output.exists() {
-        anyhow::bail!("-o {} is the input file", args.output.display());
+    cfra::output::check_file_free(&args.out.output, args.out.overwrite)?;
+    if args.out.output.canonicalize().ok() == args.file.canonicalize().ok()
+        && args.out.output.exists()
+    {
+        anyhow::bail!("-o {} is the input file", args.out.output.display());
     }
     let mut file = torch_file::read(&args.file)?;
     file.tensors = published::map_names(file.tensors);
@@ -35,7 +34,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
         .map(|(k, t)| (k.clone(), t.shape.clone()))
         .collect();
     let recognised = published::recognise(&shapes);
-    torch_file::write_safetensors(&args.output, &file)?;
+    torch_file::write_safetensors(&args.out.output, &file)?;
     let parameters: usize = file
         .tensors
         .values()
@@ -51,7 +50,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
             "format": file.format,
             "arch": recognised.map(|(arch, _)| arch.name()),
             "input_channels": recognised.map(|(_, channels)| channels),
-            "output": args.output,
+            "output": args.out.output,
             "tensors": tensors,
             "classes": file.classes,
             "elements": parameters,
@@ -72,7 +71,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<ExitCode> {
                     format!("{} weights ({channels} input channels)", arch.title()),
                 None => "not a network cfra knows".into(),
             },
-            args.output.display()
+            args.out.output.display()
         );
     }
     Ok(ExitCode::SUCCESS)

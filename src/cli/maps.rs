@@ -16,24 +16,20 @@ pub struct MapsArgs {
     /// The npz holding `x`.
     x: PathBuf,
     /// Where to write `y` (npz, float32).
-    #[arg(short = 'o', long)]
-    output: PathBuf,
-    /// Replace OUTPUT if it exists.
-    #[arg(long)]
-    overwrite: bool,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
 }
 
 pub fn run(args: MapsArgs) -> anyhow::Result<ExitCode> {
     cfra::output::check_not_input(
-        ("-o", &args.output),
+        ("-o", &args.out.output),
         &[("X", &args.x), ("--model", &args.model)],
     )?;
-    cfra::output::check_file_free(&args.output, args.overwrite)?;
-    let device = super::device(&args.device)?;
-    let (net, _) = super::network::load(&args.model, &args.network, &device)?;
+    cfra::output::check_file_free(&args.out.output, args.out.overwrite)?;
+    let device = args.device.open()?;
+    let net = super::network::load(&args.model, &args.network, &device)?.net;
     let arrays = cfra::npz::read_npz(&args.x)?;
     let x = arrays
         .get("x")
@@ -59,10 +55,10 @@ pub fn run(args: MapsArgs) -> anyhow::Result<ExitCode> {
     let y = net.infer_maps(&x)?.to_device(&candle_core::Device::Cpu)?;
     let shape = y.dims().to_vec();
     let data = y.flatten_all()?.to_vec1::<f32>()?;
-    cfra::npz::write_npz(&args.output, &[("y", &shape, &data)])?;
+    cfra::npz::write_npz(&args.out.output, &[("y", &shape, &data)])?;
     println!(
         "{}: maps {:?} of {} on {}",
-        args.output.display(),
+        args.out.output.display(),
         shape,
         args.model.display(),
         cfra::bench::device_name(&device)

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 mod bench;
 mod dataset;
 mod eval;
+mod flags;
 mod grasps;
 mod import;
 mod maps;
@@ -32,27 +33,36 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Decode network output maps (npz) into grasps.
     Grasps(grasps::GraspsArgs),
-    /// A PyTorch checkpoint (zip or legacy format) to safetensors, read without running it.
+    /// A PyTorch checkpoint (zip or legacy format) to safetensors, read without running it
+    /// (--overwrite replaces the output file).
     Import(import::ImportArgs),
-    /// A network's raw maps of a prepared input (npz), for comparing implementations.
+    /// A network's raw maps of a prepared input (npz), for comparing implementations (--overwrite
+    /// replaces the output file).
     Maps(maps::MapsArgs),
     /// Check a dataset, or make Cornell depth images from point clouds.
     Dataset(dataset::DatasetArgs),
     /// Make image-wise, sequential or object-wise splits.
     Split(split::SplitArgs),
-    /// Generate a synthetic dataset in the Cornell or Jacquard layout.
+    /// Generate a synthetic dataset in the Cornell or Jacquard layout (--overwrite: into a non-empty folder
+    /// that is not an earlier `cfra synth` output; files of the same names are replaced, nothing else is
+    /// removed).
     Synth(synth::SynthArgs),
-    /// Train CFRA (or a variant) on a split.
+    /// Train CFRA (or a variant, or a baseline) on a split (--overwrite: start again in a folder that
+    /// holds a run; its run files, best.*, last.* and log.csv, are removed).
     Train(train::TrainArgs),
     /// Grasps for one image from a trained model.
     Predict(predict::PredictArgs),
     /// Measure speed: medians of repeated runs.
     Bench(bench::BenchArgs),
-    /// Draw rectangles and Q / angle / width maps, model comparisons and training curves.
+    /// Draw rectangles and Q / angle / width maps, model comparisons and training curves (--overwrite:
+    /// into a non-empty folder that is not an earlier `cfra visualize` output).
     Visualize(visualize::VisualizeArgs),
-    /// Train and evaluate the four variants on one split: Table III.
+    /// Train and evaluate the four variants on one split: Table III (--overwrite: into a non-empty folder
+    /// that is not an earlier `cfra ablate` output).
     Ablate(reproduce::AblateArgs),
-    /// The paper's Tables I-III from a configuration (or --quick, on generated data).
+    /// The paper's Tables I-III from a configuration (or --quick, on generated data) (--overwrite: into a
+    /// non-empty folder that is not an earlier reproduction, and generated data may replace a folder in
+    /// its way, OUT_DIR/data/<name>).
     Reproduce(reproduce::ReproduceArgs),
 }
 

@@ -34,9 +34,8 @@ pub struct PredictArgs {
     /// square image larger than the window, crop otherwise.
     #[arg(long, default_value = "auto", value_parser = ["auto", "crop", "resize"])]
     framing: String,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
 }
 
 pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
@@ -50,8 +49,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
         }
         cfra::output::check_not_input(("--maps", maps), &inputs)?;
     }
-    let device = super::device(&args.device)?;
-    let (net, _) = super::network::load(&args.model, &args.network, &device)?;
+    let device = args.device.open()?;
+    let net = super::network::load(&args.model, &args.network, &device)?.net;
     let framing = match args.framing.as_str() {
         "crop" => Framing::Crop,
         "resize" => Framing::Resize,

@@ -16,15 +16,10 @@ pub struct ReproduceArgs {
     /// The embedded default: generated data, the tiny network, about 15 minutes on 2 cores.
     #[arg(long)]
     quick: bool,
-    #[arg(short = 'o', long)]
-    output: PathBuf,
-    /// Write into a non-empty folder that is not an earlier reproduction, and let generated data replace
-    /// a folder in its way (OUT_DIR/data/<name>).
-    #[arg(long)]
-    overwrite: bool,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
 }
 
 pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
@@ -42,19 +37,19 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         _ => bail!("give --config FILE or --quick"),
     };
     if let Some(config) = &args.config {
-        cfra::output::check_not_input(("-o", &args.output), &[("--config", config)])?;
+        cfra::output::check_not_input(("-o", &args.out.output), &[("--config", config)])?;
     }
     let cfg = ReproConfig::parse(&text, &origin)?;
-    let device = super::device(&args.device)?;
+    let device = args.device.open()?;
     let outcome = reproduce::run(
         &cfg,
         &base,
-        &args.output,
-        args.overwrite,
+        &args.out.output,
+        args.out.overwrite,
         &device,
         &super::progress::Bars::default(),
     )?;
-    let report_path = report::write_report(&args.output, &cfg.name, &outcome, &text)?;
+    let report_path = report::write_report(&args.out.output, &cfg.name, &outcome, &text)?;
     println!(
         "## Table I\n\n{}",
         report::dataset_table(&outcome.rows, "I")
@@ -70,7 +65,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     println!(
         "report: {} (numbers also in {})",
         report_path.display(),
-        args.output.join("results.json").display()
+        args.out.output.join("results.json").display()
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -86,14 +81,10 @@ pub struct AblateArgs {
     /// The settings (and budget) of every variant.
     #[command(flatten)]
     options: super::train::TrainOptions,
-    #[arg(short = 'o', long)]
-    output: PathBuf,
-    /// Write into a non-empty folder that is not an earlier `cfra ablate` output.
-    #[arg(long)]
-    overwrite: bool,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
 }
 
 pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
@@ -107,45 +98,54 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--arch {}: ablate trains CFRA's variants", settings.arch);
     }
     cfra::output::check_not_input(
-        ("-o", &args.output),
+        ("-o", &args.out.output),
         &[("--dataset", &args.dataset), ("--split", &args.split)],
     )?;
-    cfra::output::claim(&args.output, "ablate", args.overwrite)?;
-    let device = super::device(&args.device)?;
+    cfra::output::claim(&args.out.output, "ablate", args.out.overwrite)?;
+    let device = args.device.open()?;
     let name = reproduce::paper_dataset(dataset.format);
-    let mut results = Vec::new();
-    let bars = super::progress::Bars::default();
-    for v in Variant::ALL {
-        let e = reproduce::train_and_evaluate(
-            &args.dataset,
-            &dataset,
-            &args.split,
-            &split,
-            args.fold,
-            v,
-            &settings,
-            &args.output.join("runs"),
-            "ablate",
-            &device,
-            &bars,
-        )?;
-        results.push((v, e));
-    }
-    let split_name = reproduce::mode_name(split.mode);
     // `cfra ablate` knows how its dataset was made only by the marker the generator leaves.
     let kind = if cfra::dataset::synth::is_generated(&args.dataset) {
         reproduce::DataKind::Synthetic
     } else {
         reproduce::DataKind::Real
     };
-    let data = reproduce::DataInfo::of(&dataset, kind);
-    let rows = reproduce::ablation_rows(name, split_name, &data, &results);
-    report::write_ablation(&args.output, &rows)?;
+    let prepared = reproduce::Prepared {
+        name: name.to_string(),
+        dir: args.dataset.clone(),
+        data: reproduce::DataInfo::of(&dataset, kind),
+        dataset,
+    };
+    let split = reproduce::SplitFile {
+        path: args.split.clone(),
+        split,
+        fold: args.fold,
+    };
+    let bars = super::progress::Bars::default();
+    let runner = reproduce::Runner {
+        runs: args.out.output.join("runs"),
+        device: &device,
+        observer: &bars,
+    };
+    let mut results = Vec::new();
+    for variant in Variant::ALL {
+        let stage = reproduce::Stage {
+            dataset: &prepared,
+            split: &split,
+            variant,
+            settings: settings.clone(),
+            label: "ablate".into(),
+        };
+        results.push((variant, runner.run(&stage)?));
+    }
+    let split_name = reproduce::mode_name(split.mode());
+    let rows = reproduce::ablation_rows(name, split_name, &prepared.data, &results);
+    report::write_ablation(&args.out.output, &rows)?;
     print!("{}", report::ablation_table(&rows));
     println!(
         "Table III written to {} and {}",
-        args.output.join("table3.md").display(),
-        args.output.join("table3.csv").display()
+        args.out.output.join("table3.md").display(),
+        args.out.output.join("table3.csv").display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,6 @@
 //! `cfra synth`: generate a synthetic dataset in the Cornell or Jacquard layout.
 
 use cfra::dataset::synth::{self, Layout, SynthConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
@@ -9,8 +8,8 @@ pub struct SynthArgs {
     /// cornell or jacquard.
     #[arg(long)]
     layout: Layout,
-    #[arg(short = 'o', long)]
-    output: PathBuf,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
     #[arg(long, default_value_t = 40, value_parser = super::bounded(cfra::limits::MAX_SYNTH_IMAGES))]
     images: usize,
     #[arg(long, default_value_t = 0)]
@@ -21,10 +20,6 @@ pub struct SynthArgs {
     /// Write the annotation files only (no images, depth or point clouds): for metric experiments.
     #[arg(long)]
     annotations_only: bool,
-    /// Write into a non-empty folder that is not an earlier `cfra synth` output (files of the same names
-    /// are replaced, nothing else is removed).
-    #[arg(long)]
-    overwrite: bool,
     #[arg(long)]
     json: bool,
 }
@@ -38,9 +33,9 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
         annotations_only: args.annotations_only,
     };
     let summary = synth::generate_into(
-        &args.output,
+        &args.out.output,
         &cfg,
-        args.overwrite,
+        args.out.overwrite,
         &super::progress::Bars::default(),
     )?;
     if args.json {
@@ -48,7 +43,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     } else {
         println!(
             "{}: {} {:?} images of {} objects, {} positive and {} negative grasps",
-            args.output.display(),
+            args.out.output.display(),
             summary.images,
             summary.layout,
             summary.objects,

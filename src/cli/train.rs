@@ -1,6 +1,8 @@
 //! `cfra train`: train (or resume) a network (CFRA or GR-ConvNet) on a dataset split.
 
-use cfra::model::{Arch, FrLayout, Input, Variant};
+use cfra::model::{Arch, FrLayout, Variant};
+
+use cfra::input::Input;
 use cfra::train::{self, TrainConfig, TrainSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
@@ -10,7 +12,7 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct TrainOptions {
     /// The network: cfra or grconvnet (GR-ConvNet, its authors' version 3).
-    #[arg(long, default_value_t = TrainSettings::default().arch)]
+    #[arg(long, default_value_t = TrainSettings::default().arch, value_parser = super::flags::arch())]
     pub arch: Arch,
     /// CFRA's size: paper or tiny.
     #[arg(long, default_value_t = TrainSettings::default().preset)]
@@ -91,20 +93,16 @@ pub struct TrainArgs {
     /// compat (select epochs on the test set, as the reference) or strict (on the val set).
     #[arg(long, default_value = "compat")]
     protocol: Protocol,
-    #[arg(short = 'o', long)]
-    output: PathBuf,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
     /// Continue from RUN_DIR/last (refused when a setting that decides the trajectory differs).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "overwrite")]
     resume: bool,
-    /// Start again in a folder that holds a run: its run files (best.*, last.*, log.csv) are removed.
-    #[arg(long, conflicts_with = "resume")]
-    overwrite: bool,
     /// Stop after this many epochs (the run can be resumed).
     #[arg(long)]
     stop_after: Option<usize>,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
     /// Read the examples from an input cache (`cfra dataset cache`) instead of decoding the pictures
     /// (needs --no-augment: a cache holds unaugmented views).
     #[arg(long)]
@@ -115,7 +113,7 @@ pub struct TrainArgs {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     cfra::output::check_not_input(
-        ("-o", &args.output),
+        ("-o", &args.out.output),
         &[("--dataset", &args.dataset), ("--split", &args.split)],
     )?;
     let settings = args.options.settings()?;
@@ -127,20 +125,20 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         settings,
         variant: args.variant,
         protocol: args.protocol,
-        out: args.output.clone(),
+        out: args.out.output.clone(),
         resume: args.resume,
-        overwrite: args.overwrite,
+        overwrite: args.out.overwrite,
         stop_after: args.stop_after,
         cache: args.cache,
     };
-    let device = super::device(&args.device)?;
+    let device = args.device.open()?;
     let summary = train::train(&cfg, &device, &super::progress::Bars::default())?;
     if args.json {
         super::print_json(&summary)?;
     } else {
         println!(
             "{}: {} epochs ({} optimiser steps, {} images), final loss {:.4}, best {} accuracy {:.1}% at epoch {}, {} parameters, {:.0}s",
-            args.output.display(),
+            args.out.output.display(),
             summary.epochs,
             summary.steps,
             summary.images_seen,

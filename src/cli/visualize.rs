@@ -47,14 +47,10 @@ pub struct VisualizeArgs {
     protocol: Protocol,
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
-    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
-    #[arg(long, default_value = "cpu")]
-    device: String,
-    #[arg(short, long)]
-    output: PathBuf,
-    /// Write into a non-empty folder that is not an earlier `cfra visualize` output.
-    #[arg(long)]
-    overwrite: bool,
+    #[command(flatten)]
+    device: super::flags::DeviceArgs,
+    #[command(flatten)]
+    out: super::flags::OutputArgs,
 }
 
 fn chosen<'a>(args: &VisualizeArgs, dataset: &'a Dataset) -> anyhow::Result<Vec<&'a Sample>> {
@@ -123,7 +119,7 @@ fn write_views(dir: &Path, views: &[ImageView], written: &mut Vec<PathBuf>) -> a
 
 pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
     let mut written = Vec::new();
-    cfra::output::claim(&args.output, "visualize", args.overwrite)?;
+    cfra::output::claim(&args.out.output, "visualize", args.out.overwrite)?;
     if let Some(run) = &args.run {
         let log = cfra::train::read_log(&run.join("log.csv"))?;
         if log.is_empty() {
@@ -132,7 +128,7 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                 run.join("log.csv").display()
             );
         }
-        let path = args.output.join("curves.png");
+        let path = args.out.output.join("curves.png");
         visualize::save_png(&path, &visualize::curves(&log))?;
         written.push(path);
     }
@@ -149,20 +145,21 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                 args.protocol,
                 args.top_k,
             )?;
-            write_views(&args.output, &views, &mut written)?;
+            write_views(&args.out.output, &views, &mut written)?;
         } else if !args.maps.is_empty() {
             let mut maps = BTreeMap::new();
             for p in &args.maps {
-                maps.insert(stem(p), cfra::decode::load_maps(p)?);
+                maps.insert(stem(p), cfra::npz::load_maps(p)?);
             }
             let views = sources::from_maps(&dataset, &samples, &maps, args.protocol, args.top_k)?;
-            write_views(&args.output, &views, &mut written)?;
+            write_views(&args.out.output, &views, &mut written)?;
         } else if !args.model.is_empty() {
-            let device = super::device(&args.device)?;
+            let device = args.device.open()?;
             let mut models = Vec::new();
             for m in &args.model {
-                let (net, info) = super::network::load(m, &args.network, &device)
-                    .with_context(|| format!("cannot load the model {}", m.display()))?;
+                let cfra::loader::Loaded { net, info, .. } =
+                    super::network::load(m, &args.network, &device)
+                        .with_context(|| format!("cannot load the model {}", m.display()))?;
                 let views = sources::from_model(
                     &dataset,
                     &samples,
@@ -172,9 +169,9 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                     &device,
                 )?;
                 let dir = if args.model.len() == 1 {
-                    args.output.clone()
+                    args.out.output.clone()
                 } else {
-                    args.output.join(model_name(m))
+                    args.out.output.join(model_name(m))
                 };
                 write_views(&dir, &views, &mut written)?;
                 let arch = info
@@ -184,7 +181,7 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
                 models.push((format!("{arch} {}", model_name(m)), views));
             }
             if models.len() > 1 {
-                let path = args.output.join("compare.png");
+                let path = args.out.output.join("compare.png");
                 visualize::save_png(&path, &visualize::comparison(&models))?;
                 written.push(path);
             }
@@ -198,7 +195,7 @@ pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
     eprintln!(
         "{} pictures written to {}",
         written.len(),
-        args.output.display()
+        args.out.output.display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -40,7 +40,7 @@ impl Gray {
 
 /// Reads an RGB image (PNG or JPEG; grey or RGBA converted to RGB).
 pub fn read_rgb(path: &Path) -> Result<Rgb> {
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     let img = image::load_from_memory(&bytes)
         .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
         .to_rgb8();
@@ -53,7 +53,7 @@ pub fn read_rgb(path: &Path) -> Result<Rgb> {
 
 /// Reads a grey image (PNG mask) as floats in [0, 1].
 pub fn read_gray_png(path: &Path) -> Result<Gray> {
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     let img = image::load_from_memory(&bytes)
         .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
         .to_luma8();
@@ -96,13 +96,13 @@ fn write_png(
     image::codecs::png::PngEncoder::new(&mut bytes)
         .write_image(data, width as u32, height as u32, color)
         .map_err(|e| Error::format(path, format!("cannot encode PNG: {e}")))?;
-    crate::error::write_atomic(path, &bytes)
+    crate::files::write_atomic(path, &bytes)
 }
 
 /// Reads a single-channel TIFF (float32, float64 or integer samples) as f32.
 pub fn read_depth_tiff(path: &Path) -> Result<Gray> {
     use tiff::decoder::{Decoder, DecodingResult};
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     let bad = |e: tiff::TiffError| Error::format(path, format!("cannot decode the TIFF: {e}"));
     let mut decoder = Decoder::new(Cursor::new(bytes)).map_err(bad)?;
     let (w, h) = decoder.dimensions().map_err(bad)?;
@@ -146,7 +146,7 @@ pub fn write_depth_tiff(path: &Path, img: &Gray) -> Result<()> {
             )
         })
         .map_err(|e| Error::format(path, format!("cannot encode the TIFF: {e}")))?;
-    crate::error::write_atomic(path, &buffer.into_inner())
+    crate::files::write_atomic(path, &buffer.into_inner())
 }
 
 #[cfg(test)]

@@ -10,10 +10,8 @@
 use super::rects::Parsed;
 use super::Sample;
 use crate::grasp::Rect;
+use crate::input::CORNELL_CROP;
 use std::path::{Path, PathBuf};
-
-/// The side of the window a cropped picture is viewed through (Cornell and the multi-object set).
-pub const CORNELL_CROP: usize = 224;
 
 /// How a picture becomes the network's square input: a [`CORNELL_CROP`]-pixel window (640 x 480
 /// pictures of one small scene) or the whole image resized (Jacquard's 1024 x 1024 renders).

@@ -97,7 +97,7 @@ fn parse_header(path: &Path, text: &[u8]) -> Result<(Header, usize)> {
 
 /// Reads a point cloud into a depth image (metres), without filling the holes.
 pub fn cloud_depth(path: &Path, width: usize, height: usize) -> Result<CloudDepth> {
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     cloud_depth_from_bytes(path, &bytes, width, height)
 }
 

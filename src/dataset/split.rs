@@ -324,14 +324,12 @@ fn groups_to_fold(train: Vec<Vec<String>>, test: Vec<String>, val_fraction: Opti
 impl Split {
     /// Reads a split file.
     pub fn read(path: &Path) -> Result<Split> {
-        let bytes = crate::error::read_file(path)?;
-        serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))
+        crate::files::read_json(path)
     }
 
     /// Writes the split file atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self).expect("a split serialises");
-        crate::error::write_atomic(path, text.as_bytes())
+        crate::files::write_json(path, self)
     }
 
     /// Refuses a split made for another dataset.
@@ -359,7 +357,7 @@ impl Split {
 
 /// Reads an `image,object` CSV (header optional).
 pub fn read_object_map(path: &Path) -> Result<BTreeMap<String, String>> {
-    let text = String::from_utf8_lossy(&crate::error::read_file(path)?).into_owned();
+    let text = String::from_utf8_lossy(&crate::files::read_file(path)?).into_owned();
     let mut map = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -387,7 +385,7 @@ pub fn read_object_map(path: &Path) -> Result<BTreeMap<String, String>> {
 /// file's remaining columns are ignored. (The file itself was not available to check this layout
 /// against; the two leading columns are what the dataset's documentation describes.)
 pub fn read_cornell_z(path: &Path) -> Result<BTreeMap<String, String>> {
-    let text = String::from_utf8_lossy(&crate::error::read_file(path)?).into_owned();
+    let text = String::from_utf8_lossy(&crate::files::read_file(path)?).into_owned();
     let mut map = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
         let mut parts = line.split_whitespace();

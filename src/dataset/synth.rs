@@ -475,7 +475,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &dyn Progress) -> Resul
                 objects[k % object_count].name
             ));
         }
-        crate::error::write_atomic(&out.join("objects.csv"), csv.as_bytes())?;
+        crate::files::write_atomic(&out.join("objects.csv"), csv.as_bytes())?;
     }
     Ok(summary)
 }
@@ -496,11 +496,11 @@ fn write_cornell_image(
     let scene = render(object, rng, w, h, 1.0, table_m);
     let id = cornell_id(k);
     let dir = out.join(format!("{:02}", (100 + k) / 100));
-    crate::error::write_atomic(
+    crate::files::write_atomic(
         &dir.join(format!("{id}cpos.txt")),
         cornell_rect_text(&scene.positives).as_bytes(),
     )?;
-    crate::error::write_atomic(
+    crate::files::write_atomic(
         &dir.join(format!("{id}cneg.txt")),
         cornell_rect_text(&scene.negatives).as_bytes(),
     )?;
@@ -542,7 +542,7 @@ fn write_cornell_image(
     let mut cloud = pcd::cloud_depth_from_bytes(&cloud_path, text.as_bytes(), w, h)?;
     pcd::inpaint(&mut cloud.depth);
     if cfg.point_clouds {
-        crate::error::write_atomic(&cloud_path, text.as_bytes())?;
+        crate::files::write_atomic(&cloud_path, text.as_bytes())?;
     }
     images::write_depth_tiff(&dir.join(format!("{id}d.tiff")), &cloud.depth)?;
     Ok(counts)
@@ -607,7 +607,7 @@ fn write_jacquard_grasps(path: &Path, grasps: &[Grasp], rng: &mut Rng) -> Result
             ));
         }
     }
-    crate::error::write_atomic(path, text.as_bytes())
+    crate::files::write_atomic(path, text.as_bytes())
 }
 /// Network-like maps (for the decoder's and the drawing's benchmarks and golden images): a few Gaussian blobs of quality with a constant angle and width each.
 pub fn synthetic_maps(size: usize, seed: u64) -> (crate::decode::Maps, Vec<Grasp>) {

@@ -30,7 +30,7 @@
 //! backward fails on non-square inputs).
 
 use super::kernels::{self, Ctx, Kernels};
-pub use crate::pipeline::{Input, Normalisation};
+use crate::input::{Input, Normalisation};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{
     batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, BatchNorm,

@@ -250,11 +250,11 @@ impl super::GraspNet for GgCnn {
     }
     /// Its authors' loss (`compute_loss`: the four mean squared errors, unweighted), width target
     /// opening / 150, and their 300-pixel Cornell window.
-    fn recipe(&self, _protocol: crate::Protocol) -> super::Recipe {
+    fn recipe(&self) -> super::Recipe {
         super::Recipe {
             loss: super::LossKind::SquaredError,
             loss_weights: [1.0; 4],
-            target_width: crate::pipeline::WIDTH_SCALE,
+            target_width: super::TargetWidth::UNIFORM,
             window: AUTHORS_SIZE,
         }
     }

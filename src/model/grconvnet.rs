@@ -331,18 +331,17 @@ impl super::GraspNet for GrConvNet {
         };
         self.run_with(&self.authors_order(x)?, ctx, Some(noise_seed))
     }
-    /// The authors' loss (the four smooth L1 terms unweighted) and, under `compat`, their width target:
-    /// the opening over half the output size (`strict`: over the width scale that decoding multiplies
-    /// by, so decoded widths are the openings trained on).
-    fn recipe(&self, protocol: crate::Protocol) -> super::Recipe {
+    /// The authors' loss (the four smooth L1 terms unweighted) and their width target: the opening over
+    /// half the output size (corrected: over the width scale that decoding multiplies by).
+    fn recipe(&self) -> super::Recipe {
         super::Recipe {
             loss: super::LossKind::SmoothL1,
             loss_weights: [1.0; 4],
-            target_width: match protocol {
-                crate::Protocol::Compat => self.input_size as f64 / 2.0,
-                crate::Protocol::Strict => crate::pipeline::WIDTH_SCALE,
+            target_width: super::TargetWidth {
+                authors: self.input_size as f64 / 2.0,
+                corrected: crate::input::WIDTH_SCALE,
             },
-            window: crate::pipeline::CORNELL_CROP,
+            window: crate::input::CORNELL_CROP,
         }
     }
 }

@@ -1,22 +1,21 @@
-//! The networks and what they need: [`cfra`] (the architecture and its variants), [`grconvnet`] (the
-//! GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines), [`published`] (their authors'
-//! weights, recognised by their names), [`GraspNet`] (what training and evaluation need of any of
-//! them), [`init`] (deterministic initialisation), [`adam`] (the optimiser, with state that checkpoints
-//! can hold), [`checkpoint`], [`settings`] (a training run's settings).
+//! The networks, their layers and kernels, and nothing else: [`cfra`] (the architecture and its
+//! variants), [`grconvnet`] (the GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines),
+//! [`GraspNet`] (what training and evaluation need of any of them), [`init`] (deterministic
+//! initialisation), [`loss`], [`kernels`] (the CPU kernels they run on). This layer knows no dataset,
+//! pipeline or protocol: a network states what it does both ways a protocol may ask ([`Recipe`]) and the
+//! caller chooses. Files of weights belong to the loader (`loader`), the optimiser and a run's
+//! settings to training (`train`).
 
-pub mod adam;
 pub mod cfra;
-pub mod checkpoint;
 pub mod ggcnn;
 pub mod grconvnet;
 pub mod init;
 pub mod kernels;
 pub mod loss;
-pub mod published;
-pub mod settings;
 
+use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use candle_core::{Result, Tensor};
-pub use cfra::{Cfra, Config, FrLayout, Input, Normalisation, Variant};
+pub use cfra::{Cfra, Config, FrLayout, Variant};
 use serde::{Deserialize, Serialize};
 
 /// The architectures `cfra` builds, trains and loads.
@@ -138,8 +137,26 @@ pub enum LossKind {
 pub struct Recipe {
     pub loss: LossKind,
     pub loss_weights: [f64; 4],
-    pub target_width: f64,
+    pub target_width: TargetWidth,
     pub window: usize,
+}
+
+/// The opening a width target of 1 stands for, both ways a run may train: as the network's authors
+/// did (what the reference protocol reproduces), and on the one scale decoding multiplies every
+/// network's width map by ([`WIDTH_SCALE`], what the corrected protocol uses, so decoded widths are the
+/// openings trained on). The network states both; the caller's protocol picks one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetWidth {
+    pub authors: f64,
+    pub corrected: f64,
+}
+
+impl TargetWidth {
+    /// The same scale both ways: [`WIDTH_SCALE`].
+    pub const UNIFORM: TargetWidth = TargetWidth {
+        authors: WIDTH_SCALE,
+        corrected: WIDTH_SCALE,
+    };
 }
 
 /// What training and evaluation need of a grasp network, whichever architecture: the input it takes
@@ -156,7 +173,7 @@ pub trait GraspNet {
     /// The maps in training mode (batch statistics; any noise the network trains with, such as
     /// GR-ConvNet's dropout, drawn from `noise_seed`, so a resumed run draws the same).
     fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor>;
-    fn recipe(&self, protocol: crate::Protocol) -> Recipe;
+    fn recipe(&self) -> Recipe;
 }
 
 impl GraspNet for Cfra {
@@ -179,12 +196,12 @@ impl GraspNet for Cfra {
         self.forward_t(x, true)
     }
     /// The paper's loss weights (Q 1.2) and the reference's width scale.
-    fn recipe(&self, _protocol: crate::Protocol) -> Recipe {
+    fn recipe(&self) -> Recipe {
         Recipe {
             loss: LossKind::SmoothL1,
             loss_weights: loss::CFRA_WEIGHTS,
-            target_width: crate::pipeline::WIDTH_SCALE,
-            window: crate::pipeline::CORNELL_CROP,
+            target_width: TargetWidth::UNIFORM,
+            window: CORNELL_CROP,
         }
     }
 }

@@ -206,7 +206,7 @@ pub fn write(
         let records: Vec<Result<(View, Vec<u8>)>> = chunk
             .par_iter()
             .map(|sample| {
-                let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
+                let truths = policy.protocol.truth_rects(dataset, sample);
                 let files = ImageFiles::of(sample);
                 let (view, planar) = resampled(files, framing, &truths, spec.input, &policy, None)?;
                 progress.advance(1);
@@ -392,7 +392,7 @@ impl Cache {
             .read_exact_at(&mut record, at)
             .map_err(io(&self.path))?;
         let planar = decode(spec, &record);
-        let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
+        let truths = policy.protocol.truth_rects(dataset, sample);
         let view = self.header.samples[i].view;
         Ok(example(
             &sample.id, planar, view, &truths, spec.input, policy,

@@ -19,90 +19,16 @@
 //! crop; [`View::to_original`] maps decoded grasps back to the original image's pixels for `predict`.
 
 use crate::dataset::images::{self, Gray, Rgb};
+pub use crate::dataset::Framing;
 use crate::dataset::{Dataset, Sample};
-pub use crate::dataset::{Framing, CORNELL_CROP};
 use crate::grasp::{Grasp, Rect};
+use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use crate::metric::Raster;
 use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use serde::{Deserialize, Serialize};
 
 pub mod cache;
-
-/// Which image channels go in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Input {
-    Rgb,
-    Depth,
-    Rgbd,
-}
-
-impl Input {
-    pub fn channels(self) -> usize {
-        match self {
-            Input::Rgb => 3,
-            Input::Depth => 1,
-            Input::Rgbd => 4,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Input::Rgb => "rgb",
-            Input::Depth => "depth",
-            Input::Rgbd => "rgbd",
-        }
-    }
-
-    pub fn needs_depth(self) -> bool {
-        self != Input::Rgb
-    }
-
-    /// The input of a network that takes `channels` channels (1 depth, 3 RGB, 4 RGB-D).
-    pub fn of_channels(channels: usize) -> Input {
-        match channels {
-            1 => Input::Depth,
-            3 => Input::Rgb,
-            _ => Input::Rgbd,
-        }
-    }
-}
-
-impl std::fmt::Display for Input {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Input {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "rgb" => Ok(Input::Rgb),
-            "depth" => Ok(Input::Depth),
-            "rgbd" => Ok(Input::Rgbd),
-            other => Err(format!(
-                "unknown input {other:?}: expected rgb, depth or rgbd"
-            )),
-        }
-    }
-}
-
-/// How the RGB planes of an input are centred (after dividing by 255).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Normalisation {
-    /// One mean over the three planes, as the reference's `Image.normalise`.
-    SharedMean,
-    /// One mean a plane (the first releases).
-    #[default]
-    PerChannelMean,
-}
-
-/// Decoding multiplies the width map by this, and width targets are opening / this unless a network's
-/// recipe says otherwise.
-pub const WIDTH_SCALE: f64 = 150.0;
 
 /// The image files of one picture: what the network reads.
 #[derive(Debug, Clone, Copy)]
@@ -409,7 +335,7 @@ pub fn load_example(
     policy: &ViewPolicy,
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
-    let truths = crate::eval::truth_rects(dataset, sample, policy.protocol);
+    let truths = policy.protocol.truth_rects(dataset, sample);
     let framing = dataset.format.framing();
     load_picture(ImageFiles::of(sample), framing, &truths, input, policy, rng)
 }
@@ -495,7 +421,7 @@ pub fn display_view(
     size: usize,
 ) -> Result<(View, Rgb, Vec<Rect>)> {
     let (w, h, data) = read_channels(ImageFiles::of(sample), Input::Rgb)?;
-    let truths = crate::eval::truth_rects(dataset, sample, protocol);
+    let truths = protocol.truth_rects(dataset, sample);
     let policy = ViewPolicy {
         protocol,
         input_size: size,

@@ -47,7 +47,7 @@ const LEGACY_MAGIC: u128 = 0x1950a86a20f9469cfc6c;
 
 /// Reads a PyTorch file.
 pub fn read(path: &Path) -> Result<TorchFile> {
-    let data = crate::error::read_file(path)?;
+    let data = crate::files::read_file(path)?;
     let bad = |m: String| Error::format(path, m);
     if data.starts_with(b"PK\x03\x04") {
         read_zip(path, &data)

@@ -157,7 +157,7 @@ impl MapKind {
             MapKind::Width => maps
                 .opening
                 .iter()
-                .map(|w| w * crate::pipeline::WIDTH_SCALE)
+                .map(|w| w * crate::input::WIDTH_SCALE)
                 .collect(),
         }
     }
@@ -170,7 +170,7 @@ pub fn width_range(views: &[ImageView]) -> f64 {
         .iter()
         .filter_map(|v| v.maps.as_ref())
         .flat_map(|m| m.opening.iter())
-        .map(|w| w * crate::pipeline::WIDTH_SCALE)
+        .map(|w| w * crate::input::WIDTH_SCALE)
         .filter(|w| w.is_finite())
         .fold(0.0, f64::max);
     ((max / 10.0).ceil() * 10.0).max(10.0)
@@ -382,7 +382,7 @@ pub fn save_png(path: &std::path::Path, img: &RgbImage) -> crate::Result<()> {
         image::ImageFormat::Png,
     )
     .map_err(|e| crate::Error::format(path, e.to_string()))?;
-    crate::error::write_atomic(path, &bytes)
+    crate::files::write_atomic(path, &bytes)
 }
 
 /// A deterministic synthetic image view (a gradient, one truth and one predicted rectangle, blob maps)

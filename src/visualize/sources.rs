@@ -6,7 +6,7 @@
 use super::ImageView;
 use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode_rects, Maps};
-use crate::eval::{truth_rects, Predictions};
+use crate::eval::Predictions;
 use crate::metric::{score_image, MetricParams};
 use crate::model::GraspNet;
 use crate::pipeline::{display_view, View};
@@ -35,7 +35,7 @@ pub fn from_predictions(
         .iter()
         .map(|s| {
             let (view, rgb, truths) =
-                display_view(dataset, s, protocol, crate::pipeline::CORNELL_CROP)?;
+                display_view(dataset, s, protocol, crate::input::CORNELL_CROP)?;
             let original: Vec<_> = predictions
                 .get(&s.id)
                 .map(|p| {
@@ -45,12 +45,7 @@ pub fn from_predictions(
                         .collect()
                 })
                 .unwrap_or_default();
-            let score = score_image(
-                &s.id,
-                &original,
-                &truth_rects(dataset, s, protocol),
-                &params,
-            );
+            let score = score_image(&s.id, &original, &protocol.truth_rects(dataset, s), &params);
             Ok(ImageView {
                 id: s.id.clone(),
                 rgb,

@@ -12,8 +12,7 @@
 //! one) before a run resumes. The layout of a settled run is the plain `stem.safetensors`,
 //! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
-use super::settings::TrainSettings;
-use super::{Config, GraspNet, NetworkSpec};
+use crate::model::{Config, GraspNet, NetworkSpec};
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
@@ -41,14 +40,11 @@ pub struct Sidecar {
     pub best_epoch: usize,
     pub best_val_accuracy: Option<f64>,
     pub train_loss: f64,
-    /// The run's settings and data fingerprints, checked by `--resume` (absent, or of an older shape,
-    /// in checkpoints of older cfra builds, which cannot be resumed).
-    #[serde(
-        default,
-        skip_serializing_if = "Option::is_none",
-        deserialize_with = "lenient_record"
-    )]
-    pub run: Option<RunRecord>,
+    /// The run's settings and data fingerprints, checked by `--resume`, kept as written: training reads
+    /// it (`train::RunRecord::of`; absent, or of an older shape, in checkpoints of older cfra builds,
+    /// which cannot be resumed). The loader needs none of it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run: Option<serde_json::Value>,
     /// Set when the checkpoint was taken inside an epoch (Ctrl-C): how far into epoch `epoch + 1`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub partial: Option<Partial>,
@@ -60,28 +56,6 @@ pub struct Sidecar {
 pub struct Partial {
     pub steps: usize,
     pub sums: [f64; 5],
-}
-
-/// What decides a training's trajectory besides the weights: the run's settings as given (the same
-/// shape as the flags and the TOML) and fingerprints of the data it ran on. `--resume` refuses to
-/// continue a run when any of it differs (epochs may grow under a constant learning rate; see `train`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunRecord {
-    pub settings: TrainSettings,
-    /// Fingerprint of the fold's sample ids (train, val, test, in order).
-    pub fold_ids: String,
-    /// Fingerprint of the annotation contents of the dataset's samples.
-    pub annotations: String,
-}
-
-/// A sidecar's `run` record, or none where it has another shape (written by an older cfra, whose
-/// record held a subset of the settings): such a checkpoint still loads for evaluation, but cannot be
-/// resumed.
-fn lenient_record<'de, D: serde::Deserializer<'de>>(
-    d: D,
-) -> std::result::Result<Option<RunRecord>, D::Error> {
-    let value = Option::<serde_json::Value>::deserialize(d)?;
-    Ok(value.and_then(|v| serde_json::from_value(v).ok()))
 }
 
 /// Paths of the checkpoint named `stem` in `dir`.
@@ -200,8 +174,7 @@ pub fn save(
     let [w, o, j] = file_names(stem);
     save_tensors(&next.join(&w), &weights(varmap))?;
     save_tensors(&next.join(&o), optimiser)?;
-    let text = serde_json::to_string_pretty(sidecar).expect("sidecar serialises");
-    crate::error::write_atomic(&next.join(&j), text.as_bytes())?;
+    crate::files::write_json(&next.join(&j), sidecar)?;
     sync_dir(&next)?;
     // Committed: from here on the new checkpoint is the one readers see.
     recover(dir, stem)
@@ -210,9 +183,7 @@ pub fn save(
 /// Reads a sidecar.
 pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
     let path = &settled(path);
-    let bytes = crate::error::read_file(path)?;
-    let sidecar: Sidecar =
-        serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))?;
+    let sidecar: Sidecar = crate::files::read_json(path)?;
     check_config(&sidecar.network.config).map_err(|m| Error::format(path, m))?;
     if let Some(c) = sidecar.network.channel_size {
         if c == 0 || c > crate::limits::MAX_CHANNELS {
@@ -344,7 +315,7 @@ mod tests {
                 arch: crate::model::Arch::Cfra,
                 config: Config::tiny(),
                 variant: crate::model::Variant::Full,
-                input: crate::model::Input::Rgb,
+                input: crate::input::Input::Rgb,
                 channel_size: None,
                 dropout: None,
             },
@@ -383,27 +354,14 @@ mod tests {
     }
 
     #[test]
-    fn the_run_record_round_trips_and_an_older_shape_reads_as_none() {
-        let (_, _, mut sidecar) = state(1.0, 3);
-        let record = RunRecord {
-            settings: TrainSettings {
-                preset: "tiny".into(),
-                epochs: 7,
-                ..TrainSettings::default()
-            },
-            fold_ids: "f".into(),
-            annotations: "a".into(),
-        };
-        sidecar.run = Some(record.clone());
-        let text = serde_json::to_string(&sidecar).unwrap();
-        let back: Sidecar = serde_json::from_str(&text).unwrap();
-        assert_eq!(back.run, Some(record));
+    fn a_sidecar_reads_whatever_shape_its_run_record_has() {
+        let (_, _, sidecar) = state(1.0, 3);
+        let mut value = serde_json::to_value(&sidecar).unwrap();
         // The record of cfra builds before the settings had one shape: a subset, flat.
-        let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
         value["run"] = serde_json::json!({"epochs": 7, "batch": 8, "lr": 1e-4, "cosine": false,
             "augment": true, "fold_ids": "f", "annotations": "a"});
-        let old: Sidecar = serde_json::from_value(value).unwrap();
-        assert_eq!(old.run, None);
+        let old: Sidecar = serde_json::from_value(value.clone()).unwrap();
+        assert_eq!(old.run, Some(value["run"].clone()));
         assert_eq!(old.epoch, 3);
     }
 

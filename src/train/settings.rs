@@ -2,11 +2,14 @@
 //! (`[train]` and its per-dataset overrides) and a checkpoint's sidecar (`Sidecar::run`) all carry:
 //! which network (preset, input size, FR layout, input channels) and the run's trajectory (epochs,
 //! batch, learning rate and schedule, seed, augmentation, the reference's epoch of N batches). Its
-//! defaults, written here only, are the paper's (Cornell). It sits with the model because the sidecar,
-//! which the model's checkpoints write, records it; `train` re-exports it.
+//! defaults, written here only, are the paper's (Cornell). A checkpoint's sidecar records them with the
+//! data's fingerprints ([`RunRecord`]); the loader keeps that record as written, and `--resume` reads it
+//! back here.
 
-use super::ggcnn::check_input_size;
-use super::{Arch, Config, FrLayout, Input, NetworkSpec, Variant};
+use crate::input::Input;
+use crate::loader::checkpoint::Sidecar;
+use crate::model::ggcnn::check_input_size;
+use crate::model::{grconvnet, Arch, Config, FrLayout, NetworkSpec, Variant};
 use serde::{Deserialize, Serialize};
 
 /// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
@@ -51,8 +54,8 @@ impl Default for TrainSettings {
             augment: true,
             batches_per_epoch: None,
             fr_layout: None,
-            channel_size: super::grconvnet::DEFAULT_CHANNEL_SIZE,
-            dropout: super::grconvnet::DEFAULT_DROPOUT,
+            channel_size: grconvnet::DEFAULT_CHANNEL_SIZE,
+            dropout: grconvnet::DEFAULT_DROPOUT,
         }
     }
 }
@@ -94,5 +97,60 @@ impl TrainSettings {
             channel_size: grconvnet.then_some(self.channel_size),
             dropout: grconvnet.then_some(self.dropout),
         })
+    }
+}
+
+/// What decides a training's trajectory besides the weights: the run's settings as given (the same
+/// shape as the flags and the TOML) and fingerprints of the data it ran on. `--resume` refuses to
+/// continue a run when any of it differs (epochs may grow under a constant learning rate; see `train`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    pub settings: TrainSettings,
+    /// Fingerprint of the fold's sample ids (train, val, test, in order).
+    pub fold_ids: String,
+    /// Fingerprint of the annotation contents of the dataset's samples.
+    pub annotations: String,
+}
+
+impl RunRecord {
+    /// The record a sidecar holds, or none where it holds none or one of another shape (written by an
+    /// older cfra, whose record held a subset of the settings): such a checkpoint still loads for
+    /// evaluation, but cannot be resumed.
+    pub fn of(sidecar: &Sidecar) -> Option<RunRecord> {
+        Self::read(sidecar.run.as_ref()?)
+    }
+
+    fn read(value: &serde_json::Value) -> Option<RunRecord> {
+        serde_json::from_value(value.clone()).ok()
+    }
+
+    /// The record as a sidecar keeps it.
+    pub fn to_value(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("a run record serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_run_record_round_trips_and_an_older_shape_reads_as_none() {
+        let record = RunRecord {
+            settings: TrainSettings {
+                preset: "tiny".into(),
+                epochs: 7,
+                ..TrainSettings::default()
+            },
+            fold_ids: "f".into(),
+            annotations: "a".into(),
+        };
+        let text = serde_json::to_string(&record.to_value()).unwrap();
+        let back: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(RunRecord::read(&back), Some(record));
+        // The record of cfra builds before the settings had one shape: a subset, flat.
+        let old = serde_json::json!({"epochs": 7, "batch": 8, "lr": 1e-4, "cosine": false,
+            "augment": true, "fold_ids": "f", "annotations": "a"});
+        assert_eq!(RunRecord::read(&old), None);
     }
 }

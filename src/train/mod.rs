@@ -24,22 +24,27 @@
 //! rate. Ctrl-C (`crate::interrupt`) stops after the current step and saves `last` there (its sidecar's
 //! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
+pub mod adam;
+pub mod settings;
+
 use crate::dataset::split::Split;
 use crate::dataset::{Dataset, Sample};
+use crate::input::Input;
+use crate::loader::checkpoint::{self, Partial, Sidecar};
 use crate::metric;
-use crate::model::checkpoint::{self, Partial, RunRecord, Sidecar};
 use crate::model::kernels::Kernels;
-pub use crate::model::settings::TrainSettings;
-use crate::model::{adam::Adam, cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
+use crate::model::{cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
 use crate::pipeline::cache::Cache;
-use crate::pipeline::{Example, Input, Source, ViewPolicy};
+use crate::pipeline::{Example, Source, ViewPolicy};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
 use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
+use adam::Adam;
 use candle_core::Device;
 use rayon::prelude::*;
 use serde::Serialize;
+pub use settings::{RunRecord, TrainSettings};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -159,11 +164,11 @@ fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
     let bytes = w
         .into_inner()
         .map_err(|e| Error::format(path, e.to_string()))?;
-    crate::error::write_atomic(path, &bytes)
+    crate::files::write_atomic(path, &bytes)
 }
 
 pub fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
-    let bytes = crate::error::read_file(path)?;
+    let bytes = crate::files::read_file(path)?;
     csv::Reader::from_reader(bytes.as_slice())
         .deserialize()
         .enumerate()
@@ -222,7 +227,7 @@ fn claim_run_folder(cfg: &TrainConfig) -> Result<()> {
     for stem in ["last", "best"] {
         checkpoint::recover(&cfg.out, stem)?;
     }
-    crate::error::remove_stale_temporaries(&cfg.out, &crate::output::RUN_FILES)
+    crate::files::remove_stale_temporaries(&cfg.out, &crate::output::RUN_FILES)
 }
 
 /// Why a run cannot be resumed with `cfg`, naming each setting that differs; `Ok` when it can.
@@ -236,7 +241,7 @@ fn check_resume(
     split_dataset: &str,
     now: &RunRecord,
 ) -> std::result::Result<(), String> {
-    let Some(then) = &side.run else {
+    let Some(then) = &RunRecord::of(side) else {
         return Err(
             "the checkpoint does not record its training settings in this cfra's shape (made by an \
              older cfra); start a new run folder"
@@ -542,14 +547,16 @@ impl<'a> Run<'a> {
             ..cfg.settings.spec(cfg.variant).map_err(Error::Invalid)?
         };
         let (net, varmap) = spec.build(cfg.settings.seed, device)?;
-        let recipe = net.recipe(cfg.protocol);
+        let recipe = net.recipe();
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
         let policy = ViewPolicy {
             protocol: cfg.protocol,
             input_size: net.input_size(),
             augment: cfg.settings.augment,
             normalisation: net.normalisation(),
-            target_width: recipe.target_width,
+            target_width: cfg
+                .protocol
+                .choose(recipe.target_width.authors, recipe.target_width.corrected),
             window: recipe.window,
         };
         if let Some(cache) = cache {
@@ -695,7 +702,7 @@ impl<'a> Run<'a> {
             best_epoch: self.best_epoch,
             best_val_accuracy: Some(self.best_acc).filter(|a| a.is_finite()),
             train_loss,
-            run: Some(self.run_record.clone()),
+            run: Some(self.run_record.to_value()),
             partial,
         }
     }

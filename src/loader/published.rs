@@ -7,9 +7,9 @@
 //! the `module.` prefix that `nn.DataParallel` adds. A file whose names fit no architecture, or that
 //! lacks a tensor the recognised one needs, is refused naming what is missing.
 
-use super::ggcnn::{self, GgCnn};
-use super::grconvnet::GrConvNet;
-use super::{Arch, GraspNet};
+use crate::model::ggcnn::{self, GgCnn};
+use crate::model::grconvnet::GrConvNet;
+use crate::model::{Arch, GraspNet};
 use crate::{Error, Result};
 use candle_core::{DType, Device};
 use candle_nn::VarBuilder;
@@ -97,7 +97,7 @@ pub fn load(
     }
     let size = input_size
         .or(ggcnn::authors_input_size(arch))
-        .unwrap_or(crate::pipeline::CORNELL_CROP);
+        .unwrap_or(crate::input::CORNELL_CROP);
     if ![1, 3, 4].contains(&channels) {
         return Err(bad(format!(
             "its first layer takes {channels} channels; cfra feeds 1 (depth), 3 (RGB) or 4 (RGB-D)"

@@ -1,0 +1,46 @@
+//! The flags several commands share, each written once as a clap group that the commands flatten:
+//! where a command writes (`-o` and `--overwrite`), where networks run (`--device`), and the parsers of
+//! the flags' values that are the library's words (`--arch` into `Arch`).
+
+use cfra::model::Arch;
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use std::path::PathBuf;
+
+/// Where a command writes, and whether it may replace what is there.
+#[derive(Debug, Clone, clap::Args)]
+pub struct OutputArgs {
+    /// Where to write.
+    #[arg(short = 'o', long)]
+    pub output: PathBuf,
+    /// Replace what is in the way: an existing output file, or a folder that holds other output than this
+    /// command's (the command's description says what it removes and what it keeps).
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// Where networks run.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DeviceArgs {
+    /// cpu, cuda or cuda:N (CUDA needs a build with the `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+impl DeviceArgs {
+    /// The device the flag names, opened.
+    pub fn open(&self) -> anyhow::Result<candle_core::Device> {
+        super::device(&self.device)
+    }
+}
+
+/// `--arch NAME` into the architecture it names; `--help` lists the names.
+pub fn arch() -> impl TypedValueParser<Value = Arch> {
+    PossibleValuesParser::new(Arch::ALL.map(Arch::name))
+        .map(|name| name.parse::<Arch>().expect("a listed architecture"))
+}
+
+/// `--arch NAME|auto`: the architecture, or none for `auto` (the file decides).
+pub fn arch_or_auto() -> impl TypedValueParser<Value = Option<Arch>> {
+    let names = std::iter::once("auto").chain(Arch::ALL.map(Arch::name));
+    PossibleValuesParser::new(names).map(|name| name.parse::<Arch>().ok())
+}

@@ -1,0 +1,80 @@
+//! Files, read and written safely: a whole file read with its path in the error, a write that is atomic
+//! (a temporary beside the target, then a rename), the temporaries a killed write leaves, and JSON read
+//! and written the same ways, a parse error naming the file and line. Every module that reads or writes
+//! a file of its own (checkpoints, splits, the reproduction's records, images, logs) goes through here.
+
+use crate::{Error, Result};
+use serde::{de::DeserializeOwned, Serialize};
+use std::path::Path;
+
+/// Reads a whole file, naming it in the error.
+pub fn read_file(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Removes the temporary files [`write_atomic`] leaves in `dir` when a process is killed mid-write, for
+/// the given file names only (`.log.csv.<pid>.tmp` for `log.csv`).
+pub fn remove_stale_temporaries(dir: &Path, names: &[&str]) -> Result<()> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(dir, e)),
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let file_name = file_name.to_string_lossy();
+        let ours = names.iter().any(|n| {
+            file_name
+                .strip_prefix(&format!(".{n}."))
+                .and_then(|rest| rest.strip_suffix(".tmp"))
+                .is_some_and(|pid| pid.bytes().all(|b| b.is_ascii_digit()))
+        });
+        if ours {
+            let path = entry.path();
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a reader never sees
+/// half a file and an interrupted write leaves the old one intact.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| Error::Invalid(format!("{}: not a file path", path.display())))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.{}.tmp",
+        file_name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(path, e));
+    }
+    Ok(())
+}
+
+/// Reads a JSON file; a syntax or shape error names the file and line.
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let bytes = read_file(path)?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::parse(path, e.line(), e.to_string()))
+}
+
+/// Writes `value` as pretty-printed JSON, atomically.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| Error::format(path, format!("cannot serialise: {e}")))?;
+    write_atomic(path, text.as_bytes())
+}

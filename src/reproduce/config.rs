@@ -1,0 +1,189 @@
+//! The reproduction's configuration: the TOML a user writes (or `--quick`'s embedded one), read and
+//! checked ([`ReproConfig::parse`]), with the settings every dataset trains with (`[train]` and the
+//! dataset's overrides, [`settings_for`]).
+
+use crate::dataset::split::SplitMode;
+use crate::model::Arch;
+use crate::train::TrainSettings;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The embedded default: generated Cornell- and Jacquard-layout data at a scale that runs in minutes.
+pub const QUICK: &str = include_str!("../../configs/quick.toml");
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReproConfig {
+    #[serde(default = "default_name")]
+    pub name: String,
+    #[serde(default)]
+    pub train: TrainSettings,
+    pub cornell: Option<DatasetSettings>,
+    pub jacquard: Option<DatasetSettings>,
+    /// A multi-object set (Table I's layout, reported as its own rows).
+    pub clutter: Option<DatasetSettings>,
+    #[serde(default)]
+    pub ablation: AblationSettings,
+    /// Networks trained and evaluated beside CFRA on every split of Tables I and II, with the same data,
+    /// split, budget and protocol (`["grconvnet"]`).
+    #[serde(default)]
+    pub baselines: Vec<Arch>,
+    /// Test images in each dataset's figure of sample panels.
+    #[serde(default = "default_panels")]
+    pub panels: usize,
+}
+
+fn default_name() -> String {
+    "reproduction".into()
+}
+fn default_panels() -> usize {
+    4
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSettings {
+    /// The dataset's folder (relative paths are taken from the configuration file's folder).
+    pub path: Option<PathBuf>,
+    /// Generate the dataset instead (into `OUT_DIR/data/<name>`).
+    pub synthetic: Option<SyntheticSettings>,
+    /// Splits to make and train on: a mode, or `{ mode = "...", epochs = N }` with its own budget.
+    #[serde(default = "default_splits")]
+    pub splits: Vec<SplitEntry>,
+    #[serde(default = "default_test_fraction")]
+    pub test_fraction: f64,
+    #[serde(default)]
+    pub split_seed: u32,
+    /// Overrides of `[train]` for this dataset.
+    pub epochs: Option<usize>,
+    pub batch: Option<usize>,
+    pub input_size: Option<usize>,
+    pub lr: Option<f64>,
+    /// Training augmentation for this dataset (the paper augments Cornell, not Jacquard).
+    pub augment: Option<bool>,
+    pub batches_per_epoch: Option<usize>,
+}
+
+fn default_splits() -> Vec<SplitEntry> {
+    vec![
+        SplitEntry::Mode(SplitMode::ImageWise),
+        SplitEntry::Mode(SplitMode::ObjectWise),
+    ]
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SplitEntry {
+    Mode(SplitMode),
+    Detailed {
+        mode: SplitMode,
+        epochs: Option<usize>,
+    },
+}
+
+impl SplitEntry {
+    pub fn mode(&self) -> SplitMode {
+        match self {
+            SplitEntry::Mode(m) | SplitEntry::Detailed { mode: m, .. } => *m,
+        }
+    }
+    pub fn epochs(&self) -> Option<usize> {
+        match self {
+            SplitEntry::Mode(_) => None,
+            SplitEntry::Detailed { epochs, .. } => *epochs,
+        }
+    }
+}
+fn default_test_fraction() -> f64 {
+    0.1
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SyntheticSettings {
+    pub images: usize,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AblationSettings {
+    /// Datasets the ablation runs on (those configured).
+    pub datasets: Vec<String>,
+    /// The split of every dataset's ablation; default: the one matching the paper's (Cornell: its OW,
+    /// our `sequential`; Jacquard: `image-wise`; `paper::ablation_split`).
+    pub split: Option<SplitMode>,
+    /// The budget of every variant (default: the dataset's epochs).
+    pub epochs: Option<usize>,
+}
+
+impl Default for AblationSettings {
+    fn default() -> Self {
+        AblationSettings {
+            datasets: vec!["cornell".into(), "jacquard".into()],
+            split: None,
+            epochs: None,
+        }
+    }
+}
+
+impl ReproConfig {
+    pub fn parse(text: &str, origin: &Path) -> Result<Self> {
+        toml::from_str(text)
+            .map_err(|e| {
+                let line = e
+                    .span()
+                    .map(|s| text[..s.start].lines().count().max(1))
+                    .unwrap_or(0);
+                Error::parse(origin, line, e.message().to_string())
+            })
+            .and_then(|cfg: ReproConfig| {
+                let problem = if cfg.train.arch != Arch::Cfra {
+                    Some("`train.arch`: the tables' network is CFRA; list others in `baselines`")
+                } else if cfg.baselines.contains(&Arch::Cfra) {
+                    Some("`baselines`: CFRA is the tables' own network, not a baseline")
+                } else {
+                    None
+                };
+                match problem {
+                    Some(p) => Err(Error::format(origin, p)),
+                    None => Ok(cfg),
+                }
+            })
+    }
+
+    /// The configured datasets by name, in table order.
+    pub fn datasets(&self) -> Vec<(&'static str, &DatasetSettings)> {
+        [
+            ("cornell", &self.cornell),
+            ("jacquard", &self.jacquard),
+            ("clutter", &self.clutter),
+        ]
+        .into_iter()
+        .filter_map(|(n, d)| d.as_ref().map(|d| (n, d)))
+        .collect()
+    }
+}
+
+pub fn mode_name(mode: SplitMode) -> &'static str {
+    match mode {
+        SplitMode::ImageWise => "image-wise",
+        SplitMode::Sequential => "sequential",
+        SplitMode::ObjectWise => "object-wise",
+    }
+}
+
+/// The settings of a dataset: `[train]` with the dataset's overrides.
+pub fn settings_for(base: &TrainSettings, d: &DatasetSettings) -> TrainSettings {
+    TrainSettings {
+        epochs: d.epochs.unwrap_or(base.epochs),
+        batch: d.batch.unwrap_or(base.batch),
+        input_size: d.input_size.or(base.input_size),
+        lr: d.lr.unwrap_or(base.lr),
+        augment: d.augment.unwrap_or(base.augment),
+        batches_per_epoch: d.batches_per_epoch.or(base.batches_per_epoch),
+        ..base.clone()
+    }
+}

@@ -1,0 +1,385 @@
+//! The reproduction's stages. A dataset is prepared once ([`Prepared`]: its folder, generated where
+//! the configuration asks for synthetic data, and read), its splits are made ([`SplitFile`]), and the
+//! rest is [`Stage`]s: one network, one variant, one budget trained on one fold of one split, then
+//! evaluated under both protocols (`best` under `compat`, `last` under `strict`). A stage writes one run
+//! folder named by a hash of everything that decides its result ([`Stage::writes`]); a finished stage
+//! (its `summary.json`, its `eval-<protocol>.json`) is reused and an interrupted training resumes from
+//! its `last` checkpoint. A [`Runner`] carries what every stage runs with: where runs go, the device,
+//! the observer.
+
+use super::config::{mode_name, DatasetSettings};
+use super::report::{DataInfo, DataKind};
+use crate::dataset::split::{self, Split, SplitConfig, SplitMode};
+use crate::dataset::synth::{self, Layout, SynthConfig};
+use crate::dataset::Dataset;
+use crate::files::{read_json, write_json};
+use crate::loader::{self, checkpoint, Request};
+use crate::model::{Arch, GraspNet, Variant};
+use crate::train::{self, TrainConfig, TrainSettings, TrainSummary};
+use crate::{Error, Protocol, Result};
+use candle_core::Device;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A dataset ready for stages: its name in the tables, its folder, its samples, and what rows say of
+/// it.
+pub struct Prepared {
+    pub name: String,
+    pub dir: PathBuf,
+    pub dataset: Dataset,
+    pub data: DataInfo,
+}
+
+impl Prepared {
+    /// The dataset at `dir`, read.
+    pub fn open(name: &str, dir: PathBuf, kind: DataKind) -> Result<Prepared> {
+        let dataset = Dataset::open(&dir, Default::default())?;
+        let data = DataInfo::of(&dataset, kind);
+        Ok(Prepared {
+            name: name.to_string(),
+            dir,
+            dataset,
+            data,
+        })
+    }
+}
+
+/// A split file of a prepared dataset, and the fold its stages train on.
+pub struct SplitFile {
+    pub path: PathBuf,
+    pub split: Split,
+    pub fold: usize,
+}
+
+impl SplitFile {
+    pub fn mode(&self) -> SplitMode {
+        self.split.mode
+    }
+}
+
+/// One training and its two evaluations: the unit a reproduction is made of.
+pub struct Stage<'a> {
+    pub dataset: &'a Prepared,
+    pub split: &'a SplitFile,
+    /// CFRA's ablation variant (`full` for every other network).
+    pub variant: Variant,
+    /// The network (`settings.arch`) and its budget (epochs, batches an epoch) with every other
+    /// setting of the training.
+    pub settings: TrainSettings,
+    /// The start of its run folder's name (`cornell-image-wise`, `cornell-image-wise-grconvnet`).
+    pub label: String,
+}
+
+/// A trained and evaluated stage: its training summary and its two evaluations.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluated {
+    pub run: PathBuf,
+    pub train: TrainSummary,
+    pub compat: Evaluation,
+    pub strict: Evaluation,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub protocol: Protocol,
+    pub checkpoint: String,
+    pub summary: crate::metric::Summary,
+    pub network_ms_per_image: f64,
+    pub end_to_end_ms_per_image: f64,
+    /// Set when the evaluation was read from the cache: when it was computed (UTC).
+    #[serde(default, skip)]
+    pub cached_at: Option<String>,
+}
+
+/// Everything that decides a training's result (its stage key): the data (sample ids and annotation
+/// contents), the split, the settings, and the build of the tool (version and git commit), so an upgrade
+/// or an edited annotation never reuses an old number.
+#[derive(Debug, Clone, Serialize)]
+struct StageKey<'a> {
+    dataset: &'a str,
+    annotations: String,
+    build: String,
+    split: &'a str,
+    fold: usize,
+    variant: Variant,
+    settings: &'a TrainSettings,
+}
+
+fn stage_hash(key: &StageKey) -> String {
+    let json = serde_json::to_string(key).expect("stage keys serialise");
+    split::fingerprint(std::iter::once(json.as_str()))
+}
+
+impl Stage<'_> {
+    /// The network it trains.
+    pub fn network(&self) -> Arch {
+        self.settings.arch
+    }
+
+    /// The run folder it writes under `runs`: `<label>-<variant>-<hash of its key>`.
+    pub fn writes(&self, runs: &Path) -> Result<PathBuf> {
+        let fold_ids = self.split.split.fold(self.split.fold)?;
+        let split_id = split::fingerprint(
+            fold_ids
+                .train
+                .iter()
+                .chain(&fold_ids.test)
+                .map(String::as_str),
+        );
+        let key = StageKey {
+            dataset: &self.split.split.dataset,
+            annotations: self.dataset.data.fingerprint.clone(),
+            build: crate::build_id(),
+            split: &split_id,
+            fold: self.split.fold,
+            variant: self.variant,
+            settings: &self.settings,
+        };
+        let name = format!(
+            "{}-{}-{}",
+            self.label,
+            self.variant.name(),
+            stage_hash(&key)
+        );
+        Ok(runs.join(name))
+    }
+}
+
+/// What every stage runs with.
+pub struct Runner<'a> {
+    /// The folder the run folders go in.
+    pub runs: PathBuf,
+    pub device: &'a Device,
+    pub observer: &'a dyn train::Observer,
+}
+
+impl Runner<'_> {
+    /// Trains (or reuses, or resumes) a stage, then evaluates it under both protocols.
+    pub fn run(&self, stage: &Stage) -> Result<Evaluated> {
+        let (settings, variant) = (&stage.settings, stage.variant);
+        if crate::interrupt::requested() {
+            return Err(Error::Interrupted(format!(
+                "before the stage {}-{}; every finished stage is kept",
+                stage.label,
+                variant.name()
+            )));
+        }
+        if stage.network() != Arch::Cfra && variant != Variant::Full {
+            return Err(Error::Invalid(format!(
+                "`arch` is {}: the ablation variants are CFRA's",
+                settings.arch
+            )));
+        }
+        let run = stage.writes(&self.runs)?;
+        let summary_path = run.join("summary.json");
+        let summary: TrainSummary = if summary_path.is_file() {
+            self.observer.note(&format!("reusing {}", run.display()));
+            read_json(&summary_path)?
+        } else {
+            let config = settings.network().map_err(Error::Invalid)?;
+            let note = format!("training {} -> {}", variant.name(), run.display());
+            self.observer.note(&note);
+            let cfg = TrainConfig {
+                dataset: stage.dataset.dir.clone(),
+                split: stage.split.path.clone(),
+                fold: stage.split.fold,
+                config,
+                settings: settings.clone(),
+                variant,
+                protocol: Protocol::Compat,
+                out: run.clone(),
+                resume: true,
+                overwrite: false,
+                stop_after: None,
+                cache: None,
+            };
+            let dataset = &stage.dataset.dataset;
+            let s = train::train_on(
+                dataset,
+                &stage.split.split,
+                &cfg,
+                self.device,
+                self.observer,
+            )?;
+            write_json(&summary_path, &s)?;
+            s
+        };
+        Ok(Evaluated {
+            compat: self.evaluate(stage, &run, Protocol::Compat, "best")?,
+            strict: self.evaluate(stage, &run, Protocol::Strict, "last")?,
+            run,
+            train: summary,
+        })
+    }
+
+    /// The evaluation of a stage's checkpoint `stem` under `protocol` (read back when it was made).
+    fn evaluate(
+        &self,
+        stage: &Stage,
+        run: &Path,
+        protocol: Protocol,
+        stem: &str,
+    ) -> Result<Evaluation> {
+        let path = run.join(format!("eval-{}.json", protocol.name()));
+        if path.is_file() {
+            let mut cached: Evaluation = read_json(&path)?;
+            cached.cached_at = std::fs::metadata(&path)
+                .and_then(|m| m.modified())
+                .ok()
+                .map(utc_time);
+            return Ok(cached);
+        }
+        if crate::interrupt::requested() {
+            return Err(Error::Interrupted(format!(
+                "before evaluating {}; the trained run is kept",
+                run.display()
+            )));
+        }
+        let net = load_checkpoint(run, stem, self.device)?;
+        let config = crate::eval::EvalConfig::new(protocol);
+        let fold = stage.split.split.fold(stage.split.fold)?;
+        let (report, _) = crate::predictor::Predictor::new(net.as_ref(), self.device).evaluate(
+            &stage.dataset.dataset,
+            &fold.test,
+            &config,
+            stage.settings.batch,
+        )?;
+        let timing = report.timing.clone().expect("a model evaluation is timed");
+        let e = Evaluation {
+            protocol,
+            checkpoint: stem.to_string(),
+            summary: report.summary(),
+            network_ms_per_image: timing.network_ms_per_image,
+            end_to_end_ms_per_image: timing.end_to_end_ms_per_image,
+            cached_at: None,
+        };
+        write_json(&path, &e)?;
+        Ok(e)
+    }
+}
+
+/// The network of a run folder's checkpoint `stem`, through the one loader.
+pub fn load_checkpoint(run: &Path, stem: &str, device: &Device) -> Result<Box<dyn GraspNet>> {
+    let (weights, _, _) = checkpoint::paths(run, stem);
+    Ok(loader::load(&weights, &Request::default(), device)?.net)
+}
+
+/// A time as `2026-12-16 07:40 UTC` (days to a civil date by Howard Hinnant's algorithm).
+pub fn utc_time(t: std::time::SystemTime) -> String {
+    let secs = t
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
+    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02} UTC",
+        rest / 3600,
+        rest % 3600 / 60
+    )
+}
+
+/// Materialises a configured dataset: its folder (generating a synthetic one once).
+pub fn dataset_folder(
+    name: &str,
+    settings: &DatasetSettings,
+    base: &Path,
+    out: &Path,
+    overwrite: bool,
+    observer: &dyn train::Observer,
+) -> Result<PathBuf> {
+    match (&settings.path, &settings.synthetic) {
+        (Some(p), None) => Ok(if p.is_absolute() {
+            p.clone()
+        } else {
+            base.join(p)
+        }),
+        (None, Some(s)) => {
+            let dir = out.join("data").join(name);
+            let marker = dir.join(".complete.json");
+            let layout = match name {
+                "jacquard" => Layout::Jacquard,
+                "cornell" => Layout::Cornell,
+                other => {
+                    return Err(Error::Invalid(format!(
+                        "[{other}]: synthetic data exists for cornell and jacquard only"
+                    )))
+                }
+            };
+            let wanted = serde_json::json!({"layout": name, "images": s.images, "seed": s.seed});
+            let done = marker.is_file()
+                && read_json::<serde_json::Value>(&marker).ok().as_ref() == Some(&wanted);
+            if !done {
+                // Only a folder this tool generated is replaced; anything else in the way (a real
+                // dataset kept at OUT_DIR/data/<name>, say) is an error unless --overwrite.
+                crate::output::remove_owned(&dir, "synth", overwrite)?;
+                observer.note(&format!(
+                    "generating {} synthetic {name} images in {}",
+                    s.images,
+                    dir.display()
+                ));
+                synth::generate_into(
+                    &dir,
+                    &SynthConfig {
+                        layout,
+                        images: s.images,
+                        seed: s.seed,
+                        point_clouds: false,
+                        annotations_only: false,
+                    },
+                    false,
+                    observer,
+                )?;
+                write_json(&marker, &wanted)?;
+            }
+            Ok(dir)
+        }
+        _ => Err(Error::Invalid(format!(
+            "[{name}]: give exactly one of `path` and `synthetic`"
+        ))),
+    }
+}
+
+/// Makes (or re-makes: splits are deterministic) a split file.
+pub fn make_split_file(
+    prepared: &Prepared,
+    mode: SplitMode,
+    settings: &DatasetSettings,
+    out: &Path,
+) -> Result<Option<SplitFile>> {
+    let (dataset, name) = (&prepared.dataset, &prepared.name);
+    let objects = if mode == SplitMode::ObjectWise {
+        let map = split::find_object_map(dataset, None)?;
+        if map.is_none() && dataset.samples.iter().any(|s| s.object.is_none()) {
+            return Ok(None);
+        }
+        map
+    } else {
+        None
+    };
+    let cfg = SplitConfig {
+        mode,
+        folds: 1,
+        seed: settings.split_seed,
+        test_fraction: settings.test_fraction,
+        val_fraction: None,
+    };
+    let s = split::make_split(dataset, objects.as_ref(), &cfg)?;
+    let path = out
+        .join("splits")
+        .join(format!("{name}-{}.json", mode_name(mode)));
+    std::fs::create_dir_all(path.parent().expect("a parent")).map_err(|e| Error::io(&path, e))?;
+    s.write(&path)?;
+    Ok(Some(SplitFile {
+        path,
+        split: s,
+        fold: 0,
+    }))
+}
