@@ -3,14 +3,14 @@
 
 use candle_core::{Device, Tensor};
 use cfra::input::Input;
-use cfra::model::{cfra as net, Config, Variant};
+use cfra::model::{cfra as net, CfraSettings, Variant};
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
-    let cfg = Config::paper();
+    let cfg = CfraSettings::paper();
     let (model, _varmap) = net::build(&cfg, Variant::Full, Input::Rgb, 0, &Device::Cpu)?;
     let x = Tensor::randn(
         0f32,

@@ -24,7 +24,9 @@ fn main() -> anyhow::Result<()> {
         channel_size,
         ..TrainSettings::default()
     };
-    let spec = settings.spec(Variant::Full).map_err(anyhow::Error::msg)?;
+    let spec = settings
+        .network_settings(Variant::Full)
+        .map_err(anyhow::Error::msg)?;
     let (net, _) = spec.build(0, &Device::Cpu)?;
     let s = net.input_size();
     let x = Tensor::randn(0f32, 1., (1, 3, s, s), &Device::Cpu)?;

@@ -3,7 +3,7 @@
 
 use candle_core::{Device, Tensor};
 use cfra::input::Input;
-use cfra::model::{cfra as net, Config, Variant};
+use cfra::model::{cfra as net, CfraSettings, Variant};
 use cfra::train::adam::Adam;
 
 #[global_allocator]
@@ -17,7 +17,7 @@ fn main() -> anyhow::Result<()> {
         .parse()
         .map_err(anyhow::Error::msg)?;
     let dev = Device::Cpu;
-    let cfg = Config::paper();
+    let cfg = CfraSettings::paper();
     let (model, varmap) = net::build(&cfg, variant, Input::Rgb, 0, &dev)?;
     let s = cfg.input_size;
     let x = Tensor::randn(0f32, 1., (8, 3, s, s), &dev)?;

@@ -9,7 +9,7 @@
 //! allocation past libFuzzer's limits is one too (docs/reliability.md lists the flags).
 
 use cfra::dataset::{Dataset, Format, FormatChoice};
-use cfra::eval::{EvalConfig, Prediction, Predictions};
+use cfra::eval::{EvalSettings, Prediction, Predictions};
 use cfra::grasp::{Grasp, Rect};
 use cfra::input::Input;
 use cfra::metric::{iou, IouMode, Raster};
@@ -113,7 +113,7 @@ fn score_dataset(dataset: &Dataset) {
         .collect();
     for protocol in [Protocol::Compat, Protocol::Strict] {
         let (report, per_image) =
-            cfra::eval::evaluate(dataset, &predictions, &EvalConfig::new(protocol))
+            cfra::eval::evaluate(dataset, &predictions, &EvalSettings::new(protocol))
                 .expect("a dataset's own rectangles are valid predictions");
         assert_eq!(per_image.len(), dataset.samples.len());
         assert!(
@@ -208,7 +208,7 @@ pub fn predictions(cx: &Context, data: &[u8]) {
         moved.entry(id.clone()).or_default().extend(list);
     }
     for protocol in [Protocol::Compat, Protocol::Strict] {
-        let (report, _) = cfra::eval::evaluate(dataset, &moved, &EvalConfig::new(protocol))
+        let (report, _) = cfra::eval::evaluate(dataset, &moved, &EvalSettings::new(protocol))
             .expect("predictions of the dataset's samples score");
         assert!((0.0..=1.0).contains(&report.accuracy));
     }
@@ -256,7 +256,7 @@ pub fn checkpoint(cx: &Context, data: &[u8]) {
     let device = candle_core::Device::Cpu;
     let path = cx.put("run/best.safetensors", weights);
     if checkpoint::load_tensors(&path, &device).is_ok() {
-        let config = cfra::model::Config::tiny();
+        let config = cfra::model::CfraSettings::tiny();
         let (_, varmap) = cfra::model::cfra::build(&config, Variant::Full, Input::Rgbd, 0, &device)
             .expect("the tiny network builds");
         let _ = checkpoint::load_into(&varmap, &path, &device);
@@ -266,7 +266,7 @@ pub fn checkpoint(cx: &Context, data: &[u8]) {
 /// A `cfra reproduce` TOML configuration.
 pub fn config(_cx: &Context, data: &[u8]) {
     let text = String::from_utf8_lossy(data);
-    if let Ok(cfg) = cfra::reproduce::ReproConfig::parse(&text, Path::new("c.toml")) {
+    if let Ok(cfg) = cfra::reproduce::ReproSettings::parse(&text, Path::new("c.toml")) {
         let _ = cfg.datasets();
     }
 }

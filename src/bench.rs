@@ -6,11 +6,11 @@
 //! cache. Inputs are generated here, deterministically, so the figures are comparable between runs.
 //! Timings are wall-clock medians; the machine's other load shows in them, so compare figures from one run.
 
-use crate::dataset::synth::{self, Layout, SynthConfig};
+use crate::dataset::synth::{self, Layout, SynthSettings};
 use crate::dataset::{pcd, Dataset, FormatChoice};
-use crate::decode::{decode_rects, DecodeParams};
+use crate::decode::{decode_rects, DecodeSettings};
 use crate::grasp::Grasp;
-use crate::metric::{score_image, MetricParams};
+use crate::metric::{score_image, MetricSettings};
 use crate::rng::Rng;
 use crate::Result;
 use serde::Serialize;
@@ -56,12 +56,12 @@ const INPUT_IMAGES: usize = 24;
 /// Examples a second into the network from the pictures and from a cache (see [`DataBench`]).
 fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
     use crate::input::Input;
-    use crate::pipeline::cache::{self, Cache, CacheSpec};
-    use crate::pipeline::{Source, ViewPolicy};
+    use crate::pipeline::cache::{self, Cache, CacheSettings};
+    use crate::pipeline::{Source, ViewSettings};
     use rayon::prelude::*;
     let dir = scratch.join("bench_jacquard");
     if !dir.join("objects.csv").is_file() {
-        let cfg = SynthConfig {
+        let cfg = SynthSettings {
             layout: Layout::Jacquard,
             images: INPUT_IMAGES,
             seed: 4,
@@ -71,7 +71,7 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
         synth::generate(&dir, &cfg, &crate::progress::Quiet)?;
     }
     let dataset = Dataset::open(&dir, FormatChoice::Auto)?;
-    let policy = ViewPolicy {
+    let policy = ViewSettings {
         protocol: crate::Protocol::Compat,
         input_size: 300,
         augment: false,
@@ -79,7 +79,7 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
         target_width: crate::input::WIDTH_SCALE,
         window: crate::input::CORNELL_CROP,
     };
-    let spec = CacheSpec::of(dataset.format.framing(), Input::Rgbd, &policy);
+    let spec = CacheSettings::of(dataset.format.framing(), Input::Rgbd, &policy);
     let path = scratch.join("bench_jacquard.cache");
     cache::write(&dataset, &spec, &path, true, &crate::progress::Quiet)?;
     let cache = Cache::open(&path)?;
@@ -102,8 +102,8 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
 pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
     let (maps, truths) = synth::synthetic_maps(224, 1);
     let truth_rects: Vec<_> = truths.iter().map(Grasp::to_rect).collect();
-    let params = MetricParams::compat();
-    let decode_params = DecodeParams::compat();
+    let params = MetricSettings::compat();
+    let decode_params = DecodeSettings::compat();
     let decode_score_ms = median_ms(201, || {
         let rects = decode_rects(&maps, &decode_params, 1);
         std::hint::black_box(score_image("bench", &rects, &truth_rects, &params));
@@ -145,7 +145,7 @@ pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
 
     let ann = scratch.join("bench_annotations");
     if !ann.join("objects.csv").is_file() {
-        let cfg = SynthConfig {
+        let cfg = SynthSettings {
             layout: Layout::Cornell,
             images: 1000,
             seed: 3,
@@ -182,7 +182,7 @@ pub struct ModelSize {
 }
 
 /// Parameter and MAC counts of every variant of a preset (RGB input).
-pub fn model_sizes(config: &crate::model::Config) -> Result<Vec<ModelSize>> {
+pub fn model_sizes(config: &crate::model::CfraSettings) -> Result<Vec<ModelSize>> {
     use crate::input::Input;
     use crate::model::{cfra, Variant};
     Variant::ALL
@@ -234,7 +234,7 @@ pub struct ModelSpeed {
 /// asynchronous), at batches 1 and 8 and at `batch` if given. The training step is the network's own:
 /// its loss weights, its dropout.
 pub fn model_speed(
-    spec: &crate::model::NetworkSpec,
+    spec: &crate::model::NetworkSettings,
     runs: usize,
     dev: &candle_core::Device,
     batch: Option<usize>,
@@ -244,7 +244,7 @@ pub fn model_speed(
     use candle_core::Tensor;
     let config = &spec.config;
     let (net, varmap) = spec.build(0, dev)?;
-    let recipe = net.recipe();
+    let recipe = net.arch_settings();
     let s = config.input_size;
     let mut rng = Rng::new(7);
     let mut random =

@@ -62,7 +62,7 @@ impl Maps {
 
 /// Every setting of the decoding, in one place.
 #[derive(Debug, Clone, Serialize)]
-pub struct DecodeParams {
+pub struct DecodeSettings {
     pub q_sigma: f64,
     pub angle_sigma: f64,
     pub width_sigma: f64,
@@ -76,9 +76,9 @@ pub struct DecodeParams {
     pub blur_vectors: bool,
 }
 
-impl DecodeParams {
+impl DecodeSettings {
     pub fn compat() -> Self {
-        DecodeParams {
+        DecodeSettings {
             q_sigma: 2.0,
             angle_sigma: 2.0,
             width_sigma: 1.0,
@@ -90,7 +90,7 @@ impl DecodeParams {
     }
 
     pub fn strict() -> Self {
-        DecodeParams {
+        DecodeSettings {
             blur_vectors: true,
             ..Self::compat()
         }
@@ -334,7 +334,7 @@ pub fn peak_local_max(
 }
 
 /// The rectangles of up to `k` decoded grasps, best first: what the metric scores.
-pub fn decode_rects(maps: &Maps, params: &DecodeParams, k: usize) -> Vec<crate::grasp::Rect> {
+pub fn decode_rects(maps: &Maps, params: &DecodeSettings, k: usize) -> Vec<crate::grasp::Rect> {
     decode(maps, params, k)
         .iter()
         .map(|g| g.grasp.to_rect())
@@ -342,7 +342,7 @@ pub fn decode_rects(maps: &Maps, params: &DecodeParams, k: usize) -> Vec<crate::
 }
 
 /// Decodes up to `k` grasps from the maps, best first.
-pub fn decode(maps: &Maps, params: &DecodeParams, k: usize) -> Vec<ScoredGrasp> {
+pub fn decode(maps: &Maps, params: &DecodeSettings, k: usize) -> Vec<ScoredGrasp> {
     let (h, w) = (maps.height, maps.width);
     if h == 0 || w == 0 {
         return Vec::new();
@@ -458,7 +458,7 @@ mod tests {
                 maps.opening[i] = 0.2;
             }
         }
-        for params in [DecodeParams::compat(), DecodeParams::strict()] {
+        for params in [DecodeSettings::compat(), DecodeSettings::strict()] {
             let g = decode(&maps, &params, 3);
             assert_eq!(g.len(), 1, "one blob, one peak");
             assert_eq!((g[0].grasp.y, g[0].grasp.x), (40.0, 70.0));

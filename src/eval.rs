@@ -18,7 +18,7 @@ use crate::dataset::Dataset;
 use crate::grasp::{Grasp, Rect};
 use crate::loader::ModelInfo;
 pub use crate::metric::ImageResult;
-use crate::metric::{self, MetricParams, Summary, SweepPoint};
+use crate::metric::{self, MetricSettings, Summary, SweepPoint};
 use crate::protocol::Protocol;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -111,9 +111,9 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
 
 /// How to score.
 #[derive(Debug, Clone)]
-pub struct EvalConfig {
+pub struct EvalSettings {
     pub protocol: Protocol,
-    pub metric: MetricParams,
+    pub metric: MetricSettings,
     /// The network input size Jacquard is scored at under `compat`.
     pub jacquard_size: usize,
 }
@@ -121,9 +121,9 @@ pub struct EvalConfig {
 /// The CFRA paper's Jacquard input size, where `compat` scores Jacquard by default.
 pub const JACQUARD_COMPAT_SIZE: usize = 300;
 
-impl EvalConfig {
+impl EvalSettings {
     pub fn new(protocol: Protocol) -> Self {
-        EvalConfig {
+        EvalSettings {
             protocol,
             metric: protocol.metric(),
             jacquard_size: JACQUARD_COMPAT_SIZE,
@@ -195,7 +195,7 @@ impl EvalReport {
     /// them had no prediction.
     pub fn new(
         dataset: &Dataset,
-        config: &EvalConfig,
+        config: &EvalSettings,
         results: &[ImageResult],
         without_predictions: usize,
     ) -> EvalReport {
@@ -244,7 +244,7 @@ impl EvalReport {
 pub fn evaluate(
     dataset: &Dataset,
     predictions: &Predictions,
-    config: &EvalConfig,
+    config: &EvalSettings,
 ) -> Result<(EvalReport, Vec<ImageResult>)> {
     let unknown: Vec<&str> = predictions
         .keys()

@@ -7,6 +7,33 @@
 //!
 //! The library never prints: long work reports through `progress::Progress` (training through
 //! `train::Observer`), results come back as values, and the command line (`src/cli/`) shows them.
+//!
+//! The modules stand on floors, each using only those below it (docs/architecture.md draws them and
+//! says where a new network, dataset format or protocol goes; `tests/layers.rs` enforces them): the
+//! basics (`error`, `files`, `limits`, `grasp`, `input`, ...), `metric` and `decode`, the networks
+//! (`model`) and `npz`, `dataset`, `protocol`, `loader`, `eval`, `pipeline`, `predictor`, `train`,
+//! `visualize`, and `bench` and `reproduce` at the top.
+//!
+//! # Words
+//!
+//! One word a concept, in names and documentation alike:
+//! - *settings*: any bundle of choices that decides what a piece of work does: a user's (flags, TOML)
+//!   or a protocol's or an architecture's. `TrainSettings` (a training's trajectory, one shape for flags,
+//!   TOML and sidecar), `RunSettings` (one training run: those, plus its data, fold and folder),
+//!   `CfraSettings` (CFRA's widths and layout), `GrConvNetSettings`, `NetworkSettings` (which network
+//!   to build: what a sidecar records), `ArchSettings` (what an architecture's authors fixed: loss,
+//!   width target, window), `MetricSettings`, `DecodeSettings`, `EvalSettings`, `ViewSettings` (how a
+//!   sample is viewed), `CacheSettings`, `SplitSettings`, `SynthSettings`, `ReproSettings` (a
+//!   reproduction's TOML) and its `DatasetSettings`, `SyntheticSettings`, `AblationSettings`.
+//! - *preset*: a named `CfraSettings` (`paper`, `tiny`).
+//! - *protocol*: `compat` (what the reference pipelines do) or `strict` (the corrected one).
+//! - *network*: a built model (`GraspNet`); *architecture* (`Arch`): which kind; *variant*: CFRA's
+//!   ablation (`full`, `no-cf`, `no-fr`, `no-ra`).
+//! - *checkpoint*: weights, optimiser moments and sidecar of one moment of a run (`best`, `last`); *run*:
+//!   a training's folder; *published weights*: a baseline's authors' file, loaded without a sidecar.
+//! - *view*: the square window of a picture the network sees; *maps*: its four outputs (q, cos, sin,
+//!   width); *truths*: the annotated positive rectangles as a protocol scores them.
+//! - *stage*: one training of a reproduction with its two evaluations (`reproduce::Stage`).
 
 #![deny(clippy::print_stdout, clippy::print_stderr)]
 

@@ -13,7 +13,7 @@
 //! A prediction matches a truth rectangle when their angles differ by at most the angle threshold modulo pi
 //! and the IoU is strictly greater than the IoU threshold; an image succeeds when any of its top-k
 //! predictions matches any truth. An image whose rectangle pair fails the angle test counts IoU 0 for that
-//! pair, as the reference does. All thresholds live in [`MetricParams`].
+//! pair, as the reference does. All thresholds live in [`MetricSettings`].
 //!
 //! [`score_image`] is the one place an image is decided: every command that scores (eval from a CSV or a
 //! model, training's validation, visualize, bench, reproduce) hands it the image's ranked predicted
@@ -37,7 +37,7 @@ pub const SWEEP_THRESHOLDS: [f64; 4] = [0.25, 0.30, 0.35, 0.40];
 
 /// Every threshold of the metric, in one place.
 #[derive(Debug, Clone, Serialize)]
-pub struct MetricParams {
+pub struct MetricSettings {
     pub iou_mode: IouMode,
     /// A match needs IoU strictly greater than this.
     pub iou_threshold: f64,
@@ -47,10 +47,10 @@ pub struct MetricParams {
     pub top_k: usize,
 }
 
-impl MetricParams {
+impl MetricSettings {
     /// The reference metric: raster IoU > 0.25, angle within pi/6 (the reference writes `np.pi / 6`), top-1.
     pub fn compat() -> Self {
-        MetricParams {
+        MetricSettings {
             iou_mode: IouMode::Raster,
             iou_threshold: 0.25,
             angle_threshold: std::f64::consts::FRAC_PI_6,
@@ -60,7 +60,7 @@ impl MetricParams {
 
     /// The corrected metric: the same thresholds with the exact IoU.
     pub fn strict() -> Self {
-        MetricParams {
+        MetricSettings {
             iou_mode: IouMode::Exact,
             ..Self::compat()
         }
@@ -432,7 +432,7 @@ pub fn iou(a: &Rect, b: &Rect, mode: IouMode) -> f64 {
 }
 
 /// The best angle-gated IoU of `prediction` against any of `truths`.
-pub fn max_iou(prediction: &Prepared, truths: &[Prepared], params: &MetricParams) -> f64 {
+pub fn max_iou(prediction: &Prepared, truths: &[Prepared], params: &MetricSettings) -> f64 {
     truths
         .iter()
         .map(|t| prediction.gated_iou(t, params.angle_threshold))
@@ -441,7 +441,7 @@ pub fn max_iou(prediction: &Prepared, truths: &[Prepared], params: &MetricParams
 
 /// The best angle-gated IoU of an image: over its first `top_k` predictions (the caller orders them best
 /// first) and all truths. The image succeeds at threshold t when this is strictly greater than t.
-pub fn image_best_iou(predictions: &[Rect], truths: &[Prepared], params: &MetricParams) -> f64 {
+pub fn image_best_iou(predictions: &[Rect], truths: &[Prepared], params: &MetricSettings) -> f64 {
     predictions
         .iter()
         .take(params.top_k)
@@ -467,7 +467,7 @@ pub fn score_image(
     image: &str,
     predictions: &[Rect],
     truths: &[Rect],
-    params: &MetricParams,
+    params: &MetricSettings,
 ) -> ImageResult {
     let best_iou = image_best_iou(predictions, &prepare_all(truths, params.iou_mode), params);
     ImageResult {
@@ -631,7 +631,7 @@ mod tests {
 
     #[test]
     fn angle_gate_and_strict_threshold() {
-        let params = MetricParams::strict();
+        let params = MetricSettings::strict();
         let truth = Grasp {
             x: 50.0,
             y: 50.0,
@@ -670,7 +670,7 @@ mod tests {
         let truth = square(0.0, 0.0, 10.0);
         let miss = square(100.0, 100.0, 10.0);
         let truths = prepare_all(&[truth], IouMode::Raster);
-        let mut params = MetricParams::compat();
+        let mut params = MetricSettings::compat();
         assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 0.0);
         params.top_k = 2;
         assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 1.0);

@@ -11,11 +11,11 @@
 
 use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode, decode_rects, Maps, ScoredGrasp};
-use crate::eval::{compat_resized_truths, EvalConfig, EvalReport, ImageResult, Timing};
+use crate::eval::{compat_resized_truths, EvalReport, EvalSettings, ImageResult, Timing};
 use crate::grasp::Rect;
-use crate::metric::{self, MetricParams};
+use crate::metric::{self, MetricSettings};
 use crate::model::GraspNet;
-use crate::pipeline::{load_picture, Example, Framing, ImageFiles, Source, ViewPolicy};
+use crate::pipeline::{load_picture, Example, Framing, ImageFiles, Source, ViewSettings};
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
@@ -54,9 +54,9 @@ impl<'a> Predictor<'a> {
     }
 
     /// How this network's inputs are viewed under `protocol` (no augmentation).
-    pub fn policy(&self, protocol: Protocol) -> ViewPolicy {
-        let recipe = self.net.recipe();
-        ViewPolicy {
+    pub fn view_settings(&self, protocol: Protocol) -> ViewSettings {
+        let recipe = self.net.arch_settings();
+        ViewSettings {
             protocol,
             input_size: self.net.input_size(),
             augment: false,
@@ -82,11 +82,11 @@ impl<'a> Predictor<'a> {
         dataset: &Dataset,
         samples: &[&Sample],
         protocol: Protocol,
-        params: &MetricParams,
+        params: &MetricSettings,
         batch: usize,
         mut visit: impl FnMut(Scored),
     ) -> Result<Timing> {
-        let policy = self.policy(protocol);
+        let policy = self.view_settings(protocol);
         let input = self.net.input();
         let source = self.source;
         let decode_params = protocol.decode();
@@ -133,7 +133,7 @@ impl<'a> Predictor<'a> {
         dataset: &Dataset,
         samples: &[&Sample],
         protocol: Protocol,
-        params: &MetricParams,
+        params: &MetricSettings,
         batch: usize,
     ) -> Result<(Vec<ImageResult>, Timing)> {
         let mut results = Vec::with_capacity(samples.len());
@@ -149,7 +149,7 @@ impl<'a> Predictor<'a> {
         &self,
         dataset: &Dataset,
         ids: &[String],
-        config: &EvalConfig,
+        config: &EvalSettings,
         batch: usize,
     ) -> Result<(EvalReport, Vec<ImageResult>)> {
         let samples = pick(dataset, ids)?;
@@ -169,7 +169,7 @@ impl<'a> Predictor<'a> {
         top_k: usize,
         protocol: Protocol,
     ) -> Result<(Vec<ScoredGrasp>, Maps)> {
-        let policy = self.policy(Protocol::Strict);
+        let policy = self.view_settings(Protocol::Strict);
         let ex = load_picture(files, framing, &[], self.net.input(), &policy, None)?;
         let maps = self
             .maps(std::slice::from_ref(&ex))?

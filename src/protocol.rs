@@ -6,9 +6,9 @@
 //! crops that use no label, and epochs selected on a validation set that is not the test set.
 
 use crate::dataset::{Dataset, Sample};
-use crate::decode::DecodeParams;
+use crate::decode::DecodeSettings;
 use crate::grasp::Rect;
-use crate::metric::MetricParams;
+use crate::metric::MetricSettings;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -22,17 +22,17 @@ pub enum Protocol {
 }
 
 impl Protocol {
-    pub fn metric(self) -> MetricParams {
+    pub fn metric(self) -> MetricSettings {
         match self {
-            Protocol::Compat => MetricParams::compat(),
-            Protocol::Strict => MetricParams::strict(),
+            Protocol::Compat => MetricSettings::compat(),
+            Protocol::Strict => MetricSettings::strict(),
         }
     }
 
-    pub fn decode(self) -> DecodeParams {
+    pub fn decode(self) -> DecodeSettings {
         match self {
-            Protocol::Compat => DecodeParams::compat(),
-            Protocol::Strict => DecodeParams::strict(),
+            Protocol::Compat => DecodeSettings::compat(),
+            Protocol::Strict => DecodeSettings::strict(),
         }
     }
 

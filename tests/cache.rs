@@ -8,8 +8,8 @@ mod common;
 use cfra::dataset::{Dataset, FormatChoice};
 use cfra::input::Input;
 use cfra::input::{Normalisation, WIDTH_SCALE};
-use cfra::pipeline::cache::{self, Cache, CacheSpec};
-use cfra::pipeline::{load_example, ViewPolicy};
+use cfra::pipeline::cache::{self, Cache, CacheSettings};
+use cfra::pipeline::{load_example, ViewSettings};
 use cfra::progress::Quiet;
 use cfra::Protocol;
 use common::*;
@@ -33,8 +33,8 @@ fn synth(dir: &Path, layout: &str, images: usize) -> Dataset {
     Dataset::open(&ds, FormatChoice::Auto).unwrap()
 }
 
-fn policy(protocol: Protocol, size: usize) -> ViewPolicy {
-    ViewPolicy {
+fn policy(protocol: Protocol, size: usize) -> ViewSettings {
+    ViewSettings {
         protocol,
         input_size: size,
         augment: false,
@@ -56,7 +56,7 @@ fn records_give_the_examples_the_pictures_give() {
         (&jacquard, Protocol::Strict, Input::Depth),
     ] {
         let policy = policy(protocol, 64);
-        let spec = CacheSpec::of(dataset.format.framing(), input, &policy);
+        let spec = CacheSettings::of(dataset.format.framing(), input, &policy);
         let path = dir.path().join("c.cache");
         let summary = cache::write(dataset, &spec, &path, true, &Quiet).unwrap();
         assert_eq!(summary.samples, dataset.samples.len());
@@ -91,13 +91,13 @@ fn a_cache_that_does_not_fit_the_run_is_refused_naming_why() {
     let dataset = synth(dir.path(), "cornell", 4);
     let all: Vec<_> = dataset.samples.iter().collect();
     let compat = policy(Protocol::Compat, 48);
-    let spec = CacheSpec::of(dataset.format.framing(), Input::Rgb, &compat);
+    let spec = CacheSettings::of(dataset.format.framing(), Input::Rgb, &compat);
     let path = dir.path().join("c.cache");
     cache::write(&dataset, &spec, &path, false, &Quiet).unwrap();
     let e = cache::write(&dataset, &spec, &path, false, &Quiet).unwrap_err();
     assert!(e.to_string().contains("`overwrite`"), "{e}");
     let c = Cache::open(&path).unwrap();
-    let refused = |input: Input, policy: &ViewPolicy, dataset: &Dataset| {
+    let refused = |input: Input, policy: &ViewSettings, dataset: &Dataset| {
         let all: Vec<_> = dataset.samples.iter().collect();
         c.check(dataset, &all, input, policy)
             .unwrap_err()
@@ -109,7 +109,7 @@ fn a_cache_that_does_not_fit_the_run_is_refused_naming_why() {
     assert!(e.contains("strict crops"), "{e}");
     let e = refused(Input::Rgb, &policy(Protocol::Compat, 64), &dataset);
     assert!(e.contains("at 64"), "{e}");
-    let augmenting = ViewPolicy {
+    let augmenting = ViewSettings {
         augment: true,
         ..compat.clone()
     };

@@ -5,8 +5,8 @@
 
 mod common;
 
-use cfra::dataset::split::{make_split, shuffled_indices, SplitConfig, SplitMode};
-use cfra::dataset::synth::{generate, Layout, SynthConfig};
+use cfra::dataset::split::{make_split, shuffled_indices, SplitMode, SplitSettings};
+use cfra::dataset::synth::{generate, Layout, SynthSettings};
 use cfra::dataset::{check, images, Dataset, Format, FormatChoice};
 use cfra::progress::Quiet;
 use common::*;
@@ -15,7 +15,7 @@ use std::fs;
 use std::path::Path;
 
 fn synth(dir: &Path, layout: Layout, images: usize, seed: u64, point_clouds: bool) {
-    let cfg = SynthConfig {
+    let cfg = SynthSettings {
         layout,
         images,
         seed,
@@ -267,7 +267,7 @@ fn splits_on_a_synthetic_dataset() {
     let a = tempfile::tempdir().unwrap();
     generate(
         a.path(),
-        &SynthConfig {
+        &SynthSettings {
             layout: Layout::Cornell,
             images: 40,
             seed: 2,
@@ -281,7 +281,7 @@ fn splits_on_a_synthetic_dataset() {
     let objects = cfra::dataset::split::find_object_map(&d, None)
         .unwrap()
         .expect("objects.csv");
-    let cfg = |mode, folds| SplitConfig {
+    let cfg = |mode, folds| SplitSettings {
         mode,
         folds,
         seed: 123,

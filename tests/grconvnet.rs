@@ -10,7 +10,7 @@ use candle_core::{DType, Device, Tensor};
 use cfra::dataset::{Dataset, FormatChoice};
 use cfra::input::{Input, Normalisation};
 use cfra::model::grconvnet::GrConvNet;
-use cfra::pipeline::{load_example, ViewPolicy};
+use cfra::pipeline::{load_example, ViewSettings};
 use cfra::Protocol;
 use common::*;
 
@@ -22,7 +22,7 @@ struct Published {
     /// `reference-decisions.json`.
     decisions: serde_json::Value,
     /// The authors' compat input: label-centred 224 crop, one RGB mean.
-    policy: ViewPolicy,
+    policy: ViewSettings,
 }
 
 fn published() -> Option<Published> {
@@ -40,7 +40,7 @@ fn published() -> Option<Published> {
         &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
     )
     .unwrap();
-    let policy = ViewPolicy {
+    let policy = ViewSettings {
         protocol: Protocol::Compat,
         input_size: 224,
         augment: false,

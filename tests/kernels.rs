@@ -316,7 +316,7 @@ fn assert_same_gradients(
 
 #[test]
 fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
-    let config = net::Config::tiny();
+    let config = net::CfraSettings::tiny();
     for variant in Variant::ALL {
         let (model, varmap) = net::build(&config, variant, Input::Rgb, 3, &Device::Cpu).unwrap();
         let x = random(&[2, 3, 112, 112], 8);
@@ -338,8 +338,8 @@ fn the_network_gives_the_same_maps_and_gradients_on_both_paths() {
 /// normalisation removes it, its gradient is zero) and adds it to the running mean.
 #[test]
 fn gr_convnet_gives_the_same_maps_gradients_and_statistics_on_both_paths() {
-    use cfra::model::grconvnet::{self, GrConfig};
-    let config = GrConfig {
+    use cfra::model::grconvnet::{self, GrConvNetSettings};
+    let config = GrConvNetSettings {
         input_channels: 4,
         channel_size: 8,
     };

@@ -5,15 +5,15 @@ use candle_core::{DType, Device, Tensor};
 use cfra::input::Input;
 use cfra::loader::checkpoint;
 use cfra::model::cfra as net;
-use cfra::model::{Config, Variant};
+use cfra::model::{CfraSettings, Variant};
 use cfra::train::adam;
 
 #[test]
 fn every_variant_and_input_gives_four_maps_of_the_input_size() {
     let dev = Device::Cpu;
-    let cfg = Config {
+    let cfg = CfraSettings {
         input_size: 64,
-        ..Config::tiny()
+        ..CfraSettings::tiny()
     };
     for variant in Variant::ALL {
         for input in [Input::Rgb, Input::Depth, Input::Rgbd] {
@@ -28,9 +28,9 @@ fn every_variant_and_input_gives_four_maps_of_the_input_size() {
 #[test]
 fn every_parameter_gets_a_finite_nonzero_gradient() {
     let dev = Device::Cpu;
-    let cfg = Config {
+    let cfg = CfraSettings {
         input_size: 64,
-        ..Config::tiny()
+        ..CfraSettings::tiny()
     };
     for variant in Variant::ALL {
         let (net, varmap) = net::build(&cfg, variant, Input::Rgb, 3, &dev).unwrap();
@@ -59,9 +59,9 @@ fn every_parameter_gets_a_finite_nonzero_gradient() {
 #[test]
 fn deterministic_initialisation_and_checkpoint_round_trip() {
     let dev = Device::Cpu;
-    let cfg = Config {
+    let cfg = CfraSettings {
         input_size: 64,
-        ..Config::tiny()
+        ..CfraSettings::tiny()
     };
     let x = Tensor::randn(0f32, 1f32, (1, 3, 64, 64), &dev).unwrap();
     let (a, va) = net::build(&cfg, Variant::Full, Input::Rgb, 9, &dev).unwrap();

@@ -8,9 +8,9 @@
 
 mod common;
 
-use cfra::dataset::synth::{generate, Layout, SynthConfig};
+use cfra::dataset::synth::{generate, Layout, SynthSettings};
 use cfra::dataset::{check, pcd, Dataset, FormatChoice};
-use cfra::eval::{evaluate, read_predictions, EvalConfig};
+use cfra::eval::{evaluate, read_predictions, EvalSettings};
 use cfra::progress::Quiet;
 use cfra::Protocol;
 use common::*;
@@ -60,7 +60,7 @@ fn dataset_check_and_eval_equal_their_serial_runs() {
         for protocol in [Protocol::Compat, Protocol::Strict] {
             let (ea, eb) = serial_and_parallel(|| {
                 let (report, results) =
-                    evaluate(&a, &predictions, &EvalConfig::new(protocol)).unwrap();
+                    evaluate(&a, &predictions, &EvalSettings::new(protocol)).unwrap();
                 (serde_json::to_string(&report).unwrap(), results)
             });
             assert_eq!(ea, eb, "{name} {protocol}: eval");
@@ -73,7 +73,7 @@ fn dataset_check_and_eval_equal_their_serial_runs() {
 fn synthetic_generation_and_depth_images_equal_their_serial_runs() {
     let dirs = [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()];
     for (dir, threads) in dirs.iter().zip([1, 4]) {
-        let cfg = SynthConfig {
+        let cfg = SynthSettings {
             layout: Layout::Cornell,
             images: 3,
             seed: 11,

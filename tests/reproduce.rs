@@ -264,7 +264,7 @@ fn every_shipped_configuration_parses_and_names_what_it_trains() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let text = fs::read_to_string(&path).unwrap();
-            let cfg = cfra::reproduce::ReproConfig::parse(&text, &path)
+            let cfg = cfra::reproduce::ReproSettings::parse(&text, &path)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!cfg.datasets().is_empty(), "{}", path.display());
             names.push(path.file_name().unwrap().to_string_lossy().to_string());
@@ -275,7 +275,7 @@ fn every_shipped_configuration_parses_and_names_what_it_trains() {
     // cornell-80 trains the three networks on the real samples beside the repository.
     let path = dir.join("cornell-80.toml");
     let cfg =
-        cfra::reproduce::ReproConfig::parse(&fs::read_to_string(&path).unwrap(), &path).unwrap();
+        cfra::reproduce::ReproSettings::parse(&fs::read_to_string(&path).unwrap(), &path).unwrap();
     use cfra::model::Arch;
     assert_eq!(cfg.baselines, [Arch::GrConvNet, Arch::GgCnn]);
     let data = dir.join(cfg.cornell.as_ref().unwrap().path.as_ref().unwrap());

@@ -102,7 +102,7 @@ proptest! {
             let _ = cfra::dataset::images::read_depth_tiff(&path);
         }
         let text = String::from_utf8_lossy(&bytes);
-        let _ = cfra::reproduce::ReproConfig::parse(&text, Path::new("c.toml"));
+        let _ = cfra::reproduce::ReproSettings::parse(&text, Path::new("c.toml"));
     }
 
     #[test]

@@ -8,14 +8,14 @@ use candle_core::{Device, Tensor};
 use cfra::input::Input;
 use cfra::loader::checkpoint::{self, Sidecar};
 use cfra::model::cfra as net;
-use cfra::model::{Config, FrLayout, Variant};
+use cfra::model::{CfraSettings, FrLayout, Variant};
 use common::python_has;
 use std::path::Path;
 use std::process::Command;
 
-fn sidecar(config: &Config, variant: Variant, input: Input) -> Sidecar {
+fn sidecar(config: &CfraSettings, variant: Variant, input: Input) -> Sidecar {
     Sidecar {
-        network: cfra::model::NetworkSpec {
+        network: cfra::model::NetworkSettings {
             arch: cfra::model::Arch::Cfra,
             config: config.clone(),
             variant,
@@ -85,9 +85,9 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
         .map(|v| (v, FrLayout::Eq5))
         .chain([(Variant::Full, FrLayout::SeparablePair)]);
     for (k, (variant, fr)) in cases.enumerate() {
-        let config = Config {
+        let config = CfraSettings {
             fr,
-            ..Config::tiny()
+            ..CfraSettings::tiny()
         };
         let s = config.input_size;
         let input = if k == 3 { Input::Rgbd } else { Input::Rgb };
@@ -139,18 +139,18 @@ fn gr_convnet_twin_gives_the_same_maps_both_ways() {
     if !python_has("torch, safetensors, numpy") {
         return;
     }
-    use cfra::model::{Arch, NetworkSpec};
+    use cfra::model::{Arch, NetworkSettings};
     let dir = tempfile::tempdir().unwrap();
     let dev = Device::Cpu;
     for (k, input) in [Input::Rgbd, Input::Rgb, Input::Depth]
         .into_iter()
         .enumerate()
     {
-        let config = Config {
+        let config = CfraSettings {
             input_size: 64,
-            ..Config::tiny()
+            ..CfraSettings::tiny()
         };
-        let spec = NetworkSpec {
+        let spec = NetworkSettings {
             arch: Arch::GrConvNet,
             config: config.clone(),
             variant: Variant::Full,
@@ -197,15 +197,15 @@ fn gg_cnn_twins_give_the_same_maps() {
     if !python_has("torch, safetensors, numpy") {
         return;
     }
-    use cfra::model::{Arch, NetworkSpec};
+    use cfra::model::{Arch, NetworkSettings};
     let dir = tempfile::tempdir().unwrap();
     let dev = Device::Cpu;
-    let config = Config {
+    let config = CfraSettings {
         input_size: 96,
-        ..Config::tiny()
+        ..CfraSettings::tiny()
     };
     for arch in [Arch::GgCnn, Arch::GgCnn2] {
-        let spec = NetworkSpec {
+        let spec = NetworkSettings {
             arch,
             config: config.clone(),
             variant: Variant::Full,

@@ -1,7 +1,7 @@
 //! `cfra bench`: print the speed figures (medians) as a table or JSON.
 
 use cfra::bench;
-use cfra::model::{Arch, Config, Variant};
+use cfra::model::{Arch, CfraSettings, Variant};
 use cfra::train::TrainSettings;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -54,11 +54,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .scratch
         .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
     // The preset is checked before any timing, also with --no-model.
-    Config::preset(&args.preset).map_err(anyhow::Error::msg)?;
+    CfraSettings::preset(&args.preset).map_err(anyhow::Error::msg)?;
     let device = args.device.open()?;
     let data = bench::data(&scratch)?;
-    let mut models = bench::model_sizes(&Config::paper())?;
-    models.extend(bench::model_sizes(&Config::tiny())?);
+    let mut models = bench::model_sizes(&CfraSettings::paper())?;
+    models.extend(bench::model_sizes(&CfraSettings::tiny())?);
     let mut speed = Vec::new();
     let gemm_gflops = (!args.no_model).then(bench::gemm_gflops);
     if !args.no_model {
@@ -75,7 +75,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             ..TrainSettings::default()
         };
         for variant in variants {
-            let spec = settings.spec(variant).map_err(anyhow::Error::msg)?;
+            let spec = settings
+                .network_settings(variant)
+                .map_err(anyhow::Error::msg)?;
             speed.push(bench::model_speed(&spec, args.runs, &device, args.batch)?);
         }
     }

@@ -3,7 +3,7 @@
 use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
 use cfra::input::Input;
-use cfra::pipeline::cache::{self, CacheSpec};
+use cfra::pipeline::cache::{self, CacheSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -139,7 +139,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             cfra::output::check_not_input(("-o", &output), &[("DIR", &dir)])?;
             let dataset = Dataset::open(&dir, format)
                 .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
-            let spec = CacheSpec::new(dataset.format.framing(), input, size, protocol, window);
+            let spec = CacheSettings::new(dataset.format.framing(), input, size, protocol, window);
             let started = std::time::Instant::now();
             let summary = super::with_threads(jobs, || {
                 cache::write(

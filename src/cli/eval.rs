@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use cfra::dataset::{Dataset, FormatChoice};
-use cfra::eval::{self, EvalConfig};
+use cfra::eval::{self, EvalSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -79,7 +79,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     }
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
-    let mut config = EvalConfig::new(args.protocol);
+    let mut config = EvalSettings::new(args.protocol);
     config.metric = config.metric.with_angle_deg(args.angle_threshold);
     config.metric.iou_threshold = args.iou_threshold;
     config.metric.top_k = args.top_k.max(1);
@@ -165,7 +165,7 @@ fn run_model(
     args: &EvalArgs,
     model: &std::path::Path,
     dataset: &Dataset,
-    config: &EvalConfig,
+    config: &EvalSettings,
 ) -> anyhow::Result<ExitCode> {
     let device = args.device.open()?;
     let ids: Vec<String> = match &args.split {
@@ -183,7 +183,7 @@ fn run_model(
         Some(path) => {
             let cache = cfra::pipeline::cache::Cache::open(path)?;
             let samples = cfra::predictor::pick(dataset, &ids)?;
-            let policy = predictor.policy(config.protocol);
+            let policy = predictor.view_settings(config.protocol);
             cache.check(dataset, &samples, net.input(), &policy)?;
             Some(cache)
         }

@@ -1,4 +1,5 @@
-//! Command-line parsing: one file a subcommand, each turning its flags into the library's config structs.
+//! Command-line parsing: one file a subcommand, each turning its flags into the library's settings; the
+//! flags several commands share are clap groups written once (`flags`, `network`).
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

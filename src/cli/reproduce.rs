@@ -4,7 +4,7 @@ use anyhow::{bail, Context};
 use cfra::dataset::split::Split;
 use cfra::dataset::Dataset;
 use cfra::model::Variant;
-use cfra::reproduce::{self, report, ReproConfig};
+use cfra::reproduce::{self, report, ReproSettings};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,7 +39,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     if let Some(config) = &args.config {
         cfra::output::check_not_input(("-o", &args.out.output), &[("--config", config)])?;
     }
-    let cfg = ReproConfig::parse(&text, &origin)?;
+    let cfg = ReproSettings::parse(&text, &origin)?;
     let device = args.device.open()?;
     let outcome = reproduce::run(
         &cfg,

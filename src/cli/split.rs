@@ -1,7 +1,7 @@
 //! `cfra split`: write a split file.
 
 use anyhow::Context;
-use cfra::dataset::split::{self, SplitConfig, SplitMode};
+use cfra::dataset::split::{self, SplitMode, SplitSettings};
 use cfra::dataset::{Dataset, FormatChoice};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,7 +46,7 @@ pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let cfg = SplitConfig {
+    let cfg = SplitSettings {
         mode: args.mode,
         folds: args.folds,
         seed: args.seed,

@@ -1,6 +1,6 @@
 //! `cfra synth`: generate a synthetic dataset in the Cornell or Jacquard layout.
 
-use cfra::dataset::synth::{self, Layout, SynthConfig};
+use cfra::dataset::synth::{self, Layout, SynthSettings};
 use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
@@ -25,7 +25,7 @@ pub struct SynthArgs {
 }
 
 pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
-    let cfg = SynthConfig {
+    let cfg = SynthSettings {
         layout: args.layout,
         images: args.images,
         seed: args.seed,

@@ -3,7 +3,7 @@
 use cfra::model::{Arch, FrLayout, Variant};
 
 use cfra::input::Input;
-use cfra::train::{self, TrainConfig, TrainSettings};
+use cfra::train::{self, RunSettings, TrainSettings};
 use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -72,7 +72,9 @@ impl TrainOptions {
             channel_size: self.channel_size,
             dropout: self.dropout,
         };
-        settings.spec(Variant::Full).map_err(anyhow::Error::msg)?;
+        settings
+            .network_settings(Variant::Full)
+            .map_err(anyhow::Error::msg)?;
         Ok(settings)
     }
 }
@@ -117,7 +119,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         &[("--dataset", &args.dataset), ("--split", &args.split)],
     )?;
     let settings = args.options.settings()?;
-    let cfg = TrainConfig {
+    let cfg = RunSettings {
         dataset: args.dataset,
         split: args.split,
         fold: args.fold,

@@ -115,7 +115,7 @@ impl std::str::FromStr for SplitMode {
 
 /// What to split and how.
 #[derive(Debug, Clone)]
-pub struct SplitConfig {
+pub struct SplitSettings {
     pub mode: SplitMode,
     pub folds: usize,
     pub seed: u32,
@@ -179,7 +179,7 @@ fn blocks(n: usize, k: usize) -> Vec<std::ops::Range<usize>> {
 pub fn make_split(
     dataset: &Dataset,
     objects: Option<&BTreeMap<String, String>>,
-    cfg: &SplitConfig,
+    cfg: &SplitSettings,
 ) -> Result<Split> {
     let ids: Vec<&str> = dataset.samples.iter().map(|s| s.id.as_str()).collect();
     let n = ids.len();

@@ -49,7 +49,7 @@ impl std::str::FromStr for Layout {
 }
 
 #[derive(Debug, Clone)]
-pub struct SynthConfig {
+pub struct SynthSettings {
     pub layout: Layout,
     pub images: usize,
     pub seed: u64,
@@ -74,7 +74,7 @@ pub struct SynthSummary {
 /// else is removed.
 pub fn generate_into(
     out: &Path,
-    cfg: &SynthConfig,
+    cfg: &SynthSettings,
     overwrite: bool,
     progress: &dyn Progress,
 ) -> Result<SynthSummary> {
@@ -422,7 +422,7 @@ pub fn is_generated(dir: &Path) -> bool {
 }
 
 /// Generates the dataset under `out`.
-pub fn generate(out: &Path, cfg: &SynthConfig, progress: &dyn Progress) -> Result<SynthSummary> {
+pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Result<SynthSummary> {
     crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "images")?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let (poses, scale) = match cfg.layout {
@@ -489,7 +489,7 @@ fn write_cornell_image(
     k: usize,
     object: &Object,
     rng: &mut Rng,
-    cfg: &SynthConfig,
+    cfg: &SynthSettings,
 ) -> Result<(usize, usize)> {
     let (w, h) = (pcd::CORNELL_WIDTH, pcd::CORNELL_HEIGHT);
     let table_m = rng.uniform(0.6, 0.75);
@@ -553,7 +553,7 @@ fn write_jacquard_view(
     view: usize,
     object: &Object,
     rng: &mut Rng,
-    cfg: &SynthConfig,
+    cfg: &SynthSettings,
 ) -> Result<(usize, usize)> {
     let size = 1024;
     let table_m = rng.uniform(1.4, 1.6);

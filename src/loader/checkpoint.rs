@@ -12,7 +12,7 @@
 //! one) before a run resumes. The layout of a settled run is the plain `stem.safetensors`,
 //! `stem.optim.safetensors`, `stem.json` that the PyTorch twin reads.
 
-use crate::model::{Config, GraspNet, NetworkSpec};
+use crate::model::{CfraSettings, GraspNet, NetworkSettings};
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 pub struct Sidecar {
     /// The network (`arch`, `config`, `variant`, `input`, `channel_size`, `dropout` at the top level).
     #[serde(flatten)]
-    pub network: NetworkSpec,
+    pub network: NetworkSettings,
     pub protocol: crate::Protocol,
     /// Fingerprint of the split's dataset.
     pub split_dataset: String,
@@ -205,7 +205,7 @@ pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
 
 /// Bounds the network sizes a sidecar may ask for (a hostile file must not make the tool allocate
 /// without bound): every width in `1..=MAX_CHANNELS`, the input size as `--input-size` allows.
-pub fn check_config(config: &Config) -> std::result::Result<(), String> {
+pub fn check_config(config: &CfraSettings) -> std::result::Result<(), String> {
     use crate::limits::MAX_CHANNELS;
     for (name, value) in [
         ("stem", config.stem),
@@ -311,9 +311,9 @@ mod tests {
             Tensor::full(value as f32, (2, 2), &Device::Cpu).unwrap(),
         )]);
         let sidecar = Sidecar {
-            network: NetworkSpec {
+            network: NetworkSettings {
                 arch: crate::model::Arch::Cfra,
-                config: Config::tiny(),
+                config: CfraSettings::tiny(),
                 variant: crate::model::Variant::Full,
                 input: crate::input::Input::Rgb,
                 channel_size: None,
@@ -416,11 +416,11 @@ mod tests {
 
     #[test]
     fn hostile_network_sizes_are_refused() {
-        let mut c = Config::tiny();
+        let mut c = CfraSettings::tiny();
         assert!(check_config(&c).is_ok());
         c.memory = usize::MAX;
         assert!(check_config(&c).unwrap_err().contains("config.memory"));
-        let mut c = Config::tiny();
+        let mut c = CfraSettings::tiny();
         c.input_size = 1 << 40;
         assert!(check_config(&c).unwrap_err().contains("config.input_size"));
     }

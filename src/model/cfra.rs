@@ -19,7 +19,7 @@
 //!   memory slots) added back through a 1x1 convolution, residual block;
 //! - two 4x4 stride-2 transposed convolutions back to S x S, and four 1x1 heads.
 //!
-//! Channel widths are not in the paper; they are chosen in [`Config`] (see docs/model.md).
+//! Channel widths are not in the paper; they are chosen in [`CfraSettings`] (see docs/model.md).
 //!
 //! Ablation variants replace a module: `no-cf` keeps only the coarse branch as the stem, `no-fr` and
 //! `no-ra` use the identity where the FR layers or the RA module were. Parameter names (`vb.pp` paths) are
@@ -72,9 +72,9 @@ impl std::str::FromStr for Variant {
     }
 }
 
-/// Channel widths and sizes; presets [`Config::paper`] and [`Config::tiny`].
+/// Channel widths and sizes; presets [`CfraSettings::paper`] and [`CfraSettings::tiny`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Config {
+pub struct CfraSettings {
     pub preset: String,
     /// Channels of the first convolution of each CF branch.
     pub stem: usize,
@@ -131,10 +131,10 @@ impl std::str::FromStr for FrLayout {
     }
 }
 
-impl Config {
+impl CfraSettings {
     /// The widths used to reproduce the paper (its channel widths are not published).
     pub fn paper() -> Self {
-        Config {
+        CfraSettings {
             preset: "paper".into(),
             stem: 16,
             cf: 32,
@@ -149,7 +149,7 @@ impl Config {
 
     /// A small network for tests and quick runs.
     pub fn tiny() -> Self {
-        Config {
+        CfraSettings {
             preset: "tiny".into(),
             stem: 8,
             cf: 12,
@@ -268,7 +268,7 @@ struct CoarseToFine {
 }
 
 impl CoarseToFine {
-    fn new(cin: usize, cfg: &Config, with_fine: bool, vb: VarBuilder) -> Result<Self> {
+    fn new(cin: usize, cfg: &CfraSettings, with_fine: bool, vb: VarBuilder) -> Result<Self> {
         let fine = if with_fine {
             Some((
                 ConvBn::plain(cin, cfg.stem, 5, 1, vb.pp("fine1"))?,
@@ -481,7 +481,7 @@ impl Block for Up {
 /// The whole network.
 #[derive(Debug, Clone)]
 pub struct Cfra {
-    pub config: Config,
+    pub config: CfraSettings,
     pub variant: Variant,
     pub input: Input,
     cf: CoarseToFine,
@@ -494,7 +494,12 @@ pub struct Cfra {
 }
 
 impl Cfra {
-    pub fn new(config: &Config, variant: Variant, input: Input, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        config: &CfraSettings,
+        variant: Variant,
+        input: Input,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let c = config;
         let fr = if variant == Variant::NoFr {
             Vec::new()
@@ -579,7 +584,7 @@ pub fn parameter_count(varmap: &candle_nn::VarMap) -> usize {
 
 /// Multiply-accumulate count of one forward pass, counted from the layer shapes (convolutions, transposed
 /// convolutions and the attention's matrix products; normalisations and activations left out).
-pub fn forward_macs(config: &Config, variant: Variant, input: Input) -> u64 {
+pub fn forward_macs(config: &CfraSettings, variant: Variant, input: Input) -> u64 {
     let c = config;
     let s = config.input_size as u64;
     let conv = |cin: usize, cout: usize, k: usize, out_side: u64, groups: usize| {
@@ -622,7 +627,7 @@ pub fn forward_macs(config: &Config, variant: Variant, input: Input) -> u64 {
 
 /// Builds a network on a fresh var map initialised deterministically from `seed`.
 pub fn build(
-    config: &Config,
+    config: &CfraSettings,
     variant: Variant,
     input: Input,
     seed: u64,

@@ -250,8 +250,8 @@ impl super::GraspNet for GgCnn {
     }
     /// Its authors' loss (`compute_loss`: the four mean squared errors, unweighted), width target
     /// opening / 150, and their 300-pixel Cornell window.
-    fn recipe(&self) -> super::Recipe {
-        super::Recipe {
+    fn arch_settings(&self) -> super::ArchSettings {
+        super::ArchSettings {
             loss: super::LossKind::SquaredError,
             loss_weights: [1.0; 4],
             target_width: super::TargetWidth::UNIFORM,

@@ -26,7 +26,7 @@ use candle_nn::{
 
 /// Sizes of a GR-ConvNet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct GrConfig {
+pub struct GrConvNetSettings {
     /// Input channels: 1 (depth), 3 (RGB) or 4 (depth, R, G, B, in the authors' order).
     pub input_channels: usize,
     pub channel_size: usize,
@@ -69,7 +69,7 @@ impl ResidualBlock {
 /// The network.
 #[derive(Debug, Clone)]
 pub struct GrConvNet {
-    pub config: GrConfig,
+    pub config: GrConvNetSettings,
     /// The input size it is run at (it is fully convolutional; its authors' Cornell setting is 224).
     pub input_size: usize,
     /// The probability of dropping a feature before each head in training (0: none).
@@ -90,7 +90,7 @@ pub struct GrConvNet {
 }
 
 impl GrConvNet {
-    pub fn new(config: GrConfig, vb: VarBuilder) -> Result<Self> {
+    pub fn new(config: GrConvNetSettings, vb: VarBuilder) -> Result<Self> {
         let c = config.channel_size;
         let bn = |n: usize, name: &str| batch_norm(n, BatchNormConfig::default(), vb.pp(name));
         let down = Conv2dConfig {
@@ -153,10 +153,10 @@ impl GrConvNet {
     }
 
     /// Reads the sizes from a weight file's tensors (`conv1.weight` is (C, input channels, 9, 9)).
-    pub fn config_of(vb: &VarBuilder) -> Option<GrConfig> {
+    pub fn config_of(vb: &VarBuilder) -> Option<GrConvNetSettings> {
         let w = vb.get_unchecked("conv1.weight").ok()?;
         let (c, cin, kh, kw) = w.dims4().ok()?;
-        (kh == 9 && kw == 9).then_some(GrConfig {
+        (kh == 9 && kw == 9).then_some(GrConvNetSettings {
             input_channels: cin,
             channel_size: c,
         })
@@ -238,7 +238,7 @@ fn dropout_mask(
 /// do (`nn.init.xavier_uniform_` on every convolution and transposed convolution weight; biases as
 /// PyTorch's default, uniform within 1 / sqrt(fan in); batch norms 1 and 0, running statistics 0 and 1).
 pub fn build(
-    config: GrConfig,
+    config: GrConvNetSettings,
     input_size: usize,
     dropout: f64,
     seed: u64,
@@ -333,8 +333,8 @@ impl super::GraspNet for GrConvNet {
     }
     /// The authors' loss (the four smooth L1 terms unweighted) and their width target: the opening over
     /// half the output size (corrected: over the width scale that decoding multiplies by).
-    fn recipe(&self) -> super::Recipe {
-        super::Recipe {
+    fn arch_settings(&self) -> super::ArchSettings {
+        super::ArchSettings {
             loss: super::LossKind::SmoothL1,
             loss_weights: [1.0; 4],
             target_width: super::TargetWidth {

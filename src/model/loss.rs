@@ -1,5 +1,5 @@
 //! The training loss: a per-map loss of each of the four output maps (quality, cos 2θ, sin 2θ, opening)
-//! against its target, weighted and summed; the network's `Recipe` says which loss and weights. Smooth
+//! against its target, weighted and summed; the network's `ArchSettings` says which loss and weights. Smooth
 //! L1 (beta 1; CFRA, GR-ConvNet) is one fused op on the CPU (`kernels::smooth_l1_means`;
 //! `Kernels::Candle` gives candle's tensor ops, the reference the fused kernel is tested against); the
 //! squared error (GG-CNN) is candle's ops.

@@ -2,7 +2,7 @@
 //! variants), [`grconvnet`] (the GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines),
 //! [`GraspNet`] (what training and evaluation need of any of them), [`init`] (deterministic
 //! initialisation), [`loss`], [`kernels`] (the CPU kernels they run on). This layer knows no dataset,
-//! pipeline or protocol: a network states what it does both ways a protocol may ask ([`Recipe`]) and the
+//! pipeline or protocol: a network states what it does both ways a protocol may ask ([`ArchSettings`]) and the
 //! caller chooses. Files of weights belong to the loader (`loader`), the optimiser and a run's
 //! settings to training (`train`).
 
@@ -15,7 +15,7 @@ pub mod loss;
 
 use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use candle_core::{Result, Tensor};
-pub use cfra::{Cfra, Config, FrLayout, Variant};
+pub use cfra::{Cfra, CfraSettings, FrLayout, Variant};
 use serde::{Deserialize, Serialize};
 
 /// The architectures `cfra` builds, trains and loads.
@@ -73,12 +73,12 @@ impl std::fmt::Display for Arch {
 /// What builds a network: what a checkpoint's sidecar records of it (its fields sit at the sidecar's
 /// top level).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct NetworkSpec {
+pub struct NetworkSettings {
     /// The architecture (absent in checkpoints from before baselines were trained: CFRA).
     #[serde(default)]
     pub arch: Arch,
     /// CFRA's widths and layout; for every architecture the input size and the RGB centring.
-    pub config: Config,
+    pub config: CfraSettings,
     /// CFRA's ablation variant (`full` for other architectures).
     pub variant: Variant,
     pub input: Input,
@@ -89,7 +89,7 @@ pub struct NetworkSpec {
     pub dropout: Option<f64>,
 }
 
-impl NetworkSpec {
+impl NetworkSettings {
     /// The network, its variables initialised from `seed` as its architecture's authors do.
     pub fn build(
         &self,
@@ -103,7 +103,7 @@ impl NetworkSpec {
                 Ok((Box::new(net), varmap))
             }
             Arch::GrConvNet => {
-                let config = grconvnet::GrConfig {
+                let config = grconvnet::GrConvNetSettings {
                     input_channels: self.input.channels(),
                     channel_size: self.channel_size.unwrap_or(grconvnet::DEFAULT_CHANNEL_SIZE),
                 };
@@ -134,7 +134,7 @@ pub enum LossKind {
 /// cos, sin, width), the opening a width target of 1 stands for, and the side of the window cropped
 /// from a Cornell-style image (before resampling to the input size).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Recipe {
+pub struct ArchSettings {
     pub loss: LossKind,
     pub loss_weights: [f64; 4],
     pub target_width: TargetWidth,
@@ -173,7 +173,7 @@ pub trait GraspNet {
     /// The maps in training mode (batch statistics; any noise the network trains with, such as
     /// GR-ConvNet's dropout, drawn from `noise_seed`, so a resumed run draws the same).
     fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor>;
-    fn recipe(&self) -> Recipe;
+    fn arch_settings(&self) -> ArchSettings;
 }
 
 impl GraspNet for Cfra {
@@ -196,8 +196,8 @@ impl GraspNet for Cfra {
         self.forward_t(x, true)
     }
     /// The paper's loss weights (Q 1.2) and the reference's width scale.
-    fn recipe(&self) -> Recipe {
-        Recipe {
+    fn arch_settings(&self) -> ArchSettings {
+        ArchSettings {
             loss: LossKind::SmoothL1,
             loss_weights: loss::CFRA_WEIGHTS,
             target_width: TargetWidth::UNIFORM,

@@ -22,7 +22,7 @@
 //! file is written beside its final name and renamed into place when complete.
 
 use super::{
-    example, normalise, resampled, to_8_bits, Example, ImageFiles, Input, View, ViewPolicy,
+    example, normalise, resampled, to_8_bits, Example, ImageFiles, Input, View, ViewSettings,
     CORNELL_CROP,
 };
 use crate::dataset::{Dataset, Framing, Problem, Sample};
@@ -46,7 +46,7 @@ const CHUNK: usize = 64;
 
 /// What views a cache holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CacheSpec {
+pub struct CacheSettings {
     pub input: Input,
     pub size: usize,
     /// For Cornell-style crops: the protocol whose window was cropped, and its side in image pixels
@@ -54,7 +54,7 @@ pub struct CacheSpec {
     pub crop: Option<(Protocol, usize)>,
 }
 
-impl CacheSpec {
+impl CacheSettings {
     /// The views of a dataset framed as `framing` at `size`; `protocol` and `window` matter only for
     /// Cornell-style crops.
     pub fn new(
@@ -63,8 +63,8 @@ impl CacheSpec {
         size: usize,
         protocol: Protocol,
         window: usize,
-    ) -> CacheSpec {
-        CacheSpec {
+    ) -> CacheSettings {
+        CacheSettings {
             input,
             size,
             crop: (framing == Framing::Crop).then_some((protocol, window)),
@@ -72,14 +72,14 @@ impl CacheSpec {
     }
 
     /// The views `policy` makes of a dataset framed as `framing`.
-    pub fn of(framing: Framing, input: Input, policy: &ViewPolicy) -> CacheSpec {
+    pub fn of(framing: Framing, input: Input, policy: &ViewSettings) -> CacheSettings {
         let p = policy;
-        CacheSpec::new(framing, input, p.input_size, p.protocol, p.window)
+        CacheSettings::new(framing, input, p.input_size, p.protocol, p.window)
     }
 
-    fn policy(&self) -> ViewPolicy {
+    fn view_settings(&self) -> ViewSettings {
         let (protocol, window) = self.crop.unwrap_or((Protocol::Compat, CORNELL_CROP));
-        ViewPolicy {
+        ViewSettings {
             protocol,
             input_size: self.size,
             augment: false,
@@ -118,7 +118,7 @@ struct Header {
     made_by: String,
     format: String,
     root: PathBuf,
-    spec: CacheSpec,
+    spec: CacheSettings,
     record_bytes: u64,
     samples: Vec<Entry>,
 }
@@ -127,7 +127,7 @@ struct Header {
 #[derive(Debug, Clone, Serialize)]
 pub struct CacheSummary {
     pub path: PathBuf,
-    pub spec: CacheSpec,
+    pub spec: CacheSettings,
     pub samples: usize,
     pub bytes: u64,
     /// Samples left out because a picture could not be read (each with its file).
@@ -136,7 +136,7 @@ pub struct CacheSummary {
 
 /// A record of resampled planes: RGB in 8 bits, depth centred (the pipeline's `normalise` without its
 /// clip) in 16-bit floats.
-fn encode(spec: &CacheSpec, mut planar: Vec<f32>) -> Vec<u8> {
+fn encode(spec: &CacheSettings, mut planar: Vec<f32>) -> Vec<u8> {
     let plane = spec.size * spec.size;
     let mut out = Vec::with_capacity(spec.record_bytes() as usize);
     let mut at = 0;
@@ -154,7 +154,7 @@ fn encode(spec: &CacheSpec, mut planar: Vec<f32>) -> Vec<u8> {
     out
 }
 
-fn decode(spec: &CacheSpec, record: &[u8]) -> Vec<f32> {
+fn decode(spec: &CacheSettings, record: &[u8]) -> Vec<f32> {
     let plane = spec.size * spec.size;
     let mut planar = Vec::with_capacity(plane * spec.input.channels());
     let mut at = 0;
@@ -180,7 +180,7 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
 /// only with `overwrite`). A sample whose picture cannot be read is left out and reported.
 pub fn write(
     dataset: &Dataset,
-    spec: &CacheSpec,
+    spec: &CacheSettings,
     out: &Path,
     overwrite: bool,
     progress: &dyn Progress,
@@ -194,7 +194,7 @@ pub fn write(
         )));
     }
     let partial = PathBuf::from(format!("{}.partial", out.display()));
-    let policy = spec.policy();
+    let policy = spec.view_settings();
     let framing = dataset.format.framing();
     let file = File::create(&partial).map_err(io(&partial))?;
     let mut w = BufWriter::new(file);
@@ -328,7 +328,7 @@ impl Cache {
         })
     }
 
-    pub fn spec(&self) -> &CacheSpec {
+    pub fn spec(&self) -> &CacheSettings {
         &self.header.spec
     }
 
@@ -347,7 +347,7 @@ impl Cache {
         dataset: &Dataset,
         samples: &[&Sample],
         input: Input,
-        policy: &ViewPolicy,
+        policy: &ViewSettings,
     ) -> Result<()> {
         let bad = |m: String| Error::format(&self.path, m);
         if policy.augment {
@@ -357,7 +357,7 @@ impl Cache {
                     .into(),
             ));
         }
-        let wanted = CacheSpec::of(dataset.format.framing(), input, policy);
+        let wanted = CacheSettings::of(dataset.format.framing(), input, policy);
         if wanted != *self.spec() || dataset.format.name() != self.header.format {
             return Err(bad(format!(
                 "it holds {} views of {} ({}); this run needs {} views of {}: make a cache for it \
@@ -383,7 +383,12 @@ impl Cache {
     }
 
     /// The example of `sample` (checked by [`Cache::check`]), normalised as `policy` says.
-    pub fn load(&self, dataset: &Dataset, sample: &Sample, policy: &ViewPolicy) -> Result<Example> {
+    pub fn load(
+        &self,
+        dataset: &Dataset,
+        sample: &Sample,
+        policy: &ViewSettings,
+    ) -> Result<Example> {
         let i = self.record_of(sample)?;
         let spec = self.spec();
         let mut record = vec![0u8; self.header.record_bytes as usize];

@@ -116,17 +116,17 @@ impl View {
 
 /// How views are chosen.
 #[derive(Debug, Clone)]
-pub struct ViewPolicy {
+pub struct ViewSettings {
     pub protocol: Protocol,
     pub input_size: usize,
     pub augment: bool,
     /// How the RGB planes are centred (the network's, from its configuration).
     pub normalisation: Normalisation,
     /// The opening (view pixels) that a width target of 1 stands for: [`WIDTH_SCALE`] for CFRA; the
-    /// network's `Recipe` says (GR-ConvNet's authors train on half the output size).
+    /// network's `ArchSettings` says (GR-ConvNet's authors train on half the output size).
     pub target_width: f64,
     /// The side (image pixels) of the window cropped from a Cornell-style image: [`CORNELL_CROP`] for
-    /// CFRA and GR-ConvNet, 300 for GG-CNN (the network's `Recipe`).
+    /// CFRA and GR-ConvNet, 300 for GG-CNN (the network's `ArchSettings`).
     pub window: usize,
 }
 
@@ -136,7 +136,7 @@ pub fn base_view(
     width: usize,
     height: usize,
     truths: &[Rect],
-    policy: &ViewPolicy,
+    policy: &ViewSettings,
 ) -> View {
     let size = policy.input_size;
     if framing == Framing::Resize {
@@ -290,7 +290,7 @@ impl Source<'_> {
         dataset: &Dataset,
         sample: &Sample,
         input: Input,
-        policy: &ViewPolicy,
+        policy: &ViewSettings,
         rng: Option<&mut Rng>,
     ) -> Result<Example> {
         match self {
@@ -332,7 +332,7 @@ pub fn load_example(
     dataset: &Dataset,
     sample: &Sample,
     input: Input,
-    policy: &ViewPolicy,
+    policy: &ViewSettings,
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
     let truths = policy.protocol.truth_rects(dataset, sample);
@@ -348,7 +348,7 @@ pub fn load_picture(
     framing: Framing,
     truths_orig: &[Rect],
     input: Input,
-    policy: &ViewPolicy,
+    policy: &ViewSettings,
     rng: Option<&mut Rng>,
 ) -> Result<Example> {
     let augment = if policy.augment { rng } else { None };
@@ -363,7 +363,7 @@ pub fn resampled(
     framing: Framing,
     truths_orig: &[Rect],
     input: Input,
-    policy: &ViewPolicy,
+    policy: &ViewSettings,
     rng: Option<&mut Rng>,
 ) -> Result<(View, Vec<f32>)> {
     let (w, h, data) = read_channels(files, input)?;
@@ -383,7 +383,7 @@ pub fn example(
     view: View,
     truths_orig: &[Rect],
     input: Input,
-    policy: &ViewPolicy,
+    policy: &ViewSettings,
 ) -> Example {
     let c = input.channels();
     let s = view.size;
@@ -422,7 +422,7 @@ pub fn display_view(
 ) -> Result<(View, Rgb, Vec<Rect>)> {
     let (w, h, data) = read_channels(ImageFiles::of(sample), Input::Rgb)?;
     let truths = protocol.truth_rects(dataset, sample);
-    let policy = ViewPolicy {
+    let policy = ViewSettings {
         protocol,
         input_size: size,
         augment: false,

@@ -1,5 +1,5 @@
 //! The reproduction's configuration: the TOML a user writes (or `--quick`'s embedded one), read and
-//! checked ([`ReproConfig::parse`]), with the settings every dataset trains with (`[train]` and the
+//! checked ([`ReproSettings::parse`]), with the settings every dataset trains with (`[train]` and the
 //! dataset's overrides, [`settings_for`]).
 
 use crate::dataset::split::SplitMode;
@@ -14,7 +14,7 @@ pub const QUICK: &str = include_str!("../../configs/quick.toml");
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ReproConfig {
+pub struct ReproSettings {
     #[serde(default = "default_name")]
     pub name: String,
     #[serde(default)]
@@ -129,7 +129,7 @@ impl Default for AblationSettings {
     }
 }
 
-impl ReproConfig {
+impl ReproSettings {
     pub fn parse(text: &str, origin: &Path) -> Result<Self> {
         toml::from_str(text)
             .map_err(|e| {
@@ -139,7 +139,7 @@ impl ReproConfig {
                     .unwrap_or(0);
                 Error::parse(origin, line, e.message().to_string())
             })
-            .and_then(|cfg: ReproConfig| {
+            .and_then(|cfg: ReproSettings| {
                 let problem = if cfg.train.arch != Arch::Cfra {
                     Some("`train.arch`: the tables' network is CFRA; list others in `baselines`")
                 } else if cfg.baselines.contains(&Arch::Cfra) {

@@ -25,7 +25,8 @@ pub mod stages;
 
 pub use crate::train::TrainSettings;
 pub use config::{
-    mode_name, AblationSettings, DatasetSettings, ReproConfig, SplitEntry, SyntheticSettings, QUICK,
+    mode_name, AblationSettings, DatasetSettings, ReproSettings, SplitEntry, SyntheticSettings,
+    QUICK,
 };
 pub use report::{ablation_rows, paper_dataset, DataInfo, DataKind, Row};
 pub use stages::{utc_time, Evaluated, Evaluation, Prepared, Runner, SplitFile, Stage};
@@ -49,7 +50,7 @@ pub struct Outcome {
 /// empty or an earlier reproduction's folder (marked `.cfra-reproduce.json`) unless `overwrite`, which
 /// also lets a generated dataset replace a folder in its way (`OUT_DIR/data/<name>`).
 pub fn run(
-    cfg: &ReproConfig,
+    cfg: &ReproSettings,
     base: &Path,
     out: &Path,
     overwrite: bool,
@@ -91,7 +92,7 @@ pub fn run(
 
 /// A reproduction under way: what its stages run with, and what they have produced so far.
 struct Reproduction<'a> {
-    cfg: &'a ReproConfig,
+    cfg: &'a ReproSettings,
     out: &'a Path,
     figures_dir: PathBuf,
     runner: Runner<'a>,
@@ -188,31 +189,21 @@ impl Reproduction<'_> {
             self.outcome.rows.extend(rows_of(&cx, &e));
             compared.push((arch, e));
         }
-        let (panels, dir, device) = (self.cfg.panels, &self.figures_dir, self.runner.device);
+        let figures = figures::Figures {
+            dataset: &prepared.dataset,
+            split: &split.split,
+            panels: self.cfg.panels,
+            dir: &self.figures_dir,
+            label: &full_stage.label,
+            device: self.runner.device,
+        };
         let mut drawn = false;
         if compare {
-            let (dataset, label) = (&prepared.dataset, &full_stage.label);
-            let figure = figures::comparison_figure(
-                &compared,
-                dataset,
-                &split.split,
-                panels,
-                dir,
-                label,
-                device,
-            )?;
+            let figure = figures.comparison(&compared)?;
             drawn = figure.is_some();
             self.outcome.figures.extend(figure);
         }
-        self.outcome.figures.extend(figures::figures(
-            full,
-            &prepared.dataset,
-            &split.split,
-            panels,
-            dir,
-            &full_stage.label,
-            device,
-        )?);
+        self.outcome.figures.extend(figures.of_run(full)?);
         Ok(drawn)
     }
 

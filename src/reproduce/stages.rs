@@ -9,13 +9,13 @@
 
 use super::config::{mode_name, DatasetSettings};
 use super::report::{DataInfo, DataKind};
-use crate::dataset::split::{self, Split, SplitConfig, SplitMode};
-use crate::dataset::synth::{self, Layout, SynthConfig};
+use crate::dataset::split::{self, Split, SplitMode, SplitSettings};
+use crate::dataset::synth::{self, Layout, SynthSettings};
 use crate::dataset::Dataset;
 use crate::files::{read_json, write_json};
 use crate::loader::{self, checkpoint, Request};
 use crate::model::{Arch, GraspNet, Variant};
-use crate::train::{self, TrainConfig, TrainSettings, TrainSummary};
+use crate::train::{self, RunSettings, TrainSettings, TrainSummary};
 use crate::{Error, Protocol, Result};
 use candle_core::Device;
 use serde::{Deserialize, Serialize};
@@ -179,7 +179,7 @@ impl Runner<'_> {
             let config = settings.network().map_err(Error::Invalid)?;
             let note = format!("training {} -> {}", variant.name(), run.display());
             self.observer.note(&note);
-            let cfg = TrainConfig {
+            let cfg = RunSettings {
                 dataset: stage.dataset.dir.clone(),
                 split: stage.split.path.clone(),
                 fold: stage.split.fold,
@@ -236,7 +236,7 @@ impl Runner<'_> {
             )));
         }
         let net = load_checkpoint(run, stem, self.device)?;
-        let config = crate::eval::EvalConfig::new(protocol);
+        let config = crate::eval::EvalSettings::new(protocol);
         let fold = stage.split.split.fold(stage.split.fold)?;
         let (report, _) = crate::predictor::Predictor::new(net.as_ref(), self.device).evaluate(
             &stage.dataset.dataset,
@@ -327,7 +327,7 @@ pub fn dataset_folder(
                 ));
                 synth::generate_into(
                     &dir,
-                    &SynthConfig {
+                    &SynthSettings {
                         layout,
                         images: s.images,
                         seed: s.seed,
@@ -364,7 +364,7 @@ pub fn make_split_file(
     } else {
         None
     };
-    let cfg = SplitConfig {
+    let cfg = SplitSettings {
         mode,
         folds: 1,
         seed: settings.split_seed,

@@ -33,9 +33,9 @@ use crate::input::Input;
 use crate::loader::checkpoint::{self, Partial, Sidecar};
 use crate::metric;
 use crate::model::kernels::Kernels;
-use crate::model::{cfra, Config, GraspNet, NetworkSpec, Recipe, Variant};
+use crate::model::{cfra, ArchSettings, CfraSettings, GraspNet, NetworkSettings, Variant};
 use crate::pipeline::cache::Cache;
-use crate::pipeline::{Example, Source, ViewPolicy};
+use crate::pipeline::{Example, Source, ViewSettings};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
 use crate::rng::Rng;
@@ -51,12 +51,12 @@ use std::time::Instant;
 /// One training run: its settings (`TrainSettings`, read alike from flags, a `reproduce` configuration
 /// and a sidecar's record), the network they give, and where and how this run goes.
 #[derive(Debug, Clone)]
-pub struct TrainConfig {
+pub struct RunSettings {
     pub dataset: PathBuf,
     pub split: PathBuf,
     pub fold: usize,
     /// The network `settings.network()` gives.
-    pub config: Config,
+    pub config: CfraSettings,
     pub settings: TrainSettings,
     pub variant: Variant,
     pub protocol: Protocol,
@@ -177,7 +177,7 @@ pub fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
 }
 
 /// Checks the settings a run is started with against the stated limits (`crate::limits`).
-fn check_settings(cfg: &TrainConfig) -> Result<()> {
+fn check_settings(cfg: &RunSettings) -> Result<()> {
     use crate::limits::{check_count, MAX_BATCH, MAX_EPOCHS};
     checkpoint::check_config(&cfg.config).map_err(Error::Invalid)?;
     check_count(cfg.settings.batch, MAX_BATCH, "batch")?;
@@ -198,7 +198,7 @@ fn check_settings(cfg: &TrainConfig) -> Result<()> {
 /// A folder that already holds a run is continued (`resume`) or started again (`overwrite`: its run
 /// files go, nothing else does); without either it is refused. Stale staging folders and temporary
 /// files of a killed run are finished or removed.
-fn claim_run_folder(cfg: &TrainConfig) -> Result<()> {
+fn claim_run_folder(cfg: &RunSettings) -> Result<()> {
     let existing = crate::output::existing_run(&cfg.out);
     if !existing.is_empty() && !cfg.resume {
         if !cfg.overwrite {
@@ -237,7 +237,7 @@ fn claim_run_folder(cfg: &TrainConfig) -> Result<()> {
 /// the whole run.
 fn check_resume(
     side: &Sidecar,
-    cfg: &TrainConfig,
+    cfg: &RunSettings,
     split_dataset: &str,
     now: &RunRecord,
 ) -> std::result::Result<(), String> {
@@ -331,7 +331,7 @@ fn check_resume(
 }
 
 /// Trains a run as `cfg` says, reading its dataset and split from their files.
-pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
+pub fn train(cfg: &RunSettings, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
     check_settings(cfg)?;
     let dataset = Dataset::open(&cfg.dataset, Default::default())?;
     let split = Split::read(&cfg.split)?;
@@ -344,7 +344,7 @@ pub fn train(cfg: &TrainConfig, device: &Device, observer: &dyn Observer) -> Res
 pub fn train_on(
     dataset: &Dataset,
     split: &Split,
-    cfg: &TrainConfig,
+    cfg: &RunSettings,
     device: &Device,
     observer: &dyn Observer,
 ) -> Result<TrainSummary> {
@@ -441,7 +441,7 @@ struct Loader<'a> {
     dataset: &'a Dataset,
     train: Vec<&'a Sample>,
     input: Input,
-    policy: ViewPolicy,
+    policy: ViewSettings,
     source: Source<'a>,
     seed: u64,
 }
@@ -470,7 +470,7 @@ impl Loader<'_> {
 
 /// A run being trained: its data, network, optimiser, log and best epoch so far.
 struct Run<'a> {
-    cfg: &'a TrainConfig,
+    cfg: &'a RunSettings,
     device: &'a Device,
     dataset: &'a Dataset,
     split: &'a Split,
@@ -478,10 +478,10 @@ struct Run<'a> {
     val: Vec<&'a Sample>,
     val_set: String,
     run_record: RunRecord,
-    spec: NetworkSpec,
+    spec: NetworkSettings,
     net: Box<dyn GraspNet>,
     /// How the network's authors train it (its loss and weights).
-    recipe: Recipe,
+    recipe: ArchSettings,
     varmap: candle_nn::VarMap,
     adam: Adam,
     /// What loads the train examples (the pictures or an input cache; validation reads the same).
@@ -501,7 +501,7 @@ impl<'a> Run<'a> {
     fn open(
         dataset: &'a Dataset,
         split: &'a Split,
-        cfg: &'a TrainConfig,
+        cfg: &'a RunSettings,
         device: &'a Device,
         cache: Option<&'a Cache>,
     ) -> Result<Run<'a>> {
@@ -542,14 +542,17 @@ impl<'a> Run<'a> {
                     .into(),
             ));
         }
-        let spec = NetworkSpec {
+        let spec = NetworkSettings {
             config: cfg.config.clone(),
-            ..cfg.settings.spec(cfg.variant).map_err(Error::Invalid)?
+            ..cfg
+                .settings
+                .network_settings(cfg.variant)
+                .map_err(Error::Invalid)?
         };
         let (net, varmap) = spec.build(cfg.settings.seed, device)?;
-        let recipe = net.recipe();
+        let recipe = net.arch_settings();
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
-        let policy = ViewPolicy {
+        let policy = ViewSettings {
             protocol: cfg.protocol,
             input_size: net.input_size(),
             augment: cfg.settings.augment,

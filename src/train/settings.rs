@@ -9,7 +9,7 @@
 use crate::input::Input;
 use crate::loader::checkpoint::Sidecar;
 use crate::model::ggcnn::check_input_size;
-use crate::model::{grconvnet, Arch, Config, FrLayout, NetworkSpec, Variant};
+use crate::model::{grconvnet, Arch, CfraSettings, FrLayout, NetworkSettings, Variant};
 use serde::{Deserialize, Serialize};
 
 /// The settings of training, one shape for the command line's flags, `reproduce`'s TOML (`[train]` and
@@ -62,8 +62,8 @@ impl Default for TrainSettings {
 
 impl TrainSettings {
     /// The network these settings train: the preset, with the input size and the FR layout where given.
-    pub fn network(&self) -> std::result::Result<Config, String> {
-        let mut config = Config::preset(&self.preset)?;
+    pub fn network(&self) -> std::result::Result<CfraSettings, String> {
+        let mut config = CfraSettings::preset(&self.preset)?;
         if let Some(s) = self.input_size {
             crate::limits::check_input_size(s, "`input_size`").map_err(|e| e.to_string())?;
             config.input_size = s;
@@ -75,7 +75,10 @@ impl TrainSettings {
     }
 
     /// What the sidecar records of the network these settings train (CFRA's `variant` as given).
-    pub fn spec(&self, variant: Variant) -> std::result::Result<NetworkSpec, String> {
+    pub fn network_settings(
+        &self,
+        variant: Variant,
+    ) -> std::result::Result<NetworkSettings, String> {
         let grconvnet = self.arch == Arch::GrConvNet;
         if grconvnet && !(1..=crate::limits::MAX_CHANNELS).contains(&self.channel_size) {
             return Err(format!(
@@ -89,7 +92,7 @@ impl TrainSettings {
         }
         let config = self.network()?;
         check_input_size(self.arch, config.input_size).map_err(|e| format!("`input_size`: {e}"))?;
-        Ok(NetworkSpec {
+        Ok(NetworkSettings {
             arch: self.arch,
             config,
             variant,

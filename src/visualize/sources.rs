@@ -7,7 +7,7 @@ use super::ImageView;
 use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode_rects, Maps};
 use crate::eval::Predictions;
-use crate::metric::{score_image, MetricParams};
+use crate::metric::{score_image, MetricSettings};
 use crate::model::GraspNet;
 use crate::pipeline::{display_view, View};
 use crate::predictor::Predictor;
@@ -16,7 +16,7 @@ use crate::Result;
 use candle_core::Device;
 use std::collections::BTreeMap;
 
-fn metric(protocol: Protocol, top_k: usize) -> MetricParams {
+fn metric(protocol: Protocol, top_k: usize) -> MetricSettings {
     let mut params = protocol.metric();
     params.top_k = top_k.max(1);
     params
@@ -66,7 +66,7 @@ fn view_of_maps(
     truths: Vec<crate::grasp::Rect>,
     maps: Maps,
     protocol: Protocol,
-    params: &MetricParams,
+    params: &MetricSettings,
 ) -> ImageView {
     let predicted = decode_rects(&maps, &protocol.decode(), params.top_k);
     let score = score_image(id, &predicted, &truths, params);
