@@ -455,3 +455,37 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
         finite_differences(f, v, what);
     }
 }
+
+/// The fast path's maps and gradients do not depend on the pool's size, to the last bit: a
+/// reproduction's stages train with whatever threads their job has (`--jobs 2` gives each one thread
+/// of two), and their numbers must equal a serial run's.
+#[test]
+fn the_fast_path_gives_the_same_bits_on_one_and_three_threads() {
+    let config = net::CfraSettings::tiny();
+    let (model, varmap) = net::build(&config, Variant::Full, Input::Rgb, 3, &Device::Cpu).unwrap();
+    let x = random(&[2, 3, 112, 112], 9);
+    let bits = |t: &Tensor| -> Vec<u32> {
+        let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+        v.into_iter().map(f32::to_bits).collect()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let y = model.run(&x, FAST).unwrap();
+            let grads = y.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+            let mut all = vec![bits(&y)];
+            for (_, v) in cfra::train::adam::trainable(&varmap) {
+                all.push(bits(grads.get(v.as_tensor()).expect("a gradient")));
+            }
+            all
+        })
+    };
+    let (one, three) = (run(1), run(3));
+    assert_eq!(one.len(), three.len());
+    for (i, (a, b)) in one.iter().zip(&three).enumerate() {
+        assert!(a == b, "tensor {i} differs between 1 and 3 threads");
+    }
+}

@@ -148,6 +148,11 @@ const TILE_COLUMNS: usize = 1024;
 /// Elements of an im2col tile: 1 MiB of f32.
 const TILE_ELEMENTS: usize = 256 * 1024;
 
+/// The weight gradient's tiles are a multiple of this in number, for any pool size: its partial sums,
+/// and so the trained weights, are the same on 1, 2, 4 or 8 threads (a reproduction's stages run with
+/// whatever threads their job has).
+const REDUCTION_SHARES: usize = 8;
+
 fn threads() -> usize {
     rayon::current_num_threads()
 }
@@ -385,18 +390,23 @@ impl Lowered<'_> {
     /// than the other's; now 8 tiles of 7). `Cut::Rows` takes whole grid rows; `Cut::Columns` a
     /// [`gemm_width`].
     fn tile_width(&self, cut: Cut) -> usize {
+        self.tile_width_over(cut, threads())
+    }
+
+    /// [`Self::tile_width`] with tiles a multiple of `shares` in number.
+    fn tile_width_over(&self, cut: Cut, shares: usize) -> usize {
         let most = (TILE_ELEMENTS / self.rows.len().max(1)).min(TILE_COLUMNS);
         match cut {
             Cut::Rows => {
                 let most = (most / self.gw.max(1)).clamp(1, self.gh.max(1));
-                let tiles = self.gh.div_ceil(most).next_multiple_of(threads());
+                let tiles = self.gh.div_ceil(most).next_multiple_of(shares);
                 self.gh.div_ceil(tiles).max(1) * self.gw
             }
             Cut::Columns => {
                 let tiles = self
                     .positions()
                     .div_ceil(most.max(16))
-                    .next_multiple_of(threads());
+                    .next_multiple_of(shares);
                 gemm_width(self.positions().div_ceil(tiles))
             }
         }
@@ -416,7 +426,12 @@ impl Lowered<'_> {
 
     /// The tiles, as ranges of output positions.
     fn tiles(&self, cut: Cut) -> Vec<Range<usize>> {
-        let (t, n) = (self.tile_width(cut), self.positions());
+        self.tiles_of(self.tile_width(cut))
+    }
+
+    /// The tiles of width `t`.
+    fn tiles_of(&self, t: usize) -> Vec<Range<usize>> {
+        let n = self.positions();
         (0..n.div_ceil(t))
             .map(|k| k * t..((k + 1) * t).min(n))
             .collect()
@@ -986,11 +1001,14 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                 continue;
             }
             let low = lower_input(g, xs);
+            // Cut the same way whatever the pool's size, so that the partial sums, and with them
+            // the gradient to the last bit, do not depend on the number of threads.
+            let tile_width = low.tile_width_over(Cut::Rows, REDUCTION_SHARES);
             let parts: Vec<Vec<f32>> = low
-                .tiles(Cut::Rows)
+                .tiles_of(tile_width)
                 .par_iter()
                 .map(|tile| {
-                    with_scratch(k_g * low.tile_width(Cut::Rows), 0, |col, _| {
+                    with_scratch(k_g * tile_width, 0, |col, _| {
                         let width = tile.len();
                         low.im2col(tile.clone(), col);
                         let a = Mat::rows(col, width);
