@@ -39,6 +39,7 @@
 
 pub mod allocator;
 pub mod bench;
+pub mod clock;
 pub mod dataset;
 pub mod decode;
 pub mod error;
@@ -49,6 +50,7 @@ pub mod input;
 pub mod interrupt;
 pub mod limits;
 pub mod loader;
+pub mod lock;
 pub mod metric;
 pub mod model;
 pub mod npz;

@@ -73,6 +73,8 @@ pub const MAX_SYNTH_IMAGES: usize = 100_000;
 pub const MAX_BATCH: usize = 4096;
 /// See [`MAX_BATCH`].
 pub const MAX_EPOCHS: usize = 100_000;
+/// Largest `--batches-per-epoch` (the reference's epoch of N batches; the paper's budget uses 1000).
+pub const MAX_BATCHES_PER_EPOCH: usize = 10_000_000;
 
 /// Checks a grasp read from a file: centre within [`MAX_COORDINATE`], sides within [`MAX_RECT_SIDE`].
 pub fn check_grasp(x: f64, y: f64, opening: f64, jaw: f64) -> std::result::Result<(), String> {

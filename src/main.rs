@@ -11,6 +11,12 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     use clap::Parser;
     cfra::allocator::keep_freed_memory();
+    // A closed pipe (`cfra ... | head`) ends the process quietly, as it ends other command-line tools,
+    // instead of a panic in println!.
+    // SAFETY: restores the default action of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     // Usage errors exit with 2 (clap), other errors with 1, Ctrl-C with 130 (docs/reliability.md).
     let args = cli::Cli::parse();
     match cli::run(args) {

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 const FLOORS: &[&[&str]] = &[
-    &["allocator", "error", "files", "limits"],
+    &["allocator", "clock", "error", "files", "limits"],
     &[
         "grasp",
         "input",
@@ -22,7 +22,7 @@ const FLOORS: &[&[&str]] = &[
         "interrupt",
         "torch_file",
     ],
-    &["metric", "decode"],
+    &["metric", "decode", "lock"],
     &["model", "npz"],
     &["dataset"],
     &["protocol"],

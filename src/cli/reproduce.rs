@@ -4,7 +4,7 @@ use anyhow::{bail, Context};
 use cfra::dataset::split::Split;
 use cfra::dataset::Dataset;
 use cfra::model::Variant;
-use cfra::reproduce::{self, report, ReproSettings};
+use cfra::reproduce::{self, jobs, report, slurm, Ran, ReproSettings, State, Workspace};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -20,6 +20,42 @@ pub struct ReproduceArgs {
     out: super::flags::OutputArgs,
     #[command(flatten)]
     device: super::flags::DeviceArgs,
+    /// List every stage (id, kind, command line, inputs, outputs, what it waits for, what it needs,
+    /// its cost, whether it is done) without running one.
+    #[arg(long, group = "mode")]
+    plan: bool,
+    /// Run this stage alone (see --plan for the ids); refused while a stage it waits for is not done.
+    #[arg(long, group = "mode", value_name = "ID")]
+    stage: Option<String>,
+    /// Run the stages as N processes at a time (each stage its own `--stage` process, its log in
+    /// OUT/logs/).
+    #[arg(long, group = "mode", value_name = "N", value_parser = super::bounded(cfra::limits::MAX_JOBS))]
+    jobs: Option<usize>,
+    /// With --jobs: the devices the stages that run a network take: cpu (up to N at once), or
+    /// cuda:0,cuda:1,... (one stage each).
+    #[arg(long, requires = "jobs", value_name = "LIST")]
+    devices: Option<String>,
+    /// Write a Slurm batch script a stage (OUT/slurm/) and submit.sh, which submits them with
+    /// --dependency=afterok chains.
+    #[arg(long, group = "mode")]
+    slurm: bool,
+    /// With --slurm: a line `#SBATCH ARG` in every script (repeat for more).
+    #[arg(
+        long,
+        requires = "slurm",
+        value_name = "ARG",
+        allow_hyphen_values = true
+    )]
+    sbatch_arg: Vec<String>,
+    /// With --slurm: submit the scripts with sbatch now and print the job ids.
+    #[arg(long, requires = "slurm")]
+    submit: bool,
+    /// Every stage's state from OUT (and from squeue / sacct for submitted jobs).
+    #[arg(long, group = "mode")]
+    status: bool,
+    /// With --plan or --status: JSON on standard output.
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
@@ -39,17 +75,56 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     if let Some(config) = &args.config {
         cfra::output::check_not_input(("-o", &args.out.output), &[("--config", config)])?;
     }
+    if args.json && !(args.plan || args.status) {
+        bail!("--json goes with --plan or --status");
+    }
     let cfg = ReproSettings::parse(&text, &origin)?;
-    let device = args.device.open()?;
-    let outcome = reproduce::run(
-        &cfg,
-        &base,
-        &args.out.output,
-        args.out.overwrite,
-        &device,
-        &super::progress::Bars::default(),
-    )?;
-    let report_path = report::write_report(&args.out.output, &cfg.name, &outcome, &text)?;
+    // Only this process's own stages open the device: the plan, the status, the scripts and the
+    // parent of --jobs run no network (a cluster's login node has no GPU).
+    let runs_here =
+        args.stage.is_some() || !(args.plan || args.status || args.slurm || args.jobs.is_some());
+    let device = if runs_here {
+        args.device.open()?
+    } else {
+        candle_core::Device::Cpu
+    };
+    let bars = super::progress::Bars::default();
+    let out = std::path::absolute(&args.out.output)
+        .with_context(|| format!("cannot resolve {}", args.out.output.display()))?;
+    let ws = Workspace::new(&cfg, &text, &base, &out, args.out.overwrite, &device, &bars);
+    let launcher = launcher(&args, &out)?;
+    let started = std::time::Instant::now();
+    if args.plan {
+        return plan(&ws, &launcher, &args);
+    }
+    if args.status {
+        return status(&ws, args.json);
+    }
+    if let Some(id) = &args.stage {
+        let ran = reproduce::run_stage(&ws, id)?;
+        let how = match ran {
+            Ran::Ran => format!("done in {:.0} s", started.elapsed().as_secs_f64()),
+            Ran::Reused => "already done".to_string(),
+        };
+        println!("stage {id}: {how}");
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.slurm {
+        return slurm(&ws, &launcher, &args);
+    }
+    let (tally, how) = match args.jobs {
+        Some(n) => {
+            let named = args.devices.as_deref().unwrap_or(&args.device.device);
+            let devices = jobs::parse_devices(named)?;
+            let tally = jobs::run(&ws, &launcher, n, &devices, &bars)?;
+            (tally, format!("{n} jobs on {}", devices.join(",")))
+        }
+        None => (
+            reproduce::run(&ws)?,
+            format!("one process, {} threads", rayon::current_num_threads()),
+        ),
+    };
+    let outcome = ws.outcome()?;
     println!(
         "## Table I\n\n{}",
         report::dataset_table(&outcome.rows, "I")
@@ -63,9 +138,176 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         println!("note: {n}");
     }
     println!(
+        "{} stages run, {} found done, in {:.0} s ({how})",
+        tally.ran,
+        tally.reused,
+        started.elapsed().as_secs_f64()
+    );
+    println!(
         "report: {} (numbers also in {})",
-        report_path.display(),
-        args.out.output.join("results.json").display()
+        out.join("report.md").display(),
+        out.join("results.json").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The command line of one stage: this binary, `reproduce`, the configuration and the output folder
+/// (absolute, so a job runs from anywhere), and the device.
+fn launcher(args: &ReproduceArgs, out: &std::path::Path) -> anyhow::Result<jobs::Launcher> {
+    let exe = std::env::current_exe().context("cannot find the cfra binary")?;
+    let mut rest = vec!["reproduce".to_string()];
+    match &args.config {
+        Some(p) => {
+            let p = std::path::absolute(p)?;
+            rest.extend(["--config".into(), p.display().to_string()]);
+        }
+        None => rest.push("--quick".into()),
+    }
+    rest.extend(["-o".into(), out.display().to_string()]);
+    if args.out.overwrite {
+        rest.push("--overwrite".into());
+    }
+    Ok(jobs::Launcher { exe, args: rest })
+}
+
+fn plan(
+    ws: &Workspace,
+    launcher: &jobs::Launcher,
+    args: &ReproduceArgs,
+) -> anyhow::Result<ExitCode> {
+    let device = args.device.device.as_str();
+    let gpu = device != "cpu";
+    let stages = ws.describe(gpu, &|step| {
+        let d = if step.kind.runs_a_network() {
+            device
+        } else {
+            "cpu"
+        };
+        launcher.command_line(&step.id, d)
+    })?;
+    if args.json {
+        super::print_json(&serde_json::json!({ "output": ws.out, "stages": stages }))?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let (mut steps, mut images) = (0u64, 0u64);
+    for s in &stages {
+        let cost = s.cost.as_ref().map_or(String::new(), |c| {
+            if c.unit == "images" {
+                images += c.amount;
+            } else {
+                steps += c.amount;
+            }
+            format!(
+                ", {}{} {}",
+                if c.estimated { "about " } else { "" },
+                c.amount,
+                c.unit
+            )
+        });
+        println!(
+            "{} ({}, {}{cost}){}",
+            s.id,
+            s.kind.name(),
+            s.needs,
+            if s.done { ": done" } else { "" }
+        );
+        if !s.waits_for.is_empty() {
+            println!("  waits for: {}", s.waits_for.join(", "));
+        }
+        if !s.inputs.is_empty() {
+            println!("  reads:     {}", s.inputs.join(", "));
+        }
+        println!("  writes:    {}", s.outputs.join(", "));
+        println!("  run alone: {}", s.command);
+    }
+    let done = stages.iter().filter(|s| s.done).count();
+    println!(
+        "{} stages, {done} done; {steps} optimiser steps and {images} images in all (in {})",
+        stages.len(),
+        ws.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn status(ws: &Workspace, json: bool) -> anyhow::Result<ExitCode> {
+    let submitted = slurm::submitted(&ws.out);
+    let ids: Vec<&str> = submitted.values().map(String::as_str).collect();
+    let queue = slurm::job_states(&ids);
+    let mut rows = Vec::new();
+    for step in &ws.plan.steps {
+        let state = ws.state(step)?;
+        let job = submitted.get(&step.id);
+        let detail = match &state {
+            State::Running(h) => format!("{h}"),
+            State::Waiting(w) => format!("for {}", w.join(", ")),
+            _ => String::new(),
+        };
+        rows.push(serde_json::json!({
+            "id": step.id,
+            "kind": step.kind,
+            "state": state.name(),
+            "detail": detail,
+            "slurm_job": job,
+            "slurm_state": job.and_then(|j| queue.get(j)),
+        }));
+    }
+    if json {
+        super::print_json(&serde_json::json!({ "output": ws.out, "stages": rows }))?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    for r in &rows {
+        let slurm = match (r["slurm_job"].as_str(), r["slurm_state"].as_str()) {
+            (Some(j), Some(s)) => format!("  [slurm job {j}: {s}]"),
+            (Some(j), None) => format!("  [slurm job {j}]"),
+            _ => String::new(),
+        };
+        let detail = r["detail"].as_str().unwrap_or_default();
+        println!(
+            "{:<44} {:<8} {}{}{slurm}",
+            r["id"].as_str().unwrap_or_default(),
+            r["state"].as_str().unwrap_or_default(),
+            detail,
+            if detail.is_empty() { "" } else { " " }
+        );
+    }
+    let done = rows.iter().filter(|r| r["state"] == "done").count();
+    println!(
+        "{done} of {} stages done in {}",
+        rows.len(),
+        ws.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn slurm(
+    ws: &Workspace,
+    launcher: &jobs::Launcher,
+    args: &ReproduceArgs,
+) -> anyhow::Result<ExitCode> {
+    let settings = slurm::SlurmSettings {
+        sbatch_args: args.sbatch_arg.clone(),
+        gpu: args.device.device != "cpu",
+    };
+    let scripts = slurm::write_scripts(ws, launcher, &settings)?;
+    let todo = scripts.iter().filter(|s| !s.done).count();
+    let dir = slurm::folder(&ws.out);
+    println!(
+        "{} batch scripts in {} ({todo} stages not done)",
+        scripts.len(),
+        dir.display()
+    );
+    if !args.submit {
+        println!("submit them with: {}", dir.join("submit.sh").display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let jobs = slurm::submit(ws, &scripts)?;
+    for (id, job) in &jobs {
+        println!("{id}: job {job}");
+    }
+    println!(
+        "{} jobs submitted (ids in {}); follow them with: cfra reproduce ... --status",
+        jobs.len(),
+        slurm::jobs_file(&ws.out).display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -149,9 +149,56 @@ impl ReproSettings {
                 };
                 match problem {
                     Some(p) => Err(Error::format(origin, p)),
-                    None => Ok(cfg),
+                    None => cfg
+                        .check()
+                        .map_err(|p| Error::format(origin, p))
+                        .map(|_| cfg),
                 }
             })
+    }
+
+    /// Checks every number of the configuration against its limit (`crate::limits`) before anything
+    /// runs: each dataset's training settings (with its overrides and each split's budget), the
+    /// ablation's budget, the generated data's size, the test fraction and the figures' panels.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        use crate::limits::{MAX_PANELS, MAX_SYNTH_IMAGES};
+        if self.panels > MAX_PANELS {
+            return Err(format!("`panels` is {}: at most {MAX_PANELS}", self.panels));
+        }
+        self.train.check().map_err(|e| format!("[train]: {e}"))?;
+        for (name, d) in self.datasets() {
+            let at = |e: String| format!("[{name}]: {e}");
+            let settings = settings_for(&self.train, d);
+            let budgets = d
+                .splits
+                .iter()
+                .filter_map(SplitEntry::epochs)
+                .chain(self.ablation.epochs)
+                .chain([settings.epochs]);
+            for epochs in budgets {
+                TrainSettings {
+                    epochs,
+                    ..settings.clone()
+                }
+                .check()
+                .map_err(at)?;
+            }
+            if let Some(s) = &d.synthetic {
+                if !(1..=MAX_SYNTH_IMAGES).contains(&s.images) {
+                    return Err(at(format!(
+                        "`synthetic.images` is {}: must be in 1..={MAX_SYNTH_IMAGES}",
+                        s.images
+                    )));
+                }
+            }
+            if !(d.test_fraction > 0.0 && d.test_fraction < 1.0) {
+                return Err(at(format!(
+                    "`test_fraction` is {}: must be between 0 and 1",
+                    d.test_fraction
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// The configured datasets by name, in table order.

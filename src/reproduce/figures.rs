@@ -1,8 +1,8 @@
 //! The reproduction's figures: each tabled split's training curves and sample panels (its first test
 //! images, the `best` checkpoint's grasp and Q map under the compat view), and one comparison a dataset
-//! of every network trained on it. They are drawn from finished stages' run folders.
+//! of every network trained on it. They are drawn from finished trainings' run folders.
 
-use super::stages::{load_checkpoint, Evaluated};
+use super::stages::load_checkpoint;
 use crate::dataset::split::Split;
 use crate::dataset::Dataset;
 use crate::model::Arch;
@@ -31,23 +31,23 @@ impl Figures<'_> {
     }
 
     /// A run's `best` checkpoint on the samples `ids` (compat view, its best grasp).
-    fn test_views(&self, e: &Evaluated, ids: &[String]) -> Result<Vec<ImageView>> {
+    fn test_views(&self, run: &Path, ids: &[String]) -> Result<Vec<ImageView>> {
         let samples = crate::predictor::pick(self.dataset, ids)?;
-        let net = load_checkpoint(&e.run, "best", self.device)?;
+        let net = load_checkpoint(run, "best", self.device)?;
         let (dataset, device) = (self.dataset, self.device);
         visualize::sources::from_model(dataset, &samples, net.as_ref(), Protocol::Compat, 1, device)
     }
 
     /// The comparison figure (Figures 6 and 8): each network's best grasp and Q map on the first test
     /// images of the split, one row pair a network (none for fewer than two networks or no test image).
-    pub fn comparison(&self, networks: &[(Arch, Evaluated)]) -> Result<Option<(String, PathBuf)>> {
+    pub fn comparison(&self, networks: &[(Arch, PathBuf)]) -> Result<Option<(String, PathBuf)>> {
         let ids = self.panel_ids()?;
         if ids.is_empty() || networks.len() < 2 {
             return Ok(None);
         }
         let models = networks
             .iter()
-            .map(|(arch, e)| Ok((arch.title().to_string(), self.test_views(e, &ids)?)))
+            .map(|(arch, run)| Ok((arch.title().to_string(), self.test_views(run, &ids)?)))
             .collect::<Result<Vec<_>>>()?;
         let label = self.label;
         let path = self.dir.join(format!("{label}-compare.png"));
@@ -61,18 +61,18 @@ impl Figures<'_> {
     }
 
     /// The training curves of a run and its sample panels (first test images, compat view).
-    pub fn of_run(&self, e: &Evaluated) -> Result<Vec<(String, PathBuf)>> {
+    pub fn of_run(&self, run: &Path) -> Result<Vec<(String, PathBuf)>> {
         let label = self.label;
         let mut out = Vec::new();
         let curves = self.dir.join(format!("{label}-curves.png"));
-        let log = train::read_log(&e.run.join("log.csv"))?;
+        let log = train::read_log(&run.join("log.csv"))?;
         visualize::save_png(&curves, &visualize::curves(&log))?;
         out.push((format!("{label}: training curves"), curves));
         let ids = self.panel_ids()?;
         if ids.is_empty() {
             return Ok(out);
         }
-        let views = self.test_views(e, &ids)?;
+        let views = self.test_views(run, &ids)?;
         let grid = self.dir.join(format!("{label}-panels.png"));
         visualize::save_png(&grid, &visualize::grid(&views))?;
         out.push((

@@ -42,9 +42,10 @@ pub struct Row {
     pub epochs: usize,
     /// The run folder the row was measured from.
     pub run: String,
-    /// When the number was computed, if it was taken from the cache of an earlier run.
+    /// When the number was computed (UTC): by whichever process ran its stage, this reproduction's
+    /// or an earlier one's with the same settings, data and build.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cached: Option<String>,
+    pub computed: Option<String>,
 }
 
 /// Whether a dataset is real or generated here.
@@ -147,7 +148,7 @@ pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
             parameters: e.train.parameters,
             epochs: e.train.epochs,
             run: e.run.display().to_string(),
-            cached: ev.cached_at.clone(),
+            computed: ev.computed_at.clone(),
         })
         .collect()
 }
@@ -206,12 +207,9 @@ fn layout_name(dataset: &str) -> String {
         .unwrap_or_default()
 }
 
-/// An accuracy cell, marked when the number was taken from the cache.
+/// An accuracy cell.
 fn accuracy(r: &Row) -> String {
-    match &r.cached {
-        Some(at) => format!("{:.1} (cached: computed {at})", r.accuracy),
-        None => format!("{:.1}", r.accuracy),
-    }
+    format!("{:.1}", r.accuracy)
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -348,12 +346,9 @@ pub fn write_report(
     config_text: &str,
 ) -> Result<PathBuf> {
     let rows = &outcome.rows;
-    let provenance = if rows.iter().any(|r| r.cached.is_some()) {
-        "numbers marked `cached` were computed by an earlier run with the same settings, data and build \
-         (the time says when); every other number was computed by this run"
-    } else {
-        "every number below was computed by this run"
-    };
+    let provenance = "each number was computed by the stage that trained and evaluated its run, \
+        in this reproduction or an earlier one with the same settings, data and build (results.json \
+        gives when, as `computed`)";
     let mut md = format!(
         "# {title}\n\nWritten by `cfra reproduce` {}; {provenance}.\n\n{PROTOCOLS}\n\n",
         crate::build_id()

@@ -9,6 +9,7 @@
 
 use super::config::{mode_name, DatasetSettings};
 use super::report::{DataInfo, DataKind};
+use crate::clock::utc_time;
 use crate::dataset::split::{self, Split, SplitMode, SplitSettings};
 use crate::dataset::synth::{self, Layout, SynthSettings};
 use crate::dataset::Dataset;
@@ -86,9 +87,9 @@ pub struct Evaluation {
     pub summary: crate::metric::Summary,
     pub network_ms_per_image: f64,
     pub end_to_end_ms_per_image: f64,
-    /// Set when the evaluation was read from the cache: when it was computed (UTC).
+    /// When the evaluation was computed (UTC; its file's time), set when it is read.
     #[serde(default, skip)]
-    pub cached_at: Option<String>,
+    pub computed_at: Option<String>,
 }
 
 /// Everything that decides a training's result (its stage key): the data (sample ids and annotation
@@ -156,6 +157,13 @@ pub struct Runner<'a> {
 impl Runner<'_> {
     /// Trains (or reuses, or resumes) a stage, then evaluates it under both protocols.
     pub fn run(&self, stage: &Stage) -> Result<Evaluated> {
+        self.train(stage)?;
+        self.evaluate_both(stage)
+    }
+
+    /// Trains a stage into its run folder, or reuses the finished run there (its `summary.json`), or
+    /// resumes the interrupted one.
+    pub fn train(&self, stage: &Stage) -> Result<TrainSummary> {
         let (settings, variant) = (&stage.settings, stage.variant);
         if crate::interrupt::requested() {
             return Err(Error::Interrupted(format!(
@@ -172,43 +180,47 @@ impl Runner<'_> {
         }
         let run = stage.writes(&self.runs)?;
         let summary_path = run.join("summary.json");
-        let summary: TrainSummary = if summary_path.is_file() {
+        if summary_path.is_file() {
             self.observer.note(&format!("reusing {}", run.display()));
-            read_json(&summary_path)?
-        } else {
-            let config = settings.network().map_err(Error::Invalid)?;
-            let note = format!("training {} -> {}", variant.name(), run.display());
-            self.observer.note(&note);
-            let cfg = RunSettings {
-                dataset: stage.dataset.dir.clone(),
-                split: stage.split.path.clone(),
-                fold: stage.split.fold,
-                config,
-                settings: settings.clone(),
-                variant,
-                protocol: Protocol::Compat,
-                out: run.clone(),
-                resume: true,
-                overwrite: false,
-                stop_after: None,
-                cache: None,
-            };
-            let dataset = &stage.dataset.dataset;
-            let s = train::train_on(
-                dataset,
-                &stage.split.split,
-                &cfg,
-                self.device,
-                self.observer,
-            )?;
-            write_json(&summary_path, &s)?;
-            s
+            return read_json(&summary_path);
+        }
+        let config = settings.network().map_err(Error::Invalid)?;
+        let note = format!("training {} -> {}", variant.name(), run.display());
+        self.observer.note(&note);
+        let cfg = RunSettings {
+            dataset: stage.dataset.dir.clone(),
+            split: stage.split.path.clone(),
+            fold: stage.split.fold,
+            config,
+            settings: settings.clone(),
+            variant,
+            protocol: Protocol::Compat,
+            out: run.clone(),
+            resume: true,
+            overwrite: false,
+            stop_after: None,
+            cache: None,
         };
+        let dataset = &stage.dataset.dataset;
+        let s = train::train_on(
+            dataset,
+            &stage.split.split,
+            &cfg,
+            self.device,
+            self.observer,
+        )?;
+        write_json(&summary_path, &s)?;
+        Ok(s)
+    }
+
+    /// A trained stage's evaluations under both protocols (computed once, then read back).
+    pub fn evaluate_both(&self, stage: &Stage) -> Result<Evaluated> {
+        let run = stage.writes(&self.runs)?;
         Ok(Evaluated {
+            train: read_json(&run.join("summary.json"))?,
             compat: self.evaluate(stage, &run, Protocol::Compat, "best")?,
             strict: self.evaluate(stage, &run, Protocol::Strict, "last")?,
             run,
-            train: summary,
         })
     }
 
@@ -221,13 +233,15 @@ impl Runner<'_> {
         stem: &str,
     ) -> Result<Evaluation> {
         let path = run.join(format!("eval-{}.json", protocol.name()));
-        if path.is_file() {
-            let mut cached: Evaluation = read_json(&path)?;
-            cached.cached_at = std::fs::metadata(&path)
+        let computed = |mut e: Evaluation| {
+            e.computed_at = std::fs::metadata(&path)
                 .and_then(|m| m.modified())
                 .ok()
                 .map(utc_time);
-            return Ok(cached);
+            e
+        };
+        if path.is_file() {
+            return Ok(computed(read_json(&path)?));
         }
         if crate::interrupt::requested() {
             return Err(Error::Interrupted(format!(
@@ -251,10 +265,10 @@ impl Runner<'_> {
             summary: report.summary(),
             network_ms_per_image: timing.network_ms_per_image,
             end_to_end_ms_per_image: timing.end_to_end_ms_per_image,
-            cached_at: None,
+            computed_at: None,
         };
         write_json(&path, &e)?;
-        Ok(e)
+        Ok(computed(e))
     }
 }
 
@@ -262,28 +276,6 @@ impl Runner<'_> {
 pub fn load_checkpoint(run: &Path, stem: &str, device: &Device) -> Result<Box<dyn GraspNet>> {
     let (weights, _, _) = checkpoint::paths(run, stem);
     Ok(loader::load(&weights, &Request::default(), device)?.net)
-}
-
-/// A time as `2026-12-16 07:40 UTC` (days to a civil date by Howard Hinnant's algorithm).
-pub fn utc_time(t: std::time::SystemTime) -> String {
-    let secs = t
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs()) as i64;
-    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02} {:02}:{:02} UTC",
-        rest / 3600,
-        rest % 3600 / 60
-    )
 }
 
 /// Materialises a configured dataset: its folder (generating a synthetic one once).

@@ -31,6 +31,7 @@ use crate::dataset::split::Split;
 use crate::dataset::{Dataset, Sample};
 use crate::input::Input;
 use crate::loader::checkpoint::{self, Partial, Sidecar};
+use crate::lock::Lock;
 use crate::metric;
 use crate::model::kernels::Kernels;
 use crate::model::{cfra, ArchSettings, CfraSettings, GraspNet, NetworkSettings, Variant};
@@ -330,6 +331,10 @@ fn check_resume(
     }
 }
 
+/// The lock a training holds on its run folder while it runs (`crate::lock`): of two trainings into one
+/// folder, the second stops naming the first.
+pub const RUN_LOCK: &str = ".cfra-train.lock";
+
 /// Trains a run as `cfg` says, reading its dataset and split from their files.
 pub fn train(cfg: &RunSettings, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
     check_settings(cfg)?;
@@ -351,6 +356,11 @@ pub fn train_on(
     check_settings(cfg)?;
     split.check_dataset(dataset)?;
     let started = Instant::now();
+    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
+    let _lock = Lock::take(
+        &cfg.out.join(RUN_LOCK),
+        &format!("training in {}", cfg.out.display()),
+    )?;
     let cache = cfg.cache.as_deref().map(Cache::open).transpose()?;
     let mut run = Run::open(dataset, split, cfg, device, cache.as_ref())?;
     let loader = run.loader.clone();

@@ -74,6 +74,31 @@ impl TrainSettings {
         Ok(config)
     }
 
+    /// Checks every setting against its limit (`crate::limits`), naming the setting: a configuration
+    /// asking for 10^12 epochs is refused before anything runs.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        use crate::limits::{MAX_BATCH, MAX_BATCHES_PER_EPOCH, MAX_EPOCHS};
+        let counts = [
+            ("epochs", self.epochs, 1, MAX_EPOCHS),
+            ("batch", self.batch, 1, MAX_BATCH),
+            (
+                "batches_per_epoch",
+                self.batches_per_epoch.unwrap_or(2),
+                2,
+                MAX_BATCHES_PER_EPOCH,
+            ),
+        ];
+        for (name, value, low, high) in counts {
+            if !(low..=high).contains(&value) {
+                return Err(format!("`{name}` is {value}: must be in {low}..={high}"));
+            }
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(format!("`lr` is {}: must be a positive number", self.lr));
+        }
+        self.network_settings(Variant::Full).map(|_| ())
+    }
+
     /// What the sidecar records of the network these settings train (CFRA's `variant` as given).
     pub fn network_settings(
         &self,
