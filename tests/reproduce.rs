@@ -1,6 +1,6 @@
 //! `cfra reproduce` at test scale (the quick configuration's shape with a handful of images and epochs):
 //! every table has all its rows with numbers, results.json holds them, a second run reuses every stage
-//! and marks its rows as cached, and `cfra ablate` writes Table III.
+//! and writes the same results, and `cfra ablate` writes Table III.
 
 mod common;
 
@@ -154,27 +154,25 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
     }
     assert!(out_dir.join("table3.csv").is_file());
 
-    // A second run trains nothing and gives the same numbers.
-    let out = run();
-    assert!(out.status.success(), "{}", stderr(&out));
-    assert!(!stderr(&out).contains("training "), "{}", stderr(&out));
-    let mut again: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(out_dir.join("results.json")).unwrap()).unwrap();
-    // Every row now comes from the cache and says when it was computed; the numbers are the same.
-    for row in again["rows"].as_array_mut().unwrap() {
-        let cached = row.as_object_mut().unwrap().remove("cached");
+    // Every number says when it was computed.
+    for row in results["rows"].as_array().unwrap() {
         assert!(
-            cached
-                .as_ref()
-                .and_then(|c| c.as_str())
-                .is_some_and(|c| c.ends_with("UTC")),
+            row["computed"].as_str().is_some_and(|c| c.ends_with("UTC")),
             "{row}"
         );
     }
-    assert!(results["rows"][0].get("cached").is_none());
+    // A second run trains nothing and writes the same results.
+    let out = run();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("training "), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("0 stages run, 30 found done"),
+        "{}",
+        stdout(&out)
+    );
+    let again: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out_dir.join("results.json")).unwrap()).unwrap();
     assert_eq!(results, again);
-    let report = fs::read_to_string(out_dir.join("report.md")).unwrap();
-    assert!(report.contains("(cached: computed "), "{report}");
 
     // cfra ablate on the generated Cornell split writes Table III.
     let ablate_dir = dir.path().join("ablate");

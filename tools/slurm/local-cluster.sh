@@ -46,6 +46,8 @@ AuthType=auth/munge
 ProctrackType=proctrack/linuxproc
 TaskPlugin=task/none
 SchedulerType=sched/backfill
+# Pending jobs whose dependencies finished start within a second or two (the defaults wait up to 60 s).
+SchedulerParameters=sched_interval=1,bf_interval=1
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 MpiDefault=none
@@ -102,9 +104,14 @@ start() {
 
 stop() {
     need_root
-    pkill -x slurmd || true
-    pkill -x slurmctld || true
-    pkill -x munged || true
+    local daemon
+    for daemon in slurmd slurmctld munged; do
+        pkill -x "$daemon" || true
+        for _ in $(seq 1 30); do
+            pgrep -x "$daemon" >/dev/null || break
+            sleep 1
+        done
+    done
 }
 
 case "${1:-}" in
