@@ -146,24 +146,16 @@ impl Plan {
         for (name, d) in cfg.datasets() {
             b.dataset(cfg, name, d);
         }
-        let deps = b
-            .steps
-            .iter()
-            .filter(|s| matches!(s.kind, Kind::Eval | Kind::Figures | Kind::Split))
-            .map(|s| s.id.clone())
-            .collect();
-        let figures = b
-            .steps
-            .iter()
-            .filter(|s| s.kind == Kind::Figures)
-            .map(|s| s.id.clone())
-            .collect();
-        let splits = b
-            .steps
-            .iter()
-            .filter(|s| s.kind == Kind::Split)
-            .map(|s| s.id.clone())
-            .collect();
+        let ids = |kinds: &[Kind]| -> Vec<String> {
+            b.steps
+                .iter()
+                .filter(|s| kinds.contains(&s.kind))
+                .map(|s| s.id.clone())
+                .collect()
+        };
+        let deps = ids(&[Kind::Split, Kind::Eval, Kind::Figures]);
+        let figures = ids(&[Kind::Figures]);
+        let splits = ids(&[Kind::Split]);
         let rows = std::mem::take(&mut b.rows);
         b.push(
             "report".into(),
