@@ -4,7 +4,8 @@
 # (tools/slurm/local-cluster.sh start, as root). Checks that the three give the same numbers (results.json
 # without its timing fields), prints a markdown table and writes it to docs/scale-benchmark.md.
 #
-# Usage: tools/bench/scale.sh [CONFIG]   (default: the embedded --quick configuration)
+# Usage: tools/bench/scale.sh [CONFIG]   (default: the embedded --quick configuration; SCALE_KEEP=DIR keeps
+# the --jobs 1 output folder there, for its report)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release --locked -q
@@ -80,4 +81,7 @@ MD
 )
 echo "$table"
 echo "$table" >docs/scale-benchmark.md
+if [ -n "${SCALE_KEEP:-}" ]; then
+    mv "$work/jobs1" "$SCALE_KEEP"
+fi
 rm -rf "$work"
