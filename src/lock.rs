@@ -217,8 +217,9 @@ impl Lock {
             std::thread::spawn(move || {
                 let mut since = std::time::Instant::now();
                 while !stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(Duration::from_millis(100));
-                    if since.elapsed() < every {
+                    // Woken early by the drop (unpark); a spurious wake-up only checks again.
+                    std::thread::park_timeout(every.saturating_sub(since.elapsed()));
+                    if stop.load(Ordering::Relaxed) || since.elapsed() < every {
                         continue;
                     }
                     since = std::time::Instant::now();
@@ -256,6 +257,7 @@ impl Drop for Lock {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.renewer.take() {
+            t.thread().unpark();
             let _ = t.join();
         }
         if matches!(read_holder(&self.path), Ok(Some(h)) if h.token == self.holder.token) {

@@ -55,16 +55,7 @@ impl<'a> Predictor<'a> {
 
     /// How this network's inputs are viewed under `protocol` (no augmentation).
     pub fn view_settings(&self, protocol: Protocol) -> ViewSettings {
-        let recipe = self.net.arch_settings();
-        ViewSettings {
-            protocol,
-            input_size: self.net.input_size(),
-            augment: false,
-            normalisation: self.net.normalisation(),
-            target_width: protocol
-                .choose(recipe.target_width.authors, recipe.target_width.corrected),
-            window: recipe.window,
-        }
+        ViewSettings::for_network(self.net, protocol, false)
     }
 
     /// The network's maps of a batch of examples (inference mode; the time includes moving the output

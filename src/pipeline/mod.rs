@@ -24,6 +24,7 @@ use crate::dataset::{Dataset, Sample};
 use crate::grasp::{Grasp, Rect};
 use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use crate::metric::Raster;
+use crate::model::GraspNet;
 use crate::rng::Rng;
 use crate::{Error, Protocol, Result};
 use serde::{Deserialize, Serialize};
@@ -128,6 +129,22 @@ pub struct ViewSettings {
     /// The side (image pixels) of the window cropped from a Cornell-style image: [`CORNELL_CROP`] for
     /// CFRA and GR-ConvNet, 300 for GG-CNN (the network's `ArchSettings`).
     pub window: usize,
+}
+
+impl ViewSettings {
+    /// How `net` views its inputs under `protocol`: its input size, normalisation and window, and the
+    /// width target the protocol picks from the two its `ArchSettings` state.
+    pub fn for_network(net: &dyn GraspNet, protocol: Protocol, augment: bool) -> ViewSettings {
+        let arch = net.arch_settings();
+        ViewSettings {
+            protocol,
+            input_size: net.input_size(),
+            augment,
+            normalisation: net.normalisation(),
+            target_width: protocol.choose(arch.target_width.authors, arch.target_width.corrected),
+            window: arch.window,
+        }
+    }
 }
 
 /// The window for a picture (before augmentation).

@@ -6,7 +6,8 @@
 //!
 //! A stage that runs a network asks for `--gres=gpu:1` when the reproduction's device is a GPU (and
 //! runs on `cuda:0`, the GPU Slurm gives the job); the others ask for nothing but what `--sbatch-arg`
-//! adds. Dependencies use `--kill-on-invalid-dep=yes`, so a failed stage cancels what waits for it
+//! adds. A job's threads are the CPUs Slurm allocated it (`SLURM_CPUS_ON_NODE`), since without task
+//! affinity every job would see, and oversubscribe, every core. Dependencies use `--kill-on-invalid-dep=yes`, so a failed stage cancels what waits for it
 //! instead of leaving it pending. A stage already done is not submitted, and its dependents do not
 //! wait for it.
 
@@ -82,7 +83,10 @@ pub fn write_scripts(
         }
         let _ = write!(
             text,
-            "# Stage {} ({}) of the reproduction in {}.\nexec {}\n",
+            "# Stage {} ({}) of the reproduction in {}.\n\
+             # Threads: the CPUs Slurm gave the job (without task affinity a job sees every core).\n\
+             export RAYON_NUM_THREADS=\"${{RAYON_NUM_THREADS:-${{SLURM_CPUS_ON_NODE:-}}}}\"\n\
+             exec {}\n",
             step.id,
             step.kind.name(),
             ws.out.display(),

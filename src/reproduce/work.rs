@@ -98,11 +98,13 @@ impl<'a> Workspace<'a> {
         device: &'a Device,
         observer: &'a dyn train::Observer,
     ) -> Workspace<'a> {
+        // Absolute, so that records and job command lines mean the same from any working folder.
+        let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
         Workspace {
             cfg,
             config_text,
-            base: base.to_path_buf(),
-            out: out.to_path_buf(),
+            base: absolute(base),
+            out: absolute(out),
             overwrite,
             device,
             observer,
@@ -185,7 +187,9 @@ impl<'a> Workspace<'a> {
         let record = self
             .record_with(&id, &self.data_key(name))
             .ok_or_else(|| not_done(&id))?;
-        let dir = PathBuf::from(record.found["dir"].as_str().unwrap_or_default());
+        let dir = self
+            .out
+            .join(record.found["dir"].as_str().unwrap_or_default());
         let kind = if self.dataset_settings(name).synthetic.is_some() {
             DataKind::Synthetic
         } else {
@@ -420,6 +424,9 @@ impl<'a> Workspace<'a> {
                 )?;
                 let read = crate::dataset::Dataset::open(&dir, Default::default())?;
                 let fingerprint = super::DataInfo::of(&read, DataKind::Real).fingerprint;
+                // Inside the output folder the record holds the path from it, so the folder can move.
+                let dir = std::path::absolute(&dir).map_err(|e| Error::io(&dir, e))?;
+                let dir = dir.strip_prefix(&self.out).unwrap_or(&dir);
                 let found = json!({"dir": dir, "fingerprint": fingerprint});
                 self.write_record(&step.id, self.data_key(dataset), found)
             }

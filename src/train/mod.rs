@@ -562,16 +562,7 @@ impl<'a> Run<'a> {
         let (net, varmap) = spec.build(cfg.settings.seed, device)?;
         let recipe = net.arch_settings();
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
-        let policy = ViewSettings {
-            protocol: cfg.protocol,
-            input_size: net.input_size(),
-            augment: cfg.settings.augment,
-            normalisation: net.normalisation(),
-            target_width: cfg
-                .protocol
-                .choose(recipe.target_width.authors, recipe.target_width.corrected),
-            window: recipe.window,
-        };
+        let policy = ViewSettings::for_network(net.as_ref(), cfg.protocol, cfg.settings.augment);
         if let Some(cache) = cache {
             let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
             cache.check(dataset, &all, cfg.settings.input, &policy)?;
