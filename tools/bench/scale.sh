@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The quick reproduction's wall time three ways on this machine, in one sitting: one stage at a time as its
-# own process (--jobs 1), two at a time (--jobs 2), and as Slurm jobs through the local one-node cluster
-# (tools/slurm/local-cluster.sh start, as root). Checks that the three give the same numbers (results.json
-# without its timing fields), prints a markdown table and writes it to docs/scale-benchmark.md.
+# The quick reproduction's wall time four ways on this machine, in one sitting: all stages in one process
+# (the plain command), one stage at a time as its own process (--jobs 1), two at a time (--jobs 2), and as
+# Slurm jobs through the local one-node cluster (tools/slurm/local-cluster.sh start, as root). Checks that
+# the four give the same numbers (results.json without its timing fields), prints a markdown table and
+# writes it to docs/scale-benchmark.md.
 #
 # Usage: tools/bench/scale.sh [CONFIG]   (default: the embedded --quick configuration; SCALE_KEEP=DIR keeps
 # the --jobs 1 output folder there, for its report)
@@ -22,6 +23,10 @@ stages=$("$bin" reproduce "${source_args[@]}" -o "$work/plan" --plan --json \
 
 now() { date +%s.%N; }
 declare -A wall
+start=$(now)
+"$bin" reproduce "${source_args[@]}" -o "$work/serial" >"$work/serial.out" 2>"$work/serial.err"
+wall[serial]=$(python3 -c "print(f'{$(now) - $start:.0f}')")
+echo "one process: ${wall[serial]} s" >&2
 for jobs in 1 2; do
     start=$(now)
     "$bin" reproduce "${source_args[@]}" -o "$work/jobs$jobs" --jobs "$jobs" >"$work/jobs$jobs.out" 2>"$work/jobs$jobs.err"
@@ -56,7 +61,7 @@ def numbers(name):
         r.pop("computed", None)
     return rows
 base = numbers("jobs1")
-others = [n for n in ("jobs2", "slurm") if numbers(n) is not None]
+others = [n for n in ("serial", "jobs2", "slurm") if numbers(n) is not None]
 print("yes" if all(numbers(n) == base for n in others) else "NO: " + ", ".join(n for n in others if numbers(n) != base))
 PY
 )
@@ -65,15 +70,16 @@ if [ -n "${wall[slurm]:-}" ]; then
 fi
 cpu=$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')
 table=$(cat <<MD
-# Benchmark: one reproduction three ways
+# Benchmark: one reproduction four ways
 
 Written by \`tools/bench/scale.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores ($cpu), build
 $("$bin" --version | cut -d' ' -f2-). The same $stages stages of $label, each run from nothing into a new
-output folder; wall time from the command's start to its report. The same numbers in all three
+output folder; wall time from the command's start to its report. The same numbers in all four
 (results.json without \`ms_per_image\` and \`computed\`): $same.
 
 | how | wall time | speed-up over --jobs 1 |
 |---|---|---|
+| one process (no \`--jobs\`: every stage in order, all cores) | ${wall[serial]} s | $(python3 -c "print(f'{${wall[jobs1]}/${wall[serial]}:.2f}x')") |
 | \`--jobs 1\` (one stage process at a time, all cores) | ${wall[jobs1]} s | 1.00x |
 | \`--jobs 2\` (two at a time, one thread each) | ${wall[jobs2]} s | $(python3 -c "print(f'{${wall[jobs1]}/${wall[jobs2]}:.2f}x')") |
 $slurm_row
