@@ -143,14 +143,19 @@ impl Lock {
         }
         for _ in 0..8 {
             let holder = Holder::new(what);
-            let tmp = path.with_extension(format!("{}.tmp", holder.token));
+            let tmp = beside(path, &format!("{}.tmp", holder.token));
             let text = serde_json::to_string(&holder).expect("a holder serialises");
             std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
             let linked = std::fs::hard_link(&tmp, path);
             let _ = std::fs::remove_file(&tmp);
             match linked {
-                Ok(()) => return Ok(Ok(Lock::held(path, holder))),
+                Ok(()) => {
+                    remove_leftovers(path);
+                    return Ok(Ok(Lock::held(path, holder)));
+                }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                // Our temporary file went: the holder cleared it as a killed process's leftover.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
                 Err(e) => return Err(Error::io(path, e)),
             }
             let Some(current) = read_holder(path)? else {
@@ -282,10 +287,41 @@ pub fn read_holder(path: &Path) -> Result<Option<Holder>> {
     }
 }
 
+/// The file `<lock file's name>.<suffix>` beside the lock: its temporary and set-aside copies.
+fn beside(path: &Path, suffix: &str) -> PathBuf {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    path.with_file_name(format!("{name}.{suffix}"))
+}
+
+/// Removes the temporary and set-aside copies of a lock that killed processes left beside it (the
+/// caller holds the lock, so no live process is between writing and linking one, or it retries).
+fn remove_leftovers(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    // `<name>.<token>.tmp`, `<name>.stale.<token>`, and a renewal's `.<name>.<pid>.tmp`.
+    let name = name.to_string_lossy();
+    let prefixes = [format!("{name}."), format!(".{name}.")];
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let entry_name = entry.file_name().to_string_lossy().into_owned();
+        if prefixes.iter().any(|p| entry_name.starts_with(p.as_str())) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// Moves the stale lock `judged` out of the way; when the file moved is no longer it (someone took the
 /// lock over in between), puts that one back.
 fn take_over(path: &Path, judged: &Holder) -> Result<()> {
-    let aside = path.with_extension(format!("stale.{}", Holder::new("").token));
+    let aside = beside(path, &format!("stale.{}", Holder::new("").token));
     match std::fs::rename(path, &aside) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
@@ -323,6 +359,11 @@ mod tests {
         let taken = Lock::take(&path, "stage a").unwrap();
         assert_ne!(read_holder(&path).unwrap().unwrap().token, dead.token);
         drop(taken);
+        // A killed taker's temporary file beside the lock goes with the next taking.
+        let leftover = beside(&path, "1234-5678-9abc.tmp");
+        std::fs::write(&leftover, "{}").unwrap();
+        drop(Lock::take(&path, "stage a").unwrap());
+        assert!(!leftover.exists());
         // Another host's lock within its lease is held; past it, stale.
         let mut other = Holder::new("stage a");
         other.host = "elsewhere".into();
