@@ -232,7 +232,7 @@ impl Runner<'_> {
         protocol: Protocol,
         stem: &str,
     ) -> Result<Evaluation> {
-        let path = run.join(format!("eval-{}.json", protocol.name()));
+        let path = eval_file(run, protocol);
         let computed = |mut e: Evaluation| {
             e.computed_at = std::fs::metadata(&path)
                 .and_then(|m| m.modified())
@@ -270,6 +270,11 @@ impl Runner<'_> {
         write_json(&path, &e)?;
         Ok(computed(e))
     }
+}
+
+/// A run folder's evaluation under `protocol` (`eval-compat.json`, `eval-strict.json`).
+pub fn eval_file(run: &Path, protocol: Protocol) -> PathBuf {
+    run.join(format!("eval-{}.json", protocol.name()))
 }
 
 /// The network of a run folder's checkpoint `stem`, through the one loader.

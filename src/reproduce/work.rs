@@ -17,13 +17,13 @@ use super::config::{mode_name, DatasetSettings, ReproSettings};
 use super::figures::Figures;
 use super::plan::{Kind, Plan, Rows, Step, Training, Work};
 use super::report::{ablation_rows, rows_of, DataKind, Row, RowContext};
-use super::stages::{self, Evaluated, Prepared, Runner, SplitFile, Stage};
+use super::stages::{self, eval_file, Evaluated, Prepared, Runner, SplitFile, Stage};
 use super::{paper, Outcome};
 use crate::dataset::split::{self, Split, SplitMode};
 use crate::files::{read_json, write_json};
 use crate::lock::{self, Holder, Lock};
 use crate::model::Arch;
-use crate::{train, Error, Result};
+use crate::{train, Error, Protocol, Result};
 use candle_core::Device;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -31,6 +31,9 @@ use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
+
+/// The protocols every training is evaluated under.
+const PROTOCOLS: [Protocol; 2] = [Protocol::Compat, Protocol::Strict];
 
 /// A stage's record in `OUT/stages/<id>.json`: the key it was made from and what it found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -275,9 +278,7 @@ impl<'a> Workspace<'a> {
                     Some(false) => false,
                     Some(true) => {
                         let run = self.run_folder(t)?.expect("a trained run has a folder");
-                        ["compat", "strict"]
-                            .iter()
-                            .all(|p| run.join(format!("eval-{p}.json")).is_file())
+                        PROTOCOLS.iter().all(|&p| eval_file(&run, p).is_file())
                     }
                 }
             }
@@ -329,10 +330,9 @@ impl<'a> Workspace<'a> {
                         Work::Eval { train } => {
                             let t = self.plan.training(train).expect("a training");
                             match self.run_folder(t)? {
-                                Some(run) => file_fingerprint(&[
-                                    run.join("eval-compat.json"),
-                                    run.join("eval-strict.json"),
-                                ]),
+                                Some(run) => {
+                                    file_fingerprint(&PROTOCOLS.map(|p| eval_file(&run, p)))
+                                }
                                 None => "none".into(),
                             }
                         }
@@ -444,11 +444,7 @@ impl<'a> Workspace<'a> {
                 self.write_record(&step.id, key, found)
             }
             Work::Train(t) => self.with_stage(t, |s| self.runner().train(s)).map(|_| ()),
-            Work::Eval { train } => {
-                let t = self.plan.training(train).expect("a training");
-                self.with_stage(t, |s| self.runner().evaluate_both(s))
-                    .map(|_| ())
-            }
+            Work::Eval { train } => self.evaluated(train).map(|_| ()),
             Work::Figures {
                 dataset,
                 mode,
