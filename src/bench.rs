@@ -72,7 +72,7 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
     }
     let dataset = Dataset::open(&dir, FormatChoice::Auto)?;
     let policy = ViewSettings {
-        protocol: crate::Protocol::Compat,
+        protocol: crate::Protocol::GrConvNet,
         input_size: 300,
         augment: false,
         normalisation: crate::input::Normalisation::SharedMean,
@@ -102,8 +102,8 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
 pub fn data(scratch: &std::path::Path) -> Result<DataBench> {
     let (maps, truths) = synth::synthetic_maps(224, 1);
     let truth_rects: Vec<_> = truths.iter().map(Grasp::to_rect).collect();
-    let params = MetricSettings::compat();
-    let decode_params = DecodeSettings::compat();
+    let params = MetricSettings::reference();
+    let decode_params = DecodeSettings::reference();
     let decode_score_ms = median_ms(201, || {
         let rects = decode_rects(&maps, &decode_params, 1);
         std::hint::black_box(score_image("bench", &rects, &truth_rects, &params));

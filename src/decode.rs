@@ -77,7 +77,8 @@ pub struct DecodeSettings {
 }
 
 impl DecodeSettings {
-    pub fn compat() -> Self {
+    /// GR-ConvNet's (v0.3.0 and later); each protocol states its own from this (`Protocol::decode`).
+    pub fn reference() -> Self {
         DecodeSettings {
             q_sigma: 2.0,
             angle_sigma: 2.0,
@@ -86,13 +87,6 @@ impl DecodeSettings {
             threshold: 0.2,
             width_scale: 150.0,
             blur_vectors: false,
-        }
-    }
-
-    pub fn strict() -> Self {
-        DecodeSettings {
-            blur_vectors: true,
-            ..Self::compat()
         }
     }
 }
@@ -458,7 +452,10 @@ mod tests {
                 maps.opening[i] = 0.2;
             }
         }
-        for params in [DecodeSettings::compat(), DecodeSettings::strict()] {
+        for params in [
+            crate::Protocol::GrConvNet.decode(),
+            crate::Protocol::Strict.decode(),
+        ] {
             let g = decode(&maps, &params, 3);
             assert_eq!(g.len(), 1, "one blob, one peak");
             assert_eq!((g[0].grasp.y, g[0].grasp.x), (40.0, 70.0));

@@ -133,20 +133,22 @@ impl EvalSettings {
     /// The factor from file pixels to the frame this protocol scores `format` in (1: the file's).
     pub fn scoring_scale(&self, format: crate::dataset::Format) -> f64 {
         match format.resized_from() {
-            Some(side) if self.protocol == Protocol::Compat => self.jacquard_size as f64 / side,
+            Some(side) if self.protocol.scores_in_network_frame() => {
+                self.jacquard_size as f64 / side
+            }
             _ => 1.0,
         }
     }
 }
 
-/// Truth rectangles already in a resized frame (Jacquard under `compat`), as the reference holds them at
-/// test time: truncated to integers. Other formats and `strict` keep them as they are.
-pub fn compat_resized_truths(
+/// Truth rectangles already in a resized frame (Jacquard under the reference protocols), as the
+/// reference holds them at test time: truncated to integers. Other formats and protocols keep them.
+pub fn resized_truths(
     format: crate::dataset::Format,
     protocol: Protocol,
     truths: &[Rect],
 ) -> Vec<Rect> {
-    if protocol == Protocol::Compat && format.resized_from().is_some() {
+    if protocol.scores_in_network_frame() && format.resized_from().is_some() {
         truths.iter().map(Rect::truncated).collect()
     } else {
         truths.to_vec()
@@ -286,7 +288,7 @@ pub fn evaluate(
                 .iter()
                 .map(|r| r.scaled(scale))
                 .collect();
-            let truths = compat_resized_truths(dataset.format, config.protocol, &truths);
+            let truths = resized_truths(dataset.format, config.protocol, &truths);
             metric::score_image(&sample.id, &predicted, &truths, params)
         })
         .collect();
@@ -306,4 +308,79 @@ pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
         text.push_str(&format!("{},{},{:.6}\n", r.image, r.success, r.best_iou));
     }
     crate::files::write_atomic(path, text.as_bytes())
+}
+
+/// How many images two protocols decide differently.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DecisionChanges {
+    pub a: Protocol,
+    pub b: Protocol,
+    /// Images that succeed under one and fail under the other.
+    pub changed: usize,
+    /// Of those, the ones that succeed under `a` only.
+    pub only_a: usize,
+    pub only_b: usize,
+}
+
+/// One set of predictions (a CSV, or one network's maps) scored under several protocols: every
+/// protocol's report and, for every pair, the images whose decision changes.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub reports: Vec<EvalReport>,
+    pub changes: Vec<DecisionChanges>,
+    /// Largest accuracy minus smallest, over the protocols (0 to 1).
+    pub spread: f64,
+}
+
+impl Comparison {
+    /// Compares protocols' per-image results of the same images (matched by image id).
+    pub fn new(scored: Vec<(EvalReport, Vec<ImageResult>)>) -> Comparison {
+        let decisions: Vec<BTreeMap<&str, bool>> = scored
+            .iter()
+            .map(|(_, results)| {
+                results
+                    .iter()
+                    .map(|r| (r.image.as_str(), r.success))
+                    .collect()
+            })
+            .collect();
+        let mut changes = Vec::new();
+        for i in 0..scored.len() {
+            for j in i + 1..scored.len() {
+                let (mut only_a, mut only_b) = (0, 0);
+                for (id, &a) in &decisions[i] {
+                    let b = decisions[j].get(id).copied().unwrap_or(false);
+                    only_a += usize::from(a && !b);
+                    only_b += usize::from(b && !a);
+                }
+                changes.push(DecisionChanges {
+                    a: scored[i].0.protocol,
+                    b: scored[j].0.protocol,
+                    changed: only_a + only_b,
+                    only_a,
+                    only_b,
+                });
+            }
+        }
+        let accuracies = scored.iter().map(|(r, _)| r.accuracy);
+        let spread = accuracies.clone().fold(f64::NEG_INFINITY, f64::max)
+            - accuracies.fold(f64::INFINITY, f64::min);
+        Comparison {
+            reports: scored.into_iter().map(|(r, _)| r).collect(),
+            changes,
+            spread: if spread.is_finite() { spread } else { 0.0 },
+        }
+    }
+}
+
+/// Scores predictions under every one of `configs`.
+pub fn evaluate_all(
+    dataset: &Dataset,
+    predictions: &Predictions,
+    configs: &[EvalSettings],
+) -> Result<Vec<(EvalReport, Vec<ImageResult>)>> {
+    configs
+        .iter()
+        .map(|c| evaluate(dataset, predictions, c))
+        .collect()
 }

@@ -1,16 +1,21 @@
 //! The rectangle metric: IoU of two grasp rectangles, matching, and the accumulator that turns per-image
 //! decisions into an accuracy and an IoU sweep.
 //!
-//! Two IoU modes exist. [`IouMode::Raster`] is the reference's: both quadrilaterals are filled the way
+//! Three IoU modes exist. [`IouMode::Raster`] is the reference's: both quadrilaterals are filled the way
 //! scikit-image's `draw.polygon` fills them (a pixel whose centre lies inside, on an edge or on a vertex,
 //! by the O'Rourke crossing test of scikit-image 0.16 and later, and no pixel with a negative coordinate,
 //! since `polygon` without a shape starts its scan at 0) and pixels are counted. It is computed here as row
 //! spans, one span list per polygon, with scikit-image's floating-point test at every pixel near an edge, so
 //! the pixel sets are identical (checked against scikit-image 0.26 in `tests/golden.rs`).
+//! [`IouMode::RasterBefore018`] fills as scikit-image did before 0.18 (its PR #5029 replaced the test): the
+//! half-open crossing test (pnpoly), where a pixel (r, c) is inside when an odd number of edges with
+//! `y_i <= r < y_j` (or `y_j <= r < y_i`) cross the row at an x strictly greater than c, so left edges are
+//! in and right edges out; computed per row from the crossings, exactly as that formula evaluates them.
 //! [`IouMode::Exact`] is the area of the intersection of the two convex hulls (a rounded annotation can be a
 //! hair off convex) over the area of their union.
 //!
 //! A prediction matches a truth rectangle when their angles differ by at most the angle threshold modulo pi
+//! (strictly less than it where `angle_inclusive` is false, as the exact-polygon evaluators test it)
 //! and the IoU is strictly greater than the IoU threshold; an image succeeds when any of its top-k
 //! predictions matches any truth. An image whose rectangle pair fails the angle test counts IoU 0 for that
 //! pair, as the reference does. All thresholds live in [`MetricSettings`].
@@ -26,8 +31,11 @@ use serde::Serialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum IouMode {
-    /// Pixel-filled, as scikit-image `draw.polygon` (the reference pipelines).
+    /// Pixel-filled, as scikit-image `draw.polygon` (the reference pipelines) from 0.18 on.
     Raster,
+    /// Pixel-filled, as scikit-image `draw.polygon` before 0.18.
+    #[serde(rename = "raster-before-0.18")]
+    RasterBefore018,
     /// Exact polygon intersection area.
     Exact,
 }
@@ -41,28 +49,33 @@ pub struct MetricSettings {
     pub iou_mode: IouMode,
     /// A match needs IoU strictly greater than this.
     pub iou_threshold: f64,
-    /// A match needs an angle difference (modulo pi) at most this, in radians.
+    /// A match needs an angle difference (modulo pi) at most this, in radians (strictly below it when
+    /// `angle_inclusive` is false).
     pub angle_threshold: f64,
+    pub angle_inclusive: bool,
     /// How many of an image's best predictions may match.
     pub top_k: usize,
 }
 
 impl MetricSettings {
     /// The reference metric: raster IoU > 0.25, angle within pi/6 (the reference writes `np.pi / 6`), top-1.
-    pub fn compat() -> Self {
+    /// Each protocol states its own from this (`Protocol::metric`).
+    pub fn reference() -> Self {
         MetricSettings {
             iou_mode: IouMode::Raster,
             iou_threshold: 0.25,
             angle_threshold: std::f64::consts::FRAC_PI_6,
+            angle_inclusive: true,
             top_k: 1,
         }
     }
 
-    /// The corrected metric: the same thresholds with the exact IoU.
-    pub fn strict() -> Self {
-        MetricSettings {
-            iou_mode: IouMode::Exact,
-            ..Self::compat()
+    /// Whether two rectangles' angle difference (modulo pi, in [0, pi/2]) passes the angle test.
+    pub fn angle_agrees(&self, difference: f64) -> bool {
+        if self.angle_inclusive {
+            difference <= self.angle_threshold
+        } else {
+            difference < self.angle_threshold
         }
     }
 
@@ -104,21 +117,9 @@ impl Raster {
     /// [`Raster::fill`] counting pixels with coordinates up to `last` (inclusive) only.
     fn fill_within(corners: &[Point], last: i64) -> Raster {
         let n = corners.len();
-        if n == 0 || corners.iter().flatten().any(|v| !v.is_finite()) {
+        let Some((row_lo, row_hi, col_lo, col_hi)) = scan_box(corners, last) else {
             return Raster::default();
-        }
-        let (mut min_r, mut max_r, mut min_c, mut max_c) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for &[x, y] in corners {
-            min_r = min_r.min(y);
-            max_r = max_r.max(y);
-            min_c = min_c.min(x);
-            max_c = max_c.max(x);
-        }
-        // skimage: minr = int(max(0, r.min())), maxr = int(ceil(r.max())), likewise for columns.
-        let row_lo = min_r.max(0.0) as i64;
-        let row_hi = (max_r.ceil() as i64).min(last);
-        let col_lo = min_c.max(0.0) as i64;
-        let col_hi = (max_c.ceil() as i64).min(last);
+        };
         let mut spans = Vec::with_capacity((row_hi - row_lo + 1).max(0) as usize);
         let mut area = 0;
         let mut zones: Vec<(i64, i64)> = Vec::with_capacity(2 * n);
@@ -188,6 +189,63 @@ impl Raster {
         Raster { spans, area }
     }
 
+    /// Fills `corners` as `skimage.draw.polygon(rows, cols)` did before scikit-image 0.18: the same
+    /// scanned box, and the half-open crossing test (pnpoly) at each pixel. Per row, the edges that
+    /// straddle it half-open give crossings `x = (xj - xi) * (r - yi) / (yj - yi) + xi` (the test's own
+    /// expression), and a column c is inside when an odd number of them exceed c: between consecutive
+    /// `ceil(x)` the count is constant, so the row's spans follow from the sorted crossings.
+    pub fn fill_before_018(corners: &[Point]) -> Raster {
+        let n = corners.len();
+        let last = crate::limits::RASTER_CANVAS - 1;
+        let Some((row_lo, row_hi, col_lo, col_hi)) = scan_box(corners, last) else {
+            return Raster::default();
+        };
+        let mut spans: Vec<(i64, i64, i64)> = Vec::new();
+        let mut area = 0;
+        let mut edges: Vec<i64> = Vec::with_capacity(n);
+        for row in row_lo..=row_hi {
+            let y = row as f64;
+            edges.clear();
+            let mut j = n - 1;
+            for i in 0..n {
+                let ([xi, yi], [xj, yj]) = (corners[i], corners[j]);
+                if (yi <= y && y < yj) || (yj <= y && y < yi) {
+                    let x = (xj - xi) * (y - yi) / (yj - yi) + xi;
+                    // Columns c >= ceil(x) no longer count this crossing.
+                    edges.push(x.ceil().clamp(-1.0, (last + 1) as f64) as i64);
+                }
+                j = i;
+            }
+            edges.sort_unstable();
+            let m = edges.len();
+            // Columns in [edges[k - 1], edges[k]) have k crossings at or left of them, m - k right.
+            for k in 0..=m {
+                if (m - k) % 2 == 0 {
+                    continue;
+                }
+                let lo = if k == 0 {
+                    col_lo
+                } else {
+                    edges[k - 1].max(col_lo)
+                };
+                let hi = if k == m {
+                    col_hi
+                } else {
+                    (edges[k] - 1).min(col_hi)
+                };
+                if lo > hi {
+                    continue;
+                }
+                match spans.last_mut() {
+                    Some(s) if s.0 == row && s.2 + 1 >= lo => s.2 = s.2.max(hi),
+                    _ => spans.push((row, lo, hi)),
+                }
+                area += hi - lo + 1;
+            }
+        }
+        Raster { spans, area }
+    }
+
     /// Number of pixels.
     pub fn area(&self) -> i64 {
         self.area
@@ -238,6 +296,28 @@ impl Raster {
         let inter = self.intersection(other);
         inter as f64 / (self.area + other.area - inter) as f64
     }
+}
+
+/// The pixels `draw.polygon` scans, `(first row, last row, first column, last column)`, with coordinates
+/// at most `last`: `minr = int(max(0, r.min()))`, `maxr = int(ceil(r.max()))`, likewise for columns. None
+/// for no corner or a non-finite one.
+fn scan_box(corners: &[Point], last: i64) -> Option<(i64, i64, i64, i64)> {
+    if corners.is_empty() || corners.iter().flatten().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let (mut min_r, mut max_r, mut min_c, mut max_c) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &[x, y] in corners {
+        min_r = min_r.min(y);
+        max_r = max_r.max(y);
+        min_c = min_c.min(x);
+        max_c = max_c.max(x);
+    }
+    Some((
+        min_r.max(0.0) as i64,
+        (max_r.ceil() as i64).min(last),
+        min_c.max(0.0) as i64,
+        (max_c.ceil() as i64).min(last),
+    ))
 }
 
 /// scikit-image's vertex tolerance in `point_in_polygon`.
@@ -367,6 +447,7 @@ impl Prepared {
     pub fn new(rect: &Rect, mode: IouMode) -> Prepared {
         let shape = match mode {
             IouMode::Raster => Shape::Raster(Raster::fill(&rect.corners)),
+            IouMode::RasterBefore018 => Shape::Raster(Raster::fill_before_018(&rect.corners)),
             IouMode::Exact => {
                 let hull = if rect.is_finite() {
                     convex_hull(&rect.corners)
@@ -416,12 +497,12 @@ impl Prepared {
         }
     }
 
-    /// IoU if the angles agree within `angle_threshold` (modulo pi), else 0, as the reference's `iou`.
-    pub fn gated_iou(&self, other: &Prepared, angle_threshold: f64) -> f64 {
-        if angle_difference(self.angle, other.angle) > angle_threshold {
-            0.0
-        } else {
+    /// IoU if the angles pass the metric's angle test (modulo pi), else 0, as the reference's `iou`.
+    pub fn gated_iou(&self, other: &Prepared, params: &MetricSettings) -> f64 {
+        if params.angle_agrees(angle_difference(self.angle, other.angle)) {
             self.iou(other)
+        } else {
+            0.0
         }
     }
 }
@@ -435,7 +516,7 @@ pub fn iou(a: &Rect, b: &Rect, mode: IouMode) -> f64 {
 pub fn max_iou(prediction: &Prepared, truths: &[Prepared], params: &MetricSettings) -> f64 {
     truths
         .iter()
-        .map(|t| prediction.gated_iou(t, params.angle_threshold))
+        .map(|t| prediction.gated_iou(t, params))
         .fold(0.0, f64::max)
 }
 
@@ -631,7 +712,7 @@ mod tests {
 
     #[test]
     fn angle_gate_and_strict_threshold() {
-        let params = MetricSettings::strict();
+        let params = crate::Protocol::Strict.metric();
         let truth = Grasp {
             x: 50.0,
             y: 50.0,
@@ -670,7 +751,7 @@ mod tests {
         let truth = square(0.0, 0.0, 10.0);
         let miss = square(100.0, 100.0, 10.0);
         let truths = prepare_all(&[truth], IouMode::Raster);
-        let mut params = MetricSettings::compat();
+        let mut params = MetricSettings::reference();
         assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 0.0);
         params.top_k = 2;
         assert_eq!(image_best_iou(&[miss, truth], &truths, &params), 1.0);

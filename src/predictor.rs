@@ -5,13 +5,13 @@
 //!
 //! Samples are viewed as the protocol views them (`pipeline`), batched, run in inference mode, decoded
 //! into the first `top_k` grasps and scored in the view's frame by `metric::score_image`, Jacquard's
-//! truths truncated under `compat` as the reference holds them (`eval::compat_resized_truths`). A lone
+//! truths truncated under `compat` as the reference holds them (`eval::resized_truths`). A lone
 //! picture is viewed label-free (the `strict` view: centred crop or whole image) and its grasps are
 //! mapped back to the picture's own pixels.
 
 use crate::dataset::{Dataset, Sample};
 use crate::decode::{decode, decode_rects, Maps, ScoredGrasp};
-use crate::eval::{compat_resized_truths, EvalReport, EvalSettings, ImageResult, Timing};
+use crate::eval::{resized_truths, EvalReport, EvalSettings, ImageResult, Timing};
 use crate::grasp::Rect;
 use crate::metric::{self, MetricSettings};
 use crate::model::GraspNet;
@@ -77,10 +77,33 @@ impl<'a> Predictor<'a> {
         batch: usize,
         mut visit: impl FnMut(Scored),
     ) -> Result<Timing> {
+        let decode_params = protocol.decode();
+        self.run_maps(dataset, samples, protocol, batch, |example, maps| {
+            let rects = decode_rects(&maps, &decode_params, params.top_k);
+            let truths = resized_truths(dataset.format, protocol, &example.truths);
+            let result = metric::score_image(&example.id, &rects, &truths, params);
+            visit(Scored {
+                example,
+                maps,
+                predicted: rects,
+                result,
+            });
+        })
+    }
+
+    /// Runs samples in batches of `batch` in `protocol`'s view, handing every image's example and maps
+    /// to `visit` in order; returns the timing (`visit`'s work counts in the end-to-end time).
+    fn run_maps(
+        &self,
+        dataset: &Dataset,
+        samples: &[&Sample],
+        protocol: Protocol,
+        batch: usize,
+        mut visit: impl FnMut(Example, Maps),
+    ) -> Result<Timing> {
         let policy = self.view_settings(protocol);
         let input = self.net.input();
         let source = self.source;
-        let decode_params = protocol.decode();
         let (mut net_ms, mut all_ms) = (Vec::new(), Vec::new());
         // The next batch's examples load while this one runs; a batch's end-to-end time counts its
         // loading as if it had not overlapped.
@@ -99,15 +122,7 @@ impl<'a> Predictor<'a> {
             let all_maps = self.maps(&examples)?;
             net_ms.push(start.elapsed().as_secs_f64() * 1e3 / n);
             for (example, maps) in examples.into_iter().zip(all_maps) {
-                let rects = decode_rects(&maps, &decode_params, params.top_k);
-                let truths = compat_resized_truths(dataset.format, protocol, &example.truths);
-                let result = metric::score_image(&example.id, &rects, &truths, params);
-                visit(Scored {
-                    example,
-                    maps,
-                    predicted: rects,
-                    result,
-                });
+                visit(example, maps);
             }
             all_ms.push((start.elapsed() + loading).as_secs_f64() * 1e3 / n);
             Ok(())
@@ -149,6 +164,73 @@ impl<'a> Predictor<'a> {
         let mut report = EvalReport::new(dataset, config, &results, 0);
         report.timing = Some(timing);
         Ok((report, results))
+    }
+
+    /// Evaluates the samples `ids` under every one of `configs` (`eval --protocol all`): the network
+    /// runs once for each distinct view among them ([`Protocol::view`]: the label-centred protocols
+    /// share one pass; `strict`'s label-free crop needs its own, except where every protocol resizes
+    /// the whole image), and each protocol decodes the maps and scores its own truths (its rounding,
+    /// mapped through the example's view, truncated where it scores in the network's frame). Reports
+    /// in the order of `configs`, each with the timing of its pass.
+    pub fn evaluate_protocols(
+        &self,
+        dataset: &Dataset,
+        ids: &[String],
+        configs: &[EvalSettings],
+        batch: usize,
+    ) -> Result<Vec<(EvalReport, Vec<ImageResult>)>> {
+        let samples = pick(dataset, ids)?;
+        let mut results: Vec<Vec<ImageResult>> = vec![Vec::new(); configs.len()];
+        let mut timings: Vec<Option<Timing>> = vec![None; configs.len()];
+        let resized = dataset.format.framing() == Framing::Resize;
+        let view_of = |p: Protocol| {
+            if resized {
+                Protocol::GrConvNet
+            } else {
+                p.view()
+            }
+        };
+        let mut views: Vec<Protocol> = configs.iter().map(|c| view_of(c.protocol)).collect();
+        views.sort();
+        views.dedup();
+        for view in views {
+            let members: Vec<usize> = (0..configs.len())
+                .filter(|&k| view_of(configs[k].protocol) == view)
+                .collect();
+            let decoders: Vec<_> = members
+                .iter()
+                .map(|&k| configs[k].protocol.decode())
+                .collect();
+            let timing = self.run_maps(dataset, &samples, view, batch, |example, maps| {
+                let sample = dataset
+                    .sample(&example.id)
+                    .expect("picked from the dataset");
+                for (&k, decoder) in members.iter().zip(&decoders) {
+                    let (protocol, params) = (configs[k].protocol, &configs[k].metric);
+                    let rects = decode_rects(&maps, decoder, params.top_k);
+                    let in_view: Vec<Rect> = protocol
+                        .truth_rects(dataset, sample)
+                        .iter()
+                        .map(|r| example.view.rect_to_view(r))
+                        .collect();
+                    let truths = resized_truths(dataset.format, protocol, &in_view);
+                    results[k].push(metric::score_image(&example.id, &rects, &truths, params));
+                }
+            })?;
+            for &k in &members {
+                timings[k] = Some(timing.clone());
+            }
+        }
+        Ok(configs
+            .iter()
+            .zip(results)
+            .zip(timings)
+            .map(|((config, results), timing)| {
+                let mut report = EvalReport::new(dataset, config, &results, 0);
+                report.timing = timing;
+                (report, results)
+            })
+            .collect())
     }
 
     /// The best `top_k` grasps of a lone picture, in its own pixels, decoded under `protocol`, and the

@@ -50,9 +50,9 @@ fn records_give_the_examples_the_pictures_give() {
     let cornell = synth(dir.path(), "cornell", 6);
     let jacquard = synth(dir.path(), "jacquard", 4);
     for (dataset, protocol, input) in [
-        (&cornell, Protocol::Compat, Input::Rgbd),
+        (&cornell, Protocol::GrConvNet, Input::Rgbd),
         (&cornell, Protocol::Strict, Input::Rgb),
-        (&jacquard, Protocol::Compat, Input::Rgbd),
+        (&jacquard, Protocol::GrConvNet, Input::Rgbd),
         (&jacquard, Protocol::Strict, Input::Depth),
     ] {
         let policy = policy(protocol, 64);
@@ -90,7 +90,7 @@ fn a_cache_that_does_not_fit_the_run_is_refused_naming_why() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = synth(dir.path(), "cornell", 4);
     let all: Vec<_> = dataset.samples.iter().collect();
-    let compat = policy(Protocol::Compat, 48);
+    let compat = policy(Protocol::GrConvNet, 48);
     let spec = CacheSettings::of(dataset.format.framing(), Input::Rgb, &compat);
     let path = dir.path().join("c.cache");
     cache::write(&dataset, &spec, &path, false, &Quiet).unwrap();
@@ -107,7 +107,7 @@ fn a_cache_that_does_not_fit_the_run_is_refused_naming_why() {
     assert!(e.contains("c.cache") && e.contains("rgb at 48"), "{e}");
     let e = refused(Input::Rgb, &policy(Protocol::Strict, 48), &dataset);
     assert!(e.contains("strict crops"), "{e}");
-    let e = refused(Input::Rgb, &policy(Protocol::Compat, 64), &dataset);
+    let e = refused(Input::Rgb, &policy(Protocol::GrConvNet, 64), &dataset);
     assert!(e.contains("at 64"), "{e}");
     let augmenting = ViewSettings {
         augment: true,

@@ -147,7 +147,7 @@ fn fixture_eval_per_image_matches_hand_worked_ious() {
         stderr(&out)
     );
     assert!(
-        stdout(&out).contains("3 images (cornell), compat protocol, top-1: 2 correct"),
+        stdout(&out).contains("3 images (cornell), grconvnet protocol, top-1: 2 correct"),
         "{}",
         stdout(&out)
     );

@@ -24,7 +24,7 @@ fn rect_from_rows_cols(v: &[f64]) -> Rect {
 fn raster_iou_equals_scikit_image() {
     let rows = read_csv(&golden("raster_iou.csv"));
     assert_eq!(rows.len(), 400);
-    let params = MetricSettings::compat();
+    let params = MetricSettings::reference();
     let mut overlapping = 0;
     for (i, row) in rows.iter().enumerate() {
         let v: Vec<f64> = row.iter().map(|s| s.parse().unwrap()).collect();
@@ -55,8 +55,8 @@ fn decoding_equals_scikit_image() {
     for name in ["a", "b", "c"] {
         let maps = load_maps(&golden(&format!("maps_{name}.npz"))).unwrap();
         for (proto, params) in [
-            ("compat", DecodeSettings::compat()),
-            ("strict", DecodeSettings::strict()),
+            ("compat", cfra::Protocol::GrConvNet.decode()),
+            ("strict", cfra::Protocol::Strict.decode()),
         ] {
             let expected = read_csv(&golden(&format!("decode_{name}_{proto}.csv")));
             assert!(!expected.is_empty());
@@ -92,8 +92,12 @@ fn real_cornell_decisions_equal_the_reference() {
     };
     let dataset = Dataset::open(&root, FormatChoice::Auto).unwrap();
     let predictions = read_predictions(&golden("cornell_predictions.csv")).unwrap();
-    let (report, results) =
-        evaluate(&dataset, &predictions, &EvalSettings::new(Protocol::Compat)).unwrap();
+    let (report, results) = evaluate(
+        &dataset,
+        &predictions,
+        &EvalSettings::new(Protocol::GrConvNet),
+    )
+    .unwrap();
     let expected = read_csv(&golden("cornell_expected.csv"));
     assert_eq!(results.len(), expected.len());
     let mut correct = 0;
@@ -130,7 +134,7 @@ fn real_jacquard_compat_decisions_equal_the_reference() {
     for r in &rows {
         rounds.entry(r[0].parse().unwrap()).or_default().push(r);
     }
-    let config = EvalSettings::new(Protocol::Compat);
+    let config = EvalSettings::new(Protocol::GrConvNet);
     let (mut decisions, mut unscaled_differ, mut near_threshold) = (0, 0, 0);
     for round in rounds.values() {
         let predictions: BTreeMap<String, Vec<Prediction>> = round
@@ -195,8 +199,12 @@ fn fixture_decisions_equal_the_reference() {
     for name in ["cornell", "jacquard", "clutter"] {
         let dataset = Dataset::open(&fixture(name), FormatChoice::Auto).unwrap();
         let predictions = read_predictions(&fixture(&format!("predictions/{name}.csv"))).unwrap();
-        let (report, results) =
-            evaluate(&dataset, &predictions, &EvalSettings::new(Protocol::Compat)).unwrap();
+        let (report, results) = evaluate(
+            &dataset,
+            &predictions,
+            &EvalSettings::new(Protocol::GrConvNet),
+        )
+        .unwrap();
         let rows: Vec<&Vec<String>> = expected.iter().filter(|e| e[0] == name).collect();
         assert_eq!(results.len(), rows.len(), "{name}");
         let mut correct = 0;

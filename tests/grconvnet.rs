@@ -41,7 +41,7 @@ fn published() -> Option<Published> {
     )
     .unwrap();
     let policy = ViewSettings {
-        protocol: Protocol::Compat,
+        protocol: Protocol::GrConvNet,
         input_size: 224,
         augment: false,
         normalisation: Normalisation::SharedMean,

@@ -57,7 +57,7 @@ fn dataset_check_and_eval_equal_their_serial_runs() {
             serial_and_parallel(|| serde_json::to_string(&check::check(&a, &Quiet)).unwrap());
         assert_eq!(ca, cb, "{name}: check");
         let predictions = read_predictions(&fixture(&format!("predictions/{name}.csv"))).unwrap();
-        for protocol in [Protocol::Compat, Protocol::Strict] {
+        for protocol in [Protocol::GrConvNet, Protocol::Strict] {
             let (ea, eb) = serial_and_parallel(|| {
                 let (report, results) =
                     evaluate(&a, &predictions, &EvalSettings::new(protocol)).unwrap();

@@ -122,7 +122,7 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         Some("Table III, CFRA (full), Cornell")
     );
     let protocols: Vec<&str> = t1.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
-    assert_eq!(protocols, ["compat", "strict"].repeat(4));
+    assert_eq!(protocols, ["grconvnet", "strict"].repeat(4));
     assert_eq!(t1[0]["paper_accuracy"].as_f64(), Some(94.4));
     let variants: Vec<&str> = t3
         .iter()
@@ -137,11 +137,11 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         "Table III",
         "generated Cornell-layout data",
         "generated Jacquard-layout data",
-        "| cornell (generated) | image-wise | CFRA | compat |",
-        "| cornell (generated) | image-wise | GR-ConvNet | compat |",
-        "| cornell (generated) | object-wise (beyond the paper) | CFRA | compat |",
+        "| cornell (generated) | image-wise | CFRA | grconvnet |",
+        "| cornell (generated) | image-wise | GR-ConvNet | grconvnet |",
+        "| cornell (generated) | object-wise (beyond the paper) | CFRA | grconvnet |",
         "| jacquard (generated) | image-wise | GR-ConvNet | strict |",
-        "| cornell (generated) | sequential | no-ra | compat |",
+        "| cornell (generated) | sequential | no-ra | grconvnet |",
         "panels.png",
         "curves.png",
         "cornell-image-wise-compare.png",

@@ -52,9 +52,9 @@ enum DatasetCommand {
         /// rgb, depth or rgbd.
         #[arg(long, default_value = "rgb")]
         input: Input,
-        /// Cornell-style crops: the protocol's window (compat: centred on the labels, strict: on the
-        /// image); a resized dataset (Jacquard) is viewed alike under both.
-        #[arg(long, default_value = "compat")]
+        /// Cornell-style crops: the protocol's window (strict: the image's centre; every other protocol:
+        /// centred on the labels); a resized dataset (Jacquard) is viewed alike under all.
+        #[arg(long, default_value = "grconvnet")]
         protocol: Protocol,
         /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).
         #[arg(long, default_value_t = cfra::input::CORNELL_CROP, value_parser = super::bounded(4096))]

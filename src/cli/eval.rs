@@ -3,7 +3,7 @@
 use anyhow::Context;
 use cfra::dataset::{Dataset, FormatChoice};
 use cfra::eval::{self, EvalSettings};
-use cfra::Protocol;
+use cfra::protocol::ProtocolChoice;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,18 +39,20 @@ pub struct EvalArgs {
     /// auto, cornell, jacquard or clutter.
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
-    /// compat (raster IoU, as the reference) or strict (exact IoU).
-    #[arg(long, default_value = "compat")]
-    protocol: Protocol,
+    /// grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd or strict (`cfra protocols` lists
+    /// their choices), or all: every protocol in one pass, with the images each pair decides apart.
+    #[arg(long, default_value = "grconvnet")]
+    protocol: ProtocolChoice,
     /// An image succeeds if any of its k best predictions matches.
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
-    /// A match needs IoU strictly above this.
-    #[arg(long, default_value_t = 0.25)]
-    iou_threshold: f64,
-    /// A match needs the angle within this many degrees (modulo 180).
-    #[arg(long, default_value_t = 30.0)]
-    angle_threshold: f64,
+    /// A match needs IoU strictly above this (default: the protocol's, 0.25).
+    #[arg(long)]
+    iou_threshold: Option<f64>,
+    /// A match needs the angle within this many degrees, modulo 180 (default: the protocol's, 30; rgd
+    /// 10).
+    #[arg(long)]
+    angle_threshold: Option<f64>,
     /// Under compat, Jacquard is scored in the frame of a network of this input size (truths and
     /// predictions scaled by N / 1024), as the reference scores it; strict scores in the file's pixels.
     #[arg(long, value_name = "N", default_value_t = cfra::eval::JACQUARD_COMPAT_SIZE)]
@@ -79,25 +81,147 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     }
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
-    let mut config = EvalSettings::new(args.protocol);
-    config.metric = config.metric.with_angle_deg(args.angle_threshold);
-    config.metric.iou_threshold = args.iou_threshold;
-    config.metric.top_k = args.top_k.max(1);
     if args.jacquard_size == 0 {
         anyhow::bail!("--jacquard-size must be at least 1");
     }
-    config.jacquard_size = args.jacquard_size;
-    if let Some(model) = &args.model {
-        return run_model(&args, model, &dataset, &config);
+    let configs: Vec<EvalSettings> = args
+        .protocol
+        .protocols()
+        .into_iter()
+        .map(|p| {
+            let mut config = EvalSettings::new(p);
+            if let Some(deg) = args.angle_threshold {
+                config.metric = config.metric.with_angle_deg(deg);
+            }
+            if let Some(t) = args.iou_threshold {
+                config.metric.iou_threshold = t;
+            }
+            config.metric.top_k = args.top_k.max(1);
+            config.jacquard_size = args.jacquard_size;
+            config
+        })
+        .collect();
+    let scored = if let Some(model) = &args.model {
+        run_model(&args, model, &dataset, &configs)?
+    } else {
+        let predictions_path = args
+            .predictions
+            .as_ref()
+            .expect("clap requires --predictions without --model");
+        let predictions = eval::read_predictions(predictions_path)
+            .with_context(|| "cannot read the predictions".to_string())?;
+        eval::evaluate_all(&dataset, &predictions, &configs)?
+    };
+    if args.protocol == ProtocolChoice::All {
+        return finish_all(&args, &dataset, scored);
     }
-    let predictions_path = args
-        .predictions
-        .as_ref()
-        .expect("clap requires --predictions without --model");
-    let predictions = eval::read_predictions(predictions_path)
-        .with_context(|| "cannot read the predictions".to_string())?;
-    let (report, results) = eval::evaluate(&dataset, &predictions, &config)?;
+    let (report, results) = scored.into_iter().next().expect("one protocol");
     finish(&args, &dataset, &report, &results)
+}
+
+/// `--protocol all`: the per-image CSV (a row an image and protocol), then the comparison as JSON or as
+/// a table of accuracies and one of decision changes.
+fn finish_all(
+    args: &EvalArgs,
+    dataset: &Dataset,
+    scored: Vec<(eval::EvalReport, Vec<eval::ImageResult>)>,
+) -> anyhow::Result<ExitCode> {
+    if let Some(path) = &args.per_image {
+        let mut text = String::from("image,protocol,success,best_iou\n");
+        for (report, results) in &scored {
+            for r in results {
+                let line = format!(
+                    "{},{},{},{:.6}\n",
+                    r.image, report.protocol, r.success, r.best_iou
+                );
+                text.push_str(&line);
+            }
+        }
+        cfra::files::write_atomic(path, text.as_bytes())?;
+    }
+    let comparison = eval::Comparison::new(scored);
+    if args.json {
+        super::print_json(&comparison)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    for p in &dataset.problems {
+        eprintln!("warning: {p}");
+    }
+    let first = &comparison.reports[0];
+    println!(
+        "{} images ({}), top-{}, every protocol{}",
+        first.images,
+        first.format,
+        first.top_k,
+        model_words(first)
+    );
+    println!(
+        "{:<14} {:>9}  {:<32} {:<20} {:>6}",
+        "protocol", "accuracy", "IoU 0.25 / 0.30 / 0.35 / 0.40 %", "IoU", "angle"
+    );
+    for r in &comparison.reports {
+        let sweep: Vec<String> = r
+            .sweep
+            .iter()
+            .map(|s| format!("{:.2}", 100.0 * s.accuracy))
+            .collect();
+        let iou = serde_json::to_value(r.iou_mode)?;
+        println!(
+            "{:<14} {:>8.2}%  {:<32} {:<20} {:>6.0}",
+            r.protocol.name(),
+            100.0 * r.accuracy,
+            sweep.join(" / "),
+            iou.as_str().unwrap_or(""),
+            r.angle_threshold_deg
+        );
+    }
+    println!(
+        "spread: {:.2} points between the highest and the lowest accuracy",
+        100.0 * comparison.spread
+    );
+    println!("images decided differently (succeed under one protocol, fail under the other):");
+    let names: Vec<&str> = comparison
+        .reports
+        .iter()
+        .map(|r| r.protocol.name())
+        .collect();
+    print!("{:<14}", "");
+    for n in &names {
+        print!(" {n:>13}");
+    }
+    println!();
+    for a in &names {
+        print!("{a:<14}");
+        for b in &names {
+            let cell = comparison
+                .changes
+                .iter()
+                .find(|c| {
+                    (c.a.name(), c.b.name()) == (*a, *b) || (c.a.name(), c.b.name()) == (*b, *a)
+                })
+                .map_or("-".to_string(), |c| c.changed.to_string());
+            print!(" {cell:>13}");
+        }
+        println!();
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// ", GR-ConvNet (16 channels)" or ", CFRA paper full" for a network's report, nothing for a CSV's.
+fn model_words(report: &eval::EvalReport) -> String {
+    match &report.model {
+        Some(m) if m.arch == "grconvnet" => format!(
+            ", GR-ConvNet ({} channels)",
+            m.channel_size.unwrap_or_default()
+        ),
+        Some(m) => format!(
+            ", {} {} {}",
+            m.arch.to_uppercase(),
+            m.preset.as_deref().unwrap_or("custom"),
+            m.variant.as_deref().unwrap_or("")
+        ),
+        None => String::new(),
+    }
 }
 
 /// Writes the per-image CSV and prints the report: JSON, or the text lines (the dataset's reading
@@ -118,18 +242,7 @@ fn finish(
     for p in &dataset.problems {
         eprintln!("warning: {p}");
     }
-    let model = match &report.model {
-        Some(m) if m.arch == "grconvnet" => format!(
-            ", GR-ConvNet ({} channels)",
-            m.channel_size.unwrap_or_default()
-        ),
-        Some(m) => format!(
-            ", CFRA {} {}",
-            m.preset.as_deref().unwrap_or("custom"),
-            m.variant.as_deref().unwrap_or("")
-        ),
-        None => String::new(),
-    };
+    let model = model_words(report);
     println!(
         "{} images ({}){model}, {} protocol, top-{}: {} correct, accuracy {:.2}% (IoU > {}, angle <= {} deg)",
         report.images,
@@ -139,7 +252,7 @@ fn finish(
         report.correct,
         100.0 * report.accuracy,
         report.iou_threshold,
-        args.angle_threshold
+        report.angle_threshold_deg
     );
     let sweep: Vec<String> = report
         .sweep
@@ -160,13 +273,14 @@ fn finish(
     Ok(ExitCode::SUCCESS)
 }
 
-/// `eval --model`: run the network on the split's test set (every sample without a split) and score it.
+/// `eval --model`: run the network on the split's test set (every sample without a split) and score it
+/// under each of `configs`.
 fn run_model(
     args: &EvalArgs,
     model: &std::path::Path,
     dataset: &Dataset,
-    config: &EvalSettings,
-) -> anyhow::Result<ExitCode> {
+    configs: &[EvalSettings],
+) -> anyhow::Result<Vec<(eval::EvalReport, Vec<eval::ImageResult>)>> {
     let device = args.device.open()?;
     let ids: Vec<String> = match &args.split {
         Some(split_path) => {
@@ -180,10 +294,15 @@ fn run_model(
         super::network::load(model, &args.network, &device)?;
     let predictor = cfra::predictor::Predictor::new(net.as_ref(), &device);
     let cache = match &args.cache {
+        Some(_) if configs.len() > 1 => {
+            anyhow::bail!(
+                "--cache holds one protocol's views: give --protocol one protocol with it, or leave --cache out for all"
+            )
+        }
         Some(path) => {
             let cache = cfra::pipeline::cache::Cache::open(path)?;
             let samples = cfra::predictor::pick(dataset, &ids)?;
-            let policy = predictor.view_settings(config.protocol);
+            let policy = predictor.view_settings(configs[0].protocol);
             cache.check(dataset, &samples, net.input(), &policy)?;
             Some(cache)
         }
@@ -192,9 +311,14 @@ fn run_model(
     let source = cache
         .as_ref()
         .map_or(cfra::pipeline::Source::Files, cfra::pipeline::Source::Cache);
-    let (mut report, results) = predictor
-        .with_source(source)
-        .evaluate(dataset, &ids, config, args.batch)?;
-    report.model = Some(info);
-    finish(args, dataset, &report, &results)
+    let predictor = predictor.with_source(source);
+    let mut scored = if configs.len() == 1 {
+        vec![predictor.evaluate(dataset, &ids, &configs[0], args.batch)?]
+    } else {
+        predictor.evaluate_protocols(dataset, &ids, configs, args.batch)?
+    };
+    for (report, _) in &mut scored {
+        report.model = Some(info.clone());
+    }
+    Ok(scored)
 }

@@ -14,6 +14,7 @@ mod maps;
 mod network;
 mod predict;
 mod progress;
+mod protocols;
 mod reproduce;
 mod split;
 mod synth;
@@ -34,6 +35,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Decode network output maps (npz) into grasps.
     Grasps(grasps::GraspsArgs),
+    /// List every evaluation protocol's choices, with their sources.
+    Protocols(protocols::ProtocolsArgs),
     /// A PyTorch checkpoint (zip or legacy format) to safetensors, read without running it
     /// (--overwrite replaces the output file).
     Import(import::ImportArgs),
@@ -79,6 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Grasps(args) => grasps::run(args),
+        Command::Protocols(args) => protocols::run(args),
         Command::Import(args) => import::run(args),
         Command::Maps(args) => maps::run(args),
         Command::Dataset(args) => dataset::run(args),

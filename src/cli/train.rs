@@ -92,8 +92,9 @@ pub struct TrainArgs {
     /// full, no-cf, no-fr or no-ra.
     #[arg(long, default_value = "full")]
     variant: Variant,
-    /// compat (select epochs on the test set, as the reference) or strict (on the val set).
-    #[arg(long, default_value = "compat")]
+    /// The protocol (`cfra protocols`): its view, width target and epoch selection; strict selects on
+    /// the split's val set, the others on the test set as the reference does (alias compat = grconvnet).
+    #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
     #[command(flatten)]
     out: super::flags::OutputArgs,

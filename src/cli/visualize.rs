@@ -42,8 +42,8 @@ pub struct VisualizeArgs {
     /// Predicted rectangles drawn (and scored) per image.
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
-    /// compat or strict: the view, the decoding and the metric.
-    #[arg(long, default_value = "compat")]
+    /// The protocol (`cfra protocols`): the view, the decoding and the metric.
+    #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
     #[arg(long, default_value = "auto")]
     format: FormatChoice,

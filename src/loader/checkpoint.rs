@@ -319,7 +319,7 @@ mod tests {
                 channel_size: None,
                 dropout: None,
             },
-            protocol: crate::Protocol::Compat,
+            protocol: crate::Protocol::GrConvNet,
             split_dataset: String::new(),
             fold: 0,
             epoch,

@@ -78,7 +78,7 @@ impl CacheSettings {
     }
 
     fn view_settings(&self) -> ViewSettings {
-        let (protocol, window) = self.crop.unwrap_or((Protocol::Compat, CORNELL_CROP));
+        let (protocol, window) = self.crop.unwrap_or((Protocol::GrConvNet, CORNELL_CROP));
         ViewSettings {
             protocol,
             input_size: self.size,

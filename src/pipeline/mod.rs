@@ -141,7 +141,11 @@ impl ViewSettings {
             input_size: net.input_size(),
             augment,
             normalisation: net.normalisation(),
-            target_width: protocol.choose(arch.target_width.authors, arch.target_width.corrected),
+            target_width: if protocol.authors_width_target() {
+                arch.target_width.authors
+            } else {
+                arch.target_width.corrected
+            },
             window: arch.window,
         }
     }
@@ -167,11 +171,14 @@ pub fn base_view(
     }
     let crop = policy.window.min(width).min(height);
     let (cx, cy) = match policy.protocol {
-        Protocol::Compat if !truths.is_empty() => {
-            // The reference: centre = mean of all corners, truncated; left = max(0, min(cx - 112, W - 224)).
+        p if p.label_centred_crop() && !truths.is_empty() => {
+            // The reference: centre = mean of all corners as its reader rounds them, truncated;
+            // left = max(0, min(cx - 112, W - 224)). Rounding again is a no-op for rounded truths and
+            // gives protocols that score the annotated floats the reference's crop.
             let n = truths.len() as f64 * 4.0;
-            let sx: f64 = truths.iter().flat_map(|r| r.corners).map(|p| p[0]).sum();
-            let sy: f64 = truths.iter().flat_map(|r| r.corners).map(|p| p[1]).sum();
+            let corners = || truths.iter().flat_map(|r| r.rounded().corners);
+            let sx: f64 = corners().map(|p| p[0]).sum();
+            let sy: f64 = corners().map(|p| p[1]).sum();
             let (cx, cy) = ((sx / n) as i64, (sy / n) as i64);
             let half = (crop / 2) as i64;
             let left = (cx - half).min((width - crop) as i64).max(0);

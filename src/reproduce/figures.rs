@@ -35,7 +35,14 @@ impl Figures<'_> {
         let samples = crate::predictor::pick(self.dataset, ids)?;
         let net = load_checkpoint(run, "best", self.device)?;
         let (dataset, device) = (self.dataset, self.device);
-        visualize::sources::from_model(dataset, &samples, net.as_ref(), Protocol::Compat, 1, device)
+        visualize::sources::from_model(
+            dataset,
+            &samples,
+            net.as_ref(),
+            Protocol::GrConvNet,
+            1,
+            device,
+        )
     }
 
     /// The comparison figure (Figures 6 and 8): each network's best grasp and Q map on the first test

@@ -194,7 +194,7 @@ impl Runner<'_> {
             config,
             settings: settings.clone(),
             variant,
-            protocol: Protocol::Compat,
+            protocol: Protocol::GrConvNet,
             out: run.clone(),
             resume: true,
             overwrite: false,
@@ -218,7 +218,7 @@ impl Runner<'_> {
         let run = stage.writes(&self.runs)?;
         Ok(Evaluated {
             train: read_json(&run.join("summary.json"))?,
-            compat: self.evaluate(stage, &run, Protocol::Compat, "best")?,
+            compat: self.evaluate(stage, &run, Protocol::GrConvNet, "best")?,
             strict: self.evaluate(stage, &run, Protocol::Strict, "last")?,
             run,
         })
@@ -272,7 +272,7 @@ impl Runner<'_> {
     }
 }
 
-/// A run folder's evaluation under `protocol` (`eval-compat.json`, `eval-strict.json`).
+/// A run folder's evaluation under `protocol` (`eval-grconvnet.json`, `eval-strict.json`).
 pub fn eval_file(run: &Path, protocol: Protocol) -> PathBuf {
     run.join(format!("eval-{}.json", protocol.name()))
 }

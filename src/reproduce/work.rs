@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 /// The protocols every training is evaluated under.
-const PROTOCOLS: [Protocol; 2] = [Protocol::Compat, Protocol::Strict];
+const PROTOCOLS: [Protocol; 2] = [Protocol::GrConvNet, Protocol::Strict];
 
 /// A stage's record in `OUT/stages/<id>.json`: the key it was made from and what it found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -726,7 +726,7 @@ impl Workspace<'_> {
                 (
                     vec![r.clone()],
                     vec![
-                        format!("{r}/eval-compat.json"),
+                        format!("{r}/eval-grconvnet.json"),
                         format!("{r}/eval-strict.json"),
                     ],
                 )

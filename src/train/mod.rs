@@ -517,14 +517,19 @@ impl<'a> Run<'a> {
     ) -> Result<Run<'a>> {
         let fold = split.fold(cfg.fold)?;
         let train = pick(dataset, &fold.train)?;
-        let (val_ids, val_set) = match cfg.protocol {
-            Protocol::Strict if fold.val.is_empty() => {
-                return Err(Error::Invalid(
-                    "strict training selects epochs on the split's val set, which is empty: make the split with a `val_fraction`".into(),
-                ))
-            }
-            Protocol::Strict => (&fold.val, "val".to_string()),
-            Protocol::Compat => (&fold.test, "test (compat: the reference selects epochs on the test set)".to_string()),
+        let (val_ids, val_set) = if !cfg.protocol.selects_on_validation() {
+            let label = format!(
+                "test ({}: the reference selects epochs on the test set)",
+                cfg.protocol
+            );
+            (&fold.test, label)
+        } else if fold.val.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{} training selects epochs on the split's val set, which is empty: make the split with a `val_fraction`",
+                cfg.protocol
+            )));
+        } else {
+            (&fold.val, "val".to_string())
         };
         let val = pick(dataset, val_ids)?;
         if train.is_empty() {
