@@ -23,6 +23,15 @@ pub const JACQUARD_B: &str = "c0ffee00d15ea5e0fa11ab1e00b0a710";
 /// rows 220..240, opening along x); rectangle 2 stands upright with half-pixel corners, which `compat`
 /// rounds half to even (320.5 -> 320, 200.5 -> 200, 259.5 -> 260, 309.5 -> 310); rectangle 3 is tilted
 /// (0.6 rad), written with three decimals and trailing zeros dropped, as the dataset writes them.
+/// Hand-worked rectangle cases of every protocol (`tests/protocols.rs` derives each decision).
+const PROTOCOL_RECTS: &str = "case,truth_x,truth_y,truth_angle_deg,truth_opening,truth_jaw,x,y,angle_deg,opening,jaw,grconvnet,grconvnet-0.2,ggcnn,exact,rgd,strict\n\
+rotated-5,200,150,0,60,30,200,150,5,60,30,1,1,1,1,1,1\n\
+rotated-20,200,150,0,60,30,200,150,20,60,30,1,1,1,1,0,1\n\
+rotated-35,200,150,0,60,30,200,150,35,60,30,0,0,0,0,0,0\n\
+wrap-4,200,150,88,60,30,200,150,-88,60,30,1,1,1,1,1,1\n\
+one-row-shift,105,50.5,0,10,1,105,51.5,0,10,1,1,0,1,0,0,0\n\
+far,200,150,0,60,30,300,150,0,60,30,0,0,0,0,0,0\n";
+
 const CORNELL_0100_CPOS: &str = "300 220 \r\n340 220 \r\n340 240\r\n300 240 \r\n\
     320.5 200.5 \r\n320.5 259.5\r\n309.5 259.5 \r\n309.5 200.5\r\n\
     298.748 236.976 \r\n335.888 211.568\r\n346.052 226.424 \r\n308.912 251.832\r\n";
@@ -182,6 +191,7 @@ pub fn generate() -> BTreeMap<String, Vec<u8>> {
     };
     // Cornell: 640x480 images, the dataset's size.
     let (w, h) = (640, 480);
+    put("protocols/rects.csv", PROTOCOL_RECTS.into());
     put("cornell/01/pcd0100cpos.txt", CORNELL_0100_CPOS.into());
     put("cornell/01/pcd0100cneg.txt", CORNELL_0100_CNEG.into());
     put(

@@ -101,6 +101,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             config
         })
         .collect();
+    if args.cache.is_some() && configs.len() > 1 {
+        anyhow::bail!(
+            "--cache holds one protocol's views: give --protocol one protocol with it, or leave --cache out for all"
+        );
+    }
     let scored = if let Some(model) = &args.model {
         run_model(&args, model, &dataset, &configs)?
     } else {
@@ -294,11 +299,6 @@ fn run_model(
         super::network::load(model, &args.network, &device)?;
     let predictor = cfra::predictor::Predictor::new(net.as_ref(), &device);
     let cache = match &args.cache {
-        Some(_) if configs.len() > 1 => {
-            anyhow::bail!(
-                "--cache holds one protocol's views: give --protocol one protocol with it, or leave --cache out for all"
-            )
-        }
         Some(path) => {
             let cache = cfra::pipeline::cache::Cache::open(path)?;
             let samples = cfra::predictor::pick(dataset, &ids)?;
