@@ -311,7 +311,7 @@ pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
 }
 
 /// How many images two protocols decide differently.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct DecisionChanges {
     pub a: Protocol,
     pub b: Protocol,

@@ -24,6 +24,7 @@ channel_size = 4
 [cornell]
 synthetic = { images = 12, seed = 1 }
 test_fraction = 0.25
+val_fraction = 0.25
 splits = ["image-wise", { mode = "object-wise", epochs = 1 }]
 
 [jacquard]
@@ -130,7 +131,33 @@ fn reproduction_at_test_scale_fills_every_table_and_reuses_its_stages() {
         .map(|r| r["variant"].as_str().unwrap())
         .collect();
     assert_eq!(variants, ["full", "no-cf", "no-fr", "no-ra"]);
+    // The grconvnet row of every run carries its best checkpoint under all six protocols and the
+    // epochs each selection rule picks; Cornell's splits have a val fold, Jacquard's none.
+    for r in t1.iter().chain(&t2).step_by(2) {
+        let by = r["by_protocol"].as_array().unwrap();
+        assert_eq!(by.len(), 6, "{r}");
+        assert_eq!(by[0]["protocol"], "grconvnet");
+        assert_eq!(
+            by[0]["accuracy"].as_f64().map(|a| 100.0 * a),
+            r["accuracy"].as_f64()
+        );
+        let sel = &r["selections"];
+        assert!(sel["test"]["epoch"].as_u64().is_some() && sel["last"]["epoch"].as_u64().is_some());
+        assert_eq!(sel["val"].is_null(), r["dataset"] == "jacquard", "{r}");
+    }
+    assert!(t1[1].get("by_protocol").is_none());
     let report = fs::read_to_string(out_dir.join("report.md")).unwrap();
+    for needle in [
+        "## Every protocol",
+        "| dataset | split | network | grconvnet | grconvnet-0.2 | ggcnn | exact | rgd | strict | spread (points) |",
+        "cornell (generated), image-wise: the protocols move one network's accuracy by up to",
+        "points between the networks under grconvnet.",
+        "## Model selection",
+        "| jacquard (generated) | image-wise | CFRA | full |",
+        "no val fold",
+    ] {
+        assert!(report.contains(needle), "report.md lacks {needle:?}:\n{report}");
+    }
     for needle in [
         "Table I",
         "Table II",

@@ -67,6 +67,8 @@ fn pictures_match_their_golden_images() {
                 loss_width: 0.05 * f * f,
                 val_accuracy: 1.0 - f,
                 val_set: "val".into(),
+                test_accuracy: None,
+                val_fold_accuracy: None,
                 seconds: 1.0,
             }
         })

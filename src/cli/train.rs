@@ -152,6 +152,17 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             summary.parameters,
             summary.seconds
         );
+        let s = &summary.selections;
+        let show = |rule: &str, pick: &Option<cfra::train::Selected>| match pick {
+            Some(p) => format!("{rule} epoch {} ({:.1}%)", p.epoch, 100.0 * p.test_accuracy),
+            None => format!("{rule}: no val fold (make the split with --val-fraction)"),
+        };
+        println!(
+            "test accuracy by selection: {}, {}, {}",
+            show("test-selected", &s.test),
+            show("val-selected", &s.val),
+            show("last", &s.last)
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -53,6 +53,11 @@ pub struct DatasetSettings {
     pub splits: Vec<SplitEntry>,
     #[serde(default = "default_test_fraction")]
     pub test_fraction: f64,
+    /// Carve a validation fold of this fraction from each split's train set: every training then
+    /// records its accuracy there each epoch, and the report sets the val-selected epoch beside the
+    /// test-selected and the last (none: no val fold, the reference's setting).
+    #[serde(default)]
+    pub val_fraction: Option<f64>,
     #[serde(default)]
     pub split_seed: u32,
     /// Overrides of `[train]` for this dataset.
@@ -196,6 +201,13 @@ impl ReproSettings {
                     "`test_fraction` is {}: must be between 0 and 1",
                     d.test_fraction
                 )));
+            }
+            if let Some(v) = d.val_fraction {
+                if !(v > 0.0 && v < 1.0) {
+                    return Err(at(format!(
+                        "`val_fraction` is {v}: must be between 0 and 1"
+                    )));
+                }
             }
         }
         Ok(())

@@ -2,9 +2,10 @@
 //! the protocol named on every row), Table III also as CSV, `results.json` and `report.md`.
 
 use super::paper::{self, PaperValue};
-use super::stages::Evaluated;
+use super::stages::{Evaluated, ProtocolAccuracy};
 use crate::dataset::{Dataset, Format};
 use crate::model::{Arch, Variant};
+use crate::train::Selections;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -46,6 +47,13 @@ pub struct Row {
     /// or an earlier one's with the same settings, data and build.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub computed: Option<String>,
+    /// On the `grconvnet` row of a run: its `best` checkpoint's test accuracy under every protocol
+    /// (empty on the `strict` row and in older reports).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_protocol: Vec<ProtocolAccuracy>,
+    /// On the `grconvnet` row of a run: the test-selected, val-selected and last epochs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selections: Option<Selections>,
 }
 
 /// Whether a dataset is real or generated here.
@@ -119,7 +127,9 @@ pub struct RowContext<'a> {
 pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
     [&e.compat, &e.strict]
         .into_iter()
-        .map(|ev| Row {
+        .enumerate()
+        .map(|(k, ev)| (k == 0, ev))
+        .map(|(first, ev)| Row {
             table: cx.table.to_string(),
             dataset: cx.dataset.to_string(),
             split: cx.split.to_string(),
@@ -149,8 +159,123 @@ pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
             epochs: e.train.epochs,
             run: e.run.display().to_string(),
             computed: ev.computed_at.clone(),
+            by_protocol: if first {
+                e.protocols.accuracies.clone()
+            } else {
+                Vec::new()
+            },
+            selections: first.then(|| e.train.selections.clone()),
         })
         .collect()
+}
+
+/// The protocol table: for every dataset and split, each network's `best` checkpoint under every
+/// protocol and its spread, then one sentence a dataset and split setting the largest spread beside
+/// the gap between the networks under `grconvnet`.
+pub fn protocol_table(rows: &[Row]) -> String {
+    let rows: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.table != "III" && !r.by_protocol.is_empty())
+        .collect();
+    let Some(first) = rows.first() else {
+        return "No evaluation under every protocol in this configuration.\n".into();
+    };
+    let names: Vec<&str> = first
+        .by_protocol
+        .iter()
+        .map(|p| p.protocol.name())
+        .collect();
+    let mut s = format!(
+        "| dataset | split | network | {} | spread (points) |\n|---|---|---|{}---|\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    let mut sentences = Vec::new();
+    let mut groups: Vec<(String, String)> = rows
+        .iter()
+        .map(|r| (dataset_cell(r), split_cell(r)))
+        .collect();
+    groups.dedup();
+    for (dataset, split) in groups {
+        let members: Vec<&&Row> = rows
+            .iter()
+            .filter(|r| dataset_cell(r) == dataset && split_cell(r) == split)
+            .collect();
+        let mut widest = (0.0f64, "");
+        for r in &members {
+            let acc: Vec<f64> = r.by_protocol.iter().map(|p| 100.0 * p.accuracy).collect();
+            let spread = acc.iter().cloned().fold(f64::MIN, f64::max)
+                - acc.iter().cloned().fold(f64::MAX, f64::min);
+            if spread >= widest.0 {
+                widest = (spread, r.network.title());
+            }
+            let cells: Vec<String> = acc.iter().map(|a| format!("{a:.1}")).collect();
+            let _ = writeln!(
+                s,
+                "| {dataset} | {split} | {} | {} | {spread:.1} |",
+                r.network.title(),
+                cells.join(" | ")
+            );
+        }
+        let at_reference: Vec<f64> = members.iter().map(|r| r.accuracy).collect();
+        let gap = at_reference.iter().cloned().fold(f64::MIN, f64::max)
+            - at_reference.iter().cloned().fold(f64::MAX, f64::min);
+        sentences.push(if members.len() > 1 {
+            format!(
+                "{dataset}, {split}: the protocols move one network's accuracy by up to {:.1} points ({}), {} the {:.1} points between the networks under grconvnet.",
+                widest.0,
+                widest.1,
+                if widest.0 > gap { "more than" } else if widest.0 < gap { "less than" } else { "as much as" },
+                gap
+            )
+        } else {
+            format!(
+                "{dataset}, {split}: the protocols move the one network's accuracy by up to {:.1} points.",
+                widest.0
+            )
+        });
+    }
+    s.push('\n');
+    for line in sentences {
+        s.push_str(&line);
+        s.push('\n');
+    }
+    s
+}
+
+/// The model-selection table: each run's test accuracy at the epoch picked on the test set (the
+/// reference's choice), on the val fold (none without one) and at the last epoch, under `grconvnet`.
+pub fn selection_table(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| dataset | split | network | variant | test-selected: epoch, test % | val-selected: epoch, test % (val %) | last: epoch, test % |\n|---|---|---|---|---|---|---|\n",
+    );
+    let pick = |p: &Option<crate::train::Selected>| match p {
+        Some(p) => match p.val_fold_accuracy {
+            Some(v) => format!(
+                "{}, {:.1} ({:.1})",
+                p.epoch,
+                100.0 * p.test_accuracy,
+                100.0 * v
+            ),
+            None => format!("{}, {:.1}", p.epoch, 100.0 * p.test_accuracy),
+        },
+        None => "no val fold".into(),
+    };
+    for r in rows {
+        let Some(sel) = &r.selections else { continue };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            dataset_cell(r),
+            split_cell(r),
+            r.network.title(),
+            r.variant,
+            pick(&sel.test),
+            pick(&sel.val),
+            pick(&sel.last)
+        );
+    }
+    s
 }
 
 /// The dataset column: the name, marked where the data were generated.
@@ -322,7 +447,7 @@ pub fn ablation_csv(rows: &[Row]) -> Result<Vec<u8>> {
         .map_err(|e| Error::Invalid(format!("cannot write the table: {e}")))
 }
 
-const PROTOCOLS: &str = "`compat` = the reference pipeline's protocol (label-centred crops, raster IoU, \
+const PROTOCOLS: &str = "`grconvnet` (alias `compat`) = the reference pipeline's protocol (label-centred crops, raster IoU, \
 the reference's decoding, and the checkpoint of the epoch that scored best on the test set itself); \
 `strict` = the corrected one (centre crops, exact IoU, wrap-safe decoding, the last epoch's checkpoint: \
 nothing is chosen on the test set). Both rows of a pair come from one training. Milliseconds are the \
@@ -370,6 +495,10 @@ pub fn write_report(
             md.push_str("Not in this configuration.\n");
         }
     }
+    md.push_str("\n## Every protocol\n\nThe `best` checkpoint of each network of Tables I and II, its test images scored as each published pipeline scores them (`cfra protocols` lists their choices; the network runs once a view).\n\n");
+    md.push_str(&protocol_table(rows));
+    md.push_str("\n## Model selection\n\nTest accuracy (grconvnet) at the epoch each rule picks: the best on the test set (what the reference scripts report), the best on a validation fold that never touches the test images (`val_fraction`), the last.\n\n");
+    md.push_str(&selection_table(rows));
     if !outcome.figures.is_empty() {
         md.push_str("\n## Figures\n\n");
         for (caption, path) in &outcome.figures {

@@ -78,6 +78,27 @@ pub struct Evaluated {
     pub train: TrainSummary,
     pub compat: Evaluation,
     pub strict: Evaluation,
+    /// The `best` checkpoint under every protocol (`eval-protocols.json`).
+    pub protocols: ProtocolScores,
+}
+
+/// One checkpoint's test accuracy under every protocol, from one pass a view
+/// (`Predictor::evaluate_protocols`), and how many images each pair of protocols decides apart.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProtocolScores {
+    pub checkpoint: String,
+    pub accuracies: Vec<ProtocolAccuracy>,
+    /// Highest minus lowest accuracy (0 to 1).
+    pub spread: f64,
+    pub changes: Vec<crate::eval::DecisionChanges>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProtocolAccuracy {
+    pub protocol: Protocol,
+    pub accuracy: f64,
+    pub correct: usize,
+    pub images: usize,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -220,6 +241,7 @@ impl Runner<'_> {
             train: read_json(&run.join("summary.json"))?,
             compat: self.evaluate(stage, &run, Protocol::GrConvNet, "best")?,
             strict: self.evaluate(stage, &run, Protocol::Strict, "last")?,
+            protocols: self.evaluate_protocols(stage, &run, "best")?,
             run,
         })
     }
@@ -270,6 +292,66 @@ impl Runner<'_> {
         write_json(&path, &e)?;
         Ok(computed(e))
     }
+
+    /// The evaluation of a stage's checkpoint `stem` under every protocol (read back when it was made).
+    fn evaluate_protocols(&self, stage: &Stage, run: &Path, stem: &str) -> Result<ProtocolScores> {
+        let path = protocols_file(run);
+        if path.is_file() {
+            return read_json(&path);
+        }
+        if crate::interrupt::requested() {
+            return Err(Error::Interrupted(format!(
+                "before evaluating {} under every protocol; the trained run is kept",
+                run.display()
+            )));
+        }
+        let net = load_checkpoint(run, stem, self.device)?;
+        let configs: Vec<_> = crate::protocol::ALL
+            .iter()
+            .map(|&p| crate::eval::EvalSettings::new(p))
+            .collect();
+        let fold = stage.split.split.fold(stage.split.fold)?;
+        let scored = crate::predictor::Predictor::new(net.as_ref(), self.device)
+            .evaluate_protocols(
+                &stage.dataset.dataset,
+                &fold.test,
+                &configs,
+                stage.settings.batch,
+            )?;
+        let comparison = crate::eval::Comparison::new(scored);
+        let scores = ProtocolScores {
+            checkpoint: stem.to_string(),
+            accuracies: comparison
+                .reports
+                .iter()
+                .map(|r| ProtocolAccuracy {
+                    protocol: r.protocol,
+                    accuracy: r.accuracy,
+                    correct: r.correct,
+                    images: r.images,
+                })
+                .collect(),
+            spread: comparison.spread,
+            changes: comparison.changes,
+        };
+        write_json(&path, &scores)?;
+        Ok(scores)
+    }
+}
+
+/// A run folder's evaluation under every protocol.
+pub fn protocols_file(run: &Path) -> PathBuf {
+    run.join("eval-protocols.json")
+}
+
+/// The files an evaluated run folder holds: its evaluations under `grconvnet` and `strict`, and
+/// under every protocol.
+pub fn eval_files(run: &Path) -> [PathBuf; 3] {
+    [
+        eval_file(run, Protocol::GrConvNet),
+        eval_file(run, Protocol::Strict),
+        protocols_file(run),
+    ]
 }
 
 /// A run folder's evaluation under `protocol` (`eval-grconvnet.json`, `eval-strict.json`).
@@ -366,7 +448,7 @@ pub fn make_split_file(
         folds: 1,
         seed: settings.split_seed,
         test_fraction: settings.test_fraction,
-        val_fraction: None,
+        val_fraction: settings.val_fraction,
     };
     let s = split::make_split(dataset, objects.as_ref(), &cfg)?;
     let path = out

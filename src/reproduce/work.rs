@@ -17,13 +17,13 @@ use super::config::{mode_name, DatasetSettings, ReproSettings};
 use super::figures::Figures;
 use super::plan::{Kind, Plan, Rows, Step, Training, Work};
 use super::report::{ablation_rows, rows_of, DataKind, Row, RowContext};
-use super::stages::{self, eval_file, Evaluated, Prepared, Runner, SplitFile, Stage};
+use super::stages::{self, eval_files, Evaluated, Prepared, Runner, SplitFile, Stage};
 use super::{paper, Outcome};
 use crate::dataset::split::{self, Split, SplitMode};
 use crate::files::{read_json, write_json};
 use crate::lock::{self, Holder, Lock};
 use crate::model::Arch;
-use crate::{train, Error, Protocol, Result};
+use crate::{train, Error, Result};
 use candle_core::Device;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -33,7 +33,6 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 /// The protocols every training is evaluated under.
-const PROTOCOLS: [Protocol; 2] = [Protocol::GrConvNet, Protocol::Strict];
 
 /// A stage's record in `OUT/stages/<id>.json`: the key it was made from and what it found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -173,6 +172,7 @@ impl<'a> Workspace<'a> {
             "mode": mode_name(mode),
             "seed": d.split_seed,
             "test_fraction": d.test_fraction,
+            "val_fraction": d.val_fraction,
         }))
     }
 
@@ -278,7 +278,7 @@ impl<'a> Workspace<'a> {
                     Some(false) => false,
                     Some(true) => {
                         let run = self.run_folder(t)?.expect("a trained run has a folder");
-                        PROTOCOLS.iter().all(|&p| eval_file(&run, p).is_file())
+                        eval_files(&run).iter().all(|f| f.is_file())
                     }
                 }
             }
@@ -330,9 +330,7 @@ impl<'a> Workspace<'a> {
                         Work::Eval { train } => {
                             let t = self.plan.training(train).expect("a training");
                             match self.run_folder(t)? {
-                                Some(run) => {
-                                    file_fingerprint(&PROTOCOLS.map(|p| eval_file(&run, p)))
-                                }
+                                Some(run) => file_fingerprint(&eval_files(&run)),
                                 None => "none".into(),
                             }
                         }
@@ -728,6 +726,7 @@ impl Workspace<'_> {
                     vec![
                         format!("{r}/eval-grconvnet.json"),
                         format!("{r}/eval-strict.json"),
+                        format!("{r}/eval-protocols.json"),
                     ],
                 )
             }

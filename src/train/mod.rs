@@ -4,8 +4,11 @@
 //! visits the fold's train samples in an order drawn from (seed, epoch); each example's augmentation from
 //! (seed, epoch, sample index); so a run resumed from its `last` checkpoint (saved after every epoch, with
 //! the optimiser's moments) ends with the same weights as one that was never interrupted. Validation after
-//! every epoch: on the split's `val` set under `strict`, on the test set under `compat` (as the reference
-//! does, and labelled so in the log and sidecar). `best` is the checkpoint of the best validation accuracy.
+//! every epoch: on the split's `val` set under `strict`, on the test set under the reference protocols (as
+//! the reference does, and labelled so in the log and sidecar). `best` is the checkpoint of the best
+//! validation accuracy. Every epoch is scored on the test fold, and on the val fold where the split has
+//! one, whatever selects, so the summary's [`Selections`] set the test-selected, val-selected and last
+//! epochs side by side (model selection is a protocol choice too).
 //!
 //! An epoch is one pass over the train samples, or, with `batches_per_epoch` = N, the batches the
 //! reference scripts (GR-ConvNet's `train_network.py`, GG-CNN's `train_ggcnn.py`) train on in one of their
@@ -89,9 +92,65 @@ pub struct EpochLog {
     pub loss_cos: f64,
     pub loss_sin: f64,
     pub loss_width: f64,
+    /// The accuracy on the set epochs are selected on (`val_set`).
     pub val_accuracy: f64,
     pub val_set: String,
+    /// The test fold's accuracy (logs written before it was recorded: empty).
+    #[serde(default)]
+    pub test_accuracy: Option<f64>,
+    /// The split's val fold's accuracy, where the split has one: never the test images.
+    #[serde(default)]
+    pub val_fold_accuracy: Option<f64>,
     pub seconds: f64,
+}
+
+/// One epoch a selection rule picks, and what it scores.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct Selected {
+    pub epoch: usize,
+    /// The test fold's accuracy at that epoch (0 to 1).
+    pub test_accuracy: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub val_fold_accuracy: Option<f64>,
+}
+
+/// The epochs three selection rules pick from one training's log: the best on the test fold (what the
+/// reference scripts report), the best on the val fold (none without one), and the last.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize, PartialEq)]
+pub struct Selections {
+    pub test: Option<Selected>,
+    pub val: Option<Selected>,
+    pub last: Option<Selected>,
+}
+
+/// The selections of a log (the first epoch of a tie, as a checkpoint saved only on improvement).
+/// Rows without a test accuracy (older logs) are left out.
+pub fn selections(log: &[EpochLog]) -> Selections {
+    let scored: Vec<(&EpochLog, f64)> = log
+        .iter()
+        .filter_map(|r| r.test_accuracy.map(|t| (r, t)))
+        .collect();
+    let pick = |&(r, t): &(&EpochLog, f64)| Selected {
+        epoch: r.epoch,
+        test_accuracy: t,
+        val_fold_accuracy: r.val_fold_accuracy,
+    };
+    let best_by = |key: &dyn Fn(&EpochLog, f64) -> Option<f64>| {
+        let mut best: Option<(f64, &(&EpochLog, f64))> = None;
+        for row in &scored {
+            if let Some(v) = key(row.0, row.1) {
+                if best.is_none_or(|(b, _)| v > b) {
+                    best = Some((v, row));
+                }
+            }
+        }
+        best.map(|(_, row)| pick(row))
+    };
+    Selections {
+        test: best_by(&|_, t| Some(t)),
+        val: best_by(&|r, _| r.val_fold_accuracy),
+        last: scored.last().map(pick),
+    }
 }
 
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
@@ -100,6 +159,9 @@ pub struct TrainSummary {
     pub best_epoch: usize,
     pub best_val_accuracy: f64,
     pub val_set: String,
+    /// What each selection rule picks from the log.
+    #[serde(default)]
+    pub selections: Selections,
     pub final_loss: f64,
     pub seconds: f64,
     pub parameters: usize,
@@ -411,7 +473,7 @@ pub fn train_on(
             Ok(())
         })?;
         observer.finish();
-        let val_accuracy = run.validate()?;
+        let (val_accuracy, test_accuracy, val_fold_accuracy) = run.validate()?;
         let n = run.images_per_epoch as f64;
         let row = EpochLog {
             epoch: epoch + 1,
@@ -422,6 +484,8 @@ pub fn train_on(
             loss_width: sums[4] / n,
             val_accuracy,
             val_set: run.val_set.clone(),
+            test_accuracy: Some(test_accuracy),
+            val_fold_accuracy,
             seconds: t0.elapsed().as_secs_f64(),
         };
         let is_best = run.save_epoch(row)?;
@@ -436,6 +500,7 @@ pub fn train_on(
         best_epoch: run.best_epoch,
         best_val_accuracy: run.best_acc.max(0.0),
         val_set: run.val_set.clone(),
+        selections: selections(&run.log),
         final_loss: run.log.last().map_or(f64::NAN, |r| r.loss),
         seconds: started.elapsed().as_secs_f64(),
         parameters: cfra::parameter_count(&run.varmap),
@@ -485,8 +550,12 @@ struct Run<'a> {
     dataset: &'a Dataset,
     split: &'a Split,
     train: Vec<&'a Sample>,
-    val: Vec<&'a Sample>,
+    /// The set epochs are selected on: the test fold, or the val fold under `strict`.
     val_set: String,
+    /// Every epoch is also scored on the test fold and, where the split has one, on the val fold, so
+    /// the log shows what each selection rule would pick ([`selections`]).
+    test: Vec<&'a Sample>,
+    val_fold: Vec<&'a Sample>,
     run_record: RunRecord,
     spec: NetworkSettings,
     net: Box<dyn GraspNet>,
@@ -517,21 +586,21 @@ impl<'a> Run<'a> {
     ) -> Result<Run<'a>> {
         let fold = split.fold(cfg.fold)?;
         let train = pick(dataset, &fold.train)?;
-        let (val_ids, val_set) = if !cfg.protocol.selects_on_validation() {
-            let label = format!(
+        let val_set = if !cfg.protocol.selects_on_validation() {
+            format!(
                 "test ({}: the reference selects epochs on the test set)",
                 cfg.protocol
-            );
-            (&fold.test, label)
+            )
         } else if fold.val.is_empty() {
             return Err(Error::Invalid(format!(
                 "{} training selects epochs on the split's val set, which is empty: make the split with a `val_fraction`",
                 cfg.protocol
             )));
         } else {
-            (&fold.val, "val".to_string())
+            "val".to_string()
         };
-        let val = pick(dataset, val_ids)?;
+        let test = pick(dataset, &fold.test)?;
+        let val_fold = pick(dataset, &fold.val)?;
         if train.is_empty() {
             return Err(Error::Invalid("the fold has no train samples".into()));
         }
@@ -569,7 +638,12 @@ impl<'a> Run<'a> {
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
         let policy = ViewSettings::for_network(net.as_ref(), cfg.protocol, cfg.settings.augment);
         if let Some(cache) = cache {
-            let all: Vec<&Sample> = train.iter().chain(&val).copied().collect();
+            let all: Vec<&Sample> = train
+                .iter()
+                .chain(&test)
+                .chain(&val_fold)
+                .copied()
+                .collect();
             cache.check(dataset, &all, cfg.settings.input, &policy)?;
         }
         let loader = Loader {
@@ -586,8 +660,9 @@ impl<'a> Run<'a> {
             dataset,
             split,
             train,
-            val,
             val_set,
+            test,
+            val_fold,
             run_record,
             loader,
             spec,
@@ -674,19 +749,36 @@ impl<'a> Run<'a> {
         Ok(value)
     }
 
-    /// The accuracy on the validation set (the test set under `compat`, as the reference selects).
-    fn validate(&self) -> Result<f64> {
+    /// The accuracy on `samples` under the run's protocol.
+    fn accuracy(&self, samples: &[&Sample]) -> Result<f64> {
         let params = self.cfg.protocol.metric();
         let (results, _) = Predictor::new(self.net.as_ref(), self.device)
             .with_source(self.loader.source)
             .evaluate_samples(
                 self.dataset,
-                &self.val,
+                samples,
                 self.cfg.protocol,
                 &params,
                 self.cfg.settings.batch,
             )?;
         Ok(metric::summarize(&results).accuracy)
+    }
+
+    /// The epoch's accuracies: on the selecting set, on the test fold, and on the val fold where the
+    /// split has one (each set scored once).
+    fn validate(&self) -> Result<(f64, f64, Option<f64>)> {
+        let test = self.accuracy(&self.test)?;
+        let val_fold = if self.val_fold.is_empty() {
+            None
+        } else {
+            Some(self.accuracy(&self.val_fold)?)
+        };
+        let selecting = if self.cfg.protocol.selects_on_validation() {
+            val_fold.expect("strict runs are refused without a val fold")
+        } else {
+            test
+        };
+        Ok((selecting, test, val_fold))
     }
 
     /// The sidecar of a checkpoint after `epoch` whole epochs (and `partial` steps of the next).
@@ -753,6 +845,43 @@ impl<'a> Run<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn row(epoch: usize, test: f64, val: Option<f64>) -> EpochLog {
+        EpochLog {
+            epoch,
+            loss: 1.0,
+            loss_q: 0.0,
+            loss_cos: 0.0,
+            loss_sin: 0.0,
+            loss_width: 0.0,
+            val_accuracy: test,
+            val_set: "test".into(),
+            test_accuracy: Some(test),
+            val_fold_accuracy: val,
+            seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn selections_pick_the_first_best_test_the_first_best_val_and_the_last() {
+        let log = [
+            row(1, 0.5, Some(0.4)),
+            row(2, 0.8, Some(0.6)),
+            row(3, 0.7, Some(0.9)),
+            row(4, 0.8, Some(0.9)),
+            row(5, 0.6, Some(0.5)),
+        ];
+        let s = selections(&log);
+        let picked = |x: &Option<Selected>| x.as_ref().map(|p| (p.epoch, p.test_accuracy));
+        assert_eq!(picked(&s.test), Some((2, 0.8)));
+        assert_eq!(picked(&s.val), Some((3, 0.7)));
+        assert_eq!(picked(&s.last), Some((5, 0.6)));
+        let without: Vec<EpochLog> = log
+            .iter()
+            .map(|r| row(r.epoch, r.val_accuracy, None))
+            .collect();
+        assert_eq!(selections(&without).val, None);
+    }
 
     #[test]
     fn one_pass_without_batches_per_epoch() {
