@@ -453,8 +453,11 @@ mod tests {
             }
         }
         for params in [
-            crate::Protocol::GrConvNet.decode(),
-            crate::Protocol::Strict.decode(),
+            DecodeSettings::reference(),
+            DecodeSettings {
+                blur_vectors: true,
+                ..DecodeSettings::reference()
+            },
         ] {
             let g = decode(&maps, &params, 3);
             assert_eq!(g.len(), 1, "one blob, one peak");

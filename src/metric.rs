@@ -712,7 +712,10 @@ mod tests {
 
     #[test]
     fn angle_gate_and_strict_threshold() {
-        let params = crate::Protocol::Strict.metric();
+        let params = MetricSettings {
+            iou_mode: IouMode::Exact,
+            ..MetricSettings::reference()
+        };
         let truth = Grasp {
             x: 50.0,
             y: 50.0,

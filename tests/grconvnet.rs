@@ -166,6 +166,65 @@ fn published_weights_decide_every_cornell_80_image_as_their_authors() {
     }
 }
 
+/// The same weights under every protocol in one pass a view (`eval --protocol all`): the grconvnet
+/// decisions, made in the pass the label-centred protocols share, are still the authors' (65 of 80);
+/// strict, from its own label-free pass, scores as `--protocol strict` alone.
+#[test]
+fn published_weights_under_every_protocol_keep_the_authors_decisions() {
+    let (Some(models), Some(data)) = (
+        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
+        shared_dataset("cornell-80"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let per_image = dir.path().join("per-image.csv");
+    let weights = models.join("epoch_30_iou_0.97");
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--model",
+            weights.to_str().unwrap(),
+            "--arch",
+            "grconvnet",
+            "--input",
+            "rgbd",
+            "--dataset",
+            data.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let out = cfra(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_str::<serde_json::Value>(&stdout(&out)).unwrap()
+    };
+    let all = eval(&[
+        "--protocol",
+        "all",
+        "--per-image",
+        per_image.to_str().unwrap(),
+    ]);
+    let reports = all["reports"].as_array().unwrap();
+    assert_eq!(reports.len(), 6);
+    assert_eq!(reports[0]["correct"].as_u64(), Some(65));
+    let decisions: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = read_csv(&per_image);
+    assert_eq!(rows.len(), 6 * 80);
+    for row in rows.iter().filter(|r| r[1] == "grconvnet") {
+        let reference = decisions["per_image"][&row[0]]["success"]
+            .as_bool()
+            .unwrap();
+        assert_eq!(row[2] == "true", reference, "{}", row[0]);
+    }
+    let strict = eval(&["--protocol", "strict"]);
+    assert_eq!(reports[5]["protocol"], "strict");
+    assert_eq!(reports[5]["correct"], strict["correct"]);
+    assert_eq!(reports[5]["sweep"], strict["sweep"]);
+}
+
 /// The same weights through `visualize` and `predict`: the panels carry eval's decisions, and a lone
 /// picture gets a grasp in its own pixels.
 #[test]
