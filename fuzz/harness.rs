@@ -14,7 +14,6 @@ use cfra::grasp::{Grasp, Rect};
 use cfra::input::Input;
 use cfra::metric::{iou, IouMode, Raster};
 use cfra::model::Variant;
-use cfra::protocol::Protocol;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -111,7 +110,7 @@ fn score_dataset(dataset: &Dataset) {
             Some((s.id.clone(), vec![p]))
         })
         .collect();
-    for protocol in [Protocol::Compat, Protocol::Strict] {
+    for protocol in cfra::protocol::ALL {
         let (report, per_image) =
             cfra::eval::evaluate(dataset, &predictions, &EvalSettings::new(protocol))
                 .expect("a dataset's own rectangles are valid predictions");
@@ -207,7 +206,7 @@ pub fn predictions(cx: &Context, data: &[u8]) {
         let id = &dataset.samples[i % dataset.samples.len()].id;
         moved.entry(id.clone()).or_default().extend(list);
     }
-    for protocol in [Protocol::Compat, Protocol::Strict] {
+    for protocol in cfra::protocol::ALL {
         let (report, _) = cfra::eval::evaluate(dataset, &moved, &EvalSettings::new(protocol))
             .expect("predictions of the dataset's samples score");
         assert!((0.0..=1.0).contains(&report.accuracy));

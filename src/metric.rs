@@ -220,7 +220,7 @@ impl Raster {
             let m = edges.len();
             // Columns in [edges[k - 1], edges[k]) have k crossings at or left of them, m - k right.
             for k in 0..=m {
-                if (m - k) % 2 == 0 {
+                if (m - k).is_multiple_of(2) {
                     continue;
                 }
                 let lo = if k == 0 {

@@ -6,7 +6,7 @@
 mod common;
 
 use cfra::dataset::{Dataset, FormatChoice};
-use cfra::decode::{decode, DecodeSettings};
+use cfra::decode::decode;
 use cfra::eval::{evaluate, read_predictions, EvalSettings};
 use cfra::grasp::Rect;
 use cfra::metric::{prepare_all, IouMode, MetricSettings, Raster};

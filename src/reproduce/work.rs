@@ -32,8 +32,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
-/// The protocols every training is evaluated under.
-
 /// A stage's record in `OUT/stages/<id>.json`: the key it was made from and what it found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Record {
