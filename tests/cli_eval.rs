@@ -56,7 +56,9 @@ fn resubmitted_truths_match_and_perturbed_ones_do_not(name: &str, root: &std::pa
         .iter()
         .filter(|s| !s.positives.is_empty())
         .count();
-    for protocol in ["compat", "strict"] {
+    // Every protocol, and `compat`, the alias of `grconvnet`.
+    let names = cfra::protocol::ALL.map(|p| p.name());
+    for protocol in names.into_iter().chain(["compat"]) {
         let exact = dir.path().join("exact.csv");
         fs::write(&exact, truths_as_predictions(root, 0.0, 0.0)).unwrap();
         let v = eval_json(root, &exact, &["--protocol", protocol]);
@@ -65,7 +67,12 @@ fn resubmitted_truths_match_and_perturbed_ones_do_not(name: &str, root: &std::pa
             v["correct"], with_truth,
             "{name} {protocol}: every truth resubmitted matches"
         );
-        assert_eq!(v["protocol"], protocol);
+        let canonical = if protocol == "compat" {
+            "grconvnet"
+        } else {
+            protocol
+        };
+        assert_eq!(v["protocol"], canonical);
         // Turned by 35 degrees: beyond the 30 degree threshold, nothing may match the same rectangle.
         // Other truths of the same image may still match, so compare with a turn of 0 per image.
         let turned = dir.path().join("turned.csv");

@@ -119,50 +119,58 @@ fn published_weights_give_the_authors_raw_maps() {
     assert_eq!(compared, 6);
 }
 
-/// `cfra eval --model <the PyTorch file> --arch grconvnet --dataset cornell-80 --input rgbd`: every sample
-/// decoded and scored under `compat` is decided as the authors' evaluation decides it
-/// (`reference-decisions.json`: 65 of 80).
-#[test]
-fn published_weights_decide_every_cornell_80_image_as_their_authors() {
-    let (Some(models), Some(data)) = (
-        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
-        shared_dataset("cornell-80"),
-    ) else {
-        return;
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let per_image = dir.path().join("per-image.csv");
-    let out = cfra(&[
+/// `cfra eval --model <the published weights> --arch grconvnet --input rgbd --dataset cornell-80 --json`
+/// with `extra` flags, and its JSON; None without `../shared`.
+fn eval_published(extra: &[&str]) -> Option<serde_json::Value> {
+    let models = shared_dataset("../models/grconvnet3-cornell-rgbd-ch16")?;
+    let data = shared_dataset("cornell-80")?;
+    let weights = models.join("epoch_30_iou_0.97");
+    let mut args = vec![
         "eval",
         "--model",
-        models.join("epoch_30_iou_0.97").to_str().unwrap(),
+        weights.to_str().unwrap(),
         "--arch",
         "grconvnet",
         "--input",
         "rgbd",
         "--dataset",
         data.to_str().unwrap(),
-        "--per-image",
-        per_image.to_str().unwrap(),
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let out = cfra(&args);
     assert!(out.status.success(), "{}", stderr(&out));
-    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
-    assert_eq!(
-        (report["images"].as_u64(), report["correct"].as_u64()),
-        (Some(80), Some(65))
-    );
+    Some(serde_json::from_str(&stdout(&out)).unwrap())
+}
+
+/// The authors' own evaluation's decision of each cornell-80 image (`reference-decisions.json`).
+fn reference_success(id: &str) -> bool {
+    let models = shared_dataset("../models/grconvnet3-cornell-rgbd-ch16").unwrap();
     let decisions: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
     )
     .unwrap();
+    decisions["per_image"][id]["success"].as_bool().unwrap()
+}
+
+/// `cfra eval --model <the PyTorch file> --arch grconvnet --dataset cornell-80 --input rgbd`: every sample
+/// decoded and scored under `grconvnet` is decided as the authors' evaluation decides it
+/// (`reference-decisions.json`: 65 of 80).
+#[test]
+fn published_weights_decide_every_cornell_80_image_as_their_authors() {
+    let dir = tempfile::tempdir().unwrap();
+    let per_image = dir.path().join("per-image.csv");
+    let Some(report) = eval_published(&["--per-image", per_image.to_str().unwrap()]) else {
+        return;
+    };
+    assert_eq!(
+        (report["images"].as_u64(), report["correct"].as_u64()),
+        (Some(80), Some(65))
+    );
     let rows = read_csv(&per_image);
     assert_eq!(rows.len(), 80);
     for row in rows {
-        let reference = decisions["per_image"][&row[0]]["success"]
-            .as_bool()
-            .unwrap();
-        assert_eq!(row[1] == "true", reference, "{}", row[0]);
+        assert_eq!(row[1] == "true", reference_success(&row[0]), "{}", row[0]);
     }
 }
 
@@ -171,55 +179,26 @@ fn published_weights_decide_every_cornell_80_image_as_their_authors() {
 /// strict, from its own label-free pass, scores as `--protocol strict` alone.
 #[test]
 fn published_weights_under_every_protocol_keep_the_authors_decisions() {
-    let (Some(models), Some(data)) = (
-        shared_dataset("../models/grconvnet3-cornell-rgbd-ch16"),
-        shared_dataset("cornell-80"),
-    ) else {
-        return;
-    };
     let dir = tempfile::tempdir().unwrap();
     let per_image = dir.path().join("per-image.csv");
-    let weights = models.join("epoch_30_iou_0.97");
-    let eval = |extra: &[&str]| {
-        let mut args = vec![
-            "eval",
-            "--model",
-            weights.to_str().unwrap(),
-            "--arch",
-            "grconvnet",
-            "--input",
-            "rgbd",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--json",
-        ];
-        args.extend_from_slice(extra);
-        let out = cfra(&args);
-        assert!(out.status.success(), "{}", stderr(&out));
-        serde_json::from_str::<serde_json::Value>(&stdout(&out)).unwrap()
-    };
-    let all = eval(&[
+    let all = eval_published(&[
         "--protocol",
         "all",
         "--per-image",
         per_image.to_str().unwrap(),
     ]);
+    let Some(all) = all else {
+        return;
+    };
     let reports = all["reports"].as_array().unwrap();
     assert_eq!(reports.len(), 6);
     assert_eq!(reports[0]["correct"].as_u64(), Some(65));
-    let decisions: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(models.join("reference-decisions.json")).unwrap(),
-    )
-    .unwrap();
     let rows = read_csv(&per_image);
     assert_eq!(rows.len(), 6 * 80);
     for row in rows.iter().filter(|r| r[1] == "grconvnet") {
-        let reference = decisions["per_image"][&row[0]]["success"]
-            .as_bool()
-            .unwrap();
-        assert_eq!(row[2] == "true", reference, "{}", row[0]);
+        assert_eq!(row[2] == "true", reference_success(&row[0]), "{}", row[0]);
     }
-    let strict = eval(&["--protocol", "strict"]);
+    let strict = eval_published(&["--protocol", "strict"]).unwrap();
     assert_eq!(reports[5]["protocol"], "strict");
     assert_eq!(reports[5]["correct"], strict["correct"]);
     assert_eq!(reports[5]["sweep"], strict["sweep"]);

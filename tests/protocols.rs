@@ -303,16 +303,12 @@ fn eval_all_scores_as_each_protocol_alone_and_counts_the_changes() {
     let dataset = fixture("cornell");
     let predictions = fixture("predictions/cornell.csv");
     let (d, pr) = (dataset.to_str().unwrap(), predictions.to_str().unwrap());
-    let out = cfra(&[
-        "eval",
-        "--dataset",
-        d,
-        "--predictions",
-        pr,
-        "--protocol",
-        "all",
-        "--json",
-    ]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--dataset", d, "--predictions", pr];
+        args.extend_from_slice(extra);
+        cfra(&args)
+    };
+    let out = eval(&["--protocol", "all", "--json"]);
     assert!(out.status.success(), "{}", common::stderr(&out));
     let all: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
     let reports = all["reports"].as_array().unwrap();
@@ -323,12 +319,7 @@ fn eval_all_scores_as_each_protocol_alone_and_counts_the_changes() {
         assert_eq!(report["protocol"].as_str(), Some(p.name()));
         let dir = tempfile::tempdir().unwrap();
         let per_image = dir.path().join("per-image.csv");
-        let alone = cfra(&[
-            "eval",
-            "--dataset",
-            d,
-            "--predictions",
-            pr,
+        let alone = eval(&[
             "--protocol",
             p.name(),
             "--json",
@@ -353,15 +344,7 @@ fn eval_all_scores_as_each_protocol_alone_and_counts_the_changes() {
             k += 1;
         }
     }
-    let text = cfra(&[
-        "eval",
-        "--dataset",
-        d,
-        "--predictions",
-        pr,
-        "--protocol",
-        "all",
-    ]);
+    let text = eval(&["--protocol", "all"]);
     assert!(stdout(&text).contains("images decided differently"));
     let cached = cfra(&[
         "eval",
