@@ -243,7 +243,7 @@ pub fn protocol_table(rows: &[Row]) -> String {
     s
 }
 
-/// The model-selection table: each run's test accuracy at the epoch picked on the test set (the
+/// The model-selection table: each run's (once) test accuracy at the epoch picked on the test set (the
 /// reference's choice), on the val fold (none without one) and at the last epoch, under `grconvnet`.
 pub fn selection_table(rows: &[Row]) -> String {
     let mut s = String::from(
@@ -261,8 +261,13 @@ pub fn selection_table(rows: &[Row]) -> String {
         },
         None => "no val fold".into(),
     };
+    let mut seen = std::collections::HashSet::new();
     for r in rows {
         let Some(sel) = &r.selections else { continue };
+        // A run in two tables (the ablation's full run is Table I's) is one row.
+        if !seen.insert(r.run.as_str()) {
+            continue;
+        }
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} |",
