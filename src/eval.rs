@@ -310,6 +310,25 @@ pub fn write_per_image(path: &Path, results: &[ImageResult]) -> Result<()> {
     crate::files::write_atomic(path, text.as_bytes())
 }
 
+/// Writes `image,protocol,success,best_iou` atomically: a row an image and protocol, for several
+/// protocols' results of the same images.
+pub fn write_per_image_protocols(
+    path: &Path,
+    scored: &[(EvalReport, Vec<ImageResult>)],
+) -> Result<()> {
+    let mut text = String::from("image,protocol,success,best_iou\n");
+    for (report, results) in scored {
+        for r in results {
+            let line = format!(
+                "{},{},{},{:.6}\n",
+                r.image, report.protocol, r.success, r.best_iou
+            );
+            text.push_str(&line);
+        }
+    }
+    crate::files::write_atomic(path, text.as_bytes())
+}
+
 /// How many images two protocols decide differently.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct DecisionChanges {
@@ -362,13 +381,10 @@ impl Comparison {
                 });
             }
         }
-        let accuracies = scored.iter().map(|(r, _)| r.accuracy);
-        let spread = accuracies.clone().fold(f64::NEG_INFINITY, f64::max)
-            - accuracies.fold(f64::INFINITY, f64::min);
         Comparison {
+            spread: crate::stats::range(scored.iter().map(|(r, _)| r.accuracy)),
             reports: scored.into_iter().map(|(r, _)| r).collect(),
             changes,
-            spread: if spread.is_finite() { spread } else { 0.0 },
         }
     }
 }

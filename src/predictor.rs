@@ -78,7 +78,7 @@ impl<'a> Predictor<'a> {
         mut visit: impl FnMut(Scored),
     ) -> Result<Timing> {
         let decode_params = protocol.decode();
-        self.run_maps(dataset, samples, protocol, batch, |example, maps| {
+        self.run_maps(dataset, samples, protocol, batch, |_, example, maps| {
             let rects = decode_rects(&maps, &decode_params, params.top_k);
             let truths = resized_truths(dataset.format, protocol, &example.truths);
             let result = metric::score_image(&example.id, &rects, &truths, params);
@@ -91,15 +91,15 @@ impl<'a> Predictor<'a> {
         })
     }
 
-    /// Runs samples in batches of `batch` in `protocol`'s view, handing every image's example and maps
-    /// to `visit` in order; returns the timing (`visit`'s work counts in the end-to-end time).
+    /// Runs samples in batches of `batch` in `protocol`'s view, handing every image's sample, example and
+    /// maps to `visit` in order; returns the timing (`visit`'s work counts in the end-to-end time).
     fn run_maps(
         &self,
         dataset: &Dataset,
         samples: &[&Sample],
         protocol: Protocol,
         batch: usize,
-        mut visit: impl FnMut(Example, Maps),
+        mut visit: impl FnMut(&Sample, Example, Maps),
     ) -> Result<Timing> {
         let policy = self.view_settings(protocol);
         let input = self.net.input();
@@ -116,13 +116,13 @@ impl<'a> Predictor<'a> {
                 .collect::<Result<Vec<Example>>>()?;
             Ok::<_, Error>((examples, start.elapsed()))
         };
-        crate::pipeline::one_ahead(0..chunks.len(), load, |_, (examples, loading)| {
+        crate::pipeline::one_ahead(0..chunks.len(), load, |k, (examples, loading)| {
             let start = Instant::now();
             let n = examples.len() as f64;
             let all_maps = self.maps(&examples)?;
             net_ms.push(start.elapsed().as_secs_f64() * 1e3 / n);
-            for (example, maps) in examples.into_iter().zip(all_maps) {
-                visit(example, maps);
+            for ((sample, example), maps) in chunks[k].iter().zip(examples).zip(all_maps) {
+                visit(sample, example, maps);
             }
             all_ms.push((start.elapsed() + loading).as_secs_f64() * 1e3 / n);
             Ok(())
@@ -201,22 +201,20 @@ impl<'a> Predictor<'a> {
                 .iter()
                 .map(|&k| configs[k].protocol.decode())
                 .collect();
-            let timing = self.run_maps(dataset, &samples, view, batch, |example, maps| {
-                let sample = dataset
-                    .sample(&example.id)
-                    .expect("picked from the dataset");
-                for (&k, decoder) in members.iter().zip(&decoders) {
-                    let (protocol, params) = (configs[k].protocol, &configs[k].metric);
-                    let rects = decode_rects(&maps, decoder, params.top_k);
-                    let in_view: Vec<Rect> = protocol
-                        .truth_rects(dataset, sample)
-                        .iter()
-                        .map(|r| example.view.rect_to_view(r))
-                        .collect();
-                    let truths = resized_truths(dataset.format, protocol, &in_view);
-                    results[k].push(metric::score_image(&example.id, &rects, &truths, params));
-                }
-            })?;
+            let timing =
+                self.run_maps(dataset, &samples, view, batch, |sample, example, maps| {
+                    for (&k, decoder) in members.iter().zip(&decoders) {
+                        let (protocol, params) = (configs[k].protocol, &configs[k].metric);
+                        let rects = decode_rects(&maps, decoder, params.top_k);
+                        let in_view: Vec<Rect> = protocol
+                            .truth_rects(dataset, sample)
+                            .iter()
+                            .map(|r| example.view.rect_to_view(r))
+                            .collect();
+                        let truths = resized_truths(dataset.format, protocol, &in_view);
+                        results[k].push(metric::score_image(&example.id, &rects, &truths, params));
+                    }
+                })?;
             for &k in &members {
                 timings[k] = Some(timing.clone());
             }

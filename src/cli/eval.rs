@@ -132,17 +132,7 @@ fn finish_all(
     scored: Vec<(eval::EvalReport, Vec<eval::ImageResult>)>,
 ) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.per_image {
-        let mut text = String::from("image,protocol,success,best_iou\n");
-        for (report, results) in &scored {
-            for r in results {
-                let line = format!(
-                    "{},{},{},{:.6}\n",
-                    r.image, report.protocol, r.success, r.best_iou
-                );
-                text.push_str(&line);
-            }
-        }
-        cfra::files::write_atomic(path, text.as_bytes())?;
+        eval::write_per_image_protocols(path, &scored)?;
     }
     let comparison = eval::Comparison::new(scored);
     if args.json {

@@ -125,11 +125,10 @@ pub struct RowContext<'a> {
 
 /// The compat and strict rows of one evaluated run.
 pub fn rows_of(cx: &RowContext, e: &Evaluated) -> Vec<Row> {
-    [&e.compat, &e.strict]
+    // The grconvnet row carries the run's scores under every protocol and its selections.
+    [(&e.compat, true), (&e.strict, false)]
         .into_iter()
-        .enumerate()
-        .map(|(k, ev)| (k == 0, ev))
-        .map(|(first, ev)| Row {
+        .map(|(ev, first)| Row {
             table: cx.table.to_string(),
             dataset: cx.dataset.to_string(),
             split: cx.split.to_string(),
@@ -204,8 +203,7 @@ pub fn protocol_table(rows: &[Row]) -> String {
         let mut widest = (0.0f64, "");
         for r in &members {
             let acc: Vec<f64> = r.by_protocol.iter().map(|p| 100.0 * p.accuracy).collect();
-            let spread = acc.iter().cloned().fold(f64::MIN, f64::max)
-                - acc.iter().cloned().fold(f64::MAX, f64::min);
+            let spread = crate::stats::range(acc.iter().copied());
             if spread >= widest.0 {
                 widest = (spread, r.network.title());
             }
@@ -217,9 +215,7 @@ pub fn protocol_table(rows: &[Row]) -> String {
                 cells.join(" | ")
             );
         }
-        let at_reference: Vec<f64> = members.iter().map(|r| r.accuracy).collect();
-        let gap = at_reference.iter().cloned().fold(f64::MIN, f64::max)
-            - at_reference.iter().cloned().fold(f64::MAX, f64::min);
+        let gap = crate::stats::range(members.iter().map(|r| r.accuracy));
         sentences.push(if members.len() > 1 {
             format!(
                 "{dataset}, {split}: the protocols move one network's accuracy by up to {:.1} points ({}), {} the {:.1} points between the networks under grconvnet.",
