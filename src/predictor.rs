@@ -15,7 +15,7 @@ use crate::eval::{resized_truths, EvalReport, EvalSettings, ImageResult, Timing}
 use crate::grasp::Rect;
 use crate::metric::{self, MetricSettings};
 use crate::model::GraspNet;
-use crate::pipeline::{load_picture, Example, Framing, ImageFiles, Source, ViewSettings};
+use crate::pipeline::{view_picture, Example, Framing, ImageFiles, Picture, Source, ViewSettings};
 use crate::{Error, Protocol, Result};
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
@@ -240,8 +240,21 @@ impl<'a> Predictor<'a> {
         top_k: usize,
         protocol: Protocol,
     ) -> Result<(Vec<ScoredGrasp>, Maps)> {
+        let picture = Picture::read(files, self.net.input())?;
+        self.predict_picture(files.id, &picture, framing, top_k, protocol)
+    }
+
+    /// [`Predictor::predict`] of a picture held in memory (`id` names it in errors).
+    pub fn predict_picture(
+        &self,
+        id: &str,
+        picture: &Picture,
+        framing: Framing,
+        top_k: usize,
+        protocol: Protocol,
+    ) -> Result<(Vec<ScoredGrasp>, Maps)> {
         let policy = self.view_settings(Protocol::Strict);
-        let ex = load_picture(files, framing, &[], self.net.input(), &policy, None)?;
+        let ex = view_picture(id, picture, framing, self.net.input(), &policy)?;
         let maps = self
             .maps(std::slice::from_ref(&ex))?
             .pop()

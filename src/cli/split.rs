@@ -41,11 +41,6 @@ pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
     cfra::output::check_not_input(("-o", &args.output), &inputs)?;
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
-    let objects = if args.mode == SplitMode::ObjectWise {
-        split::find_object_map(&dataset, args.objects.as_deref())?
-    } else {
-        None
-    };
     let cfg = SplitSettings {
         mode: args.mode,
         folds: args.folds,
@@ -53,7 +48,7 @@ pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
         test_fraction: args.test_fraction,
         val_fraction: args.val_fraction,
     };
-    let split = split::make_split(&dataset, objects.as_ref(), &cfg)?;
+    let split = split::split_dataset(&dataset, args.objects.as_deref(), &cfg)?;
     split.write(&args.output)?;
     for (f, fold) in split.folds.iter().enumerate() {
         println!(

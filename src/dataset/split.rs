@@ -355,6 +355,21 @@ impl Split {
     }
 }
 
+/// The split `cfra split` makes: object-wise splits read their object ids from `objects` (an
+/// `image,object` CSV) or, where none is given, from the dataset's `objects.csv` or `z.txt`.
+pub fn split_dataset(
+    dataset: &Dataset,
+    objects: Option<&Path>,
+    cfg: &SplitSettings,
+) -> Result<Split> {
+    let map = if cfg.mode == SplitMode::ObjectWise {
+        find_object_map(dataset, objects)?
+    } else {
+        None
+    };
+    make_split(dataset, map.as_ref(), cfg)
+}
+
 /// Reads an `image,object` CSV (header optional).
 pub fn read_object_map(path: &Path) -> Result<BTreeMap<String, String>> {
     let text = String::from_utf8_lossy(&crate::files::read_file(path)?).into_owned();

@@ -162,7 +162,7 @@ impl TargetWidth {
 /// What training and evaluation need of a grasp network, whichever architecture: the input it takes
 /// (channels as the pipeline builds them: R, G, B, then depth), its input size and RGB centring, its
 /// maps at inference and in training, and how it is trained.
-pub trait GraspNet {
+pub trait GraspNet: Send + Sync {
     fn arch(&self) -> Arch;
     fn input(&self) -> Input;
     fn input_size(&self) -> usize;

@@ -253,49 +253,86 @@ pub struct Example {
     pub truths: Vec<Rect>,
 }
 
+/// A picture's image channels in memory: a lone picture handed over as arrays (the Python module's
+/// `Model.predict`), or the files of one once read ([`Picture::read`]).
+#[derive(Debug, Clone, Default)]
+pub struct Picture {
+    pub rgb: Option<Rgb>,
+    pub depth: Option<Gray>,
+}
+
+impl Picture {
+    /// Reads the channels `input` needs from a picture's files; a missing file is an error naming
+    /// `files.origin`.
+    pub fn read(files: ImageFiles, input: Input) -> Result<Picture> {
+        let missing =
+            |what: &str| Error::format(files.origin, format!("{} has no {what}", files.id));
+        let rgb = match input {
+            Input::Depth => None,
+            _ => Some(images::read_rgb(
+                files.rgb.ok_or_else(|| missing("RGB image"))?,
+            )?),
+        };
+        let depth = match input {
+            Input::Rgb => None,
+            _ => Some(images::read_depth_tiff(
+                files.depth.ok_or_else(|| missing("depth image"))?,
+            )?),
+        };
+        Ok(Picture { rgb, depth })
+    }
+
+    /// The channels `input` takes as one interleaved float image (RGB / 255, depth as given): width,
+    /// height and values. `id` names the picture in errors.
+    pub fn interleaved(&self, input: Input, id: &str) -> Result<(usize, usize, Vec<f32>)> {
+        let missing = |what: &str| {
+            Error::Invalid(format!(
+                "{id}: the network reads {} but the picture has no {what}",
+                input.name()
+            ))
+        };
+        let rgb = match input {
+            Input::Depth => None,
+            _ => Some(self.rgb.as_ref().ok_or_else(|| missing("RGB image"))?),
+        };
+        let depth = match input {
+            Input::Rgb => None,
+            _ => Some(self.depth.as_ref().ok_or_else(|| missing("depth image"))?),
+        };
+        let (w, h) = match (rgb, depth) {
+            (Some(r), _) => (r.width, r.height),
+            (None, Some(d)) => (d.width, d.height),
+            _ => unreachable!("every input has a channel"),
+        };
+        if let (Some(r), Some(d)) = (rgb, depth) {
+            if (r.width, r.height) != (d.width, d.height) {
+                return Err(Error::Invalid(format!(
+                    "{id}: RGB is {}x{} but depth is {}x{}",
+                    r.width, r.height, d.width, d.height
+                )));
+            }
+        }
+        let c = input.channels();
+        let mut data = vec![0f32; w * h * c];
+        for (i, pixel) in data.chunks_exact_mut(c).enumerate() {
+            let mut k = 0;
+            if let Some(r) = rgb {
+                for j in 0..3 {
+                    pixel[j] = r.data[i * 3 + j] as f32 / 255.0;
+                }
+                k = 3;
+            }
+            if let Some(d) = depth {
+                pixel[k] = d.data[i];
+            }
+        }
+        Ok((w, h, data))
+    }
+}
+
 /// Reads a picture's image channels as an interleaved float image.
 fn read_channels(files: ImageFiles, input: Input) -> Result<(usize, usize, Vec<f32>)> {
-    let missing = |what: &str| Error::format(files.origin, format!("{} has no {what}", files.id));
-    let rgb: Option<Rgb> = match input {
-        Input::Depth => None,
-        _ => Some(images::read_rgb(
-            files.rgb.ok_or_else(|| missing("RGB image"))?,
-        )?),
-    };
-    let depth: Option<Gray> = match input {
-        Input::Rgb => None,
-        _ => Some(images::read_depth_tiff(
-            files.depth.ok_or_else(|| missing("depth image"))?,
-        )?),
-    };
-    let (w, h) = match (&rgb, &depth) {
-        (Some(r), _) => (r.width, r.height),
-        (None, Some(d)) => (d.width, d.height),
-        _ => unreachable!("every input has a channel"),
-    };
-    if let (Some(r), Some(d)) = (&rgb, &depth) {
-        if (r.width, r.height) != (d.width, d.height) {
-            return Err(Error::Invalid(format!(
-                "{}: RGB is {}x{} but depth is {}x{}",
-                files.id, r.width, r.height, d.width, d.height
-            )));
-        }
-    }
-    let c = input.channels();
-    let mut data = vec![0f32; w * h * c];
-    for i in 0..w * h {
-        let mut k = 0;
-        if let Some(r) = &rgb {
-            for j in 0..3 {
-                data[i * c + j] = r.data[i * 3 + j] as f32 / 255.0;
-            }
-            k = 3;
-        }
-        if let Some(d) = &depth {
-            data[i * c + k] = d.data[i];
-        }
-    }
-    Ok((w, h, data))
+    Picture::read(files, input)?.interleaved(input, files.id)
 }
 
 /// Where examples come from: the pictures (decoded and resampled), or an input cache made from them
@@ -390,13 +427,47 @@ pub fn resampled(
     policy: &ViewSettings,
     rng: Option<&mut Rng>,
 ) -> Result<(View, Vec<f32>)> {
-    let (w, h, data) = read_channels(files, input)?;
+    let image = read_channels(files, input)?;
+    Ok(through_view(
+        &image,
+        framing,
+        truths_orig,
+        input,
+        policy,
+        rng,
+    ))
+}
+
+/// An interleaved image (width, height, values) through its view (augmented when `rng` is given),
+/// planar.
+fn through_view(
+    &(w, h, ref data): &(usize, usize, Vec<f32>),
+    framing: Framing,
+    truths_orig: &[Rect],
+    input: Input,
+    policy: &ViewSettings,
+    rng: Option<&mut Rng>,
+) -> (View, Vec<f32>) {
     let mut view = base_view(framing, w, h, truths_orig, policy);
     if let Some(rng) = rng {
         view = augment(view, rng);
     }
-    let planar = resample(&data, w, h, input.channels(), &view);
-    Ok((view, planar))
+    let planar = resample(data, w, h, input.channels(), &view);
+    (view, planar)
+}
+
+/// The example of a picture held in memory, without labels (no truths, no targets to learn): `id`
+/// names it in errors and results.
+pub fn view_picture(
+    id: &str,
+    picture: &Picture,
+    framing: Framing,
+    input: Input,
+    policy: &ViewSettings,
+) -> Result<Example> {
+    let image = picture.interleaved(input, id)?;
+    let (view, planar) = through_view(&image, framing, &[], input, policy, None);
+    Ok(example(id, planar, view, &[], input, policy))
 }
 
 /// The example of resampled planes: normalised as the policy says, with the truths in the view's frame

@@ -1,0 +1,40 @@
+"""The grasp datasets, read as `cfra dataset check` reads them.
+
+Each constructor reads the annotations below `path` once (pictures are opened by `Sample.rgb()` and
+`Sample.depth()` when asked); unreadable rectangles and files are skipped, counted in `skipped` and
+listed in `problems` with file and line, and every good sample is kept. `protocol` decides how the
+truths are held (Cornell corners rounded to integers under the reference protocols, as their readers
+do) and is the default of `Dataset.evaluate`.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Union
+
+from ._native import Dataset, open_dataset
+
+Path = Union[str, "os.PathLike[str]"]
+
+
+def Cornell(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """The Cornell grasp dataset (`NN/pcdXXXXcpos.txt`, `r.png`, `d.tiff`) below `path`."""
+    return open_dataset(path, format="cornell", protocol=protocol)
+
+
+def Jacquard(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """The Jacquard dataset (`<object>/<n>_<object>_grasps.txt`, `_RGB.png`, `_perfect_depth.tiff`)."""
+    return open_dataset(path, format="jacquard", protocol=protocol)
+
+
+def Clutter(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """The multi-object set of Chu, Xu and Vela (`annotations/rgb_XXXX_annotations.txt`)."""
+    return open_dataset(path, format="clutter", protocol=protocol)
+
+
+def open(path: Path, format: str = "auto", protocol: str = "grconvnet") -> Dataset:  # noqa: A001
+    """Any of the three layouts, detected from the files (or named by `format`)."""
+    return open_dataset(path, format=format, protocol=protocol)
+
+
+__all__ = ["Cornell", "Jacquard", "Clutter", "Dataset", "open"]

@@ -1,0 +1,229 @@
+//! numpy in, numpy out: float arrays borrowed where numpy holds them contiguous (float32 or float64,
+//! copied only when strided or of another dtype), and grasps and rectangles read from the shapes a
+//! training loop has at hand.
+//!
+//! A rectangle argument is either corners, `(N, 4, 2)` as (x, y) = (column, row), or grasps, `(N, 5)`
+//! (x, y, angle, width, height) or `(N, 6)` with a quality after them; a `Grasps` from `decode` or a
+//! list of `Grasp` objects is taken as grasps with their qualities. Grasps with a quality are put best
+//! first (stable), as `cfra eval` orders a predictions CSV. Every value is checked against the same
+//! limits as the CSV readers (docs/reliability.md), so a stray 1e30 is an error naming the argument
+//! and row, not an unbounded fill.
+
+use crate::scoring::{Grasp, Grasps};
+use cfra::eval::Prediction;
+use cfra::grasp::{Grasp as CoreGrasp, Rect};
+use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyList, PyTuple};
+use std::borrow::Cow;
+
+/// A float array's values, borrowed from numpy where it holds them contiguous.
+pub enum Floats<'a> {
+    F32(Cow<'a, [f32]>),
+    F64(Cow<'a, [f64]>),
+}
+
+impl Floats<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Floats::F32(v) => v.len(),
+            Floats::F64(v) => v.len(),
+        }
+    }
+
+    /// Values `range` widened to f64 (the decoding and the metric compute in f64).
+    pub fn widen(&self, range: std::ops::Range<usize>) -> Vec<f64> {
+        match self {
+            Floats::F32(v) => v[range].iter().map(|&x| f64::from(x)).collect(),
+            Floats::F64(v) => v[range].to_vec(),
+        }
+    }
+}
+
+/// A float array held for reading: numpy's own buffer (float32 or float64) or a float64 copy.
+pub enum FloatArray<'py> {
+    F32(PyReadonlyArrayDyn<'py, f32>),
+    F64(PyReadonlyArrayDyn<'py, f64>),
+}
+
+impl<'py> FloatArray<'py> {
+    /// `obj` as a float array: a float32 or float64 numpy array as it is, anything else numpy can
+    /// read (a list, a CPU torch tensor) through `numpy.asarray(obj, dtype=float64)`.
+    pub fn extract(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<FloatArray<'py>> {
+        if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, f32>>() {
+            return Ok(FloatArray::F32(a));
+        }
+        if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, f64>>() {
+            return Ok(FloatArray::F64(a));
+        }
+        let np = obj.py().import("numpy")?;
+        let converted = np
+            .call_method1("asarray", (obj, "float64"))
+            .map_err(|e| PyTypeError::new_err(format!("{name}: not a float array ({e})")))?;
+        let array = converted
+            .cast_into::<PyArrayDyn<f64>>()
+            .map_err(|e| PyTypeError::new_err(format!("{name}: not a float array ({e})")))?;
+        Ok(FloatArray::F64(array.readonly()))
+    }
+
+    pub fn shape(&self) -> Vec<usize> {
+        match self {
+            FloatArray::F32(a) => a.shape().to_vec(),
+            FloatArray::F64(a) => a.shape().to_vec(),
+        }
+    }
+
+    /// The values in C order: a view of numpy's buffer where it is contiguous, else a copy.
+    pub fn values(&self) -> Floats<'_> {
+        match self {
+            FloatArray::F32(a) => Floats::F32(match a.as_slice() {
+                Ok(s) => Cow::Borrowed(s),
+                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+            }),
+            FloatArray::F64(a) => Floats::F64(match a.as_slice() {
+                Ok(s) => Cow::Borrowed(s),
+                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+            }),
+        }
+    }
+}
+
+/// One image's rectangles as given: grasps (with their qualities, 0 where none was given) or corners.
+pub enum Shapes {
+    Grasps(Vec<Prediction>),
+    Corners(Vec<Rect>),
+}
+
+impl Shapes {
+    /// The rectangles, best first.
+    pub fn into_rects(self) -> Vec<Rect> {
+        match self {
+            Shapes::Grasps(g) => g.iter().map(|p| p.grasp.to_rect()).collect(),
+            Shapes::Corners(r) => r,
+        }
+    }
+}
+
+/// Reads one image's rectangles (see the module documentation); `name` names the argument in errors.
+pub fn shapes(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Shapes> {
+    if let Ok(g) = obj.cast::<Grasps>() {
+        return Ok(Shapes::Grasps(
+            g.get()
+                .grasps
+                .iter()
+                .map(|s| prediction(s.grasp, s.quality))
+                .collect(),
+        ));
+    }
+    let listed = obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>();
+    if listed {
+        let items: Vec<Bound<'_, PyAny>> = obj.try_iter()?.collect::<PyResult<_>>()?;
+        if items.is_empty() {
+            return Ok(Shapes::Grasps(Vec::new()));
+        }
+        if items.iter().all(|i| i.cast::<Grasp>().is_ok()) {
+            let list = items
+                .iter()
+                .map(|i| {
+                    let g = i.cast::<Grasp>().expect("checked").get();
+                    prediction(g.core(), g.quality)
+                })
+                .collect();
+            return Ok(Shapes::Grasps(best_first(list)));
+        }
+    }
+    let array = FloatArray::extract(obj, name)?;
+    let shape = array.shape();
+    let values = array.values();
+    let v = values.widen(0..values.len());
+    match shape.as_slice() {
+        [0] => Ok(Shapes::Grasps(Vec::new())),
+        [_, 4, 2] => {
+            let mut rects = Vec::with_capacity(v.len() / 8);
+            for (row, c) in v.chunks_exact(8).enumerate() {
+                if let Some(k) = c
+                    .iter()
+                    .position(|x| !x.is_finite() || x.abs() > cfra::limits::MAX_COORDINATE)
+                {
+                    return Err(PyValueError::new_err(format!(
+                        "{name}[{row}]: corner {} {} is {}: not finite or beyond the limit of {} \
+                         pixels",
+                        k / 2,
+                        ["x", "y"][k % 2],
+                        c[k],
+                        cfra::limits::MAX_COORDINATE
+                    )));
+                }
+                rects.push(Rect {
+                    corners: [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]], [c[6], c[7]]],
+                });
+            }
+            Ok(Shapes::Corners(rects))
+        }
+        [_, cols @ (5 | 6)] => {
+            let mut list = Vec::with_capacity(v.len() / cols);
+            for (row, r) in v.chunks_exact(*cols).enumerate() {
+                if let Some(bad) = r.iter().position(|x| !x.is_finite()) {
+                    return Err(PyValueError::new_err(format!(
+                        "{name}[{row}]: column {bad} is {}, not a finite number",
+                        r[bad]
+                    )));
+                }
+                cfra::limits::check_grasp(r[0], r[1], r[3], r[4])
+                    .map_err(|m| PyValueError::new_err(format!("{name}[{row}]: {m}")))?;
+                let g = CoreGrasp {
+                    x: r[0],
+                    y: r[1],
+                    angle: r[2],
+                    opening: r[3],
+                    jaw: r[4],
+                };
+                list.push(prediction(g, r.get(5).copied().unwrap_or(0.0)));
+            }
+            Ok(Shapes::Grasps(best_first(list)))
+        }
+        other => Err(PyValueError::new_err(format!(
+            "{name}: shape {other:?}: expected corners (N, 4, 2) or grasps (N, 5) / (N, 6) \
+             as x, y, angle, width, height[, quality]"
+        ))),
+    }
+}
+
+fn prediction(grasp: CoreGrasp, quality: f64) -> Prediction {
+    Prediction { grasp, quality }
+}
+
+/// Best quality first; equal qualities keep their order (as `cfra eval` orders a CSV's rows).
+fn best_first(mut list: Vec<Prediction>) -> Vec<Prediction> {
+    list.sort_by(|a, b| b.quality.total_cmp(&a.quality));
+    list
+}
+
+/// Reads a batch: a sequence with one rectangle argument per image.
+pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Rect>>> {
+    if obj.is_instance_of::<pyo3::types::PyString>() {
+        return Err(PyTypeError::new_err(format!(
+            "{name}: expected one entry per image, not a string"
+        )));
+    }
+    obj.try_iter()
+        .map_err(|_| {
+            PyTypeError::new_err(format!("{name}: expected a sequence, one entry per image"))
+        })?
+        .enumerate()
+        .map(|(i, item)| Ok(shapes(&item?, &format!("{name}[{i}]"))?.into_rects()))
+        .collect()
+}
+
+/// Corners of rectangles as an `(N, 4, 2)` float64 array.
+pub fn corners_array<'py>(
+    py: Python<'py>,
+    rects: &[Rect],
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let values: Vec<f64> = rects
+        .iter()
+        .flat_map(|r| r.corners.iter().flatten().copied())
+        .collect();
+    numpy::PyArray1::from_vec(py, values).reshape(vec![rects.len(), 4, 2])
+}

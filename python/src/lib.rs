@@ -1,0 +1,85 @@
+//! `cfra._native`: the cfra library for Python (PyO3), the native half of the `cfra` package
+//! (`python/cfra/` is the rest: the `datasets` constructors, docstrings and type stubs).
+//!
+//! Nothing here decides anything: every function hands its arrays to the same `cfra` code the command
+//! line runs (decoding, the metric, the readers, the splits, the networks), so Python and `cfra eval`
+//! decide every image alike. What this layer adds is the conversion (numpy in and out, borrowed where
+//! numpy's buffer is contiguous), releasing the GIL while the work runs, and errors as Python
+//! exceptions: a library error is a `cfra.CfraError` carrying the message the CLI prints (file and line
+//! where there are), a bad argument a `ValueError` or `TypeError` naming it.
+//!
+//! Modules: `arrays` (numpy conversions, rectangles from arrays), `scoring` (`Grasp`, `decode`,
+//! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`).
+
+mod arrays;
+mod data;
+mod network;
+mod scoring;
+
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::prelude::*;
+
+/// The extension's own Rust allocations go through mimalloc, keeping what it frees, as the `cfra`
+/// binary's do (`cfra::allocator`); Python's objects keep Python's allocator.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+create_exception!(
+    cfra,
+    CfraError,
+    PyException,
+    "An error of the cfra library: a file that cannot be read (its path, and line where there is \
+     one) or data that do not fit together; the message is the one the cfra command line prints."
+);
+
+/// A library error as the Python exception, with the library's message.
+pub(crate) fn core_error(e: cfra::Error) -> PyErr {
+    CfraError::new_err(e.to_string())
+}
+
+/// A protocol by name (`cfra protocols`; `compat` is `grconvnet`).
+pub(crate) fn protocol_of(name: &str) -> PyResult<cfra::Protocol> {
+    name.parse().map_err(PyValueError::new_err)
+}
+
+/// The protocols' names, the reference's first.
+#[pyfunction]
+fn protocols() -> Vec<&'static str> {
+    cfra::protocol::ALL.iter().map(|p| p.name()).collect()
+}
+
+/// Every choice of a protocol (what `cfra protocols --json` prints for it), as a dict.
+#[pyfunction]
+fn protocol_choices<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    let protocol = protocol_of(name)?;
+    let text = serde_json::to_string(&protocol.choices())
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    cfra::allocator::keep_freed_memory();
+    m.add("CfraError", m.py().get_type::<CfraError>())?;
+    m.add("__version__", cfra::VERSION)?;
+    m.add("build", cfra::build_id())?;
+    m.add_class::<scoring::Grasp>()?;
+    m.add_class::<scoring::Grasps>()?;
+    m.add_class::<scoring::Report>()?;
+    m.add_class::<scoring::Evaluator>()?;
+    m.add_class::<data::Dataset>()?;
+    m.add_class::<data::Sample>()?;
+    m.add_class::<data::Problem>()?;
+    m.add_class::<data::Split>()?;
+    m.add_class::<data::Fold>()?;
+    m.add_class::<network::Model>()?;
+    m.add_function(wrap_pyfunction!(scoring::decode, m)?)?;
+    m.add_function(wrap_pyfunction!(scoring::score, m)?)?;
+    m.add_function(wrap_pyfunction!(data::open_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(data::make_split, m)?)?;
+    m.add_function(wrap_pyfunction!(network::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(protocols, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol_choices, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,264 @@
+//! The networks: `load_model` (a cfra run or checkpoint, or published GR-ConvNet / GG-CNN weights read
+//! without running their pickles) and `Model`, which runs on the CPU kernels with the GIL released.
+//! `predict` views a lone picture as `cfra predict` does; `maps` runs a batch the caller has already
+//! prepared; `evaluate` scores a dataset as `cfra eval --model` does.
+
+use crate::arrays::FloatArray;
+use crate::data::Dataset;
+use crate::scoring::{Grasps, Report};
+use crate::{core_error, protocol_of};
+use candle_core::{Device, Tensor};
+use cfra::dataset::images::{Gray, Rgb};
+use cfra::eval::EvalSettings;
+use cfra::loader::{self, Request};
+use cfra::model::GraspNet;
+use cfra::pipeline::{Framing, Picture};
+use cfra::predictor::Predictor;
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+/// A loaded network on the CPU.
+#[pyclass(frozen, module = "cfra")]
+pub struct Model {
+    net: Box<dyn GraspNet>,
+    info: cfra::loader::ModelInfo,
+}
+
+/// Loads a network: a cfra run folder (its best checkpoint) or checkpoint, or published weights
+/// (`arch`, `input` and `input_size` as `cfra eval --model` takes them).
+#[pyfunction]
+#[pyo3(signature = (path, arch = None, input = None, input_size = None))]
+pub fn load_model(
+    py: Python<'_>,
+    path: PathBuf,
+    arch: Option<&str>,
+    input: Option<&str>,
+    input_size: Option<usize>,
+) -> PyResult<Model> {
+    let request = Request {
+        arch: arch
+            .map(str::parse)
+            .transpose()
+            .map_err(PyValueError::new_err)?,
+        input: input
+            .map(str::parse)
+            .transpose()
+            .map_err(PyValueError::new_err)?,
+        input_size,
+    };
+    let loaded = py
+        .detach(|| loader::load(&path, &request, &Device::Cpu))
+        .map_err(core_error)?;
+    Ok(Model {
+        net: loaded.net,
+        info: loaded.info,
+    })
+}
+
+/// The picture's channels from numpy: RGB `(H, W, 3)` uint8 (or floats in [0, 1]), depth `(H, W)`.
+fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> PyResult<Picture> {
+    let rgb = rgb.map(rgb_image).transpose()?;
+    let depth = depth
+        .map(|a| {
+            let f = FloatArray::extract(a, "depth")?;
+            let shape = f.shape();
+            let [height, width] = shape[..] else {
+                return Err(PyValueError::new_err(format!(
+                    "depth: shape {shape:?}: expected (H, W)"
+                )));
+            };
+            let v = f.values();
+            let data = v.widen(0..v.len()).iter().map(|&x| x as f32).collect();
+            Ok(Gray {
+                width,
+                height,
+                data,
+            })
+        })
+        .transpose()?;
+    Ok(Picture { rgb, depth })
+}
+
+fn rgb_image(a: &Bound<'_, PyAny>) -> PyResult<Rgb> {
+    let (shape, data) = if let Ok(a) = a.extract::<PyReadonlyArrayDyn<'_, u8>>() {
+        (a.shape().to_vec(), a.as_array().iter().copied().collect())
+    } else {
+        let f = FloatArray::extract(a, "rgb")?;
+        let v = f.values();
+        let bytes = v
+            .widen(0..v.len())
+            .iter()
+            .map(|&x| (x.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        (f.shape(), bytes)
+    };
+    match shape[..] {
+        [height, width, 3] => Ok(Rgb {
+            width,
+            height,
+            data,
+        }),
+        _ => Err(PyValueError::new_err(format!(
+            "rgb: shape {shape:?}: expected (H, W, 3)"
+        ))),
+    }
+}
+
+/// The maps of one image as `(H, W)` float32 arrays in a dict (q, cos, sin, width).
+fn maps_dict<'py>(py: Python<'py>, maps: &cfra::decode::Maps) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, plane) in [
+        ("q", &maps.q),
+        ("cos", &maps.cos),
+        ("sin", &maps.sin),
+        ("width", &maps.opening),
+    ] {
+        let values: Vec<f32> = plane.iter().map(|&v| v as f32).collect();
+        d.set_item(
+            name,
+            PyArray1::from_vec(py, values).reshape(vec![maps.height, maps.width])?,
+        )?;
+    }
+    Ok(d)
+}
+
+#[pymethods]
+impl Model {
+    /// What reports say of the network: arch, input, and for checkpoints variant, preset, epoch.
+    #[getter]
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text =
+            serde_json::to_string(&self.info).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
+    /// The channels it reads: rgb, depth or rgbd.
+    #[getter]
+    fn input(&self) -> &'static str {
+        self.net.input().name()
+    }
+
+    #[getter]
+    fn input_size(&self) -> usize {
+        self.net.input_size()
+    }
+
+    /// Grasps of a lone picture in its own pixels, best first, and the raw maps of its view, as `cfra
+    /// predict` gives them (the picture viewed label-free: a centred window, or the whole image
+    /// resized where `framing` is "resize").
+    #[pyo3(signature = (rgb = None, depth = None, top_k = 1, protocol = "strict", framing = "auto"))]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        rgb: Option<&Bound<'py, PyAny>>,
+        depth: Option<&Bound<'py, PyAny>>,
+        top_k: usize,
+        protocol: &str,
+        framing: &str,
+    ) -> PyResult<(Grasps, Bound<'py, PyDict>)> {
+        let protocol = protocol_of(protocol)?;
+        cfra::limits::check_count(top_k, cfra::limits::MAX_TOP_K, "top_k").map_err(core_error)?;
+        let picture = picture(rgb, depth)?;
+        let (w, h) = match (&picture.rgb, &picture.depth) {
+            (Some(r), _) => (r.width, r.height),
+            (None, Some(d)) => (d.width, d.height),
+            (None, None) => return Err(PyTypeError::new_err("predict: give rgb, depth or both")),
+        };
+        let framing = match framing {
+            "crop" => Framing::Crop,
+            "resize" => Framing::Resize,
+            "auto" => Framing::guess(w, h),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "framing {other:?}: expected auto, crop or resize"
+                )))
+            }
+        };
+        let net = self.net.as_ref();
+        let (grasps, maps) = py
+            .detach(|| {
+                Predictor::new(net, &Device::Cpu)
+                    .predict_picture("picture", &picture, framing, top_k, protocol)
+            })
+            .map_err(core_error)?;
+        Ok((Grasps { grasps }, maps_dict(py, &maps)?))
+    }
+
+    /// The network's maps of a prepared batch: `x` (B, C, S, S) float32 in the pipeline's channel order
+    /// (R, G, B, then depth), normalised as its inputs are -> (B, 4, S, S) float32: q, cos 2θ, sin 2θ
+    /// and width / 150.
+    fn maps<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+        let x = FloatArray::extract(x, "x")?;
+        let shape = x.shape();
+        let [b, c, s, s2] = shape[..] else {
+            return Err(PyValueError::new_err(format!(
+                "x: shape {shape:?}: expected (B, C, S, S)"
+            )));
+        };
+        let channels = self.net.input().channels();
+        if c != channels || s != s2 || b == 0 {
+            return Err(PyValueError::new_err(format!(
+                "x: shape {shape:?}: the network reads (B, {channels}, S, S) ({})",
+                self.net.input().name()
+            )));
+        }
+        cfra::limits::check_input_size(s, "x").map_err(core_error)?;
+        let values = x.values();
+        let net = self.net.as_ref();
+        let (out, dims) = py
+            .detach(|| {
+                let input: Vec<f32> = values
+                    .widen(0..values.len())
+                    .iter()
+                    .map(|&v| v as f32)
+                    .collect();
+                let t = Tensor::from_vec(input, (b, c, s, s), &Device::Cpu)?;
+                let out = net.infer_maps(&t)?;
+                let dims = out.dims().to_vec();
+                Ok::<_, cfra::Error>((out.flatten_all()?.to_vec1::<f32>()?, dims))
+            })
+            .map_err(core_error)?;
+        PyArray1::from_vec(py, out).reshape(dims)
+    }
+
+    /// Scores the dataset's samples (`ids`, default all) as `cfra eval --model` does.
+    #[pyo3(signature = (dataset, ids = None, protocol = None, batch = 8))]
+    fn evaluate(
+        &self,
+        py: Python<'_>,
+        dataset: &Dataset,
+        ids: Option<Vec<String>>,
+        protocol: Option<&str>,
+        batch: usize,
+    ) -> PyResult<Report> {
+        let protocol = match protocol {
+            Some(p) => protocol_of(p)?,
+            None => dataset.protocol_value(),
+        };
+        cfra::limits::check_count(batch, cfra::limits::MAX_BATCH, "batch").map_err(core_error)?;
+        let config = EvalSettings::new(protocol);
+        let core = dataset.core();
+        let ids = ids.unwrap_or_else(|| core.samples.iter().map(|s| s.id.clone()).collect());
+        let net = self.net.as_ref();
+        let (_, results) = py
+            .detach(|| Predictor::new(net, &Device::Cpu).evaluate(core, &ids, &config, batch))
+            .map_err(core_error)?;
+        Ok(Report::new(protocol, &config.metric, results))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Model({} {}, input {})",
+            self.info.arch,
+            self.info.input,
+            self.net.input_size()
+        )
+    }
+}

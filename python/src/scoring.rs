@@ -1,0 +1,556 @@
+//! Grasps, decoding and the metric: `decode`, `score` and `Evaluator`, each a thin layer over
+//! `cfra::decode` and `cfra::metric`, so an image is decided exactly as `cfra eval` decides it.
+//!
+//! The work runs with the GIL released, images in parallel (rayon); the maps are read from numpy's
+//! buffers where they are contiguous.
+
+use crate::arrays::{batch_of_rects, corners_array, FloatArray};
+use crate::{core_error, protocol_of};
+use cfra::decode::{DecodeSettings, Maps, ScoredGrasp};
+use cfra::grasp::{Grasp as CoreGrasp, Rect};
+use cfra::metric::{self, ImageResult, MetricSettings};
+use cfra::Protocol;
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
+use pyo3::exceptions::{PyIndexError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use rayon::prelude::*;
+
+/// One grasp in pixels: centre (x = column, y = row), angle in radians (anticlockwise as displayed,
+/// in (-pi/2, pi/2]), width = the gripper's opening, height = its jaw size, and the blurred quality
+/// it was decoded with (0 for a grasp made by hand).
+#[pyclass(frozen, module = "cfra")]
+#[derive(Debug, Clone, Copy)]
+pub struct Grasp {
+    #[pyo3(get)]
+    pub x: f64,
+    #[pyo3(get)]
+    pub y: f64,
+    #[pyo3(get)]
+    pub angle: f64,
+    #[pyo3(get)]
+    pub width: f64,
+    #[pyo3(get)]
+    pub height: f64,
+    #[pyo3(get)]
+    pub quality: f64,
+}
+
+impl Grasp {
+    pub fn core(&self) -> CoreGrasp {
+        CoreGrasp {
+            x: self.x,
+            y: self.y,
+            angle: self.angle,
+            opening: self.width,
+            jaw: self.height,
+        }
+    }
+
+    fn of(s: &ScoredGrasp) -> Grasp {
+        Grasp {
+            x: s.grasp.x,
+            y: s.grasp.y,
+            angle: s.grasp.angle,
+            width: s.grasp.opening,
+            height: s.grasp.jaw,
+            quality: s.quality,
+        }
+    }
+}
+
+#[pymethods]
+impl Grasp {
+    #[new]
+    #[pyo3(signature = (x, y, angle, width, height, quality = 0.0))]
+    fn new(x: f64, y: f64, angle: f64, width: f64, height: f64, quality: f64) -> Grasp {
+        Grasp {
+            x,
+            y,
+            angle,
+            width,
+            height,
+            quality,
+        }
+    }
+
+    /// The rectangle's four corners, `(4, 2)` as (x, y); corner 0 -> 1 runs along the opening.
+    fn corners<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let a = corners_array(py, &[self.core().to_rect()])?;
+        a.reshape(vec![4, 2])
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Grasp(x={:.2}, y={:.2}, angle={:.4}, width={:.2}, height={:.2}, quality={:.4})",
+            self.x, self.y, self.angle, self.width, self.height, self.quality
+        )
+    }
+}
+
+/// The grasps of one image, best first: a sequence of `Grasp`, and `array` (N, 6) as x, y, angle,
+/// width, height, quality.
+#[pyclass(frozen, sequence, module = "cfra")]
+#[derive(Debug, Clone, Default)]
+pub struct Grasps {
+    pub grasps: Vec<ScoredGrasp>,
+}
+
+#[pymethods]
+impl Grasps {
+    fn __len__(&self) -> usize {
+        self.grasps.len()
+    }
+
+    fn __getitem__(&self, index: isize) -> PyResult<Grasp> {
+        let n = self.grasps.len() as isize;
+        let i = if index < 0 { index + n } else { index };
+        if !(0..n).contains(&i) {
+            return Err(PyIndexError::new_err(format!(
+                "grasp index {index} out of range for {n} grasp(s)"
+            )));
+        }
+        Ok(Grasp::of(&self.grasps[i as usize]))
+    }
+
+    /// `(N, 6)` float64: x, y, angle, width, height, quality.
+    #[getter]
+    fn array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let values: Vec<f64> = self
+            .grasps
+            .iter()
+            .flat_map(|s| {
+                let g = s.grasp;
+                [g.x, g.y, g.angle, g.opening, g.jaw, s.quality]
+            })
+            .collect();
+        PyArray1::from_vec(py, values).reshape(vec![self.grasps.len(), 6])
+    }
+
+    /// `(N, 4, 2)` float64: each grasp's rectangle corners.
+    fn corners<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let rects: Vec<Rect> = self.grasps.iter().map(|s| s.grasp.to_rect()).collect();
+        corners_array(py, &rects)
+    }
+
+    fn __repr__(&self) -> String {
+        let shown: Vec<String> = self
+            .grasps
+            .iter()
+            .take(3)
+            .map(|s| Grasp::of(s).__repr__())
+            .collect();
+        let more = if self.grasps.len() > 3 { ", ..." } else { "" };
+        format!("Grasps([{}{more}])", shown.join(", "))
+    }
+}
+
+/// The four maps of a batch, read from numpy: (H, W) is one image, (B, H, W) and (B, 1, H, W) a
+/// batch of B.
+struct MapBatch<'py> {
+    arrays: [FloatArray<'py>; 4],
+    /// None for one (H, W) image.
+    batch: Option<usize>,
+    height: usize,
+    width: usize,
+}
+
+impl<'py> MapBatch<'py> {
+    fn read(
+        q: &Bound<'py, PyAny>,
+        cos: &Bound<'py, PyAny>,
+        sin: &Bound<'py, PyAny>,
+        width: &Bound<'py, PyAny>,
+    ) -> PyResult<MapBatch<'py>> {
+        let arrays = [
+            FloatArray::extract(q, "q")?,
+            FloatArray::extract(cos, "cos")?,
+            FloatArray::extract(sin, "sin")?,
+            FloatArray::extract(width, "width")?,
+        ];
+        let shape = arrays[0].shape();
+        for (name, a) in ["cos", "sin", "width"].iter().zip(&arrays[1..]) {
+            if a.shape() != shape {
+                return Err(PyValueError::new_err(format!(
+                    "map {name} has shape {:?} but q has {shape:?}",
+                    a.shape()
+                )));
+            }
+        }
+        let (batch, height, width) = match shape.as_slice() {
+            [h, w] => (None, *h, *w),
+            [b, h, w] | [b, 1, h, w] => (Some(*b), *h, *w),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "maps of shape {other:?}: expected (H, W), (B, H, W) or (B, 1, H, W)"
+                )))
+            }
+        };
+        if height == 0 || width == 0 {
+            return Err(PyValueError::new_err(format!(
+                "maps of shape {shape:?}: empty"
+            )));
+        }
+        Ok(MapBatch {
+            arrays,
+            batch,
+            height,
+            width,
+        })
+    }
+
+    fn images(&self) -> usize {
+        self.batch.unwrap_or(1)
+    }
+
+    /// Decodes every image, in parallel and without the GIL.
+    fn decode(
+        &self,
+        py: Python<'_>,
+        settings: &DecodeSettings,
+        top_k: usize,
+    ) -> PyResult<Vec<Vec<ScoredGrasp>>> {
+        let values: Vec<_> = self.arrays.iter().map(FloatArray::values).collect();
+        let (h, w) = (self.height, self.width);
+        let n = self.images();
+        py.detach(|| {
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let r = i * h * w..(i + 1) * h * w;
+                    let maps = Maps::new(
+                        h,
+                        w,
+                        values[0].widen(r.clone()),
+                        values[1].widen(r.clone()),
+                        values[2].widen(r.clone()),
+                        values[3].widen(r),
+                    )?;
+                    Ok(cfra::decode::decode(&maps, settings, top_k))
+                })
+                .collect::<cfra::Result<Vec<_>>>()
+        })
+        .map_err(core_error)
+    }
+}
+
+fn check_top_k(top_k: usize) -> PyResult<()> {
+    cfra::limits::check_count(top_k, cfra::limits::MAX_TOP_K, "top_k").map_err(core_error)
+}
+
+/// Decodes maps into grasps, best first, as `protocol` decodes them (see the stub for the shapes).
+#[pyfunction]
+#[pyo3(signature = (q, cos, sin, width, top_k = 1, protocol = "grconvnet"))]
+pub fn decode<'py>(
+    py: Python<'py>,
+    q: &Bound<'py, PyAny>,
+    cos: &Bound<'py, PyAny>,
+    sin: &Bound<'py, PyAny>,
+    width: &Bound<'py, PyAny>,
+    top_k: usize,
+    protocol: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let protocol = protocol_of(protocol)?;
+    check_top_k(top_k)?;
+    let maps = MapBatch::read(q, cos, sin, width)?;
+    let decoded = maps.decode(py, &protocol.decode(), top_k)?;
+    let mut all: Vec<Grasps> = decoded
+        .into_iter()
+        .map(|grasps| Grasps { grasps })
+        .collect();
+    match maps.batch {
+        None => Ok(Bound::new(py, all.pop().expect("one image"))?.into_any()),
+        Some(_) => Ok(PyList::new(py, all)?.into_any()),
+    }
+}
+
+/// The metric's settings: the protocol's, with the thresholds given (angle in degrees).
+pub(crate) fn metric_settings(
+    protocol: Protocol,
+    iou_threshold: Option<f64>,
+    angle_threshold: Option<f64>,
+    top_k: Option<usize>,
+) -> PyResult<MetricSettings> {
+    let mut m = protocol.metric();
+    if let Some(t) = iou_threshold {
+        if !(0.0..1.0).contains(&t) {
+            return Err(PyValueError::new_err(format!(
+                "iou_threshold {t}: must be in [0, 1)"
+            )));
+        }
+        m.iou_threshold = t;
+    }
+    if let Some(deg) = angle_threshold {
+        if !(0.0..=90.0).contains(&deg) {
+            return Err(PyValueError::new_err(format!(
+                "angle_threshold {deg}: must be in [0, 90] degrees"
+            )));
+        }
+        m = m.with_angle_deg(deg);
+    }
+    if let Some(k) = top_k {
+        check_top_k(k)?;
+        m.top_k = k;
+    }
+    Ok(m)
+}
+
+/// Scores images in parallel without the GIL: one (predictions, truths) pair an image.
+fn score_all(
+    py: Python<'_>,
+    ids: Vec<String>,
+    predictions: Vec<Vec<Rect>>,
+    truths: Vec<Vec<Rect>>,
+    params: &MetricSettings,
+) -> Vec<ImageResult> {
+    py.detach(|| {
+        ids.par_iter()
+            .zip(&predictions)
+            .zip(&truths)
+            .map(|((id, p), t)| metric::score_image(id, p, t, params))
+            .collect()
+    })
+}
+
+/// Ids for `n` images: the ones given (checked for length), or "0", "1", ... after `start`.
+fn ids_for(ids: Option<Vec<String>>, n: usize, start: usize) -> PyResult<Vec<String>> {
+    match ids {
+        Some(ids) if ids.len() != n => Err(PyValueError::new_err(format!(
+            "ids: {} given for {n} image(s)",
+            ids.len()
+        ))),
+        Some(ids) => Ok(ids),
+        None => Ok((start..start + n).map(|i| i.to_string()).collect()),
+    }
+}
+
+fn paired(
+    predictions: Vec<Vec<Rect>>,
+    truths: &Bound<'_, PyAny>,
+) -> PyResult<(Vec<Vec<Rect>>, Vec<Vec<Rect>>)> {
+    let truths = batch_of_rects(truths, "truths")?;
+    if truths.len() != predictions.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} image(s) of predictions but {} of truths",
+            predictions.len(),
+            truths.len()
+        )));
+    }
+    Ok((predictions, truths))
+}
+
+/// An accuracy with its IoU sweep and the per-image decisions.
+#[pyclass(frozen, module = "cfra")]
+pub struct Report {
+    #[pyo3(get)]
+    protocol: String,
+    #[pyo3(get)]
+    images: usize,
+    #[pyo3(get)]
+    correct: usize,
+    #[pyo3(get)]
+    accuracy: f64,
+    #[pyo3(get)]
+    iou_threshold: f64,
+    /// Degrees.
+    #[pyo3(get)]
+    angle_threshold: f64,
+    #[pyo3(get)]
+    top_k: usize,
+    #[pyo3(get)]
+    iou_mode: String,
+    results: Vec<ImageResult>,
+}
+
+impl Report {
+    pub fn new(protocol: Protocol, params: &MetricSettings, results: Vec<ImageResult>) -> Report {
+        let summary = metric::summarize(&results);
+        Report {
+            protocol: protocol.name().to_string(),
+            images: summary.images,
+            correct: summary.correct,
+            accuracy: summary.accuracy,
+            iou_threshold: params.iou_threshold,
+            angle_threshold: params.angle_threshold.to_degrees(),
+            top_k: params.top_k,
+            iou_mode: serde_json::to_value(params.iou_mode)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default(),
+            results,
+        }
+    }
+}
+
+#[pymethods]
+impl Report {
+    /// {IoU threshold: accuracy} at 0.25, 0.30, 0.35 and 0.40 (angle test as the protocol's).
+    #[getter]
+    fn sweep(&self) -> Vec<(f64, f64)> {
+        metric::summarize(&self.results)
+            .sweep
+            .iter()
+            .map(|p| (p.iou_threshold, p.accuracy))
+            .collect()
+    }
+
+    /// The image ids, in the order scored.
+    #[getter]
+    fn ids(&self) -> Vec<String> {
+        self.results.iter().map(|r| r.image.clone()).collect()
+    }
+
+    /// Each image's decision, as a bool array.
+    #[getter]
+    fn success<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_vec(py, self.results.iter().map(|r| r.success).collect())
+    }
+
+    /// Each image's best angle-gated IoU over its first `top_k` predictions.
+    #[getter]
+    fn best_iou<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.results.iter().map(|r| r.best_iou).collect())
+    }
+
+    /// Everything as plain Python values (what `cfra eval --json` names them, plus `per_image`).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("protocol", &self.protocol)?;
+        d.set_item("images", self.images)?;
+        d.set_item("correct", self.correct)?;
+        d.set_item("accuracy", self.accuracy)?;
+        d.set_item("iou_threshold", self.iou_threshold)?;
+        d.set_item("angle_threshold_deg", self.angle_threshold)?;
+        d.set_item("top_k", self.top_k)?;
+        d.set_item("iou_mode", &self.iou_mode)?;
+        d.set_item("sweep", self.sweep())?;
+        let per_image: Vec<(String, bool, f64)> = self
+            .results
+            .iter()
+            .map(|r| (r.image.clone(), r.success, r.best_iou))
+            .collect();
+        d.set_item("per_image", per_image)?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Report(protocol={:?}, accuracy={:.4}, correct={}, images={})",
+            self.protocol, self.accuracy, self.correct, self.images
+        )
+    }
+}
+
+/// Scores one batch of images: predictions and truths, one entry an image.
+#[pyfunction]
+#[pyo3(signature = (predictions, truths, protocol = "grconvnet", iou_threshold = None, angle_threshold = None, top_k = None, ids = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn score(
+    py: Python<'_>,
+    predictions: &Bound<'_, PyAny>,
+    truths: &Bound<'_, PyAny>,
+    protocol: &str,
+    iou_threshold: Option<f64>,
+    angle_threshold: Option<f64>,
+    top_k: Option<usize>,
+    ids: Option<Vec<String>>,
+) -> PyResult<Report> {
+    let protocol = protocol_of(protocol)?;
+    let params = metric_settings(protocol, iou_threshold, angle_threshold, top_k)?;
+    let (predictions, truths) = paired(batch_of_rects(predictions, "predictions")?, truths)?;
+    let ids = ids_for(ids, predictions.len(), 0)?;
+    let results = score_all(py, ids, predictions, truths, &params);
+    Ok(Report::new(protocol, &params, results))
+}
+
+/// Scores batch after batch (`update`, or `update_maps` straight from the network's maps) and reports
+/// on all of them (`compute`), as torchmetrics' metrics do.
+#[pyclass(module = "cfra")]
+pub struct Evaluator {
+    protocol: Protocol,
+    params: MetricSettings,
+    results: Vec<ImageResult>,
+}
+
+#[pymethods]
+impl Evaluator {
+    #[new]
+    #[pyo3(signature = (protocol = "grconvnet", iou_threshold = None, angle_threshold = None, top_k = None))]
+    fn new(
+        protocol: &str,
+        iou_threshold: Option<f64>,
+        angle_threshold: Option<f64>,
+        top_k: Option<usize>,
+    ) -> PyResult<Evaluator> {
+        let protocol = protocol_of(protocol)?;
+        Ok(Evaluator {
+            protocol,
+            params: metric_settings(protocol, iou_threshold, angle_threshold, top_k)?,
+            results: Vec::new(),
+        })
+    }
+
+    /// Adds a batch of predictions (one entry an image, best first) and their truths.
+    #[pyo3(signature = (predictions, truths, ids = None))]
+    fn update(
+        &mut self,
+        py: Python<'_>,
+        predictions: &Bound<'_, PyAny>,
+        truths: &Bound<'_, PyAny>,
+        ids: Option<Vec<String>>,
+    ) -> PyResult<()> {
+        let (predictions, truths) = paired(batch_of_rects(predictions, "predictions")?, truths)?;
+        let ids = ids_for(ids, predictions.len(), self.results.len())?;
+        let results = score_all(py, ids, predictions, truths, &self.params);
+        self.results.extend(results);
+        Ok(())
+    }
+
+    /// Decodes a batch of maps under the evaluator's protocol (its first `top_k` grasps an image) and
+    /// adds them with their truths; returns the decoded grasps, one `Grasps` an image.
+    #[pyo3(signature = (q, cos, sin, width, truths, ids = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn update_maps(
+        &mut self,
+        py: Python<'_>,
+        q: &Bound<'_, PyAny>,
+        cos: &Bound<'_, PyAny>,
+        sin: &Bound<'_, PyAny>,
+        width: &Bound<'_, PyAny>,
+        truths: &Bound<'_, PyAny>,
+        ids: Option<Vec<String>>,
+    ) -> PyResult<Vec<Grasps>> {
+        let maps = MapBatch::read(q, cos, sin, width)?;
+        let decoded = maps.decode(py, &self.protocol.decode(), self.params.top_k)?;
+        let predictions: Vec<Vec<Rect>> = decoded
+            .iter()
+            .map(|g| g.iter().map(|s| s.grasp.to_rect()).collect())
+            .collect();
+        let (predictions, truths) = paired(predictions, truths)?;
+        let ids = ids_for(ids, predictions.len(), self.results.len())?;
+        let results = score_all(py, ids, predictions, truths, &self.params);
+        self.results.extend(results);
+        Ok(decoded
+            .into_iter()
+            .map(|grasps| Grasps { grasps })
+            .collect())
+    }
+
+    /// The report on every image added since the last `reset`.
+    fn compute(&self) -> Report {
+        Report::new(self.protocol, &self.params, self.results.clone())
+    }
+
+    fn reset(&mut self) {
+        self.results.clear();
+    }
+
+    fn __len__(&self) -> usize {
+        self.results.len()
+    }
+
+    #[getter]
+    fn protocol(&self) -> &'static str {
+        self.protocol.name()
+    }
+}
