@@ -77,15 +77,18 @@ impl<'py> FloatArray<'py> {
     /// The values in C order: a view of numpy's buffer where it is contiguous, else a copy.
     pub fn values(&self) -> Floats<'_> {
         match self {
-            FloatArray::F32(a) => Floats::F32(match a.as_slice() {
-                Ok(s) => Cow::Borrowed(s),
-                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
-            }),
-            FloatArray::F64(a) => Floats::F64(match a.as_slice() {
-                Ok(s) => Cow::Borrowed(s),
-                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
-            }),
+            FloatArray::F32(a) => Floats::F32(c_order(a)),
+            FloatArray::F64(a) => Floats::F64(c_order(a)),
         }
+    }
+}
+
+/// An array's values in C order: numpy's buffer where it is C-contiguous (a Fortran-ordered array is
+/// contiguous too, but transposed), else a copy in logical order.
+pub fn c_order<'a, T: numpy::Element + Copy>(a: &'a PyReadonlyArrayDyn<'_, T>) -> Cow<'a, [T]> {
+    match a.as_slice() {
+        Ok(s) if a.is_c_contiguous() => Cow::Borrowed(s),
+        _ => Cow::Owned(a.as_array().iter().copied().collect()),
     }
 }
 
