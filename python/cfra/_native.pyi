@@ -1,0 +1,210 @@
+"""Type stubs of `cfra._native`, the compiled half of the `cfra` package (python/src/*.rs)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Iterator, Mapping, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+build: str
+
+PathLike = Union[str, os.PathLike[str]]
+FloatArray = npt.ArrayLike
+#: One image's rectangles: corners (N, 4, 2) as (x, y); grasps (N, 5) x, y, angle, width, height, or
+#: (N, 6) with a quality after them (put best first, stable); a `Grasps`; or a list of `Grasp`.
+Rects = Union[npt.ArrayLike, "Grasps", Sequence["Grasp"]]
+
+class CfraError(Exception):
+    """A library error: a file that cannot be read (path, and line where there is one) or data that do
+    not fit together; the message is the one the cfra command line prints."""
+
+class Grasp:
+    """One grasp in pixels: centre (x = column, y = row), angle in radians (anticlockwise as displayed,
+    in (-pi/2, pi/2]), width = the gripper's opening, height = its jaw size, and its quality."""
+
+    x: float
+    y: float
+    angle: float
+    width: float
+    height: float
+    quality: float
+    def __init__(
+        self, x: float, y: float, angle: float, width: float, height: float, quality: float = 0.0
+    ) -> None: ...
+    def corners(self) -> npt.NDArray[np.float64]:
+        """(4, 2): the rectangle's corners; corner 0 -> 1 runs along the opening."""
+
+class Grasps:
+    """The grasps of one image, best first: a sequence of `Grasp`."""
+
+    @property
+    def array(self) -> npt.NDArray[np.float64]:
+        """(N, 6): x, y, angle, width, height, quality."""
+    def corners(self) -> npt.NDArray[np.float64]:
+        """(N, 4, 2): each grasp's rectangle."""
+    def __len__(self) -> int: ...
+    def __getitem__(self, index: int) -> Grasp: ...
+    def __iter__(self) -> Iterator[Grasp]: ...
+
+def decode(
+    q: FloatArray, cos: FloatArray, sin: FloatArray, width: FloatArray, top_k: int = 1,
+    protocol: str = "grconvnet",
+) -> Grasps | list[Grasps]:
+    """Network maps -> grasps, best first, as `protocol` decodes them (`cfra grasps`).
+
+    Maps of shape (H, W) are one image and give one `Grasps`; (B, H, W) or (B, 1, H, W) a batch and
+    give a list. float32 or float64 (anything numpy converts: a CPU torch tensor); `width` is the map
+    as the network gives it (the protocol multiplies it by 150). Grasps are in the maps' pixels."""
+
+class Report:
+    """An accuracy, its IoU sweep and every image's decision."""
+
+    protocol: str
+    images: int
+    correct: int
+    accuracy: float
+    iou_threshold: float
+    angle_threshold: float  #: degrees
+    top_k: int
+    iou_mode: str
+    @property
+    def sweep(self) -> list[tuple[float, float]]:
+        """(IoU threshold, accuracy) at 0.25, 0.30, 0.35, 0.40."""
+    @property
+    def ids(self) -> list[str]: ...
+    @property
+    def success(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def best_iou(self) -> npt.NDArray[np.float64]: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+def score(
+    predictions: Sequence[Rects], truths: Sequence[Rects], protocol: str = "grconvnet",
+    iou_threshold: float | None = None, angle_threshold: float | None = None, top_k: int | None = None,
+    ids: Sequence[str] | None = None,
+) -> Report:
+    """Scores a batch: one entry of predictions (best first) and one of truths an image, in one frame.
+
+    Thresholds default to the protocol's (`angle_threshold` in degrees); ids default to "0", "1", ..."""
+
+class Evaluator:
+    """Scores batch after batch and reports on all of them, as torchmetrics' metrics do."""
+
+    protocol: str
+    def __init__(
+        self, protocol: str = "grconvnet", iou_threshold: float | None = None,
+        angle_threshold: float | None = None, top_k: int | None = None,
+    ) -> None: ...
+    def update(
+        self, predictions: Sequence[Rects], truths: Sequence[Rects], ids: Sequence[str] | None = None
+    ) -> None:
+        """Adds a batch (ids default to the running count)."""
+    def update_maps(
+        self, q: FloatArray, cos: FloatArray, sin: FloatArray, width: FloatArray,
+        truths: Sequence[Rects], ids: Sequence[str] | None = None,
+    ) -> list[Grasps]:
+        """Decodes a batch of maps under the evaluator's protocol and adds it; returns the grasps."""
+    def compute(self) -> Report: ...
+    def reset(self) -> None: ...
+    def __len__(self) -> int: ...
+
+class Problem:
+    """Something the reader could not read; it skipped it and went on."""
+
+    file: str
+    line: int | None
+    message: str
+
+class Sample:
+    """One annotated picture."""
+
+    id: str
+    object: str | None
+    annotation: str
+    rgb_path: str | None
+    depth_path: str | None
+    @property
+    def truths(self) -> npt.NDArray[np.float64]:
+        """(M, 4, 2): the positives as the dataset's protocol scores them, in the file's pixels."""
+    @property
+    def positives(self) -> npt.NDArray[np.float64]:
+        """(M, 4, 2): the positives exactly as annotated."""
+    @property
+    def negatives(self) -> npt.NDArray[np.float64]:
+        """(M, 4, 2): Cornell's negatives (empty elsewhere)."""
+    def rgb(self) -> npt.NDArray[np.uint8]:
+        """(H, W, 3)."""
+    def depth(self) -> npt.NDArray[np.float32]:
+        """(H, W), as the file holds it."""
+
+class Dataset:
+    """A dataset as read: samples in the reference's order, and what could not be read."""
+
+    ids: list[str]
+    format: str
+    protocol: str
+    root: str
+    skipped: int
+    problems: list[Problem]
+    rect_counts: tuple[int, int]
+    def __len__(self) -> int: ...
+    def __getitem__(self, key: int | str) -> Sample: ...
+    def __contains__(self, id: str) -> bool: ...
+    def evaluate(
+        self, predictions: Mapping[str, Rects], protocol: str | None = None,
+        iou_threshold: float | None = None, angle_threshold: float | None = None, top_k: int | None = None,
+    ) -> Report:
+        """Scores grasps in the file's pixels, by sample id, as `cfra eval --predictions` does."""
+
+def open_dataset(path: PathLike, format: str = "auto", protocol: str = "grconvnet") -> Dataset: ...
+
+class Fold:
+    train: list[str]
+    val: list[str]
+    test: list[str]
+
+class Split:
+    """A split as `cfra split` writes it."""
+
+    folds: list[Fold]
+    mode: str
+    dataset: str
+    def write(self, path: PathLike) -> None: ...
+    def to_json(self) -> str: ...
+
+def split(
+    dataset: Dataset, mode: str = "image-wise", folds: int = 1, seed: int = 123,
+    test_fraction: float = 0.1, val_fraction: float | None = None, objects: PathLike | None = None,
+) -> Split:
+    """The folds `cfra split` makes with the same arguments (mode: image-wise, sequential, object-wise)."""
+
+class Model:
+    """A network on the CPU."""
+
+    info: dict[str, Any]
+    input: str
+    input_size: int
+    def predict(
+        self, rgb: npt.ArrayLike | None = None, depth: npt.ArrayLike | None = None, top_k: int = 1,
+        protocol: str = "strict", framing: str = "auto",
+    ) -> tuple[Grasps, dict[str, npt.NDArray[np.float32]]]:
+        """A lone picture's grasps in its own pixels and its view's maps, as `cfra predict` gives them."""
+    def maps(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        """(B, C, S, S) prepared input -> (B, 4, S, S): q, cos 2θ, sin 2θ, width / 150."""
+    def evaluate(
+        self, dataset: Dataset, ids: Sequence[str] | None = None, protocol: str | None = None,
+        batch: int = 8,
+    ) -> Report:
+        """Scores the dataset's samples as `cfra eval --model` does."""
+
+def load_model(
+    path: PathLike, arch: str | None = None, input: str | None = None, input_size: int | None = None
+) -> Model:
+    """A cfra run folder or checkpoint, or published GR-ConvNet / GG-CNN weights (read without
+    running their pickles)."""
+
+def protocols() -> list[str]: ...
+def protocol_choices(name: str) -> dict[str, Any]: ...
