@@ -41,6 +41,55 @@ impl Floats<'_> {
     }
 }
 
+/// The images of a stack of maps, one plane each: borrowed from numpy wherever a plane lies contiguous
+/// (a channel picked out of a (B, 4, H, W) output, `out[:, 0]`, is B contiguous planes), copied otherwise.
+pub enum Planes<'a> {
+    F32(Vec<Cow<'a, [f32]>>),
+    F64(Vec<Cow<'a, [f64]>>),
+}
+
+impl Planes<'_> {
+    /// Image `i`'s plane widened to f64.
+    pub fn widen(&self, i: usize) -> Vec<f64> {
+        match self {
+            Planes::F32(p) => p[i].iter().map(|&x| f64::from(x)).collect(),
+            Planes::F64(p) => p[i].to_vec(),
+        }
+    }
+}
+
+/// The planes of `a`: `batched` splits the first axis into images, and a unit axis after it (B, 1, H, W)
+/// is dropped; else `a` is one (H, W) plane.
+fn planes_of<'a, T: numpy::Element + Copy>(
+    a: &'a PyReadonlyArrayDyn<'_, T>,
+    batched: bool,
+) -> Vec<Cow<'a, [T]>> {
+    let view = a.as_array();
+    let plane = |p: numpy::ndarray::ArrayViewD<'a, T>| -> Cow<'a, [T]> {
+        let p = if p.ndim() == 3 {
+            p.index_axis_move(numpy::ndarray::Axis(0), 0)
+        } else {
+            p
+        };
+        // Fixed dimensions: iterating an IxDyn view costs tens of nanoseconds an element (a strided
+        // copy of one 224 x 224 map took milliseconds), an Ix2 one about one.
+        let p = p
+            .into_dimensionality::<numpy::ndarray::Ix2>()
+            .expect("MapBatch::read checked the shape");
+        match p.to_slice() {
+            Some(s) => Cow::Borrowed(s),
+            None => Cow::Owned(p.iter().copied().collect()),
+        }
+    };
+    if batched {
+        (0..view.shape()[0])
+            .map(|i| plane(view.clone().index_axis_move(numpy::ndarray::Axis(0), i)))
+            .collect()
+    } else {
+        vec![plane(view)]
+    }
+}
+
 /// A float array held for reading: numpy's own buffer (float32 or float64) or a float64 copy.
 pub enum FloatArray<'py> {
     F32(PyReadonlyArrayDyn<'py, f32>),
@@ -71,6 +120,14 @@ impl<'py> FloatArray<'py> {
         match self {
             FloatArray::F32(a) => a.shape().to_vec(),
             FloatArray::F64(a) => a.shape().to_vec(),
+        }
+    }
+
+    /// The planes of a stack of maps (see [`Planes`]).
+    pub fn planes(&self, batched: bool) -> Planes<'_> {
+        match self {
+            FloatArray::F32(a) => Planes::F32(planes_of(a, batched)),
+            FloatArray::F64(a) => Planes::F64(planes_of(a, batched)),
         }
     }
 

@@ -84,7 +84,11 @@ fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> 
 
 fn rgb_image(a: &Bound<'_, PyAny>) -> PyResult<Rgb> {
     let (shape, data) = if let Ok(a) = a.extract::<PyReadonlyArrayDyn<'_, u8>>() {
-        (a.shape().to_vec(), a.as_array().iter().copied().collect())
+        let data = match a.as_array().into_dimensionality::<numpy::ndarray::Ix3>() {
+            Ok(v) => v.iter().copied().collect(),
+            Err(_) => Vec::new(), // the shape check below refuses it
+        };
+        (a.shape().to_vec(), data)
     } else {
         let f = FloatArray::extract(a, "rgb")?;
         let v = f.values();

@@ -210,21 +210,21 @@ impl<'py> MapBatch<'py> {
         settings: &DecodeSettings,
         top_k: usize,
     ) -> PyResult<Vec<Vec<ScoredGrasp>>> {
-        let values: Vec<_> = self.arrays.iter().map(FloatArray::values).collect();
+        let batched = self.batch.is_some();
+        let planes: Vec<_> = self.arrays.iter().map(|a| a.planes(batched)).collect();
         let (h, w) = (self.height, self.width);
         let n = self.images();
         py.detach(|| {
             (0..n)
                 .into_par_iter()
                 .map(|i| {
-                    let r = i * h * w..(i + 1) * h * w;
                     let maps = Maps::new(
                         h,
                         w,
-                        values[0].widen(r.clone()),
-                        values[1].widen(r.clone()),
-                        values[2].widen(r.clone()),
-                        values[3].widen(r),
+                        planes[0].widen(i),
+                        planes[1].widen(i),
+                        planes[2].widen(i),
+                        planes[3].widen(i),
                     )?;
                     Ok(cfra::decode::decode(&maps, settings, top_k))
                 })

@@ -3,7 +3,8 @@
 //!
 //! The genuine samples in `../shared/datasets` are not part of the repository: where they are missing a
 //! test of them prints `skipped: ...` and returns, except under `CI=true` (CI always has them), where their
-//! absence fails the test. The real formats are also covered on a fresh clone by `fixtures/`.
+//! absence fails the test. The real formats are also covered on a fresh clone by `fixtures/`. The same
+//! holds for the Python packages of the PyTorch-twin tests ([`python_has`]).
 
 #![allow(dead_code)]
 
@@ -79,14 +80,25 @@ pub fn read_csv(path: &Path) -> Vec<Vec<String>> {
 }
 
 /// Whether python3 with the given modules (e.g. "torch, safetensors") is installed; prints why a test
-/// skips when not.
+/// skips when not. Under `CI=true` a missing module panics instead: `.ci/run` makes the virtual
+/// environment these tests use (python/requirements-ci.txt) and puts it first on the PATH, so a missing
+/// package there is a broken setup, never a silent pass.
 pub fn python_has(modules: &str) -> bool {
-    let ok = std::process::Command::new("python3")
+    let o = std::process::Command::new("python3")
         .args(["-c", &format!("import {modules}")])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
+        .output();
+    let ok = o.as_ref().is_ok_and(|o| o.status.success());
     if !ok {
+        let why = match &o {
+            Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
+            Err(e) => e.to_string(),
+        };
+        if in_ci() {
+            panic!(
+                "python3 with {modules} is not installed, and CI=true: .ci/run installs them \
+                 (python/requirements-ci.txt); python3 said: {why}"
+            );
+        }
         eprintln!("skipped: python3 with {modules} is not installed");
     }
     ok
