@@ -5,13 +5,14 @@ reference's own scoring (scikit-image), on the same maps.
 The loop is the shape of GR-ConvNet's `train_network.py`: a few batches of training a epoch, then the
 validation step over the test fold: the network's maps, `post_process_output` (Gaussian blur of Q, angle
 and width), `detect_grasps` (`peak_local_max`) and `calculate_iou_match` (raster IoU above 0.25 with any
-truth, angle within 30 degrees). The network is the PyTorch twin of GR-ConvNet in `tools/torch` (random
-initialisation: this example is about the validation step, not the weights); the reference's
+truth, angle within 30 degrees). The network is the PyTorch twin of GR-ConvNet in `tools/torch`, started
+from its authors' published Cornell weights (`--weights`, read by `cfra.read_torch` without running the
+file's pickle; `--weights none`: a random start) and fine-tuned a few batches an epoch; the reference's
 post-processing and metric are the scikit-image restatement of `tests/golden/make_golden.py`. Each epoch
 the same maps are scored both ways and the decisions compared image for image.
 
     python3 examples/python/grconvnet_validation.py [--dataset ../shared/datasets/cornell-80]
-        [--epochs 5] [--batches 4] [--batch 8] [--test-fraction 0.5] [--channels 32] [--json]
+        [--weights FILE|none] [--epochs 5] [--batches 4] [--batch 8] [--test-fraction 0.5] [--json]
 
 Reads Cornell through `cfra.datasets` and splits it with `cfra.split` (image-wise, seed 123). Inputs are
 prepared as the reference's `CornellDataset` prepares them: a 224 crop centred on the truncated mean of
@@ -104,7 +105,13 @@ def main():
     ap.add_argument("--batches", type=int, default=4, help="training batches an epoch")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--test-fraction", type=float, default=0.5)
-    ap.add_argument("--channels", type=int, default=32)
+    ap.add_argument(
+        "--weights",
+        default=str(REPO.parent / "shared" / "models" / "grconvnet3-cornell-rgbd-ch16" / "epoch_30_iou_0.97"),
+        help="published GR-ConvNet weights (16 channels, RGB-D), or none",
+    )
+    ap.add_argument("--channels", type=int, default=32, help="channel size of a random start")
+    ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -119,8 +126,13 @@ def main():
     test = [prepare(ds[i]) for i in fold.test]
     train_targets = [targets(t) for _, t in train]
 
-    net = GrConvNet(input_channels=4, channel_size=args.channels)
-    optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
+    if args.weights == "none":
+        net = GrConvNet(input_channels=4, channel_size=args.channels)
+    else:
+        tensors = cfra.read_torch(args.weights)
+        net = GrConvNet(input_channels=4, channel_size=tensors["conv1.weight"].shape[0], dropout=0.1)
+        net.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()})
+    optimiser = torch.optim.Adam(net.parameters(), lr=args.lr)
     evaluator = cfra.Evaluator(protocol="grconvnet")
     epochs = []
     for epoch in range(args.epochs):
@@ -177,6 +189,7 @@ def main():
     cfra_ms = statistics.median(r["cfra_ms_per_image"] for r in epochs)
     summary = {
         "dataset": args.dataset,
+        "weights": args.weights,
         "epochs": args.epochs,
         "test_images": len(test),
         "torch": torch.__version__,

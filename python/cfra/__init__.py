@@ -9,7 +9,8 @@ image scored here is decided as `cfra eval` decides it.
   rectangle metric -> `Report` (accuracy, the IoU sweep, per-image decisions).
 - `cfra.datasets.Cornell(path)`, `Jacquard(path)`, `Clutter(path)`: samples with their truths,
   pictures as arrays, and what the reader could not read; `split(...)`: the folds of `cfra split`.
-- `load_model(path)` -> `Model` with `predict(rgb, depth)`, `maps(x)` and `evaluate(dataset)`.
+- `load_model(path)` -> `Model` with `predict(rgb, depth)`, `maps(x)` and `evaluate(dataset)`;
+  `read_torch(path)`: a PyTorch file's tensors as numpy arrays, read without running its pickle.
 
 Protocols (`protocols()`): "grconvnet" (alias "compat"), "grconvnet-0.2", "ggcnn", "exact", "rgd",
 "strict"; docs/python.md says which paper's numbers each matches. Library errors raise `CfraError`
@@ -34,6 +35,7 @@ from ._native import (
     load_model,
     protocol_choices,
     protocols,
+    read_torch,
     score,
     split,
 )
@@ -58,6 +60,7 @@ __all__ = [
     "load_model",
     "protocol_choices",
     "protocols",
+    "read_torch",
     "score",
     "split",
 ]

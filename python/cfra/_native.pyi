@@ -206,5 +206,9 @@ def load_model(
     """A cfra run folder or checkpoint, or published GR-ConvNet / GG-CNN weights (read without
     running their pickles)."""
 
+def read_torch(path: PathLike) -> dict[str, npt.NDArray[Any]]:
+    """A PyTorch file's tensors by name (`module.` dropped), read as `cfra import` reads it: by a
+    restricted pickle reader that runs nothing. float32 (float64 where the file has it), int64, bool."""
+
 def protocols() -> list[str]: ...
 def protocol_choices(name: str) -> dict[str, Any]: ...

@@ -12,6 +12,7 @@
 use crate::scoring::{Grasp, Grasps};
 use cfra::eval::Prediction;
 use cfra::grasp::{Grasp as CoreGrasp, Rect};
+use numpy::ndarray::{ArrayView2, ArrayViewD, Axis, Ix2};
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -41,49 +42,59 @@ impl Floats<'_> {
     }
 }
 
-/// The images of a stack of maps, one plane each: borrowed from numpy wherever a plane lies contiguous
-/// (a channel picked out of a (B, 4, H, W) output, `out[:, 0]`, is B contiguous planes), copied otherwise.
+/// The images of a stack of maps, one plane each, as views of numpy's buffer: no copy, whatever the
+/// strides (a channel picked out of a (B, 4, H, W) output, `out[:, 0]`, is B planes; a channels-last
+/// output's planes are strided along each row).
 pub enum Planes<'a> {
-    F32(Vec<Cow<'a, [f32]>>),
-    F64(Vec<Cow<'a, [f64]>>),
+    F32(Vec<ArrayView2<'a, f32>>),
+    F64(Vec<ArrayView2<'a, f64>>),
 }
 
 impl Planes<'_> {
-    /// Image `i`'s plane widened to f64.
+    /// Image `i`'s plane in C order, widened to f64.
     pub fn widen(&self, i: usize) -> Vec<f64> {
         match self {
-            Planes::F32(p) => p[i].iter().map(|&x| f64::from(x)).collect(),
-            Planes::F64(p) => p[i].to_vec(),
+            Planes::F32(p) => widened(&p[i], f64::from),
+            Planes::F64(p) => widened(&p[i], |x| x),
+        }
+    }
+}
+
+/// A plane's values in C order through `f`: one pass over a contiguous plane, row by row otherwise (an
+/// element-wise iterator over a strided 2-D view costs several nanoseconds an element, a strided row
+/// about one).
+fn widened<T: Copy>(p: &ArrayView2<'_, T>, f: impl Fn(T) -> f64) -> Vec<f64> {
+    match p.as_slice() {
+        Some(s) => s.iter().map(|&x| f(x)).collect(),
+        None => {
+            let mut out = Vec::with_capacity(p.len());
+            for row in p.rows() {
+                out.extend(row.iter().map(|&x| f(x)));
+            }
+            out
         }
     }
 }
 
 /// The planes of `a`: `batched` splits the first axis into images, and a unit axis after it (B, 1, H, W)
 /// is dropped; else `a` is one (H, W) plane.
-fn planes_of<'a, T: numpy::Element + Copy>(
+fn planes_of<'a, T: numpy::Element>(
     a: &'a PyReadonlyArrayDyn<'_, T>,
     batched: bool,
-) -> Vec<Cow<'a, [T]>> {
-    let view = a.as_array();
-    let plane = |p: numpy::ndarray::ArrayViewD<'a, T>| -> Cow<'a, [T]> {
+) -> Vec<ArrayView2<'a, T>> {
+    let plane = |p: ArrayViewD<'a, T>| {
         let p = if p.ndim() == 3 {
-            p.index_axis_move(numpy::ndarray::Axis(0), 0)
+            p.index_axis_move(Axis(0), 0)
         } else {
             p
         };
-        // Fixed dimensions: iterating an IxDyn view costs tens of nanoseconds an element (a strided
-        // copy of one 224 x 224 map took milliseconds), an Ix2 one about one.
-        let p = p
-            .into_dimensionality::<numpy::ndarray::Ix2>()
-            .expect("MapBatch::read checked the shape");
-        match p.to_slice() {
-            Some(s) => Cow::Borrowed(s),
-            None => Cow::Owned(p.iter().copied().collect()),
-        }
+        p.into_dimensionality::<Ix2>()
+            .expect("MapBatch::read checked the shape")
     };
+    let view = a.as_array();
     if batched {
         (0..view.shape()[0])
-            .map(|i| plane(view.clone().index_axis_move(numpy::ndarray::Axis(0), i)))
+            .map(|i| plane(view.clone().index_axis_move(Axis(0), i)))
             .collect()
     } else {
         vec![plane(view)]

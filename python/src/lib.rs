@@ -9,7 +9,8 @@
 //! where there are), a bad argument a `ValueError` or `TypeError` naming it.
 //!
 //! Modules: `arrays` (numpy conversions, rectangles from arrays), `scoring` (`Grasp`, `decode`,
-//! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`).
+//! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`,
+//! `read_torch`).
 
 mod arrays;
 mod data;
@@ -79,6 +80,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(data::open_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(data::make_split, m)?)?;
     m.add_function(wrap_pyfunction!(network::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(network::read_torch, m)?)?;
     m.add_function(wrap_pyfunction!(protocols, m)?)?;
     m.add_function(wrap_pyfunction!(protocol_choices, m)?)?;
     Ok(())

@@ -58,6 +58,41 @@ pub fn load_model(
     })
 }
 
+/// The tensors of a PyTorch file (`torch.save` output, zip or legacy; a state dict or a whole pickled
+/// module) by name, read as `cfra import` reads them: by a restricted pickle reader that runs nothing,
+/// `nn.DataParallel`'s `module.` prefix dropped. Floating tensors come back as float32 (float64 where
+/// the file holds float64), integer ones as int64, booleans as bool: what `load_state_dict` takes.
+#[pyfunction]
+pub fn read_torch<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    use cfra::torch_file::pickle::DType;
+    let file = py
+        .detach(|| cfra::torch_file::read(&path))
+        .map_err(core_error)?;
+    let tensors = cfra::loader::published::map_names(file.tensors);
+    let d = PyDict::new(py);
+    for (name, t) in tensors {
+        let array = match t.dtype {
+            DType::F64 => PyArray1::from_vec(py, t.values)
+                .reshape(t.shape)?
+                .into_any(),
+            DType::F32 | DType::F16 | DType::BF16 => {
+                let v: Vec<f32> = t.values.iter().map(|&x| x as f32).collect();
+                PyArray1::from_vec(py, v).reshape(t.shape)?.into_any()
+            }
+            DType::Bool => {
+                let v: Vec<bool> = t.values.iter().map(|&x| x != 0.0).collect();
+                PyArray1::from_vec(py, v).reshape(t.shape)?.into_any()
+            }
+            _ => {
+                let v: Vec<i64> = t.values.iter().map(|&x| x as i64).collect();
+                PyArray1::from_vec(py, v).reshape(t.shape)?.into_any()
+            }
+        };
+        d.set_item(name, array)?;
+    }
+    Ok(d)
+}
+
 /// The picture's channels from numpy: RGB `(H, W, 3)` uint8 (or floats in [0, 1]), depth `(H, W)`.
 fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> PyResult<Picture> {
     let rgb = rgb.map(rgb_image).transpose()?;

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cfra
-from conftest import read_per_image
+from conftest import need_module, read_per_image
 
 
 def weights(folder):
@@ -79,3 +79,24 @@ def test_model_errors(tmp_path, cornell80, published_grconvnet):
         model.predict(rgb)
     with pytest.raises(ValueError, match="rgb: shape"):
         model.predict(rgb[..., :2], np.zeros((480, 640), np.float32))
+
+
+def test_read_torch_gives_the_twin_the_published_weights(cornell80, published_grconvnet, repo):
+    torch = need_module("torch")
+    import sys
+
+    sys.path.insert(0, str(repo / "tools" / "torch"))
+    from grconvnet import GrConvNet
+
+    tensors = cfra.read_torch(weights(published_grconvnet))
+    twin = GrConvNet(input_channels=4, channel_size=16).eval()
+    missing, unexpected = twin.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()}, strict=False)
+    assert (missing, unexpected) == ([], [])
+    # The same prepared input through the twin (its authors' channel order: depth, R, G, B) and through
+    # cfra's network of the same file (the pipeline's: R, G, B, depth).
+    x = np.random.default_rng(3).standard_normal((2, 4, 224, 224)).astype(np.float32) * 0.3
+    ours = cfra.load_model(weights(published_grconvnet)).maps(x)
+    with torch.no_grad():
+        theirs = twin(torch.from_numpy(np.concatenate([x[:, 3:4], x[:, :3]], 1))).numpy()
+    # cfra's maps are the heads' raw outputs, as GR-ConvNet's are.
+    assert np.abs(ours - theirs).max() < 1e-3
