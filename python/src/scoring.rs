@@ -299,8 +299,8 @@ pub(crate) fn metric_settings(
 fn score_all(
     py: Python<'_>,
     ids: Vec<String>,
-    predictions: Vec<Vec<Rect>>,
-    truths: Vec<Vec<Rect>>,
+    predictions: Batch,
+    truths: Batch,
     params: &MetricSettings,
 ) -> Vec<ImageResult> {
     py.detach(|| {
@@ -324,10 +324,11 @@ fn ids_for(ids: Option<Vec<String>>, n: usize, start: usize) -> PyResult<Vec<Str
     }
 }
 
-fn paired(
-    predictions: Vec<Vec<Rect>>,
-    truths: &Bound<'_, PyAny>,
-) -> PyResult<(Vec<Vec<Rect>>, Vec<Vec<Rect>>)> {
+/// Each image's rectangles, one list an image.
+type Batch = Vec<Vec<Rect>>;
+
+/// The predictions with the truths read from Python, checked to be one of each an image.
+fn paired(predictions: Batch, truths: &Bound<'_, PyAny>) -> PyResult<(Batch, Batch)> {
     let truths = batch_of_rects(truths, "truths")?;
     if truths.len() != predictions.len() {
         return Err(PyValueError::new_err(format!(

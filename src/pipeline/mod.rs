@@ -317,8 +317,8 @@ impl Picture {
         for (i, pixel) in data.chunks_exact_mut(c).enumerate() {
             let mut k = 0;
             if let Some(r) = rgb {
-                for j in 0..3 {
-                    pixel[j] = r.data[i * 3 + j] as f32 / 255.0;
+                for (p, &v) in pixel.iter_mut().zip(&r.data[i * 3..i * 3 + 3]) {
+                    *p = v as f32 / 255.0;
                 }
                 k = 3;
             }
