@@ -108,3 +108,29 @@ def test_bad_maps():
         cfra.decode(*(np.zeros((2, 2, 8, 8), np.float32),) * 4)
     with pytest.raises(cfra.CfraError, match="top_k"):
         cfra.decode(q, q, q, q, top_k=0)
+
+
+def test_the_gil_is_released_while_decoding():
+    import threading
+    import time
+
+    m = synthetic_maps(11)
+    stack = {k: np.repeat(v[None], 96, axis=0) for k, v in m.items()}
+    calls = []
+
+    def work():
+        for _ in range(3):
+            start = time.perf_counter()
+            cfra.decode(stack["q"], stack["cos"], stack["sin"], stack["width"], top_k=2)
+            calls.append((start, time.perf_counter()))
+
+    stamps = []
+    worker = threading.Thread(target=work)
+    worker.start()
+    while worker.is_alive():
+        stamps.append(time.perf_counter())  # runs only while the decoding thread has let go of the GIL
+    worker.join()
+    stamps = np.array(stamps)
+    inside = sum(int(np.count_nonzero((stamps > a) & (stamps < b))) for a, b in calls)
+    # Held during the work, the GIL would leave no stamp strictly inside a call.
+    assert inside > 100, (inside, calls)
