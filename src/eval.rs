@@ -104,9 +104,15 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
         out.entry(image.to_string()).or_default().push(prediction);
     }
     for list in out.values_mut() {
-        list.sort_by(|a, b| b.quality.total_cmp(&a.quality)); // stable: ties keep file order
+        best_first(list);
     }
     Ok(out)
+}
+
+/// Orders one image's predictions best quality first; equal qualities keep their order (the sort is
+/// stable: a CSV's ties stay in file order).
+pub fn best_first(list: &mut [Prediction]) {
+    list.sort_by(|a, b| b.quality.total_cmp(&a.quality));
 }
 
 /// How to score.

@@ -85,6 +85,17 @@ impl MetricSettings {
         self
     }
 
+    /// These settings with the thresholds a user gave in place of their own (the angle in degrees).
+    pub fn with_thresholds(mut self, iou_threshold: Option<f64>, angle_deg: Option<f64>) -> Self {
+        if let Some(deg) = angle_deg {
+            self = self.with_angle_deg(deg);
+        }
+        if let Some(t) = iou_threshold {
+            self.iou_threshold = t;
+        }
+        self
+    }
+
     /// Whether an image with this best angle-gated IoU succeeds: strictly above the threshold.
     pub fn succeeds(&self, best_iou: f64) -> bool {
         best_iou > self.iou_threshold

@@ -1,6 +1,6 @@
-//! numpy in, numpy out: float arrays borrowed where numpy holds them contiguous (float32 or float64,
-//! copied only when strided or of another dtype), and grasps and rectangles read from the shapes a
-//! training loop has at hand.
+//! numpy in, numpy out: maps read as views of numpy's buffer (float32 or float64, whatever the strides;
+//! other dtypes converted), other arrays converted as they are read, and grasps and rectangles read from
+//! the shapes a training loop has at hand.
 //!
 //! A rectangle argument is either corners, `(N, 4, 2)` as (x, y) = (column, row), or grasps, `(N, 5)`
 //! (x, y, angle, width, height) or `(N, 6)` with a quality after them; a `Grasps` from `decode` or a
@@ -17,30 +17,6 @@ use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethod
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyTuple};
-use std::borrow::Cow;
-
-/// A float array's values, borrowed from numpy where it holds them contiguous.
-pub enum Floats<'a> {
-    F32(Cow<'a, [f32]>),
-    F64(Cow<'a, [f64]>),
-}
-
-impl Floats<'_> {
-    pub fn len(&self) -> usize {
-        match self {
-            Floats::F32(v) => v.len(),
-            Floats::F64(v) => v.len(),
-        }
-    }
-
-    /// Values `range` widened to f64 (the decoding and the metric compute in f64).
-    pub fn widen(&self, range: std::ops::Range<usize>) -> Vec<f64> {
-        match self {
-            Floats::F32(v) => v[range].iter().map(|&x| f64::from(x)).collect(),
-            Floats::F64(v) => v[range].to_vec(),
-        }
-    }
-}
 
 /// The images of a stack of maps, one plane each, as views of numpy's buffer: no copy, whatever the
 /// strides (a channel picked out of a (B, 4, H, W) output, `out[:, 0]`, is B planes; a channels-last
@@ -142,21 +118,32 @@ impl<'py> FloatArray<'py> {
         }
     }
 
-    /// The values in C order: a view of numpy's buffer where it is contiguous, else a copy.
-    pub fn values(&self) -> Floats<'_> {
+    /// The values in C order, widened to f64 (the decoding and the metric compute in f64).
+    pub fn to_f64(&self) -> Vec<f64> {
         match self {
-            FloatArray::F32(a) => Floats::F32(c_order(a)),
-            FloatArray::F64(a) => Floats::F64(c_order(a)),
+            FloatArray::F32(a) => c_order(a, f64::from),
+            FloatArray::F64(a) => c_order(a, |x| x),
+        }
+    }
+
+    /// The values in C order as float32 (what the networks take).
+    pub fn to_f32(&self) -> Vec<f32> {
+        match self {
+            FloatArray::F32(a) => c_order(a, |x| x),
+            FloatArray::F64(a) => c_order(a, |x| x as f32),
         }
     }
 }
 
-/// An array's values in C order: numpy's buffer where it is C-contiguous (a Fortran-ordered array is
-/// contiguous too, but transposed), else a copy in logical order.
-pub fn c_order<'a, T: numpy::Element + Copy>(a: &'a PyReadonlyArrayDyn<'_, T>) -> Cow<'a, [T]> {
+/// An array's values in C order through `f`: straight from numpy's buffer where it is C-contiguous (a
+/// Fortran-ordered array is contiguous too, but transposed), else in logical order.
+fn c_order<T: numpy::Element + Copy, U>(
+    a: &PyReadonlyArrayDyn<'_, T>,
+    f: impl Fn(T) -> U,
+) -> Vec<U> {
     match a.as_slice() {
-        Ok(s) if a.is_c_contiguous() => Cow::Borrowed(s),
-        _ => Cow::Owned(a.as_array().iter().copied().collect()),
+        Ok(s) if a.is_c_contiguous() => s.iter().map(|&x| f(x)).collect(),
+        _ => a.as_array().iter().map(|&x| f(x)).collect(),
     }
 }
 
@@ -193,21 +180,20 @@ pub fn shapes(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Shapes> {
         if items.is_empty() {
             return Ok(Shapes::Grasps(Vec::new()));
         }
-        if items.iter().all(|i| i.cast::<Grasp>().is_ok()) {
-            let list = items
-                .iter()
-                .map(|i| {
-                    let g = i.cast::<Grasp>().expect("checked").get();
-                    prediction(g.core(), g.quality)
-                })
-                .collect();
+        let grasps: Option<Vec<Prediction>> = items
+            .iter()
+            .map(|i| {
+                let g = i.cast::<Grasp>().ok()?.get();
+                Some(prediction(g.core(), g.quality))
+            })
+            .collect();
+        if let Some(list) = grasps {
             return Ok(Shapes::Grasps(best_first(list)));
         }
     }
     let array = FloatArray::extract(obj, name)?;
     let shape = array.shape();
-    let values = array.values();
-    let v = values.widen(0..values.len());
+    let v = array.to_f64();
     match shape.as_slice() {
         [0] => Ok(Shapes::Grasps(Vec::new())),
         [_, 4, 2] => {
@@ -265,9 +251,9 @@ fn prediction(grasp: CoreGrasp, quality: f64) -> Prediction {
     Prediction { grasp, quality }
 }
 
-/// Best quality first; equal qualities keep their order (as `cfra eval` orders a CSV's rows).
+/// Best quality first, as `cfra eval` orders a CSV's rows.
 fn best_first(mut list: Vec<Prediction>) -> Vec<Prediction> {
-    list.sort_by(|a, b| b.quality.total_cmp(&a.quality));
+    cfra::eval::best_first(&mut list);
     list
 }
 

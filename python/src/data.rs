@@ -21,24 +21,33 @@ use std::sync::Arc;
 #[pyclass(frozen, module = "cfra")]
 #[derive(Clone)]
 pub struct Problem {
-    #[pyo3(get)]
-    file: String,
-    /// 1-based, None where the problem is the whole file.
-    #[pyo3(get)]
-    line: Option<usize>,
-    #[pyo3(get)]
-    message: String,
-    text: String,
+    inner: cfra::dataset::Problem,
 }
 
 #[pymethods]
 impl Problem {
+    #[getter]
+    fn file(&self) -> String {
+        self.inner.file.display().to_string()
+    }
+
+    /// 1-based, None where the problem is the whole file.
+    #[getter]
+    fn line(&self) -> Option<usize> {
+        self.inner.line
+    }
+
+    #[getter]
+    fn message(&self) -> String {
+        self.inner.message.clone()
+    }
+
     fn __str__(&self) -> String {
-        self.text.clone()
+        self.inner.to_string()
     }
 
     fn __repr__(&self) -> String {
-        format!("Problem({:?})", self.text)
+        format!("Problem({:?})", self.inner.to_string())
     }
 }
 
@@ -268,12 +277,7 @@ impl Dataset {
         self.inner
             .problems
             .iter()
-            .map(|p| Problem {
-                file: p.file.display().to_string(),
-                line: p.line,
-                message: p.message.clone(),
-                text: p.to_string(),
-            })
+            .map(|p| Problem { inner: p.clone() })
             .collect()
     }
 
@@ -366,10 +370,7 @@ impl Split {
 
     #[getter]
     fn mode(&self) -> String {
-        serde_json::to_value(self.inner.mode)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default()
+        crate::serde_name(&self.inner.mode)
     }
 
     /// The fingerprint of the dataset's sample ids it was made for.

@@ -44,6 +44,15 @@ pub(crate) fn protocol_of(name: &str) -> PyResult<cfra::Protocol> {
     name.parse().map_err(PyValueError::new_err)
 }
 
+/// The name serde gives a unit variant (`IouMode::RasterBefore018` is "raster-before-0.18"): the name
+/// the JSON reports use.
+pub(crate) fn serde_name<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
 /// The protocols' names, the reference's first.
 #[pyfunction]
 fn protocols() -> Vec<&'static str> {

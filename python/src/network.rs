@@ -12,7 +12,7 @@ use cfra::dataset::images::{Gray, Rgb};
 use cfra::eval::EvalSettings;
 use cfra::loader::{self, Request};
 use cfra::model::GraspNet;
-use cfra::pipeline::{Framing, Picture};
+use cfra::pipeline::{FramingChoice, Picture};
 use cfra::predictor::Predictor;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
@@ -105,12 +105,10 @@ fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> 
                     "depth: shape {shape:?}: expected (H, W)"
                 )));
             };
-            let v = f.values();
-            let data = v.widen(0..v.len()).iter().map(|&x| x as f32).collect();
             Ok(Gray {
                 width,
                 height,
-                data,
+                data: f.to_f32(),
             })
         })
         .transpose()?;
@@ -119,16 +117,16 @@ fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> 
 
 fn rgb_image(a: &Bound<'_, PyAny>) -> PyResult<Rgb> {
     let (shape, data) = if let Ok(a) = a.extract::<PyReadonlyArrayDyn<'_, u8>>() {
+        // Through a fixed-dimension view (an IxDyn iterator is slow); not 3-D: refused below.
         let data = match a.as_array().into_dimensionality::<numpy::ndarray::Ix3>() {
             Ok(v) => v.iter().copied().collect(),
-            Err(_) => Vec::new(), // the shape check below refuses it
+            Err(_) => Vec::new(),
         };
         (a.shape().to_vec(), data)
     } else {
         let f = FloatArray::extract(a, "rgb")?;
-        let v = f.values();
-        let bytes = v
-            .widen(0..v.len())
+        let bytes = f
+            .to_f64()
             .iter()
             .map(|&x| (x.clamp(0.0, 1.0) * 255.0).round() as u8)
             .collect();
@@ -201,21 +199,13 @@ impl Model {
         let protocol = protocol_of(protocol)?;
         cfra::limits::check_count(top_k, cfra::limits::MAX_TOP_K, "top_k").map_err(core_error)?;
         let picture = picture(rgb, depth)?;
-        let (w, h) = match (&picture.rgb, &picture.depth) {
-            (Some(r), _) => (r.width, r.height),
-            (None, Some(d)) => (d.width, d.height),
-            (None, None) => return Err(PyTypeError::new_err("predict: give rgb, depth or both")),
-        };
-        let framing = match framing {
-            "crop" => Framing::Crop,
-            "resize" => Framing::Resize,
-            "auto" => Framing::guess(w, h),
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "framing {other:?}: expected auto, crop or resize"
-                )))
-            }
-        };
+        let size = picture
+            .size()
+            .ok_or_else(|| PyTypeError::new_err("predict: give rgb, depth or both"))?;
+        let framing = framing
+            .parse::<FramingChoice>()
+            .map_err(PyValueError::new_err)?
+            .resolve(|| Ok::<_, PyErr>(size))?;
         let net = self.net.as_ref();
         let (grasps, maps) = py
             .detach(|| {
@@ -249,15 +239,10 @@ impl Model {
             )));
         }
         cfra::limits::check_input_size(s, "x").map_err(core_error)?;
-        let values = x.values();
+        let input = x.to_f32();
         let net = self.net.as_ref();
         let (out, dims) = py
             .detach(|| {
-                let input: Vec<f32> = values
-                    .widen(0..values.len())
-                    .iter()
-                    .map(|&v| v as f32)
-                    .collect();
                 let t = Tensor::from_vec(input, (b, c, s, s), &Device::Cpu)?;
                 let out = net.infer_maps(&t)?;
                 let dims = out.dims().to_vec();

@@ -8,7 +8,7 @@ use crate::arrays::{batch_of_rects, corners_array, FloatArray};
 use crate::{core_error, protocol_of};
 use cfra::decode::{DecodeSettings, Maps, ScoredGrasp};
 use cfra::grasp::{Grasp as CoreGrasp, Rect};
-use cfra::metric::{self, ImageResult, MetricSettings};
+use cfra::metric::{self, ImageResult, MetricSettings, Summary};
 use cfra::Protocol;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyValueError};
@@ -271,23 +271,19 @@ pub(crate) fn metric_settings(
     angle_threshold: Option<f64>,
     top_k: Option<usize>,
 ) -> PyResult<MetricSettings> {
-    let mut m = protocol.metric();
-    if let Some(t) = iou_threshold {
-        if !(0.0..1.0).contains(&t) {
-            return Err(PyValueError::new_err(format!(
-                "iou_threshold {t}: must be in [0, 1)"
-            )));
-        }
-        m.iou_threshold = t;
+    if let Some(t) = iou_threshold.filter(|t| !(0.0..1.0).contains(t)) {
+        return Err(PyValueError::new_err(format!(
+            "iou_threshold {t}: must be in [0, 1)"
+        )));
     }
-    if let Some(deg) = angle_threshold {
-        if !(0.0..=90.0).contains(&deg) {
-            return Err(PyValueError::new_err(format!(
-                "angle_threshold {deg}: must be in [0, 90] degrees"
-            )));
-        }
-        m = m.with_angle_deg(deg);
+    if let Some(deg) = angle_threshold.filter(|d| !(0.0..=90.0).contains(d)) {
+        return Err(PyValueError::new_err(format!(
+            "angle_threshold {deg}: must be in [0, 90] degrees"
+        )));
     }
+    let mut m = protocol
+        .metric()
+        .with_thresholds(iou_threshold, angle_threshold);
     if let Some(k) = top_k {
         check_top_k(k)?;
         m.top_k = k;
@@ -343,41 +339,18 @@ fn paired(predictions: Batch, truths: &Bound<'_, PyAny>) -> PyResult<(Batch, Bat
 /// An accuracy with its IoU sweep and the per-image decisions.
 #[pyclass(frozen, module = "cfra")]
 pub struct Report {
-    #[pyo3(get)]
-    protocol: String,
-    #[pyo3(get)]
-    images: usize,
-    #[pyo3(get)]
-    correct: usize,
-    #[pyo3(get)]
-    accuracy: f64,
-    #[pyo3(get)]
-    iou_threshold: f64,
-    /// Degrees.
-    #[pyo3(get)]
-    angle_threshold: f64,
-    #[pyo3(get)]
-    top_k: usize,
-    #[pyo3(get)]
-    iou_mode: String,
+    protocol: Protocol,
+    params: MetricSettings,
+    summary: Summary,
     results: Vec<ImageResult>,
 }
 
 impl Report {
     pub fn new(protocol: Protocol, params: &MetricSettings, results: Vec<ImageResult>) -> Report {
-        let summary = metric::summarize(&results);
         Report {
-            protocol: protocol.name().to_string(),
-            images: summary.images,
-            correct: summary.correct,
-            accuracy: summary.accuracy,
-            iou_threshold: params.iou_threshold,
-            angle_threshold: params.angle_threshold.to_degrees(),
-            top_k: params.top_k,
-            iou_mode: serde_json::to_value(params.iou_mode)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default(),
+            protocol,
+            params: params.clone(),
+            summary: metric::summarize(&results),
             results,
         }
     }
@@ -385,10 +358,51 @@ impl Report {
 
 #[pymethods]
 impl Report {
-    /// {IoU threshold: accuracy} at 0.25, 0.30, 0.35 and 0.40 (angle test as the protocol's).
+    #[getter]
+    fn protocol(&self) -> &'static str {
+        self.protocol.name()
+    }
+
+    #[getter]
+    fn images(&self) -> usize {
+        self.summary.images
+    }
+
+    #[getter]
+    fn correct(&self) -> usize {
+        self.summary.correct
+    }
+
+    #[getter]
+    fn accuracy(&self) -> f64 {
+        self.summary.accuracy
+    }
+
+    #[getter]
+    fn iou_threshold(&self) -> f64 {
+        self.params.iou_threshold
+    }
+
+    /// Degrees.
+    #[getter]
+    fn angle_threshold(&self) -> f64 {
+        self.params.angle_threshold.to_degrees()
+    }
+
+    #[getter]
+    fn top_k(&self) -> usize {
+        self.params.top_k
+    }
+
+    #[getter]
+    fn iou_mode(&self) -> String {
+        crate::serde_name(&self.params.iou_mode)
+    }
+
+    /// (IoU threshold, accuracy) at 0.25, 0.30, 0.35 and 0.40 (angle test as the protocol's).
     #[getter]
     fn sweep(&self) -> Vec<(f64, f64)> {
-        metric::summarize(&self.results)
+        self.summary
             .sweep
             .iter()
             .map(|p| (p.iou_threshold, p.accuracy))
@@ -416,14 +430,14 @@ impl Report {
     /// Everything as plain Python values (what `cfra eval --json` names them, plus `per_image`).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        d.set_item("protocol", &self.protocol)?;
-        d.set_item("images", self.images)?;
-        d.set_item("correct", self.correct)?;
-        d.set_item("accuracy", self.accuracy)?;
-        d.set_item("iou_threshold", self.iou_threshold)?;
-        d.set_item("angle_threshold_deg", self.angle_threshold)?;
-        d.set_item("top_k", self.top_k)?;
-        d.set_item("iou_mode", &self.iou_mode)?;
+        d.set_item("protocol", self.protocol())?;
+        d.set_item("images", self.images())?;
+        d.set_item("correct", self.correct())?;
+        d.set_item("accuracy", self.accuracy())?;
+        d.set_item("iou_threshold", self.iou_threshold())?;
+        d.set_item("angle_threshold_deg", self.angle_threshold())?;
+        d.set_item("top_k", self.top_k())?;
+        d.set_item("iou_mode", self.iou_mode())?;
         d.set_item("sweep", self.sweep())?;
         let per_image: Vec<(String, bool, f64)> = self
             .results
@@ -437,7 +451,10 @@ impl Report {
     fn __repr__(&self) -> String {
         format!(
             "Report(protocol={:?}, accuracy={:.4}, correct={}, images={})",
-            self.protocol, self.accuracy, self.correct, self.images
+            self.protocol(),
+            self.summary.accuracy,
+            self.summary.correct,
+            self.summary.images
         )
     }
 }

@@ -90,12 +90,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         .into_iter()
         .map(|p| {
             let mut config = EvalSettings::new(p);
-            if let Some(deg) = args.angle_threshold {
-                config.metric = config.metric.with_angle_deg(deg);
-            }
-            if let Some(t) = args.iou_threshold {
-                config.metric.iou_threshold = t;
-            }
+            config.metric = config
+                .metric
+                .with_thresholds(args.iou_threshold, args.angle_threshold);
             config.metric.top_k = args.top_k.max(1);
             config.jacquard_size = args.jacquard_size;
             config

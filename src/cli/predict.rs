@@ -1,6 +1,6 @@
 //! `cfra predict`: grasps for one image from a trained model, in the image's own pixels.
 
-use cfra::pipeline::{Framing, ImageFiles};
+use cfra::pipeline::{FramingChoice, ImageFiles};
 use cfra::predictor::Predictor;
 use cfra::Protocol;
 use std::path::PathBuf;
@@ -32,8 +32,8 @@ pub struct PredictArgs {
     /// How the image becomes the network's input: crop (a centred 224-pixel window, as Cornell and
     /// multi-object pictures), resize (the whole image, as Jacquard's renders), or auto: resize for a
     /// square image larger than the window, crop otherwise.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "crop", "resize"])]
-    framing: String,
+    #[arg(long, default_value = "auto")]
+    framing: FramingChoice,
     #[command(flatten)]
     device: super::flags::DeviceArgs,
 }
@@ -51,16 +51,11 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     let device = args.device.open()?;
     let net = super::network::load(&args.model, &args.network, &device)?.net;
-    let framing = match args.framing.as_str() {
-        "crop" => Framing::Crop,
-        "resize" => Framing::Resize,
-        _ => {
-            let (width, height) = image::image_dimensions(&args.image).map_err(|e| {
-                anyhow::anyhow!("{}: cannot read the image: {e}", args.image.display())
-            })?;
-            Framing::guess(width as usize, height as usize)
-        }
-    };
+    let framing = args.framing.resolve(|| {
+        image::image_dimensions(&args.image)
+            .map(|(width, height)| (width as usize, height as usize))
+            .map_err(|e| anyhow::anyhow!("{}: cannot read the image: {e}", args.image.display()))
+    })?;
     let files = ImageFiles {
         id: &args.image.to_string_lossy(),
         origin: &args.image,

@@ -33,6 +33,42 @@ impl Framing {
     }
 }
 
+/// How a lone picture is to be framed (`cfra predict --framing`, Python's `Model.predict`): as given,
+/// or guessed from its size ([`Framing::guess`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FramingChoice {
+    #[default]
+    Auto,
+    Given(Framing),
+}
+
+impl std::str::FromStr for FramingChoice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(FramingChoice::Auto),
+            "crop" => Ok(FramingChoice::Given(Framing::Crop)),
+            "resize" => Ok(FramingChoice::Given(Framing::Resize)),
+            other => Err(format!(
+                "unknown framing {other:?}: expected auto, crop or resize"
+            )),
+        }
+    }
+}
+
+impl FramingChoice {
+    /// The framing; `size` gives the picture's (width, height), asked only when it is to be guessed.
+    pub fn resolve<E>(
+        self,
+        size: impl FnOnce() -> std::result::Result<(usize, usize), E>,
+    ) -> std::result::Result<Framing, E> {
+        match self {
+            FramingChoice::Given(f) => Ok(f),
+            FramingChoice::Auto => size().map(|(w, h)| Framing::guess(w, h)),
+        }
+    }
+}
+
 /// What kind of file a required file is, so `check` can decode it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FileKind {

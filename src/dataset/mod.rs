@@ -25,7 +25,7 @@ pub mod synth;
 
 use crate::grasp::Rect;
 use crate::{Error, Result};
-pub use layout::{Framing, Layout};
+pub use layout::{Framing, FramingChoice, Layout};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

@@ -19,8 +19,8 @@
 //! crop; [`View::to_original`] maps decoded grasps back to the original image's pixels for `predict`.
 
 use crate::dataset::images::{self, Gray, Rgb};
-pub use crate::dataset::Framing;
 use crate::dataset::{Dataset, Sample};
+pub use crate::dataset::{Framing, FramingChoice};
 use crate::grasp::{Grasp, Rect};
 use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use crate::metric::Raster;
@@ -282,6 +282,11 @@ impl Picture {
         Ok(Picture { rgb, depth })
     }
 
+    /// (width, height): the RGB image's where there is one, else the depth's; None without either.
+    pub fn size(&self) -> Option<(usize, usize)> {
+        size_of(self.rgb.as_ref(), self.depth.as_ref())
+    }
+
     /// The channels `input` takes as one interleaved float image (RGB / 255, depth as given): width,
     /// height and values. `id` names the picture in errors.
     pub fn interleaved(&self, input: Input, id: &str) -> Result<(usize, usize, Vec<f32>)> {
@@ -299,11 +304,7 @@ impl Picture {
             Input::Rgb => None,
             _ => Some(self.depth.as_ref().ok_or_else(|| missing("depth image"))?),
         };
-        let (w, h) = match (rgb, depth) {
-            (Some(r), _) => (r.width, r.height),
-            (None, Some(d)) => (d.width, d.height),
-            _ => unreachable!("every input has a channel"),
-        };
+        let (w, h) = size_of(rgb, depth).expect("every input has a channel");
         if let (Some(r), Some(d)) = (rgb, depth) {
             if (r.width, r.height) != (d.width, d.height) {
                 return Err(Error::Invalid(format!(
@@ -327,6 +328,15 @@ impl Picture {
             }
         }
         Ok((w, h, data))
+    }
+}
+
+/// (width, height) of a picture's channels: the RGB image's where there is one, else the depth's.
+fn size_of(rgb: Option<&Rgb>, depth: Option<&Gray>) -> Option<(usize, usize)> {
+    match (rgb, depth) {
+        (Some(r), _) => Some((r.width, r.height)),
+        (None, Some(d)) => Some((d.width, d.height)),
+        (None, None) => None,
     }
 }
 
