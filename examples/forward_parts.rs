@@ -42,14 +42,11 @@ fn main() -> anyhow::Result<()> {
     let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
     cfra::model::kernels::profile::enable(false);
     println!("{} at {s}: median {median:.1} ms a pass", arch.title());
-    let mut ops = 0.0;
-    for (name, calls, ms) in cfra::model::kernels::profile::take() {
-        let ms = ms / runs as f64;
-        println!("{name:<34} {:3} calls {ms:8.2} ms", calls / runs);
-        ops += ms;
-    }
+    let totals = cfra::model::kernels::profile::take();
+    let (table, ops) = cfra::model::kernels::profile::table(&totals, runs);
+    print!("{table}");
     println!(
-        "{:<34} {:>9} {:8.2} ms of {whole:.1} ms",
+        "{:<30} {:>9} {:8.2} ms of {whole:.1} ms",
         "outside the ops",
         "",
         whole - ops

@@ -1,13 +1,35 @@
 //! Splits a batch-8 training step of the paper preset into its parts (forward in training mode, loss,
-//! backward, Adam update) and times each: `cargo run --release --example step_parts [-- variant]`.
+//! backward, Adam update) and times each, then where the step's time goes by kernel and by layer (the
+//! kernels' own timers over three steps), and the same for a batch-1 forward pass at inference:
+//! `cargo run --release --example step_parts [-- variant]`.
 
 use candle_core::{Device, Tensor};
 use cfra::input::Input;
+use cfra::model::kernels::profile;
 use cfra::model::{cfra as net, CfraSettings, Variant};
 use cfra::train::adam::Adam;
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// Runs `f` `runs` times with the kernels' timers on and prints their table and what is left outside.
+fn profiled(title: &str, runs: usize, mut f: impl FnMut()) {
+    profile::enable(true);
+    let start = std::time::Instant::now();
+    for _ in 0..runs {
+        f();
+    }
+    let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
+    profile::enable(false);
+    let (table, ops) = profile::table(&profile::take(), runs);
+    println!("{title}, per run (mean of {runs}):\n{table}");
+    println!(
+        "{:<30} {:>9} {:8.2} ms of {whole:.2} ms\n",
+        "outside the ops",
+        "",
+        whole - ops
+    );
+}
 
 fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
@@ -36,55 +58,27 @@ fn main() -> anyhow::Result<()> {
         total.backward().unwrap();
     }) - fwd
         - loss;
+    let (total, _) = cfra::model::loss::loss(&pred, &y)?;
+    let grads = total.backward()?;
+    let update = cfra::bench::median_ms(5, || adam.update(&grads).unwrap());
     let step = cfra::bench::median_ms(5, || {
         let pred = model.forward_t(&x, true).unwrap();
         let (total, _) = cfra::model::loss::loss(&pred, &y).unwrap();
         adam.backward_step(&total).unwrap();
     });
-    // One more step with the kernels' own timers on: what the ops cost, and what candle's graph adds.
-    cfra::model::kernels::profile::enable(true);
-    let start = std::time::Instant::now();
-    let pred = model.forward_t(&x, true)?;
-    let (total, _) = cfra::model::loss::loss(&pred, &y)?;
-    adam.backward_step(&total)?;
-    let whole = start.elapsed().as_secs_f64() * 1e3;
-    cfra::model::kernels::profile::enable(false);
-    let mut ops = 0.0;
-    for (name, calls, ms) in cfra::model::kernels::profile::take() {
-        println!("{name:<26} {calls:3} calls {ms:8.1} ms");
-        ops += ms;
-    }
     println!(
-        "{:<26} {:>9} {:8.1} ms of {whole:.1} ms",
-        "outside the ops",
-        "",
-        whole - ops
+        "medians of 5: forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  \
+         adam {update:.1} ms  step {step:.1} ms\n"
     );
-    // The same for a batch-1 forward pass at inference (20 of them, per pass).
+    profiled("training step, batch 8", 3, || {
+        let pred = model.forward_t(&x, true).unwrap();
+        let (total, _) = cfra::model::loss::loss(&pred, &y).unwrap();
+        adam.backward_step(&total).unwrap();
+    });
     let x1 = x.narrow(0, 0, 1)?;
     model.forward_t(&x1, false)?;
-    cfra::model::kernels::profile::enable(true);
-    let start = std::time::Instant::now();
-    for _ in 0..20 {
-        model.forward_t(&x1, false)?;
-    }
-    let whole = start.elapsed().as_secs_f64() * 1e3 / 20.0;
-    cfra::model::kernels::profile::enable(false);
-    let mut ops = 0.0;
-    println!("inference, batch 1, per pass:");
-    for (name, calls, ms) in cfra::model::kernels::profile::take() {
-        println!("{name:<26} {:3} calls {:8.2} ms", calls / 20, ms / 20.0);
-        ops += ms / 20.0;
-    }
-    println!(
-        "{:<26} {:>9} {:8.2} ms of {whole:.2} ms",
-        "outside the ops",
-        "",
-        whole - ops
-    );
-    println!(
-        "forward {fwd:.1} ms  loss {loss:.1} ms  backward {bwd:.1} ms  adam {:.1} ms  step {step:.1} ms",
-        step - fwd - loss - bwd
-    );
+    profiled("inference, batch 1", 20, || {
+        model.forward_t(&x1, false).unwrap();
+    });
     Ok(())
 }

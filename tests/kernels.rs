@@ -151,6 +151,9 @@ fn convolutions_match_candle_and_finite_differences() {
         (3, 5, 9, 1, 4, 1, 1, 10, 16),
         (4, 3, 5, 1, 1, 1, 1, 9, 32),
         (9, 4, 5, 1, 4, 2, 1, 12, 16),
+        // 3x3 with 16 channels or more: Winograd's F(4x4, 3x3), forward and input gradient, on sides
+        // that are not whole tiles.
+        (16, 18, 3, 1, 1, 1, 1, 9, 11),
     ];
     for (i, &(cin, cout, k, stride, pad, dil, groups, h, w)) in cases.iter().enumerate() {
         let x = var(&[2, cin, h, w], i as u64);
@@ -171,6 +174,90 @@ fn convolutions_match_candle_and_finite_differences() {
         compare(&f, &[&x, &wt, &b], &what);
         finite_differences(&f, &wt, &what);
         finite_differences(&f, &x, &what);
+    }
+}
+
+/// Each vector path of the Winograd layers against candle's convolution: outputs (plain and with an
+/// epilogue) and input gradients, on shapes with partial tiles and output channels that do not fill the
+/// product kernel's rows.
+#[test]
+fn winograd_layers_match_candle_on_every_path() {
+    use cfra::model::kernels::conv::{winograd, ConvGeom, Epilogue};
+    use cfra::model::kernels::simd::Path;
+    let paths = Path::available();
+    assert!(paths.contains(&Path::Portable));
+    // (batch, cin, cout, h, w)
+    for (i, &(n, cin, cout, h, w)) in [
+        (2, 16, 16, 8, 8),
+        (2, 16, 23, 13, 10),
+        (1, 33, 17, 5, 7),
+        (3, 64, 64, 14, 14),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let x = var(&[n, cin, h, w], 300 + i as u64);
+        let wt = var(&[cout, cin, 3, 3], 400 + i as u64);
+        let probe = random(&[n, cout, h, w], 500 + i as u64);
+        let y = x.as_tensor().conv2d(wt.as_tensor(), 1, 1, 1, 1).unwrap();
+        let dx = (&y * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap()
+            .get(x.as_tensor())
+            .unwrap()
+            .clone();
+        let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
+        let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
+        let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();
+        let y_ep = y
+            .broadcast_mul(&st(&scale))
+            .unwrap()
+            .broadcast_add(&st(&shift))
+            .unwrap()
+            .relu()
+            .unwrap();
+        let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let g = ConvGeom::new([n, cin, h, w], [cout, cin, 3, 3], 1, 1, 1, 1).unwrap();
+        assert!(winograd::applies(&g));
+        let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
+        let close = |got: &[f32], want: &Tensor, what: &str| {
+            let want = flat(want);
+            let top = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+            let d = got
+                .iter()
+                .zip(&want)
+                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                d < 1e-5 * (1.0 + top),
+                "case {i} {what}: differs by {d} (scale {top})"
+            );
+        };
+        for &path in &paths {
+            let what = path.name();
+            close(
+                &winograd::forward(path, &g, &xs, &ws, None),
+                &y,
+                &format!("{what} forward"),
+            );
+            let ep = Epilogue {
+                scale: Some(&scale),
+                shift: &shift,
+                relu: true,
+            };
+            close(
+                &winograd::forward(path, &g, &xs, &ws, Some(ep)),
+                &y_ep,
+                &format!("{what} epilogue"),
+            );
+            close(
+                &winograd::input_grad(path, &g, &ps, &ws, None),
+                &dx,
+                &format!("{what} input grad"),
+            );
+        }
     }
 }
 

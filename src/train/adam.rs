@@ -2,7 +2,7 @@
 //! continues exactly where it stopped (candle-nn's optimiser keeps its state private). Running statistics of
 //! batch normalisation are not parameters and are left alone.
 
-use candle_core::{Result, Tensor, Var};
+use candle_core::{backprop::GradStore, Result, Tensor, Var};
 use candle_nn::VarMap;
 use std::collections::HashMap;
 
@@ -48,7 +48,11 @@ impl Adam {
 
     /// One update from the gradients of `loss`.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
-        let grads = loss.backward()?;
+        self.update(&loss.backward()?)
+    }
+
+    /// One update from gradients already computed.
+    pub fn update(&mut self, grads: &GradStore) -> Result<()> {
         self.step += 1;
         let t = self.step as i32;
         let c1 = 1.0 - self.beta1.powi(t);

@@ -19,6 +19,7 @@
 //! in a fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
 //! equal to straight ones).
 
+use super::simd::Path;
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -27,6 +28,7 @@ use std::mem::MaybeUninit;
 use std::ops::Range;
 
 mod banded;
+pub mod winograd;
 
 /// Shape of one convolution: input (batch, cin, h, w), weight (cout, cin / groups, kh, kw), output
 /// (batch, cout, oh, ow).
@@ -78,6 +80,25 @@ impl ConvGeom {
             dil,
             groups,
         })
+    }
+
+    /// The layer's shape in a few characters: `16->32 7x7/2 @224` (stride after the slash when not 1,
+    /// `dw` for depthwise, `g4` for other grouped layers, `b8` when the batch is not 1).
+    pub fn describe(&self) -> String {
+        let mut s = format!("{}->{} {}x{}", self.cin, self.cout, self.kh, self.kw);
+        if self.stride != 1 {
+            s += &format!("/{}", self.stride);
+        }
+        if self.depthwise() {
+            s += " dw";
+        } else if self.groups > 1 {
+            s += &format!(" g{}", self.groups);
+        }
+        s += &format!(" @{}", self.h);
+        if self.batch != 1 {
+            s += &format!(" b{}", self.batch);
+        }
+        s
     }
 
     fn cin_g(&self) -> usize {
@@ -741,6 +762,9 @@ pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogu
         }
         return y;
     }
+    if winograd::applies(g) {
+        return winograd::forward(Path::detected(), g, x, w, epilogue);
+    }
     let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
     let fill = |y: SharedOut| {
         for n in 0..g.batch {
@@ -897,6 +921,9 @@ pub fn input_grad_with(
             ep.apply_planes(&mut dx, g.cin, g.in_plane());
         }
         return dx;
+    }
+    if winograd::applies(g) {
+        return winograd::input_grad(Path::detected(), g, dy, w, epilogue);
     }
     let (cin_g, cout_g, k_g, hw, ip) =
         (g.cin_g(), g.cout_g(), g.k_g(), g.out_plane(), g.in_plane());

@@ -22,6 +22,7 @@ pub mod conv;
 pub mod fused;
 pub mod ops;
 pub mod profile;
+pub mod simd;
 
 use candle_core::{Result, Tensor, Var};
 use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, ConvTranspose2dConfig, Module};

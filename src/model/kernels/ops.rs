@@ -155,7 +155,7 @@ impl Linear {
     }
 
     fn forward(&self, g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
-        let _t = profile::scope(self.timer("forward"));
+        let _t = self.timer("forward", g);
         match self {
             Linear::Conv(_) => conv::forward(g, x, w),
             Linear::Transposed(_) => conv::input_grad(g, x, w),
@@ -163,7 +163,7 @@ impl Linear {
     }
 
     fn input_grad(&self, g: &ConvGeom, dy: &[f32], w: &[f32]) -> Vec<f32> {
-        let _t = profile::scope(self.timer("input grad"));
+        let _t = self.timer("input grad", g);
         match self {
             Linear::Conv(_) => conv::input_grad(g, dy, w),
             Linear::Transposed(_) => conv::forward(g, dy, w),
@@ -171,14 +171,19 @@ impl Linear {
     }
 
     fn weight_grad(&self, g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
-        let _t = profile::scope(self.timer("weight grad"));
+        let _t = self.timer("weight grad", g);
         match self {
             Linear::Conv(_) => conv::weight_grad(g, x, dy),
             Linear::Transposed(_) => conv::weight_grad(g, dy, x),
         }
     }
 
-    fn timer(&self, part: &str) -> &'static str {
+    /// The profile's timer of one of the layer's kernels, named by kind and layer shape.
+    fn timer(&self, part: &str, g: &ConvGeom) -> Option<profile::Scope> {
+        profile::scope_with(self.kind(part), || g.describe())
+    }
+
+    fn kind(&self, part: &str) -> &'static str {
         match (self, part) {
             (Linear::Conv(_), "forward") => "conv forward",
             (Linear::Conv(_), "input grad") => "conv input grad",
@@ -298,7 +303,7 @@ impl CustomOp2 for InferOp {
         };
         let (x, w) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
         // The kernels apply the epilogue tile by tile.
-        let _t = profile::scope(self.linear.timer("forward"));
+        let _t = self.linear.timer("forward", &g);
         let y = match self.linear {
             Linear::Conv(_) => conv::forward_with(&g, x, w, Some(epilogue)),
             Linear::Transposed(_) => conv::input_grad_with(&g, x, w, Some(epilogue)),

@@ -1,0 +1,385 @@
+//! 3x3 stride-1 convolutions by Winograd's minimal filtering, F(4x4, 3x3) (Lavin and Gray, "Fast
+//! Algorithms for Convolutional Neural Networks", CVPR 2016; the transform matrices are theirs): each
+//! 4x4 block of outputs comes from a 6x6 block of input through 36 element-wise products instead of the
+//! 144 multiplications of each output channel's 3x3 taps, a quarter of the arithmetic.
+//!
+//! The input is copied once with its zero padding (and enough more to make the output a whole number of
+//! tiles), so gathering a tile needs no bounds checks. Tiles go in blocks of [`LANES`] (all images'
+//! tiles in one sequence, blocks in parallel): each block's tiles are transformed channel by channel,
+//! lanes across tiles (`V`, 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout)
+//! in 36 small products (a register-blocked kernel of [`ROWS`] output channels by the 16 tiles), and
+//! transformed back, with the epilogue, into the output. Every output element comes from one block, in
+//! a fixed order: the results do not depend on the threads. The input gradient of such a layer is the
+//! same computation with the weights flipped and their channels swapped.
+//!
+//! Each block runs compiled for the CPU's widest vector path ([`simd`]). The transforms add rounding:
+//! against im2col the outputs differ by about 1e-6 of their scale (tests/kernels.rs bounds it).
+
+use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
+use crate::model::kernels::simd::{self, Arith, Fused, Path, Separate};
+use rayon::prelude::*;
+
+/// Outputs a tile side.
+const TILE: usize = 4;
+/// Inputs a tile side (TILE + 2).
+const SIDE: usize = 6;
+/// Products a tile: SIDE x SIDE.
+const POINTS: usize = SIDE * SIDE;
+/// Tiles a block: the product kernel's columns (two 8-wide or one 16-wide register).
+const LANES: usize = 16;
+/// Output channels in the product kernel's registers at once.
+const ROWS: usize = 6;
+/// Fewest input and output channels for which the transforms pay (fewer: im2col).
+const MIN_CHANNELS: usize = 16;
+
+/// Whether `g` is a layer this module computes: 3x3, stride 1, padding 1, no dilation or groups.
+pub fn applies(g: &ConvGeom) -> bool {
+    g.kh == 3
+        && g.kw == 3
+        && g.stride == 1
+        && g.pad == 1
+        && g.dil == 1
+        && g.groups == 1
+        && g.oh == g.h
+        && g.ow == g.w
+        && g.cin >= MIN_CHANNELS
+        && g.cout >= MIN_CHANNELS
+}
+
+/// The convolution of `x` with `w` (the layout of `conv::forward`), then `epilogue`, on `path`.
+pub fn forward(
+    path: Path,
+    g: &ConvGeom,
+    x: &[f32],
+    w: &[f32],
+    epilogue: Option<Epilogue>,
+) -> Vec<f32> {
+    assert!(applies(g) && x.len() == g.input_len() && w.len() == g.weight_len());
+    let u = transform_weights(w, g.cout, g.cin, false);
+    run(path, g, x, &u, epilogue)
+}
+
+/// The input gradient of [`forward`] (the layout of `conv::input_grad`), then `epilogue` on the input's
+/// channels: the same layer with the weights flipped and the channel roles swapped.
+pub fn input_grad(
+    path: Path,
+    g: &ConvGeom,
+    dy: &[f32],
+    w: &[f32],
+    epilogue: Option<Epilogue>,
+) -> Vec<f32> {
+    assert!(applies(g) && dy.len() == g.output_len() && w.len() == g.weight_len());
+    let adjoint = ConvGeom {
+        cin: g.cout,
+        cout: g.cin,
+        ..*g
+    };
+    let u = transform_weights(w, g.cout, g.cin, true);
+    run(path, &adjoint, dy, &u, epilogue)
+}
+
+/// `G w G^T` of every (output, input) channel pair of `w` (cout, cin, 3, 3), as `U[point][ci][co]` of
+/// the layer computed; `adjoint`: of the flipped taps, for the layer from the cout channels to the cin.
+fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f32> {
+    // Lavin and Gray's G for F(4, 3).
+    const G: [[f32; 3]; SIDE] = [
+        [1.0 / 4.0, 0.0, 0.0],
+        [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+        [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+        [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+        [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+        [0.0, 0.0, 1.0],
+    ];
+    let (rows, cols) = if adjoint { (cin, cout) } else { (cout, cin) };
+    let mut u = vec![0f32; POINTS * rows * cols];
+    for co in 0..cout {
+        for ci in 0..cin {
+            let taps = &w[(co * cin + ci) * 9..][..9];
+            let tap = |i: usize, j: usize| {
+                if adjoint {
+                    taps[(2 - i) * 3 + (2 - j)]
+                } else {
+                    taps[i * 3 + j]
+                }
+            };
+            // The layer computed maps channel `from` to channel `to`.
+            let (from, to) = if adjoint { (co, ci) } else { (ci, co) };
+            for a in 0..SIDE {
+                let row: [f32; 3] =
+                    std::array::from_fn(|j| (0..3).map(|i| G[a][i] * tap(i, j)).sum());
+                for b in 0..SIDE {
+                    let v: f32 = (0..3).map(|j| row[j] * G[b][j]).sum();
+                    u[(a * SIDE + b) * rows * cols + from * rows + to] = v;
+                }
+            }
+        }
+    }
+    u
+}
+
+/// What every block of one call reads and writes.
+struct Job<'a> {
+    g: &'a ConvGeom,
+    /// The padded input, (batch, cin, hp, wp).
+    padded: &'a [f32],
+    hp: usize,
+    wp: usize,
+    tiles_y: usize,
+    tiles_x: usize,
+    /// U[point][ci][co].
+    u: &'a [f32],
+    out: SharedOut,
+    epilogue: Option<Epilogue<'a>>,
+}
+
+fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue>) -> Vec<f32> {
+    if let Some(ep) = epilogue {
+        assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
+    }
+    let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
+    let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
+    let mut padded = vec![0f32; g.batch * g.cin * hp * wp];
+    padded
+        .par_chunks_mut(hp * wp)
+        .zip(x.par_chunks(g.h * g.w))
+        .for_each(|(dst, src)| {
+            for (y, line) in src.chunks(g.w).enumerate() {
+                dst[(y + 1) * wp + 1..][..g.w].copy_from_slice(line);
+            }
+        });
+    let blocks = (g.batch * tiles_y * tiles_x).div_ceil(LANES);
+    let fill = |out: SharedOut| {
+        let job = Job {
+            g,
+            padded: &padded,
+            hp,
+            wp,
+            tiles_y,
+            tiles_x,
+            u,
+            out,
+            epilogue,
+        };
+        (0..blocks).into_par_iter().for_each(|b| {
+            with_scratch(POINTS * g.cin * LANES, POINTS * g.cout * LANES, |v, m| {
+                block(path, &job, b, v, m)
+            })
+        });
+    };
+    // SAFETY: the tiles cover every output position, and `block` writes each one of its tiles.
+    unsafe { filled(g.output_len(), false, fill) }
+}
+
+simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => block_with);
+
+/// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
+#[inline(always)]
+fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
+    let g = job.g;
+    let per_image = job.tiles_y * job.tiles_x;
+    let first = b * LANES;
+    let count = LANES.min(g.batch * per_image - first);
+    // (image, tile row, tile column) of each tile.
+    let tiles: [(usize, usize, usize); LANES] = std::array::from_fn(|t| {
+        let k = (first + t).min(first + count - 1);
+        let (n, r) = (k / per_image, k % per_image);
+        (n, r / job.tiles_x, r % job.tiles_x)
+    });
+    let plane = job.hp * job.wp;
+    let (cin, cout) = (g.cin, g.cout);
+    // Input transform, V[point][ci][tile] = (B^T d B) of each tile.
+    let mut d = [[[0f32; LANES]; SIDE]; SIDE];
+    let mut half = [[[0f32; LANES]; SIDE]; SIDE];
+    for ci in 0..cin {
+        for (t, &(n, ty, tx)) in tiles.iter().enumerate().take(count) {
+            let at = (n * cin + ci) * plane + ty * TILE * job.wp + tx * TILE;
+            let patch = &job.padded[at..at + (SIDE - 1) * job.wp + SIDE];
+            for (r, row) in d.iter_mut().enumerate() {
+                let line = &patch[r * job.wp..][..SIDE];
+                for (c, cell) in row.iter_mut().enumerate() {
+                    cell[t] = line[c];
+                }
+            }
+        }
+        // B^T d: down each column.
+        for c in 0..SIDE {
+            for l in 0..LANES {
+                let o = input_rows([0, 1, 2, 3, 4, 5].map(|r| d[r][c][l]));
+                for (a, v) in o.into_iter().enumerate() {
+                    half[a][c][l] = v;
+                }
+            }
+        }
+        // (B^T d) B: along each row, into V.
+        for (a, row) in half.iter().enumerate() {
+            let mut out = [[0f32; LANES]; SIDE];
+            for l in 0..LANES {
+                let o = input_rows([0, 1, 2, 3, 4, 5].map(|c| row[c][l]));
+                for (bb, v) in o.into_iter().enumerate() {
+                    out[bb][l] = v;
+                }
+            }
+            for (bb, lanes) in out.iter().enumerate() {
+                v[((a * SIDE + bb) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
+            }
+        }
+    }
+    // The 36 products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
+    for p in 0..POINTS {
+        let up = &job.u[p * cin * cout..][..cin * cout];
+        let vp = &v[p * cin * LANES..][..cin * LANES];
+        let mp = &mut m[p * cout * LANES..][..cout * LANES];
+        let mut co = 0;
+        while co < cout {
+            let out = &mut mp[co * LANES..];
+            match cout - co {
+                r if r >= ROWS => F::product::<ROWS>(up, co, cout, vp, out),
+                5 => F::product::<5>(up, co, cout, vp, out),
+                4 => F::product::<4>(up, co, cout, vp, out),
+                3 => F::product::<3>(up, co, cout, vp, out),
+                2 => F::product::<2>(up, co, cout, vp, out),
+                _ => F::product::<1>(up, co, cout, vp, out),
+            }
+            co += ROWS;
+        }
+    }
+    // Output transform, A^T M A, with the epilogue, into the output planes.
+    let (oh, ow) = (g.oh, g.ow);
+    let mut half = [[[0f32; LANES]; SIDE]; TILE];
+    for co in 0..cout {
+        let point = |p: usize| &m[(p * cout + co) * LANES..][..LANES];
+        // A^T M: down each column.
+        for bb in 0..SIDE {
+            let col: [&[f32]; SIDE] = [0, 1, 2, 3, 4, 5].map(|a| point(a * SIDE + bb));
+            for l in 0..LANES {
+                let o = output_rows(col.map(|z| z[l]));
+                for (i, v) in o.into_iter().enumerate() {
+                    half[i][bb][l] = v;
+                }
+            }
+        }
+        let (k, shift, relu) = match job.epilogue {
+            Some(ep) => (ep.scale.map_or(1.0, |s| s[co]), ep.shift[co], ep.relu),
+            None => (1.0, 0.0, false),
+        };
+        for (i, row) in half.iter().enumerate() {
+            // (A^T M) A: along the row.
+            let mut y = [[0f32; LANES]; TILE];
+            for l in 0..LANES {
+                let o = output_rows([0, 1, 2, 3, 4, 5].map(|bb| row[bb][l]));
+                for (j, v) in o.into_iter().enumerate() {
+                    let t = v * k + shift;
+                    y[j][l] = if relu { t.max(0.0) } else { t };
+                }
+            }
+            for (t, &(n, ty, tx)) in tiles.iter().enumerate().take(count) {
+                let oy = ty * TILE + i;
+                if oy >= oh {
+                    continue;
+                }
+                let at = ((n * cout + co) * oh + oy) * ow + tx * TILE;
+                let line: [f32; TILE] = [0, 1, 2, 3].map(|j| y[j][t]);
+                let width = TILE.min(ow - tx * TILE);
+                // SAFETY: the positions (oy, tx * TILE + j) of channel co of image n belong to this
+                // tile alone, and are inside the output (checked above).
+                unsafe { job.out.part(at, width).copy_from(&line[..width]) };
+            }
+        }
+    }
+}
+
+/// B^T z (Lavin and Gray's B^T for F(4, 3)).
+#[inline(always)]
+fn input_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; SIDE] {
+    [
+        4.0 * z0 - 5.0 * z2 + z4,
+        -4.0 * (z1 + z2) + z3 + z4,
+        4.0 * (z1 - z2) - z3 + z4,
+        2.0 * (z3 - z1) - z2 + z4,
+        2.0 * (z1 - z3) - z2 + z4,
+        4.0 * z1 - 5.0 * z3 + z5,
+    ]
+}
+
+/// A^T z (Lavin and Gray's A^T for F(4, 3)).
+#[inline(always)]
+fn output_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; TILE] {
+    [
+        z0 + z1 + z2 + z3 + z4,
+        z1 - z2 + 2.0 * (z3 - z4),
+        z1 + z2 + 4.0 * (z3 + z4),
+        z1 - z2 + 8.0 * (z3 - z4) + z5,
+    ]
+}
+
+/// The product kernel of a path: `out[r][tile] = sum over ci of u[ci][co + r] v[ci][tile]` for R output
+/// channels from `co` (u: cin x cout, v: cin x LANES, out: R x LANES), the accumulators in registers.
+trait Product {
+    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]);
+}
+
+impl Product for Separate {
+    #[inline(always)]
+    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]) {
+        let mut acc = [[0f32; LANES]; R];
+        for (ci, vr) in v.chunks_exact(LANES).enumerate() {
+            let ur: &[f32; R] = u[ci * cout + co..][..R].try_into().expect("R weights");
+            for r in 0..R {
+                for l in 0..LANES {
+                    acc[r][l] = Separate::mul_add(ur[r], vr[l], acc[r][l]);
+                }
+            }
+        }
+        for (r, lanes) in acc.iter().enumerate() {
+            out[r * LANES..][..LANES].copy_from_slice(lanes);
+        }
+    }
+}
+
+impl Product for Fused {
+    #[inline(always)]
+    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers, on a
+        // CPU that has AVX2 and FMA.
+        unsafe {
+            product_fma::<R>(u, co, cout, v, out)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Separate::product::<R>(u, co, cout, v, out)
+    }
+}
+
+/// [`Product`] in AVX2 and FMA: two 8-wide accumulators a row, one broadcast weight each.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn product_fma<const R: usize>(
+    u: &[f32],
+    co: usize,
+    cout: usize,
+    v: &[f32],
+    out: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let cin = v.len() / LANES;
+    assert!(cin > 0 && u.len() >= (cin - 1) * cout + co + R && out.len() >= R * LANES);
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    // SAFETY: every index is in bounds (checked above).
+    unsafe {
+        let (up, vp) = (u.as_ptr().add(co), v.as_ptr());
+        for ci in 0..cin {
+            let v0 = _mm256_loadu_ps(vp.add(ci * LANES));
+            let v1 = _mm256_loadu_ps(vp.add(ci * LANES + 8));
+            for (r, a) in acc.iter_mut().enumerate() {
+                let s = _mm256_broadcast_ss(&*up.add(ci * cout + r));
+                a[0] = _mm256_fmadd_ps(s, v0, a[0]);
+                a[1] = _mm256_fmadd_ps(s, v1, a[1]);
+            }
+        }
+        let op = out.as_mut_ptr();
+        for (r, a) in acc.iter().enumerate() {
+            _mm256_storeu_ps(op.add(r * LANES), a[0]);
+            _mm256_storeu_ps(op.add(r * LANES + 8), a[1]);
+        }
+    }
+}

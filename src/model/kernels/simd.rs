@@ -1,0 +1,129 @@
+//! Which vector instructions the kernels written here run with, picked once at run time from what the
+//! CPU has: AVX-512, AVX2 with FMA, or a portable path (whatever the build's target allows, SSE2 on a
+//! plain x86-64 build). The binary is built for any x86-64, so a kernel that wants the wider
+//! instructions is compiled once per path (a `#[target_feature]` wrapper around an `#[inline(always)]`
+//! body) and [`Path::detected`] chooses among them. The `gemm` crate makes the same choice for its
+//! matrix products.
+//!
+//! `CFRA_KERNEL_PATH=portable|avx2|avx512` narrows the choice (to compare the paths on one machine); a
+//! path the CPU lacks is never taken. Each path's arithmetic is tested against candle's own ops
+//! (tests/kernels.rs), on the paths the machine running the tests has.
+
+use std::sync::OnceLock;
+
+/// One set of instructions a kernel is compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Path {
+    /// AVX-512F (with AVX2 and FMA).
+    Avx512,
+    /// AVX2 and FMA.
+    Avx2,
+    /// The build's baseline; multiply and add not fused.
+    Portable,
+}
+
+impl Path {
+    pub const ALL: [Path; 3] = [Path::Avx512, Path::Avx2, Path::Portable];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Path::Avx512 => "avx512",
+            Path::Avx2 => "avx2",
+            Path::Portable => "portable",
+        }
+    }
+
+    /// Whether this CPU can run the path.
+    pub fn supported(self) -> bool {
+        match self {
+            Path::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => {
+                Path::Avx2.supported()
+                    && is_x86_feature_detected!("avx512f")
+                    && is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The paths this CPU can run, widest first.
+    pub fn available() -> Vec<Path> {
+        Path::ALL.into_iter().filter(|p| p.supported()).collect()
+    }
+
+    /// The widest path this CPU runs, at most the one `CFRA_KERNEL_PATH` names (decided once).
+    pub fn detected() -> Path {
+        static PATH: OnceLock<Path> = OnceLock::new();
+        *PATH.get_or_init(|| {
+            let cap = std::env::var("CFRA_KERNEL_PATH").ok();
+            let allowed = |p: Path| match cap.as_deref() {
+                Some("portable") => p == Path::Portable,
+                Some("avx2") => p != Path::Avx512,
+                _ => true,
+            };
+            Path::ALL
+                .into_iter()
+                .find(|&p| allowed(p) && p.supported())
+                .unwrap_or(Path::Portable)
+        })
+    }
+}
+
+/// How a kernel multiplies and adds: fused where the path has FMA (one rounding, one instruction),
+/// separately where it may not (a fused multiply-add without the instruction is a library call).
+pub trait Arith {
+    fn mul_add(a: f32, b: f32, c: f32) -> f32;
+}
+
+/// `a * b + c` in one rounding (FMA paths).
+pub struct Fused;
+
+impl Arith for Fused {
+    #[inline(always)]
+    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
+}
+
+/// `a * b + c` in two roundings (the portable path).
+pub struct Separate;
+
+impl Arith for Separate {
+    #[inline(always)]
+    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+        a * b + c
+    }
+}
+
+/// Defines `fn $name(path: Path, args...)` that runs `$body::<Fused or Separate>(args...)` compiled for
+/// the path's instructions. `$body` must be `#[inline(always)]` and generic over one [`Arith`].
+macro_rules! per_path {
+    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+        $vis fn $name(path: $crate::model::kernels::simd::Path, $($arg: $ty),*) {
+            use $crate::model::kernels::simd::{Fused, Path, Separate};
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+            unsafe fn avx512($($arg: $ty),*) {
+                $body::<Fused>($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn avx2($($arg: $ty),*) {
+                $body::<Fused>($($arg),*)
+            }
+            match path {
+                // SAFETY: `Path::detected` and the tests take a path only where the CPU supports it.
+                #[cfg(target_arch = "x86_64")]
+                Path::Avx512 if path.supported() => unsafe { avx512($($arg),*) },
+                #[cfg(target_arch = "x86_64")]
+                Path::Avx2 if path.supported() => unsafe { avx2($($arg),*) },
+                _ => $body::<Separate>($($arg),*),
+            }
+        }
+    };
+}
+pub(crate) use per_path;
