@@ -7,6 +7,7 @@
 
 use super::conv::{self, ConvGeom};
 use super::profile;
+use super::simd::{self, Arith, Path};
 use candle_core::{
     bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor,
 };
@@ -415,59 +416,180 @@ impl CustomOp3 for ConvBnTrainOp {
             .map(|v| (1.0 / (v + self.eps).sqrt()) as f32)
             .collect();
         let mean: Vec<f32> = batch.mean.iter().map(|&m| m as f32).collect();
+        // The ReLU's mask comes from z, with the forward pass's own scale and shift (the same f32
+        // arithmetic, so the same decisions), not from the output: one array less to read, twice.
+        let (scale, shift) = self.scale_shift(batch, &affine.flatten_all()?.to_vec1::<f32>()?);
+        let path = Path::detected();
         let (dz, daffine) = with_f32(grad, |gs| {
-            with_f32(res, |ys| {
-                let _t = profile::scope("batch norm backward");
-                let z = &batch.z;
-                // The gradient through the ReLU (where the output is zero, nothing passes).
-                let pass = |g: f32, y: f32| if !self.relu || y > 0.0 { g } else { 0.0 };
-                // Per-channel sums of dy and dy * xhat, planes in order.
-                let sums: Vec<(f64, f64)> = (0..c)
-                    .into_par_iter()
-                    .map(|ch| {
-                        let (mut sg, mut sgx) = (0f64, 0f64);
-                        for n in 0..b {
-                            let at = (n * c + ch) * plane..(n * c + ch + 1) * plane;
-                            let (m, k) = (mean[ch], invstd[ch]);
-                            let (g, y, v) = (&gs[at.clone()], &ys[at.clone()], &z[at]);
-                            let (a, a2) = lane_sums(plane, |i| {
-                                let d = pass(g[i], y[i]);
-                                (d, d * (v[i] - m) * k)
-                            });
-                            sg += a;
-                            sgx += a2;
-                        }
-                        (sg, sgx)
-                    })
-                    .collect();
-                let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
-                    let ch = p % c;
-                    let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
-                    let (m, k) = (mean[ch], invstd[ch]);
-                    let kg = gamma[ch] * k;
-                    let at = p * plane..(p + 1) * plane;
-                    for (((o, &g), &y), &v) in out
-                        .iter_mut()
-                        .zip(&gs[at.clone()])
-                        .zip(&ys[at.clone()])
-                        .zip(&z[at])
-                    {
-                        o.write(kg * (pass(g, y) - mg - (v - m) * k * mgx));
+            let _t = profile::scope("batch norm backward");
+            let z = &batch.z;
+            let plane_of = |n: usize, ch: usize| BnPlane {
+                g: &gs[(n * c + ch) * plane..][..plane],
+                z: &z[(n * c + ch) * plane..][..plane],
+                relu: self.relu.then_some((scale[ch], shift[ch])),
+                mean: mean[ch],
+                invstd: invstd[ch],
+            };
+            // Per-channel sums of dy and dy * xhat, planes in order.
+            let sums: Vec<(f64, f64)> = (0..c)
+                .into_par_iter()
+                .map(|ch| {
+                    let mut total = (0f64, 0f64);
+                    for n in 0..b {
+                        let mut part = (0f64, 0f64);
+                        bn_sums(path, &plane_of(n, ch), &mut part);
+                        total = (total.0 + part.0, total.1 + part.1);
                     }
-                };
-                // SAFETY: each plane zips with its planes of dy, y and z, of the same length.
-                let dz = unsafe { filled_chunks(z.len(), plane, fill) };
-                let daffine: Vec<f32> = sums
-                    .iter()
-                    .map(|s| s.1 as f32)
-                    .chain(sums.iter().map(|s| s.0 as f32))
-                    .collect();
-                (dz, daffine)
-            })
-        })??;
+                    total
+                })
+                .collect();
+            let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
+                let ch = p % c;
+                let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
+                bn_input_grad(path, &plane_of(p / c, ch), [gamma[ch], mg, mgx], out);
+            };
+            // SAFETY: `bn_input_grad` writes every element of its plane.
+            let dz = unsafe { filled_chunks(z.len(), plane, fill) };
+            let daffine: Vec<f32> = sums
+                .iter()
+                .map(|s| s.1 as f32)
+                .chain(sums.iter().map(|s| s.0 as f32))
+                .collect();
+            (dz, daffine)
+        })?;
         let (dx, dw) = self.linear.gradients(x, w, &dz)?;
         let daffine = Tensor::from_vec(daffine, (2, c), &Device::Cpu)?;
         Ok((dx, dw, affine.track_op().then_some(daffine)))
+    }
+}
+
+/// One plane of a training batch norm's backward pass: the output gradient `g`, the layer's output
+/// before normalisation `z`, the ReLU's (scale, shift) if there is one (the gradient passes where
+/// `z * scale + shift > 0`; the test sits outside the loops), the channel's statistics.
+struct BnPlane<'a> {
+    g: &'a [f32],
+    z: &'a [f32],
+    relu: Option<(f32, f32)>,
+    mean: f32,
+    invstd: f32,
+}
+
+simd::per_path!(fn bn_sums(p: &BnPlane, out: &mut (f64, f64)) => bn_sums_with);
+
+/// The plane's sums of the passed gradient and of it times xhat: [`lane_sums`]'s sums in its order.
+/// On the FMA paths the 16 lanes are two AVX2 registers and the ReLU's test a mask: written as plain
+/// loops, LLVM turned the select into a branch and a load per lane, and the loop ran ten times slower.
+#[inline(always)]
+fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
+    let (m, k) = (p.mean, p.invstd);
+    // Without the ReLU every gradient passes: the same test with a shift that always holds.
+    let (ks, bs) = p.relu.unwrap_or((0.0, f32::INFINITY));
+    let (g, z) = (p.g, &p.z[..p.g.len()]);
+    let (cg, cz) = (g.chunks_exact(LANES), z.chunks_exact(LANES));
+    let (rg, rz) = (cg.remainder(), cz.remainder());
+    let (sa, sb) = if F::FMA {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Arith::FMA` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers.
+        unsafe {
+            bn_lanes_avx2(cg, cz, [ks, bs, m, k])
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        unreachable!("FMA paths exist on x86_64 only")
+    } else {
+        let (mut sa, mut sb) = ([0f32; LANES], [0f32; LANES]);
+        for (xg, xz) in cg.zip(cz) {
+            for l in 0..LANES {
+                let d = passed(xg[l], xz[l] * ks + bs);
+                sa[l] += d;
+                sb[l] += d * (xz[l] - m) * k;
+            }
+        }
+        (sa, sb)
+    };
+    let (mut ta, mut tb) = (0f64, 0f64);
+    for l in 0..LANES {
+        ta += sa[l] as f64;
+        tb += sb[l] as f64;
+    }
+    for (&xg, &xz) in rg.iter().zip(rz) {
+        let d = passed(xg, xz * ks + bs);
+        ta += d as f64;
+        tb += (d * (xz - m) * k) as f64;
+    }
+    *out = (ta, tb);
+}
+
+/// The lane sums of [`bn_sums_with`] over whole chunks, in AVX2: the same operations in the same order
+/// as its portable loop (multiply and add not fused), so both give the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn bn_lanes_avx2(
+    cg: std::slice::ChunksExact<f32>,
+    cz: std::slice::ChunksExact<f32>,
+    [ks, bs, m, k]: [f32; 4],
+) -> ([f32; LANES], [f32; LANES]) {
+    use std::arch::x86_64::*;
+    let (vks, vbs, vm, vk) = (
+        _mm256_set1_ps(ks),
+        _mm256_set1_ps(bs),
+        _mm256_set1_ps(m),
+        _mm256_set1_ps(k),
+    );
+    let mut sa = [_mm256_setzero_ps(); 2];
+    let mut sb = [_mm256_setzero_ps(); 2];
+    for (xg, xz) in cg.zip(cz) {
+        for h in 0..2 {
+            // SAFETY: each chunk holds LANES elements, so both halves are inside it.
+            let (g, z) = unsafe {
+                (
+                    _mm256_loadu_ps(xg.as_ptr().add(8 * h)),
+                    _mm256_loadu_ps(xz.as_ptr().add(8 * h)),
+                )
+            };
+            let t = _mm256_add_ps(_mm256_mul_ps(z, vks), vbs);
+            let d = _mm256_and_ps(g, _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()));
+            sa[h] = _mm256_add_ps(sa[h], d);
+            let x = _mm256_mul_ps(_mm256_mul_ps(d, _mm256_sub_ps(z, vm)), vk);
+            sb[h] = _mm256_add_ps(sb[h], x);
+        }
+    }
+    let (mut a, mut b) = ([0f32; LANES], [0f32; LANES]);
+    for h in 0..2 {
+        // SAFETY: each half is 8 of the 16 elements.
+        unsafe {
+            _mm256_storeu_ps(a.as_mut_ptr().add(8 * h), sa[h]);
+            _mm256_storeu_ps(b.as_mut_ptr().add(8 * h), sb[h]);
+        }
+    }
+    (a, b)
+}
+
+/// `g` where the ReLU's input `t` is positive, else zero.
+#[inline(always)]
+fn passed(g: f32, t: f32) -> f32 {
+    if t > 0.0 {
+        g
+    } else {
+        0.0
+    }
+}
+
+simd::per_path!(
+    fn bn_input_grad(p: &BnPlane, factors: [f32; 3], out: &mut [MaybeUninit<f32>]) => bn_input_grad_with
+);
+
+/// The plane's gradient before normalisation: gamma / std (passed - mean(passed) - xhat mean(passed xhat)).
+#[inline(always)]
+fn bn_input_grad_with<F: Arith>(
+    p: &BnPlane,
+    [gamma, mg, mgx]: [f32; 3],
+    out: &mut [MaybeUninit<f32>],
+) {
+    let (m, k) = (p.mean, p.invstd);
+    let kg = gamma * k;
+    let (ks, bs) = p.relu.unwrap_or((0.0, f32::INFINITY));
+    for ((o, &g), &z) in out.iter_mut().zip(p.g).zip(p.z) {
+        o.write(kg * (passed(g, z * ks + bs) - mg - (z - m) * k * mgx));
     }
 }
 
@@ -519,4 +641,43 @@ pub(super) fn lane_sums(n: usize, f: impl Fn(usize) -> (f32, f32)) -> (f64, f64)
         sb += v as f64;
     }
     (sa, sb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every path the CPU has gives the portable path's sums and gradients, bit for bit, with and
+    /// without the ReLU, on a plane that is not a whole number of lanes.
+    #[test]
+    fn batch_norm_planes_agree_on_every_path() {
+        let mut rng = crate::rng::Rng::new(3);
+        let n = 16 * 37 + 5;
+        let mut draw = || -> Vec<f32> { (0..n).map(|_| rng.uniform(-2.0, 2.0) as f32).collect() };
+        let (g, z) = (draw(), draw());
+        for relu in [None, Some((0.7, -0.1))] {
+            let plane = BnPlane {
+                g: &g,
+                z: &z,
+                relu,
+                mean: 0.2,
+                invstd: 1.3,
+            };
+            let run = |path: Path| {
+                let mut sums = (0.0, 0.0);
+                bn_sums(path, &plane, &mut sums);
+                let mut dz = vec![MaybeUninit::new(0f32); n];
+                bn_input_grad(path, &plane, [0.9, 0.01, -0.02], &mut dz);
+                let dz: Vec<u32> = dz
+                    .iter()
+                    .map(|v| unsafe { v.assume_init() }.to_bits())
+                    .collect();
+                (sums.0.to_bits(), sums.1.to_bits(), dz)
+            };
+            let portable = run(Path::Portable);
+            for path in Path::available() {
+                assert!(run(path) == portable, "{path:?} relu={relu:?}");
+            }
+        }
+    }
 }

@@ -76,6 +76,8 @@ impl Path {
 /// How a kernel multiplies and adds: fused where the path has FMA (one rounding, one instruction),
 /// separately where it may not (a fused multiply-add without the instruction is a library call).
 pub trait Arith {
+    /// Whether the path has AVX2 and FMA (a kernel may then use their intrinsics).
+    const FMA: bool;
     fn mul_add(a: f32, b: f32, c: f32) -> f32;
 }
 
@@ -83,6 +85,7 @@ pub trait Arith {
 pub struct Fused;
 
 impl Arith for Fused {
+    const FMA: bool = true;
     #[inline(always)]
     fn mul_add(a: f32, b: f32, c: f32) -> f32 {
         a.mul_add(b, c)
@@ -93,6 +96,7 @@ impl Arith for Fused {
 pub struct Separate;
 
 impl Arith for Separate {
+    const FMA: bool = false;
     #[inline(always)]
     fn mul_add(a: f32, b: f32, c: f32) -> f32 {
         a * b + c
