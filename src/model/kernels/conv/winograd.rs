@@ -29,6 +29,8 @@ const POINTS: usize = SIDE * SIDE;
 const LANES: usize = 16;
 /// Output channels in the product kernel's registers at once.
 const ROWS: usize = 6;
+/// Inputs a block reads from a padded row: its tiles' patch rows, 4 apart and 6 wide.
+const SEGMENT: usize = TILE * LANES + 2;
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 
@@ -80,6 +82,8 @@ pub fn input_grad(
 
 /// `G w G^T` of every (output, input) channel pair of `w` (cout, cin, 3, 3), as `U[point][ci][co]` of
 /// the layer computed; `adjoint`: of the flipped taps, for the layer from the cout channels to the cin.
+/// The computed layer's input channels in parallel (a batch-1 pass spent 4% of its time here on one
+/// thread), each into a block that stays in the cache, then placed.
 fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f32> {
     // Lavin and Gray's G for F(4, 3).
     const G: [[f32; 3]; SIDE] = [
@@ -90,30 +94,42 @@ fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f
         [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
         [0.0, 0.0, 1.0],
     ];
-    let (rows, cols) = if adjoint { (cin, cout) } else { (cout, cin) };
-    let mut u = vec![0f32; POINTS * rows * cols];
-    for co in 0..cout {
-        for ci in 0..cin {
-            let taps = &w[(co * cin + ci) * 9..][..9];
-            let tap = |i: usize, j: usize| {
-                if adjoint {
-                    taps[(2 - i) * 3 + (2 - j)]
-                } else {
-                    taps[i * 3 + j]
-                }
-            };
-            // The layer computed maps channel `from` to channel `to`.
-            let (from, to) = if adjoint { (co, ci) } else { (ci, co) };
-            for a in 0..SIDE {
-                let row: [f32; 3] =
-                    std::array::from_fn(|j| (0..3).map(|i| G[a][i] * tap(i, j)).sum());
-                for b in 0..SIDE {
-                    let v: f32 = (0..3).map(|j| row[j] * G[b][j]).sum();
-                    u[(a * SIDE + b) * rows * cols + from * rows + to] = v;
+    // The layer computed maps `froms` channels to `tos`.
+    let (tos, froms) = if adjoint { (cin, cout) } else { (cout, cin) };
+    let blocks: Vec<Vec<f32>> = (0..froms)
+        .into_par_iter()
+        .map(|from| {
+            let mut block = vec![0f32; POINTS * tos];
+            for to in 0..tos {
+                let (co, ci) = if adjoint { (from, to) } else { (to, from) };
+                let taps = &w[(co * cin + ci) * 9..][..9];
+                let tap = |i: usize, j: usize| {
+                    if adjoint {
+                        taps[(2 - i) * 3 + (2 - j)]
+                    } else {
+                        taps[i * 3 + j]
+                    }
+                };
+                for a in 0..SIDE {
+                    let [g0, g1, g2] = G[a];
+                    let row: [f32; 3] =
+                        std::array::from_fn(|j| g0 * tap(0, j) + g1 * tap(1, j) + g2 * tap(2, j));
+                    for (b, [h0, h1, h2]) in G.iter().enumerate() {
+                        block[(a * SIDE + b) * tos + to] = row[0] * h0 + row[1] * h1 + row[2] * h2;
+                    }
                 }
             }
-        }
-    }
+            block
+        })
+        .collect();
+    let mut u = vec![0f32; POINTS * tos * froms];
+    u.par_chunks_mut(tos * froms)
+        .enumerate()
+        .for_each(|(p, up)| {
+            for (from, block) in blocks.iter().enumerate() {
+                up[from * tos..][..tos].copy_from_slice(&block[p * tos..][..tos]);
+            }
+        });
     u
 }
 
@@ -138,7 +154,8 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
     }
     let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
     let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
-    let mut padded = vec![0f32; g.batch * g.cin * hp * wp];
+    // SEGMENT more at the end: a block's segment of the last row may run past the plane's end.
+    let mut padded = vec![0f32; g.batch * g.cin * hp * wp + SEGMENT];
     padded
         .par_chunks_mut(hp * wp)
         .zip(x.par_chunks(g.h * g.w))
@@ -147,7 +164,7 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
                 dst[(y + 1) * wp + 1..][..g.w].copy_from_slice(line);
             }
         });
-    let blocks = (g.batch * tiles_y * tiles_x).div_ceil(LANES);
+    let blocks = g.batch * tiles_y * tiles_x.div_ceil(LANES);
     let fill = |out: SharedOut| {
         let job = Job {
             g,
@@ -176,28 +193,30 @@ simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => b
 #[inline(always)]
 fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
     let g = job.g;
-    let per_image = job.tiles_y * job.tiles_x;
-    let first = b * LANES;
-    let count = LANES.min(g.batch * per_image - first);
-    // (image, tile row, tile column) of each tile.
-    let tiles: [(usize, usize, usize); LANES] = std::array::from_fn(|t| {
-        let k = (first + t).min(first + count - 1);
-        let (n, r) = (k / per_image, k % per_image);
-        (n, r / job.tiles_x, r % job.tiles_x)
-    });
+    // The block's tiles: a run of up to LANES along tile row `ty` of image `n`, from column `tx0`.
+    let runs = job.tiles_x.div_ceil(LANES);
+    let (n, ty, tx0) = (
+        b / (job.tiles_y * runs),
+        b / runs % job.tiles_y,
+        b % runs * LANES,
+    );
+    let count = LANES.min(job.tiles_x - tx0);
     let plane = job.hp * job.wp;
     let (cin, cout) = (g.cin, g.cout);
     // Input transform, V[point][ci][tile] = (B^T d B) of each tile.
     let mut d = [[[0f32; LANES]; SIDE]; SIDE];
     let mut half = [[[0f32; LANES]; SIDE]; SIDE];
     for ci in 0..cin {
-        for (t, &(n, ty, tx)) in tiles.iter().enumerate().take(count) {
-            let at = (n * cin + ci) * plane + ty * TILE * job.wp + tx * TILE;
-            let patch = &job.padded[at..at + (SIDE - 1) * job.wp + SIDE];
-            for (r, row) in d.iter_mut().enumerate() {
-                let line = &patch[r * job.wp..][..SIDE];
-                for (c, cell) in row.iter_mut().enumerate() {
-                    cell[t] = line[c];
+        let at = (n * cin + ci) * plane + ty * TILE * job.wp + tx0 * TILE;
+        for (r, row) in d.iter_mut().enumerate() {
+            // Tile t's patch row r is segment[4t..4t + 6]: one read at a fixed stride (tiles past
+            // `count` read whatever follows, and are never written out).
+            let segment: &[f32; SEGMENT] = job.padded[at + r * job.wp..][..SEGMENT]
+                .try_into()
+                .expect("a segment");
+            for (c, cell) in row.iter_mut().enumerate() {
+                for (t, v) in cell.iter_mut().enumerate() {
+                    *v = segment[TILE * t + c];
                 }
             }
         }
@@ -263,6 +282,10 @@ fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
             None => (1.0, 0.0, false),
         };
         for (i, row) in half.iter().enumerate() {
+            let oy = ty * TILE + i;
+            if oy >= oh {
+                continue;
+            }
             // (A^T M) A: along the row.
             let mut y = [[0f32; LANES]; TILE];
             for l in 0..LANES {
@@ -272,18 +295,18 @@ fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
                     y[j][l] = if relu { t.max(0.0) } else { t };
                 }
             }
-            for (t, &(n, ty, tx)) in tiles.iter().enumerate().take(count) {
-                let oy = ty * TILE + i;
-                if oy >= oh {
-                    continue;
+            let at = ((n * cout + co) * oh + oy) * ow + tx0 * TILE;
+            let width = (ow - tx0 * TILE).min(TILE * count);
+            // The run of the output row, interleaved at a fixed stride, then written.
+            let mut line = [0f32; TILE * LANES];
+            for (j, lanes) in y.iter().enumerate() {
+                for (t, &v) in lanes.iter().enumerate() {
+                    line[TILE * t + j] = v;
                 }
-                let at = ((n * cout + co) * oh + oy) * ow + tx * TILE;
-                let line: [f32; TILE] = [0, 1, 2, 3].map(|j| y[j][t]);
-                let width = TILE.min(ow - tx * TILE);
-                // SAFETY: the positions (oy, tx * TILE + j) of channel co of image n belong to this
-                // tile alone, and are inside the output (checked above).
-                unsafe { job.out.part(at, width).copy_from(&line[..width]) };
             }
+            // SAFETY: these positions of row oy of channel co of image n belong to this block alone,
+            // and are inside the output (`copy_from` checks).
+            unsafe { job.out.part(at, width).copy_from(&line[..width]) };
         }
     }
 }
