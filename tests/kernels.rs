@@ -200,15 +200,13 @@ fn winograd_layers_match_candle_on_every_path() {
         let wt = var(&[cout, cin, 3, 3], 400 + i as u64);
         let probe = random(&[n, cout, h, w], 500 + i as u64);
         let y = x.as_tensor().conv2d(wt.as_tensor(), 1, 1, 1, 1).unwrap();
-        let dx = (&y * &probe)
+        let grads = (&y * &probe)
             .unwrap()
             .sum_all()
             .unwrap()
             .backward()
-            .unwrap()
-            .get(x.as_tensor())
-            .unwrap()
-            .clone();
+            .unwrap();
+        let dx = grads.get(x.as_tensor()).unwrap().clone();
         let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
         let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
         let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();

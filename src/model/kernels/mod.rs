@@ -16,7 +16,13 @@
 //! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes,
 //!   biases, the attention's double normalisation, the smooth-L1 loss): one op each ([`fused`]), since
 //!   candle's backward gives every op input a zeroed buffer to accumulate into;
-//! - [`profile`]: the kernels' own timers, off unless enabled (`examples/step_parts.rs`).
+//! - 3x3 stride-1 convolutions of 16 channels or more: Winograd's F(4x4, 3x3) (`conv::winograd`), forward
+//!   and input gradient, a quarter of the multiplications;
+//! - batch normalisation's backward: the ReLU's mask recomputed from the pre-normalisation output, the
+//!   plane sums in AVX2;
+//! - [`simd`]: the vector path (AVX-512, AVX2 with FMA, portable) the kernels written here run on,
+//!   picked at run time (the `gemm` crate picks its own the same way);
+//! - [`profile`]: the kernels' own timers by kind and layer, off unless enabled (`examples/step_parts.rs`).
 
 pub mod conv;
 pub mod fused;

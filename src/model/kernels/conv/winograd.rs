@@ -31,6 +31,15 @@ const LANES: usize = 16;
 const ROWS: usize = 6;
 /// Inputs a block reads from a padded row: its tiles' patch rows, 4 apart and 6 wide.
 const SEGMENT: usize = TILE * LANES + 2;
+/// Lavin and Gray's G for F(4, 3).
+const G: [[f32; 3]; SIDE] = [
+    [1.0 / 4.0, 0.0, 0.0],
+    [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+    [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+    [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+    [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+    [0.0, 0.0, 1.0],
+];
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 
@@ -85,15 +94,6 @@ pub fn input_grad(
 /// The computed layer's input channels in parallel (a batch-1 pass spent 4% of its time here on one
 /// thread), each into a block that stays in the cache, then placed.
 fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f32> {
-    // Lavin and Gray's G for F(4, 3).
-    const G: [[f32; 3]; SIDE] = [
-        [1.0 / 4.0, 0.0, 0.0],
-        [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
-        [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
-        [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
-        [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
-        [0.0, 0.0, 1.0],
-    ];
     // The layer computed maps `froms` channels to `tos`.
     let (tos, froms) = if adjoint { (cin, cout) } else { (cout, cin) };
     let blocks: Vec<Vec<f32>> = (0..froms)
@@ -133,15 +133,113 @@ fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f
     u
 }
 
-/// What every block of one call reads and writes.
-struct Job<'a> {
+/// A layer's input, padded, and its tiles in blocks: runs of up to [`LANES`] tiles along one tile row.
+struct Tiles<'a> {
     g: &'a ConvGeom,
-    /// The padded input, (batch, cin, hp, wp).
-    padded: &'a [f32],
+    /// The padded input, (batch, cin, hp, wp), and [`SEGMENT`] more.
+    padded: Vec<f32>,
     hp: usize,
     wp: usize,
     tiles_y: usize,
     tiles_x: usize,
+}
+
+impl<'a> Tiles<'a> {
+    /// `x` copied with its zero padding, and enough more to make the output a whole number of tiles.
+    fn of(g: &'a ConvGeom, x: &[f32]) -> Self {
+        let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
+        let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
+        // SEGMENT more at the end: a block's segment of the last row may run past the plane's end.
+        let mut padded = vec![0f32; g.batch * g.cin * hp * wp + SEGMENT];
+        padded
+            .par_chunks_mut(hp * wp)
+            .zip(x.par_chunks(g.h * g.w))
+            .for_each(|(dst, src)| {
+                for (y, line) in src.chunks(g.w).enumerate() {
+                    dst[(y + 1) * wp + 1..][..g.w].copy_from_slice(line);
+                }
+            });
+        Tiles {
+            g,
+            padded,
+            hp,
+            wp,
+            tiles_y,
+            tiles_x,
+        }
+    }
+
+    fn blocks(&self) -> usize {
+        self.g.batch * self.tiles_y * self.tiles_x.div_ceil(LANES)
+    }
+
+    /// Block `b`'s image, tile row, first tile column and number of tiles.
+    fn block(&self, b: usize) -> (usize, usize, usize, usize) {
+        let runs = self.tiles_x.div_ceil(LANES);
+        let (n, ty, tx0) = (
+            b / (self.tiles_y * runs),
+            b / runs % self.tiles_y,
+            b % runs * LANES,
+        );
+        (n, ty, tx0, LANES.min(self.tiles_x - tx0))
+    }
+
+    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile; lanes past the
+    /// block's tiles are zero.
+    #[inline(always)]
+    fn inputs(&self, b: usize, v: &mut [f32]) {
+        let (n, ty, tx0, count) = self.block(b);
+        let (plane, cin) = (self.hp * self.wp, self.g.cin);
+        let mut d = [[[0f32; LANES]; SIDE]; SIDE];
+        let mut half = [[[0f32; LANES]; SIDE]; SIDE];
+        for ci in 0..cin {
+            let at = (n * cin + ci) * plane + ty * TILE * self.wp + tx0 * TILE;
+            for (r, row) in d.iter_mut().enumerate() {
+                // Tile t's patch row r is segment[4t..4t + 6]: one read at a fixed stride.
+                let segment: &[f32; SEGMENT] = self.padded[at + r * self.wp..][..SEGMENT]
+                    .try_into()
+                    .expect("a segment");
+                for (c, cell) in row.iter_mut().enumerate() {
+                    for (t, v) in cell.iter_mut().enumerate() {
+                        *v = segment[TILE * t + c];
+                    }
+                }
+            }
+            // Tiles past `count` read whatever follows the run.
+            if count < LANES {
+                for cell in d.iter_mut().flatten() {
+                    cell[count..].fill(0.0);
+                }
+            }
+            // B^T d: down each column.
+            for c in 0..SIDE {
+                for l in 0..LANES {
+                    let o = input_rows([0, 1, 2, 3, 4, 5].map(|r| d[r][c][l]));
+                    for (a, v) in o.into_iter().enumerate() {
+                        half[a][c][l] = v;
+                    }
+                }
+            }
+            // (B^T d) B: along each row, into V.
+            for (a, row) in half.iter().enumerate() {
+                let mut out = [[0f32; LANES]; SIDE];
+                for l in 0..LANES {
+                    let o = input_rows([0, 1, 2, 3, 4, 5].map(|c| row[c][l]));
+                    for (bb, v) in o.into_iter().enumerate() {
+                        out[bb][l] = v;
+                    }
+                }
+                for (bb, lanes) in out.iter().enumerate() {
+                    v[((a * SIDE + bb) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
+                }
+            }
+        }
+    }
+}
+
+/// What every block of one forward call reads and writes.
+struct Job<'a> {
+    tiles: &'a Tiles<'a>,
     /// U[point][ci][co].
     u: &'a [f32],
     out: SharedOut,
@@ -152,32 +250,15 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
     if let Some(ep) = epilogue {
         assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
     }
-    let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
-    let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
-    // SEGMENT more at the end: a block's segment of the last row may run past the plane's end.
-    let mut padded = vec![0f32; g.batch * g.cin * hp * wp + SEGMENT];
-    padded
-        .par_chunks_mut(hp * wp)
-        .zip(x.par_chunks(g.h * g.w))
-        .for_each(|(dst, src)| {
-            for (y, line) in src.chunks(g.w).enumerate() {
-                dst[(y + 1) * wp + 1..][..g.w].copy_from_slice(line);
-            }
-        });
-    let blocks = g.batch * tiles_y * tiles_x.div_ceil(LANES);
+    let tiles = Tiles::of(g, x);
     let fill = |out: SharedOut| {
         let job = Job {
-            g,
-            padded: &padded,
-            hp,
-            wp,
-            tiles_y,
-            tiles_x,
+            tiles: &tiles,
             u,
             out,
             epilogue,
         };
-        (0..blocks).into_par_iter().for_each(|b| {
+        (0..tiles.blocks()).into_par_iter().for_each(|b| {
             with_scratch(POINTS * g.cin * LANES, POINTS * g.cout * LANES, |v, m| {
                 block(path, &job, b, v, m)
             })
@@ -192,57 +273,10 @@ simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => b
 /// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
 #[inline(always)]
 fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
-    let g = job.g;
-    // The block's tiles: a run of up to LANES along tile row `ty` of image `n`, from column `tx0`.
-    let runs = job.tiles_x.div_ceil(LANES);
-    let (n, ty, tx0) = (
-        b / (job.tiles_y * runs),
-        b / runs % job.tiles_y,
-        b % runs * LANES,
-    );
-    let count = LANES.min(job.tiles_x - tx0);
-    let plane = job.hp * job.wp;
+    let g = job.tiles.g;
+    let (n, ty, tx0, count) = job.tiles.block(b);
     let (cin, cout) = (g.cin, g.cout);
-    // Input transform, V[point][ci][tile] = (B^T d B) of each tile.
-    let mut d = [[[0f32; LANES]; SIDE]; SIDE];
-    let mut half = [[[0f32; LANES]; SIDE]; SIDE];
-    for ci in 0..cin {
-        let at = (n * cin + ci) * plane + ty * TILE * job.wp + tx0 * TILE;
-        for (r, row) in d.iter_mut().enumerate() {
-            // Tile t's patch row r is segment[4t..4t + 6]: one read at a fixed stride (tiles past
-            // `count` read whatever follows, and are never written out).
-            let segment: &[f32; SEGMENT] = job.padded[at + r * job.wp..][..SEGMENT]
-                .try_into()
-                .expect("a segment");
-            for (c, cell) in row.iter_mut().enumerate() {
-                for (t, v) in cell.iter_mut().enumerate() {
-                    *v = segment[TILE * t + c];
-                }
-            }
-        }
-        // B^T d: down each column.
-        for c in 0..SIDE {
-            for l in 0..LANES {
-                let o = input_rows([0, 1, 2, 3, 4, 5].map(|r| d[r][c][l]));
-                for (a, v) in o.into_iter().enumerate() {
-                    half[a][c][l] = v;
-                }
-            }
-        }
-        // (B^T d) B: along each row, into V.
-        for (a, row) in half.iter().enumerate() {
-            let mut out = [[0f32; LANES]; SIDE];
-            for l in 0..LANES {
-                let o = input_rows([0, 1, 2, 3, 4, 5].map(|c| row[c][l]));
-                for (bb, v) in o.into_iter().enumerate() {
-                    out[bb][l] = v;
-                }
-            }
-            for (bb, lanes) in out.iter().enumerate() {
-                v[((a * SIDE + bb) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
-            }
-        }
-    }
+    job.tiles.inputs(b, v);
     // The 36 products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
     for p in 0..POINTS {
         let up = &job.u[p * cin * cout..][..cin * cout];
