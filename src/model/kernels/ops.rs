@@ -579,6 +579,8 @@ simd::per_path!(
 );
 
 /// The plane's gradient before normalisation: gamma / std (passed - mean(passed) - xhat mean(passed xhat)).
+/// A plain loop: `F` is unused, the path's instructions come from the wrapper `per_path!` compiles it in.
+#[allow(clippy::extra_unused_type_parameters)]
 #[inline(always)]
 fn bn_input_grad_with<F: Arith>(
     p: &BnPlane,

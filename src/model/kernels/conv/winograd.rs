@@ -271,6 +271,8 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
 simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => block_with);
 
 /// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
+// The transforms index several arrays by the same point coordinates.
+#[allow(clippy::needless_range_loop)]
 #[inline(always)]
 fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
     let g = job.tiles.g;
