@@ -4,16 +4,20 @@
 //! 144 multiplications of each output channel's 3x3 taps, a quarter of the arithmetic.
 //!
 //! The input is copied once with its zero padding (and enough more to make the output a whole number of
-//! tiles), so gathering a tile needs no bounds checks. Tiles go in blocks of [`LANES`] (all images'
-//! tiles in one sequence, blocks in parallel): each block's tiles are transformed channel by channel,
-//! lanes across tiles (`V`, 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout)
-//! in 36 small products (a register-blocked kernel of [`ROWS`] output channels by the 16 tiles), and
-//! transformed back, with the epilogue, into the output. Every output element comes from one block, in
-//! a fixed order: the results do not depend on the threads. The input gradient of such a layer is the
-//! same computation with the weights flipped and their channels swapped.
+//! tiles), so gathering a tile needs no bounds checks. Tiles go in blocks of up to [`LANES`] along one
+//! tile row (blocks in parallel), so that a block's patch rows are read, and its output rows written, at
+//! a fixed stride: each block's tiles are transformed channel by channel, lanes across tiles (`V`,
+//! 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout) in 36 small products (a
+//! register-blocked kernel of [`ROWS`] output channels by the 16 tiles: AVX2 intrinsics on the FMA
+//! paths, a plain loop on the portable one), and transformed back, with the epilogue, into the output.
+//! Every output element comes from one block, in a fixed order: the results do not depend on the
+//! threads. The input gradient of such a layer is the same computation with the weights flipped and
+//! their channels swapped. The weight gradient stays on im2col: done this way it ran slower
+//! (docs/performance.md).
 //!
-//! Each block runs compiled for the CPU's widest vector path ([`simd`]). The transforms add rounding:
-//! against im2col the outputs differ by about 1e-6 of their scale (tests/kernels.rs bounds it).
+//! Each block runs compiled for the CPU's vector path ([`simd`]). The transforms round differently from
+//! a direct sum: tests/kernels.rs bounds the difference from candle's convolution at 1e-5 of the
+//! outputs' scale, on every path.
 
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 use crate::model::kernels::simd::{self, Arith, Fused, Path, Separate};
