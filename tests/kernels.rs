@@ -38,6 +38,11 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
         .unwrap()
 }
 
+/// The gradients of sum(y * probe).
+fn probed(y: &Tensor, probe: &Tensor) -> candle_core::backprop::GradStore {
+    (y * probe).unwrap().sum_all().unwrap().backward().unwrap()
+}
+
 /// Output and the gradients of sum(output * probe) with respect to `vars`, for one path.
 fn output_and_grads(
     f: &dyn Fn(Ctx) -> Tensor,
@@ -47,12 +52,7 @@ fn output_and_grads(
 ) -> (Tensor, Vec<Tensor>) {
     let y = f(ctx);
     let probe = random(y.dims(), seed);
-    let grads = (&y * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
+    let grads = probed(&y, &probe);
     let g = vars
         .iter()
         .map(|v| grads.get(v.as_tensor()).expect("a gradient").clone())
@@ -200,13 +200,7 @@ fn winograd_layers_match_candle_on_every_path() {
         let wt = var(&[cout, cin, 3, 3], 400 + i as u64);
         let probe = random(&[n, cout, h, w], 500 + i as u64);
         let y = x.as_tensor().conv2d(wt.as_tensor(), 1, 1, 1, 1).unwrap();
-        let grads = (&y * &probe)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let dx = grads.get(x.as_tensor()).unwrap().clone();
+        let dx = probed(&y, &probe).get(x.as_tensor()).unwrap().clone();
         let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
         let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
         let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();
