@@ -409,7 +409,9 @@ impl CustomOp3 for ConvBnTrainOp {
         let [b, c, h, wd] = dims_of(res)?;
         let plane = h * wd;
         let count = (b * plane) as f64;
-        let gamma = affine.to_vec2::<f32>()?.swap_remove(0);
+        // (2, C): gamma over beta.
+        let affine_values = affine.flatten_all()?.to_vec1::<f32>()?;
+        let gamma = &affine_values[..c];
         let invstd: Vec<f32> = batch
             .var
             .iter()
@@ -418,7 +420,7 @@ impl CustomOp3 for ConvBnTrainOp {
         let mean: Vec<f32> = batch.mean.iter().map(|&m| m as f32).collect();
         // The ReLU's mask comes from z, with the forward pass's own scale and shift (the same f32
         // arithmetic, so the same decisions), not from the output: one array less to read, twice.
-        let (scale, shift) = self.scale_shift(batch, &affine.flatten_all()?.to_vec1::<f32>()?);
+        let (scale, shift) = self.scale_shift(batch, &affine_values);
         let path = Path::detected();
         let (dz, daffine) = with_f32(grad, |gs| {
             let _t = profile::scope("batch norm backward");
@@ -465,7 +467,7 @@ impl CustomOp3 for ConvBnTrainOp {
 
 /// One plane of a training batch norm's backward pass: the output gradient `g`, the layer's output
 /// before normalisation `z`, the ReLU's (scale, shift) if there is one (the gradient passes where
-/// `z * scale + shift > 0`; the test sits outside the loops), the channel's statistics.
+/// `z * scale + shift > 0`), the channel's statistics.
 struct BnPlane<'a> {
     g: &'a [f32],
     z: &'a [f32],
@@ -482,8 +484,6 @@ simd::per_path!(fn bn_sums(p: &BnPlane, out: &mut (f64, f64)) => bn_sums_with);
 #[inline(always)]
 fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
     let (m, k) = (p.mean, p.invstd);
-    // Without the ReLU every gradient passes: the same test with a shift that always holds.
-    let (ks, bs) = p.relu.unwrap_or((0.0, f32::INFINITY));
     let (g, z) = (p.g, &p.z[..p.g.len()]);
     let (cg, cz) = (g.chunks_exact(LANES), z.chunks_exact(LANES));
     let (rg, rz) = (cg.remainder(), cz.remainder());
@@ -491,7 +491,7 @@ fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Arith::FMA` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers.
         unsafe {
-            bn_lanes_avx2(cg, cz, [ks, bs, m, k])
+            bn_lanes_avx2(cg, cz, p.relu, [m, k])
         }
         #[cfg(not(target_arch = "x86_64"))]
         unreachable!("FMA paths exist on x86_64 only")
@@ -499,7 +499,7 @@ fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
         let (mut sa, mut sb) = ([0f32; LANES], [0f32; LANES]);
         for (xg, xz) in cg.zip(cz) {
             for l in 0..LANES {
-                let d = passed(xg[l], xz[l] * ks + bs);
+                let d = passed(xg[l], xz[l], p.relu);
                 sa[l] += d;
                 sb[l] += d * (xz[l] - m) * k;
             }
@@ -512,7 +512,7 @@ fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
         tb += sb[l] as f64;
     }
     for (&xg, &xz) in rg.iter().zip(rz) {
-        let d = passed(xg, xz * ks + bs);
+        let d = passed(xg, xz, p.relu);
         ta += d as f64;
         tb += (d * (xz - m) * k) as f64;
     }
@@ -526,9 +526,11 @@ fn bn_sums_with<F: Arith>(p: &BnPlane, out: &mut (f64, f64)) {
 unsafe fn bn_lanes_avx2(
     cg: std::slice::ChunksExact<f32>,
     cz: std::slice::ChunksExact<f32>,
-    [ks, bs, m, k]: [f32; 4],
+    relu: Option<(f32, f32)>,
+    [m, k]: [f32; 2],
 ) -> ([f32; LANES], [f32; LANES]) {
     use std::arch::x86_64::*;
+    let (ks, bs) = relu.unwrap_or_default();
     let (vks, vbs, vm, vk) = (
         _mm256_set1_ps(ks),
         _mm256_set1_ps(bs),
@@ -546,8 +548,12 @@ unsafe fn bn_lanes_avx2(
                     _mm256_loadu_ps(xz.as_ptr().add(8 * h)),
                 )
             };
-            let t = _mm256_add_ps(_mm256_mul_ps(z, vks), vbs);
-            let d = _mm256_and_ps(g, _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()));
+            let d = if relu.is_some() {
+                let t = _mm256_add_ps(_mm256_mul_ps(z, vks), vbs);
+                _mm256_and_ps(g, _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()))
+            } else {
+                g
+            };
             sa[h] = _mm256_add_ps(sa[h], d);
             let x = _mm256_mul_ps(_mm256_mul_ps(d, _mm256_sub_ps(z, vm)), vk);
             sb[h] = _mm256_add_ps(sb[h], x);
@@ -564,13 +570,14 @@ unsafe fn bn_lanes_avx2(
     (a, b)
 }
 
-/// `g` where the ReLU's input `t` is positive, else zero.
+/// The gradient `g` through the ReLU, if there is one: where its input `z * scale + shift` is not
+/// positive, nothing passes.
 #[inline(always)]
-fn passed(g: f32, t: f32) -> f32 {
-    if t > 0.0 {
-        g
-    } else {
-        0.0
+fn passed(g: f32, z: f32, relu: Option<(f32, f32)>) -> f32 {
+    match relu {
+        Some((k, b)) if z * k + b > 0.0 => g,
+        Some(_) => 0.0,
+        None => g,
     }
 }
 
@@ -589,9 +596,8 @@ fn bn_input_grad_with<F: Arith>(
 ) {
     let (m, k) = (p.mean, p.invstd);
     let kg = gamma * k;
-    let (ks, bs) = p.relu.unwrap_or((0.0, f32::INFINITY));
     for ((o, &g), &z) in out.iter_mut().zip(p.g).zip(p.z) {
-        o.write(kg * (passed(g, z * ks + bs) - mg - (z - m) * k * mgx));
+        o.write(kg * (passed(g, z, p.relu) - mg - (z - m) * k * mgx));
     }
 }
 
