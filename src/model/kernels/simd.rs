@@ -73,34 +73,26 @@ impl Path {
     }
 }
 
-/// How a kernel multiplies and adds: fused where the path has FMA (one rounding, one instruction),
-/// separately where it may not (a fused multiply-add without the instruction is a library call).
+/// What a kernel body may use on its path: on the FMA paths (`Fused`) AVX2 and FMA intrinsics, behind
+/// `Arith::FMA`; on the portable one (`Separate`) plain arithmetic, multiply and add not fused (a fused
+/// multiply-add without the instruction is a library call).
 pub trait Arith {
     /// Whether the path has AVX2 and FMA (a kernel may then use their intrinsics).
     const FMA: bool;
-    fn mul_add(a: f32, b: f32, c: f32) -> f32;
 }
 
-/// `a * b + c` in one rounding (FMA paths).
+/// The AVX2 and AVX-512 paths.
 pub struct Fused;
 
 impl Arith for Fused {
     const FMA: bool = true;
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
-        a.mul_add(b, c)
-    }
 }
 
-/// `a * b + c` in two roundings (the portable path).
+/// The portable path.
 pub struct Separate;
 
 impl Arith for Separate {
     const FMA: bool = false;
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
-        a * b + c
-    }
 }
 
 /// Defines `fn $name(path: Path, args...)` that runs `$body::<Fused or Separate>(args...)` compiled for

@@ -20,7 +20,7 @@
 //! outputs' scale, on every path.
 
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
-use crate::model::kernels::simd::{self, Arith, Fused, Path, Separate};
+use crate::model::kernels::simd::{self, Fused, Path, Separate};
 use rayon::prelude::*;
 
 /// Outputs a tile side.
@@ -389,7 +389,7 @@ impl Product for Separate {
             let ur: &[f32; R] = u[ci * cout + co..][..R].try_into().expect("R weights");
             for r in 0..R {
                 for l in 0..LANES {
-                    acc[r][l] = Separate::mul_add(ur[r], vr[l], acc[r][l]);
+                    acc[r][l] += ur[r] * vr[l];
                 }
             }
         }
