@@ -34,22 +34,12 @@ fn main() -> anyhow::Result<()> {
     let median = cfra::bench::median_ms(runs, || {
         net.infer_maps(&x).unwrap();
     });
-    cfra::model::kernels::profile::enable(true);
-    let start = std::time::Instant::now();
-    for _ in 0..runs {
-        net.infer_maps(&x)?;
-    }
-    let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
-    cfra::model::kernels::profile::enable(false);
     println!("{} at {s}: median {median:.1} ms a pass", arch.title());
-    let totals = cfra::model::kernels::profile::take();
-    let (table, ops) = cfra::model::kernels::profile::table(&totals, runs);
-    print!("{table}");
-    println!(
-        "{:<30} {:>9} {:8.2} ms of {whole:.1} ms",
-        "outside the ops",
-        "",
-        whole - ops
+    print!(
+        "{}",
+        cfra::model::kernels::profile::measure(runs, || {
+            net.infer_maps(&x).unwrap();
+        })
     );
     Ok(())
 }

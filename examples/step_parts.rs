@@ -13,21 +13,10 @@ use cfra::train::adam::Adam;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Runs `f` `runs` times with the kernels' timers on and prints their table and what is left outside.
-fn profiled(title: &str, runs: usize, mut f: impl FnMut()) {
-    profile::enable(true);
-    let start = std::time::Instant::now();
-    for _ in 0..runs {
-        f();
-    }
-    let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
-    profile::enable(false);
-    let (table, ops) = profile::table(&profile::take(), runs);
-    println!("{title}, per run (mean of {runs}):\n{table}");
+fn profiled(title: &str, runs: usize, f: impl FnMut()) {
     println!(
-        "{:<30} {:>9} {:8.2} ms of {whole:.2} ms\n",
-        "outside the ops",
-        "",
-        whole - ops
+        "{title}, per run (mean of {runs}):\n{}",
+        profile::measure(runs, f)
     );
 }
 

@@ -102,3 +102,24 @@ pub fn table(totals: &[(String, usize, f64)], runs: usize) -> (String, f64) {
     }
     (out, sum)
 }
+
+/// Runs `f` `runs` times with the timers on (clearing what they held) and returns [`table`] of those
+/// runs, per run, with a last line for the time outside the ops.
+pub fn measure(runs: usize, mut f: impl FnMut()) -> String {
+    let runs = runs.max(1);
+    take();
+    enable(true);
+    let start = Instant::now();
+    for _ in 0..runs {
+        f();
+    }
+    let whole = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
+    enable(false);
+    let (table, ops) = table(&take(), runs);
+    format!(
+        "{table}{:<30} {:>9} {:8.2} ms of {whole:.2} ms\n",
+        "outside the ops",
+        "",
+        whole - ops
+    )
+}
