@@ -2,7 +2,7 @@
 //! convolution shape of the paper preset on plain slices, at the batch given as the first argument:
 //! `cargo run --release --example conv_parts -- 8`; `-- 1 grconvnet` takes GR-ConvNet's shapes (channel
 //! size 32 at 224) instead, its transposed convolutions as the convolutions they are the adjoints of
-//! (their forward pass is the `dx` column).
+//! (their forward pass is the `dx` column); a third argument keeps the layers whose names contain it.
 
 use cfra::model::kernels::conv::{self, ConvGeom};
 
@@ -43,7 +43,11 @@ fn main() {
         Some("grconvnet") => &grconvnet,
         _ => &cfra,
     };
+    let only = std::env::args().nth(3);
     for &(name, cin, cout, k, stride, pad, dil, groups, s) in layers {
+        if only.as_deref().is_some_and(|o| !name.contains(o)) {
+            continue;
+        }
         let g = ConvGeom::new(
             [b, cin, s, s],
             [cout, cin / groups, k, k],

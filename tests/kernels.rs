@@ -63,17 +63,21 @@ fn output_and_grads(
 fn compare(f: &dyn Fn(Ctx) -> Tensor, vars: &[&Var], what: &str) {
     let (ya, ga) = output_and_grads(f, FAST, vars, 99);
     let (yb, gb) = output_and_grads(f, CANDLE, vars, 99);
-    assert!(max_diff(&ya, &yb) < 1e-4, "{what}: outputs differ");
+    let scale = |t: &Tensor| {
+        1.0 + t
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let d = max_diff(&ya, &yb);
+    // Relative to the outputs' scale: a 9x9 layer over 16 channels sums 1,296 products.
+    assert!(d < 1e-4 * scale(&yb), "{what}: outputs differ by {d}");
     for (i, (a, b)) in ga.iter().zip(&gb).enumerate() {
-        let scale = 1.0
-            + b.abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
         let d = max_diff(a, b);
-        assert!(d < 1e-4 * scale, "{what}: gradient {i} differs by {d}");
+        assert!(d < 1e-4 * scale(b), "{what}: gradient {i} differs by {d}");
     }
 }
 
@@ -179,27 +183,34 @@ fn convolutions_match_candle_and_finite_differences() {
 
 /// Each vector path of the Winograd layers against candle's convolution: outputs (plain and with an
 /// epilogue) and input gradients, on shapes with partial tiles and output channels that do not fill the
-/// product kernel's rows.
+/// product kernel's rows: F(4x4, 3x3) for the 3x3 layers, F(3x3, 3x3) on 3x3 sub-kernels for the
+/// larger ones (kernels that are not a multiple of 3, padding other than half the kernel).
 #[test]
 fn winograd_layers_match_candle_on_every_path() {
     use cfra::model::kernels::conv::{winograd, ConvGeom, Epilogue};
     use cfra::model::kernels::simd::Path;
     let paths = Path::available();
     assert!(paths.contains(&Path::Portable));
-    // (batch, cin, cout, h, w)
-    for (i, &(n, cin, cout, h, w)) in [
-        (2, 16, 16, 8, 8),
-        (2, 16, 23, 13, 10),
-        (1, 33, 17, 5, 7),
-        (3, 64, 64, 14, 14),
+    // (batch, cin, cout, kernel, padding, h, w)
+    for (i, &(n, cin, cout, k, pad, h, w)) in [
+        (2, 16, 16, 3, 1, 8, 8),
+        (2, 16, 23, 3, 1, 13, 10),
+        (1, 33, 17, 3, 1, 5, 7),
+        (3, 64, 64, 3, 1, 14, 14),
+        (2, 16, 16, 9, 4, 17, 19),
+        (1, 16, 16, 9, 4, 12, 25),
+        (2, 18, 17, 5, 2, 11, 9),
+        (1, 16, 20, 7, 1, 10, 13),
+        (1, 20, 16, 9, 0, 20, 14),
+        (1, 16, 32, 6, 3, 9, 8),
     ]
     .iter()
     .enumerate()
     {
         let x = var(&[n, cin, h, w], 300 + i as u64);
-        let wt = var(&[cout, cin, 3, 3], 400 + i as u64);
-        let probe = random(&[n, cout, h, w], 500 + i as u64);
-        let y = x.as_tensor().conv2d(wt.as_tensor(), 1, 1, 1, 1).unwrap();
+        let wt = var(&[cout, cin, k, k], 400 + i as u64);
+        let y = x.as_tensor().conv2d(wt.as_tensor(), pad, 1, 1, 1).unwrap();
+        let probe = random(y.dims(), 500 + i as u64);
         let dx = probed(&y, &probe).get(x.as_tensor()).unwrap().clone();
         let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
         let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
@@ -212,8 +223,11 @@ fn winograd_layers_match_candle_on_every_path() {
             .relu()
             .unwrap();
         let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let g = ConvGeom::new([n, cin, h, w], [cout, cin, 3, 3], 1, 1, 1, 1).unwrap();
-        assert!(winograd::applies(&g));
+        let g = ConvGeom::new([n, cin, h, w], [cout, cin, k, k], 1, pad, 1, 1).unwrap();
+        assert!(
+            winograd::applies(&g) && winograd::input_grad_applies(&g),
+            "case {i}"
+        );
         let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
         let close = |got: &[f32], want: &Tensor, what: &str| {
             let want = flat(want);
@@ -260,6 +274,8 @@ fn transposed_convolution_matches_candle() {
         (3, 2, 3, 1, 1, 6),
         (2, 3, 4, 2, 1, 7),
         (3, 4, 9, 1, 4, 16),
+        // 16 channels and more: the Winograd sub-kernel path (forward and input gradient).
+        (16, 17, 9, 1, 4, 11),
     ]
     .iter()
     .enumerate()

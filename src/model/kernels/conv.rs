@@ -922,7 +922,7 @@ pub fn input_grad_with(
         }
         return dx;
     }
-    if winograd::applies(g) {
+    if winograd::input_grad_applies(g) {
         return winograd::input_grad(Path::detected(), g, dy, w, epilogue);
     }
     let (cin_g, cout_g, k_g, hw, ip) =

@@ -20,6 +20,8 @@
 //! outputs' scale, on every path.
 
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
+
+pub mod large;
 use crate::model::kernels::simd::{self, Fused, Path, Separate};
 use rayon::prelude::*;
 
@@ -47,8 +49,21 @@ const G: [[f32; 3]; SIDE] = [
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 
-/// Whether `g` is a layer this module computes: 3x3, stride 1, padding 1, no dilation or groups.
+/// Whether `g` is a layer this module computes: 3x3 with padding 1 and 16 channels or more in and out
+/// (F(4x4, 3x3)), or a larger square kernel with 16 output channels or more ([`large`]); stride 1, no
+/// dilation or groups.
 pub fn applies(g: &ConvGeom) -> bool {
+    small(g) || large::applies(g)
+}
+
+/// Whether [`input_grad`] computes the input gradient of `g`: whether this module computes the
+/// adjoint layer, from the output gradient to the input.
+pub fn input_grad_applies(g: &ConvGeom) -> bool {
+    g.stride == 1 && g.dil == 1 && g.pad < g.kh && applies(&adjoint(g))
+}
+
+/// Whether F(4x4, 3x3) computes `g`.
+fn small(g: &ConvGeom) -> bool {
     g.kh == 3
         && g.kw == 3
         && g.stride == 1
@@ -61,6 +76,21 @@ pub fn applies(g: &ConvGeom) -> bool {
         && g.cout >= MIN_CHANNELS
 }
 
+/// The layer whose forward pass is `g`'s input gradient (stride 1): the channel roles and sides
+/// swapped, the padding on the other side of the kernel (the weights are flipped by the caller).
+fn adjoint(g: &ConvGeom) -> ConvGeom {
+    ConvGeom {
+        cin: g.cout,
+        cout: g.cin,
+        h: g.oh,
+        w: g.ow,
+        oh: g.h,
+        ow: g.w,
+        pad: g.kh.saturating_sub(1 + g.pad),
+        ..*g
+    }
+}
+
 /// The convolution of `x` with `w` (the layout of `conv::forward`), then `epilogue`, on `path`.
 pub fn forward(
     path: Path,
@@ -70,7 +100,10 @@ pub fn forward(
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
     assert!(applies(g) && x.len() == g.input_len() && w.len() == g.weight_len());
-    let u = transform_weights(w, g.cout, g.cin, false);
+    if !small(g) {
+        return large::run(path, g, x, w, false, epilogue);
+    }
+    let u = transform_weights(w, g, false, &G);
     run(path, g, x, &u, epilogue)
 }
 
@@ -83,55 +116,76 @@ pub fn input_grad(
     w: &[f32],
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
-    assert!(applies(g) && dy.len() == g.output_len() && w.len() == g.weight_len());
-    let adjoint = ConvGeom {
-        cin: g.cout,
-        cout: g.cin,
-        ..*g
-    };
-    let u = transform_weights(w, g.cout, g.cin, true);
+    assert!(input_grad_applies(g) && dy.len() == g.output_len() && w.len() == g.weight_len());
+    let adjoint = adjoint(g);
+    if !small(&adjoint) {
+        return large::run(path, &adjoint, dy, w, true, epilogue);
+    }
+    let u = transform_weights(w, g, true, &G);
     run(path, &adjoint, dy, &u, epilogue)
 }
 
-/// `G w G^T` of every (output, input) channel pair of `w` (cout, cin, 3, 3), as `U[point][ci][co]` of
-/// the layer computed; `adjoint`: of the flipped taps, for the layer from the cout channels to the cin.
-/// The computed layer's input channels in parallel (a batch-1 pass spent 4% of its time here on one
-/// thread), each into a block that stays in the cache, then placed.
-fn transform_weights(w: &[f32], cout: usize, cin: usize, adjoint: bool) -> Vec<f32> {
-    // The layer computed maps `froms` channels to `tos`.
+/// `G k G^T` of every 3x3 sub-kernel of every (output, input) channel pair of `w` (the layout of
+/// `g`'s weights), as `U[point][panel][sub-kernel * froms + from][to % ROWS]` of the layer computed,
+/// mapping `froms` channels to `tos` (panels of [`ROWS`] of them, zero past the last: the product
+/// kernel reads each panel in order); `adjoint`: of the flipped taps, for the layer from g's output channels to its
+/// input ones. A kh x kh kernel is cut into ceil(kh / 3)^2 sub-kernels (row-major), zero past its
+/// edge; a 3x3 kernel is its own one. The computed layer's input channels in parallel (a batch-1 pass
+/// spent 4% of its time here on one thread), each into a block that stays in the cache, then placed.
+fn transform_weights<const S: usize>(
+    w: &[f32],
+    g: &ConvGeom,
+    adjoint: bool,
+    gm: &[[f32; 3]; S],
+) -> Vec<f32> {
+    let (cout, cin, k) = (g.cout, g.cin, g.kh);
     let (tos, froms) = if adjoint { (cin, cout) } else { (cout, cin) };
+    let q = k.div_ceil(3);
+    let subs = q * q;
     let blocks: Vec<Vec<f32>> = (0..froms)
         .into_par_iter()
         .map(|from| {
-            let mut block = vec![0f32; POINTS * tos];
+            let mut block = vec![0f32; S * S * subs * tos];
             for to in 0..tos {
                 let (co, ci) = if adjoint { (from, to) } else { (to, from) };
-                let taps = &w[(co * cin + ci) * 9..][..9];
-                let tap = |i: usize, j: usize| {
-                    if adjoint {
-                        taps[(2 - i) * 3 + (2 - j)]
-                    } else {
-                        taps[i * 3 + j]
-                    }
-                };
-                for a in 0..SIDE {
-                    let [g0, g1, g2] = G[a];
-                    let row: [f32; 3] =
-                        std::array::from_fn(|j| g0 * tap(0, j) + g1 * tap(1, j) + g2 * tap(2, j));
-                    for (b, [h0, h1, h2]) in G.iter().enumerate() {
-                        block[(a * SIDE + b) * tos + to] = row[0] * h0 + row[1] * h1 + row[2] * h2;
+                let taps = &w[(co * cin + ci) * k * k..][..k * k];
+                for s in 0..subs {
+                    let (sy, sx) = (3 * (s / q), 3 * (s % q));
+                    // Tap (i, j) of sub-kernel s of the computed layer's kernel.
+                    let tap = |i: usize, j: usize| {
+                        let (ky, kx) = (sy + i, sx + j);
+                        match (ky < k && kx < k, adjoint) {
+                            (false, _) => 0.0,
+                            (true, false) => taps[ky * k + kx],
+                            (true, true) => taps[(k - 1 - ky) * k + (k - 1 - kx)],
+                        }
+                    };
+                    for (a, &[g0, g1, g2]) in gm.iter().enumerate() {
+                        let row: [f32; 3] = std::array::from_fn(|j| {
+                            g0 * tap(0, j) + g1 * tap(1, j) + g2 * tap(2, j)
+                        });
+                        for (b, [h0, h1, h2]) in gm.iter().enumerate() {
+                            block[((a * S + b) * subs + s) * tos + to] =
+                                row[0] * h0 + row[1] * h1 + row[2] * h2;
+                        }
                     }
                 }
             }
             block
         })
         .collect();
-    let mut u = vec![0f32; POINTS * tos * froms];
-    u.par_chunks_mut(tos * froms)
+    let (rows, panels) = (subs * froms, panelled(tos) / ROWS);
+    let mut u = vec![0f32; S * S * panels * rows * ROWS];
+    u.par_chunks_mut(rows * ROWS)
         .enumerate()
-        .for_each(|(p, up)| {
+        .for_each(|(pp, panel)| {
+            let (p, first) = (pp / panels, pp % panels * ROWS);
+            let width = ROWS.min(tos - first);
             for (from, block) in blocks.iter().enumerate() {
-                up[from * tos..][..tos].copy_from_slice(&block[p * tos..][..tos]);
+                for s in 0..subs {
+                    panel[(s * froms + from) * ROWS..][..width]
+                        .copy_from_slice(&block[(p * subs + s) * tos + first..][..width]);
+                }
             }
         });
     u
@@ -154,15 +208,7 @@ impl<'a> Tiles<'a> {
         let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
         let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
         // SEGMENT more at the end: a block's segment of the last row may run past the plane's end.
-        let mut padded = vec![0f32; g.batch * g.cin * hp * wp + SEGMENT];
-        padded
-            .par_chunks_mut(hp * wp)
-            .zip(x.par_chunks(g.h * g.w))
-            .for_each(|(dst, src)| {
-                for (y, line) in src.chunks(g.w).enumerate() {
-                    dst[(y + 1) * wp + 1..][..g.w].copy_from_slice(line);
-                }
-            });
+        let padded = pad_planes(x, g.batch * g.cin, [g.h, g.w], [hp, wp], 1, SEGMENT);
         Tiles {
             g,
             padded,
@@ -194,51 +240,89 @@ impl<'a> Tiles<'a> {
     fn inputs(&self, b: usize, v: &mut [f32]) {
         let (n, ty, tx0, count) = self.block(b);
         let (plane, cin) = (self.hp * self.wp, self.g.cin);
-        let mut d = [[[0f32; LANES]; SIDE]; SIDE];
-        let mut half = [[[0f32; LANES]; SIDE]; SIDE];
         for ci in 0..cin {
             let at = (n * cin + ci) * plane + ty * TILE * self.wp + tx0 * TILE;
-            for (r, row) in d.iter_mut().enumerate() {
-                // Tile t's patch row r is segment[4t..4t + 6]: one read at a fixed stride.
-                let segment: &[f32; SEGMENT] = self.padded[at + r * self.wp..][..SEGMENT]
-                    .try_into()
-                    .expect("a segment");
-                for (c, cell) in row.iter_mut().enumerate() {
-                    for (t, v) in cell.iter_mut().enumerate() {
-                        *v = segment[TILE * t + c];
-                    }
-                }
-            }
+            let mut d = gather::<TILE, SIDE>(&self.padded[at..], self.wp);
             // Tiles past `count` read whatever follows the run.
             if count < LANES {
                 for cell in d.iter_mut().flatten() {
                     cell[count..].fill(0.0);
                 }
             }
-            // B^T d: down each column.
-            for c in 0..SIDE {
-                for l in 0..LANES {
-                    let o = input_rows([0, 1, 2, 3, 4, 5].map(|r| d[r][c][l]));
-                    for (a, v) in o.into_iter().enumerate() {
-                        half[a][c][l] = v;
-                    }
-                }
-            }
-            // (B^T d) B: along each row, into V.
-            for (a, row) in half.iter().enumerate() {
-                let mut out = [[0f32; LANES]; SIDE];
-                for l in 0..LANES {
-                    let o = input_rows([0, 1, 2, 3, 4, 5].map(|c| row[c][l]));
-                    for (bb, v) in o.into_iter().enumerate() {
-                        out[bb][l] = v;
-                    }
-                }
-                for (bb, lanes) in out.iter().enumerate() {
-                    v[((a * SIDE + bb) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
-                }
+            let t = transform(&d, input_rows);
+            for (p, lanes) in t.iter().flatten().enumerate() {
+                v[(p * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
             }
         }
     }
+}
+
+/// `x`'s `planes` planes of side `[h, w]` copied into planes of side `[hp, wp]` at row and column
+/// `pad`, zero elsewhere, with `extra` zeros after the last plane.
+fn pad_planes(
+    x: &[f32],
+    planes: usize,
+    [h, w]: [usize; 2],
+    [hp, wp]: [usize; 2],
+    pad: usize,
+    extra: usize,
+) -> Vec<f32> {
+    assert!(h + pad <= hp && w + pad <= wp && x.len() == planes * h * w);
+    let mut padded = vec![0f32; planes * hp * wp + extra];
+    padded
+        .par_chunks_mut(hp * wp)
+        .zip(x.par_chunks(h * w))
+        .for_each(|(dst, src)| {
+            for (y, line) in src.chunks(w).enumerate() {
+                dst[(y + pad) * wp + pad..][..w].copy_from_slice(line);
+            }
+        });
+    padded
+}
+
+/// The S x S patches of [`LANES`] tiles T apart along a row, from `src` (rows `stride` apart):
+/// `d[r][c][t] = src[r * stride + T * t + c]`.
+#[inline(always)]
+fn gather<const T: usize, const S: usize>(src: &[f32], stride: usize) -> [[[f32; LANES]; S]; S] {
+    let mut d = [[[0f32; LANES]; S]; S];
+    let span = T * (LANES - 1) + S;
+    for (r, row) in d.iter_mut().enumerate() {
+        // One read at a fixed stride: tile t's patch row r is segment[T t..T t + S].
+        let segment = &src[r * stride..][..span];
+        for (c, cell) in row.iter_mut().enumerate() {
+            for (t, v) in cell.iter_mut().enumerate() {
+                *v = segment[T * t + c];
+            }
+        }
+    }
+    d
+}
+
+/// `R d R^T` lane by lane, where `rows(z) = R z` (S' x S): down each column, then along each row.
+#[inline(always)]
+fn transform<const S: usize, const O: usize>(
+    d: &[[[f32; LANES]; S]; S],
+    rows: impl Fn([f32; S]) -> [f32; O],
+) -> [[[f32; LANES]; O]; O] {
+    let mut half = [[[0f32; LANES]; S]; O];
+    for c in 0..S {
+        for l in 0..LANES {
+            let o = rows(std::array::from_fn(|r| d[r][c][l]));
+            for (a, v) in o.into_iter().enumerate() {
+                half[a][c][l] = v;
+            }
+        }
+    }
+    let mut out = [[[0f32; LANES]; O]; O];
+    for (a, row) in half.iter().enumerate() {
+        for l in 0..LANES {
+            let o = rows(std::array::from_fn(|c| row[c][l]));
+            for (b, v) in o.into_iter().enumerate() {
+                out[a][b][l] = v;
+            }
+        }
+    }
+    out
 }
 
 /// What every block of one forward call reads and writes.
@@ -263,9 +347,11 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
             epilogue,
         };
         (0..tiles.blocks()).into_par_iter().for_each(|b| {
-            with_scratch(POINTS * g.cin * LANES, POINTS * g.cout * LANES, |v, m| {
-                block(path, &job, b, v, m)
-            })
+            with_scratch(
+                POINTS * g.cin * LANES,
+                POINTS * panelled(g.cout) * LANES,
+                |v, m| block(path, &job, b, v, m),
+            )
         });
     };
     // SAFETY: the tiles cover every output position, and `block` writes each one of its tiles.
@@ -275,78 +361,108 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
 simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => block_with);
 
 /// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
-// The transforms index several arrays by the same point coordinates.
-#[allow(clippy::needless_range_loop)]
 #[inline(always)]
 fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
     let g = job.tiles.g;
     let (n, ty, tx0, count) = job.tiles.block(b);
-    let (cin, cout) = (g.cin, g.cout);
+    let (cin, cout, cp) = (g.cin, g.cout, panelled(g.cout));
     job.tiles.inputs(b, v);
     // The 36 products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
     for p in 0..POINTS {
-        let up = &job.u[p * cin * cout..][..cin * cout];
-        let vp = &v[p * cin * LANES..][..cin * LANES];
-        let mp = &mut m[p * cout * LANES..][..cout * LANES];
-        let mut co = 0;
-        while co < cout {
-            let out = &mut mp[co * LANES..];
-            match cout - co {
-                r if r >= ROWS => F::product::<ROWS>(up, co, cout, vp, out),
-                5 => F::product::<5>(up, co, cout, vp, out),
-                4 => F::product::<4>(up, co, cout, vp, out),
-                3 => F::product::<3>(up, co, cout, vp, out),
-                2 => F::product::<2>(up, co, cout, vp, out),
-                _ => F::product::<1>(up, co, cout, vp, out),
-            }
-            co += ROWS;
-        }
-    }
-    // Output transform, A^T M A, with the epilogue, into the output planes.
-    let (oh, ow) = (g.oh, g.ow);
-    let mut half = [[[0f32; LANES]; SIDE]; TILE];
-    for co in 0..cout {
-        let point = |p: usize| &m[(p * cout + co) * LANES..][..LANES];
-        // A^T M: down each column.
-        for bb in 0..SIDE {
-            let col: [&[f32]; SIDE] = [0, 1, 2, 3, 4, 5].map(|a| point(a * SIDE + bb));
-            for l in 0..LANES {
-                let o = output_rows(col.map(|z| z[l]));
-                for (i, v) in o.into_iter().enumerate() {
-                    half[i][bb][l] = v;
-                }
-            }
-        }
-        let (k, shift, relu) = match job.epilogue {
-            Some(ep) => (ep.scale.map_or(1.0, |s| s[co]), ep.shift[co], ep.relu),
-            None => (1.0, 0.0, false),
+        let sources = Sources {
+            v: &v[p * cin * LANES..][..cin * LANES],
+            starts: &[0],
+            depth: cin,
+            stride: LANES,
         };
-        for (i, row) in half.iter().enumerate() {
-            let oy = ty * TILE + i;
-            if oy >= oh {
-                continue;
+        let up = &job.u[p * cin * cp..][..cin * cp];
+        products::<F>(up, sources, &mut m[p * cp * LANES..][..cp * LANES]);
+    }
+    let place = Place {
+        out: job.out,
+        epilogue: job.epilogue,
+        image: n,
+        cout,
+        sides: [g.oh, g.ow],
+        tile: [ty, tx0],
+        count,
+    };
+    place.tiles::<TILE, SIDE>(|co, p| &m[(p * cp + co) * LANES..][..LANES], output_rows);
+}
+
+/// One point's products for every output channel: `m[co][tile]` (panels x ROWS x LANES) from `u`
+/// (panels of rows x [`ROWS`], [`transform_weights`]).
+#[inline(always)]
+fn products<F: Product>(u: &[f32], v: Sources, m: &mut [f32]) {
+    let panels = m.len() / (ROWS * LANES);
+    let panel = u.len() / panels;
+    for (up, out) in u.chunks_exact(panel).zip(m.chunks_exact_mut(ROWS * LANES)) {
+        F::product(up, v, out);
+    }
+}
+
+/// `c` output channels rounded up to whole panels of [`ROWS`].
+fn panelled(c: usize) -> usize {
+    c.next_multiple_of(ROWS)
+}
+
+/// Where a run of up to [`LANES`] output tiles goes: image, output channels and sides, the tile row
+/// and first tile column, and how many tiles of the run are inside the output.
+struct Place<'a> {
+    out: SharedOut,
+    epilogue: Option<Epilogue<'a>>,
+    image: usize,
+    cout: usize,
+    sides: [usize; 2],
+    tile: [usize; 2],
+    count: usize,
+}
+
+impl Place<'_> {
+    /// The output transform `A^T M A` (`rows(z) = A^T z`) of each channel's T x T tiles, from their
+    /// S x S points (`point(co, p)`: the LANES tiles' values of point p), with the epilogue, written
+    /// into the output rows and columns inside it.
+    #[inline(always)]
+    fn tiles<'m, const T: usize, const S: usize>(
+        &self,
+        point: impl Fn(usize, usize) -> &'m [f32],
+        rows: impl Fn([f32; S]) -> [f32; T],
+    ) {
+        let [oh, ow] = self.sides;
+        let [ty, tx0] = self.tile;
+        for co in 0..self.cout {
+            let mut m = [[[0f32; LANES]; S]; S];
+            for (p, lanes) in m.iter_mut().flatten().enumerate() {
+                lanes.copy_from_slice(point(co, p));
             }
-            // (A^T M) A: along the row.
-            let mut y = [[0f32; LANES]; TILE];
-            for l in 0..LANES {
-                let o = output_rows([0, 1, 2, 3, 4, 5].map(|bb| row[bb][l]));
-                for (j, v) in o.into_iter().enumerate() {
-                    let t = v * k + shift;
-                    y[j][l] = if relu { t.max(0.0) } else { t };
+            let y = transform(&m, &rows);
+            let (k, shift, relu) = match self.epilogue {
+                Some(ep) => (ep.scale.map_or(1.0, |s| s[co]), ep.shift[co], ep.relu),
+                None => (1.0, 0.0, false),
+            };
+            let width = (ow - tx0 * T).min(T * self.count);
+            for (i, row) in y.iter().enumerate() {
+                let oy = ty * T + i;
+                if oy >= oh {
+                    continue;
                 }
-            }
-            let at = ((n * cout + co) * oh + oy) * ow + tx0 * TILE;
-            let width = (ow - tx0 * TILE).min(TILE * count);
-            // The run of the output row, interleaved at a fixed stride, then written.
-            let mut line = [0f32; TILE * LANES];
-            for (j, lanes) in y.iter().enumerate() {
-                for (t, &v) in lanes.iter().enumerate() {
-                    line[TILE * t + j] = v;
+                // The run of the output row, interleaved at a fixed stride, then written.
+                let mut line = [[0f32; T]; LANES];
+                for (j, lanes) in row.iter().enumerate() {
+                    for (t, &v) in lanes.iter().enumerate() {
+                        let v = v * k + shift;
+                        line[t][j] = if relu { v.max(0.0) } else { v };
+                    }
                 }
+                let at = ((self.image * self.cout + co) * oh + oy) * ow + tx0 * T;
+                // SAFETY: these positions of row oy of channel co of this image belong to this run
+                // alone, and are inside the output (`copy_from` checks).
+                unsafe {
+                    self.out
+                        .part(at, width)
+                        .copy_from(&line.as_flattened()[..width])
+                };
             }
-            // SAFETY: these positions of row oy of channel co of image n belong to this block alone,
-            // and are inside the output (`copy_from` checks).
-            unsafe { job.out.part(at, width).copy_from(&line[..width]) };
         }
     }
 }
@@ -375,68 +491,93 @@ fn output_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; TILE] {
     ]
 }
 
-/// The product kernel of a path: `out[r][tile] = sum over ci of u[ci][co + r] v[ci][tile]` for R output
-/// channels from `co` (u: cin x cout, v: cin x LANES, out: R x LANES), the accumulators in registers.
+/// The product kernel of a path: `out[r][tile] = sum over (s, ci) of u[s * depth + ci][r]
+/// v[starts[s] + ci * stride + tile]` for one panel of [`ROWS`] output channels (u: rows x ROWS, out:
+/// ROWS x LANES), the accumulators in registers. The F(4x4, 3x3) blocks have one source of `cin` rows
+/// `LANES` apart; [`large`] sums the sub-kernels' sources, each a window of its transformed tile rows.
 trait Product {
-    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]);
+    fn product(u: &[f32], v: Sources, out: &mut [f32]);
+}
+
+/// Where a product's right-hand rows are: row `s * depth + ci` is `v[starts[s] + ci * stride..]`.
+#[derive(Clone, Copy)]
+struct Sources<'a> {
+    v: &'a [f32],
+    starts: &'a [usize],
+    depth: usize,
+    stride: usize,
+}
+
+impl Sources<'_> {
+    /// Panics unless every row, and the panel's rows, are in bounds.
+    #[inline(always)]
+    fn check(&self, u: &[f32], out: &[f32]) {
+        let rows = self.starts.len() * self.depth;
+        assert!(rows > 0 && u.len() == rows * ROWS && out.len() >= ROWS * LANES);
+        let last = (self.depth - 1) * self.stride + LANES;
+        assert!(self.starts.iter().all(|&s| s + last <= self.v.len()));
+    }
 }
 
 impl Product for Separate {
     #[inline(always)]
-    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]) {
-        let mut acc = [[0f32; LANES]; R];
-        for (ci, vr) in v.chunks_exact(LANES).enumerate() {
-            let ur: &[f32; R] = u[ci * cout + co..][..R].try_into().expect("R weights");
-            for r in 0..R {
-                for l in 0..LANES {
-                    acc[r][l] += ur[r] * vr[l];
+    fn product(u: &[f32], v: Sources, out: &mut [f32]) {
+        v.check(u, out);
+        let mut acc = [[0f32; LANES]; ROWS];
+        let mut weights = u.chunks_exact(ROWS);
+        for &start in v.starts {
+            for ci in 0..v.depth {
+                let vr = &v.v[start + ci * v.stride..][..LANES];
+                let ur = weights.next().expect("a row of weights a row of v");
+                for r in 0..ROWS {
+                    for l in 0..LANES {
+                        acc[r][l] += ur[r] * vr[l];
+                    }
                 }
             }
         }
-        for (r, lanes) in acc.iter().enumerate() {
-            out[r * LANES..][..LANES].copy_from_slice(lanes);
-        }
+        out[..ROWS * LANES].copy_from_slice(acc.as_flattened());
     }
 }
 
 impl Product for Fused {
     #[inline(always)]
-    fn product<const R: usize>(u: &[f32], co: usize, cout: usize, v: &[f32], out: &mut [f32]) {
+    fn product(u: &[f32], v: Sources, out: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers, on a
         // CPU that has AVX2 and FMA.
         unsafe {
-            product_fma::<R>(u, co, cout, v, out)
+            product_fma(u, v, out)
         }
         #[cfg(not(target_arch = "x86_64"))]
-        Separate::product::<R>(u, co, cout, v, out)
+        Separate::product(u, v, out)
     }
 }
 
-/// [`Product`] in AVX2 and FMA: two 8-wide accumulators a row, one broadcast weight each.
+/// [`Product`] in AVX2 and FMA: two 8-wide accumulators a row, one broadcast weight each, the panel
+/// read in order.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn product_fma<const R: usize>(
-    u: &[f32],
-    co: usize,
-    cout: usize,
-    v: &[f32],
-    out: &mut [f32],
-) {
+unsafe fn product_fma(u: &[f32], v: Sources, out: &mut [f32]) {
     use std::arch::x86_64::*;
-    let cin = v.len() / LANES;
-    assert!(cin > 0 && u.len() >= (cin - 1) * cout + co + R && out.len() >= R * LANES);
-    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    v.check(u, out);
+    let mut acc = [[_mm256_setzero_ps(); 2]; ROWS];
     // SAFETY: every index is in bounds (checked above).
     unsafe {
-        let (up, vp) = (u.as_ptr().add(co), v.as_ptr());
-        for ci in 0..cin {
-            let v0 = _mm256_loadu_ps(vp.add(ci * LANES));
-            let v1 = _mm256_loadu_ps(vp.add(ci * LANES + 8));
-            for (r, a) in acc.iter_mut().enumerate() {
-                let s = _mm256_broadcast_ss(&*up.add(ci * cout + r));
-                a[0] = _mm256_fmadd_ps(s, v0, a[0]);
-                a[1] = _mm256_fmadd_ps(s, v1, a[1]);
+        let mut up = u.as_ptr();
+        for &start in v.starts {
+            let mut vp = v.v.as_ptr().add(start);
+            for _ in 0..v.depth {
+                let v0 = _mm256_loadu_ps(vp);
+                let v1 = _mm256_loadu_ps(vp.add(8));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let s = _mm256_broadcast_ss(&*up.add(r));
+                    a[0] = _mm256_fmadd_ps(s, v0, a[0]);
+                    a[1] = _mm256_fmadd_ps(s, v1, a[1]);
+                }
+                // Past the last row this points beyond the slice, unread.
+                vp = vp.wrapping_add(v.stride);
+                up = up.wrapping_add(ROWS);
             }
         }
         let op = out.as_mut_ptr();
