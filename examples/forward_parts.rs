@@ -1,6 +1,6 @@
 //! Where a batch-1 forward pass (inference) goes, op by op, for any architecture at its benchmark
-//! size: `cargo run --release --example forward_parts -- grconvnet [channel size]`. Prints the median
-//! of 20 passes and the kernels' own timers over 20 more.
+//! size: `cargo run --release --example forward_parts -- grconvnet [channel size] [batch]` (batch 1 by
+//! default). Prints the median of 20 passes and the kernels' own timers over 20 more.
 
 use candle_core::{Device, Tensor};
 use cfra::model::{Arch, Variant};
@@ -18,6 +18,7 @@ fn main() -> anyhow::Result<()> {
         .parse()
         .map_err(anyhow::Error::msg)?;
     let channel_size = args.next().map_or(Ok(32), |s| s.parse())?;
+    let batch = args.next().map_or(Ok(1), |s| s.parse())?;
     let settings = TrainSettings {
         arch,
         input_size: cfra::model::ggcnn::authors_input_size(arch),
@@ -29,12 +30,12 @@ fn main() -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)?;
     let (net, _) = spec.build(0, &Device::Cpu)?;
     let s = net.input_size();
-    let x = Tensor::randn(0f32, 1., (1, 3, s, s), &Device::Cpu)?;
+    let x = Tensor::randn(0f32, 1., (batch, 3, s, s), &Device::Cpu)?;
     let runs = 20;
     let median = cfra::bench::median_ms(runs, || {
         net.infer_maps(&x).unwrap();
     });
-    println!("{} at {s}: median {median:.1} ms a pass", arch.title());
+    println!("{} at {s}, batch {batch}: median {median:.1} ms a pass", arch.title());
     print!(
         "{}",
         cfra::model::kernels::profile::measure(runs, || {
