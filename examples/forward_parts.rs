@@ -35,7 +35,10 @@ fn main() -> anyhow::Result<()> {
     let median = cfra::bench::median_ms(runs, || {
         net.infer_maps(&x).unwrap();
     });
-    println!("{} at {s}, batch {batch}: median {median:.1} ms a pass", arch.title());
+    println!(
+        "{} at {s}, batch {batch}: median {median:.1} ms a pass",
+        arch.title()
+    );
     print!(
         "{}",
         cfra::model::kernels::profile::measure(runs, || {

@@ -15,7 +15,10 @@
 //! whose inner loops run over contiguous output rows (planes in parallel). Dense convolutions take the
 //! images in turn and the im2col tiles of an image in parallel (cache-sized, a multiple of the threads
 //! in number, in per-thread scratch buffers), each with a sequential GEMM; 1x1 convolutions use the
-//! GEMM's own parallelism. Outputs that the GEMMs write in full are not zeroed first. Every reduction runs
+//! GEMM's own parallelism. Stride-1 layers of 16 channels or more with a 3x3 kernel (padding 1) or a
+//! square one of 5x5 and up go to [`winograd`] instead (forward and input gradient; their weight
+//! gradient stays here). Outputs that
+//! the GEMMs write in full are not zeroed first. Every reduction runs
 //! in a fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
 //! equal to straight ones).
 
