@@ -862,6 +862,15 @@ impl SharedOut {
         }
     }
 
+    /// Writes zeros to all its elements.
+    ///
+    /// # Safety
+    /// No other thread may touch them meanwhile.
+    unsafe fn zero(self) {
+        // SAFETY: in bounds (its own elements).
+        unsafe { std::ptr::write_bytes(self.ptr, 0, self.len) };
+    }
+
     /// Writes `values` to the elements `at`, `at + step`, `at + 2 step`, ...
     ///
     /// # Safety

@@ -258,7 +258,8 @@ impl<'a> Tiles<'a> {
 }
 
 /// `x`'s `planes` planes of side `[h, w]` copied into planes of side `[hp, wp]` at row and column
-/// `pad`, zero elsewhere, with `extra` zeros after the last plane.
+/// `pad`, zero elsewhere, with `extra` zeros after the last plane: each element written once (zeroing
+/// the buffer first was a pass over it as long as the copy's, for every layer).
 fn pad_planes(
     x: &[f32],
     planes: usize,
@@ -268,16 +269,28 @@ fn pad_planes(
     extra: usize,
 ) -> Vec<f32> {
     assert!(h + pad <= hp && w + pad <= wp && x.len() == planes * h * w);
-    let mut padded = vec![0f32; planes * hp * wp + extra];
-    padded
-        .par_chunks_mut(hp * wp)
-        .zip(x.par_chunks(h * w))
-        .for_each(|(dst, src)| {
-            for (y, line) in src.chunks(w).enumerate() {
-                dst[(y + pad) * wp + pad..][..w].copy_from_slice(line);
+    let plane = hp * wp;
+    let fill = |out: SharedOut| {
+        (0..planes).into_par_iter().for_each(|p| {
+            let dst = out.part(p * plane, plane);
+            // SAFETY: plane p's elements belong to this task alone; every one is written once:
+            // the rows above and below, each row's margins, its values.
+            unsafe {
+                dst.part(0, pad * wp).zero();
+                for (y, line) in x[p * h * w..][..h * w].chunks(w).enumerate() {
+                    let row = dst.part((y + pad) * wp, wp);
+                    row.part(0, pad).zero();
+                    row.part(pad, w).copy_from(line);
+                    row.part(pad + w, wp - pad - w).zero();
+                }
+                dst.part((h + pad) * wp, (hp - h - pad) * wp).zero();
             }
         });
-    padded
+        // SAFETY: past the planes, no task writes.
+        unsafe { out.part(planes * plane, extra).zero() };
+    };
+    // SAFETY: `fill` writes every element (above).
+    unsafe { filled(planes * plane + extra, false, fill) }
 }
 
 /// The S x S patches of [`LANES`] tiles T apart along a row, from `src` (rows `stride` apart):

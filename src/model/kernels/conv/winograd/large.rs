@@ -147,18 +147,20 @@ impl<'a> Grid<'a> {
         let (hp, wp) = (TILE * self.patch_rows + 2, TILE * self.patch_cols + 2);
         let padded = pad_planes(x, g.cin, [g.h, g.w], [hp, wp], g.pad, 0);
         let row = POINTS * g.cin * self.patch_cols;
-        let mut v = vec![0f32; self.patch_rows * row];
-        v.par_chunks_mut(row).enumerate().for_each(|(ty, vr)| {
-            let rows = PatchRow {
-                grid: self,
-                padded: &padded,
-                wp,
-                plane: hp * wp,
-                ty,
-            };
-            patch_row(path, &rows, vr);
-        });
-        v
+        let fill = |v: SharedOut| {
+            (0..self.patch_rows).into_par_iter().for_each(|ty| {
+                let rows = PatchRow {
+                    grid: self,
+                    padded: &padded,
+                    wp,
+                    plane: hp * wp,
+                    ty,
+                };
+                patch_row(path, &rows, v.part(ty * row, row));
+            });
+        };
+        // SAFETY: `patch_row` writes all of its row (every point, channel and column).
+        unsafe { filled(self.patch_rows * row, false, fill) }
     }
 }
 
@@ -171,13 +173,13 @@ struct PatchRow<'a> {
     ty: usize,
 }
 
-simd::per_path!(fn patch_row(rows: &PatchRow, vr: &mut [f32]) => patch_row_with);
+simd::per_path!(fn patch_row(rows: &PatchRow, vr: SharedOut) => patch_row_with);
 
-/// The transformed patches of one patch row, `vr[point][ci][patch column]`. Plain arithmetic: `F` only
+/// The transformed patches of one patch row, `vr[point][ci][patch column]`, every element written. Plain arithmetic: `F` only
 /// marks the path, whose wrapper compiles it with that path's instructions (`simd::per_path`).
 #[allow(clippy::extra_unused_type_parameters)]
 #[inline(always)]
-fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: &mut [f32]) {
+fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: SharedOut) {
     let (cin, cols) = (rows.grid.g.cin, rows.grid.patch_cols);
     for ci in 0..cin {
         for c in (0..cols).step_by(LANES) {
@@ -185,7 +187,8 @@ fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: &mut [f32]) {
             let d = gather::<TILE, SIDE>(&rows.padded[at..], rows.wp);
             let t = transform(&d, input_rows);
             for (p, lanes) in t.iter().flatten().enumerate() {
-                vr[(p * cin + ci) * cols + c..][..LANES].copy_from_slice(lanes);
+                // SAFETY: row `ty` of V is this task's alone.
+                unsafe { vr.part((p * cin + ci) * cols + c, LANES).copy_from(lanes) };
             }
         }
     }
