@@ -63,21 +63,17 @@ fn output_and_grads(
 fn compare(f: &dyn Fn(Ctx) -> Tensor, vars: &[&Var], what: &str) {
     let (ya, ga) = output_and_grads(f, FAST, vars, 99);
     let (yb, gb) = output_and_grads(f, CANDLE, vars, 99);
-    let scale = |t: &Tensor| {
-        1.0 + t
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    };
-    let d = max_diff(&ya, &yb);
-    // Relative to the outputs' scale: a 9x9 layer over 16 channels sums 1,296 products.
-    assert!(d < 1e-4 * scale(&yb), "{what}: outputs differ by {d}");
+    assert!(max_diff(&ya, &yb) < 1e-4, "{what}: outputs differ");
     for (i, (a, b)) in ga.iter().zip(&gb).enumerate() {
+        let scale = 1.0
+            + b.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
         let d = max_diff(a, b);
-        assert!(d < 1e-4 * scale(b), "{what}: gradient {i} differs by {d}");
+        assert!(d < 1e-4 * scale, "{what}: gradient {i} differs by {d}");
     }
 }
 
@@ -269,19 +265,23 @@ fn winograd_layers_match_candle_on_every_path() {
 
 #[test]
 fn transposed_convolution_matches_candle() {
-    for (i, &(cin, cout, k, stride, pad, h)) in [
-        (4, 3, 4, 2, 1, 5),
-        (3, 2, 3, 1, 1, 6),
-        (2, 3, 4, 2, 1, 7),
-        (3, 4, 9, 1, 4, 16),
-        // 16 channels and more: the Winograd sub-kernel path (forward and input gradient).
-        (16, 17, 9, 1, 4, 11),
+    // (cin, cout, k, stride, pad, h, the weights' amplitude)
+    for (i, &(cin, cout, k, stride, pad, h, amplitude)) in [
+        (4, 3, 4, 2, 1, 5, 1.0),
+        (3, 2, 3, 1, 1, 6, 1.0),
+        (2, 3, 4, 2, 1, 7, 1.0),
+        (3, 4, 9, 1, 4, 16, 1.0),
+        // 16 channels and more: the Winograd sub-kernel path (forward and input gradient). Smaller
+        // weights keep its outputs, sums of 1,296 products, at the scale the other cases' bound is for.
+        (16, 17, 9, 1, 4, 11, 1.0 / 16.0),
     ]
     .iter()
     .enumerate()
     {
         let x = var(&[2, cin, h, h], 10 + i as u64);
-        let wt = var(&[cin, cout, k, k], 20 + i as u64);
+        let wt =
+            Var::from_tensor(&(random(&[cin, cout, k, k], 20 + i as u64) * amplitude).unwrap())
+                .unwrap();
         let cfg = ConvTranspose2dConfig {
             padding: pad,
             stride,

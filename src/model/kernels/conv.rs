@@ -17,8 +17,7 @@
 //! in number, in per-thread scratch buffers), each with a sequential GEMM; 1x1 convolutions use the
 //! GEMM's own parallelism. Stride-1 layers of 16 channels or more with a 3x3 kernel (padding 1) or a
 //! square one of 5x5 and up go to [`winograd`] instead (forward and input gradient; their weight
-//! gradient stays here). Outputs that
-//! the GEMMs write in full are not zeroed first. Every reduction runs
+//! gradient stays here). Outputs that the GEMMs write in full are not zeroed first. Every reduction runs
 //! in a fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
 //! equal to straight ones).
 
@@ -733,6 +732,11 @@ pub struct Epilogue<'a> {
 }
 
 impl Epilogue<'_> {
+    /// Panics unless it has a map for each of `channels` channels.
+    pub fn check(&self, channels: usize) {
+        assert!(self.shift.len() == channels && self.scale.is_none_or(|s| s.len() == channels));
+    }
+
     /// Applies the map of channel `c` to `values`.
     pub fn apply(&self, c: usize, values: &mut [f32]) {
         let (k, b) = (self.scale.map_or(1.0, |s| s[c]), self.shift[c]);
@@ -755,7 +759,7 @@ impl Epilogue<'_> {
 /// separate pass); 1x1 and depthwise convolutions get a pass of their own.
 pub fn forward_with(g: &ConvGeom, x: &[f32], w: &[f32], epilogue: Option<Epilogue>) -> Vec<f32> {
     if let Some(ep) = epilogue {
-        assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
+        ep.check(g.cout);
     }
     if g.depthwise() {
         let mut y = vec![0f32; g.output_len()];
@@ -924,7 +928,7 @@ pub fn input_grad_with(
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
     if let Some(ep) = epilogue {
-        assert!(ep.shift.len() == g.cin && ep.scale.is_none_or(|s| s.len() == g.cin));
+        ep.check(g.cin);
     }
     if g.depthwise() {
         let mut dx = vec![0f32; g.input_len()];

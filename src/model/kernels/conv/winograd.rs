@@ -49,9 +49,8 @@ const G: [[f32; 3]; SIDE] = [
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 
-/// Whether `g` is a layer this module computes: 3x3 with padding 1 and 16 channels or more in and out
-/// (F(4x4, 3x3)), or a larger square kernel with 16 output channels or more ([`large`]); stride 1, no
-/// dilation or groups.
+/// Whether `g` is a layer this module computes: 16 channels or more in and out, stride 1, no dilation
+/// or groups, and a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up ([`large`]).
 pub fn applies(g: &ConvGeom) -> bool {
     small(g) || large::applies(g)
 }
@@ -128,9 +127,9 @@ pub fn input_grad(
 /// `G k G^T` of every 3x3 sub-kernel of every (output, input) channel pair of `w` (the layout of
 /// `g`'s weights), as `U[point][panel][sub-kernel * froms + from][to % ROWS]` of the layer computed,
 /// mapping `froms` channels to `tos` (panels of [`ROWS`] of them, zero past the last: the product
-/// kernel reads each panel in order); `adjoint`: of the flipped taps, for the layer from g's output channels to its
-/// input ones. A kh x kh kernel is cut into ceil(kh / 3)^2 sub-kernels (row-major), zero past its
-/// edge; a 3x3 kernel is its own one. The computed layer's input channels in parallel (a batch-1 pass
+/// kernel reads each panel in order); `adjoint`: of the flipped taps, for the layer from g's output
+/// channels to its input ones. A kh x kh kernel is cut into ceil(kh / 3)^2 sub-kernels (row-major),
+/// zero past its edge; a 3x3 kernel is its own one. The computed layer's input channels in parallel (a batch-1 pass
 /// spent 4% of its time here on one thread), each into a block that stays in the cache, then placed.
 fn transform_weights<const S: usize>(
     w: &[f32],
@@ -349,7 +348,7 @@ struct Job<'a> {
 
 fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue>) -> Vec<f32> {
     if let Some(ep) = epilogue {
-        assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
+        ep.check(g.cout);
     }
     let tiles = Tiles::of(g, x);
     let fill = |out: SharedOut| {

@@ -75,7 +75,7 @@ pub(super) fn run(
 ) -> Vec<f32> {
     assert!(applies(g) && x.len() == g.input_len() && w.len() == g.weight_len());
     if let Some(ep) = epilogue {
-        assert!(ep.shift.len() == g.cout && ep.scale.is_none_or(|s| s.len() == g.cout));
+        ep.check(g.cout);
     }
     let weights = if adjoint {
         ConvGeom {
