@@ -129,65 +129,72 @@ pub fn input_grad(
 /// mapping `froms` channels to `tos` (panels of [`ROWS`] of them, zero past the last: the product
 /// kernel reads each panel in order); `adjoint`: of the flipped taps, for the layer from g's output
 /// channels to its input ones. A kh x kh kernel is cut into ceil(kh / 3)^2 sub-kernels (row-major),
-/// zero past its edge; a 3x3 kernel is its own one. The computed layer's input channels in parallel (a batch-1 pass
-/// spent 4% of its time here on one thread), each into a block that stays in the cache, then placed.
+/// zero past its edge; a 3x3 kernel is its own one.
+///
+/// One task a (panel, sub-kernel), which owns a run of every point's U; within it, [`FROMS`] input
+/// channels at a time, the taps are gathered lane by lane in U's order and both halves of the
+/// transform run across the lanes (vectorised), each value written once. Done channel pair by channel
+/// pair, with a pass to place the panels, this was a fifth of a 64-channel layer's batch-1 time.
 fn transform_weights<const S: usize>(
     w: &[f32],
     g: &ConvGeom,
     adjoint: bool,
     gm: &[[f32; 3]; S],
 ) -> Vec<f32> {
+    /// Lanes of one step: FROMS input channels of a panel's ROWS output channels.
+    const FROMS: usize = 8;
+    const WIDTH: usize = FROMS * ROWS;
     let (cout, cin, k) = (g.cout, g.cin, g.kh);
     let (tos, froms) = if adjoint { (cin, cout) } else { (cout, cin) };
     let q = k.div_ceil(3);
     let subs = q * q;
-    let blocks: Vec<Vec<f32>> = (0..froms)
-        .into_par_iter()
-        .map(|from| {
-            let mut block = vec![0f32; S * S * subs * tos];
-            for to in 0..tos {
-                let (co, ci) = if adjoint { (from, to) } else { (to, from) };
-                let taps = &w[(co * cin + ci) * k * k..][..k * k];
-                for s in 0..subs {
-                    let (sy, sx) = (3 * (s / q), 3 * (s % q));
-                    // Tap (i, j) of sub-kernel s of the computed layer's kernel.
-                    let tap = |i: usize, j: usize| {
-                        let (ky, kx) = (sy + i, sx + j);
-                        match (ky < k && kx < k, adjoint) {
-                            (false, _) => 0.0,
-                            (true, false) => taps[ky * k + kx],
-                            (true, true) => taps[(k - 1 - ky) * k + (k - 1 - kx)],
-                        }
-                    };
-                    for (a, &[g0, g1, g2]) in gm.iter().enumerate() {
-                        let row: [f32; 3] = std::array::from_fn(|j| {
-                            g0 * tap(0, j) + g1 * tap(1, j) + g2 * tap(2, j)
-                        });
-                        for (b, [h0, h1, h2]) in gm.iter().enumerate() {
-                            block[((a * S + b) * subs + s) * tos + to] =
-                                row[0] * h0 + row[1] * h1 + row[2] * h2;
+    let (rows, panels) = (subs * froms, panelled(tos) / ROWS);
+    // One point's U.
+    let len = panels * rows * ROWS;
+    // Tap (i, j) of sub-kernel s for the pair (from, to) of the computed layer.
+    let tap = |s: usize, from: usize, to: usize, i: usize, j: usize| {
+        let (ky, kx) = (3 * (s / q) + i, 3 * (s % q) + j);
+        if to >= tos || ky >= k || kx >= k {
+            return 0.0;
+        }
+        let (co, ci, ky, kx) = match adjoint {
+            false => (to, from, ky, kx),
+            true => (from, to, k - 1 - ky, k - 1 - kx),
+        };
+        w[(co * cin + ci) * k * k + ky * k + kx]
+    };
+    let fill = |out: SharedOut| {
+        (0..panels * subs).into_par_iter().for_each(|task| {
+            let (panel, s) = (task / subs, task % subs);
+            for from0 in (0..froms).step_by(FROMS) {
+                let n = FROMS.min(froms - from0) * ROWS;
+                let mut t = [[[0f32; WIDTH]; 3]; 3];
+                for (i, row) in t.iter_mut().enumerate() {
+                    for (j, lanes) in row.iter_mut().enumerate() {
+                        for (e, v) in lanes[..n].iter_mut().enumerate() {
+                            *v = tap(s, from0 + e / ROWS, panel * ROWS + e % ROWS, i, j);
                         }
                     }
                 }
-            }
-            block
-        })
-        .collect();
-    let (rows, panels) = (subs * froms, panelled(tos) / ROWS);
-    let mut u = vec![0f32; S * S * panels * rows * ROWS];
-    u.par_chunks_mut(rows * ROWS)
-        .enumerate()
-        .for_each(|(pp, panel)| {
-            let (p, first) = (pp / panels, pp % panels * ROWS);
-            let width = ROWS.min(tos - first);
-            for (from, block) in blocks.iter().enumerate() {
-                for s in 0..subs {
-                    panel[(s * froms + from) * ROWS..][..width]
-                        .copy_from_slice(&block[(p * subs + s) * tos + first..][..width]);
+                let at = (panel * rows + s * froms + from0) * ROWS;
+                for (a, &[g0, g1, g2]) in gm.iter().enumerate() {
+                    // Row a of G k, column by column.
+                    let half: [[f32; WIDTH]; 3] = std::array::from_fn(|j| {
+                        std::array::from_fn(|e| g0 * t[0][j][e] + g1 * t[1][j][e] + g2 * t[2][j][e])
+                    });
+                    for (b, &[h0, h1, h2]) in gm.iter().enumerate() {
+                        let u: [f32; WIDTH] = std::array::from_fn(|e| {
+                            half[0][e] * h0 + half[1][e] * h1 + half[2][e] * h2
+                        });
+                        // SAFETY: this run of point (a, b)'s U belongs to this task and step alone.
+                        unsafe { out.part((a * S + b) * len + at, n).copy_from(&u[..n]) };
+                    }
                 }
             }
         });
-    u
+    };
+    // SAFETY: the tasks' runs (panel, sub-kernel, every input channel) cover each point's U.
+    unsafe { filled(S * S * len, false, fill) }
 }
 
 /// A layer's input, padded, and its tiles in blocks: runs of up to [`LANES`] tiles along one tile row.
