@@ -35,8 +35,6 @@ const POINTS: usize = SIDE * SIDE;
 const LANES: usize = 16;
 /// Output channels in the product kernel's registers at once.
 const ROWS: usize = 6;
-/// Inputs a block reads from a padded row: its tiles' patch rows, 4 apart and 6 wide.
-const SEGMENT: usize = TILE * LANES + 2;
 /// Lavin and Gray's G for F(4, 3).
 const G: [[f32; 3]; SIDE] = [
     [1.0 / 4.0, 0.0, 0.0],
@@ -151,28 +149,34 @@ fn transform_weights<const S: usize>(
     let (rows, panels) = (subs * froms, panelled(tos) / ROWS);
     // One point's U.
     let len = panels * rows * ROWS;
-    // Tap (i, j) of sub-kernel s for the pair (from, to) of the computed layer.
-    let tap = |s: usize, from: usize, to: usize, i: usize, j: usize| {
+    // Where tap (i, j) of sub-kernel s is in a channel pair's k x k taps (none past the edge).
+    let offset = |s: usize, i: usize, j: usize| {
         let (ky, kx) = (3 * (s / q) + i, 3 * (s % q) + j);
-        if to >= tos || ky >= k || kx >= k {
-            return 0.0;
-        }
-        let (co, ci, ky, kx) = match adjoint {
-            false => (to, from, ky, kx),
-            true => (from, to, k - 1 - ky, k - 1 - kx),
-        };
-        w[(co * cin + ci) * k * k + ky * k + kx]
+        (ky < k && kx < k).then(|| match adjoint {
+            false => ky * k + kx,
+            true => (k - 1 - ky) * k + (k - 1 - kx),
+        })
     };
     let fill = |out: SharedOut| {
         (0..panels * subs).into_par_iter().for_each(|task| {
             let (panel, s) = (task / subs, task % subs);
+            let offsets: [[Option<usize>; 3]; 3] =
+                std::array::from_fn(|i| std::array::from_fn(|j| offset(s, i, j)));
             for from0 in (0..froms).step_by(FROMS) {
                 let n = FROMS.min(froms - from0) * ROWS;
+                // t[i][j][lane]: tap (i, j) of sub-kernel s, lane (from, to % ROWS).
                 let mut t = [[[0f32; WIDTH]; 3]; 3];
-                for (i, row) in t.iter_mut().enumerate() {
-                    for (j, lanes) in row.iter_mut().enumerate() {
-                        for (e, v) in lanes[..n].iter_mut().enumerate() {
-                            *v = tap(s, from0 + e / ROWS, panel * ROWS + e % ROWS, i, j);
+                #[allow(clippy::needless_range_loop)] // lane e of all nine tap arrays at once
+                for e in 0..n {
+                    let (from, to) = (from0 + e / ROWS, panel * ROWS + e % ROWS);
+                    if to >= tos {
+                        continue;
+                    }
+                    let (co, ci) = if adjoint { (from, to) } else { (to, from) };
+                    let taps = &w[(co * cin + ci) * k * k..][..k * k];
+                    for (i, row) in offsets.iter().enumerate() {
+                        for (j, &o) in row.iter().enumerate() {
+                            t[i][j][e] = o.map_or(0.0, |o| taps[o]);
                         }
                     }
                 }
@@ -200,10 +204,8 @@ fn transform_weights<const S: usize>(
 /// A layer's input, padded, and its tiles in blocks: runs of up to [`LANES`] tiles along one tile row.
 struct Tiles<'a> {
     g: &'a ConvGeom,
-    /// The padded input, (batch, cin, hp, wp), and [`SEGMENT`] more.
-    padded: Vec<f32>,
-    hp: usize,
-    wp: usize,
+    /// The padded input, (batch, cin, hp, wp) in column phases.
+    padded: Phased<TILE>,
     tiles_y: usize,
     tiles_x: usize,
 }
@@ -213,13 +215,10 @@ impl<'a> Tiles<'a> {
     fn of(g: &'a ConvGeom, x: &[f32]) -> Self {
         let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
         let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
-        // SEGMENT more at the end: a block's segment of the last row may run past the plane's end.
-        let padded = pad_planes(x, g.batch * g.cin, [g.h, g.w], [hp, wp], 1, SEGMENT);
+        let padded = Phased::of(x, g.batch * g.cin, [g.h, g.w], [hp, wp], 1);
         Tiles {
             g,
             padded,
-            hp,
-            wp,
             tiles_y,
             tiles_x,
         }
@@ -245,10 +244,9 @@ impl<'a> Tiles<'a> {
     #[inline(always)]
     fn inputs(&self, b: usize, v: &mut [f32]) {
         let (n, ty, tx0, count) = self.block(b);
-        let (plane, cin) = (self.hp * self.wp, self.g.cin);
+        let cin = self.g.cin;
         for ci in 0..cin {
-            let at = (n * cin + ci) * plane + ty * TILE * self.wp + tx0 * TILE;
-            let mut d = gather::<TILE, SIDE>(&self.padded[at..], self.wp);
+            let mut d = self.padded.patches::<SIDE>(n * cin + ci, ty * TILE, tx0);
             // Tiles past `count` read whatever follows the run.
             if count < LANES {
                 for cell in d.iter_mut().flatten() {
@@ -263,58 +261,96 @@ impl<'a> Tiles<'a> {
     }
 }
 
-/// `x`'s `planes` planes of side `[h, w]` copied into planes of side `[hp, wp]` at row and column
-/// `pad`, zero elsewhere, with `extra` zeros after the last plane: each element written once (zeroing
-/// the buffer first was a pass over it as long as the copy's, for every layer).
-fn pad_planes(
-    x: &[f32],
-    planes: usize,
-    [h, w]: [usize; 2],
-    [hp, wp]: [usize; 2],
-    pad: usize,
-    extra: usize,
-) -> Vec<f32> {
-    assert!(h + pad <= hp && w + pad <= wp && x.len() == planes * h * w);
-    let plane = hp * wp;
-    let fill = |out: SharedOut| {
-        (0..planes).into_par_iter().for_each(|p| {
-            let dst = out.part(p * plane, plane);
-            // SAFETY: plane p's elements belong to this task alone; every one is written once:
-            // the rows above and below, each row's margins, its values.
-            unsafe {
-                dst.part(0, pad * wp).zero();
-                for (y, line) in x[p * h * w..][..h * w].chunks(w).enumerate() {
-                    let row = dst.part((y + pad) * wp, wp);
-                    row.part(0, pad).zero();
-                    row.part(pad, w).copy_from(line);
-                    row.part(pad + w, wp - pad - w).zero();
-                }
-                dst.part((h + pad) * wp, (hp - h - pad) * wp).zero();
-            }
-        });
-        // SAFETY: past the planes, no task writes.
-        unsafe { out.part(planes * plane, extra).zero() };
-    };
-    // SAFETY: `fill` writes every element (above).
-    unsafe { filled(planes * plane + extra, false, fill) }
+/// A layer's input planes with their zero padding, each padded row stored as its `T` column phases
+/// (tiles `T` apart): padded column `x` of a row is at `(x % T) * phase + x / T`. Column `c` of the
+/// patches of [`LANES`] neighbouring tiles is then one contiguous run, so gathering them is a copy
+/// (read at a stride of `T` from the plain layout, it was a fifth of a block's time).
+struct Phased<const T: usize> {
+    /// The planes, and [`LANES`] + 2 more: the lanes past a block's last tile read past its row.
+    data: Vec<f32>,
+    /// Elements a phase, a padded row and a plane.
+    phase: usize,
+    row: usize,
+    plane: usize,
 }
 
-/// The S x S patches of [`LANES`] tiles T apart along a row, from `src` (rows `stride` apart):
-/// `d[r][c][t] = src[r * stride + T * t + c]`.
-#[inline(always)]
-fn gather<const T: usize, const S: usize>(src: &[f32], stride: usize) -> [[[f32; LANES]; S]; S] {
-    let mut d = [[[0f32; LANES]; S]; S];
-    let span = T * (LANES - 1) + S;
-    for (r, row) in d.iter_mut().enumerate() {
-        // One read at a fixed stride: tile t's patch row r is segment[T t..T t + S].
-        let segment = &src[r * stride..][..span];
-        for (c, cell) in row.iter_mut().enumerate() {
-            for (t, v) in cell.iter_mut().enumerate() {
-                *v = segment[T * t + c];
+impl<const T: usize> Phased<T> {
+    /// `x`'s `planes` planes of side `[h, w]` placed in planes of side `[hp, wp]` at row and column
+    /// `pad`, zero elsewhere: each element written once (zeroing the buffer first was a pass over it
+    /// as long as the copy's, for every layer).
+    fn of(x: &[f32], planes: usize, [h, w]: [usize; 2], [hp, wp]: [usize; 2], pad: usize) -> Self {
+        assert!(h + pad <= hp && w + pad <= wp && x.len() == planes * h * w);
+        let phase = wp.div_ceil(T);
+        let (row, extra) = (T * phase, LANES + 2);
+        let plane = hp * row;
+        let fill = |out: SharedOut| {
+            (0..planes).into_par_iter().for_each(|p| {
+                let dst = out.part(p * plane, plane);
+                // One padded row in phases: its margins stay zero, its values change row by row.
+                let mut padded = vec![0f32; row];
+                // SAFETY: plane p's elements belong to this task alone; every one is written once:
+                // the rows above and below, and each row inside from `padded`.
+                unsafe {
+                    dst.part(0, pad * row).zero();
+                    for (y, line) in x[p * h * w..][..h * w].chunks(w).enumerate() {
+                        Self::split(line, pad, phase, &mut padded);
+                        dst.part((y + pad) * row, row).copy_from(&padded);
+                    }
+                    dst.part((h + pad) * row, (hp - h - pad) * row).zero();
+                }
+            });
+            // SAFETY: past the planes, no task writes.
+            unsafe { out.part(planes * plane, extra).zero() };
+        };
+        // SAFETY: `fill` writes every element (above).
+        let data = unsafe { filled(planes * plane + extra, false, fill) };
+        Phased {
+            data,
+            phase,
+            row,
+            plane,
+        }
+    }
+
+    /// Places `line` at column `pad` of a padded row in phases (`phase` elements each), leaving its
+    /// other columns as they are. The whole groups of T columns in one loop that the compiler
+    /// vectorises (a de-interleave), the partial ones at either end one by one.
+    #[inline(always)]
+    fn split(line: &[f32], pad: usize, phase: usize, padded: &mut [f32]) {
+        let mut put = |c: usize, v: f32| padded[(c % T) * phase + c / T] = v;
+        // Columns pad..first and last.. of the padded row are outside whole groups.
+        let first = pad.next_multiple_of(T).min(pad + line.len());
+        let groups = (pad + line.len() - first) / T;
+        let last = first + groups * T;
+        for c in (pad..first).chain(last..pad + line.len()) {
+            put(c, line[c - pad]);
+        }
+        let body = &line[first - pad..][..groups * T];
+        let mut runs = padded.chunks_exact_mut(phase);
+        let mut runs: [&mut [f32]; T] = std::array::from_fn(|_| {
+            let run = runs.next().expect("T phases a row");
+            &mut run[first / T..][..groups]
+        });
+        for (j, group) in body.chunks_exact(T).enumerate() {
+            for (run, &v) in runs.iter_mut().zip(group) {
+                run[j] = v;
             }
         }
     }
-    d
+
+    /// The S x S patches of the [`LANES`] tiles from tile column `t0` of plane `p`, whose top row is
+    /// padded row `y0`: `d[r][c][t]` is padded row `y0 + r`, column `T (t0 + t) + c`.
+    #[inline(always)]
+    fn patches<const S: usize>(&self, p: usize, y0: usize, t0: usize) -> [[[f32; LANES]; S]; S] {
+        let mut d = [[[0f32; LANES]; S]; S];
+        let src = &self.data[p * self.plane + y0 * self.row + t0..];
+        for (r, row) in d.iter_mut().enumerate() {
+            for (c, cell) in row.iter_mut().enumerate() {
+                cell.copy_from_slice(&src[r * self.row + (c % T) * self.phase + c / T..][..LANES]);
+            }
+        }
+        d
+    }
 }
 
 /// `R d R^T` lane by lane, where `rows(z) = R z` (S' x S): down each column, then along each row.

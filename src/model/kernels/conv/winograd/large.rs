@@ -19,8 +19,7 @@
 //! each output row: the results do not depend on the threads.
 
 use super::{
-    gather, pad_planes, panelled, products, transform, transform_weights, Place, Product, Sources,
-    LANES,
+    panelled, products, transform, transform_weights, Phased, Place, Product, Sources, LANES,
 };
 use crate::model::kernels::conv::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 use crate::model::kernels::simd::{self, Path};
@@ -145,15 +144,13 @@ impl<'a> Grid<'a> {
     fn inputs(&self, path: Path, x: &[f32]) -> Vec<f32> {
         let g = self.g;
         let (hp, wp) = (TILE * self.patch_rows + 2, TILE * self.patch_cols + 2);
-        let padded = pad_planes(x, g.cin, [g.h, g.w], [hp, wp], g.pad, 0);
+        let padded = Phased::of(x, g.cin, [g.h, g.w], [hp, wp], g.pad);
         let row = POINTS * g.cin * self.patch_cols;
         let fill = |v: SharedOut| {
             (0..self.patch_rows).into_par_iter().for_each(|ty| {
                 let rows = PatchRow {
                     grid: self,
                     padded: &padded,
-                    wp,
-                    plane: hp * wp,
                     ty,
                 };
                 patch_row(path, &rows, v.part(ty * row, row));
@@ -164,12 +161,10 @@ impl<'a> Grid<'a> {
     }
 }
 
-/// Patch row `ty` of an image: its input, padded (planes of `plane`, rows `wp` apart).
+/// Patch row `ty` of an image, and its input padded.
 struct PatchRow<'a> {
     grid: &'a Grid<'a>,
-    padded: &'a [f32],
-    wp: usize,
-    plane: usize,
+    padded: &'a Phased<TILE>,
     ty: usize,
 }
 
@@ -183,8 +178,7 @@ fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: SharedOut) {
     let (cin, cols) = (rows.grid.g.cin, rows.grid.patch_cols);
     for ci in 0..cin {
         for c in (0..cols).step_by(LANES) {
-            let at = ci * rows.plane + (TILE * rows.ty) * rows.wp + TILE * c;
-            let d = gather::<TILE, SIDE>(&rows.padded[at..], rows.wp);
+            let d = rows.padded.patches::<SIDE>(ci, TILE * rows.ty, c);
             let t = transform(&d, input_rows);
             for (p, lanes) in t.iter().flatten().enumerate() {
                 // SAFETY: row `ty` of V is this task's alone.
