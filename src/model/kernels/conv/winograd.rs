@@ -239,24 +239,20 @@ impl<'a> Tiles<'a> {
         (n, ty, tx0, LANES.min(self.tiles_x - tx0))
     }
 
-    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile; lanes past the
-    /// block's tiles are zero.
+    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile. Lanes past the
+    /// block's tiles transform whatever follows the run: every lane is a tile of its own through the
+    /// products and the output transform, and those are never written out.
     #[inline(always)]
     fn inputs(&self, b: usize, v: &mut [f32]) {
-        let (n, ty, tx0, count) = self.block(b);
+        let (n, ty, tx0, _) = self.block(b);
         let cin = self.g.cin;
         for ci in 0..cin {
-            let mut d = self.padded.patches::<SIDE>(n * cin + ci, ty * TILE, tx0);
-            // Tiles past `count` read whatever follows the run.
-            if count < LANES {
-                for cell in d.iter_mut().flatten() {
-                    cell[count..].fill(0.0);
+            let d = self.padded.patches(n * cin + ci, ty * TILE, tx0);
+            transform::<SIDE, SIDE>(d, input_rows, |a, row| {
+                for (b, lanes) in row.iter().enumerate() {
+                    v[((a * SIDE + b) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
                 }
-            }
-            let t = transform(&d, input_rows);
-            for (p, lanes) in t.iter().flatten().enumerate() {
-                v[(p * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
-            }
+            });
         }
     }
 }
@@ -339,45 +335,53 @@ impl<const T: usize> Phased<T> {
     }
 
     /// The S x S patches of the [`LANES`] tiles from tile column `t0` of plane `p`, whose top row is
-    /// padded row `y0`: `d[r][c][t]` is padded row `y0 + r`, column `T (t0 + t) + c`.
+    /// padded row `y0`: `d(r, c)[t]` is padded row `y0 + r`, column `T (t0 + t) + c`.
     #[inline(always)]
-    fn patches<const S: usize>(&self, p: usize, y0: usize, t0: usize) -> [[[f32; LANES]; S]; S] {
-        let mut d = [[[0f32; LANES]; S]; S];
+    fn patches<'a>(
+        &'a self,
+        p: usize,
+        y0: usize,
+        t0: usize,
+    ) -> impl Fn(usize, usize) -> &'a [f32; LANES] + 'a {
         let src = &self.data[p * self.plane + y0 * self.row + t0..];
-        for (r, row) in d.iter_mut().enumerate() {
-            for (c, cell) in row.iter_mut().enumerate() {
-                cell.copy_from_slice(&src[r * self.row + (c % T) * self.phase + c / T..][..LANES]);
-            }
+        move |r, c| {
+            let at = r * self.row + (c % T) * self.phase + c / T;
+            src[at..][..LANES].try_into().expect("LANES values")
         }
-        d
     }
 }
 
-/// `R d R^T` lane by lane, where `rows(z) = R z` (S' x S): down each column, then along each row.
+/// `R d R^T` lane by lane, where `rows(z) = R z` (O x S) and `d(r, c)` is row r, column c of the
+/// S x S input (the lanes' values): down each column, then along each row; `put(a, row)` takes row a
+/// of the O x O result. The input is read where it is and each result row handed over as made:
+/// copies of whole arrays in and out were a fifth of a block's time.
 #[inline(always)]
-fn transform<const S: usize, const O: usize>(
-    d: &[[[f32; LANES]; S]; S],
+fn transform<'d, const S: usize, const O: usize>(
+    d: impl Fn(usize, usize) -> &'d [f32; LANES],
     rows: impl Fn([f32; S]) -> [f32; O],
-) -> [[[f32; LANES]; O]; O] {
+    mut put: impl FnMut(usize, &[[f32; LANES]; O]),
+) {
     let mut half = [[[0f32; LANES]; S]; O];
+    #[allow(clippy::needless_range_loop)] // column c of both d and half
     for c in 0..S {
+        let column: [&[f32; LANES]; S] = std::array::from_fn(|r| d(r, c));
         for l in 0..LANES {
-            let o = rows(std::array::from_fn(|r| d[r][c][l]));
+            let o = rows(std::array::from_fn(|r| column[r][l]));
             for (a, v) in o.into_iter().enumerate() {
                 half[a][c][l] = v;
             }
         }
     }
-    let mut out = [[[0f32; LANES]; O]; O];
     for (a, row) in half.iter().enumerate() {
+        let mut out = [[0f32; LANES]; O];
         for l in 0..LANES {
             let o = rows(std::array::from_fn(|c| row[c][l]));
             for (b, v) in o.into_iter().enumerate() {
-                out[a][b][l] = v;
+                out[b][l] = v;
             }
         }
+        put(a, &out);
     }
-    out
 }
 
 /// What every block of one forward call reads and writes.
@@ -486,20 +490,19 @@ impl Place<'_> {
         let [oh, ow] = self.sides;
         let [ty, tx0] = self.tile;
         for co in 0..self.cout {
-            let mut m = [[[0f32; LANES]; S]; S];
-            for (p, lanes) in m.iter_mut().flatten().enumerate() {
-                lanes.copy_from_slice(point(co, p));
-            }
-            let y = transform(&m, &rows);
             let (k, shift, relu) = match self.epilogue {
                 Some(ep) => (ep.scale.map_or(1.0, |s| s[co]), ep.shift[co], ep.relu),
                 None => (1.0, 0.0, false),
             };
             let width = (ow - tx0 * T).min(T * self.count);
-            for (i, row) in y.iter().enumerate() {
+            let points = |r: usize, c: usize| {
+                let lanes: &[f32; LANES] = point(co, r * S + c).try_into().expect("LANES values");
+                lanes
+            };
+            transform::<S, T>(points, &rows, |i, row| {
                 let oy = ty * T + i;
                 if oy >= oh {
-                    continue;
+                    return;
                 }
                 // The run of the output row, interleaved at a fixed stride, then written.
                 let mut line = [[0f32; T]; LANES];
@@ -517,7 +520,7 @@ impl Place<'_> {
                         .part(at, width)
                         .copy_from(&line.as_flattened()[..width])
                 };
-            }
+            });
         }
     }
 }

@@ -178,12 +178,14 @@ fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: SharedOut) {
     let (cin, cols) = (rows.grid.g.cin, rows.grid.patch_cols);
     for ci in 0..cin {
         for c in (0..cols).step_by(LANES) {
-            let d = rows.padded.patches::<SIDE>(ci, TILE * rows.ty, c);
-            let t = transform(&d, input_rows);
-            for (p, lanes) in t.iter().flatten().enumerate() {
-                // SAFETY: row `ty` of V is this task's alone.
-                unsafe { vr.part((p * cin + ci) * cols + c, LANES).copy_from(lanes) };
-            }
+            let d = rows.padded.patches(ci, TILE * rows.ty, c);
+            transform::<SIDE, SIDE>(d, input_rows, |a, row| {
+                for (b, lanes) in row.iter().enumerate() {
+                    let p = a * SIDE + b;
+                    // SAFETY: row `ty` of V is this task's alone.
+                    unsafe { vr.part((p * cin + ci) * cols + c, LANES).copy_from(lanes) };
+                }
+            });
         }
     }
 }
