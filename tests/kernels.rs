@@ -183,12 +183,8 @@ fn convolutions_match_candle_and_finite_differences() {
 /// larger ones (kernels that are not a multiple of 3, padding other than half the kernel).
 #[test]
 fn winograd_layers_match_candle_on_every_path() {
-    use cfra::model::kernels::conv::{winograd, ConvGeom, Epilogue};
-    use cfra::model::kernels::simd::Path;
-    let paths = Path::available();
-    assert!(paths.contains(&Path::Portable));
     // (batch, cin, cout, kernel, padding, h, w)
-    for (i, &(n, cin, cout, k, pad, h, w)) in [
+    for (i, &case) in [
         (2, 16, 16, 3, 1, 8, 8),
         (2, 16, 23, 3, 1, 13, 10),
         (1, 33, 17, 3, 1, 5, 7),
@@ -203,60 +199,99 @@ fn winograd_layers_match_candle_on_every_path() {
     .iter()
     .enumerate()
     {
-        let x = var(&[n, cin, h, w], 300 + i as u64);
-        let wt = var(&[cout, cin, k, k], 400 + i as u64);
-        let y = x.as_tensor().conv2d(wt.as_tensor(), pad, 1, 1, 1).unwrap();
-        let probe = random(y.dims(), 500 + i as u64);
-        let dx = probed(&y, &probe).get(x.as_tensor()).unwrap().clone();
-        let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
-        let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
-        let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();
-        let y_ep = y
-            .broadcast_mul(&st(&scale))
-            .unwrap()
-            .broadcast_add(&st(&shift))
-            .unwrap()
-            .relu()
-            .unwrap();
-        let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let g = ConvGeom::new([n, cin, h, w], [cout, cin, k, k], 1, pad, 1, 1).unwrap();
+        winograd_case(i, case, 1);
+    }
+}
+
+#[test]
+fn strided_winograd_layers_match_candle_on_every_path() {
+    // Stride 2 through the input's phases and F(3x3, 4x4): 7x7 and 8x8 kernels, odd and even sides,
+    // partial tiles, paddings from 0 to 3, 4 input channels (16 phase channels) and more.
+    for (i, &case) in [
+        (1, 16, 32, 7, 3, 20, 20),
+        (2, 4, 16, 7, 3, 13, 11),
+        (1, 5, 17, 8, 3, 18, 15),
+        (1, 16, 16, 7, 0, 15, 16),
+        (2, 6, 20, 7, 2, 9, 12),
+    ]
+    .iter()
+    .enumerate()
+    {
+        winograd_case(100 + i, case, 2);
+    }
+}
+
+/// One layer (batch, cin, cout, kernel, padding, h, w) at `stride` through `winograd` on every path
+/// against candle's convolution: the forward pass, with the inference epilogue, and (stride 1) the
+/// input gradient.
+fn winograd_case(
+    i: usize,
+    (n, cin, cout, k, pad, h, w): (usize, usize, usize, usize, usize, usize, usize),
+    stride: usize,
+) {
+    use cfra::model::kernels::conv::{winograd, ConvGeom, Epilogue};
+    use cfra::model::kernels::simd::Path;
+    let paths = Path::available();
+    assert!(paths.contains(&Path::Portable));
+    let x = var(&[n, cin, h, w], 300 + i as u64);
+    let wt = var(&[cout, cin, k, k], 400 + i as u64);
+    let y = x
+        .as_tensor()
+        .conv2d(wt.as_tensor(), pad, stride, 1, 1)
+        .unwrap();
+    // The input gradient at stride 1 only (candle's own backward fails at stride 2 on odd sides).
+    let probe = random(y.dims(), 500 + i as u64);
+    let dx = (stride == 1).then(|| probed(&y, &probe).get(x.as_tensor()).unwrap().clone());
+    let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
+    let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
+    let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();
+    let y_ep = y
+        .broadcast_mul(&st(&scale))
+        .unwrap()
+        .broadcast_add(&st(&shift))
+        .unwrap()
+        .relu()
+        .unwrap();
+    let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let g = ConvGeom::new([n, cin, h, w], [cout, cin, k, k], stride, pad, 1, 1).unwrap();
+    assert!(
+        winograd::applies(&g) && winograd::input_grad_applies(&g) == (stride == 1),
+        "case {i}"
+    );
+    let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
+    let close = |got: &[f32], want: &Tensor, what: &str| {
+        let want = flat(want);
+        let top = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let d = got
+            .iter()
+            .zip(&want)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
         assert!(
-            winograd::applies(&g) && winograd::input_grad_applies(&g),
-            "case {i}"
+            d < 1e-5 * (1.0 + top),
+            "case {i} {what}: differs by {d} (scale {top})"
         );
-        let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
-        let close = |got: &[f32], want: &Tensor, what: &str| {
-            let want = flat(want);
-            let top = want.iter().fold(0f32, |m, v| m.max(v.abs()));
-            let d = got
-                .iter()
-                .zip(&want)
-                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(
-                d < 1e-5 * (1.0 + top),
-                "case {i} {what}: differs by {d} (scale {top})"
-            );
+    };
+    for &path in &paths {
+        let what = path.name();
+        close(
+            &winograd::forward(path, &g, &xs, &ws, None),
+            &y,
+            &format!("{what} forward"),
+        );
+        let ep = Epilogue {
+            scale: Some(&scale),
+            shift: &shift,
+            relu: true,
         };
-        for &path in &paths {
-            let what = path.name();
-            close(
-                &winograd::forward(path, &g, &xs, &ws, None),
-                &y,
-                &format!("{what} forward"),
-            );
-            let ep = Epilogue {
-                scale: Some(&scale),
-                shift: &shift,
-                relu: true,
-            };
-            close(
-                &winograd::forward(path, &g, &xs, &ws, Some(ep)),
-                &y_ep,
-                &format!("{what} epilogue"),
-            );
+        close(
+            &winograd::forward(path, &g, &xs, &ws, Some(ep)),
+            &y_ep,
+            &format!("{what} epilogue"),
+        );
+        if let Some(dx) = &dx {
             close(
                 &winograd::input_grad(path, &g, &ps, &ws, None),
-                &dx,
+                dx,
                 &format!("{what} input grad"),
             );
         }

@@ -17,7 +17,7 @@
 //! in number, in per-thread scratch buffers), each with a sequential GEMM; 1x1 convolutions use the
 //! GEMM's own parallelism. Stride-1 layers of 16 channels or more with a 3x3 kernel (padding 1) or a
 //! square one of 5x5 and up go to [`winograd`] instead (forward and input gradient; their weight
-//! gradient stays here). Outputs that the GEMMs write in full are not zeroed first. Every reduction runs
+//! gradient stays here), and so do the forward passes of stride-2 layers with 7x7 or 8x8 kernels. Outputs that the GEMMs write in full are not zeroed first. Every reduction runs
 //! in a fixed order, so results do not depend on the thread count's scheduling (resumed runs stay bitwise
 //! equal to straight ones).
 

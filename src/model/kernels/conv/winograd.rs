@@ -4,9 +4,10 @@
 //! 144 multiplications of each output channel's 3x3 taps, a quarter of the arithmetic.
 //!
 //! The input is copied once with its zero padding (and enough more to make the output a whole number of
-//! tiles), so gathering a tile needs no bounds checks. Tiles go in blocks of up to [`LANES`] along one
-//! tile row (blocks in parallel), so that a block's patch rows are read, and its output rows written, at
-//! a fixed stride: each block's tiles are transformed channel by channel, lanes across tiles (`V`,
+//! tiles), each padded row stored as its 4 column phases, so that a patch column of neighbouring
+//! tiles is one contiguous run and gathering needs no bounds checks. Tiles go in blocks of up to
+//! [`LANES`] along one tile row (blocks in parallel): each block's tiles are transformed channel by
+//! channel, lanes across tiles (`V`,
 //! 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout) in 36 small products (a
 //! register-blocked kernel of [`ROWS`] output channels by the 16 tiles: AVX2 intrinsics on the FMA
 //! paths, a plain loop on the portable one), and transformed back, with the epilogue, into the output.
@@ -15,6 +16,10 @@
 //! their channels swapped. The weight gradient stays on im2col: done this way it ran slower
 //! (docs/performance.md).
 //!
+//! The blocks take their scheme as a parameter ([`Scheme`]): [`strided`] runs F(3x3, 4x4) in them for
+//! stride-2 layers with 7x7 kernels, through their input's phases; [`large`] has its own grid for the
+//! sub-kernels of larger stride-1 kernels.
+//!
 //! Each block runs compiled for the CPU's vector path ([`simd`]). The transforms round differently from
 //! a direct sum: tests/kernels.rs bounds the difference from candle's convolution at 1e-5 of the
 //! outputs' scale, on every path.
@@ -22,6 +27,7 @@
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 
 pub mod large;
+pub mod strided;
 use crate::model::kernels::simd::{self, Fused, Path, Separate};
 use rayon::prelude::*;
 
@@ -29,8 +35,6 @@ use rayon::prelude::*;
 const TILE: usize = 4;
 /// Inputs a tile side (TILE + 2).
 const SIDE: usize = 6;
-/// Products a tile: SIDE x SIDE.
-const POINTS: usize = SIDE * SIDE;
 /// Tiles a block: the product kernel's columns (two 8-wide or one 16-wide register).
 const LANES: usize = 16;
 /// Output channels in the product kernel's registers at once.
@@ -47,10 +51,11 @@ const G: [[f32; 3]; SIDE] = [
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 
-/// Whether `g` is a layer this module computes: 16 channels or more in and out, stride 1, no dilation
-/// or groups, and a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up ([`large`]).
+/// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,
+/// and at stride 1 a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up
+/// ([`large`]), at stride 2 a 7x7 or 8x8 one ([`strided`], 4 input channels or more).
 pub fn applies(g: &ConvGeom) -> bool {
-    small(g) || large::applies(g)
+    small(g) || large::applies(g) || strided::applies(g)
 }
 
 /// Whether [`input_grad`] computes the input gradient of `g`: whether this module computes the
@@ -97,11 +102,14 @@ pub fn forward(
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
     assert!(applies(g) && x.len() == g.input_len() && w.len() == g.weight_len());
+    if strided::applies(g) {
+        return strided::forward(path, g, x, w, epilogue);
+    }
     if !small(g) {
         return large::run(path, g, x, w, false, epilogue);
     }
     let u = transform_weights(w, g, false, &G);
-    run(path, g, x, &u, epilogue)
+    run(path, g, x, &u, epilogue, block43)
 }
 
 /// The input gradient of [`forward`] (the layout of `conv::input_grad`), then `epilogue` on the input's
@@ -119,7 +127,7 @@ pub fn input_grad(
         return large::run(path, &adjoint, dy, w, true, epilogue);
     }
     let u = transform_weights(w, g, true, &G);
-    run(path, &adjoint, dy, &u, epilogue)
+    run(path, &adjoint, dy, &u, epilogue, block43)
 }
 
 /// `G k G^T` of every 3x3 sub-kernel of every (output, input) channel pair of `w` (the layout of
@@ -133,25 +141,25 @@ pub fn input_grad(
 /// channels at a time, the taps are gathered lane by lane in U's order and both halves of the
 /// transform run across the lanes (vectorised), each value written once. Done channel pair by channel
 /// pair, with a pass to place the panels, this was a fifth of a 64-channel layer's batch-1 time.
-fn transform_weights<const S: usize>(
+fn transform_weights<const S: usize, const R: usize>(
     w: &[f32],
     g: &ConvGeom,
     adjoint: bool,
-    gm: &[[f32; 3]; S],
+    gm: &[[f32; R]; S],
 ) -> Vec<f32> {
     /// Lanes of one step: FROMS input channels of a panel's ROWS output channels.
     const FROMS: usize = 8;
     const WIDTH: usize = FROMS * ROWS;
     let (cout, cin, k) = (g.cout, g.cin, g.kh);
     let (tos, froms) = if adjoint { (cin, cout) } else { (cout, cin) };
-    let q = k.div_ceil(3);
+    let q = k.div_ceil(R);
     let subs = q * q;
     let (rows, panels) = (subs * froms, panelled(tos) / ROWS);
     // One point's U.
     let len = panels * rows * ROWS;
     // Where tap (i, j) of sub-kernel s is in a channel pair's k x k taps (none past the edge).
     let offset = |s: usize, i: usize, j: usize| {
-        let (ky, kx) = (3 * (s / q) + i, 3 * (s % q) + j);
+        let (ky, kx) = (R * (s / q) + i, R * (s % q) + j);
         (ky < k && kx < k).then(|| match adjoint {
             false => ky * k + kx,
             true => (k - 1 - ky) * k + (k - 1 - kx),
@@ -160,12 +168,12 @@ fn transform_weights<const S: usize>(
     let fill = |out: SharedOut| {
         (0..panels * subs).into_par_iter().for_each(|task| {
             let (panel, s) = (task / subs, task % subs);
-            let offsets: [[Option<usize>; 3]; 3] =
+            let offsets: [[Option<usize>; R]; R] =
                 std::array::from_fn(|i| std::array::from_fn(|j| offset(s, i, j)));
             for from0 in (0..froms).step_by(FROMS) {
                 let n = FROMS.min(froms - from0) * ROWS;
                 // t[i][j][lane]: tap (i, j) of sub-kernel s, lane (from, to % ROWS).
-                let mut t = [[[0f32; WIDTH]; 3]; 3];
+                let mut t = [[[0f32; WIDTH]; R]; R];
                 #[allow(clippy::needless_range_loop)] // lane e of all nine tap arrays at once
                 for e in 0..n {
                     let (from, to) = (from0 + e / ROWS, panel * ROWS + e % ROWS);
@@ -181,14 +189,16 @@ fn transform_weights<const S: usize>(
                     }
                 }
                 let at = (panel * rows + s * froms + from0) * ROWS;
-                for (a, &[g0, g1, g2]) in gm.iter().enumerate() {
-                    // Row a of G k, column by column.
-                    let half: [[f32; WIDTH]; 3] = std::array::from_fn(|j| {
-                        std::array::from_fn(|e| g0 * t[0][j][e] + g1 * t[1][j][e] + g2 * t[2][j][e])
+                for (a, ga) in gm.iter().enumerate() {
+                    // Row a of G k, column by column (the sums in order of i).
+                    let half: [[f32; WIDTH]; R] = std::array::from_fn(|j| {
+                        std::array::from_fn(|e| {
+                            (1..R).fold(ga[0] * t[0][j][e], |sum, i| sum + ga[i] * t[i][j][e])
+                        })
                     });
-                    for (b, &[h0, h1, h2]) in gm.iter().enumerate() {
+                    for (b, gb) in gm.iter().enumerate() {
                         let u: [f32; WIDTH] = std::array::from_fn(|e| {
-                            half[0][e] * h0 + half[1][e] * h1 + half[2][e] * h2
+                            (1..R).fold(half[0][e] * gb[0], |sum, j| sum + half[j][e] * gb[j])
                         });
                         // SAFETY: this run of point (a, b)'s U belongs to this task and step alone.
                         unsafe { out.part((a * S + b) * len + at, n).copy_from(&u[..n]) };
@@ -201,21 +211,44 @@ fn transform_weights<const S: usize>(
     unsafe { filled(S * S * len, false, fill) }
 }
 
-/// A layer's input, padded, and its tiles in blocks: runs of up to [`LANES`] tiles along one tile row.
-struct Tiles<'a> {
+/// The transforms of one scheme F(T x T, R x R), on patches of S = T + R - 1 a side.
+trait Scheme<const T: usize, const S: usize> {
+    /// B^T z.
+    fn input_rows(z: [f32; S]) -> [f32; S];
+    /// A^T z.
+    fn output_rows(z: [f32; S]) -> [f32; T];
+}
+
+/// F(4x4, 3x3), Lavin and Gray's.
+struct F43;
+
+impl Scheme<TILE, SIDE> for F43 {
+    #[inline(always)]
+    fn input_rows(z: [f32; SIDE]) -> [f32; SIDE] {
+        input_rows(z)
+    }
+    #[inline(always)]
+    fn output_rows(z: [f32; SIDE]) -> [f32; TILE] {
+        output_rows(z)
+    }
+}
+
+/// A layer's input, padded, and its T x T output tiles in blocks: runs of up to [`LANES`] tiles along
+/// one tile row, each reading S x S patches.
+struct Tiles<'a, const T: usize, const S: usize> {
     g: &'a ConvGeom,
     /// The padded input, (batch, cin, hp, wp) in column phases.
-    padded: Phased<TILE>,
+    padded: Phased<T>,
     tiles_y: usize,
     tiles_x: usize,
 }
 
-impl<'a> Tiles<'a> {
+impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
     /// `x` copied with its zero padding, and enough more to make the output a whole number of tiles.
     fn of(g: &'a ConvGeom, x: &[f32]) -> Self {
-        let (tiles_y, tiles_x) = (g.oh.div_ceil(TILE), g.ow.div_ceil(TILE));
-        let (hp, wp) = (tiles_y * TILE + 2, tiles_x * TILE + 2);
-        let padded = Phased::of(x, g.batch * g.cin, [g.h, g.w], [hp, wp], 1);
+        let (tiles_y, tiles_x) = (g.oh.div_ceil(T), g.ow.div_ceil(T));
+        let (hp, wp) = (tiles_y * T + S - T, tiles_x * T + S - T);
+        let padded = Phased::of(x, g.batch * g.cin, [g.h, g.w], [hp, wp], g.pad);
         Tiles {
             g,
             padded,
@@ -243,14 +276,14 @@ impl<'a> Tiles<'a> {
     /// block's tiles transform whatever follows the run: every lane is a tile of its own through the
     /// products and the output transform, and those are never written out.
     #[inline(always)]
-    fn inputs(&self, b: usize, v: &mut [f32]) {
+    fn inputs<W: Scheme<T, S>>(&self, b: usize, v: &mut [f32]) {
         let (n, ty, tx0, _) = self.block(b);
         let cin = self.g.cin;
         for ci in 0..cin {
-            let d = self.padded.patches(n * cin + ci, ty * TILE, tx0);
-            transform::<SIDE, SIDE>(d, input_rows, |a, row| {
+            let d = self.padded.patches(n * cin + ci, ty * T, tx0);
+            transform::<S, S>(d, W::input_rows, |a, row| {
                 for (b, lanes) in row.iter().enumerate() {
-                    v[((a * SIDE + b) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
+                    v[((a * S + b) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
                 }
             });
         }
@@ -385,19 +418,30 @@ fn transform<'d, const S: usize, const O: usize>(
 }
 
 /// What every block of one forward call reads and writes.
-struct Job<'a> {
-    tiles: &'a Tiles<'a>,
+struct Job<'a, const T: usize, const S: usize> {
+    tiles: &'a Tiles<'a, T, S>,
     /// U[point][ci][co].
     u: &'a [f32],
     out: SharedOut,
     epilogue: Option<Epilogue<'a>>,
 }
 
-fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue>) -> Vec<f32> {
+/// One block of a scheme's layer on a path ([`block_with`] through `simd::per_path`).
+type Block<const T: usize, const S: usize> = fn(Path, &Job<T, S>, usize, &mut [f32], &mut [f32]);
+
+/// The layer `g` of `x` by the transformed weights `u`, then `epilogue`, in blocks of tiles.
+fn run<const T: usize, const S: usize>(
+    path: Path,
+    g: &ConvGeom,
+    x: &[f32],
+    u: &[f32],
+    epilogue: Option<Epilogue>,
+    block: Block<T, S>,
+) -> Vec<f32> {
     if let Some(ep) = epilogue {
         ep.check(g.cout);
     }
-    let tiles = Tiles::of(g, x);
+    let tiles = Tiles::<T, S>::of(g, x);
     let fill = |out: SharedOut| {
         let job = Job {
             tiles: &tiles,
@@ -407,8 +451,8 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
         };
         (0..tiles.blocks()).into_par_iter().for_each(|b| {
             with_scratch(
-                POINTS * g.cin * LANES,
-                POINTS * panelled(g.cout) * LANES,
+                S * S * g.cin * LANES,
+                S * S * panelled(g.cout) * LANES,
                 |v, m| block(path, &job, b, v, m),
             )
         });
@@ -417,17 +461,27 @@ fn run(path: Path, g: &ConvGeom, x: &[f32], u: &[f32], epilogue: Option<Epilogue
     unsafe { filled(g.output_len(), false, fill) }
 }
 
-simd::per_path!(fn block(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) => block_with);
+simd::per_path!(fn block43(job: &Job<TILE, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) => block_f43);
+
+#[inline(always)]
+fn block_f43<F: Product>(job: &Job<TILE, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) {
+    block_with::<F, F43, TILE, SIDE>(job, b, v, m)
+}
 
 /// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
 #[inline(always)]
-fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
+fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
+    job: &Job<T, S>,
+    b: usize,
+    v: &mut [f32],
+    m: &mut [f32],
+) {
     let g = job.tiles.g;
     let (n, ty, tx0, count) = job.tiles.block(b);
     let (cin, cout, cp) = (g.cin, g.cout, panelled(g.cout));
-    job.tiles.inputs(b, v);
-    // The 36 products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
-    for p in 0..POINTS {
+    job.tiles.inputs::<W>(b, v);
+    // The S x S products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
+    for p in 0..S * S {
         let sources = Sources {
             v: &v[p * cin * LANES..][..cin * LANES],
             starts: &[0],
@@ -446,7 +500,7 @@ fn block_with<F: Product>(job: &Job, b: usize, v: &mut [f32], m: &mut [f32]) {
         tile: [ty, tx0],
         count,
     };
-    place.tiles::<TILE, SIDE>(|co, p| &m[(p * cp + co) * LANES..][..LANES], output_rows);
+    place.tiles::<T, S>(|co, p| &m[(p * cp + co) * LANES..][..LANES], W::output_rows);
 }
 
 /// One point's products for every output channel: `m[co][tile]` (panels x ROWS x LANES) from `u`
