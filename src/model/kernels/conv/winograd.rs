@@ -109,7 +109,7 @@ pub fn forward(
         return large::run(path, g, x, w, false, epilogue);
     }
     let u = transform_weights(w, g, false, &G);
-    run(path, g, x, &u, epilogue, block43)
+    run(path, Tiles::of(g, x), &u, epilogue, block43)
 }
 
 /// The input gradient of [`forward`] (the layout of `conv::input_grad`), then `epilogue` on the input's
@@ -127,7 +127,7 @@ pub fn input_grad(
         return large::run(path, &adjoint, dy, w, true, epilogue);
     }
     let u = transform_weights(w, g, true, &G);
-    run(path, &adjoint, dy, &u, epilogue, block43)
+    run(path, Tiles::of(&adjoint, dy), &u, epilogue, block43)
 }
 
 /// `G k G^T` of every 3x3 sub-kernel of every (output, input) channel pair of `w` (the layout of
@@ -246,15 +246,24 @@ struct Tiles<'a, const T: usize, const S: usize> {
 impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
     /// `x` copied with its zero padding, and enough more to make the output a whole number of tiles.
     fn of(g: &'a ConvGeom, x: &[f32]) -> Self {
-        let (tiles_y, tiles_x) = (g.oh.div_ceil(T), g.ow.div_ceil(T));
-        let (hp, wp) = (tiles_y * T + S - T, tiles_x * T + S - T);
-        let padded = Phased::of(x, g.batch * g.cin, [g.h, g.w], [hp, wp], g.pad);
+        let padded = Phased::of(x, g.batch * g.cin, [g.h, g.w], Self::sides(g), g.pad);
+        Self::with(g, padded)
+    }
+
+    /// The tiles of `g` over its input `padded` (padded to [`Tiles::sides`]).
+    fn with(g: &'a ConvGeom, padded: Phased<T>) -> Self {
         Tiles {
             g,
             padded,
-            tiles_y,
-            tiles_x,
+            tiles_y: g.oh.div_ceil(T),
+            tiles_x: g.ow.div_ceil(T),
         }
+    }
+
+    /// The sides of `g`'s padded input: its padding, and enough more to make the output a whole
+    /// number of tiles.
+    fn sides(g: &ConvGeom) -> [usize; 2] {
+        [g.oh, g.ow].map(|o| o.div_ceil(T) * T + S - T)
     }
 
     fn blocks(&self) -> usize {
@@ -305,27 +314,44 @@ struct Phased<const T: usize> {
 
 impl<const T: usize> Phased<T> {
     /// `x`'s `planes` planes of side `[h, w]` placed in planes of side `[hp, wp]` at row and column
-    /// `pad`, zero elsewhere: each element written once (zeroing the buffer first was a pass over it
-    /// as long as the copy's, for every layer).
+    /// `pad`, zero elsewhere.
     fn of(x: &[f32], planes: usize, [h, w]: [usize; 2], [hp, wp]: [usize; 2], pad: usize) -> Self {
         assert!(h + pad <= hp && w + pad <= wp && x.len() == planes * h * w);
+        let phase = wp.div_ceil(T);
+        Self::build(planes, [hp, wp], |p, y, padded, _| {
+            let Some(y) = y.checked_sub(pad).filter(|&y| y < h) else {
+                return false;
+            };
+            Self::split(&x[(p * h + y) * w..][..w], pad, phase, padded);
+            true
+        })
+    }
+
+    /// Planes of side `[hp, wp]` whose padded rows `row(plane, y, padded, scratch)` writes in phases
+    /// into `padded` (`T * wp.div_ceil(T)` elements), or leaves all zero by returning false. `padded`
+    /// is the same buffer for every row of a plane, zero at first: the columns a plane's rows leave
+    /// alone stay zero; `scratch` is the task's to use. Each element of the planes is written once (zeroing them first was a pass
+    /// over them as long as the copy's, for every layer).
+    fn build(
+        planes: usize,
+        [hp, wp]: [usize; 2],
+        row_of: impl Fn(usize, usize, &mut [f32], &mut Vec<f32>) -> bool + Sync,
+    ) -> Self {
         let phase = wp.div_ceil(T);
         let (row, extra) = (T * phase, LANES + 2);
         let plane = hp * row;
         let fill = |out: SharedOut| {
             (0..planes).into_par_iter().for_each(|p| {
-                let dst = out.part(p * plane, plane);
-                // One padded row in phases: its margins stay zero, its values change row by row.
-                let mut padded = vec![0f32; row];
-                // SAFETY: plane p's elements belong to this task alone; every one is written once:
-                // the rows above and below, and each row inside from `padded`.
-                unsafe {
-                    dst.part(0, pad * row).zero();
-                    for (y, line) in x[p * h * w..][..h * w].chunks(w).enumerate() {
-                        Self::split(line, pad, phase, &mut padded);
-                        dst.part((y + pad) * row, row).copy_from(&padded);
+                let (mut padded, mut scratch) = (vec![0f32; row], Vec::new());
+                for y in 0..hp {
+                    let dst = out.part(p * plane + y * row, row);
+                    // SAFETY: plane p's rows belong to this task alone; each is written once.
+                    unsafe {
+                        match row_of(p, y, &mut padded, &mut scratch) {
+                            true => _ = dst.copy_from(&padded),
+                            false => dst.zero(),
+                        }
                     }
-                    dst.part((h + pad) * row, (hp - h - pad) * row).zero();
                 }
             });
             // SAFETY: past the planes, no task writes.
@@ -429,19 +455,18 @@ struct Job<'a, const T: usize, const S: usize> {
 /// One block of a scheme's layer on a path ([`block_with`] through `simd::per_path`).
 type Block<const T: usize, const S: usize> = fn(Path, &Job<T, S>, usize, &mut [f32], &mut [f32]);
 
-/// The layer `g` of `x` by the transformed weights `u`, then `epilogue`, in blocks of tiles.
+/// The layer of `tiles` by the transformed weights `u`, then `epilogue`, in blocks of tiles.
 fn run<const T: usize, const S: usize>(
     path: Path,
-    g: &ConvGeom,
-    x: &[f32],
+    tiles: Tiles<T, S>,
     u: &[f32],
     epilogue: Option<Epilogue>,
     block: Block<T, S>,
 ) -> Vec<f32> {
+    let g = tiles.g;
     if let Some(ep) = epilogue {
         ep.check(g.cout);
     }
-    let tiles = Tiles::<T, S>::of(g, x);
     let fill = |out: SharedOut| {
         let job = Job {
             tiles: &tiles,

@@ -13,10 +13,11 @@
 //! convolution in tests/kernels.rs). Forward only: the input gradient of a stride-2 layer stays on
 //! `conv`'s phase lowering.
 
-use super::{block_with, run, transform_weights, Job, Product, Scheme, MIN_CHANNELS};
-use crate::model::kernels::conv::{filled, ConvGeom, Epilogue, SharedOut};
+use super::{
+    block_with, run, transform_weights, Job, Phased, Product, Scheme, Tiles, MIN_CHANNELS,
+};
+use crate::model::kernels::conv::{ConvGeom, Epilogue};
 use crate::model::kernels::simd::{self, Path};
-use rayon::prelude::*;
 
 /// Outputs a tile side.
 const TILE: usize = 3;
@@ -68,45 +69,39 @@ pub(super) fn forward(
         pad: 0,
         ..*g
     };
-    let xp = phase_input(g, &phased, x);
     let wp = phase_weights(g, w);
     let u = transform_weights(&wp, &phased, false, &G);
-    run(path, &phased, &xp, &u, epilogue, block34)
+    let tiles = Tiles::with(&phased, phase_input(g, &phased, x));
+    run(path, tiles, &u, epilogue, block34)
 }
 
-/// `x`'s phases: channel `(2 py + px) cin + ci` of the phase layer `p` is padded input channel ci's
-/// rows `2a + py` and columns `2b + px` (zero outside `x`).
-fn phase_input(g: &ConvGeom, p: &ConvGeom, x: &[f32]) -> Vec<f32> {
-    let (plane, line) = (p.h * p.w, g.h * g.w);
-    let fill = |out: SharedOut| {
-        (0..g.batch * p.cin).into_par_iter().for_each(|q| {
-            let (n, ph, ci) = (q / p.cin, q % p.cin / g.cin, q % g.cin);
-            let (py, px) = (ph / 2, ph % 2);
-            let src = &x[(n * g.cin + ci) * line..][..line];
-            // Columns b with pad <= 2b + px < pad + w; the others stay zero in `row`.
-            let lo = g.pad.saturating_sub(px).div_ceil(2).min(p.w);
-            let hi = (g.pad + g.w).saturating_sub(px).div_ceil(2).clamp(lo, p.w);
-            let mut row = vec![0f32; p.w];
-            for a in 0..p.h {
-                let dst = out.part(q * plane + a * p.w, p.w);
-                // Padded row 2a + py is input row 2a + py - pad.
-                match (2 * a + py).checked_sub(g.pad).filter(|&y| y < g.h) {
-                    Some(y) => {
-                        let values = src[y * g.w + 2 * lo + px - g.pad..].iter().step_by(2);
-                        for (v, &x) in row[lo..hi].iter_mut().zip(values) {
-                            *v = x;
-                        }
-                        // SAFETY: this row of plane q is this task's alone.
-                        unsafe { dst.copy_from(&row) };
-                    }
-                    // SAFETY: as above.
-                    None => unsafe { dst.zero() },
-                }
-            }
-        });
-    };
-    // SAFETY: every row of every plane is written (above).
-    unsafe { filled(p.input_len(), false, fill) }
+/// `x`'s phases, padded for the phase layer `p`'s tiles: channel `(2 py + px) cin + ci` of `p` is
+/// padded input channel ci's rows `2a + py` and columns `2b + px` (zero outside `x`).
+fn phase_input(g: &ConvGeom, p: &ConvGeom, x: &[f32]) -> Phased<TILE> {
+    let [hp, wp] = Tiles::<TILE, SIDE>::sides(p);
+    let phase = wp.div_ceil(TILE);
+    Phased::build(g.batch * p.cin, [hp, wp], |q, a, padded, scratch| {
+        let (n, ph, ci) = (q / p.cin, q % p.cin / g.cin, q % g.cin);
+        let (py, px) = (ph / 2, ph % 2);
+        // Padded row 2a + py is input row 2a + py - pad (rows past the phase layer's are zero).
+        let Some(y) = (2 * a + py).checked_sub(g.pad).filter(|&y| y < g.h && a < p.h) else {
+            return false;
+        };
+        let line = &x[((n * g.cin + ci) * g.h + y) * g.w..][..g.w];
+        // Columns b of the phase row with pad <= 2b + px < pad + w (the others stay zero).
+        let lo = g.pad.saturating_sub(px).div_ceil(2).min(p.w);
+        let hi = (g.pad + g.w).saturating_sub(px).div_ceil(2).clamp(lo, p.w);
+        // The phase row's columns lo..hi, every other input column (a de-interleave the compiler
+        // vectorises), then placed in phases; the last one alone when the row ends inside a pair.
+        let from = 2 * lo + px - g.pad;
+        scratch.clear();
+        scratch.extend(line[from..].chunks_exact(2).take(hi - lo).map(|pair| pair[0]));
+        if scratch.len() < hi - lo {
+            scratch.push(line[from + 2 * scratch.len()]);
+        }
+        Phased::<TILE>::split(scratch, lo, phase, padded);
+        true
+    })
 }
 
 /// The phase layer's 4x4 kernels, `(cout, 4 cin, 4, 4)`: tap (i, j) of phase channel
