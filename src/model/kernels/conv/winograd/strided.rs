@@ -84,7 +84,10 @@ fn phase_input(g: &ConvGeom, p: &ConvGeom, x: &[f32]) -> Phased<TILE> {
         let (n, ph, ci) = (q / p.cin, q % p.cin / g.cin, q % g.cin);
         let (py, px) = (ph / 2, ph % 2);
         // Padded row 2a + py is input row 2a + py - pad (rows past the phase layer's are zero).
-        let Some(y) = (2 * a + py).checked_sub(g.pad).filter(|&y| y < g.h && a < p.h) else {
+        let Some(y) = (2 * a + py)
+            .checked_sub(g.pad)
+            .filter(|&y| y < g.h && a < p.h)
+        else {
             return false;
         };
         let line = &x[((n * g.cin + ci) * g.h + y) * g.w..][..g.w];
@@ -95,7 +98,12 @@ fn phase_input(g: &ConvGeom, p: &ConvGeom, x: &[f32]) -> Phased<TILE> {
         // vectorises), then placed in phases; the last one alone when the row ends inside a pair.
         let from = 2 * lo + px - g.pad;
         scratch.clear();
-        scratch.extend(line[from..].chunks_exact(2).take(hi - lo).map(|pair| pair[0]));
+        scratch.extend(
+            line[from..]
+                .chunks_exact(2)
+                .take(hi - lo)
+                .map(|pair| pair[0]),
+        );
         if scratch.len() < hi - lo {
             scratch.push(line[from + 2 * scratch.len()]);
         }
