@@ -205,14 +205,21 @@ fn winograd_layers_match_candle_on_every_path() {
 
 #[test]
 fn strided_winograd_layers_match_candle_on_every_path() {
-    // Stride 2 through the input's phases and F(3x3, 4x4): 7x7 and 8x8 kernels, odd and even sides,
-    // partial tiles, paddings from 0 to 3, 4 input channels (16 phase channels) and more.
+    // Stride 2 through the input's phases: F(3x3, 4x4) for 7x7 and 8x8 kernels, F(5x5, 2x2) for 3x3
+    // and 4x4 ones; odd and even sides, partial tiles and blocks, paddings from 0 to 3, 4 input
+    // channels (16 phase channels) and more.
     for (i, &case) in [
         (1, 16, 32, 7, 3, 20, 20),
         (2, 4, 16, 7, 3, 13, 11),
         (1, 5, 17, 8, 3, 18, 15),
         (1, 16, 16, 7, 0, 15, 16),
         (2, 6, 20, 7, 2, 9, 12),
+        (1, 32, 64, 4, 1, 24, 24),
+        (2, 4, 16, 4, 1, 13, 17),
+        (1, 16, 24, 4, 0, 12, 11),
+        (1, 8, 16, 3, 1, 15, 14),
+        (1, 16, 18, 4, 3, 9, 10),
+        (1, 16, 16, 4, 1, 12, 180),
     ]
     .iter()
     .enumerate()
@@ -222,8 +229,8 @@ fn strided_winograd_layers_match_candle_on_every_path() {
 }
 
 /// One layer (batch, cin, cout, kernel, padding, h, w) at `stride` through `winograd` on every path
-/// against candle's convolution: the forward pass, with the inference epilogue, and (stride 1) the
-/// input gradient.
+/// against candle's convolution: the forward pass, with the inference epilogue, and the input
+/// gradient.
 fn winograd_case(
     i: usize,
     (n, cin, cout, k, pad, h, w): (usize, usize, usize, usize, usize, usize, usize),
@@ -239,23 +246,42 @@ fn winograd_case(
         .as_tensor()
         .conv2d(wt.as_tensor(), pad, stride, 1, 1)
         .unwrap();
-    // The input gradient at stride 1 only (candle's own backward fails at stride 2 on odd sides).
+    // The input gradient: candle's backward at stride 1; at stride 2 (where its backward fails on odd
+    // sides) its transposed convolution, one row and column longer than the input, cut to it.
     let probe = random(y.dims(), 500 + i as u64);
-    let dx = (stride == 1).then(|| probed(&y, &probe).get(x.as_tensor()).unwrap().clone());
-    let scale: Vec<f32> = (0..cout).map(|c| 0.5 + c as f32 / cout as f32).collect();
-    let shift: Vec<f32> = (0..cout).map(|c| c as f32 / 7.0 - 1.0).collect();
-    let st = |v: &[f32]| Tensor::from_slice(v, (1, cout, 1, 1), &Device::Cpu).unwrap();
-    let y_ep = y
-        .broadcast_mul(&st(&scale))
-        .unwrap()
-        .broadcast_add(&st(&shift))
-        .unwrap()
-        .relu()
-        .unwrap();
+    let dx = match stride {
+        1 => probed(&y, &probe).get(x.as_tensor()).unwrap().clone(),
+        _ => probe
+            .conv_transpose2d(wt.as_tensor(), pad, stride - 1, stride, 1)
+            .unwrap()
+            .narrow(2, 0, h)
+            .unwrap()
+            .narrow(3, 0, w)
+            .unwrap(),
+    };
+    // An inference epilogue for `t`'s channels: its scales and shifts, and `t` with it applied.
+    let epilogue = |t: &Tensor| {
+        let channels = t.dim(1).unwrap();
+        let scale: Vec<f32> = (0..channels)
+            .map(|c| 0.5 + c as f32 / channels as f32)
+            .collect();
+        let shift: Vec<f32> = (0..channels).map(|c| c as f32 / 7.0 - 1.0).collect();
+        let st = |v: &[f32]| Tensor::from_slice(v, (1, channels, 1, 1), &Device::Cpu).unwrap();
+        let applied = t
+            .broadcast_mul(&st(&scale))
+            .unwrap()
+            .broadcast_add(&st(&shift))
+            .unwrap()
+            .relu()
+            .unwrap();
+        (scale, shift, applied)
+    };
+    let (scale, shift, y_ep) = epilogue(&y);
+    let (scale_in, shift_in, dx_ep) = epilogue(&dx);
     let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let g = ConvGeom::new([n, cin, h, w], [cout, cin, k, k], stride, pad, 1, 1).unwrap();
     assert!(
-        winograd::applies(&g) && winograd::input_grad_applies(&g) == (stride == 1),
+        winograd::applies(&g) && winograd::input_grad_applies(&g),
         "case {i}"
     );
     let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
@@ -288,13 +314,21 @@ fn winograd_case(
             &y_ep,
             &format!("{what} epilogue"),
         );
-        if let Some(dx) = &dx {
-            close(
-                &winograd::input_grad(path, &g, &ps, &ws, None),
-                dx,
-                &format!("{what} input grad"),
-            );
-        }
+        close(
+            &winograd::input_grad(path, &g, &ps, &ws, None),
+            &dx,
+            &format!("{what} input grad"),
+        );
+        let ep = Epilogue {
+            scale: Some(&scale_in),
+            shift: &shift_in,
+            relu: true,
+        };
+        close(
+            &winograd::input_grad(path, &g, &ps, &ws, Some(ep)),
+            &dx_ep,
+            &format!("{what} input grad, epilogue"),
+        );
     }
 }
 

@@ -20,8 +20,10 @@
 //!   and input gradient, a quarter of the multiplications; larger stride-1 kernels of 16 channels or more
 //!   (GR-ConvNet's 9x9 transposed layer): F(3x3, 3x3) on their 3x3 sub-kernels (`conv::winograd::large`),
 //!   225 multiplications a 3x3 tile of a 9x9 layer instead of 729; stride-2 7x7 layers (CFRA's
-//!   coarse-to-fine pair), forward: F(3x3, 4x4) over their input's 2 x 2 phases
-//!   (`conv::winograd::strided`), 16 multiplications an output for each input channel instead of 49;
+//!   coarse-to-fine pair) and 4x4 ones (the down-sampling layers; the transposed ones are their input
+//!   gradients), forward and input gradient: F(3x3, 4x4) and F(5x5, 2x2) over the 2 x 2 phases of
+//!   their input or output (`conv::winograd::strided`), 16 multiplications an output for each input
+//!   channel instead of 49 for a 7x7 kernel, 5.8 instead of 16 for a 4x4 one;
 //! - batch normalisation's backward: the ReLU's mask recomputed from the pre-normalisation output, the
 //!   plane sums in AVX2;
 //! - [`simd`]: the vector path (AVX-512, AVX2 with FMA, portable) the kernels written here run on,

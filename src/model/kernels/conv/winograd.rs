@@ -16,9 +16,9 @@
 //! their channels swapped. The weight gradient stays on im2col: done this way it ran slower
 //! (docs/performance.md).
 //!
-//! The blocks take their scheme as a parameter ([`Scheme`]): [`strided`] runs F(3x3, 4x4) in them for
-//! stride-2 layers with 7x7 kernels, through their input's phases; [`large`] has its own grid for the
-//! sub-kernels of larger stride-1 kernels.
+//! The blocks take their scheme as a parameter ([`Scheme`]): [`strided`] runs F(3x3, 4x4) and
+//! F(5x5, 2x2) in them for stride-2 layers (7x7 and 4x4 kernels) and their input gradients, through
+//! phases; [`large`] has its own grid for the sub-kernels of larger stride-1 kernels.
 //!
 //! Each block runs compiled for the CPU's vector path ([`simd`]). The transforms round differently from
 //! a direct sum: tests/kernels.rs bounds the difference from candle's convolution at 1e-5 of the
@@ -53,7 +53,7 @@ const MIN_CHANNELS: usize = 16;
 
 /// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,
 /// and at stride 1 a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up
-/// ([`large`]), at stride 2 a 7x7 or 8x8 one ([`strided`], 4 input channels or more).
+/// ([`large`]), at stride 2 a 3x3, 4x4, 7x7 or 8x8 one ([`strided`], 4 input channels or more).
 pub fn applies(g: &ConvGeom) -> bool {
     small(g) || large::applies(g) || strided::applies(g)
 }
@@ -61,7 +61,7 @@ pub fn applies(g: &ConvGeom) -> bool {
 /// Whether [`input_grad`] computes the input gradient of `g`: whether this module computes the
 /// adjoint layer, from the output gradient to the input.
 pub fn input_grad_applies(g: &ConvGeom) -> bool {
-    g.stride == 1 && g.dil == 1 && g.pad < g.kh && applies(&adjoint(g))
+    strided::applies(g) || g.stride == 1 && g.dil == 1 && g.pad < g.kh && applies(&adjoint(g))
 }
 
 /// Whether F(4x4, 3x3) computes `g`.
@@ -122,6 +122,9 @@ pub fn input_grad(
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
     assert!(input_grad_applies(g) && dy.len() == g.output_len() && w.len() == g.weight_len());
+    if strided::applies(g) {
+        return strided::input_grad(path, g, dy, w, epilogue);
+    }
     let adjoint = adjoint(g);
     if !small(&adjoint) {
         return large::run(path, &adjoint, dy, w, true, epilogue);
