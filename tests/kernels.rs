@@ -189,6 +189,8 @@ fn winograd_layers_match_candle_on_every_path() {
         (2, 16, 23, 3, 1, 13, 10),
         (1, 33, 17, 3, 1, 5, 7),
         (3, 64, 64, 3, 1, 14, 14),
+        (1, 70, 64, 3, 1, 9, 75),
+        (2, 64, 65, 3, 1, 13, 10),
         (2, 16, 16, 9, 4, 17, 19),
         (1, 16, 16, 9, 4, 12, 25),
         (2, 18, 17, 5, 2, 11, 9),
@@ -229,8 +231,8 @@ fn strided_winograd_layers_match_candle_on_every_path() {
 }
 
 /// One layer (batch, cin, cout, kernel, padding, h, w) at `stride` through `winograd` on every path
-/// against candle's convolution: the forward pass, with the inference epilogue, and the input
-/// gradient.
+/// against candle's convolution: the forward pass, with the inference epilogue, the input gradient,
+/// and (where `winograd` computes it) the weight gradient.
 fn winograd_case(
     i: usize,
     (n, cin, cout, k, pad, h, w): (usize, usize, usize, usize, usize, usize, usize),
@@ -259,6 +261,18 @@ fn winograd_case(
             .narrow(3, 0, w)
             .unwrap(),
     };
+    // The weight gradient: the input, batch and channels swapped, correlated with the output gradient
+    // dilated by the stride (candle's backward fails at stride 2 on odd sides), cut to the kernel.
+    let swap = |t: &Tensor| t.transpose(0, 1).unwrap().contiguous().unwrap();
+    let dw = swap(
+        &swap(x.as_tensor())
+            .conv2d(&swap(&probe), pad, 1, stride, 1)
+            .unwrap()
+            .narrow(2, 0, k)
+            .unwrap()
+            .narrow(3, 0, k)
+            .unwrap(),
+    );
     // An inference epilogue for `t`'s channels: its scales and shifts, and `t` with it applied.
     let epilogue = |t: &Tensor| {
         let channels = t.dim(1).unwrap();
@@ -281,7 +295,9 @@ fn winograd_case(
     let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let g = ConvGeom::new([n, cin, h, w], [cout, cin, k, k], stride, pad, 1, 1).unwrap();
     assert!(
-        winograd::applies(&g) && winograd::input_grad_applies(&g),
+        winograd::applies(&g)
+            && winograd::input_grad_applies(&g)
+            && winograd::weight_grad_applies(&g) == (stride == 1 && k == 3 && cin.min(cout) >= 64),
         "case {i}"
     );
     let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));
@@ -329,6 +345,13 @@ fn winograd_case(
             &dx_ep,
             &format!("{what} input grad, epilogue"),
         );
+        if winograd::weight_grad_applies(&g) {
+            close(
+                &winograd::weight_grad(path, &g, &xs, &ps),
+                &dw,
+                &format!("{what} weight grad"),
+            );
+        }
     }
 }
 

@@ -1024,6 +1024,9 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
         depthwise_weight_grad(g, x, dy, &mut per);
         return sum_images(per, g.weight_len());
     }
+    if winograd::weight_grad_applies(g) {
+        return winograd::weight_grad(Path::detected(), g, x, dy);
+    }
     let (cout_g, k_g, hw) = (g.cout_g(), g.k_g(), g.out_plane());
     let mut dwt = vec![0f32; g.weight_len()];
     for n in 0..g.batch {

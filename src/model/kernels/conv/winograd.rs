@@ -13,7 +13,8 @@
 //! paths, a plain loop on the portable one), and transformed back, with the epilogue, into the output.
 //! Every output element comes from one block, in a fixed order: the results do not depend on the
 //! threads. The input gradient of such a layer is the same computation with the weights flipped and
-//! their channels swapped. The weight gradient stays on im2col: done this way it ran slower
+//! their channels swapped. The weight gradient of the wider layers is summed in the transformed
+//! domain too ([`grad`]); the narrower ones' stays on im2col, where it runs faster
 //! (docs/performance.md).
 //!
 //! The blocks take their scheme as a parameter ([`Scheme`]): [`strided`] runs F(3x3, 4x4) and
@@ -26,10 +27,13 @@
 
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 
+mod grad;
 pub mod large;
 pub mod strided;
 use crate::model::kernels::simd::{self, Fused, Path, Separate};
+use grad::{GradJob, GradScratch};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Outputs a tile side.
 const TILE: usize = 4;
@@ -50,6 +54,10 @@ const G: [[f32; 3]; SIDE] = [
 ];
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
+/// Fewest for which the weight gradient's do (batch 8, one thread: 64 channels at 56 about a fifth
+/// faster than im2col, 128 at 56 a third; 32 at 112 a fifth slower; the stride-2 layers through
+/// their phases slower still, docs/performance.md).
+const GRAD_CHANNELS: usize = 64;
 
 /// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,
 /// and at stride 1 a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up
@@ -110,6 +118,20 @@ pub fn forward(
     }
     let u = transform_weights(w, g, false, &G);
     run(path, Tiles::of(g, x), &u, epilogue, block43)
+}
+
+/// Whether [`weight_grad`] computes the weight gradient of `g`: F(4x4, 3x3)'s layers of
+/// [`GRAD_CHANNELS`] channels or more in and out, in the transformed domain ([`grad`]).
+pub fn weight_grad_applies(g: &ConvGeom) -> bool {
+    small(g) && g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS
+}
+
+/// The weight gradient of [`forward`] (the layout of `conv::weight_grad`) from the input `x` and the
+/// output gradient `dy`.
+pub fn weight_grad(path: Path, g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(weight_grad_applies(g) && x.len() == g.input_len() && dy.len() == g.output_len());
+    let du = grad::transformed(path, &Tiles::of(g, x), dy, grad43);
+    grad::untransformed(&du, g.cout, g.cin, &G)
 }
 
 /// The input gradient of [`forward`] (the layout of `conv::input_grad`), then `epilogue` on the input's
@@ -220,19 +242,29 @@ trait Scheme<const T: usize, const S: usize> {
     fn input_rows(z: [f32; S]) -> [f32; S];
     /// A^T z.
     fn output_rows(z: [f32; S]) -> [f32; T];
+    /// A z (the output gradient's transform).
+    fn grad_rows(z: [f32; T]) -> [f32; S];
 }
 
-/// F(4x4, 3x3), Lavin and Gray's.
-struct F43;
+/// F(T x T, R x R) at the points 0, 1, -1, 2, -2 and infinity (T + R = 7): F(4x4, 3x3), Lavin and
+/// Gray's, and the stride-2 schemes of [`strided`]. B^T depends on the points alone; A^T's rows are
+/// the powers 0 to T - 1 of the points.
+struct Points<const T: usize>;
 
-impl Scheme<TILE, SIDE> for F43 {
+impl<const T: usize> Scheme<T, SIDE> for Points<T> {
     #[inline(always)]
     fn input_rows(z: [f32; SIDE]) -> [f32; SIDE] {
         input_rows(z)
     }
     #[inline(always)]
-    fn output_rows(z: [f32; SIDE]) -> [f32; TILE] {
+    fn output_rows(z: [f32; SIDE]) -> [f32; T] {
         output_rows(z)
+    }
+    /// A z: z as a polynomial's coefficients at each point (Horner's rule), the top one at infinity.
+    #[inline(always)]
+    fn grad_rows(z: [f32; T]) -> [f32; SIDE] {
+        let at = |p: f32| z.iter().rev().fold(0.0, |sum, &c| sum * p + c);
+        [z[0], at(1.0), at(-1.0), at(2.0), at(-2.0), z[T - 1]]
     }
 }
 
@@ -493,7 +525,14 @@ simd::per_path!(fn block43(job: &Job<TILE, SIDE>, b: usize, v: &mut [f32], m: &m
 
 #[inline(always)]
 fn block_f43<F: Product>(job: &Job<TILE, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) {
-    block_with::<F, F43, TILE, SIDE>(job, b, v, m)
+    block_with::<F, Points<TILE>, TILE, SIDE>(job, b, v, m)
+}
+
+simd::per_path!(fn grad43(job: &GradJob<TILE, SIDE>, blocks: Range<usize>, s: &mut GradScratch) => grad_f43);
+
+#[inline(always)]
+fn grad_f43<F: Product>(job: &GradJob<TILE, SIDE>, blocks: Range<usize>, s: &mut GradScratch) {
+    grad::blocks_with::<F, Points<TILE>, TILE, SIDE>(job, blocks, s)
 }
 
 /// One block of tiles: transform its inputs into `v`, multiply into `m`, transform back into the output.
@@ -620,15 +659,23 @@ fn input_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; SIDE] {
     ]
 }
 
-/// A^T z (Lavin and Gray's A^T for F(4, 3)).
+/// A^T z at the points of [`Points`]: row j is the points' j-th powers (1, 1, -1, 2^j, -2^j for odd j),
+/// the last row also takes infinity's coefficient (Lavin and Gray's A^T for F(4, 3) at T = 4).
 #[inline(always)]
-fn output_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; TILE] {
-    [
-        z0 + z1 + z2 + z3 + z4,
-        z1 - z2 + 2.0 * (z3 - z4),
-        z1 + z2 + 4.0 * (z3 + z4),
-        z1 - z2 + 8.0 * (z3 - z4) + z5,
-    ]
+fn output_rows<const T: usize>([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; T] {
+    std::array::from_fn(|j| {
+        let scale = (1u32 << j) as f32;
+        let row = match j {
+            0 => z0 + z1 + z2 + z3 + z4,
+            _ if j % 2 == 1 => z1 - z2 + scale * (z3 - z4),
+            _ => z1 + z2 + scale * (z3 + z4),
+        };
+        if j == T - 1 {
+            row + z5
+        } else {
+            row
+        }
+    })
 }
 
 /// The product kernel of a path: `out[r][tile] = sum over (s, ci) of u[s * depth + ci][r]

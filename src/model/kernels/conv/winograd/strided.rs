@@ -22,7 +22,7 @@
 //! convolution at inference).
 
 use super::{
-    block_with, run, transform_weights, Block, Job, Phased, Product, Scheme, Tiles, MIN_CHANNELS,
+    block_with, run, transform_weights, Block, Job, Phased, Points, Product, Tiles, MIN_CHANNELS,
 };
 use crate::model::kernels::conv::{filled, ConvGeom, Epilogue, SharedOut};
 use crate::model::kernels::simd::{self, Path};
@@ -115,8 +115,22 @@ pub(super) fn input_grad(
     }
 }
 
-/// [`forward`] by the scheme `way`: the phase layer from 4 cin channels of oh + R - 1 by ow + R - 1, an
-/// R x R kernel, no padding.
+/// The phase layer of [`forward`] for R x R phase kernels: from 4 cin channels of oh + R - 1 by
+/// ow + R - 1, no padding.
+fn phase_layer(g: &ConvGeom, taps: usize) -> ConvGeom {
+    ConvGeom {
+        cin: 4 * g.cin,
+        h: g.oh + taps - 1,
+        w: g.ow + taps - 1,
+        kh: taps,
+        kw: taps,
+        stride: 1,
+        pad: 0,
+        ..*g
+    }
+}
+
+/// [`forward`] by the scheme `way`.
 fn forward_by<const T: usize, const R: usize>(
     way: &Way<T, R>,
     path: Path,
@@ -125,16 +139,7 @@ fn forward_by<const T: usize, const R: usize>(
     w: &[f32],
     epilogue: Option<Epilogue>,
 ) -> Vec<f32> {
-    let phased = ConvGeom {
-        cin: 4 * g.cin,
-        h: g.oh + R - 1,
-        w: g.ow + R - 1,
-        kh: R,
-        kw: R,
-        stride: 1,
-        pad: 0,
-        ..*g
-    };
+    let phased = phase_layer(g, R);
     let u = transform_weights(&phase_weights(g, w, R, false), &phased, false, &way.g);
     let tiles = Tiles::with(&phased, phase_input(g, &phased, x));
     run(path, tiles, &u, epilogue, way.block)
@@ -284,55 +289,15 @@ fn phase_weights(g: &ConvGeom, w: &[f32], taps: usize, adjoint: bool) -> Vec<f32
     wp
 }
 
-/// F(3x3, 4x4).
-struct F34;
-
-impl Scheme<3, SIDE> for F34 {
-    #[inline(always)]
-    fn input_rows(z: [f32; SIDE]) -> [f32; SIDE] {
-        super::input_rows(z)
-    }
-    /// A^T z: rows (1, p, p^2) of the points, the last column for infinity's top coefficient.
-    #[inline(always)]
-    fn output_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; 3] {
-        [
-            z0 + z1 + z2 + z3 + z4,
-            z1 - z2 + 2.0 * (z3 - z4),
-            z1 + z2 + 4.0 * (z3 + z4) + z5,
-        ]
-    }
-}
-
-/// F(5x5, 2x2).
-struct F52;
-
-impl Scheme<5, SIDE> for F52 {
-    #[inline(always)]
-    fn input_rows(z: [f32; SIDE]) -> [f32; SIDE] {
-        super::input_rows(z)
-    }
-    /// A^T z: rows (1, p, .., p^4) of the points, the last column for infinity's top coefficient.
-    #[inline(always)]
-    fn output_rows([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; 5] {
-        [
-            z0 + z1 + z2 + z3 + z4,
-            z1 - z2 + 2.0 * (z3 - z4),
-            z1 + z2 + 4.0 * (z3 + z4),
-            z1 - z2 + 8.0 * (z3 - z4),
-            z1 + z2 + 16.0 * (z3 + z4) + z5,
-        ]
-    }
-}
-
 simd::per_path!(fn block34(job: &Job<3, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) => block_f34);
 simd::per_path!(fn block52(job: &Job<5, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) => block_f52);
 
 #[inline(always)]
 fn block_f34<F: Product>(job: &Job<3, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) {
-    block_with::<F, F34, 3, SIDE>(job, b, v, m)
+    block_with::<F, Points<3>, 3, SIDE>(job, b, v, m)
 }
 
 #[inline(always)]
 fn block_f52<F: Product>(job: &Job<5, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) {
-    block_with::<F, F52, 5, SIDE>(job, b, v, m)
+    block_with::<F, Points<5>, 5, SIDE>(job, b, v, m)
 }
