@@ -1017,7 +1017,9 @@ pub fn input_grad_with(
 /// summed in tile and image order. The GEMMs compute the transposed gradient (k_g x cout_g, one row a
 /// weight position): with the im2col tile as the left operand the `gemm` crate runs this shape about
 /// twice as fast as the gradient itself (32 x 784 from 448 columns: 0.16 against 0.32 ms, one thread).
-/// It is transposed once at the end.
+/// It is transposed once at the end. A 1x1 layer's tiles are its input's columns, read in place: one
+/// GEMM an image over all its positions, as this was before, ran at a third of the rate (64 channels
+/// at 56, batch 8: 4.6-4.7 against 1.8-2.1 ms).
 pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
     if g.depthwise() {
         let mut per = vec![0f32; g.batch * g.weight_len()];
@@ -1033,19 +1035,6 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
         for gi in 0..g.groups {
             let (xs, dys) = (group_input(g, x, n, gi), group_output(g, dy, n, gi));
             let dst = &mut dwt[gi * cout_g * k_g..(gi + 1) * cout_g * k_g];
-            if g.pointwise() {
-                let (a, b) = (Mat::rows(xs, hw), Mat::transposed(dys, hw));
-                matmul(
-                    SharedOut::new(dst),
-                    cout_g,
-                    true,
-                    [k_g, cout_g, hw],
-                    a,
-                    b,
-                    gemm_parallelism(),
-                );
-                continue;
-            }
             let low = lower_input(g, xs);
             // Cut the same way whatever the pool's size, so that the partial sums, and with them
             // the gradient to the last bit, do not depend on the number of threads.
@@ -1054,10 +1043,16 @@ pub fn weight_grad(g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
                 .tiles_of(tile_width)
                 .par_iter()
                 .map(|tile| {
-                    with_scratch(k_g * tile_width, 0, |col, _| {
+                    // A 1x1 layer's im2col is its input: the tile is read where it is.
+                    let first = if g.pointwise() { 0 } else { k_g * tile_width };
+                    with_scratch(first, 0, |col, _| {
                         let width = tile.len();
-                        low.im2col(tile.clone(), col);
-                        let a = Mat::rows(col, width);
+                        let a = if g.pointwise() {
+                            Mat::rows(&xs[tile.start..], hw)
+                        } else {
+                            low.im2col(tile.clone(), col);
+                            Mat::rows(col, width)
+                        };
                         let b = Mat::transposed(&dys[tile.start..], hw);
                         let mut part = vec![0f32; k_g * cout_g];
                         let shape = [k_g, cout_g, width];
