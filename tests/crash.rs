@@ -102,7 +102,7 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
     steps.sort();
     let step = steps[steps.len() / 2];
     let epoch = whole.saturating_sub(step) / (EPOCHS as u32 - 1);
-    let window = step.saturating_sub(epoch) + epoch.mul_f64(1.5);
+    let mut window = step.saturating_sub(epoch) + epoch.mul_f64(1.5);
 
     let mut seed: u64 = std::env::var("CFRA_CRASH_SEED")
         .ok()
@@ -167,8 +167,15 @@ fn killed_at_random_moments_and_resumed_it_ends_bit_identical() {
         } else {
             epochs_seen.push(0);
         }
+        // The window comes from timings taken while other tests ran: where an invocation finished
+        // two epochs or more, it was too long for this machine now, and shrinks.
+        if let [.., before, now] = epochs_seen[..] {
+            if now >= before + 2 {
+                window = window.mul_f64(0.75);
+            }
+        }
     }
-    eprintln!("epochs done at each kill: {epochs_seen:?}");
+    eprintln!("epochs done at each kill: {epochs_seen:?}; the window at the end {window:?}");
     assert!(
         epochs_seen.iter().filter(|&&e| e < EPOCHS).count() >= kills,
         "only {epochs_seen:?} in {attempts} tries"
