@@ -9,16 +9,14 @@
 //! the same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
 //! tiles transformed into the product kernel's panels (`M[point][panel][tile][co % ROWS]`), and the
 //! product kernel sums the block's tiles into `dU[point][co][ci]`. The blocks are cut into a fixed
-//! number of runs whatever the pool's size, each run summed in order and the runs in order, so the
+//! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in order and the runs in order, so the
 //! gradient does not depend on the number of threads. Lanes past a block's last tile, and output
 //! positions past the output's edge, get a zero output gradient: they add nothing.
 
 use super::{panelled, transform, Product, Scheme, Sources, Tiles, LANES, ROWS};
+use crate::model::kernels::conv::REDUCTION_SHARES;
 use rayon::prelude::*;
 use std::ops::Range;
-
-/// Runs the blocks are cut into (the number does not depend on the pool).
-const RUNS: usize = 8;
 /// Blocks whose tiles go into one product (its depth: GROUP x LANES tiles).
 const GROUP: usize = 4;
 
@@ -57,7 +55,7 @@ pub(super) fn transformed<const T: usize, const S: usize>(
     let (cinp, cp) = (g.cin.next_multiple_of(LANES), panelled(g.cout));
     let job = GradJob { tiles, dy };
     let blocks = tiles.blocks();
-    let runs = RUNS.min(blocks);
+    let runs = REDUCTION_SHARES.min(blocks);
     let parts: Vec<Vec<f32>> = (0..runs)
         .into_par_iter()
         .map(|run| {
