@@ -2,7 +2,8 @@
 //! convolution shape of the paper preset on plain slices, at the batch given as the first argument:
 //! `cargo run --release --example conv_parts -- 8`; `-- 1 grconvnet` takes GR-ConvNet's shapes (channel
 //! size 32 at 224) instead, its transposed convolutions as the convolutions they are the adjoints of
-//! (their forward pass is the `dx` column); a third argument keeps the layers whose names contain it.
+//! (their forward pass is the `dx` column); a third argument keeps the layers whose names contain it,
+//! a fourth sets the timed runs of each (5 by default; medians).
 
 use cfra::model::kernels::conv::{self, ConvGeom};
 
@@ -44,6 +45,7 @@ fn main() {
         _ => &cfra,
     };
     let only = std::env::args().nth(3);
+    let runs: usize = std::env::args().nth(4).map_or(5, |s| s.parse().unwrap());
     for &(name, cin, cout, k, stride, pad, dil, groups, s) in layers {
         if only.as_deref().is_some_and(|o| !name.contains(o)) {
             continue;
@@ -66,13 +68,13 @@ fn main() {
         let dy: Vec<f32> = (0..g.output_len())
             .map(|i| ((i * 31) % 1000) as f32 / 1000.0 - 0.5)
             .collect();
-        let fwd = cfra::bench::median_ms(5, || {
+        let fwd = cfra::bench::median_ms(runs, || {
             std::hint::black_box(conv::forward(&g, &x, &w));
         });
-        let dx = cfra::bench::median_ms(5, || {
+        let dx = cfra::bench::median_ms(runs, || {
             std::hint::black_box(conv::input_grad(&g, &dy, &w));
         });
-        let dw = cfra::bench::median_ms(5, || {
+        let dw = cfra::bench::median_ms(runs, || {
             std::hint::black_box(conv::weight_grad(&g, &x, &dy));
         });
         let gflop = 2.0 * (g.output_len() * (cin / groups) * k * k) as f64 / 1e9;

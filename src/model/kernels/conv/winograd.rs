@@ -5,8 +5,9 @@
 //!
 //! The input is copied once with its zero padding (and enough more to make the output a whole number of
 //! tiles), each padded row stored as its 4 column phases, so that a patch column of neighbouring
-//! tiles is one contiguous run and gathering needs no bounds checks. Tiles go in blocks of up to
-//! [`LANES`] along one tile row (blocks in parallel): each block's tiles are transformed channel by
+//! tiles is one contiguous run and gathering needs no bounds checks. Tiles go in blocks of
+//! [`LANES`], row-major across tile rows and images (blocks in parallel; a block that crosses the
+//! end of a tile row blends its rows' runs): each block's tiles are transformed channel by
 //! channel, lanes across tiles (`V`,
 //! 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout) in 36 small products (a
 //! register-blocked kernel of [`ROWS`] output channels by the 16 tiles: AVX2 intrinsics on the FMA
@@ -268,14 +269,41 @@ impl<const T: usize> Scheme<T, SIDE> for Points<T> {
     }
 }
 
-/// A layer's input, padded, and its T x T output tiles in blocks: runs of up to [`LANES`] tiles along
-/// one tile row, each reading S x S patches.
+/// A layer's input, padded, and its T x T output tiles in blocks of [`LANES`]: the tiles of every
+/// image in row-major order, cut into runs of LANES whatever the rows, so that only the last block
+/// has idle lanes (blocks along one tile row left up to a fifth of the lanes idle at the row ends:
+/// 38 tiles a row in 3 blocks for the 7x7 layers at 112). Each tile reads an S x S patch.
 struct Tiles<'a, const T: usize, const S: usize> {
     g: &'a ConvGeom,
     /// The padded input, (batch, cin, hp, wp) in column phases.
     padded: Phased<T>,
     tiles_y: usize,
     tiles_x: usize,
+}
+
+/// A block's tiles along one tile row: the image, the tile row, the first tile column, how many, and
+/// the block's lane of the first.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Segment {
+    image: usize,
+    ty: usize,
+    tx0: usize,
+    count: usize,
+    lane: usize,
+}
+
+/// A block's tiles as [`Segment`]s in lane order: one, or more where the block crosses the end of a
+/// tile row (as many as LANES where the rows are one tile wide).
+struct Segments {
+    all: [Segment; LANES],
+    len: usize,
+}
+
+impl std::ops::Deref for Segments {
+    type Target = [Segment];
+    fn deref(&self) -> &[Segment] {
+        &self.all[..self.len]
+    }
 }
 
 impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
@@ -301,35 +329,71 @@ impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
         [g.oh, g.ow].map(|o| o.div_ceil(T) * T + S - T)
     }
 
+    /// Tiles of all the images.
+    fn count(&self) -> usize {
+        self.g.batch * self.tiles_y * self.tiles_x
+    }
+
     fn blocks(&self) -> usize {
-        self.g.batch * self.tiles_y * self.tiles_x.div_ceil(LANES)
+        self.count().div_ceil(LANES)
     }
 
-    /// Block `b`'s image, tile row, first tile column and number of tiles.
-    fn block(&self, b: usize) -> (usize, usize, usize, usize) {
-        let runs = self.tiles_x.div_ceil(LANES);
-        let (n, ty, tx0) = (
-            b / (self.tiles_y * runs),
-            b / runs % self.tiles_y,
-            b % runs * LANES,
-        );
-        (n, ty, tx0, LANES.min(self.tiles_x - tx0))
+    /// Block `b`'s tiles, tile row by tile row.
+    fn block(&self, b: usize) -> Segments {
+        let per_image = self.tiles_y * self.tiles_x;
+        let (first, end) = (b * LANES, (b * LANES + LANES).min(self.count()));
+        let mut segments = Segments {
+            all: [Segment::default(); LANES],
+            len: 0,
+        };
+        let mut t = first;
+        while t < end {
+            let (image, at) = (t / per_image, t % per_image);
+            let (ty, tx0) = (at / self.tiles_x, at % self.tiles_x);
+            let count = (self.tiles_x - tx0).min(end - t);
+            segments.all[segments.len] = Segment {
+                image,
+                ty,
+                tx0,
+                count,
+                lane: t - first,
+            };
+            segments.len += 1;
+            t += count;
+        }
+        segments
     }
 
-    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile. Lanes past the
-    /// block's tiles transform whatever follows the run: every lane is a tile of its own through the
-    /// products and the output transform, and those are never written out.
+    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile. A block along one
+    /// tile row reads its patches where they are; one that crosses rows first gathers each patch
+    /// element's lanes from its segments. Lanes past the block's
+    /// tiles transform whatever follows: every lane is a tile of its own through the products and the
+    /// output transform, and those are never written out.
     #[inline(always)]
     fn inputs<W: Scheme<T, S>>(&self, b: usize, v: &mut [f32]) {
-        let (n, ty, tx0, _) = self.block(b);
+        let segments = self.block(b);
         let cin = self.g.cin;
+        let plane = |seg: &Segment, ci: usize| seg.image * cin + ci;
+        // Each segment's LANES values copied from its lane on, over whatever the previous segment
+        // put past its own: copies of a fixed length, which the compiler makes vector moves (a
+        // blend, lane by lane, became scalar code). Every channel writes the same lanes.
+        let mut gathered = [[[0f32; 2 * LANES]; S]; S];
         for ci in 0..cin {
-            let d = self.padded.patches(n * cin + ci, ty * T, tx0);
-            transform::<S, S>(d, W::input_rows, |a, row| {
-                for (b, lanes) in row.iter().enumerate() {
-                    v[((a * S + b) * cin + ci) * LANES..][..LANES].copy_from_slice(lanes);
+            let mut put = VRows::<S> { v, cin, ci };
+            if let [one] = &segments[..] {
+                let d = self.padded.patches(plane(one, ci), one.ty * T, one.tx0);
+                transform(&d, W::input_rows, &mut put);
+                continue;
+            }
+            for seg in segments.iter() {
+                let d = self.padded.patches(plane(seg, ci), seg.ty * T, seg.tx0);
+                for (r, row) in gathered.iter_mut().enumerate() {
+                    for (c, lanes) in row.iter_mut().enumerate() {
+                        lanes[seg.lane..][..LANES].copy_from_slice(d.at(r, c));
+                    }
                 }
-            });
+            }
+            transform(&Grid(&gathered), W::input_rows, &mut put);
         }
     }
 }
@@ -429,52 +493,105 @@ impl<const T: usize> Phased<T> {
     }
 
     /// The S x S patches of the [`LANES`] tiles from tile column `t0` of plane `p`, whose top row is
-    /// padded row `y0`: `d(r, c)[t]` is padded row `y0 + r`, column `T (t0 + t) + c`.
+    /// padded row `y0`: element (r, c) is padded row `y0 + r`, column `T (t0 + t) + c` of tile t.
     #[inline(always)]
-    fn patches<'a>(
-        &'a self,
-        p: usize,
-        y0: usize,
-        t0: usize,
-    ) -> impl Fn(usize, usize) -> &'a [f32; LANES] + 'a {
-        let src = &self.data[p * self.plane + y0 * self.row + t0..];
-        move |r, c| {
-            let at = r * self.row + (c % T) * self.phase + c / T;
-            src[at..][..LANES].try_into().expect("LANES values")
+    fn patches(&self, p: usize, y0: usize, t0: usize) -> Patches<'_, T> {
+        Patches {
+            src: &self.data[p * self.plane + y0 * self.row + t0..],
+            row: self.row,
+            phase: self.phase,
         }
     }
 }
 
-/// `R d R^T` lane by lane, where `rows(z) = R z` (O x S) and `d(r, c)` is row r, column c of the
-/// S x S input (the lanes' values): down each column, then along each row; `put(a, row)` takes row a
-/// of the O x O result. The input is read where it is and each result row handed over as made:
-/// copies of whole arrays in and out were a fifth of a block's time.
+/// The S x S input of [`transform`]: element (r, c), the lanes' values. The inputs and outputs of the
+/// transforms are types with methods that are always inlined, not closures: the closures stayed
+/// functions of their own, compiled for no vector path (SSE2), a tenth of a 7x7 layer's time.
+trait Input<'d> {
+    fn at(&self, r: usize, c: usize) -> &'d [f32; LANES];
+}
+
+/// Where [`transform`]'s O x O result goes, a row at a time.
+trait Output<const O: usize> {
+    fn put(&mut self, a: usize, row: &[[f32; LANES]; O]);
+}
+
+/// Patches where they are in a [`Phased`] input ([`Phased::patches`]).
+struct Patches<'d, const T: usize> {
+    src: &'d [f32],
+    row: usize,
+    phase: usize,
+}
+
+impl<'d, const T: usize> Input<'d> for Patches<'d, T> {
+    #[inline(always)]
+    fn at(&self, r: usize, c: usize) -> &'d [f32; LANES] {
+        let at = r * self.row + (c % T) * self.phase + c / T;
+        self.src[at..][..LANES].try_into().expect("LANES values")
+    }
+}
+
+/// An S x S array of lanes, the first [`LANES`] of each `W` read.
+struct Grid<'d, const S: usize, const W: usize>(&'d [[[f32; W]; S]; S]);
+
+impl<'d, const S: usize, const W: usize> Input<'d> for Grid<'d, S, W> {
+    #[inline(always)]
+    fn at(&self, r: usize, c: usize) -> &'d [f32; LANES] {
+        self.0[r][c][..LANES].try_into().expect("LANES values")
+    }
+}
+
+/// Input channel `ci`'s rows of a block's V, `V[point][ci][tile]` ([`Tiles::inputs`]).
+struct VRows<'v, const S: usize> {
+    v: &'v mut [f32],
+    cin: usize,
+    ci: usize,
+}
+
+impl<const S: usize> Output<S> for VRows<'_, S> {
+    #[inline(always)]
+    fn put(&mut self, a: usize, row: &[[f32; LANES]; S]) {
+        for (b, lanes) in row.iter().enumerate() {
+            self.v[((a * S + b) * self.cin + self.ci) * LANES..][..LANES].copy_from_slice(lanes);
+        }
+    }
+}
+
+/// `R d R^T` lane by lane, where `rows(z) = R z` (O x S) and `d.at(r, c)` is row r, column c of the
+/// S x S input (the lanes' values): down each column, then along each row; `out.put(a, row)` takes
+/// row a of the O x O result. The input is read where it is and each result row handed over as
+/// made: copies of whole arrays in and out were a fifth of a block's time.
 #[inline(always)]
 fn transform<'d, const S: usize, const O: usize>(
-    d: impl Fn(usize, usize) -> &'d [f32; LANES],
+    d: &impl Input<'d>,
     rows: impl Fn([f32; S]) -> [f32; O],
-    mut put: impl FnMut(usize, &[[f32; LANES]; O]),
+    out: &mut impl Output<O>,
 ) {
     let mut half = [[[0f32; LANES]; S]; O];
-    #[allow(clippy::needless_range_loop)] // column c of both d and half
+    #[allow(clippy::needless_range_loop)] // lane l of d's columns and of half
     for c in 0..S {
-        let column: [&[f32; LANES]; S] = std::array::from_fn(|r| d(r, c));
         for l in 0..LANES {
-            let o = rows(std::array::from_fn(|r| column[r][l]));
-            for (a, v) in o.into_iter().enumerate() {
+            let mut z = [0f32; S];
+            for (r, z) in z.iter_mut().enumerate() {
+                *z = d.at(r, c)[l];
+            }
+            for (a, v) in rows(z).into_iter().enumerate() {
                 half[a][c][l] = v;
             }
         }
     }
     for (a, row) in half.iter().enumerate() {
-        let mut out = [[0f32; LANES]; O];
+        let mut done = [[0f32; LANES]; O];
         for l in 0..LANES {
-            let o = rows(std::array::from_fn(|c| row[c][l]));
-            for (b, v) in o.into_iter().enumerate() {
-                out[b][l] = v;
+            let mut z = [0f32; S];
+            for (c, z) in z.iter_mut().enumerate() {
+                *z = row[c][l];
+            }
+            for (b, v) in rows(z).into_iter().enumerate() {
+                done[b][l] = v;
             }
         }
-        put(a, &out);
+        out.put(a, &done);
     }
 }
 
@@ -544,7 +661,6 @@ fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
     m: &mut [f32],
 ) {
     let g = job.tiles.g;
-    let (n, ty, tx0, count) = job.tiles.block(b);
     let (cin, cout, cp) = (g.cin, g.cout, panelled(g.cout));
     job.tiles.inputs::<W>(b, v);
     // The S x S products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
@@ -561,13 +677,11 @@ fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
     let place = Place {
         out: job.out,
         epilogue: job.epilogue,
-        image: n,
         cout,
         sides: [g.oh, g.ow],
-        tile: [ty, tx0],
-        count,
+        segments: &job.tiles.block(b),
     };
-    place.tiles::<T, S>(|co, p| &m[(p * cp + co) * LANES..][..LANES], W::output_rows);
+    place.tiles::<T, S>(m, cp, W::output_rows);
 }
 
 /// One point's products for every output channel: `m[co][tile]` (panels x ROWS x LANES) from `u`
@@ -586,62 +700,98 @@ fn panelled(c: usize) -> usize {
     c.next_multiple_of(ROWS)
 }
 
-/// Where a run of up to [`LANES`] output tiles goes: image, output channels and sides, the tile row
-/// and first tile column, and how many tiles of the run are inside the output.
+/// Where a block's output tiles go: the output channels and sides, and the block's segments.
 struct Place<'a> {
     out: SharedOut,
     epilogue: Option<Epilogue<'a>>,
-    image: usize,
     cout: usize,
     sides: [usize; 2],
-    tile: [usize; 2],
-    count: usize,
+    segments: &'a [Segment],
 }
 
 impl Place<'_> {
     /// The output transform `A^T M A` (`rows(z) = A^T z`) of each channel's T x T tiles, from their
-    /// S x S points (`point(co, p)`: the LANES tiles' values of point p), with the epilogue, written
+    /// S x S points in `m` (`M[point][co][tile]`, `cp` channels a point), with the epilogue, written
     /// into the output rows and columns inside it.
     #[inline(always)]
-    fn tiles<'m, const T: usize, const S: usize>(
+    fn tiles<const T: usize, const S: usize>(
         &self,
-        point: impl Fn(usize, usize) -> &'m [f32],
-        rows: impl Fn([f32; S]) -> [f32; T],
+        m: &[f32],
+        cp: usize,
+        rows: impl Fn([f32; S]) -> [f32; T] + Copy,
     ) {
-        let [oh, ow] = self.sides;
-        let [ty, tx0] = self.tile;
         for co in 0..self.cout {
             let (k, shift, relu) = match self.epilogue {
                 Some(ep) => (ep.scale.map_or(1.0, |s| s[co]), ep.shift[co], ep.relu),
                 None => (1.0, 0.0, false),
             };
-            let width = (ow - tx0 * T).min(T * self.count);
-            let points = |r: usize, c: usize| {
-                let lanes: &[f32; LANES] = point(co, r * S + c).try_into().expect("LANES values");
-                lanes
+            let points = Products::<S> { m, cp, co };
+            let mut lines = Lines::<T> {
+                place: self,
+                co,
+                k,
+                shift,
+                relu,
             };
-            transform::<S, T>(points, &rows, |i, row| {
-                let oy = ty * T + i;
-                if oy >= oh {
-                    return;
-                }
-                // The run of the output row, interleaved at a fixed stride, then written.
-                let mut line = [[0f32; T]; LANES];
-                for (j, lanes) in row.iter().enumerate() {
-                    for (t, &v) in lanes.iter().enumerate() {
-                        let v = v * k + shift;
-                        line[t][j] = if relu { v.max(0.0) } else { v };
-                    }
-                }
-                let at = ((self.image * self.cout + co) * oh + oy) * ow + tx0 * T;
-                // SAFETY: these positions of row oy of channel co of this image belong to this run
-                // alone, and are inside the output (`copy_from` checks).
-                unsafe {
-                    self.out
-                        .part(at, width)
-                        .copy_from(&line.as_flattened()[..width])
-                };
-            });
+            transform(&points, rows, &mut lines);
+        }
+    }
+}
+
+/// Output channel `co`'s S x S points of a block's M (`M[point][co][tile]`, `cp` channels a point).
+struct Products<'m, const S: usize> {
+    m: &'m [f32],
+    cp: usize,
+    co: usize,
+}
+
+impl<'m, const S: usize> Input<'m> for Products<'m, S> {
+    #[inline(always)]
+    fn at(&self, r: usize, c: usize) -> &'m [f32; LANES] {
+        let at = ((r * S + c) * self.cp + self.co) * LANES;
+        self.m[at..][..LANES].try_into().expect("LANES values")
+    }
+}
+
+/// Output channel `co`'s rows of a block's tiles, with the epilogue's scale, shift and ReLU.
+struct Lines<'p, const T: usize> {
+    place: &'p Place<'p>,
+    co: usize,
+    k: f32,
+    shift: f32,
+    relu: bool,
+}
+
+impl<const T: usize> Output<T> for Lines<'_, T> {
+    /// Row i of the block's tiles: interleaved at a fixed stride, then each segment's run written
+    /// into its tile row.
+    #[inline(always)]
+    fn put(&mut self, i: usize, row: &[[f32; LANES]; T]) {
+        let place = self.place;
+        let [oh, ow] = place.sides;
+        let mut line = [[0f32; T]; LANES];
+        for (j, lanes) in row.iter().enumerate() {
+            for (t, &v) in lanes.iter().enumerate() {
+                let v = v * self.k + self.shift;
+                line[t][j] = if self.relu { v.max(0.0) } else { v };
+            }
+        }
+        for seg in place.segments {
+            let oy = seg.ty * T + i;
+            if oy >= oh {
+                continue;
+            }
+            let width = (ow - seg.tx0 * T).min(T * seg.count);
+            let at = ((seg.image * place.cout + self.co) * oh + oy) * ow + seg.tx0 * T;
+            let run = &line[seg.lane..][..seg.count];
+            // SAFETY: these positions of row oy of channel co of this image belong to this block
+            // alone, and are inside the output (`copy_from` checks).
+            unsafe {
+                place
+                    .out
+                    .part(at, width)
+                    .copy_from(&run.as_flattened()[..width])
+            };
         }
     }
 }

@@ -5,15 +5,15 @@
 //! where im2col takes 144 multiplications. The code takes any scheme of the blocks; only F(4x4, 3x3)'s
 //! layers of 64 channels and more use it, where it measured faster than im2col.
 //!
-//! The blocks are the forward pass's (up to [`LANES`] tiles along a tile row, their input transform
-//! the same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
+//! The blocks are the forward pass's ([`LANES`] tiles in row-major order, their input transform the
+//! same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
 //! tiles transformed into the product kernel's panels (`M[point][panel][tile][co % ROWS]`), and the
 //! product kernel sums the block's tiles into `dU[point][co][ci]`. The blocks are cut into a fixed
 //! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in order and the runs in order, so the
 //! gradient does not depend on the number of threads. Lanes past a block's last tile, and output
 //! positions past the output's edge, get a zero output gradient: they add nothing.
 
-use super::{panelled, transform, Product, Scheme, Sources, Tiles, LANES, ROWS};
+use super::{panelled, transform, Grid, Output, Product, Scheme, Sources, Tiles, LANES, ROWS};
 use crate::model::kernels::conv::REDUCTION_SHARES;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -140,7 +140,7 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
     s: &mut GradScratch,
 ) {
     let g = job.tiles.g;
-    let (n, ty, tx0, count) = job.tiles.block(b);
+    let segments = job.tiles.block(b);
     let (cin, cout) = (g.cin, g.cout);
     let (cinp, cp) = (cin.next_multiple_of(LANES), panelled(cout));
     let (panels, deep) = (cp / ROWS, GROUP * LANES);
@@ -157,33 +157,52 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
         }
     }
     // The output gradient's tiles, zero past the output and past the block's tiles, as A dY A^T.
-    let width = (g.ow - tx0 * T).min(T * count);
     for co in 0..cout {
         let mut tile = [[[0f32; LANES]; T]; T];
-        for (r, rows) in tile.iter_mut().enumerate() {
-            let oy = ty * T + r;
-            if oy >= g.oh {
-                break;
-            }
-            let line = &job.dy[((n * cout + co) * g.oh + oy) * g.ow + tx0 * T..][..width];
-            for (x, &v) in line.iter().enumerate() {
-                rows[x % T][x / T] = v;
+        for seg in segments.iter() {
+            let width = (g.ow - seg.tx0 * T).min(T * seg.count);
+            for (r, rows) in tile.iter_mut().enumerate() {
+                let oy = seg.ty * T + r;
+                if oy >= g.oh {
+                    break;
+                }
+                let at = ((seg.image * cout + co) * g.oh + oy) * g.ow + seg.tx0 * T;
+                for (x, &v) in job.dy[at..][..width].iter().enumerate() {
+                    rows[x % T][seg.lane + x / T] = v;
+                }
             }
         }
-        let m = &mut s.m;
-        transform::<T, S>(
-            |r, c| &tile[r][c],
-            W::grad_rows,
-            |a, row| {
-                for (bc, lanes) in row.iter().enumerate() {
-                    let panel = (a * S + bc) * panels + co / ROWS;
-                    let at = (panel * deep + slot * LANES) * ROWS + co % ROWS;
-                    for (l, &v) in lanes.iter().enumerate() {
-                        m[at + l * ROWS] = v;
-                    }
-                }
-            },
-        );
+        let mut put = Panels::<S> {
+            m: &mut s.m,
+            co,
+            panels,
+            at: slot * LANES,
+            deep,
+        };
+        transform(&Grid(&tile), W::grad_rows, &mut put);
+    }
+}
+
+/// Output channel `co`'s transformed output gradient, into the group's panels of M
+/// (`M[point][panel][tile][co % ROWS]`, `deep` tiles a panel) from tile `at` on.
+struct Panels<'m, const S: usize> {
+    m: &'m mut [f32],
+    co: usize,
+    panels: usize,
+    at: usize,
+    deep: usize,
+}
+
+impl<const S: usize> Output<S> for Panels<'_, S> {
+    #[inline(always)]
+    fn put(&mut self, a: usize, row: &[[f32; LANES]; S]) {
+        for (bc, lanes) in row.iter().enumerate() {
+            let panel = (a * S + bc) * self.panels + self.co / ROWS;
+            let at = (panel * self.deep + self.at) * ROWS + self.co % ROWS;
+            for (l, &v) in lanes.iter().enumerate() {
+                self.m[at + l * ROWS] = v;
+            }
+        }
     }
 }
 

@@ -19,7 +19,8 @@
 //! each output row: the results do not depend on the threads.
 
 use super::{
-    panelled, products, transform, transform_weights, Phased, Place, Product, Sources, LANES,
+    panelled, products, transform, transform_weights, Output, Phased, Place, Product, Segment,
+    Sources, LANES,
 };
 use crate::model::kernels::conv::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 use crate::model::kernels::simd::{self, Path};
@@ -179,13 +180,34 @@ fn patch_row_with<F: simd::Arith>(rows: &PatchRow, vr: SharedOut) {
     for ci in 0..cin {
         for c in (0..cols).step_by(LANES) {
             let d = rows.padded.patches(ci, TILE * rows.ty, c);
-            transform::<SIDE, SIDE>(d, input_rows, |a, row| {
-                for (b, lanes) in row.iter().enumerate() {
-                    let p = a * SIDE + b;
-                    // SAFETY: row `ty` of V is this task's alone.
-                    unsafe { vr.part((p * cin + ci) * cols + c, LANES).copy_from(lanes) };
-                }
-            });
+            let mut put = Columns {
+                vr,
+                at: ci * cols + c,
+                point: cin * cols,
+            };
+            transform(&d, input_rows, &mut put);
+        }
+    }
+}
+
+/// One channel's run of LANES patch columns in a patch row of V: point p's at `at + p * point`.
+struct Columns {
+    vr: SharedOut,
+    at: usize,
+    point: usize,
+}
+
+impl Output<SIDE> for Columns {
+    #[inline(always)]
+    fn put(&mut self, a: usize, row: &[[f32; LANES]; SIDE]) {
+        for (b, lanes) in row.iter().enumerate() {
+            let p = a * SIDE + b;
+            // SAFETY: the patch row of V is this task's alone.
+            unsafe {
+                self.vr
+                    .part(self.at + p * self.point, LANES)
+                    .copy_from(lanes)
+            };
         }
     }
 }
@@ -231,17 +253,22 @@ fn row_with<F: Product>(job: &Job, i: usize, m: &mut [f32]) {
         }
     }
     for run in 0..grid.runs {
+        let segment = Segment {
+            image: job.image,
+            ty: i,
+            tx0: run * LANES,
+            count: LANES.min(grid.tiles_x - run * LANES),
+            lane: 0,
+        };
         let place = Place {
             out: job.out,
             epilogue: job.epilogue,
-            image: job.image,
             cout,
             sides: [g.oh, g.ow],
-            tile: [i, run * LANES],
-            count: LANES.min(grid.tiles_x - run * LANES),
+            segments: &[segment],
         };
         let m = &m[run * POINTS * block..][..POINTS * block];
-        place.tiles::<TILE, SIDE>(|co, p| &m[(p * cp + co) * LANES..][..LANES], output_rows);
+        place.tiles::<TILE, SIDE>(m, cp, output_rows);
     }
 }
 
