@@ -191,6 +191,7 @@ fn winograd_layers_match_candle_on_every_path() {
         (3, 64, 64, 3, 1, 14, 14),
         (1, 70, 64, 3, 1, 9, 75),
         (2, 64, 65, 3, 1, 13, 10),
+        (2, 32, 40, 3, 1, 11, 9),
         (2, 16, 16, 9, 4, 17, 19),
         (1, 16, 16, 9, 4, 12, 25),
         (2, 18, 17, 5, 2, 11, 9),
@@ -297,7 +298,7 @@ fn winograd_case(
     assert!(
         winograd::applies(&g)
             && winograd::input_grad_applies(&g)
-            && winograd::weight_grad_applies(&g) == (stride == 1 && k == 3 && cin.min(cout) >= 64),
+            && winograd::weight_grad_applies(&g) == (stride == 1 && k == 3 && cin.min(cout) >= 32),
         "case {i}"
     );
     let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));

@@ -56,9 +56,10 @@ const G: [[f32; 3]; SIDE] = [
 /// Fewest input and output channels for which the transforms pay (fewer: im2col).
 const MIN_CHANNELS: usize = 16;
 /// Fewest for which the weight gradient's do (batch 8, one thread: 64 channels at 56 about a fifth
-/// faster than im2col, 128 at 56 a third; 32 at 112 a fifth slower; the stride-2 layers through
-/// their phases slower still, docs/performance.md).
-const GRAD_CHANNELS: usize = 64;
+/// faster than im2col, 128 at 56 a third; 32 at 112 a fifth slower with blocks along one tile row,
+/// an eighth faster since blocks cross the rows; the stride-2 layers through their phases slower
+/// than im2col when last tried, docs/performance.md).
+const GRAD_CHANNELS: usize = 32;
 
 /// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,
 /// and at stride 1 a 3x3 kernel with padding 1 (F(4x4, 3x3)) or a square one of 5x5 and up

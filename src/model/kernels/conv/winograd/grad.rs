@@ -3,7 +3,7 @@
 //! S x S points is the sum over tiles of `(A dY A^T) . V`, channel pair by channel pair, and the
 //! weights' gradient is `G^T dU G`. For F(4x4, 3x3) that is 36 products a 4x4 tile and channel pair
 //! where im2col takes 144 multiplications. The code takes any scheme of the blocks; only F(4x4, 3x3)'s
-//! layers of 64 channels and more use it, where it measured faster than im2col.
+//! layers of 32 channels and more use it, where it measured faster than im2col.
 //!
 //! The blocks are the forward pass's ([`LANES`] tiles in row-major order, their input transform the
 //! same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
