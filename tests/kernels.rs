@@ -210,7 +210,8 @@ fn winograd_layers_match_candle_on_every_path() {
 fn strided_winograd_layers_match_candle_on_every_path() {
     // Stride 2 through the input's phases: F(3x3, 4x4) for 7x7 and 8x8 kernels, F(5x5, 2x2) for 3x3
     // and 4x4 ones; odd and even sides, partial tiles and blocks, paddings from 0 to 3, 4 input
-    // channels (16 phase channels) and more.
+    // channels (16 phase channels) and more; the weight gradients of the 7x7 and 8x8 ones with 32
+    // phase and output channels.
     for (i, &case) in [
         (1, 16, 32, 7, 3, 20, 20),
         (2, 4, 16, 7, 3, 13, 11),
@@ -223,6 +224,8 @@ fn strided_winograd_layers_match_candle_on_every_path() {
         (1, 8, 16, 3, 1, 15, 14),
         (1, 16, 18, 4, 3, 9, 10),
         (1, 16, 16, 4, 1, 12, 180),
+        (2, 8, 40, 7, 3, 19, 23),
+        (1, 9, 32, 8, 3, 18, 21),
     ]
     .iter()
     .enumerate()
@@ -298,7 +301,11 @@ fn winograd_case(
     assert!(
         winograd::applies(&g)
             && winograd::input_grad_applies(&g)
-            && winograd::weight_grad_applies(&g) == (stride == 1 && k == 3 && cin.min(cout) >= 32),
+            && winograd::weight_grad_applies(&g)
+                == match stride {
+                    1 => k == 3 && cin.min(cout) >= 32,
+                    _ => k >= 7 && (4 * cin).min(cout) >= 32,
+                },
         "case {i}"
     );
     let (xs, ws, ps) = (flat(x.as_tensor()), flat(wt.as_tensor()), flat(&probe));

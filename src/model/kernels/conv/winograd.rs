@@ -125,13 +125,16 @@ pub fn forward(
 /// Whether [`weight_grad`] computes the weight gradient of `g`: F(4x4, 3x3)'s layers of
 /// [`GRAD_CHANNELS`] channels or more in and out, in the transformed domain ([`grad`]).
 pub fn weight_grad_applies(g: &ConvGeom) -> bool {
-    small(g) && g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS
+    small(g) && g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS || strided::weight_grad_applies(g)
 }
 
 /// The weight gradient of [`forward`] (the layout of `conv::weight_grad`) from the input `x` and the
 /// output gradient `dy`.
 pub fn weight_grad(path: Path, g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
     assert!(weight_grad_applies(g) && x.len() == g.input_len() && dy.len() == g.output_len());
+    if strided::weight_grad_applies(g) {
+        return strided::weight_grad(path, g, x, dy);
+    }
     let du = grad::transformed(path, &Tiles::of(g, x), dy, grad43);
     grad::untransformed(&du, g.cout, g.cin, &G)
 }

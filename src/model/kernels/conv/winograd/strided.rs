@@ -20,13 +20,20 @@
 //! taps flipped, so one layer from the output channels to four times the input channels computes all
 //! four, and a pass interleaves its planes into the input's (with the epilogue, for a transposed
 //! convolution at inference).
+//!
+//! The weight gradient of the 7x7 and 8x8 layers is the phase layer's, summed in the transformed
+//! domain by `grad` over the input's phases, its taps put back into the kernel's; for the 3x3 and
+//! 4x4 ones im2col stays faster.
 
+use super::grad::{self, GradJob, GradScratch};
 use super::{
-    block_with, run, transform_weights, Block, Job, Phased, Points, Product, Tiles, MIN_CHANNELS,
+    block_with, run, transform_weights, Block, Job, Phased, Points, Product, Tiles, GRAD_CHANNELS,
+    MIN_CHANNELS,
 };
 use crate::model::kernels::conv::{filled, ConvGeom, Epilogue, SharedOut};
 use crate::model::kernels::simd::{self, Path};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Inputs a tile side, in both schemes.
 const SIDE: usize = 6;
@@ -113,6 +120,40 @@ pub(super) fn input_grad(
         4 => input_grad_by(&BY34, path, g, dy, w, epilogue),
         _ => input_grad_by(&BY52, path, g, dy, w, epilogue),
     }
+}
+
+/// Whether [`weight_grad`] computes the weight gradient of `g`: a layer of this module with a 7x7 or
+/// 8x8 kernel (F(3x3, 4x4) over the phases) and [`GRAD_CHANNELS`] phase channels in and output
+/// channels or more. The 3x3 and 4x4 ones measured twice as slow as im2col in the transformed domain
+/// (docs/performance.md).
+pub(super) fn weight_grad_applies(g: &ConvGeom) -> bool {
+    applies(g) && g.kh.div_ceil(2) == 4 && 4 * g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS
+}
+
+/// The weight gradient of [`forward`] (the layout of `conv::weight_grad`) from the input `x` and the
+/// output gradient `dy`: the phase layer's, by `grad` over the phases of x, its taps then put back
+/// (tap (ky, kx) of w is tap (ky / 2, kx / 2) of phase (ky % 2, kx % 2); the phase taps past the
+/// kernel are dropped).
+pub(super) fn weight_grad(path: Path, g: &ConvGeom, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(weight_grad_applies(g) && x.len() == g.input_len() && dy.len() == g.output_len());
+    const R: usize = 4;
+    let phased = phase_layer(g, R);
+    let tiles = Tiles::with(&phased, phase_input(g, &phased, x));
+    let du = grad::transformed(path, &tiles, dy, grad34);
+    let dp = grad::untransformed(&du, g.cout, phased.cin, &BY34.g);
+    let (k, cin) = (g.kh, g.cin);
+    let mut dw = Vec::with_capacity(g.weight_len());
+    for co in 0..g.cout {
+        for ci in 0..cin {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let c = (2 * (ky % 2) + kx % 2) * cin + ci;
+                    dw.push(dp[((co * phased.cin + c) * R + ky / 2) * R + kx / 2]);
+                }
+            }
+        }
+    }
+    dw
 }
 
 /// The phase layer of [`forward`] for R x R phase kernels: from 4 cin channels of oh + R - 1 by
@@ -291,6 +332,12 @@ fn phase_weights(g: &ConvGeom, w: &[f32], taps: usize, adjoint: bool) -> Vec<f32
 
 simd::per_path!(fn block34(job: &Job<3, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) => block_f34);
 simd::per_path!(fn block52(job: &Job<5, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) => block_f52);
+simd::per_path!(fn grad34(job: &GradJob<3, SIDE>, blocks: Range<usize>, s: &mut GradScratch) => grad_f34);
+
+#[inline(always)]
+fn grad_f34<F: Product>(job: &GradJob<3, SIDE>, blocks: Range<usize>, s: &mut GradScratch) {
+    grad::blocks_with::<F, Points<3>, 3, SIDE>(job, blocks, s)
+}
 
 #[inline(always)]
 fn block_f34<F: Product>(job: &Job<3, SIDE>, b: usize, v: &mut [f32], m: &mut [f32]) {
