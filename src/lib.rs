@@ -62,6 +62,7 @@ pub mod protocol;
 pub mod reproduce;
 pub mod rng;
 pub mod stats;
+pub mod threads;
 pub mod torch_file;
 pub mod train;
 pub mod visualize;

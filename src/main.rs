@@ -11,6 +11,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     use clap::Parser;
     cfra::allocator::keep_freed_memory();
+    cfra::threads::quiet_candle_pool();
     // A closed pipe (`cfra ... | head`) ends the process quietly, as it ends other command-line tools,
     // instead of a panic in println!.
     // SAFETY: restores the default action of one signal before any thread starts.
