@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 const FLOORS: &[&[&str]] = &[
-    &["allocator", "clock", "error", "files", "limits"],
+    &["allocator", "clock", "error", "files", "limits", "threads"],
     &[
         "grasp",
         "input",
