@@ -10,7 +10,8 @@
 //! call it; the Python module does not (it is loaded into a process whose other threads may read the
 //! environment), so a Python user sets the variable before candle starts, or keeps candle's 25,000.
 
-/// The spin limit set: a wake-up after this many spins costs the futex call the spinning saves.
+/// The spin limit set: a twenty-fifth of candle's, chosen rather than tuned (the spinning thread's
+/// share of a profile fell from 3.2% to 0.6%; other values were not tried).
 pub const SPINS: u32 = 1000;
 /// candle's variable for it (read once, when its pool starts).
 const VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";

@@ -7,7 +7,7 @@
 //! tiles), each padded row stored as its 4 column phases, so that a patch column of neighbouring
 //! tiles is one contiguous run and gathering needs no bounds checks. Tiles go in blocks of
 //! [`LANES`], row-major across tile rows and images (blocks in parallel; a block that crosses the
-//! end of a tile row blends its rows' runs): each block's tiles are transformed channel by
+//! end of a tile row gathers its rows' runs first): each block's tiles are transformed channel by
 //! channel, lanes across tiles (`V`,
 //! 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout) in 36 small products (a
 //! register-blocked kernel of [`ROWS`] output channels by the 16 tiles: AVX2 intrinsics on the FMA
@@ -57,8 +57,8 @@ const G: [[f32; 3]; SIDE] = [
 const MIN_CHANNELS: usize = 16;
 /// Fewest for which the weight gradient's do (batch 8, one thread: 64 channels at 56 about a fifth
 /// faster than im2col, 128 at 56 a third; 32 at 112 a fifth slower with blocks along one tile row,
-/// an eighth faster since blocks cross the rows; the stride-2 layers through their phases slower
-/// than im2col when last tried, docs/performance.md).
+/// an eighth faster since blocks cross the rows; the stride-2 layers through their phases: see
+/// `strided::weight_grad_applies`, docs/performance.md).
 const GRAD_CHANNELS: usize = 32;
 
 /// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,
@@ -123,7 +123,8 @@ pub fn forward(
 }
 
 /// Whether [`weight_grad`] computes the weight gradient of `g`: F(4x4, 3x3)'s layers of
-/// [`GRAD_CHANNELS`] channels or more in and out, in the transformed domain ([`grad`]).
+/// [`GRAD_CHANNELS`] channels or more in and out, and [`strided`]'s 7x7 and 8x8 ones, in the
+/// transformed domain ([`grad`]).
 pub fn weight_grad_applies(g: &ConvGeom) -> bool {
     small(g) && g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS || strided::weight_grad_applies(g)
 }
@@ -287,13 +288,20 @@ struct Tiles<'a, const T: usize, const S: usize> {
 
 /// A block's tiles along one tile row: the image, the tile row, the first tile column, how many, and
 /// the block's lane of the first.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default)]
 struct Segment {
     image: usize,
     ty: usize,
     tx0: usize,
     count: usize,
     lane: usize,
+}
+
+impl Segment {
+    /// The output columns its T-wide tiles cover inside an output `ow` wide.
+    fn columns<const T: usize>(&self, ow: usize) -> usize {
+        (ow - self.tx0 * T).min(T * self.count)
+    }
 }
 
 /// A block's tiles as [`Segment`]s in lane order: one, or more where the block crosses the end of a
@@ -368,14 +376,14 @@ impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
         segments
     }
 
-    /// Input transform of block `b`: `V[point][ci][tile] = (B^T d B)` of each tile. A block along one
+    /// Input transform of a block, its tiles `segments` ([`Tiles::block`]): `V[point][ci][tile] =
+    /// (B^T d B)` of each tile. A block along one
     /// tile row reads its patches where they are; one that crosses rows first gathers each patch
     /// element's lanes from its segments. Lanes past the block's
     /// tiles transform whatever follows: every lane is a tile of its own through the products and the
     /// output transform, and those are never written out.
     #[inline(always)]
-    fn inputs<W: Scheme<T, S>>(&self, b: usize, v: &mut [f32]) {
-        let segments = self.block(b);
+    fn inputs<W: Scheme<T, S>>(&self, segments: &[Segment], v: &mut [f32]) {
         let cin = self.g.cin;
         let plane = |seg: &Segment, ci: usize| seg.image * cin + ci;
         // Each segment's LANES values copied from its lane on, over whatever the previous segment
@@ -384,7 +392,7 @@ impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
         let mut gathered = [[[0f32; 2 * LANES]; S]; S];
         for ci in 0..cin {
             let mut put = VRows::<S> { v, cin, ci };
-            if let [one] = &segments[..] {
+            if let [one] = segments {
                 let d = self.padded.patches(plane(one, ci), one.ty * T, one.tx0);
                 transform(&d, W::input_rows, &mut put);
                 continue;
@@ -666,7 +674,8 @@ fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
 ) {
     let g = job.tiles.g;
     let (cin, cout, cp) = (g.cin, g.cout, panelled(g.cout));
-    job.tiles.inputs::<W>(b, v);
+    let segments = job.tiles.block(b);
+    job.tiles.inputs::<W>(&segments, v);
     // The S x S products, M[point][co][tile] = sum over ci of U[point][ci][co] V[point][ci][tile].
     for p in 0..S * S {
         let sources = Sources {
@@ -683,7 +692,7 @@ fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
         epilogue: job.epilogue,
         cout,
         sides: [g.oh, g.ow],
-        segments: &job.tiles.block(b),
+        segments: &segments,
     };
     place.tiles::<T, S>(m, cp, W::output_rows);
 }
@@ -785,7 +794,7 @@ impl<const T: usize> Output<T> for Lines<'_, T> {
             if oy >= oh {
                 continue;
             }
-            let width = (ow - seg.tx0 * T).min(T * seg.count);
+            let width = seg.columns::<T>(ow);
             let at = ((seg.image * place.cout + self.co) * oh + oy) * ow + seg.tx0 * T;
             let run = &line[seg.lane..][..seg.count];
             // SAFETY: these positions of row oy of channel co of this image belong to this block

@@ -9,8 +9,8 @@
 //! same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
 //! tiles transformed into the product kernel's panels (`M[point][panel][tile][co % ROWS]`), and the
 //! product kernel sums the block's tiles into `dU[point][co][ci]`. The blocks are cut into a fixed
-//! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in order and the runs in order, so the
-//! gradient does not depend on the number of threads. Lanes past a block's last tile, and output
+//! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in
+//! order and the runs in order, so the gradient does not depend on the number of threads. Lanes past a block's last tile, and output
 //! positions past the output's edge, get a zero output gradient: they add nothing.
 
 use super::{panelled, transform, Grid, Output, Product, Scheme, Sources, Tiles, LANES, ROWS};
@@ -144,7 +144,7 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
     let (cin, cout) = (g.cin, g.cout);
     let (cinp, cp) = (cin.next_multiple_of(LANES), panelled(cout));
     let (panels, deep) = (cp / ROWS, GROUP * LANES);
-    job.tiles.inputs::<W>(b, &mut s.v);
+    job.tiles.inputs::<W>(&segments, &mut s.v);
     for p in 0..S * S {
         let (from, to) = (
             &s.v[p * cin * LANES..][..cin * LANES],
@@ -160,7 +160,7 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
     for co in 0..cout {
         let mut tile = [[[0f32; LANES]; T]; T];
         for seg in segments.iter() {
-            let width = (g.ow - seg.tx0 * T).min(T * seg.count);
+            let width = seg.columns::<T>(g.ow);
             for (r, rows) in tile.iter_mut().enumerate() {
                 let oy = seg.ty * T + r;
                 if oy >= g.oh {
