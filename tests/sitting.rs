@@ -99,7 +99,8 @@ fn a_sitting_runs_resumes_and_tabulates_its_own_files() {
 
     // Other settings in the same folder would mix two sittings: refused, naming the record.
     let mut other = run.to_vec();
-    other[9] = "paper";
+    let preset = other.iter().position(|&a| a == "--preset").unwrap() + 1;
+    other[preset] = "paper";
     let o = sitting(&other);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("sitting.json"), "{}", stderr(&o));

@@ -377,9 +377,8 @@ impl<'a, const T: usize, const S: usize> Tiles<'a, T, S> {
     }
 
     /// Input transform of a block, its tiles `segments` ([`Tiles::block`]): `V[point][ci][tile] =
-    /// (B^T d B)` of each tile. A block along one
-    /// tile row reads its patches where they are; one that crosses rows first gathers each patch
-    /// element's lanes from its segments. Lanes past the block's
+    /// (B^T d B)` of each tile. A block along one tile row reads its patches where they are; one that
+    /// crosses rows first gathers each patch element's lanes from its segments. Lanes past the block's
     /// tiles transform whatever follows: every lane is a tile of its own through the products and the
     /// output transform, and those are never written out.
     #[inline(always)]

@@ -10,8 +10,9 @@
 //! tiles transformed into the product kernel's panels (`M[point][panel][tile][co % ROWS]`), and the
 //! product kernel sums the block's tiles into `dU[point][co][ci]`. The blocks are cut into a fixed
 //! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in
-//! order and the runs in order, so the gradient does not depend on the number of threads. Lanes past a block's last tile, and output
-//! positions past the output's edge, get a zero output gradient: they add nothing.
+//! order and the runs in order, so the gradient does not depend on the number of threads. Lanes past
+//! a block's last tile, and output positions past the output's edge, get a zero output gradient:
+//! they add nothing.
 
 use super::{panelled, transform, Grid, Output, Product, Scheme, Sources, Tiles, LANES, ROWS};
 use crate::model::kernels::conv::REDUCTION_SHARES;
