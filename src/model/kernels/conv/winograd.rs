@@ -34,6 +34,7 @@ pub mod strided;
 use crate::model::kernels::simd::{self, Fused, Path, Separate};
 use grad::{GradJob, GradScratch};
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 use std::ops::Range;
 
 /// Outputs a tile side.
@@ -578,7 +579,9 @@ fn transform<'d, const S: usize, const O: usize>(
     rows: impl Fn([f32; S]) -> [f32; O],
     out: &mut impl Output<O>,
 ) {
-    let mut half = [[[0f32; LANES]; S]; O];
+    // Both stages write every element before anything reads it: left unzeroed, as zeroing them was a
+    // `memset` call a channel (3% of a batch-1 pass).
+    let mut half = [[[MaybeUninit::<f32>::uninit(); LANES]; S]; O];
     #[allow(clippy::needless_range_loop)] // lane l of d's columns and of half
     for c in 0..S {
         for l in 0..LANES {
@@ -587,22 +590,26 @@ fn transform<'d, const S: usize, const O: usize>(
                 *z = d.at(r, c)[l];
             }
             for (a, v) in rows(z).into_iter().enumerate() {
-                half[a][c][l] = v;
+                half[a][c][l] = MaybeUninit::new(v);
             }
         }
     }
+    // SAFETY: the loops above wrote every (a, c, l); MaybeUninit<f32> has f32's layout.
+    let half = unsafe { &*(&half as *const _ as *const [[[f32; LANES]; S]; O]) };
     for (a, row) in half.iter().enumerate() {
-        let mut done = [[0f32; LANES]; O];
+        let mut done = [[MaybeUninit::<f32>::uninit(); LANES]; O];
         for l in 0..LANES {
             let mut z = [0f32; S];
             for (c, z) in z.iter_mut().enumerate() {
                 *z = row[c][l];
             }
             for (b, v) in rows(z).into_iter().enumerate() {
-                done[b][l] = v;
+                done[b][l] = MaybeUninit::new(v);
             }
         }
-        out.put(a, &done);
+        // SAFETY: the loop above wrote every (b, l).
+        let done = unsafe { &*(&done as *const _ as *const [[f32; LANES]; O]) };
+        out.put(a, done);
     }
 }
 
