@@ -684,3 +684,121 @@ fn the_fast_path_gives_the_same_bits_on_one_and_three_threads() {
         assert!(a == b, "tensor {i} differs between 1 and 3 threads");
     }
 }
+
+/// A chain of layers in one op gives the bits its layers give one at a time on the fast path (maps,
+/// every gradient, the running statistics), and candle's maps and gradients.
+#[test]
+fn a_chain_of_layers_gives_what_its_layers_give_one_at_a_time() {
+    let x = var(&[2, 6, 12, 12], 40);
+    let dw = var(&[6, 1, 3, 3], 41);
+    let pw = var(&[8, 6, 1, 1], 42);
+    let down = var(&[8, 8, 3, 3], 43);
+    let up = var(&[8, 5, 4, 4], 44);
+    let affine: Vec<(Var, Var)> = [8, 8, 5]
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| (var(&[c], 50 + i as u64), var(&[c], 60 + i as u64)))
+        .collect();
+    let norms = || -> Vec<BatchNorm> {
+        affine
+            .iter()
+            .enumerate()
+            .map(|(i, (g, b))| {
+                let c = g.dims()[0];
+                let mean = (random(&[c], 70 + i as u64) * 0.1).unwrap();
+                let var = (random(&[c], 80 + i as u64).abs().unwrap() + 0.5).unwrap();
+                let (mean, var) = (
+                    Var::from_tensor(&mean).unwrap(),
+                    Var::from_tensor(&var).unwrap(),
+                );
+                let (g, b) = (g.as_tensor().clone(), b.as_tensor().clone());
+                BatchNorm::new(
+                    c,
+                    mean.as_tensor().clone(),
+                    var.as_tensor().clone(),
+                    g,
+                    b,
+                    1e-5,
+                )
+                .unwrap()
+            })
+            .collect()
+    };
+    let depthwise = Conv2dConfig {
+        padding: 1,
+        groups: 6,
+        ..Default::default()
+    };
+    let strided = Conv2dConfig {
+        padding: 1,
+        stride: 2,
+        ..Default::default()
+    };
+    let doubling = ConvTranspose2dConfig {
+        padding: 1,
+        stride: 2,
+        ..Default::default()
+    };
+    let layers = (
+        Conv2d::new(dw.as_tensor().clone(), None, depthwise),
+        Conv2d::new(pw.as_tensor().clone(), None, Default::default()),
+        Conv2d::new(down.as_tensor().clone(), None, strided),
+        ConvTranspose2d::new(up.as_tensor().clone(), None, doubling),
+    );
+    type Layers = (Conv2d, Conv2d, Conv2d, ConvTranspose2d);
+    fn chain_of<'a>(layers: &'a Layers, bn: &'a [BatchNorm]) -> [kernels::Link<'a>; 4] {
+        [
+            kernels::Link::Conv(&layers.0),
+            kernels::Link::ConvBn(&layers.1, &bn[0], true),
+            kernels::Link::ConvBn(&layers.2, &bn[1], false),
+            kernels::Link::UpBn(&layers.3, &bn[2], true),
+        ]
+    }
+    let links = |bn| chain_of(&layers, bn);
+    let (chained_bn, single_bn, candle_bn) = (norms(), norms(), norms());
+    let chained = kernels::chain(&links(&chained_bn), x.as_tensor(), FAST).unwrap();
+    let single = links(&single_bn)
+        .iter()
+        .try_fold(x.as_tensor().clone(), |y, link| {
+            kernels::chain(std::slice::from_ref(link), &y, FAST)
+        })
+        .unwrap();
+    let reference = kernels::chain(&links(&candle_bn), x.as_tensor(), CANDLE).unwrap();
+    assert_eq!(chained.dims(), &[2, 5, 12, 12]);
+    let bits = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(bits(&chained), bits(&single), "maps");
+    assert!(
+        max_diff(&chained, &reference) < 1e-4,
+        "maps against candle's"
+    );
+    let probe = random(chained.dims(), 90);
+    let (gc, gs, gr) = (
+        probed(&chained, &probe),
+        probed(&single, &probe),
+        probed(&reference, &probe),
+    );
+    let mut vars = vec![&x, &dw, &pw, &down, &up];
+    vars.extend(affine.iter().flat_map(|(g, b)| [g, b]));
+    for (i, v) in vars.iter().enumerate() {
+        let [c, s, r] = [&gc, &gs, &gr].map(|g| g.get(v.as_tensor()).expect("a gradient").clone());
+        assert_eq!(bits(&c), bits(&s), "gradient {i}");
+        let scale = 1.0
+            + r.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+        let d = max_diff(&c, &r);
+        assert!(
+            d < 1e-4 * scale,
+            "gradient {i} differs from candle's by {d}"
+        );
+    }
+    for ((c, s), r) in chained_bn.iter().zip(&single_bn).zip(&candle_bn) {
+        assert_eq!(bits(c.running_mean()), bits(s.running_mean()));
+        assert_eq!(bits(c.running_var()), bits(s.running_var()));
+        assert!(max_diff(c.running_mean(), r.running_mean()) < 1e-6);
+        assert!(max_diff(c.running_var(), r.running_var()) < 1e-5);
+    }
+}

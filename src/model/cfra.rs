@@ -29,7 +29,7 @@
 //! no max pooling, no bilinear upsampling (no backward), and inputs are square (stride-2 convolution
 //! backward fails on non-square inputs).
 
-use super::kernels::{self, Ctx, Kernels};
+use super::kernels::{self, Ctx, Kernels, Link};
 use crate::input::{Input, Normalisation};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{
@@ -205,6 +205,12 @@ impl ConvBn {
     }
 }
 
+impl ConvBn {
+    fn link(&self) -> Link<'_> {
+        Link::ConvBn(&self.conv, &self.bn, self.relu)
+    }
+}
+
 impl Block for ConvBn {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         kernels::conv_bn(&self.conv, &self.bn, self.relu, x, ctx)
@@ -289,11 +295,11 @@ impl CoarseToFine {
 
 impl Block for CoarseToFine {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        let coarse = self.coarse2.run(&self.coarse1.run(x, ctx)?, ctx)?;
+        let coarse = kernels::chain(&[self.coarse1.link(), self.coarse2.link()], x, ctx)?;
         let Some((f1, f2, sk, sk_out)) = &self.fine else {
             return Ok(coarse);
         };
-        let fine = f2.run(&f1.run(x, ctx)?, ctx)?;
+        let fine = kernels::chain(&[f1.link(), f2.link()], x, ctx)?;
         let refined = kernels::conv2d(sk_out, &sk.run(&fine, ctx)?, ctx)?;
         kernels::cf_merge(&coarse, &fine, &refined, ctx)
     }
@@ -359,8 +365,8 @@ impl Block for FeatureRefinement {
                 b2_pw,
                 b2_conv,
             } => (
-                b1_conv.run(&b1_pw.run(&kernels::conv2d(b1_dw, x, ctx)?, ctx)?, ctx)?,
-                b2_conv.run(&b2_pw.run(&kernels::conv2d(b2_dw, x, ctx)?, ctx)?, ctx)?,
+                kernels::chain(&[Link::Conv(b1_dw), b1_pw.link(), b1_conv.link()], x, ctx)?,
+                kernels::chain(&[Link::Conv(b2_dw), b2_pw.link(), b2_conv.link()], x, ctx)?,
             ),
             FeatureRefinement::SeparablePair {
                 b1_point,
@@ -368,8 +374,8 @@ impl Block for FeatureRefinement {
                 b2_depth,
                 b2_point,
             } => (
-                b1_depth.run(&kernels::conv2d(b1_point, x, ctx)?, ctx)?,
-                b2_point.run(&kernels::conv2d(b2_depth, x, ctx)?, ctx)?,
+                kernels::chain(&[Link::Conv(b1_point), b1_depth.link()], x, ctx)?,
+                kernels::chain(&[Link::Conv(b2_depth), b2_point.link()], x, ctx)?,
             ),
         };
         let fused = kernels::branch_mix(&f1, &f2, &pool(&f1)?, &pool(&f2)?, ctx)?;
@@ -399,7 +405,11 @@ impl Residual {
 
 impl Block for Residual {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        kernels::add_relu(x, &self.b.run(&self.a.run(x, ctx)?, ctx)?, ctx)
+        kernels::add_relu(
+            x,
+            &kernels::chain(&[self.a.link(), self.b.link()], x, ctx)?,
+            ctx,
+        )
     }
 }
 
@@ -472,9 +482,9 @@ impl Up {
     }
 }
 
-impl Block for Up {
-    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        kernels::conv_transpose_bn(&self.conv, &self.bn, true, x, ctx)
+impl Up {
+    fn link(&self) -> Link<'_> {
+        Link::UpBn(&self.conv, &self.bn, true)
     }
 }
 
@@ -560,7 +570,7 @@ impl Cfra {
         if let Some(ra) = &self.ra {
             y = ra.run(&y, ctx)?;
         }
-        let y = self.up2.run(&self.up1.run(&y, ctx)?, ctx)?;
+        let y = kernels::chain(&[self.up1.link(), self.up2.link()], &y, ctx)?;
         kernels::heads(&self.heads, &y, ctx)
     }
 }

@@ -12,6 +12,9 @@
 //!   (statistics, normalisation, and a closed-form backward), instead of a chain of tensor ops; at
 //!   inference its running statistics become a per-channel scale and shift applied, with the ReLU, in the
 //!   convolution's own pass over its output;
+//! - runs of layers that each feed only the next (CFRA's coarse and fine pairs, the FR branches, the
+//!   residual blocks' pairs, the decoder's two transposed layers): one op in training ([`chain`]), so
+//!   candle zeroes and adds no full-size gradient between them;
 //! - the four 1x1 heads: one 4-channel convolution;
 //! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes,
 //!   biases, the attention's double normalisation, the smooth-L1 loss): one op each ([`fused`]), since
@@ -30,6 +33,7 @@
 //!   picked at run time (the `gemm` crate picks its own the same way);
 //! - [`profile`]: the kernels' own timers by kind and layer, off unless enabled (`examples/step_parts.rs`).
 
+pub mod chain;
 pub mod conv;
 pub mod fused;
 pub mod ops;
@@ -174,12 +178,7 @@ pub fn conv_bn(conv: &Conv2d, bn: &BatchNorm, relu: bool, x: &Tensor, ctx: Ctx) 
     if !ctx.fast(x) {
         return candle_bn(&conv.forward(x)?, bn, relu, ctx);
     }
-    let layer = Layer {
-        linear: conv_linear(conv.config()),
-        weight: conv.weight(),
-        bias: conv.bias(),
-    };
-    layer_bn(layer, bn, relu, x, ctx)
+    layer_bn(conv_layer(conv), bn, relu, x, ctx)
 }
 
 /// Transposed convolution + batch normalisation (+ ReLU).
@@ -199,6 +198,105 @@ pub fn conv_transpose_bn(
         bias: conv.bias(),
     };
     layer_bn(layer, bn, relu, x, ctx)
+}
+
+/// One layer of a [`chain`].
+#[derive(Debug, Clone, Copy)]
+pub enum Link<'a> {
+    /// A convolution.
+    Conv(&'a Conv2d),
+    /// A convolution, batch normalisation, and ReLU if `true`.
+    ConvBn(&'a Conv2d, &'a BatchNorm, bool),
+    /// A transposed convolution, batch normalisation, and ReLU if `true`.
+    UpBn(&'a ConvTranspose2d, &'a BatchNorm, bool),
+}
+
+impl Link<'_> {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        match *self {
+            Link::Conv(conv) => conv2d(conv, x, ctx),
+            Link::ConvBn(conv, bn, relu) => conv_bn(conv, bn, relu, x, ctx),
+            Link::UpBn(up, bn, relu) => conv_transpose_bn(up, bn, relu, x, ctx),
+        }
+    }
+
+    /// The layer's linear part and weights, and its batch norm and ReLU if it has them.
+    fn parts(&self) -> (Layer<'_>, Option<(&BatchNorm, bool)>) {
+        match *self {
+            Link::Conv(conv) => (conv_layer(conv), None),
+            Link::ConvBn(conv, bn, relu) => (conv_layer(conv), Some((bn, relu))),
+            Link::UpBn(up, bn, relu) => (
+                Layer {
+                    linear: transposed_linear(up.config()),
+                    weight: up.weight(),
+                    bias: up.bias(),
+                },
+                Some((bn, relu)),
+            ),
+        }
+    }
+}
+
+fn conv_layer(conv: &Conv2d) -> Layer<'_> {
+    Layer {
+        linear: conv_linear(conv.config()),
+        weight: conv.weight(),
+        bias: conv.bias(),
+    }
+}
+
+/// Layers in sequence, each feeding only the next. In training on the fast path they are one op
+/// ([`chain::ChainTrainOp`]: no full-size gradient for candle to zero and add between them); otherwise,
+/// and when a convolution without batch norm has a bias, one layer at a time.
+pub fn chain(links: &[Link], x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    let parts: Vec<_> = links.iter().map(Link::parts).collect();
+    let fusable = parts.iter().all(|(layer, bn)| match bn {
+        None => layer.bias.is_none(),
+        Some((bn, _)) => bn.weight_and_bias().is_some(),
+    });
+    if !(ctx.train && ctx.fast(x) && links.len() > 1 && fusable) {
+        return links
+            .iter()
+            .try_fold(x.clone(), |y, link| link.run(&y, ctx));
+    }
+    let (mut stages, mut dims, mut weights, mut affine, mut norms) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (layer, bn) in &parts {
+        let (a, b, c, d) = layer.weight.dims4()?;
+        dims.push([a, b, c, d]);
+        weights.push(layer.weight.flatten_all()?);
+        stages.push(match bn {
+            None => chain::Stage::Linear(layer.linear),
+            Some((bn, relu)) => {
+                let Some((gamma, beta)) = bn.weight_and_bias() else {
+                    candle_core::bail!("the fast batch norm needs an affine batch norm");
+                };
+                affine.extend([gamma.clone(), beta.clone()]);
+                let batch = std::sync::Arc::new(std::sync::OnceLock::new());
+                norms.push((*bn, layer.bias, batch.clone()));
+                chain::Stage::Bn(ops::ConvBnTrainOp {
+                    linear: layer.linear,
+                    relu: *relu,
+                    eps: bn.eps(),
+                    batch,
+                })
+            }
+        });
+    }
+    if affine.is_empty() {
+        // A chain of plain convolutions has no affine values to pass; none is built.
+        return links
+            .iter()
+            .try_fold(x.clone(), |y, link| link.run(&y, ctx));
+    }
+    let op = chain::ChainTrainOp::new(stages, dims);
+    let y = x
+        .contiguous()?
+        .apply_op3(&Tensor::cat(&weights, 0)?, &Tensor::cat(&affine, 0)?, op)?;
+    for (bn, bias, batch) in norms {
+        update_running(bn, bias, &batch)?;
+    }
+    Ok(y)
 }
 
 /// candle's batch norm (+ ReLU): the reference path.
@@ -262,16 +360,25 @@ fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Resu
     let y = x
         .contiguous()?
         .apply_op3(&layer.weight.contiguous()?, &affine, op)?;
+    update_running(bn, layer.bias, &batch)?;
+    Ok(y)
+}
+
+/// A training batch norm's running statistics moved toward the batch's, as candle-nn does (momentum,
+/// unbiased variance); `bias` is the layer's bias before it, which shows only in the mean.
+fn update_running(
+    bn: &BatchNorm,
+    bias: Option<&Tensor>,
+    batch: &std::sync::OnceLock<ops::BnBatch>,
+) -> Result<()> {
     let Some(stats) = batch.get() else {
         candle_core::bail!("the batch norm op kept no statistics");
     };
-    let (_, _, h, w) = y.dims4()?;
-    let count = (y.dim(0)? * h * w) as f64;
+    let count = (stats.z.len() / stats.mean.len()) as f64;
     let m = bn.momentum();
-    let dev = x.device();
+    let dev = bn.running_mean().device();
     let to_t = |v: Vec<f32>| Tensor::from_vec(v, stats.mean.len(), dev);
-    let bias = layer
-        .bias
+    let bias = bias
         .map(|b| b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>())
         .transpose()?;
     let mean = (stats.mean.iter().enumerate())
@@ -286,7 +393,7 @@ fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Resu
     let running_var = ((bn.running_var() * (1.0 - m))? + (to_t(unbiased)? * m)?)?;
     Var::from_tensor(bn.running_mean())?.set(&running_mean)?;
     Var::from_tensor(bn.running_var())?.set(&running_var)?;
-    Ok(y)
+    Ok(())
 }
 
 /// `relu(a + b)`.

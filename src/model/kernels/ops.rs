@@ -119,7 +119,7 @@ pub enum Linear {
 
 impl Linear {
     /// The geometry of the convolution behind the layer for input dims `x` and weight dims `w`.
-    fn geom(&self, x: [usize; 4], w: [usize; 4]) -> Result<ConvGeom> {
+    pub(super) fn geom(&self, x: [usize; 4], w: [usize; 4]) -> Result<ConvGeom> {
         match self {
             Linear::Conv(op) => match ConvGeom::new(x, w, op.stride, op.pad, op.dil, op.groups) {
                 Some(g) => Ok(g),
@@ -148,14 +148,14 @@ impl Linear {
     }
 
     /// The layer's output dims.
-    fn out_dims(&self, g: &ConvGeom) -> [usize; 4] {
+    pub(super) fn out_dims(&self, g: &ConvGeom) -> [usize; 4] {
         match self {
             Linear::Conv(_) => [g.batch, g.cout, g.oh, g.ow],
             Linear::Transposed(_) => [g.batch, g.cin, g.h, g.w],
         }
     }
 
-    fn forward(&self, g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
+    pub(super) fn forward(&self, g: &ConvGeom, x: &[f32], w: &[f32]) -> Vec<f32> {
         let _t = self.timer("forward", g);
         match self {
             Linear::Conv(_) => conv::forward(g, x, w),
@@ -208,8 +208,23 @@ impl Linear {
         Ok((g, y))
     }
 
-    /// The input and weight gradients from the gradient `dy` of the layer's output (slices), each only
-    /// when its tensor needs one.
+    /// The input and weight gradients from the gradient `dy` of the layer's output, each only where
+    /// `need` asks for it.
+    pub(super) fn gradients_of(
+        &self,
+        g: &ConvGeom,
+        x: &[f32],
+        w: &[f32],
+        dy: &[f32],
+        [need_x, need_w]: [bool; 2],
+    ) -> (Option<Vec<f32>>, Option<Vec<f32>>) {
+        (
+            need_x.then(|| self.input_grad(g, dy, w)),
+            need_w.then(|| self.weight_grad(g, x, dy)),
+        )
+    }
+
+    /// [`Linear::gradients_of`] for tensors: each gradient only when its tensor needs one.
     fn gradients(
         &self,
         x: &Tensor,
@@ -218,19 +233,14 @@ impl Linear {
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let (xd, wd) = (dims_of(x)?, dims_of(w)?);
         let g = self.geom(xd, wd)?;
-        let gx = if x.track_op() {
-            let v = with_f32(w, |wv| self.input_grad(&g, dy, wv))?;
-            Some(tensor(v, xd)?)
-        } else {
-            None
-        };
-        let gw = if w.track_op() {
-            let v = with_f32(x, |xv| self.weight_grad(&g, xv, dy))?;
-            Some(tensor(v, wd)?)
-        } else {
-            None
-        };
-        Ok((gx, gw))
+        let need = [x.track_op(), w.track_op()];
+        let (gx, gw) = with_f32(x, |xv| {
+            with_f32(w, |wv| self.gradients_of(&g, xv, wv, dy, need))
+        })??;
+        Ok((
+            gx.map(|v| tensor(v, xd)).transpose()?,
+            gw.map(|v| tensor(v, wd)).transpose()?,
+        ))
     }
 }
 
@@ -317,7 +327,7 @@ impl CustomOp2 for InferOp {
 /// and the batch's per-channel statistics (mean, biased variance).
 #[derive(Debug)]
 pub struct BnBatch {
-    z: Vec<f32>,
+    pub(super) z: Vec<f32>,
     pub mean: Vec<f64>,
     pub var: Vec<f64>,
 }
@@ -349,23 +359,20 @@ impl ConvBnTrainOp {
     }
 }
 
-impl CustomOp3 for ConvBnTrainOp {
-    fn name(&self) -> &'static str {
-        "cfra-conv-bn-train"
-    }
-
-    fn cpu_fwd(
+impl ConvBnTrainOp {
+    /// The forward pass on slices: the output and its dims; the batch's statistics and the layer's
+    /// output go to [`ConvBnTrainOp::batch`].
+    pub(super) fn forward(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (g, z) = self.linear.apply(s1, l1, s2, l2)?;
+        x: &[f32],
+        xd: [usize; 4],
+        w: &[f32],
+        wd: [usize; 4],
+        affine: &[f32],
+    ) -> Result<(Vec<f32>, [usize; 4])> {
+        let g = self.linear.geom(xd, wd)?;
+        let z = self.linear.forward(&g, x, w);
         let dims = self.linear.out_dims(&g);
-        let affine = cpu_slice(s3, l3)?;
         if affine.len() != 2 * dims[1] {
             bail!(
                 "batch norm: {} affine values for {} channels",
@@ -392,26 +399,34 @@ impl CustomOp3 for ConvBnTrainOp {
         if self.batch.set(batch).is_err() {
             bail!("a batch-norm op ran its forward pass twice");
         }
-        Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
+        Ok((y, dims))
     }
 
-    fn bwd(
+    /// The backward pass on slices from the output gradient `gs`: the gradients of the input, the
+    /// weight and the affine values (gamma over beta), each only where `need` asks for it.
+    #[allow(clippy::too_many_arguments)] // the forward pass's arguments, the gradient, what is needed
+    pub(super) fn backward(
         &self,
-        x: &Tensor,
-        w: &Tensor,
-        affine: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        x: &[f32],
+        xd: [usize; 4],
+        w: &[f32],
+        wd: [usize; 4],
+        affine: &[f32],
+        gs: &[f32],
+        [need_x, need_w, need_affine]: [bool; 3],
+    ) -> Result<BnGradients> {
         let Some(batch) = self.batch.get() else {
             bail!("batch norm backward before its forward pass");
         };
-        let [b, c, h, wd] = dims_of(res)?;
-        let plane = h * wd;
+        let g = self.linear.geom(xd, wd)?;
+        let [b, c, h, wdt] = self.linear.out_dims(&g);
+        if gs.len() != batch.z.len() || affine.len() != 2 * c {
+            bail!("batch norm backward: the gradient or the affine values do not fit the layer");
+        }
+        let plane = h * wdt;
         let count = (b * plane) as f64;
         // (2, C): gamma over beta.
-        let affine_values = affine.flatten_all()?.to_vec1::<f32>()?;
-        let gamma = &affine_values[..c];
+        let gamma = &affine[..c];
         let invstd: Vec<f32> = batch
             .var
             .iter()
@@ -420,48 +435,100 @@ impl CustomOp3 for ConvBnTrainOp {
         let mean: Vec<f32> = batch.mean.iter().map(|&m| m as f32).collect();
         // The ReLU's mask comes from z, with the forward pass's own scale and shift (the same f32
         // arithmetic, so the same decisions), not from the output: one array less to read, twice.
-        let (scale, shift) = self.scale_shift(batch, &affine_values);
+        let (scale, shift) = self.scale_shift(batch, affine);
         let path = Path::detected();
-        let (dz, daffine) = with_f32(grad, |gs| {
-            let _t = profile::scope("batch norm backward");
-            let z = &batch.z;
-            let plane_of = |n: usize, ch: usize| BnPlane {
-                g: &gs[(n * c + ch) * plane..][..plane],
-                z: &z[(n * c + ch) * plane..][..plane],
-                relu: self.relu.then_some((scale[ch], shift[ch])),
-                mean: mean[ch],
-                invstd: invstd[ch],
-            };
-            // Per-channel sums of dy and dy * xhat, planes in order.
-            let sums: Vec<(f64, f64)> = (0..c)
-                .into_par_iter()
-                .map(|ch| {
-                    let mut total = (0f64, 0f64);
-                    for n in 0..b {
-                        let mut part = (0f64, 0f64);
-                        bn_sums(path, &plane_of(n, ch), &mut part);
-                        total = (total.0 + part.0, total.1 + part.1);
-                    }
-                    total
-                })
-                .collect();
-            let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
-                let ch = p % c;
-                let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
-                bn_input_grad(path, &plane_of(p / c, ch), [gamma[ch], mg, mgx], out);
-            };
-            // SAFETY: `bn_input_grad` writes every element of its plane.
-            let dz = unsafe { filled_chunks(z.len(), plane, fill) };
-            let daffine: Vec<f32> = sums
-                .iter()
-                .map(|s| s.1 as f32)
+        let _t = profile::scope("batch norm backward");
+        let z = &batch.z;
+        let plane_of = |n: usize, ch: usize| BnPlane {
+            g: &gs[(n * c + ch) * plane..][..plane],
+            z: &z[(n * c + ch) * plane..][..plane],
+            relu: self.relu.then_some((scale[ch], shift[ch])),
+            mean: mean[ch],
+            invstd: invstd[ch],
+        };
+        // Per-channel sums of dy and dy * xhat, planes in order.
+        let sums: Vec<(f64, f64)> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                let mut total = (0f64, 0f64);
+                for n in 0..b {
+                    let mut part = (0f64, 0f64);
+                    bn_sums(path, &plane_of(n, ch), &mut part);
+                    total = (total.0 + part.0, total.1 + part.1);
+                }
+                total
+            })
+            .collect();
+        let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
+            let ch = p % c;
+            let (mg, mgx) = ((sums[ch].0 / count) as f32, (sums[ch].1 / count) as f32);
+            bn_input_grad(path, &plane_of(p / c, ch), [gamma[ch], mg, mgx], out);
+        };
+        // SAFETY: `bn_input_grad` writes every element of its plane.
+        let dz = unsafe { filled_chunks(z.len(), plane, fill) };
+        drop(_t);
+        let affine = need_affine.then(|| {
+            (sums.iter().map(|s| s.1 as f32))
                 .chain(sums.iter().map(|s| s.0 as f32))
-                .collect();
-            (dz, daffine)
-        })?;
-        let (dx, dw) = self.linear.gradients(x, w, &dz)?;
-        let daffine = Tensor::from_vec(daffine, (2, c), &Device::Cpu)?;
-        Ok((dx, dw, affine.track_op().then_some(daffine)))
+                .collect()
+        });
+        let (x, w) = self.linear.gradients_of(&g, x, w, &dz, [need_x, need_w]);
+        Ok(BnGradients { x, w, affine })
+    }
+}
+
+/// The gradients of a [`ConvBnTrainOp`]'s input, weight and affine values, those asked for.
+pub(super) struct BnGradients {
+    pub x: Option<Vec<f32>>,
+    pub w: Option<Vec<f32>>,
+    pub affine: Option<Vec<f32>>,
+}
+
+impl CustomOp3 for ConvBnTrainOp {
+    fn name(&self) -> &'static str {
+        "cfra-conv-bn-train"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, affine) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
+        let (y, dims) = self.forward(x, dims4(l1)?, w, dims4(l2)?, affine)?;
+        Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        affine: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (xd, wd) = (dims_of(x)?, dims_of(w)?);
+        let affine_values = affine.flatten_all()?.to_vec1::<f32>()?;
+        let need = [x.track_op(), w.track_op(), affine.track_op()];
+        let grads = with_f32(x, |xv| {
+            with_f32(w, |wv| {
+                with_f32(grad, |gs| {
+                    self.backward(xv, xd, wv, wd, &affine_values, gs, need)
+                })
+            })
+        })????;
+        let c = affine_values.len() / 2;
+        Ok((
+            grads.x.map(|v| tensor(v, xd)).transpose()?,
+            grads.w.map(|v| tensor(v, wd)).transpose()?,
+            (grads.affine)
+                .map(|v| Tensor::from_vec(v, (2, c), &Device::Cpu))
+                .transpose()?,
+        ))
     }
 }
 
