@@ -802,3 +802,25 @@ fn a_chain_of_layers_gives_what_its_layers_give_one_at_a_time() {
         assert!(max_diff(c.running_var(), r.running_var()) < 1e-5);
     }
 }
+
+/// External attention as one op: candle's maps and gradients (input and both memories) at batch 1
+/// (each image's GEMMs on all threads) and batch 3 (the images in parallel), and finite differences.
+#[test]
+fn external_attention_matches_candle_and_finite_differences() {
+    let mk = var(&[7, 5], 21);
+    let mv = var(&[5, 7], 22);
+    let layers = (
+        candle_nn::Linear::new(mk.as_tensor().clone(), None),
+        candle_nn::Linear::new(mv.as_tensor().clone(), None),
+    );
+    for batch in [1, 3] {
+        let x = var(&[batch, 5, 6, 9], 23 + batch as u64);
+        let f = |ctx: Ctx| {
+            kernels::external_attention(x.as_tensor(), &layers.0, &layers.1, ctx).unwrap()
+        };
+        let what = format!("external attention, batch {batch}");
+        compare(&f, &[&x, &mk, &mv], &what);
+        finite_differences(&f, &mk, &what);
+        finite_differences(&f, &x, &what);
+    }
+}

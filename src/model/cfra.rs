@@ -433,14 +433,7 @@ impl ExternalAttention {
 
 impl Block for ExternalAttention {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        let (b, c, h, w) = x.dims4()?;
-        let tokens = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?; // (B, N, C)
-        let attn = kernels::attention_norm(&self.mk.forward(&tokens)?, ctx)?;
-        let y = self
-            .mv
-            .forward(&attn)?
-            .transpose(1, 2)?
-            .reshape((b, c, h, w))?;
+        let y = kernels::external_attention(x, &self.mk, &self.mv, ctx)?;
         kernels::add_relu(x, &self.out.run(&y, ctx)?, ctx)
     }
 }

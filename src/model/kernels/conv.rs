@@ -275,12 +275,54 @@ fn matmul(
 /// sequential path): the product every tile of the kernels computes, for measuring it
 /// (`bench::gemm_rate`).
 pub fn dense_matmul(c: &mut [f32], a: &[f32], b: &[f32], [m, n, k]: [usize; 3], threads: usize) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    let (a, b) = (Mat::rows(a, k), Mat::rows(b, n));
+    matmul_of(
+        c,
+        [m, n, k],
+        Operand::Rows(a),
+        Operand::Rows(b),
+        false,
+        threads,
+    );
+}
+
+/// A GEMM operand: a row-major slice of the matrix, or of its transpose.
+#[derive(Debug, Clone, Copy)]
+pub enum Operand<'a> {
+    Rows(&'a [f32]),
+    Transposed(&'a [f32]),
+}
+
+impl Operand<'_> {
+    /// The view of the `rows x cols` matrix.
+    fn mat(self, rows: usize, cols: usize) -> Mat {
+        match self {
+            Operand::Rows(s) => {
+                assert!(s.len() >= rows * cols);
+                Mat::rows(s, cols)
+            }
+            Operand::Transposed(s) => {
+                assert!(s.len() >= rows * cols);
+                Mat::transposed(s, rows)
+            }
+        }
+    }
+}
+
+/// `c (m x n, row-major) = a (m x k) * b (k x n)`, or `+=` with `accumulate`, on `threads` threads.
+pub fn matmul_of(
+    c: &mut [f32],
+    [m, n, k]: [usize; 3],
+    a: Operand,
+    b: Operand,
+    accumulate: bool,
+    threads: usize,
+) {
+    assert!(c.len() >= m * n);
+    let (a, b) = (a.mat(m, k), b.mat(k, n));
     matmul(
         SharedOut::new(c),
         n,
-        false,
+        accumulate,
         [m, n, k],
         a,
         b,

@@ -444,6 +444,56 @@ fn softmax_positions(l: &[f32], s: usize, out: &mut [f32]) {
     }
 }
 
+/// The double normalisation of one image's logits `l` (N x S, row-major) into `y`: the softmax over
+/// positions, then each position's values divided by their sum over the slots (+ 1e-9).
+pub(super) fn attention_norm_image(l: &[f32], s: usize, y: &mut [f32]) {
+    softmax_positions(l, s, y);
+    for row in y.chunks_mut(s) {
+        let r = row.iter().sum::<f32>() + 1e-9;
+        for v in row.iter_mut() {
+            *v /= r;
+        }
+    }
+}
+
+/// The gradient `d` of one image's logits `l` from its normalised values `ys` and their gradient `gs`
+/// ([`attention_norm_image`]).
+pub(super) fn attention_norm_image_backward(
+    l: &[f32],
+    ys: &[f32],
+    gs: &[f32],
+    s: usize,
+    d: &mut [f32],
+) {
+    // a = softmax over positions; y = a / r with r = sum over slots of a.
+    let mut a = vec![0f32; l.len()];
+    softmax_positions(l, s, &mut a);
+    // d/da = (g - sum_slots(g y)) / r, row by row (r recomputed from a).
+    for ((d, g), (y, a)) in d
+        .chunks_mut(s)
+        .zip(gs.chunks(s))
+        .zip(ys.chunks(s).zip(a.chunks(s)))
+    {
+        let r = a.iter().sum::<f32>() + 1e-9;
+        let gy: f32 = g.iter().zip(y).map(|(g, y)| g * y).sum();
+        for (d, &g) in d.iter_mut().zip(g) {
+            *d = (g - gy) / r;
+        }
+    }
+    // Through the softmax over positions: a (da - sum_positions(a da)).
+    let mut dot = vec![0f32; s];
+    for (d, a) in d.chunks(s).zip(a.chunks(s)) {
+        for ((t, &d), &a) in dot.iter_mut().zip(d).zip(a) {
+            *t += a * d;
+        }
+    }
+    for (d, a) in d.chunks_mut(s).zip(a.chunks(s)) {
+        for ((d, &a), &t) in d.iter_mut().zip(a).zip(&dot) {
+            *d = a * (*d - t);
+        }
+    }
+}
+
 impl CustomOp1 for AttentionNorm {
     fn name(&self) -> &'static str {
         "cfra-attention-norm"
@@ -456,15 +506,7 @@ impl CustomOp1 for AttentionNorm {
         let mut y = vec![0f32; l.len()];
         y.par_chunks_mut(n * s)
             .zip(l.par_chunks(n * s))
-            .for_each(|(y, l)| {
-                softmax_positions(l, s, y);
-                for row in y.chunks_mut(s) {
-                    let r = row.iter().sum::<f32>() + 1e-9;
-                    for v in row.iter_mut() {
-                        *v /= r;
-                    }
-                }
-            });
+            .for_each(|(y, l)| attention_norm_image(l, s, y));
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -479,33 +521,7 @@ impl CustomOp1 for AttentionNorm {
                         .zip(l.par_chunks(n * s).zip(ys.par_chunks(n * s)))
                         .zip(gs.par_chunks(n * s))
                         .for_each(|((d, (l, ys)), gs)| {
-                            // a = softmax over positions; y = a / r with r = sum over slots of a.
-                            let mut a = vec![0f32; l.len()];
-                            softmax_positions(l, s, &mut a);
-                            // d/da = (g - sum_slots(g y)) / r, row by row (r recomputed from a).
-                            for ((d, g), (y, a)) in d
-                                .chunks_mut(s)
-                                .zip(gs.chunks(s))
-                                .zip(ys.chunks(s).zip(a.chunks(s)))
-                            {
-                                let r = a.iter().sum::<f32>() + 1e-9;
-                                let gy: f32 = g.iter().zip(y).map(|(g, y)| g * y).sum();
-                                for (d, &g) in d.iter_mut().zip(g) {
-                                    *d = (g - gy) / r;
-                                }
-                            }
-                            // Through the softmax over positions: a (da - sum_positions(a da)).
-                            let mut dot = vec![0f32; s];
-                            for (d, a) in d.chunks(s).zip(a.chunks(s)) {
-                                for ((t, &d), &a) in dot.iter_mut().zip(d).zip(a) {
-                                    *t += a * d;
-                                }
-                            }
-                            for (d, a) in d.chunks_mut(s).zip(a.chunks(s)) {
-                                for ((d, &a), &t) in d.iter_mut().zip(a).zip(&dot) {
-                                    *d = a * (*d - t);
-                                }
-                            }
+                            attention_norm_image_backward(l, ys, gs, s, d)
                         });
                     d
                 })

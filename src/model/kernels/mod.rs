@@ -15,6 +15,9 @@
 //! - runs of layers that each feed only the next (CFRA's coarse and fine pairs, the FR branches, the
 //!   residual blocks' pairs, the decoder's two transposed layers): one op in training ([`chain`]), so
 //!   candle zeroes and adds no full-size gradient between them;
+//! - external attention (RA's memories and double normalisation): one op of GEMMs on the planes where
+//!   they are ([`attention`]), where candle's composition had eleven full-size tensors and two
+//!   transposes each way;
 //! - the four 1x1 heads: one 4-channel convolution;
 //! - element-wise steps (residual addition + ReLU, the coarse-to-fine merge, the branch softmaxes,
 //!   biases, the attention's double normalisation, the smooth-L1 loss): one op each ([`fused`]), since
@@ -33,6 +36,7 @@
 //!   picked at run time (the `gemm` crate picks its own the same way);
 //! - [`profile`]: the kernels' own timers by kind and layer, off unless enabled (`examples/step_parts.rs`).
 
+pub mod attention;
 pub mod chain;
 pub mod conv;
 pub mod fused;
@@ -468,6 +472,27 @@ pub fn heads(heads: &[Conv2d; 4], y: &Tensor, ctx: Ctx) -> Result<Tensor> {
         .transpose()?;
     let head = Conv2d::new(Tensor::cat(&weights, 0)?, bias, *heads[0].config());
     conv2d(&head, y, ctx)
+}
+
+/// External attention `M_v norm(M_k x)` on (B, C, H, W) maps, the memories candle-nn linear layers
+/// without bias ([`attention::ExternalAttention`] on the fast path).
+pub fn external_attention(
+    x: &Tensor,
+    mk: &candle_nn::Linear,
+    mv: &candle_nn::Linear,
+    ctx: Ctx,
+) -> Result<Tensor> {
+    if !ctx.fast(x) || mk.bias().is_some() || mv.bias().is_some() {
+        let (b, c, h, w) = x.dims4()?;
+        let tokens = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?; // (B, N, C)
+        let attn = attention_norm(&mk.forward(&tokens)?, ctx)?;
+        return mv.forward(&attn)?.transpose(1, 2)?.reshape((b, c, h, w));
+    }
+    x.contiguous()?.apply_op3(
+        &mk.weight().contiguous()?,
+        &mv.weight().contiguous()?,
+        attention::ExternalAttention::default(),
+    )
 }
 
 /// External attention's double normalisation of logits (B, N positions, S slots): softmax over the
