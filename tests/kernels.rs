@@ -619,6 +619,9 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
         let (x1, x2) = (a.as_tensor(), b.as_tensor());
         kernels::branch_mix(x1, x2, la.as_tensor(), lb.as_tensor(), ctx).unwrap()
     };
+    let pooled = |ctx: Ctx| {
+        kernels::pooled_mix_add(c.as_tensor(), a.as_tensor(), b.as_tensor(), ctx).unwrap()
+    };
     // Targets 1.5 apart from a's entries on average: both pieces of the smooth L1 are exercised.
     let target = (random(&dims, 26) * 2.0).unwrap();
     let loss = |ctx: Ctx| kernels::smooth_l1_means(a.as_tensor(), &target, ctx.kernels).unwrap();
@@ -626,6 +629,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     compare(&add, &[&a, &b], "add");
     compare(&merge, &[&a, &b, &c], "cf-merge");
     compare(&mix, &[&a, &b, &la, &lb], "branch-mix");
+    compare(&pooled, &[&a, &b, &c], "pooled-mix-add");
     compare(&loss, &[&a], "smooth-l1");
     let (pointwise, bias) = (var(&[3, 3, 1, 1], 29), var(&[3], 27));
     let bias_add = |ctx: Ctx| {
@@ -643,6 +647,9 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
         (&merge, &c, "cf-merge"),
         (&mix, &a, "branch-mix x1"),
         (&mix, &lb, "branch-mix logits"),
+        (&pooled, &a, "pooled-mix-add x1"),
+        (&pooled, &b, "pooled-mix-add x2"),
+        (&pooled, &c, "pooled-mix-add x"),
         (&loss, &a, "smooth-l1"),
         (&bias_add, &bias, "bias"),
         (&attention, &logits, "attention-norm"),

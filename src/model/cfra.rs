@@ -378,8 +378,7 @@ impl Block for FeatureRefinement {
                 kernels::chain(&[Link::Conv(b2_depth), b2_point.link()], x, ctx)?,
             ),
         };
-        let fused = kernels::branch_mix(&f1, &f2, &pool(&f1)?, &pool(&f2)?, ctx)?;
-        x + fused
+        kernels::pooled_mix_add(x, &f1, &f2, ctx)
     }
 }
 

@@ -9,7 +9,9 @@
 //!   and of the external attention;
 //! - [`CfMerge`]: `0.5 coarse + 0.5 relu(fine + refined)`, the end of the coarse-to-fine stem;
 //! - [`BranchMix`]: `x1 w1 + x2 w2` with `(w1, w2)` a softmax of two logits per image and channel, the
-//!   fusion of the selective-kernel and feature-refinement branches;
+//!   fusion of the selective-kernel branches;
+//! - [`PooledMixAdd`]: `x + x1 w1 + x2 w2` with the logits the branches' own plane means, the fusion
+//!   of the feature-refinement branches and its residual addition;
 //! - [`SmoothL1Means`]: the per-map means of the smooth-L1 (beta 1) loss;
 //! - [`BiasAdd`]: a per-channel bias;
 //! - [`AttentionNorm`]: external attention's double normalisation.
@@ -17,12 +19,14 @@
 //! Planes (one image, one channel) are the unit of parallel work, and every sum runs in a fixed order,
 //! so results do not depend on scheduling.
 
-use super::ops::{cpu_slice, plane_zip_map, with_f32};
+use super::ops::{cpu_slice, filled_chunks, lane_sums, plane_zip_map, with_f32};
 use super::profile;
 use candle_core::{
     bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor,
 };
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
+use std::sync::{Arc, OnceLock};
 
 /// Elements per parallel chunk of the plain element-wise loops.
 const CHUNK: usize = 1 << 16;
@@ -173,6 +177,117 @@ fn branch_weights(logits: &[f32], b: usize, c: usize) -> Vec<(f32, f32)> {
         .collect()
 }
 
+/// `x + x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the plane means of
+/// `x1` and `x2`; arguments (x, x1, x2), all (B, C, H, W). The weights are kept for the backward pass.
+#[derive(Debug, Clone, Default)]
+pub struct PooledMixAdd {
+    weights: Arc<OnceLock<Vec<(f32, f32)>>>,
+}
+
+impl CustomOp3 for PooledMixAdd {
+    fn name(&self) -> &'static str {
+        "cfra-pooled-mix-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("pooled-mix-add forward");
+        same_shape("pooled-mix-add", l1, l2)?;
+        same_shape("pooled-mix-add", l2, l3)?;
+        let (b, c, h, w) = l1.shape().dims4()?;
+        let plane = h * w;
+        let (x, x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
+        let means: Vec<(f32, f32)> = (x1.par_chunks(plane).zip(x2.par_chunks(plane)))
+            .map(|(a, bx)| {
+                let (s1, s2) = lane_sums(plane, |i| (a[i], bx[i]));
+                ((s1 / plane as f64) as f32, (s2 / plane as f64) as f32)
+            })
+            .collect();
+        let logits: Vec<f32> = (0..b)
+            .flat_map(|n| {
+                let image = &means[n * c..][..c];
+                image.iter().map(|m| m.0).chain(image.iter().map(|m| m.1))
+            })
+            .collect();
+        let weights = branch_weights(&logits, b, c);
+        let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
+            let (w1, w2) = weights[p];
+            let at = p * plane..p * plane + out.len();
+            let ins = x[at.clone()].iter().zip(&x1[at.clone()]).zip(&x2[at]);
+            for (o, ((&x, &a), &bv)) in out.iter_mut().zip(ins) {
+                o.write(x + a * w1 + bv * w2);
+            }
+        };
+        // SAFETY: every plane's elements are written.
+        let y = unsafe { filled_chunks(x.len(), plane, fill) };
+        if self.weights.set(weights).is_err() {
+            bail!("a pooled-mix-add op ran its forward pass twice");
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        x1: &Tensor,
+        x2: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("pooled-mix-add backward");
+        let Some(weights) = self.weights.get() else {
+            bail!("pooled-mix-add backward before its forward pass");
+        };
+        let (_, _, h, w) = x1.dims4()?;
+        let plane = h * w;
+        // Each branch's weight takes sum(grad * x_i) over the plane; through the two-way softmax and
+        // the mean, every element of both branches gets k = w1 w2 (s1 - s2) / plane, with opposite
+        // signs.
+        let (d1, d2) = with_f32(grad, |g| {
+            with_f32(x1, |a| {
+                with_f32(x2, |bx| {
+                    let shift: Vec<f32> = (g.par_chunks(plane))
+                        .zip(a.par_chunks(plane).zip(bx.par_chunks(plane)))
+                        .zip(weights.par_iter())
+                        .map(|((g, (a, bx)), &(w1, w2))| {
+                            let (s1, s2) = lane_sums(plane, |i| (g[i] * a[i], g[i] * bx[i]));
+                            ((w1 as f64) * (w2 as f64) * (s1 - s2) / plane as f64) as f32
+                        })
+                        .collect();
+                    let branch = |first: bool| {
+                        plane_zip_map(g, g, plane, |p| {
+                            let (w1, w2) = weights[p];
+                            let (k, d) = if first {
+                                (w1, shift[p])
+                            } else {
+                                (w2, -shift[p])
+                            };
+                            move |g, _| g * k + d
+                        })
+                    };
+                    (branch(true), branch(false))
+                })
+            })
+        })???;
+        Ok((
+            x.track_op().then(|| grad.clone()),
+            x1.track_op()
+                .then(|| cpu_tensor(d1, grad.shape()))
+                .transpose()?,
+            x2.track_op()
+                .then(|| cpu_tensor(d2, grad.shape()))
+                .transpose()?,
+        ))
+    }
+}
+
 /// `x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the logits;
 /// arguments (x1, x2 of shape (B, C, H, W), logits (B, 2, C)).
 #[derive(Debug, Clone, Copy)]
@@ -252,14 +367,7 @@ impl CustomOp3 for BranchMix {
                     with_f32(x2, |bx| {
                         g.par_chunks(plane)
                             .zip(a.par_chunks(plane).zip(bx.par_chunks(plane)))
-                            .map(|(g, (a, bx))| {
-                                let (mut s1, mut s2) = (0f64, 0f64);
-                                for ((&g, &a), &bv) in g.iter().zip(a).zip(bx) {
-                                    s1 += (g * a) as f64;
-                                    s2 += (g * bv) as f64;
-                                }
-                                (s1, s2)
-                            })
+                            .map(|(g, (a, bx))| lane_sums(plane, |i| (g[i] * a[i], g[i] * bx[i])))
                             .collect::<Vec<_>>()
                     })
                 })

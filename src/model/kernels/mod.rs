@@ -431,6 +431,20 @@ pub fn cf_merge(coarse: &Tensor, fine: &Tensor, refined: &Tensor, ctx: Ctx) -> R
         .apply_op3(&fine.contiguous()?, &refined.contiguous()?, fused::CfMerge)
 }
 
+/// `x + x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the plane means of
+/// `x1` and `x2` (the feature refinement's fusion and residual addition).
+pub fn pooled_mix_add(x: &Tensor, x1: &Tensor, x2: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(x) {
+        let pool = |t: &Tensor| t.mean(candle_core::D::Minus1)?.mean(candle_core::D::Minus1);
+        return x + branch_mix(x1, x2, &pool(x1)?, &pool(x2)?, ctx)?;
+    }
+    x.contiguous()?.apply_op3(
+        &x1.contiguous()?,
+        &x2.contiguous()?,
+        fused::PooledMixAdd::default(),
+    )
+}
+
 /// Weights two (B, C, H, W) maps per channel by a softmax over the two of the (B, C) logits `a` and `b`.
 pub fn branch_mix(x1: &Tensor, x2: &Tensor, a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
     let logits = Tensor::stack(&[a, b], 1)?; // (B, 2, C)

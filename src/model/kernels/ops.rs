@@ -39,7 +39,7 @@ pub fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
 ///
 /// # Safety
 /// `fill` must write every element of the chunk it gets.
-unsafe fn filled_chunks(
+pub(super) unsafe fn filled_chunks(
     len: usize,
     chunk: usize,
     fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
