@@ -619,6 +619,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
         let (x1, x2) = (a.as_tensor(), b.as_tensor());
         kernels::branch_mix(x1, x2, la.as_tensor(), lb.as_tensor(), ctx).unwrap()
     };
+    let means = |ctx: Ctx| kernels::pooled_sum(a.as_tensor(), b.as_tensor(), ctx).unwrap();
     let pooled = |ctx: Ctx| {
         kernels::pooled_mix_add(c.as_tensor(), a.as_tensor(), b.as_tensor(), ctx).unwrap()
     };
@@ -630,6 +631,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
     compare(&merge, &[&a, &b, &c], "cf-merge");
     compare(&mix, &[&a, &b, &la, &lb], "branch-mix");
     compare(&pooled, &[&a, &b, &c], "pooled-mix-add");
+    compare(&means, &[&a, &b], "pooled-sum");
     compare(&loss, &[&a], "smooth-l1");
     let (pointwise, bias) = (var(&[3, 3, 1, 1], 29), var(&[3], 27));
     let bias_add = |ctx: Ctx| {
@@ -650,6 +652,7 @@ fn fused_element_wise_ops_match_candle_and_finite_differences() {
         (&pooled, &a, "pooled-mix-add x1"),
         (&pooled, &b, "pooled-mix-add x2"),
         (&pooled, &c, "pooled-mix-add x"),
+        (&means, &b, "pooled-sum"),
         (&loss, &a, "smooth-l1"),
         (&bias_add, &bias, "bias"),
         (&attention, &logits, "attention-norm"),

@@ -31,7 +31,7 @@
 
 use super::kernels::{self, Ctx, Kernels, Link};
 use crate::input::{Input, Normalisation};
-use candle_core::{DType, Module, Result, Tensor, D};
+use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{
     batch_norm, conv2d, conv2d_no_bias, conv_transpose2d_no_bias, linear_no_bias, BatchNorm,
     BatchNormConfig, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig, Linear,
@@ -217,11 +217,6 @@ impl Block for ConvBn {
     }
 }
 
-/// Global average pooling to (B, C).
-fn pool(x: &Tensor) -> Result<Tensor> {
-    x.mean(D::Minus1)?.mean(D::Minus1)
-}
-
 /// Selective kernel: a 3x3 and a dilated 3x3 branch, fused by channel attention.
 #[derive(Debug, Clone)]
 struct SelectiveKernel {
@@ -254,7 +249,10 @@ impl Block for SelectiveKernel {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         let a = self.small.run(x, ctx)?;
         let b = self.large.run(x, ctx)?;
-        let z = self.squeeze.forward(&pool(&(&a + &b)?)?)?.relu()?;
+        let z = self
+            .squeeze
+            .forward(&kernels::pooled_sum(&a, &b, ctx)?)?
+            .relu()?;
         kernels::branch_mix(
             &a,
             &b,

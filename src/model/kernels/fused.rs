@@ -12,6 +12,7 @@
 //!   fusion of the selective-kernel branches;
 //! - [`PooledMixAdd`]: `x + x1 w1 + x2 w2` with the logits the branches' own plane means, the fusion
 //!   of the feature-refinement branches and its residual addition;
+//! - [`PooledSum`]: the plane means of `a + b`, the selective kernel's channel descriptor;
 //! - [`SmoothL1Means`]: the per-map means of the smooth-L1 (beta 1) loss;
 //! - [`BiasAdd`]: a per-channel bias;
 //! - [`AttentionNorm`]: external attention's double normalisation.
@@ -175,6 +176,59 @@ fn branch_weights(logits: &[f32], b: usize, c: usize) -> Vec<(f32, f32)> {
             (e1 / (e1 + e2), e2 / (e1 + e2))
         })
         .collect()
+}
+
+/// The plane means of `a + b`: arguments (a, b) of shape (B, C, H, W), result (B, C).
+#[derive(Debug, Clone, Copy)]
+pub struct PooledSum;
+
+impl CustomOp2 for PooledSum {
+    fn name(&self) -> &'static str {
+        "cfra-pooled-sum"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let _t = profile::scope("pooled-sum forward");
+        same_shape("pooled-sum", l1, l2)?;
+        let (b, c, h, w) = l1.shape().dims4()?;
+        let plane = h * w;
+        let (x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
+        let means: Vec<f32> = (x1.par_chunks(plane).zip(x2.par_chunks(plane)))
+            .map(|(a, bx)| {
+                let (s1, s2) = lane_sums(plane, |i| (a[i], bx[i]));
+                ((s1 + s2) / plane as f64) as f32
+            })
+            .collect();
+        Ok((CpuStorage::F32(means), Shape::from((b, c))))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let _t = profile::scope("pooled-sum backward");
+        let (_, _, h, w) = a.dims4()?;
+        let plane = h * w;
+        // Every element of a plane gets its mean's gradient / plane, in both inputs: one tensor.
+        let g = with_f32(grad, |g| {
+            let fill = |p: usize, out: &mut [MaybeUninit<f32>]| {
+                out.fill(MaybeUninit::new(g[p] / plane as f32));
+            };
+            // SAFETY: every plane is filled.
+            unsafe { filled_chunks(g.len() * plane, plane, fill) }
+        })?;
+        let g = cpu_tensor(g, a.shape())?;
+        Ok((a.track_op().then(|| g.clone()), b.track_op().then_some(g)))
+    }
 }
 
 /// `x + x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the plane means of

@@ -431,6 +431,17 @@ pub fn cf_merge(coarse: &Tensor, fine: &Tensor, refined: &Tensor, ctx: Ctx) -> R
         .apply_op3(&fine.contiguous()?, &refined.contiguous()?, fused::CfMerge)
 }
 
+/// The plane means of `a + b`, (B, C, H, W) to (B, C).
+pub fn pooled_sum(a: &Tensor, b: &Tensor, ctx: Ctx) -> Result<Tensor> {
+    if !ctx.fast(a) {
+        return (a + b)?
+            .mean(candle_core::D::Minus1)?
+            .mean(candle_core::D::Minus1);
+    }
+    a.contiguous()?
+        .apply_op2(&b.contiguous()?, fused::PooledSum)
+}
+
 /// `x + x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the plane means of
 /// `x1` and `x2` (the feature refinement's fusion and residual addition).
 pub fn pooled_mix_add(x: &Tensor, x1: &Tensor, x2: &Tensor, ctx: Ctx) -> Result<Tensor> {
