@@ -203,9 +203,7 @@ impl ConvBn {
         };
         Self::new(cin, cout, k, cfg, true, vb)
     }
-}
 
-impl ConvBn {
     fn link(&self) -> Link<'_> {
         Link::ConvBn(&self.conv, &self.bn, self.relu)
     }
@@ -470,9 +468,7 @@ impl Up {
             bn: batch_norm(cout, BatchNormConfig::default(), vb.pp("bn"))?,
         })
     }
-}
 
-impl Up {
     fn link(&self) -> Link<'_> {
         Link::UpBn(&self.conv, &self.bn, true)
     }

@@ -12,6 +12,7 @@
 
 use super::ops::{cpu_slice, with_f32, ConvBnTrainOp, Linear};
 use candle_core::{bail, CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
+use std::ops::Range;
 use std::sync::{Arc, OnceLock};
 
 /// One layer of a [`ChainTrainOp`].
@@ -21,8 +22,14 @@ pub enum Stage {
     Bn(ConvBnTrainOp),
 }
 
-/// The layers' outputs but the last, with their dims: the inputs of layers 1.. in the backward pass.
-type Kept = Vec<(Vec<f32>, [usize; 4])>;
+/// What the forward pass keeps for the backward pass.
+#[derive(Debug, Default)]
+struct Kept {
+    /// The layers' outputs but the last, with their dims: the inputs of layers 1...
+    outputs: Vec<(Vec<f32>, [usize; 4])>,
+    /// Where each layer's weight and affine values (none for `Linear`) are in the packed arguments.
+    parts: Vec<(Range<usize>, Range<usize>)>,
+}
 
 /// Layers in sequence; arguments (x, weights, affine): the layers' weights (with `weights` as their
 /// dims) flattened and concatenated in order, and the `Bn` layers' (gamma, beta) likewise.
@@ -41,28 +48,11 @@ impl ChainTrainOp {
             kept: Arc::new(OnceLock::new()),
         }
     }
-
-    /// Where each layer's weight and affine values start in the packed arguments, given each layer's
-    /// output channels, and the packed lengths.
-    fn offsets(&self, channels: &[usize]) -> (Vec<[usize; 2]>, [usize; 2]) {
-        let mut at = [0, 0];
-        let starts = (self.stages.iter().zip(&self.weights).zip(channels))
-            .map(|((stage, wd), &c)| {
-                let start = at;
-                at[0] += wd.iter().product::<usize>();
-                if let Stage::Bn(_) = stage {
-                    at[1] += 2 * c;
-                }
-                start
-            })
-            .collect();
-        (starts, at)
-    }
 }
 
-/// `v[at..at + n]`, or an error naming the chain's argument.
-fn part<'a>(v: &'a [f32], at: usize, n: usize, what: &str) -> Result<&'a [f32]> {
-    match v.get(at..at + n) {
+/// `v[at]`, or an error naming the chain's argument.
+fn part<'a>(v: &'a [f32], at: &Range<usize>, what: &str) -> Result<&'a [f32]> {
+    match v.get(at.clone()) {
         Some(p) => Ok(p),
         None => bail!("layer chain: the packed {what} are too short"),
     }
@@ -92,31 +82,32 @@ impl CustomOp3 for ChainTrainOp {
         let (x, weights, affine) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
         let (a, b, c, d) = l1.shape().dims4()?;
         let mut dims = [a, b, c, d];
-        let (mut kept, mut at): (Kept, [usize; 2]) = (Vec::new(), [0, 0]);
+        let (mut kept, mut at) = (Kept::default(), [0, 0]);
         for (stage, &wd) in self.stages.iter().zip(&self.weights) {
-            let input = kept.last().map_or(x, |(v, _)| v.as_slice());
-            let n = wd.iter().product();
-            let w = part(weights, at[0], n, "weights")?;
-            at[0] += n;
-            let out = match stage {
+            let input = kept.outputs.last().map_or(x, |(v, _)| v.as_slice());
+            let wr = at[0]..at[0] + wd.iter().product::<usize>();
+            let w = part(weights, &wr, "weights")?;
+            let (out, ar) = match stage {
                 Stage::Linear(l) => {
                     let g = l.geom(dims, wd)?;
-                    (l.forward(&g, input, w), l.out_dims(&g))
+                    ((l.forward(&g, input, w), l.out_dims(&g)), at[1]..at[1])
                 }
                 Stage::Bn(op) => {
                     let c = op.linear.out_dims(&op.linear.geom(dims, wd)?)[1];
-                    let ab = part(affine, at[1], 2 * c, "affine values")?;
-                    at[1] += 2 * c;
-                    op.forward(input, dims, w, wd, ab)?
+                    let ar = at[1]..at[1] + 2 * c;
+                    let ab = part(affine, &ar, "affine values")?;
+                    (op.forward(input, dims, w, wd, ab)?, ar)
                 }
             };
+            at = [wr.end, ar.end];
+            kept.parts.push((wr, ar));
             dims = out.1;
-            kept.push(out);
+            kept.outputs.push(out);
         }
         if at != [weights.len(), affine.len()] {
             bail!("layer chain: the packed weights or affine values do not fit its layers");
         }
-        let Some((y, dims)) = kept.pop() else {
+        let Some((y, dims)) = kept.outputs.pop() else {
             bail!("layer chain: no layers");
         };
         if self.kept.set(kept).is_err() {
@@ -130,29 +121,29 @@ impl CustomOp3 for ChainTrainOp {
         x: &Tensor,
         weights: &Tensor,
         affine: &Tensor,
-        res: &Tensor,
+        _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let Some(kept) = self.kept.get() else {
             bail!("layer chain backward before its forward pass");
         };
         let (a, b, c, d) = x.dims4()?;
-        let x_dims = [a, b, c, d];
-        let mut inputs = vec![x_dims];
-        inputs.extend(kept.iter().map(|(_, dims)| *dims));
-        let mut channels: Vec<usize> = inputs[1..].iter().map(|dims| dims[1]).collect();
-        channels.push(res.dim(1)?);
-        let (starts, lens) = self.offsets(&channels);
+        let mut inputs = vec![[a, b, c, d]];
+        inputs.extend(kept.outputs.iter().map(|(_, dims)| *dims));
         let (w_all, a_all) = (weights.to_vec1::<f32>()?, affine.to_vec1::<f32>()?);
         let need = [weights.track_op(), affine.track_op()];
-        let (mut dw_all, mut da_all) = (vec![0f32; lens[0]], vec![0f32; lens[1]]);
+        let (mut dw_all, mut da_all) = (vec![0f32; w_all.len()], vec![0f32; a_all.len()]);
         let dx = with_f32(x, |xv| {
             with_f32(grad, |gs| -> Result<Option<Vec<f32>>> {
                 let mut dy: Option<Vec<f32>> = None;
                 for (i, stage) in self.stages.iter().enumerate().rev() {
-                    let input = if i == 0 { xv } else { kept[i - 1].0.as_slice() };
-                    let (wd, [wa, aa]) = (self.weights[i], starts[i]);
-                    let w = part(&w_all, wa, wd.iter().product(), "weights")?;
+                    let input = if i == 0 {
+                        xv
+                    } else {
+                        kept.outputs[i - 1].0.as_slice()
+                    };
+                    let (wd, (wr, ar)) = (self.weights[i], &kept.parts[i]);
+                    let w = part(&w_all, wr, "weights")?;
                     let g = dy.as_deref().unwrap_or(gs);
                     let need_x = i > 0 || x.track_op();
                     let (gx, gw) = match stage {
@@ -161,7 +152,7 @@ impl CustomOp3 for ChainTrainOp {
                             l.gradients_of(&geom, input, w, g, [need_x, need[0]])
                         }
                         Stage::Bn(op) => {
-                            let ab = part(&a_all, aa, 2 * channels[i], "affine values")?;
+                            let ab = part(&a_all, ar, "affine values")?;
                             let grads = op.backward(
                                 input,
                                 inputs[i],
@@ -172,13 +163,13 @@ impl CustomOp3 for ChainTrainOp {
                                 [need_x, need[0], need[1]],
                             )?;
                             if let Some(ga) = grads.affine {
-                                da_all[aa..aa + ga.len()].copy_from_slice(&ga);
+                                da_all[ar.clone()].copy_from_slice(&ga);
                             }
                             (grads.x, grads.w)
                         }
                     };
                     if let Some(gw) = gw {
-                        dw_all[wa..wa + gw.len()].copy_from_slice(&gw);
+                        dw_all[wr.clone()].copy_from_slice(&gw);
                     }
                     dy = gx;
                 }

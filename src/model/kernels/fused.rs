@@ -178,6 +178,22 @@ fn branch_weights(logits: &[f32], b: usize, c: usize) -> Vec<(f32, f32)> {
         .collect()
 }
 
+/// Each plane's sums of `a` and of `b` ([`lane_sums`]), planes in parallel.
+fn plane_sums(a: &[f32], b: &[f32], plane: usize) -> Vec<(f64, f64)> {
+    (a.par_chunks(plane).zip(b.par_chunks(plane)))
+        .map(|(a, b)| lane_sums(plane, |i| (a[i], b[i])))
+        .collect()
+}
+
+/// Each plane's sums of `g a` and of `g b` ([`lane_sums`]), planes in parallel: what a gradient
+/// `g` gives the two branches' weights.
+fn plane_dots(g: &[f32], a: &[f32], b: &[f32], plane: usize) -> Vec<(f64, f64)> {
+    (g.par_chunks(plane))
+        .zip(a.par_chunks(plane).zip(b.par_chunks(plane)))
+        .map(|(g, (a, b))| lane_sums(plane, |i| (g[i] * a[i], g[i] * b[i])))
+        .collect()
+}
+
 /// The plane means of `a + b`: arguments (a, b) of shape (B, C, H, W), result (B, C).
 #[derive(Debug, Clone, Copy)]
 pub struct PooledSum;
@@ -199,11 +215,8 @@ impl CustomOp2 for PooledSum {
         let (b, c, h, w) = l1.shape().dims4()?;
         let plane = h * w;
         let (x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?);
-        let means: Vec<f32> = (x1.par_chunks(plane).zip(x2.par_chunks(plane)))
-            .map(|(a, bx)| {
-                let (s1, s2) = lane_sums(plane, |i| (a[i], bx[i]));
-                ((s1 + s2) / plane as f64) as f32
-            })
+        let means: Vec<f32> = (plane_sums(x1, x2, plane).into_iter())
+            .map(|(s1, s2)| ((s1 + s2) / plane as f64) as f32)
             .collect();
         Ok((CpuStorage::F32(means), Shape::from((b, c))))
     }
@@ -258,11 +271,9 @@ impl CustomOp3 for PooledMixAdd {
         let (b, c, h, w) = l1.shape().dims4()?;
         let plane = h * w;
         let (x, x1, x2) = (cpu_slice(s1, l1)?, cpu_slice(s2, l2)?, cpu_slice(s3, l3)?);
-        let means: Vec<(f32, f32)> = (x1.par_chunks(plane).zip(x2.par_chunks(plane)))
-            .map(|(a, bx)| {
-                let (s1, s2) = lane_sums(plane, |i| (a[i], bx[i]));
-                ((s1 / plane as f64) as f32, (s2 / plane as f64) as f32)
-            })
+        let mean = |s: f64| (s / plane as f64) as f32;
+        let means: Vec<(f32, f32)> = (plane_sums(x1, x2, plane).into_iter())
+            .map(|(s1, s2)| (mean(s1), mean(s2)))
             .collect();
         let logits: Vec<f32> = (0..b)
             .flat_map(|n| {
@@ -307,11 +318,9 @@ impl CustomOp3 for PooledMixAdd {
         let (d1, d2) = with_f32(grad, |g| {
             with_f32(x1, |a| {
                 with_f32(x2, |bx| {
-                    let shift: Vec<f32> = (g.par_chunks(plane))
-                        .zip(a.par_chunks(plane).zip(bx.par_chunks(plane)))
-                        .zip(weights.par_iter())
-                        .map(|((g, (a, bx)), &(w1, w2))| {
-                            let (s1, s2) = lane_sums(plane, |i| (g[i] * a[i], g[i] * bx[i]));
+                    let shift: Vec<f32> = (plane_dots(g, a, bx, plane).into_iter())
+                        .zip(weights)
+                        .map(|((s1, s2), &(w1, w2))| {
                             ((w1 as f64) * (w2 as f64) * (s1 - s2) / plane as f64) as f32
                         })
                         .collect();
@@ -417,14 +426,7 @@ impl CustomOp3 for BranchMix {
         let dlogits = if logits.track_op() {
             // d/dw of each branch = sum over the plane of grad * x; then the two-way softmax's Jacobian.
             let dots = with_f32(grad, |g| {
-                with_f32(x1, |a| {
-                    with_f32(x2, |bx| {
-                        g.par_chunks(plane)
-                            .zip(a.par_chunks(plane).zip(bx.par_chunks(plane)))
-                            .map(|(g, (a, bx))| lane_sums(plane, |i| (g[i] * a[i], g[i] * bx[i])))
-                            .collect::<Vec<_>>()
-                    })
-                })
+                with_f32(x1, |a| with_f32(x2, |bx| plane_dots(g, a, bx, plane)))
             })???;
             let mut d = vec![0f32; b * 2 * c];
             for (p, (&(w1, w2), &(s1, s2))) in weights.iter().zip(&dots).enumerate() {

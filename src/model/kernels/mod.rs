@@ -196,12 +196,7 @@ pub fn conv_transpose_bn(
     if !ctx.fast(x) {
         return candle_bn(&conv.forward(x)?, bn, relu, ctx);
     }
-    let layer = Layer {
-        linear: transposed_linear(conv.config()),
-        weight: conv.weight(),
-        bias: conv.bias(),
-    };
-    layer_bn(layer, bn, relu, x, ctx)
+    layer_bn(transposed_layer(conv), bn, relu, x, ctx)
 }
 
 /// One layer of a [`chain`].
@@ -229,14 +224,7 @@ impl Link<'_> {
         match *self {
             Link::Conv(conv) => (conv_layer(conv), None),
             Link::ConvBn(conv, bn, relu) => (conv_layer(conv), Some((bn, relu))),
-            Link::UpBn(up, bn, relu) => (
-                Layer {
-                    linear: transposed_linear(up.config()),
-                    weight: up.weight(),
-                    bias: up.bias(),
-                },
-                Some((bn, relu)),
-            ),
+            Link::UpBn(up, bn, relu) => (transposed_layer(up), Some((bn, relu))),
         }
     }
 }
@@ -249,15 +237,26 @@ fn conv_layer(conv: &Conv2d) -> Layer<'_> {
     }
 }
 
+fn transposed_layer(up: &ConvTranspose2d) -> Layer<'_> {
+    Layer {
+        linear: transposed_linear(up.config()),
+        weight: up.weight(),
+        bias: up.bias(),
+    }
+}
+
 /// Layers in sequence, each feeding only the next. In training on the fast path they are one op
 /// ([`chain::ChainTrainOp`]: no full-size gradient for candle to zero and add between them); otherwise,
-/// and when a convolution without batch norm has a bias, one layer at a time.
+/// and when a convolution without batch norm has a bias or no layer has a batch norm, one layer at a
+/// time.
 pub fn chain(links: &[Link], x: &Tensor, ctx: Ctx) -> Result<Tensor> {
     let parts: Vec<_> = links.iter().map(Link::parts).collect();
-    let fusable = parts.iter().all(|(layer, bn)| match bn {
-        None => layer.bias.is_none(),
-        Some((bn, _)) => bn.weight_and_bias().is_some(),
-    });
+    // A chain passes its batch norms' affine values as one argument: it needs at least one.
+    let fusable = parts.iter().any(|(_, bn)| bn.is_some())
+        && parts.iter().all(|(layer, bn)| match bn {
+            None => layer.bias.is_none(),
+            Some((bn, _)) => bn.weight_and_bias().is_some(),
+        });
     if !(ctx.train && ctx.fast(x) && links.len() > 1 && fusable) {
         return links
             .iter()
@@ -286,12 +285,6 @@ pub fn chain(links: &[Link], x: &Tensor, ctx: Ctx) -> Result<Tensor> {
                 })
             }
         });
-    }
-    if affine.is_empty() {
-        // A chain of plain convolutions has no affine values to pass; none is built.
-        return links
-            .iter()
-            .try_fold(x.clone(), |y, link| link.run(&y, ctx));
     }
     let op = chain::ChainTrainOp::new(stages, dims);
     let y = x
