@@ -12,6 +12,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
     cfra::allocator::keep_freed_memory();
+    cfra::allocator::small_pages();
     cfra::threads::quiet_candle_pool();
     let b: usize = std::env::args()
         .nth(1)

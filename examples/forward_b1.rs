@@ -10,6 +10,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
+    cfra::allocator::small_pages();
     cfra::threads::quiet_candle_pool();
     let cfg = CfraSettings::paper();
     let (model, _varmap) = net::build(&cfg, Variant::Full, Input::Rgb, 0, &Device::Cpu)?;

@@ -11,6 +11,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
+    cfra::allocator::small_pages();
     cfra::threads::quiet_candle_pool();
     let mut args = std::env::args().skip(1);
     let arch: Arch = args

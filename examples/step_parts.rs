@@ -22,6 +22,7 @@ fn profiled(title: &str, runs: usize, f: impl FnMut()) {
 
 fn main() -> anyhow::Result<()> {
     cfra::allocator::keep_freed_memory();
+    cfra::allocator::small_pages();
     cfra::threads::quiet_candle_pool();
     let variant: Variant = std::env::args()
         .nth(1)

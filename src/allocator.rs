@@ -8,9 +8,19 @@
 //! them (a fifth of a `cfra bench` profile; 60,000 page faults, 1,300 without purging). With
 //! [`keep_freed_memory`] the process keeps its high-water mark instead.
 //!
-//! A library cannot choose its users' allocator, so the binary and the examples declare
-//! `#[global_allocator] static A: mimalloc::MiMalloc = mimalloc::MiMalloc;` and call
-//! [`keep_freed_memory`] first thing.
+//! The binary and the examples also take their memory in 4 KiB pages ([`small_pages`]). With the
+//! kernel's transparent huge pages on (`always`, the default of many distributions), the first touch of
+//! each 2 MiB of fresh memory faults in and zeroes a whole huge page, and on the virtual machines these
+//! figures come from, that zeroing is at times very slow: `cfra eval --model` on cornell-80 spent 0.1
+//! to 2.3 s of system time on its 120 to 135 huge-page faults (250 MiB), in runs a minute apart. In 4
+//! KiB pages the same run takes 55,000 faults and 0.2 to 0.3 s, and the training step is no slower
+//! (docs/performance.md has both sides). A long run keeps its high-water mark, so it pays the faults
+//! once either way.
+//!
+//! A library cannot choose its users' allocator, or its process's pages, so the binary and the
+//! examples declare `#[global_allocator] static A: mimalloc::MiMalloc = mimalloc::MiMalloc;` and call
+//! [`keep_freed_memory`] and [`small_pages`] first thing; the Python module (inside the user's
+//! interpreter) calls only the first.
 
 /// `mi_option_purge_delay` in mimalloc's option enum (the same index in its v2 and v3 headers; the sys
 /// crate names no constant for it).
@@ -20,4 +30,15 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 pub fn keep_freed_memory() {
     // SAFETY: mi_option_set only stores an integer in mimalloc's option table.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
+/// Turns transparent huge pages off for this process (`prctl(PR_SET_THP_DISABLE)`; inherited by the
+/// processes it starts). Does nothing where the kernel has no such call.
+pub fn small_pages() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: PR_SET_THP_DISABLE takes integer arguments only and changes no memory of ours; a failure
+    // (a kernel older than 3.15) leaves the process as it was, which is harmless.
+    unsafe {
+        libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
+    }
 }

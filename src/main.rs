@@ -4,13 +4,14 @@ use std::process::ExitCode;
 
 mod cli;
 
-/// mimalloc, keeping what it frees (see `cfra::allocator`).
+/// mimalloc, keeping what it frees, in small pages (see `cfra::allocator`).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
     use clap::Parser;
     cfra::allocator::keep_freed_memory();
+    cfra::allocator::small_pages();
     cfra::threads::quiet_candle_pool();
     // A closed pipe (`cfra ... | head`) ends the process quietly, as it ends other command-line tools,
     // instead of a panic in println!.
