@@ -42,3 +42,14 @@ pub fn small_pages() {
         libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
     }
 }
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    #[test]
+    fn small_pages_turns_transparent_huge_pages_off_for_the_process() {
+        super::small_pages();
+        // SAFETY: PR_GET_THP_DISABLE only reads the process's flag.
+        let flag = unsafe { libc::prctl(libc::PR_GET_THP_DISABLE, 0, 0, 0, 0) };
+        assert_eq!(flag, 1);
+    }
+}
