@@ -21,8 +21,9 @@ fn main() -> anyhow::Result<()> {
         &Device::Cpu,
     )?;
     model.forward_t(&x, false)?;
+    // On rayon's workers, as the commands run a pass.
     let ms = cfra::bench::median_ms(30, || {
-        model.forward_t(&x, false).unwrap();
+        cfra::threads::on_workers(|| model.forward_t(&x, false).unwrap());
     });
     println!("{ms:.2}");
     Ok(())
