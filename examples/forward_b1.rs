@@ -21,9 +21,8 @@ fn main() -> anyhow::Result<()> {
         &Device::Cpu,
     )?;
     model.forward_t(&x, false)?;
-    // On rayon's workers, as the commands run a pass.
     let ms = cfra::bench::median_ms(30, || {
-        cfra::threads::on_workers(|| model.forward_t(&x, false).unwrap());
+        model.forward_t(&x, false).unwrap();
     });
     println!("{ms:.2}");
     Ok(())

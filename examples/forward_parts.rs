@@ -31,13 +31,11 @@ fn main() -> anyhow::Result<()> {
         .network_settings(Variant::Full)
         .map_err(anyhow::Error::msg)?;
     let (net, _) = spec.build(0, &Device::Cpu)?;
-    // On rayon's workers, as the commands run a pass (`threads::on_workers`).
-    let infer = |x: &Tensor| cfra::threads::on_workers(|| net.infer_maps(x).unwrap());
     let s = net.input_size();
     let x = Tensor::randn(0f32, 1., (batch, 3, s, s), &Device::Cpu)?;
     let runs = 20;
     let median = cfra::bench::median_ms(runs, || {
-        infer(&x);
+        net.infer_maps(&x).unwrap();
     });
     println!(
         "{} at {s}, batch {batch}: median {median:.1} ms a pass",
@@ -46,7 +44,7 @@ fn main() -> anyhow::Result<()> {
     print!(
         "{}",
         cfra::model::kernels::profile::measure(runs, || {
-            infer(&x);
+            net.infer_maps(&x).unwrap();
         })
     );
     Ok(())

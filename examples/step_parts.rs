@@ -29,12 +29,6 @@ fn main() -> anyhow::Result<()> {
         .unwrap_or_else(|| "full".into())
         .parse()
         .map_err(anyhow::Error::msg)?;
-    // On rayon's workers, as the commands run their passes (`threads::on_workers`).
-    cfra::threads::on_workers(|| parts(variant))
-}
-
-/// The step's parts, then the profiles.
-fn parts(variant: Variant) -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let cfg = CfraSettings::paper();
     let (model, varmap) = net::build(&cfg, variant, Input::Rgb, 0, &dev)?;

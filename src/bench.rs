@@ -266,27 +266,23 @@ pub fn model_speed(
             }
         })
     };
-    // As the commands run the network: each pass on rayon's workers (`threads::on_workers`).
-    let infer = |x: &Tensor| crate::threads::on_workers(|| net.infer_maps(x).map(drop));
-    let b1 = timed(runs, &mut || infer(&x1));
-    let b8 = timed(runs, &mut || infer(&x8));
+    let b1 = timed(runs, &mut || net.infer_maps(&x1).map(drop));
+    let b8 = timed(runs, &mut || net.infer_maps(&x8).map(drop));
     let mut adam = Adam::new(&varmap, 1e-4)?;
     let mut step = |x: &Tensor, y: &Tensor| -> candle_core::Result<()> {
-        crate::threads::on_workers(|| {
-            let out = net.train_maps(x, adam.step)?;
-            let (total, _) = crate::model::loss::loss_with(
-                &out,
-                y,
-                recipe.loss,
-                recipe.loss_weights,
-                Kernels::Fast,
-            )?;
-            adam.backward_step(&total)
-        })
+        let out = net.train_maps(x, adam.step)?;
+        let (total, _) = crate::model::loss::loss_with(
+            &out,
+            y,
+            recipe.loss,
+            recipe.loss_weights,
+            Kernels::Fast,
+        )?;
+        adam.backward_step(&total)
     };
     let step8 = timed(runs, &mut || step(&x8, &y8));
     let at_batch = other.as_ref().map(|(x, y)| {
-        let forward = timed(runs, &mut || infer(x));
+        let forward = timed(runs, &mut || net.infer_maps(x).map(drop));
         let train = timed(runs, &mut || step(x, y));
         (forward / x.dims()[0] as f64, train / 1e3)
     });

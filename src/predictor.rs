@@ -62,8 +62,7 @@ impl<'a> Predictor<'a> {
     /// to the CPU).
     pub fn maps(&self, examples: &[Example]) -> Result<Vec<Maps>> {
         let (x, _) = batch_tensors(examples, self.net.input().channels(), self.device)?;
-        let out =
-            crate::threads::on_workers(|| self.net.infer_maps(&x))?.to_device(&Device::Cpu)?;
+        let out = self.net.infer_maps(&x)?.to_device(&Device::Cpu)?;
         (0..examples.len()).map(|i| maps_of(&out, i)).collect()
     }
 

@@ -1,13 +1,4 @@
-//! The threads the network runs on: rayon's workers, and candle's own pool, told to sleep sooner.
-//!
-//! A network's ops each split their work over rayon's pool. Called from a thread outside the pool (the
-//! main thread), every op hands its job to the pool and waits for it: a wake-up of a worker and one of
-//! the caller per op, some sixty of them in a batch-1 forward pass and hundreds in a training step.
-//! [`on_workers`] runs a whole pass on one of the workers instead, so that each op's parallel loop
-//! starts where the last ended and only the other workers are woken (`examples/forward_b1`, 16
-//! alternating pairs: 11 faster, medians about 8% lower; docs/performance.md). Only computation goes
-//! there: a worker that blocks on a thread that itself waits for the pool (a loader's parallel loop)
-//! would stall it, so loading and writing stay outside.
+//! candle's own thread pool, told to sleep sooner.
 //!
 //! candle 0.11 runs its large element-wise ops (64 Ki elements and more: most of a training step's
 //! additions, products and masks) on a pool of its own beside rayon's, whose workers spin 25,000
@@ -30,34 +21,5 @@ const VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
 pub fn quiet_candle_pool() {
     if std::env::var_os(VAR).is_none() {
         std::env::set_var(VAR, SPINS.to_string());
-    }
-}
-
-/// Runs `f` on one of rayon's workers and returns what it returns (at once where the caller is one).
-/// For computation only: `f` must not wait for other threads.
-pub fn on_workers<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    if rayon::current_thread_index().is_some() {
-        f()
-    } else {
-        rayon::scope(|_| f())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::on_workers;
-
-    #[test]
-    fn on_workers_runs_the_work_on_a_rayon_worker_and_returns_its_value() {
-        assert!(rayon::current_thread_index().is_none());
-        let (inside, value) = on_workers(|| (rayon::current_thread_index(), 6 * 7));
-        assert!(inside.is_some());
-        assert_eq!(value, 42);
-        // From a worker, in place: the same worker, no second hand-over.
-        let (outer, inner) = on_workers(|| {
-            let outer = rayon::current_thread_index();
-            (outer, on_workers(rayon::current_thread_index))
-        });
-        assert_eq!(outer, inner);
     }
 }

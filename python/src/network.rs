@@ -244,7 +244,7 @@ impl Model {
         let (out, dims) = py
             .detach(|| {
                 let t = Tensor::from_vec(input, (b, c, s, s), &Device::Cpu)?;
-                let out = cfra::threads::on_workers(|| net.infer_maps(&t))?;
+                let out = net.infer_maps(&t)?;
                 let dims = out.dims().to_vec();
                 Ok::<_, cfra::Error>((out.flatten_all()?.to_vec1::<f32>()?, dims))
             })

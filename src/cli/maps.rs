@@ -52,8 +52,7 @@ pub fn run(args: MapsArgs) -> anyhow::Result<ExitCode> {
     }
     let values: Vec<f32> = x.data.iter().map(|&v| v as f32).collect();
     let x = candle_core::Tensor::from_vec(values, (b, c, h, w), &device)?;
-    let y =
-        cfra::threads::on_workers(|| net.infer_maps(&x))?.to_device(&candle_core::Device::Cpu)?;
+    let y = net.infer_maps(&x)?.to_device(&candle_core::Device::Cpu)?;
     let shape = y.dims().to_vec();
     let data = y.flatten_all()?.to_vec1::<f32>()?;
     cfra::npz::write_npz(&args.out.output, &[("y", &shape, &data)])?;

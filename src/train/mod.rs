@@ -724,12 +724,9 @@ impl<'a> Run<'a> {
         let noise =
             Rng::new(cfg.settings.seed ^ self.adam.step.wrapping_mul(0x2545_f491_4f6c_dd1d))
                 .next_u64();
-        // Forward, loss and (below) backward on rayon's workers (`threads::on_workers`).
-        let (net, recipe) = (self.net.as_ref(), &self.recipe);
-        let (total, parts) = crate::threads::on_workers(|| {
-            let out = net.train_maps(&x, noise)?;
-            loss_with(&out, &y, recipe.loss, recipe.loss_weights, Kernels::Fast)
-        })?;
+        let out = self.net.train_maps(&x, noise)?;
+        let recipe = &self.recipe;
+        let (total, parts) = loss_with(&out, &y, recipe.loss, recipe.loss_weights, Kernels::Fast)?;
         let value = total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(Error::Invalid(format!(
@@ -743,8 +740,7 @@ impl<'a> Run<'a> {
                 self.adam.step as f64 / (cfg.settings.epochs * self.plan.len()).max(1) as f64;
             self.adam.lr = cfg.settings.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
         }
-        let adam = &mut self.adam;
-        crate::threads::on_workers(|| adam.backward_step(&total))?;
+        self.adam.backward_step(&total)?;
         let n = examples.len() as f64;
         sums[0] += value * n;
         for k in 0..4 {
