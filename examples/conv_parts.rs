@@ -11,9 +11,7 @@ use cfra::model::kernels::conv::{self, ConvGeom};
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
-    cfra::allocator::keep_freed_memory();
-    cfra::allocator::small_pages();
-    cfra::threads::quiet_candle_pool();
+    cfra::prepare_own_process();
     let b: usize = std::env::args()
         .nth(1)
         .map(|s| s.parse().unwrap())

@@ -9,9 +9,7 @@ use cfra::model::{cfra as net, CfraSettings, Variant};
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
-    cfra::allocator::keep_freed_memory();
-    cfra::allocator::small_pages();
-    cfra::threads::quiet_candle_pool();
+    cfra::prepare_own_process();
     let cfg = CfraSettings::paper();
     let (model, _varmap) = net::build(&cfg, Variant::Full, Input::Rgb, 0, &Device::Cpu)?;
     let x = Tensor::randn(

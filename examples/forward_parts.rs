@@ -10,9 +10,7 @@ use cfra::train::TrainSettings;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
-    cfra::allocator::keep_freed_memory();
-    cfra::allocator::small_pages();
-    cfra::threads::quiet_candle_pool();
+    cfra::prepare_own_process();
     let mut args = std::env::args().skip(1);
     let arch: Arch = args
         .next()

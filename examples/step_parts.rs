@@ -21,9 +21,7 @@ fn profiled(title: &str, runs: usize, f: impl FnMut()) {
 }
 
 fn main() -> anyhow::Result<()> {
-    cfra::allocator::keep_freed_memory();
-    cfra::allocator::small_pages();
-    cfra::threads::quiet_candle_pool();
+    cfra::prepare_own_process();
     let variant: Variant = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "full".into())

@@ -19,8 +19,8 @@
 //!
 //! A library cannot choose its users' allocator, or its process's pages, so the binary and the
 //! examples declare `#[global_allocator] static A: mimalloc::MiMalloc = mimalloc::MiMalloc;` and call
-//! [`keep_freed_memory`] and [`small_pages`] first thing; the Python module (inside the user's
-//! interpreter) calls only the first.
+//! both first thing, through `cfra::prepare_own_process`; the Python module (inside the user's
+//! interpreter) calls only [`keep_freed_memory`].
 
 /// `mi_option_purge_delay` in mimalloc's option enum (the same index in its v2 and v3 headers; the sys
 /// crate names no constant for it).

@@ -85,3 +85,15 @@ pub fn build_id() -> String {
         format!("{VERSION} ({GIT_COMMIT})")
     }
 }
+
+/// What a program of its own (the binary, the examples) does first thing in `main`, before any thread
+/// starts: mimalloc keeps what it frees ([`allocator::keep_freed_memory`]), the process takes 4 KiB
+/// pages ([`allocator::small_pages`]) and candle's pool sleeps sooner ([`threads::quiet_candle_pool`]).
+/// Such a program also declares mimalloc its global allocator. A library loaded into someone else's
+/// process (the Python module) calls only [`allocator::keep_freed_memory`]: the pages and the
+/// environment are its host's.
+pub fn prepare_own_process() {
+    allocator::keep_freed_memory();
+    allocator::small_pages();
+    threads::quiet_candle_pool();
+}

@@ -10,9 +10,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
     use clap::Parser;
-    cfra::allocator::keep_freed_memory();
-    cfra::allocator::small_pages();
-    cfra::threads::quiet_candle_pool();
+    cfra::prepare_own_process();
     // A closed pipe (`cfra ... | head`) ends the process quietly, as it ends other command-line tools,
     // instead of a panic in println!.
     // SAFETY: restores the default action of one signal before any thread starts.

@@ -7,8 +7,9 @@
 //! worker took a core from them: 3% of a batch-1 forward pass's samples and 4% of a training step's
 //! (`perf`, thread `candle-bp-0`). [`quiet_candle_pool`] sets the limit to [`SPINS`] unless the user
 //! has set it; docs/performance.md has the sitting that compared the two. The binary and the examples
-//! call it; the Python module does not (it is loaded into a process whose other threads may read the
-//! environment), so a Python user sets the variable before candle starts, or keeps candle's 25,000.
+//! call it (through `cfra::prepare_own_process`); the Python module does not (it is loaded into a
+//! process whose other threads may read the environment), so a Python user sets the variable before
+//! candle starts, or keeps candle's 25,000.
 
 /// The spin limit set: a twenty-fifth of candle's, chosen rather than tuned (the spinning thread's
 /// share of a profile fell from 3.2% to 0.6%; other values were not tried).
