@@ -306,6 +306,63 @@ pub fn model_speed(
     })
 }
 
+/// The CPU a sitting ran on, so that figures from different machines are never mistaken for each
+/// other: its model as the kernel names it, the vector extensions that decide the kernels' path, and
+/// the path our kernels took (`simd::Path::detected`, which `CFRA_KERNEL_PATH` can narrow).
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// `model name` of /proc/cpuinfo's first processor (Linux; none elsewhere or when unreadable).
+    pub cpu: Option<String>,
+    /// Which of AVX2, FMA, AVX-512F, AVX-512VL and AVX-512BW the CPU has (x86-64; empty elsewhere).
+    pub features: Vec<&'static str>,
+    /// `avx512`, `avx2` or `portable`.
+    pub kernel_path: &'static str,
+}
+
+/// This machine's [`Machine`].
+pub fn machine() -> Machine {
+    Machine {
+        cpu: cpu_model(),
+        features: cpu_features(),
+        kernel_path: crate::model::kernels::simd::Path::detected().name(),
+    }
+}
+
+/// The first `model name` line of /proc/cpuinfo, read a line at a time (the file has one block a
+/// processor; the first is enough).
+fn cpu_model() -> Option<String> {
+    use std::io::BufRead;
+    let file = std::fs::File::open("/proc/cpuinfo").ok()?;
+    std::io::BufReader::new(file)
+        .lines()
+        .map_while(|l| l.ok())
+        .take(64)
+        .find_map(|l| {
+            let (key, value) = l.split_once(':')?;
+            (key.trim() == "model name").then(|| value.trim().to_string())
+        })
+}
+
+fn cpu_features() -> Vec<&'static str> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        [
+            ("avx2", is_x86_feature_detected!("avx2")),
+            ("fma", is_x86_feature_detected!("fma")),
+            ("avx512f", is_x86_feature_detected!("avx512f")),
+            ("avx512vl", is_x86_feature_detected!("avx512vl")),
+            ("avx512bw", is_x86_feature_detected!("avx512bw")),
+        ]
+        .into_iter()
+        .filter_map(|(name, has)| has.then_some(name))
+        .collect()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        Vec::new()
+    }
+}
+
 /// A device as `--device` names it.
 pub fn device_name(dev: &candle_core::Device) -> String {
     match dev.location() {

@@ -1,7 +1,8 @@
 //! tools/bench/sitting.py, the sitting beside PyTorch that the CPU targets are measured by: one small
 //! round (the tiny preset, one timed run a figure) of this build's `cfra bench` and the PyTorch twin;
 //! its table's ratios and targets against the runs' own files; a second `run` resumes without running
-//! anything again; other settings in the same folder and a round left partial are refused. Skips when
+//! anything again; the machine both sides report (CPU, kernel path, PyTorch's capability) is in the
+//! table; other settings in the same folder and a round left partial are refused. Skips when
 //! python3 with torch and numpy is not installed.
 
 mod common;
@@ -80,7 +81,22 @@ fn a_sitting_runs_resumes_and_tabulates_its_own_files() {
         assert_eq!(row["met"][0].as_bool().unwrap(), ratio <= goal, "{row}");
     }
     assert!(table["data"][0]["decode_score_ms"].as_f64().unwrap() > 0.0);
+    // The machine as both sides saw it: this build's kernel path is the one `cfra bench` reports.
+    let machine = &table["machine"];
+    let bench = read(&out.join("r1-cfra1-cfra.json"));
+    assert_eq!(machine["kernel_paths"][0], bench["machine"]["kernel_path"]);
+    assert!(
+        ["avx512", "avx2", "portable"].contains(&machine["kernel_paths"][0].as_str().unwrap()),
+        "{machine}"
+    );
+    assert_eq!(machine["cpu"], bench["machine"]["cpu"]);
+    assert!(machine["pytorch_capability"].is_string(), "{machine}");
     let o = sitting(&["table", out_s]);
+    assert!(
+        stdout(&o).contains("cfra's kernel path 1: "),
+        "{}",
+        stdout(&o)
+    );
     assert!(
         stdout(&o).contains("| full | forward_b1_ms |"),
         "{}",
@@ -110,4 +126,113 @@ fn a_sitting_runs_resumes_and_tabulates_its_own_files() {
     let o = sitting(&["table", out_s]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("no whole round"), "{}", stderr(&o));
+}
+
+/// `cfra bench --json` names the machine its figures come from, and the kernel path is the one the
+/// kernels took: narrowed by `CFRA_KERNEL_PATH`, it says so. Runs without PyTorch.
+#[test]
+fn bench_names_the_cpu_and_the_kernel_path_it_took() {
+    let bench = |path: Option<&str>| -> Value {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cfra"));
+        c.args(["bench", "--no-model", "--json", "--runs", "1"]);
+        match path {
+            Some(p) => c.env("CFRA_KERNEL_PATH", p),
+            None => c.env_remove("CFRA_KERNEL_PATH"),
+        };
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_str(&stdout(&o)).unwrap()
+    };
+    let portable = bench(Some("portable"));
+    assert_eq!(portable["machine"]["kernel_path"], "portable");
+    let widest = bench(None);
+    let features: Vec<&str> = widest["machine"]["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    let expected = if features.contains(&"avx512f") && features.contains(&"avx512vl") {
+        "avx512"
+    } else if features.contains(&"avx2") && features.contains(&"fma") {
+        "avx2"
+    } else {
+        "portable"
+    };
+    assert_eq!(widest["machine"]["kernel_path"], expected, "{features:?}");
+    if cfg!(target_os = "linux") {
+        assert!(widest["machine"]["cpu"].is_string(), "{widest}");
+    }
+}
+
+/// tools/bench/cpu-check.sh, rehearsed here in small: the machine, the kernels' tests on every path
+/// this CPU has (a few of them, from the test binary cargo built beside this one), a tiny sitting
+/// (or, without PyTorch, `cfra bench` alone), one report. Run again over the same folder with kernel
+/// tests that fail, it says FAILED for each path, exits 1, and resumes the sitting without rerunning it.
+#[test]
+fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
+    let deps = std::env::current_exe().unwrap();
+    let deps = deps.parent().unwrap();
+    // The newest `kernels-<hash>` executable cargo left beside this test binary.
+    let kernels = std::fs::read_dir(deps)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with("kernels-") && !name.contains('.')
+        })
+        .max_by_key(|e| e.metadata().and_then(|m| m.modified()).ok())
+        .map(|e| e.path());
+    let Some(kernels) = kernels else {
+        assert!(!in_ci(), "no kernels test binary beside {}", deps.display());
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let check = |kernels: &Path| {
+        Command::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench/cpu-check.sh"))
+            .arg("run")
+            .env("OUT", dir.path())
+            .env("CHECK_BIN", env!("CARGO_BIN_EXE_cfra"))
+            .env("CHECK_KERNELS", kernels)
+            .env("CHECK_KERNEL_FILTER", "fused_element_wise_ops")
+            .env("CHECK_PRESET", "tiny")
+            .env("CHECK_RUNS", "1")
+            .env("CHECK_ROUNDS", "1")
+            .env("CHECK_VARIANTS", "full")
+            .env("CHECK_GRCONVNET", "0")
+            .output()
+            .unwrap()
+    };
+    let o = check(&kernels);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = std::fs::read_to_string(dir.path().join("cpu-check/report.md")).unwrap();
+    let machine = read(&dir.path().join("cpu-check/machine.json"))["machine"].clone();
+    let path = machine["kernel_path"].as_str().unwrap();
+    assert!(
+        report.contains(&format!("cfra's kernel path: {path};")),
+        "{report}"
+    );
+    assert!(
+        report.contains("| portable | passed | ok. 1 passed;"),
+        "{report}"
+    );
+    assert!(report.contains(&format!("| {path} | passed |")), "{report}");
+    let torch = python_has("torch, numpy");
+    if torch {
+        assert!(report.contains("| full | forward_b1_ms |"), "{report}");
+        assert!(
+            report.contains(&format!("cfra's kernel path 1: {path}")),
+            "{report}"
+        );
+    } else {
+        assert!(report.contains("No PyTorch on this machine"), "{report}");
+    }
+
+    let o = check(Path::new("/bin/false"));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let report = std::fs::read_to_string(dir.path().join("cpu-check/report.md")).unwrap();
+    assert!(report.contains("| portable | FAILED |"), "{report}");
+    if torch {
+        assert!(stderr(&o).contains("0 runs made"), "{}", stderr(&o));
+    }
 }

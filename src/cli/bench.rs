@@ -83,7 +83,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.json {
         // The fast-CPU issue's keys sit at the top level for the first variant timed.
-        let mut top = serde_json::json!({ "data": data, "models": models, "speed": speed });
+        let mut top = serde_json::json!({
+            "data": data,
+            "models": models,
+            "speed": speed,
+            "machine": bench::machine(),
+        });
         if let Some(first) = speed.first() {
             top["threads"] = data.threads.into();
             top["forward_b1_ms"] = first.forward_b1_ms.into();
@@ -107,6 +112,16 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 m.forward_macs as f64 / 1e9
             );
         }
+        let machine = bench::machine();
+        println!(
+            "cpu                           {}",
+            machine.cpu.as_deref().unwrap_or("unknown")
+        );
+        println!(
+            "cpu_features                  {}",
+            machine.features.join(" ")
+        );
+        println!("kernel_path                   {}", machine.kernel_path);
         println!("threads                       {}", data.threads);
         if let Some(g) = gemm_gflops {
             println!("gemm_gflops (1024^3 sgemm)    {g:.0}");

@@ -166,13 +166,37 @@ def table(s, rounds):
         if all("gemm_gflops" in run for run in runs):
             figures["gemm_gflops"] = statistics.median(run["gemm_gflops"] for run in runs)
         data.append(figures)
-    return {"settings": s, "rounds": sorted(rounds), "rows": rows, "data": data}
+    return {"settings": s, "rounds": sorted(rounds), "rows": rows, "data": data, "machine": machine(s, rounds)}
+
+
+def machine(s, rounds):
+    """What each side says of the CPU in the sitting's first whole round (older builds say nothing:
+    None): the CPU's model and extensions, each build's kernel path, PyTorch's CPU capability."""
+    if not rounds:
+        return None
+    first = rounds[min(rounds)]
+    builds = [first[f"cfra{i}-cfra"].get("machine") for i in range(1, len(s["cfra"]) + 1)]
+    known = next((b for b in builds if b), {})
+    torch = next(iter(v for k, v in sorted(first.items()) if k.startswith("torch-")), {})
+    return {
+        "cpu": known.get("cpu"),
+        "features": known.get("features"),
+        "kernel_paths": [b.get("kernel_path") if b else None for b in builds],
+        "pytorch_capability": torch.get("cpu_capability"),
+    }
 
 
 def markdown(t):
     builds = len(t["settings"]["cfra"])
     fmt = lambda f, v: f"{v:.3f}" if f == "train_step_b8_s" else f"{v:.1f}"
-    out = [f"Rounds {', '.join(map(str, t['rounds']))}; builds: " + "; ".join(f"{i}: {b}" for i, b in enumerate(t["settings"]["cfra"], 1)), ""]
+    out = [f"Rounds {', '.join(map(str, t['rounds']))}; builds: " + "; ".join(f"{i}: {b}" for i, b in enumerate(t["settings"]["cfra"], 1))]
+    m = t["machine"]
+    if m:
+        unknown = lambda v: "not recorded" if v is None else v
+        features = " ".join(m["features"]) if m["features"] is not None else "not recorded"
+        paths = ", ".join(f"{i}: {unknown(p)}" for i, p in enumerate(m["kernel_paths"], 1))
+        out.append(f"CPU {unknown(m['cpu'])} ({features}); cfra's kernel path {paths}; PyTorch's CPU capability {unknown(m['pytorch_capability'])}")
+    out.append("")
     head = "| network | figure | " + " | ".join(f"build {i}" for i in range(1, builds + 1)) + " | PyTorch | "
     head += " | ".join(f"{i} / PyTorch" for i in range(1, builds + 1)) + " | target |"
     out += [head, "|" + "---|" * (4 + 2 * builds)]

@@ -134,6 +134,8 @@ def main():
         "train_step_b8_s": train / 1e3,
         "decode_score_ms": decode_score_ms(args.runs),
         "device": str(dev),
+        # The instruction set PyTorch's CPU kernels dispatch to here (ATen's; oneDNN follows the CPU).
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
     }
     if args.batch:
         out["batch"] = args.batch
