@@ -9,8 +9,8 @@
 #   tools/bench/cpu-check.sh run       on the machine to measure (carry .cpu-check there): uses
 #                                      .cpu-check/ (CHECK_BIN and CHECK_KERNELS name other binaries)
 #
-# `run` does, pinned to CHECK_CPUS (default: the first two CPUs the process may use; the targets are
-# set at 2 threads):
+# `run` does, pinned to CHECK_CPUS (a comma-separated list, one thread a CPU; default: the first two
+# CPUs the process may use, as the targets are set at 2 threads; not pinned where there is no taskset):
 #   1. the machine: the CPU's model and vector extensions and the kernel path `cfra bench` takes;
 #   2. the kernels against candle's ops, once on every path the CPU has (CFRA_KERNEL_PATH set to each:
 #      avx512, avx2, portable), so each path's maps and gradients are checked on the machine itself;
@@ -75,6 +75,12 @@ bin=${CHECK_BIN:-$(unpacked cfra)}
 kernels=${CHECK_KERNELS:-$(unpacked kernels)}
 cpus=${CHECK_CPUS:-$(python3 -c 'import os; print(",".join(map(str, sorted(os.sched_getaffinity(0))[:2])))')}
 pin=(taskset -c "$cpus")
+pinning="pinned to CPUs $cpus"
+if ! command -v taskset > /dev/null; then
+  echo "cpu-check: no taskset here: not pinned, two threads a side all the same" >&2
+  pin=()
+  pinning="not pinned (no taskset)"
+fi
 threads=$(awk -F, '{ print NF }' <<< "$cpus")
 
 # 1. The machine.
@@ -134,7 +140,7 @@ fi
   echo "# CPU check"
   echo
   echo "$(date -u +%Y-%m-%dT%H:%M:%SZ), $(uname -n); CPU $cpu; extensions: $features; cfra's kernel path: $path;"
-  echo "pinned to CPUs $cpus ($threads threads); binary $bin ($("$bin" --version))."
+  echo "$pinning, $threads threads a side; binary $bin ($("$bin" --version))."
   echo
   echo "## The kernels against candle's ops, path by path"
   echo
