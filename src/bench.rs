@@ -308,7 +308,7 @@ pub fn model_speed(
 
 /// The CPU a sitting ran on, so that figures from different machines are never mistaken for each
 /// other: its model as the kernel names it, the vector extensions that decide the kernels' path, and
-/// the path our kernels took (`simd::Path::detected`, which `CFRA_KERNEL_PATH` can narrow).
+/// the path our kernels took (`simd::Path::detected`: AVX2 unless `CFRA_KERNEL_PATH` names another).
 #[derive(Debug, Clone, Serialize)]
 pub struct Machine {
     /// `model name` of /proc/cpuinfo's first processor (Linux; none elsewhere or when unreadable).

@@ -129,7 +129,8 @@ fn a_sitting_runs_resumes_and_tabulates_its_own_files() {
 }
 
 /// `cfra bench --json` names the machine its figures come from, and the kernel path is the one the
-/// kernels took: narrowed by `CFRA_KERNEL_PATH`, it says so. Runs without PyTorch.
+/// kernels took: AVX2 by default where the CPU has it (on AVX-512 CPUs too), the one `CFRA_KERNEL_PATH`
+/// names where the CPU has that. Runs without PyTorch.
 #[test]
 fn bench_names_the_cpu_and_the_kernel_path_it_took() {
     let bench = |path: Option<&str>| -> Value {
@@ -145,23 +146,28 @@ fn bench_names_the_cpu_and_the_kernel_path_it_took() {
     };
     let portable = bench(Some("portable"));
     assert_eq!(portable["machine"]["kernel_path"], "portable");
-    let widest = bench(None);
-    let features: Vec<&str> = widest["machine"]["features"]
+    let default = bench(None);
+    let features: Vec<&str> = default["machine"]["features"]
         .as_array()
         .unwrap()
         .iter()
         .map(|f| f.as_str().unwrap())
         .collect();
-    let expected = if features.contains(&"avx512f") && features.contains(&"avx512vl") {
-        "avx512"
-    } else if features.contains(&"avx2") && features.contains(&"fma") {
+    let avx2 = if features.contains(&"avx2") && features.contains(&"fma") {
         "avx2"
     } else {
         "portable"
     };
-    assert_eq!(widest["machine"]["kernel_path"], expected, "{features:?}");
+    assert_eq!(default["machine"]["kernel_path"], avx2, "{features:?}");
+    let avx512 = if features.contains(&"avx512f") && features.contains(&"avx512vl") {
+        "avx512"
+    } else {
+        avx2
+    };
+    let asked = bench(Some("avx512"));
+    assert_eq!(asked["machine"]["kernel_path"], avx512, "{features:?}");
     if cfg!(target_os = "linux") {
-        assert!(widest["machine"]["cpu"].is_string(), "{widest}");
+        assert!(default["machine"]["cpu"].is_string(), "{default}");
     }
 }
 
@@ -218,12 +224,21 @@ fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
     );
     assert!(report.contains(&format!("| {path} | passed |")), "{report}");
     let torch = python_has("torch, numpy");
+    let avx512 = ["avx512f", "avx512vl"].iter().all(|f| {
+        machine["features"]
+            .as_array()
+            .unwrap()
+            .contains(&(*f).into())
+    });
+    assert_eq!(report.contains("| avx512 | passed |"), avx512, "{report}");
     if torch {
         assert!(report.contains("| full | forward_b1_ms |"), "{report}");
         assert!(
             report.contains(&format!("cfra's kernel path 1: {path}")),
             "{report}"
         );
+        // On an AVX-512 CPU the sitting times the AVX-512 path as a second build.
+        assert_eq!(report.contains("2: avx512"), avx512, "{report}");
     } else {
         assert!(report.contains("No PyTorch on this machine"), "{report}");
     }

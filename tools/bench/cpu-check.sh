@@ -15,7 +15,10 @@
 #   2. the kernels against candle's ops, once on every path the CPU has (CFRA_KERNEL_PATH set to each:
 #      avx512, avx2, portable), so each path's maps and gradients are checked on the machine itself;
 #   3. a sitting beside PyTorch (tools/bench/sitting.py: CHECK_ROUNDS alternating rounds, default 2, of
-#      `cfra bench --json` and tools/torch/bench.py for the CFRA variants CHECK_VARIANTS, default all,
+#      `cfra bench --json`, on an AVX-512 CPU twice, on the default path (AVX2) and with
+#      CFRA_KERNEL_PATH=avx512 as a second build, unless CHECK_AVX512_PATH=0, so that the choice of
+#      path is measured on every such CPU, and tools/torch/bench.py for the CFRA variants
+#      CHECK_VARIANTS, default all,
 #      and GR-ConvNet at channel size CHECK_GRCONVNET, default 32, 0 for none; CHECK_PRESET, default
 #      paper; CHECK_RUNS timed runs a figure, default 5), or where python3 has no torch and numpy,
 #      `cfra bench --json` alone (the CFRA variants), and says so;
@@ -90,18 +93,20 @@ m = json.load(open(sys.argv[1]))["machine"]
 print(m["cpu"] or "unknown", " ".join(m["features"]) or "none", m["kernel_path"], sep="\t")' "$out/machine.json")
 echo "cpu-check: CPU $cpu, extensions $features, kernel path $path, CPUs $cpus" >&2
 
-# 2. The kernels on every path the CPU has, widest first.
-case $path in
-avx512) paths=(avx512 avx2 portable) ;;
-avx2) paths=(avx2 portable) ;;
-*) paths=(portable) ;;
-esac
+# 2. The kernels on every path the CPU has, widest first (the default path is AVX2 on AVX-512 CPUs too).
+has() { [[ " $features " == *" $1 "* ]]; }
+paths=(portable)
+if has avx2 && has fma; then
+  paths=(avx2 portable)
+  if has avx512f && has avx512vl; then
+    paths=(avx512 avx2 portable)
+  fi
+fi
 kernel_rows=()
 kernel_failed=0
 for p in "${paths[@]}"; do
   log="$out/kernels-$p.log"
   t0=$(date +%s)
-  # avx512 is the default where the CPU has it: the variable only narrows the choice.
   if "${pin[@]}" env RAYON_NUM_THREADS="$threads" CFRA_KERNEL_PATH="$p" "$kernels" ${CHECK_KERNEL_FILTER:-} > "$log" 2>&1; then
     verdict=passed
   else
@@ -114,10 +119,18 @@ for p in "${paths[@]}"; do
 done
 
 # 3. Beside PyTorch.
+builds=(--cfra "$bin")
+if [ "${paths[0]}" = avx512 ] && [ "${CHECK_AVX512_PATH:-1}" != 0 ]; then
+  # The same binary on the AVX-512 path, as a build of its own (kept in $out, so a resumed sitting
+  # finds the same build).
+  printf '#!/bin/sh\nCFRA_KERNEL_PATH=avx512 exec %q "$@"\n' "$bin" > "$out/cfra-avx512"
+  chmod +x "$out/cfra-avx512"
+  builds+=(--cfra "$out/cfra-avx512")
+fi
 if python3 -c 'import torch, numpy' 2> /dev/null; then
   gr=(--grconvnet-channels "${CHECK_GRCONVNET:-32}")
   [ "${CHECK_GRCONVNET:-32}" = 0 ] && gr=(--no-grconvnet)
-  "${pin[@]}" python3 tools/bench/sitting.py run "$out/sitting" --cfra "$bin" --rounds "${CHECK_ROUNDS:-2}" \
+  "${pin[@]}" python3 tools/bench/sitting.py run "$out/sitting" "${builds[@]}" --rounds "${CHECK_ROUNDS:-2}" \
     --runs "${CHECK_RUNS:-5}" --threads "$threads" --preset "${CHECK_PRESET:-paper}" \
     --variants "${CHECK_VARIANTS:-all}" "${gr[@]}"
   python3 tools/bench/sitting.py table "$out/sitting" > "$out/sitting.md"

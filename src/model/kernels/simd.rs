@@ -5,8 +5,14 @@
 //! body) and [`Path::detected`] chooses among them. The `gemm` crate makes the same choice for its
 //! matrix products.
 //!
-//! `CFRA_KERNEL_PATH=portable|avx2|avx512` narrows the choice (to compare the paths on one machine); a
-//! path the CPU lacks is never taken. Each path's arithmetic is tested against candle's own ops
+//! The AVX-512 path is the AVX2 intrinsics compiled with AVX-512 enabled, so it differs only where the
+//! compiler vectorizes on its own (the Winograd transforms, in 512-bit registers and with gathers). On
+//! the one AVX-512 CPU where the two were timed side by side (an Intel Xeon of the Ice Lake server
+//! family, 2026-12-22, docs/performance.md) that made every layer slower and the network's training
+//! step 9% slower than the AVX2 path, and a 512-bit product kernel of our own did not help either;
+//! so the AVX2 path is the default on AVX-512 CPUs too, and the AVX-512 one runs where
+//! `CFRA_KERNEL_PATH=avx512` asks for it. `CFRA_KERNEL_PATH=portable|avx2|avx512` picks the path (to
+//! compare them on one machine); a path the CPU lacks is never taken, the next narrower one is. Each path's arithmetic is tested against candle's own ops
 //! (tests/kernels.rs), on the paths the machine running the tests has.
 
 use std::sync::OnceLock;
@@ -55,21 +61,25 @@ impl Path {
         Path::ALL.into_iter().filter(|p| p.supported()).collect()
     }
 
-    /// The widest path this CPU runs, at most the one `CFRA_KERNEL_PATH` names (decided once).
+    /// The path the kernels take (decided once): the one `CFRA_KERNEL_PATH` names, AVX2 where it
+    /// names none (see the module's documentation), or the widest this CPU runs below that.
     pub fn detected() -> Path {
         static PATH: OnceLock<Path> = OnceLock::new();
-        *PATH.get_or_init(|| {
-            let cap = std::env::var("CFRA_KERNEL_PATH").ok();
-            let allowed = |p: Path| match cap.as_deref() {
-                Some("portable") => p == Path::Portable,
-                Some("avx2") => p != Path::Avx512,
-                _ => true,
-            };
-            Path::ALL
-                .into_iter()
-                .find(|&p| allowed(p) && p.supported())
-                .unwrap_or(Path::Portable)
-        })
+        *PATH.get_or_init(|| Path::chosen(std::env::var("CFRA_KERNEL_PATH").ok().as_deref()))
+    }
+
+    /// The path for a `CFRA_KERNEL_PATH` of `asked` on this CPU (AVX2 for none or a name it does not
+    /// know), or the widest this CPU runs below it.
+    pub fn chosen(asked: Option<&str>) -> Path {
+        let wanted = Path::ALL
+            .into_iter()
+            .find(|p| Some(p.name()) == asked)
+            .unwrap_or(Path::Avx2);
+        Path::ALL
+            .into_iter()
+            .skip_while(|&p| p != wanted)
+            .find(|p| p.supported())
+            .unwrap_or(Path::Portable)
     }
 }
 
@@ -123,3 +133,33 @@ macro_rules! per_path {
     };
 }
 pub(crate) use per_path;
+
+#[cfg(test)]
+mod tests {
+    use super::Path;
+
+    /// The widest path this CPU runs at or below `p`.
+    fn at_most(p: Path) -> Path {
+        Path::ALL
+            .into_iter()
+            .skip_while(|&q| q != p)
+            .find(|q| q.supported())
+            .unwrap()
+    }
+
+    #[test]
+    fn the_default_is_avx2_and_a_named_path_is_taken_where_the_cpu_has_it() {
+        let avx2 = if Path::Avx2.supported() {
+            Path::Avx2
+        } else {
+            Path::Portable
+        };
+        assert_eq!(Path::chosen(None), avx2);
+        assert_eq!(Path::chosen(Some("something else")), avx2);
+        assert_eq!(Path::chosen(Some("avx2")), avx2);
+        assert_eq!(Path::chosen(Some("portable")), Path::Portable);
+        let avx512 = Path::chosen(Some("avx512"));
+        assert_eq!(avx512 == Path::Avx512, Path::Avx512.supported());
+        assert_eq!(avx512, at_most(Path::Avx512));
+    }
+}
