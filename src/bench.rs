@@ -317,14 +317,18 @@ pub struct Machine {
     pub features: Vec<&'static str>,
     /// `avx512`, `avx2` or `portable`.
     pub kernel_path: &'static str,
+    /// Every path this CPU can run, widest first (`simd::Path::available`).
+    pub kernel_paths: Vec<&'static str>,
 }
 
 /// This machine's [`Machine`].
 pub fn machine() -> Machine {
+    use crate::model::kernels::simd::Path;
     Machine {
         cpu: cpu_model(),
         features: cpu_features(),
-        kernel_path: crate::model::kernels::simd::Path::detected().name(),
+        kernel_path: Path::detected().name(),
+        kernel_paths: Path::available().into_iter().map(Path::name).collect(),
     }
 }
 

@@ -88,20 +88,14 @@ threads=$(awk -F, '{ print NF }' <<< "$cpus")
 
 # 1. The machine.
 "${pin[@]}" env RAYON_NUM_THREADS="$threads" "$bin" bench --no-model --json --runs 1 > "$out/machine.json"
-IFS=$'\t' read -r cpu features path < <(python3 -c 'import json, sys
+IFS=$'\t' read -r cpu features path available < <(python3 -c 'import json, sys
 m = json.load(open(sys.argv[1]))["machine"]
-print(m["cpu"] or "unknown", " ".join(m["features"]) or "none", m["kernel_path"], sep="\t")' "$out/machine.json")
+print(m["cpu"] or "unknown", " ".join(m["features"]) or "none", m["kernel_path"], " ".join(m["kernel_paths"]), sep="\t")' "$out/machine.json")
 echo "cpu-check: CPU $cpu, extensions $features, kernel path $path, CPUs $cpus" >&2
 
-# 2. The kernels on every path the CPU has, widest first (the default path is AVX2 on AVX-512 CPUs too).
-has() { [[ " $features " == *" $1 "* ]]; }
-paths=(portable)
-if has avx2 && has fma; then
-  paths=(avx2 portable)
-  if has avx512f && has avx512vl; then
-    paths=(avx512 avx2 portable)
-  fi
-fi
+# 2. The kernels on every path the CPU has, widest first, as cfra lists them (the default path is AVX2
+# on AVX-512 CPUs too).
+read -r -a paths <<< "$available"
 kernel_rows=()
 kernel_failed=0
 for p in "${paths[@]}"; do

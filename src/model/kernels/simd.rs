@@ -8,12 +8,13 @@
 //! The AVX-512 path is the AVX2 intrinsics compiled with AVX-512 enabled, so it differs only where the
 //! compiler vectorizes on its own (the Winograd transforms, in 512-bit registers and with gathers). On
 //! the one AVX-512 CPU where the two were timed side by side (an Intel Xeon of the Ice Lake server
-//! family, 2026-12-22, docs/performance.md) the 7x7 stride-2 layer ran 13-44% slower on it, one sitting
-//! of the network had its training step 9% slower and another 4% faster (the machine's noise), and a
-//! 512-bit product kernel of our own made the layers slower; so the AVX2 path is the default on
-//! AVX-512 CPUs too, and the AVX-512 one runs where `CFRA_KERNEL_PATH=avx512` asks for it. `CFRA_KERNEL_PATH=portable|avx2|avx512` picks the path (to
-//! compare them on one machine); a path the CPU lacks is never taken, the next narrower one is. Each path's arithmetic is tested against candle's own ops
-//! (tests/kernels.rs), on the paths the machine running the tests has.
+//! family, 2026-12-22, docs/performance.md) the 7x7 stride-2 layer ran 13-44% slower on it, one
+//! sitting of the network had its training step 9% slower and another 4% faster (the machine's
+//! noise), and a 512-bit product kernel of our own made the layers slower; so the AVX2 path is the
+//! default on AVX-512 CPUs too, and the AVX-512 one runs where `CFRA_KERNEL_PATH=avx512` asks for it.
+//! `CFRA_KERNEL_PATH=portable|avx2|avx512` picks the path (to compare them on one machine); a path the
+//! CPU lacks is never taken, the next narrower one is. Each path's arithmetic is tested against
+//! candle's own ops (tests/kernels.rs), on the paths the machine running the tests has.
 
 use std::sync::OnceLock;
 
@@ -138,15 +139,6 @@ pub(crate) use per_path;
 mod tests {
     use super::Path;
 
-    /// The widest path this CPU runs at or below `p`.
-    fn at_most(p: Path) -> Path {
-        Path::ALL
-            .into_iter()
-            .skip_while(|&q| q != p)
-            .find(|q| q.supported())
-            .unwrap()
-    }
-
     #[test]
     fn the_default_is_avx2_and_a_named_path_is_taken_where_the_cpu_has_it() {
         let avx2 = if Path::Avx2.supported() {
@@ -158,8 +150,11 @@ mod tests {
         assert_eq!(Path::chosen(Some("something else")), avx2);
         assert_eq!(Path::chosen(Some("avx2")), avx2);
         assert_eq!(Path::chosen(Some("portable")), Path::Portable);
-        let avx512 = Path::chosen(Some("avx512"));
-        assert_eq!(avx512 == Path::Avx512, Path::Avx512.supported());
-        assert_eq!(avx512, at_most(Path::Avx512));
+        let avx512 = if Path::Avx512.supported() {
+            Path::Avx512
+        } else {
+            avx2
+        };
+        assert_eq!(Path::chosen(Some("avx512")), avx512);
     }
 }
