@@ -34,6 +34,7 @@ pub mod strided;
 use crate::model::kernels::simd::{self, Fused, Path, Separate};
 use grad::{GradJob, GradScratch};
 use rayon::prelude::*;
+use std::marker::PhantomData;
 use std::mem::MaybeUninit;
 use std::ops::Range;
 
@@ -700,7 +701,7 @@ fn block_with<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
         sides: [g.oh, g.ow],
         segments: &segments,
     };
-    place.tiles::<T, S>(m, cp, W::output_rows);
+    place.tiles::<F, T, S>(m, cp, W::output_rows);
 }
 
 /// One point's products for every output channel: `m[co][tile]` (panels x ROWS x LANES) from `u`
@@ -733,7 +734,7 @@ impl Place<'_> {
     /// S x S points in `m` (`M[point][co][tile]`, `cp` channels a point), with the epilogue, written
     /// into the output rows and columns inside it.
     #[inline(always)]
-    fn tiles<const T: usize, const S: usize>(
+    fn tiles<F: Product, const T: usize, const S: usize>(
         &self,
         m: &[f32],
         cp: usize,
@@ -745,12 +746,13 @@ impl Place<'_> {
                 None => (1.0, 0.0, false),
             };
             let points = Products::<S> { m, cp, co };
-            let mut lines = Lines::<T> {
+            let mut lines = Lines::<F, T> {
                 place: self,
                 co,
                 k,
                 shift,
                 relu,
+                path: PhantomData,
             };
             transform(&points, rows, &mut lines);
         }
@@ -773,21 +775,31 @@ impl<'m, const S: usize> Input<'m> for Products<'m, S> {
 }
 
 /// Output channel `co`'s rows of a block's tiles, with the epilogue's scale, shift and ReLU.
-struct Lines<'p, const T: usize> {
+struct Lines<'p, F, const T: usize> {
     place: &'p Place<'p>,
     co: usize,
     k: f32,
     shift: f32,
     relu: bool,
+    path: PhantomData<F>,
 }
 
-impl<const T: usize> Output<T> for Lines<'_, T> {
-    /// Row i of the block's tiles: interleaved at a fixed stride, then each segment's run written
-    /// into its tile row.
+impl<F: Product, const T: usize> Output<T> for Lines<'_, F, T> {
+    /// Row i of the block's tiles: interleaved (tile by tile, each tile's T values in a row), then
+    /// each segment's run written into its tile row.
     #[inline(always)]
     fn put(&mut self, i: usize, row: &[[f32; LANES]; T]) {
-        let place = self.place;
-        let [oh, ow] = place.sides;
+        #[cfg(target_arch = "x86_64")]
+        if F::FMA && T <= 8 {
+            // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers,
+            // on a CPU that has AVX2 and FMA.
+            let tiles = unsafe { interleave_fma(row, self.k, self.shift, self.relu) };
+            self.runs(i, |run, out| {
+                // SAFETY: as above; `out` is this block's alone (`runs`).
+                unsafe { store_fma::<T>(&tiles, run, out) }
+            });
+            return;
+        }
         let mut line = [[0f32; T]; LANES];
         for (j, lanes) in row.iter().enumerate() {
             for (t, &v) in lanes.iter().enumerate() {
@@ -795,22 +807,124 @@ impl<const T: usize> Output<T> for Lines<'_, T> {
                 line[t][j] = if self.relu { v.max(0.0) } else { v };
             }
         }
+        self.runs(i, |run, out| {
+            let width = out.len;
+            // SAFETY: `out` is this block's alone, inside the output (`copy_from` checks).
+            unsafe { out.copy_from(&line[run][..].as_flattened()[..width]) };
+        });
+    }
+}
+
+impl<F, const T: usize> Lines<'_, F, T> {
+    /// `write(lanes, out)` for each segment that row i of the block's tiles reaches inside the
+    /// output: the segment's lanes, and the positions of its output row they fill (`out.len` of
+    /// them, fewer than `lanes.len() * T` at the right edge), which belong to this block alone.
+    #[inline(always)]
+    fn runs(&self, i: usize, mut write: impl FnMut(Range<usize>, SharedOut)) {
+        let place = self.place;
+        let [oh, ow] = place.sides;
         for seg in place.segments {
             let oy = seg.ty * T + i;
             if oy >= oh {
                 continue;
             }
-            let width = seg.columns::<T>(ow);
             let at = ((seg.image * place.cout + self.co) * oh + oy) * ow + seg.tx0 * T;
-            let run = &line[seg.lane..][..seg.count];
-            // SAFETY: these positions of row oy of channel co of this image belong to this block
-            // alone, and are inside the output (`copy_from` checks).
-            unsafe {
-                place
-                    .out
-                    .part(at, width)
-                    .copy_from(&run.as_flattened()[..width])
-            };
+            let lanes = seg.lane..seg.lane + seg.count;
+            write(lanes, place.out.part(at, seg.columns::<T>(ow)));
+        }
+    }
+}
+
+/// Row `row` of a block's tiles (T <= 8 rows of [`LANES`] tiles), with the epilogue, as one register
+/// a tile holding its T values first: the rows of each 8 tiles transposed in registers. Done by the
+/// compiler, the interleave went through the stack and stalled on its reloads.
+///
+/// # Safety
+/// As [`product_fma`].
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn interleave_fma<const T: usize>(
+    row: &[[f32; LANES]; T],
+    k: f32,
+    shift: f32,
+    relu: bool,
+) -> [std::arch::x86_64::__m256; LANES] {
+    use std::arch::x86_64::*;
+    let (k, shift, zero) = (
+        _mm256_set1_ps(k),
+        _mm256_set1_ps(shift),
+        _mm256_setzero_ps(),
+    );
+    let mut tiles = [zero; LANES];
+    // No closures here: they would be compiled without the path's instructions.
+    for (half, tiles) in tiles.chunks_exact_mut(8).enumerate() {
+        let mut r = [zero; 8];
+        for (j, r) in r.iter_mut().enumerate().take(T) {
+            // SAFETY: row j has LANES = 16 values, 8 from 8 * half.
+            let v = _mm256_fmadd_ps(
+                unsafe { _mm256_loadu_ps(row[j][8 * half..].as_ptr()) },
+                k,
+                shift,
+            );
+            *r = if relu { _mm256_max_ps(v, zero) } else { v };
+        }
+        // t[2i], t[2i + 1]: rows 2i and 2i + 1 of tiles (0, 1, 4, 5) and (2, 3, 6, 7), interleaved.
+        let mut t = [zero; 8];
+        for i in 0..4 {
+            t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        // s[4q + p]: rows 4q to 4q + 3 of tiles p and p + 4.
+        let mut s = [zero; 8];
+        for q in 0..2 {
+            let [a, b, c, d] = [t[4 * q], t[4 * q + 1], t[4 * q + 2], t[4 * q + 3]];
+            s[4 * q] = _mm256_shuffle_ps::<0x44>(a, c);
+            s[4 * q + 1] = _mm256_shuffle_ps::<0xEE>(a, c);
+            s[4 * q + 2] = _mm256_shuffle_ps::<0x44>(b, d);
+            s[4 * q + 3] = _mm256_shuffle_ps::<0xEE>(b, d);
+        }
+        for p in 0..4 {
+            tiles[p] = _mm256_permute2f128_ps::<0x20>(s[p], s[4 + p]);
+            tiles[p + 4] = _mm256_permute2f128_ps::<0x31>(s[p], s[4 + p]);
+        }
+    }
+    tiles
+}
+
+/// Writes the tiles of `lanes` (T values each, from [`interleave_fma`]) one after another into
+/// `out`: a whole register where its 8 values stay inside `out` (the next tile overwrites the ones
+/// past its T), the values that fit one by one elsewhere.
+///
+/// # Safety
+/// As [`product_fma`]; and `out` must be the caller's alone.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn store_fma<const T: usize>(
+    tiles: &[std::arch::x86_64::__m256; LANES],
+    lanes: Range<usize>,
+    out: SharedOut,
+) {
+    use std::arch::x86_64::*;
+    let width = out.len;
+    for (n, tile) in tiles[lanes].iter().enumerate() {
+        let at = n * T;
+        if at >= width {
+            break;
+        }
+        // SAFETY: the stores stay inside `out` (checked against `width`).
+        unsafe {
+            if at + 8 <= width {
+                _mm256_storeu_ps(out.ptr.add(at), *tile);
+            } else {
+                let values: [f32; 8] = std::mem::transmute(*tile);
+                // A loop of fixed length: `copy_nonoverlapping` of a variable one was a call to
+                // `memcpy`.
+                for (c, &v) in values.iter().enumerate().take(T) {
+                    if at + c < width {
+                        *out.ptr.add(at + c) = v;
+                    }
+                }
+            }
         }
     }
 }
@@ -851,7 +965,7 @@ fn output_rows<const T: usize>([z0, z1, z2, z3, z4, z5]: [f32; SIDE]) -> [f32; T
 /// v[starts[s] + ci * stride + tile]` for one panel of [`ROWS`] output channels (u: rows x ROWS, out:
 /// ROWS x LANES), the accumulators in registers. The F(4x4, 3x3) blocks have one source of `cin` rows
 /// `LANES` apart; [`large`] sums the sub-kernels' sources, each a window of its transformed tile rows.
-trait Product {
+trait Product: simd::Arith {
     fn product(u: &[f32], v: Sources, out: &mut [f32]);
 }
 
@@ -912,8 +1026,13 @@ impl Product for Fused {
 
 /// [`Product`] in AVX2 and FMA: two 8-wide accumulators a row, one broadcast weight each, the panel
 /// read in order.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA. Not a `#[target_feature]` function, so that it is always inlined
+/// into its callers, which are (`simd::per_path`): left to the inliner, it stayed a call of its own
+/// in the larger blocks.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[inline(always)]
 unsafe fn product_fma(u: &[f32], v: Sources, out: &mut [f32]) {
     use std::arch::x86_64::*;
     v.check(u, out);

@@ -268,7 +268,7 @@ fn row_with<F: Product>(job: &Job, i: usize, m: &mut [f32]) {
             segments: &[segment],
         };
         let m = &m[run * POINTS * block..][..POINTS * block];
-        place.tiles::<TILE, SIDE>(m, cp, output_rows);
+        place.tiles::<F, TILE, SIDE>(m, cp, output_rows);
     }
 }
 
