@@ -28,6 +28,8 @@
 
 use super::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 mod grad;
 pub mod large;
 pub mod strided;
@@ -793,10 +795,10 @@ impl<F: Product, const T: usize> Output<T> for Lines<'_, F, T> {
         if F::FMA && T <= 8 {
             // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers,
             // on a CPU that has AVX2 and FMA.
-            let tiles = unsafe { interleave_fma(row, self.k, self.shift, self.relu) };
+            let tiles = unsafe { avx2::interleave(row, self.k, self.shift, self.relu) };
             self.runs(i, |run, out| {
                 // SAFETY: as above; `out` is this block's alone (`runs`).
-                unsafe { store_fma::<T>(&tiles, run, out) }
+                unsafe { avx2::store::<T>(&tiles[run], out) }
             });
             return;
         }
@@ -831,100 +833,6 @@ impl<F, const T: usize> Lines<'_, F, T> {
             let at = ((seg.image * place.cout + self.co) * oh + oy) * ow + seg.tx0 * T;
             let lanes = seg.lane..seg.lane + seg.count;
             write(lanes, place.out.part(at, seg.columns::<T>(ow)));
-        }
-    }
-}
-
-/// Row `row` of a block's tiles (T <= 8 rows of [`LANES`] tiles), with the epilogue, as one register
-/// a tile holding its T values first: the rows of each 8 tiles transposed in registers. Done by the
-/// compiler, the interleave went through the stack and stalled on its reloads.
-///
-/// # Safety
-/// As [`product_fma`].
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn interleave_fma<const T: usize>(
-    row: &[[f32; LANES]; T],
-    k: f32,
-    shift: f32,
-    relu: bool,
-) -> [std::arch::x86_64::__m256; LANES] {
-    use std::arch::x86_64::*;
-    let (k, shift, zero) = (
-        _mm256_set1_ps(k),
-        _mm256_set1_ps(shift),
-        _mm256_setzero_ps(),
-    );
-    let mut tiles = [zero; LANES];
-    // No closures here: they would be compiled without the path's instructions.
-    for (half, tiles) in tiles.chunks_exact_mut(8).enumerate() {
-        let mut r = [zero; 8];
-        for (j, r) in r.iter_mut().enumerate().take(T) {
-            // SAFETY: row j has LANES = 16 values, 8 from 8 * half.
-            let v = _mm256_fmadd_ps(
-                unsafe { _mm256_loadu_ps(row[j][8 * half..].as_ptr()) },
-                k,
-                shift,
-            );
-            *r = if relu { _mm256_max_ps(v, zero) } else { v };
-        }
-        // t[2i], t[2i + 1]: rows 2i and 2i + 1 of tiles (0, 1, 4, 5) and (2, 3, 6, 7), interleaved.
-        let mut t = [zero; 8];
-        for i in 0..4 {
-            t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
-            t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
-        }
-        // s[4q + p]: rows 4q to 4q + 3 of tiles p and p + 4.
-        let mut s = [zero; 8];
-        for q in 0..2 {
-            let [a, b, c, d] = [t[4 * q], t[4 * q + 1], t[4 * q + 2], t[4 * q + 3]];
-            s[4 * q] = _mm256_shuffle_ps::<0x44>(a, c);
-            s[4 * q + 1] = _mm256_shuffle_ps::<0xEE>(a, c);
-            s[4 * q + 2] = _mm256_shuffle_ps::<0x44>(b, d);
-            s[4 * q + 3] = _mm256_shuffle_ps::<0xEE>(b, d);
-        }
-        for p in 0..4 {
-            tiles[p] = _mm256_permute2f128_ps::<0x20>(s[p], s[4 + p]);
-            tiles[p + 4] = _mm256_permute2f128_ps::<0x31>(s[p], s[4 + p]);
-        }
-    }
-    tiles
-}
-
-/// Writes the tiles of `lanes` (T values each, from [`interleave_fma`]) one after another into
-/// `out`: a whole register where its 8 values stay inside `out` (the next tile overwrites the ones
-/// past its T), the values that fit one by one elsewhere.
-///
-/// # Safety
-/// As [`product_fma`]; and `out` must be the caller's alone.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn store_fma<const T: usize>(
-    tiles: &[std::arch::x86_64::__m256; LANES],
-    lanes: Range<usize>,
-    out: SharedOut,
-) {
-    use std::arch::x86_64::*;
-    let width = out.len;
-    for (n, tile) in tiles[lanes].iter().enumerate() {
-        let at = n * T;
-        if at >= width {
-            break;
-        }
-        // SAFETY: the stores stay inside `out` (checked against `width`).
-        unsafe {
-            if at + 8 <= width {
-                _mm256_storeu_ps(out.ptr.add(at), *tile);
-            } else {
-                let values: [f32; 8] = std::mem::transmute(*tile);
-                // A loop of fixed length: `copy_nonoverlapping` of a variable one was a call to
-                // `memcpy`.
-                for (c, &v) in values.iter().enumerate().take(T) {
-                    if at + c < width {
-                        *out.ptr.add(at + c) = v;
-                    }
-                }
-            }
         }
     }
 }

@@ -14,7 +14,11 @@
 //! a block's last tile, and output positions past the output's edge, get a zero output gradient:
 //! they add nothing.
 
-use super::{panelled, transform, Grid, Output, Product, Scheme, Sources, Tiles, LANES, ROWS};
+#[cfg(target_arch = "x86_64")]
+use super::avx2;
+use super::{
+    panelled, transform, Grid, Output, Product, Scheme, Segment, Sources, Tiles, LANES, ROWS,
+};
 use crate::model::kernels::conv::REDUCTION_SHARES;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -126,7 +130,7 @@ pub(super) fn blocks_with<F: Product, W: Scheme<T, S>, const T: usize, const S: 
     let blocks: Vec<usize> = blocks.collect();
     for group in blocks.chunks(GROUP) {
         for (slot, &b) in group.iter().enumerate() {
-            fill::<W, T, S>(job, b, slot, s);
+            fill::<F, W, T, S>(job, b, slot, s);
         }
         products::<F, T, S>(job, group.len() * LANES, s);
     }
@@ -134,7 +138,7 @@ pub(super) fn blocks_with<F: Product, W: Scheme<T, S>, const T: usize, const S: 
 
 /// Block `b`'s V, lanes-last, and its output gradient's transform, into slot `slot` of the group.
 #[inline(always)]
-fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
+fn fill<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
     job: &GradJob<T, S>,
     b: usize,
     slot: usize,
@@ -151,6 +155,12 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
             &s.v[p * cin * LANES..][..cin * LANES],
             &mut s.vt[(p * deep + slot * LANES) * cinp..][..LANES * cinp],
         );
+        #[cfg(target_arch = "x86_64")]
+        if F::FMA {
+            // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers.
+            unsafe { avx2::lanes_last(from, to, cinp) };
+            continue;
+        }
         for (ci, lanes) in from.chunks_exact(LANES).enumerate() {
             for (l, &x) in lanes.iter().enumerate() {
                 to[l * cinp + ci] = x;
@@ -160,16 +170,32 @@ fn fill<W: Scheme<T, S>, const T: usize, const S: usize>(
     // The output gradient's tiles, zero past the output and past the block's tiles, as A dY A^T.
     for co in 0..cout {
         let mut tile = [[[0f32; LANES]; T]; T];
-        for seg in segments.iter() {
-            let width = seg.columns::<T>(g.ow);
-            for (r, rows) in tile.iter_mut().enumerate() {
-                let oy = seg.ty * T + r;
-                if oy >= g.oh {
-                    break;
+        // Row r of the tiles of segment `seg`: where it is in dy, and the lanes it goes to.
+        let row = |seg: &Segment, r: usize| {
+            let oy = seg.ty * T + r;
+            let at = ((seg.image * cout + co) * g.oh + oy) * g.ow + seg.tx0 * T;
+            (oy < g.oh).then(|| &job.dy[at..][..seg.columns::<T>(g.ow)])
+        };
+        for (r, rows) in tile.iter_mut().enumerate() {
+            #[cfg(target_arch = "x86_64")]
+            if F::FMA && T <= 8 {
+                // SAFETY: as above.
+                unsafe {
+                    let mut tiles = [std::arch::x86_64::_mm256_setzero_ps(); LANES];
+                    for seg in segments.iter() {
+                        if let Some(dy) = row(seg, r) {
+                            avx2::load::<T>(dy, &mut tiles[seg.lane..][..seg.count]);
+                        }
+                    }
+                    *rows = avx2::deinterleave::<T>(&tiles);
                 }
-                let at = ((seg.image * cout + co) * g.oh + oy) * g.ow + seg.tx0 * T;
-                for (x, &v) in job.dy[at..][..width].iter().enumerate() {
-                    rows[x % T][seg.lane + x / T] = v;
+                continue;
+            }
+            for seg in segments.iter() {
+                if let Some(dy) = row(seg, r) {
+                    for (x, &v) in dy.iter().enumerate() {
+                        rows[x % T][seg.lane + x / T] = v;
+                    }
                 }
             }
         }
