@@ -19,7 +19,7 @@ use super::avx2;
 use super::{
     panelled, transform, Grid, Output, Product, Scheme, Segment, Sources, Tiles, LANES, ROWS,
 };
-use crate::model::kernels::conv::REDUCTION_SHARES;
+use crate::model::kernels::conv::{SharedOut, REDUCTION_SHARES};
 use rayon::prelude::*;
 use std::ops::Range;
 /// Blocks whose tiles go into one product (its depth: GROUP x LANES tiles).
@@ -167,46 +167,109 @@ fn fill<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
             }
         }
     }
-    // The output gradient's tiles, zero past the output and past the block's tiles, as A dY A^T.
-    for co in 0..cout {
-        let mut tile = [[[0f32; LANES]; T]; T];
-        // Row r of the tiles of segment `seg`: where it is in dy, and the lanes it goes to.
-        let row = |seg: &Segment, r: usize| {
-            let oy = seg.ty * T + r;
-            let at = ((seg.image * cout + co) * g.oh + oy) * g.ow + seg.tx0 * T;
-            (oy < g.oh).then(|| &job.dy[at..][..seg.columns::<T>(g.ow)])
-        };
-        for (r, rows) in tile.iter_mut().enumerate() {
-            #[cfg(target_arch = "x86_64")]
-            if F::FMA && T <= 8 {
-                // SAFETY: as above.
-                unsafe {
-                    let mut tiles = [std::arch::x86_64::_mm256_setzero_ps(); LANES];
-                    for seg in segments.iter() {
-                        if let Some(dy) = row(seg, r) {
-                            avx2::load::<T>(dy, &mut tiles[seg.lane..][..seg.count]);
-                        }
-                    }
-                    *rows = avx2::deinterleave::<T>(&tiles);
-                }
+    // The output gradient's tiles, zero past the output and past the block's tiles, as A dY A^T, a
+    // panel of channels at a time: on the FMA paths each point's ROWS channels are gathered, then
+    // interleaved into the panel's rows in registers.
+    let mut points = [[[[0f32; LANES]; ROWS]; S]; S];
+    for panel in 0..panels {
+        for j in 0..ROWS {
+            let co = panel * ROWS + j;
+            if co >= cout {
+                points
+                    .iter_mut()
+                    .flatten()
+                    .for_each(|p| p[j] = [0.0; LANES]);
                 continue;
             }
-            for seg in segments.iter() {
-                if let Some(dy) = row(seg, r) {
-                    for (x, &v) in dy.iter().enumerate() {
-                        rows[x % T][seg.lane + x / T] = v;
+            let tile = dy_tiles::<F, T, S>(job, &segments, co);
+            #[cfg(target_arch = "x86_64")]
+            if F::FMA {
+                transform(
+                    &Grid(&tile),
+                    W::grad_rows,
+                    &mut Channel {
+                        points: &mut points,
+                        j,
+                    },
+                );
+                continue;
+            }
+            let mut put = Panels::<S> {
+                m: &mut s.m,
+                co,
+                panels,
+                at: slot * LANES,
+                deep,
+            };
+            transform(&Grid(&tile), W::grad_rows, &mut put);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if F::FMA {
+            for (p, rows) in points.iter().flatten().enumerate() {
+                let at = ((p * panels + panel) * deep + slot * LANES) * ROWS;
+                let out = SharedOut::new(&mut s.m[at..][..LANES * ROWS]);
+                // SAFETY: as above; `out` is borrowed from `s.m`.
+                unsafe { avx2::store::<ROWS>(&avx2::interleave(rows, 1.0, 0.0, false), out) };
+            }
+        }
+    }
+}
+
+/// Output channel `co`'s tiles of output gradient in the block `segments`, zero past the output and
+/// past the block's tiles: `tile[r][c][lane]`.
+#[inline(always)]
+fn dy_tiles<F: Product, const T: usize, const S: usize>(
+    job: &GradJob<T, S>,
+    segments: &[Segment],
+    co: usize,
+) -> [[[f32; LANES]; T]; T] {
+    let g = job.tiles.g;
+    let mut tile = [[[0f32; LANES]; T]; T];
+    // Row r of the tiles of segment `seg` in dy, if it is inside the output.
+    let row = |seg: &Segment, r: usize| {
+        let oy = seg.ty * T + r;
+        let at = ((seg.image * g.cout + co) * g.oh + oy) * g.ow + seg.tx0 * T;
+        (oy < g.oh).then(|| &job.dy[at..][..seg.columns::<T>(g.ow)])
+    };
+    for (r, rows) in tile.iter_mut().enumerate() {
+        #[cfg(target_arch = "x86_64")]
+        if F::FMA && T <= 8 {
+            // SAFETY: `Fused` kernels run only inside `simd::per_path`'s AVX2 and AVX-512 wrappers.
+            unsafe {
+                let mut tiles = [std::arch::x86_64::_mm256_setzero_ps(); LANES];
+                for seg in segments {
+                    if let Some(dy) = row(seg, r) {
+                        avx2::load::<T>(dy, &mut tiles[seg.lane..][..seg.count]);
                     }
+                }
+                *rows = avx2::deinterleave::<T>(&tiles);
+            }
+            continue;
+        }
+        for seg in segments {
+            if let Some(dy) = row(seg, r) {
+                for (x, &v) in dy.iter().enumerate() {
+                    rows[x % T][seg.lane + x / T] = v;
                 }
             }
         }
-        let mut put = Panels::<S> {
-            m: &mut s.m,
-            co,
-            panels,
-            at: slot * LANES,
-            deep,
-        };
-        transform(&Grid(&tile), W::grad_rows, &mut put);
+    }
+    tile
+}
+
+/// One channel's transformed output gradient, as channel `j` of each point's panel row
+/// (`points[a][b][j][tile]`).
+struct Channel<'p, const S: usize> {
+    points: &'p mut [[[[f32; LANES]; ROWS]; S]; S],
+    j: usize,
+}
+
+impl<const S: usize> Output<S> for Channel<'_, S> {
+    #[inline(always)]
+    fn put(&mut self, a: usize, row: &[[f32; LANES]; S]) {
+        for (b, lanes) in row.iter().enumerate() {
+            self.points[a][b][self.j] = *lanes;
+        }
     }
 }
 
