@@ -8,10 +8,11 @@
 //! tiles is one contiguous run and gathering needs no bounds checks. Tiles go in blocks of
 //! [`LANES`], row-major across tile rows and images (blocks in parallel; a block that crosses the
 //! end of a tile row gathers its rows' runs first): each block's tiles are transformed channel by
-//! channel, lanes across tiles (`V`,
-//! 36 x cin x 16), multiplied by the transformed weights (`U`, 36 x cin x cout) in 36 small products (a
-//! register-blocked kernel of [`ROWS`] output channels by the 16 tiles: AVX2 intrinsics on the FMA
-//! paths, a plain loop on the portable one), and transformed back, with the epilogue, into the output.
+//! channel, lanes across tiles (`V`, 36 x cin x 16), multiplied by the transformed weights (`U`,
+//! 36 x cin x cout) in 36 small products (a register-blocked kernel of [`ROWS`] output channels by the
+//! 16 tiles: AVX2 intrinsics on the FMA paths, a plain loop on the portable one), and transformed
+//! back, with the epilogue, into the output (on the FMA paths each row of tiles is interleaved into
+//! the output's layout in registers, `avx2`).
 //! Every output element comes from one block, in a fixed order: the results do not depend on the
 //! threads. The input gradient of such a layer is the same computation with the weights flipped and
 //! their channels swapped. The weight gradient of the wider layers is summed in the transformed

@@ -8,11 +8,14 @@
 //! The blocks are the forward pass's ([`LANES`] tiles in row-major order, their input transform the
 //! same code): each block's V is turned lanes-last (`V[point][tile][ci]`), the output gradient's
 //! tiles transformed into the product kernel's panels (`M[point][panel][tile][co % ROWS]`), and the
-//! product kernel sums the block's tiles into `dU[point][co][ci]`. The blocks are cut into a fixed
-//! number of runs whatever the pool's size (im2col's weight gradient's shares), each run summed in
-//! order and the runs in order, so the gradient does not depend on the number of threads. Lanes past
-//! a block's last tile, and output positions past the output's edge, get a zero output gradient:
-//! they add nothing.
+//! product kernel sums the block's tiles into `dU[point][co][ci]`. On the FMA paths the three
+//! changes of layout (dY's rows into the tiles' rows, V lanes-last, each point's panel of
+//! channels tile by tile) are transposes in AVX2 registers (`avx2`): as scalar loops they were about
+//! half of the blocks' time (perf, a 64-channel layer). The blocks are cut into a fixed number of
+//! runs whatever the pool's size (im2col's weight gradient's shares), each run summed in order and
+//! the runs in order, so the gradient does not depend on the number of threads. Lanes past a block's
+//! last tile, and output positions past the output's edge, get a zero output gradient: they add
+//! nothing.
 
 #[cfg(target_arch = "x86_64")]
 use super::avx2;
