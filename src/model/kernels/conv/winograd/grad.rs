@@ -171,8 +171,8 @@ fn fill<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
         }
     }
     // The output gradient's tiles, zero past the output and past the block's tiles, as A dY A^T, a
-    // panel of channels at a time: on the FMA paths each point's ROWS channels are gathered, then
-    // interleaved into the panel's rows in registers.
+    // panel of channels at a time: each point's ROWS channels gathered (zero past cout), then
+    // interleaved into the panel's rows (in registers on the FMA paths).
     let mut points = [[[[0f32; LANES]; ROWS]; S]; S];
     for panel in 0..panels {
         for j in 0..ROWS {
@@ -185,34 +185,28 @@ fn fill<F: Product, W: Scheme<T, S>, const T: usize, const S: usize>(
                 continue;
             }
             let tile = dy_tiles::<F, T, S>(job, &segments, co);
-            #[cfg(target_arch = "x86_64")]
-            if F::FMA {
-                transform(
-                    &Grid(&tile),
-                    W::grad_rows,
-                    &mut Channel {
-                        points: &mut points,
-                        j,
-                    },
-                );
-                continue;
-            }
-            let mut put = Panels::<S> {
-                m: &mut s.m,
-                co,
-                panels,
-                at: slot * LANES,
-                deep,
+            let mut put = Channel {
+                points: &mut points,
+                j,
             };
             transform(&Grid(&tile), W::grad_rows, &mut put);
         }
-        #[cfg(target_arch = "x86_64")]
-        if F::FMA {
-            for (p, rows) in points.iter().flatten().enumerate() {
-                let at = ((p * panels + panel) * deep + slot * LANES) * ROWS;
-                let out = SharedOut::new(&mut s.m[at..][..LANES * ROWS]);
+        for (p, rows) in points.iter().flatten().enumerate() {
+            let at = ((p * panels + panel) * deep + slot * LANES) * ROWS;
+            let out = &mut s.m[at..][..LANES * ROWS];
+            #[cfg(target_arch = "x86_64")]
+            if F::FMA {
                 // SAFETY: as above; `out` is borrowed from `s.m`.
-                unsafe { avx2::store::<ROWS>(&avx2::interleave(rows, 1.0, 0.0, false), out) };
+                unsafe {
+                    let tiles = avx2::interleave(rows, 1.0, 0.0, false);
+                    avx2::store::<ROWS>(&tiles, SharedOut::new(out));
+                }
+                continue;
+            }
+            for (j, lanes) in rows.iter().enumerate() {
+                for (l, &v) in lanes.iter().enumerate() {
+                    out[l * ROWS + j] = v;
+                }
             }
         }
     }
@@ -272,29 +266,6 @@ impl<const S: usize> Output<S> for Channel<'_, S> {
     fn put(&mut self, a: usize, row: &[[f32; LANES]; S]) {
         for (b, lanes) in row.iter().enumerate() {
             self.points[a][b][self.j] = *lanes;
-        }
-    }
-}
-
-/// Output channel `co`'s transformed output gradient, into the group's panels of M
-/// (`M[point][panel][tile][co % ROWS]`, `deep` tiles a panel) from tile `at` on.
-struct Panels<'m, const S: usize> {
-    m: &'m mut [f32],
-    co: usize,
-    panels: usize,
-    at: usize,
-    deep: usize,
-}
-
-impl<const S: usize> Output<S> for Panels<'_, S> {
-    #[inline(always)]
-    fn put(&mut self, a: usize, row: &[[f32; LANES]; S]) {
-        for (bc, lanes) in row.iter().enumerate() {
-            let panel = (a * S + bc) * self.panels + self.co / ROWS;
-            let at = (panel * self.deep + self.at) * ROWS + self.co % ROWS;
-            for (l, &v) in lanes.iter().enumerate() {
-                self.m[at + l * ROWS] = v;
-            }
         }
     }
 }
