@@ -16,6 +16,7 @@
 
 use crate::grasp::Grasp;
 use crate::{Error, Result};
+use cfra_kernels::simd::{per_path, Arith, Path};
 use serde::Serialize;
 
 /// The four network output maps of one image, row-major, `height x width`.
@@ -113,25 +114,18 @@ pub fn gaussian_kernel(sigma: f64) -> Vec<f64> {
 
 /// Separable Gaussian blur, mode "nearest" (edge values repeated), as `scipy.ndimage.gaussian_filter`.
 ///
-/// The kernel is symmetric, so each output sums w0 x0 + sum_t w_t (x_-t + x_t). Where the CPU has AVX2
-/// the same code is compiled for it (no fused multiply-add, so both paths give the same bits).
+/// The kernel is symmetric, so each output sums w0 x0 + sum_t w_t (x_-t + x_t). The same code is
+/// compiled for each of the kernels' vector paths (`cfra_kernels::simd`) and runs on the one the CPU
+/// takes; multiply and add are never fused, so every path gives the same bits.
 pub fn gaussian_blur(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { gaussian_blur_avx2(img, height, width, sigma) };
-    }
-    gaussian_blur_generic(img, height, width, sigma)
+    gaussian_blur_on(Path::detected(), img, height, width, sigma)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gaussian_blur_avx2(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
-    gaussian_blur_generic(img, height, width, sigma)
-}
+per_path!(fn gaussian_blur_on(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> => gaussian_blur_with);
 
+/// The blur's body; `A` marks the path it is compiled for and is otherwise unused.
 #[inline(always)]
-fn gaussian_blur_generic(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
+fn gaussian_blur_with<A: Arith>(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
     // Along the rows axis first (scipy's axis order), whole rows at a time so the inner loops vectorise.
@@ -213,22 +207,14 @@ fn larger(a: f64, b: f64) -> f64 {
 /// Each pass doubles windows (1, 2, 4, ... 32 elements) by element-wise maxima of shifted copies and
 /// takes a window of 2 r + 1 as the maximum of two overlapping power-of-two windows (see `window_max`).
 pub fn max_filter(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { max_filter_avx2(img, height, width, r) };
-    }
-    max_filter_generic(img, height, width, r)
+    max_filter_on(Path::detected(), img, height, width, r)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn max_filter_avx2(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
-    max_filter_generic(img, height, width, r)
-}
+per_path!(fn max_filter_on(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> => max_filter_with);
 
+/// The maximum filter's body; `A` marks the path it is compiled for and is otherwise unused.
 #[inline(always)]
-fn max_filter_generic(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
+fn max_filter_with<A: Arith>(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
     let w = 2 * r + 1;
     // Horizontal: each edge-padded row, then windows doubled in place.
     let padded_width = width + 2 * r;

@@ -1,7 +1,8 @@
 //! What a network is fed, in the terms both the networks and the data pipeline use: which channels go
 //! in ([`Input`]), how its RGB planes are centred ([`Normalisation`]), the scale of the width map
 //! ([`WIDTH_SCALE`]) and the side of the window a Cornell-style picture is viewed through
-//! ([`CORNELL_CROP`]). It sits below `dataset`, `pipeline` and `model` so that none of them needs another
+//! ([`CORNELL_CROP`]), the width target ([`TargetWidth`]) and all of them as one description of a
+//! network's input ([`NetworkInput`]). It sits below `dataset`, `pipeline` and `model` so that none of them needs another
 //! for these words.
 
 use serde::{Deserialize, Serialize};
@@ -83,3 +84,36 @@ pub enum Normalisation {
 /// Decoding multiplies the width map by this, and width targets are opening / this unless a network's
 /// recipe says otherwise.
 pub const WIDTH_SCALE: f64 = 150.0;
+
+/// The opening a width target of 1 stands for, both ways a run may train: as the network's authors
+/// did (what the reference protocol reproduces), and on the one scale decoding multiplies every
+/// network's width map by ([`WIDTH_SCALE`], what the corrected protocol uses, so decoded widths are the
+/// openings trained on). The network states both; the caller's protocol picks one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TargetWidth {
+    pub authors: f64,
+    pub corrected: f64,
+}
+
+impl TargetWidth {
+    /// The same scale both ways: [`WIDTH_SCALE`].
+    pub const UNIFORM: TargetWidth = TargetWidth {
+        authors: WIDTH_SCALE,
+        corrected: WIDTH_SCALE,
+    };
+}
+
+/// What a network takes in, as the data pipeline needs to know it: its channels, its square input's
+/// side, how its RGB planes are centred, the window cut from a Cornell-style picture, and the width
+/// target both ways. A network hands this out (`GraspNet::network_input`); the pipeline and the input
+/// cache take it instead of the network.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NetworkInput {
+    pub input: Input,
+    /// The side of the square input, pixels.
+    pub size: usize,
+    pub normalisation: Normalisation,
+    /// The side (image pixels) of the window cropped from a Cornell-style picture.
+    pub window: usize,
+    pub target_width: TargetWidth,
+}

@@ -16,7 +16,8 @@ use crate::grasp::Rect;
 use crate::metric::{self, MetricSettings};
 use crate::model::GraspNet;
 use crate::pipeline::{view_picture, Example, Framing, ImageFiles, Picture, Source, ViewSettings};
-use crate::{Error, Protocol, Result};
+use crate::protocol::Protocol;
+use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -55,7 +56,7 @@ impl<'a> Predictor<'a> {
 
     /// How this network's inputs are viewed under `protocol` (no augmentation).
     pub fn view_settings(&self, protocol: Protocol) -> ViewSettings {
-        ViewSettings::for_network(self.net, protocol, false)
+        ViewSettings::for_input(&self.net.network_input(), protocol, false)
     }
 
     /// The network's maps of a batch of examples (inference mode; the time includes moving the output

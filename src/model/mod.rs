@@ -10,10 +10,11 @@ pub mod cfra;
 pub mod ggcnn;
 pub mod grconvnet;
 pub mod init;
-pub mod kernels;
+pub use cfra_kernels as kernels;
 pub mod loss;
 
-use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
+pub use crate::input::TargetWidth;
+use crate::input::{Input, NetworkInput, Normalisation, CORNELL_CROP};
 use candle_core::{Result, Tensor};
 pub use cfra::{Cfra, CfraSettings, FrLayout, Variant};
 use serde::{Deserialize, Serialize};
@@ -141,24 +142,6 @@ pub struct ArchSettings {
     pub window: usize,
 }
 
-/// The opening a width target of 1 stands for, both ways a run may train: as the network's authors
-/// did (what the reference protocol reproduces), and on the one scale decoding multiplies every
-/// network's width map by ([`WIDTH_SCALE`], what the corrected protocol uses, so decoded widths are the
-/// openings trained on). The network states both; the caller's protocol picks one.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TargetWidth {
-    pub authors: f64,
-    pub corrected: f64,
-}
-
-impl TargetWidth {
-    /// The same scale both ways: [`WIDTH_SCALE`].
-    pub const UNIFORM: TargetWidth = TargetWidth {
-        authors: WIDTH_SCALE,
-        corrected: WIDTH_SCALE,
-    };
-}
-
 /// What training and evaluation need of a grasp network, whichever architecture: the input it takes
 /// (channels as the pipeline builds them: R, G, B, then depth), its input size and RGB centring, its
 /// maps at inference and in training, and how it is trained.
@@ -174,6 +157,19 @@ pub trait GraspNet: Send + Sync {
     /// GR-ConvNet's dropout, drawn from `noise_seed`, so a resumed run draws the same).
     fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor>;
     fn arch_settings(&self) -> ArchSettings;
+
+    /// What the network takes in, as the data pipeline needs it (size, channels, normalisation, window
+    /// and width target): the one value it hands to the layers that prepare its inputs.
+    fn network_input(&self) -> NetworkInput {
+        let arch = self.arch_settings();
+        NetworkInput {
+            input: self.input(),
+            size: self.input_size(),
+            normalisation: self.normalisation(),
+            window: arch.window,
+            target_width: arch.target_width,
+        }
+    }
 }
 
 impl GraspNet for Cfra {

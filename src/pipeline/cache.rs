@@ -27,7 +27,8 @@ use super::{
 };
 use crate::dataset::{Dataset, Framing, Problem, Sample};
 use crate::progress::Progress;
-use crate::{Error, Protocol, Result};
+use crate::protocol::Protocol;
+use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

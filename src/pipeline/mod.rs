@@ -22,11 +22,12 @@ use crate::dataset::images::{self, Gray, Rgb};
 use crate::dataset::{Dataset, Sample};
 pub use crate::dataset::{Framing, FramingChoice};
 use crate::grasp::{Grasp, Rect};
+use crate::input::NetworkInput;
 use crate::input::{Input, Normalisation, CORNELL_CROP, WIDTH_SCALE};
 use crate::metric::Raster;
-use crate::model::GraspNet;
+use crate::protocol::Protocol;
 use crate::rng::Rng;
-use crate::{Error, Protocol, Result};
+use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
 pub mod cache;
@@ -132,21 +133,20 @@ pub struct ViewSettings {
 }
 
 impl ViewSettings {
-    /// How `net` views its inputs under `protocol`: its input size, normalisation and window, and the
-    /// width target the protocol picks from the two its `ArchSettings` state.
-    pub fn for_network(net: &dyn GraspNet, protocol: Protocol, augment: bool) -> ViewSettings {
-        let arch = net.arch_settings();
+    /// How a network taking `input` views its pictures under `protocol`: its input size,
+    /// normalisation and window, and the width target the protocol picks from the two it states.
+    pub fn for_input(input: &NetworkInput, protocol: Protocol, augment: bool) -> ViewSettings {
         ViewSettings {
             protocol,
-            input_size: net.input_size(),
+            input_size: input.size,
             augment,
-            normalisation: net.normalisation(),
+            normalisation: input.normalisation,
             target_width: if protocol.authors_width_target() {
-                arch.target_width.authors
+                input.target_width.authors
             } else {
-                arch.target_width.corrected
+                input.target_width.corrected
             },
-            window: arch.window,
+            window: input.window,
         }
     }
 }

@@ -42,8 +42,9 @@ use crate::pipeline::cache::Cache;
 use crate::pipeline::{Example, Source, ViewSettings};
 use crate::predictor::{batch_tensors, pick, Predictor};
 use crate::progress::Progress;
+use crate::protocol::Protocol;
 use crate::rng::Rng;
-use crate::{Error, Protocol, Result};
+use crate::{Error, Result};
 use adam::Adam;
 use candle_core::Device;
 use rayon::prelude::*;
@@ -636,7 +637,8 @@ impl<'a> Run<'a> {
         let (net, varmap) = spec.build(cfg.settings.seed, device)?;
         let recipe = net.arch_settings();
         let adam = Adam::new(&varmap, cfg.settings.lr)?;
-        let policy = ViewSettings::for_network(net.as_ref(), cfg.protocol, cfg.settings.augment);
+        let policy =
+            ViewSettings::for_input(&net.network_input(), cfg.protocol, cfg.settings.augment);
         if let Some(cache) = cache {
             let all: Vec<&Sample> = train
                 .iter()

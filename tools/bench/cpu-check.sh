@@ -3,11 +3,13 @@
 # device machine) in one run that writes one report.
 #
 #   tools/bench/cpu-check.sh prepare   where cargo and the registries are: the release `cfra` and the
-#                                      kernels' test binary (tests/kernels.rs) into .cpu-check/, each
-#                                      compressed with xz when the two are over the device tool's
-#                                      carry limit
+#                                      kernels' two test binaries (crates/cfra-kernels/tests/kernels.rs,
+#                                      op by op, and tests/kernels.rs, the whole networks) into
+#                                      .cpu-check/, each compressed with xz when they are over the
+#                                      device tool's carry limit
 #   tools/bench/cpu-check.sh run       on the machine to measure (carry .cpu-check there): uses
-#                                      .cpu-check/ (CHECK_BIN and CHECK_KERNELS name other binaries)
+#                                      .cpu-check/ (CHECK_BIN, CHECK_KERNELS and CHECK_NETWORKS name
+#                                      other binaries)
 #
 # `run` does, pinned to CHECK_CPUS (a comma-separated list, one thread a CPU; default: the first two
 # CPUs the process may use, as the targets are set at 2 threads; not pinned where there is no taskset):
@@ -32,20 +34,28 @@ root=$PWD
 case "${1:-}" in
 prepare)
   cargo build --locked --release
-  kernels=$(cargo test --locked --release --test kernels --no-run --message-format=json \
-    | python3 -c 'import json, sys
+  # A package's `kernels` test binary: the kernels op by op (crates/cfra-kernels) and the whole
+  # networks on them (the root package's tests/kernels.rs).
+  test_binary() {
+    cargo test --locked --release -p "$1" --test kernels --no-run --message-format=json \
+      | python3 -c 'import json, sys
 for line in sys.stdin:
     m = json.loads(line)
-    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "kernels" and m.get("executable"):
-        print(m["executable"])')
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "kernels" and m.get("executable") \
+            and m["manifest_path"].endswith(sys.argv[1]):
+        print(m["executable"])' "$2"
+  }
+  kernels=$(test_binary cfra-kernels crates/cfra-kernels/Cargo.toml)
+  networks=$(test_binary cfra "$root/Cargo.toml")
   rm -rf .cpu-check
   mkdir -p .cpu-check
   cp target/release/cfra .cpu-check/cfra
   cp "$kernels" .cpu-check/kernels
-  strip .cpu-check/cfra .cpu-check/kernels 2> /dev/null || true
+  cp "$networks" .cpu-check/networks
+  strip .cpu-check/cfra .cpu-check/kernels .cpu-check/networks 2> /dev/null || true
   # The device tool carries at most 64 MiB with the working tree: larger binaries travel compressed.
-  if [ "$(cat .cpu-check/cfra .cpu-check/kernels | wc -c)" -gt $((48 << 20)) ]; then
-    xz -T0 -9 .cpu-check/cfra .cpu-check/kernels
+  if [ "$(cat .cpu-check/cfra .cpu-check/kernels .cpu-check/networks | wc -c)" -gt $((48 << 20)) ]; then
+    xz -T0 -9 .cpu-check/cfra .cpu-check/kernels .cpu-check/networks
   fi
   ls -la .cpu-check
   echo "carry .cpu-check to the machine and run: tools/bench/cpu-check.sh run" >&2
@@ -76,6 +86,7 @@ unpacked() {
 }
 bin=${CHECK_BIN:-$(unpacked cfra)}
 kernels=${CHECK_KERNELS:-$(unpacked kernels)}
+networks=${CHECK_NETWORKS:-$(unpacked networks)}
 cpus=${CHECK_CPUS:-$(python3 -c 'import os; print(",".join(map(str, sorted(os.sched_getaffinity(0))[:2])))')}
 pin=(taskset -c "$cpus")
 pinning="pinned to CPUs $cpus"
@@ -99,17 +110,19 @@ read -r -a paths <<< "$available"
 kernel_rows=()
 kernel_failed=0
 for p in "${paths[@]}"; do
-  log="$out/kernels-$p.log"
-  t0=$(date +%s)
-  if "${pin[@]}" env RAYON_NUM_THREADS="$threads" CFRA_KERNEL_PATH="$p" "$kernels" ${CHECK_KERNEL_FILTER:-} > "$log" 2>&1; then
-    verdict=passed
-  else
-    verdict=FAILED
-    kernel_failed=1
-  fi
-  summary=$(grep -E '^test result:' "$log" | tail -1 || true)
-  kernel_rows+=("| $p | $verdict | ${summary#test result: } | $(($(date +%s) - t0)) s |")
-  echo "cpu-check: kernels on $p: $verdict (${summary:-no summary; see $log})" >&2
+  for suite in kernels networks; do
+    log="$out/$suite-$p.log"
+    t0=$(date +%s)
+    if "${pin[@]}" env RAYON_NUM_THREADS="$threads" CFRA_KERNEL_PATH="$p" "${!suite}" ${CHECK_KERNEL_FILTER:-} > "$log" 2>&1; then
+      verdict=passed
+    else
+      verdict=FAILED
+      kernel_failed=1
+    fi
+    summary=$(grep -E '^test result:' "$log" | tail -1 || true)
+    kernel_rows+=("| $p | $suite | $verdict | ${summary#test result: } | $(($(date +%s) - t0)) s |")
+    echo "cpu-check: $suite on $p: $verdict (${summary:-no summary; see $log})" >&2
+  done
 done
 
 # 3. Beside PyTorch.
@@ -151,8 +164,8 @@ fi
   echo
   echo "## The kernels against candle's ops, path by path"
   echo
-  echo "| path | verdict | tests | time |"
-  echo "|---|---|---|---|"
+  echo "| path | tests of | verdict | tests | time |"
+  echo "|---|---|---|---|---|"
   printf '%s\n' "${kernel_rows[@]}"
   echo
   echo "## Beside PyTorch"

@@ -22,8 +22,8 @@ use super::{
     panelled, products, transform, transform_weights, Output, Phased, Place, Product, Segment,
     Sources, LANES,
 };
-use crate::model::kernels::conv::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
-use crate::model::kernels::simd::{self, Path};
+use crate::conv::{filled, with_scratch, ConvGeom, Epilogue, SharedOut};
+use crate::simd::{self, Path};
 use rayon::prelude::*;
 
 /// Outputs a tile side.

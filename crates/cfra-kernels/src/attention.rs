@@ -14,9 +14,9 @@ use super::conv::{matmul_of, Operand};
 use super::fused::{attention_norm_image, attention_norm_image_backward};
 use super::ops::{cpu_slice, with_f32};
 use super::profile;
+use crate::state::ForwardState;
 use candle_core::{bail, CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
-use std::sync::{Arc, OnceLock};
 
 /// What the forward pass keeps: each image's logits and normalised values, (N, S) row-major.
 #[derive(Debug)]
@@ -26,9 +26,17 @@ struct Kept {
 }
 
 /// Arguments (x, M_k, M_v); see the module doc.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ExternalAttention {
-    kept: Arc<OnceLock<Kept>>,
+    kept: ForwardState<Kept>,
+}
+
+impl Default for ExternalAttention {
+    fn default() -> Self {
+        ExternalAttention {
+            kept: ForwardState::new("external attention"),
+        }
+    }
 }
 
 /// The sizes: batch, channels, positions, slots.
@@ -86,9 +94,7 @@ impl CustomOp3 for ExternalAttention {
                 attention_norm_image(l, s, a);
                 matmul_of(y, [c, n, s], Rows(mv), T(a), false, threads);
             });
-        if self.kept.set(Kept { logits, attention }).is_err() {
-            bail!("an external attention op ran its forward pass twice");
-        }
+        self.kept.keep(Kept { logits, attention })?;
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -101,9 +107,7 @@ impl CustomOp3 for ExternalAttention {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let _t = profile::scope("external attention backward");
-        let Some(kept) = self.kept.get() else {
-            bail!("external attention backward before its forward pass");
-        };
+        let kept = self.kept.kept()?;
         let [b, c, n, s] = sizes(x.dims(), mk.dims(), mv.dims())?;
         let threads = gemm_threads(b);
         // Per image: dX (C x N) in place, dM_k (S x C) and dM_v (C x S) returned.

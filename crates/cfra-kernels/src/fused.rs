@@ -22,12 +22,12 @@
 
 use super::ops::{cpu_slice, filled_chunks, lane_sums, plane_zip_map, with_f32};
 use super::profile;
+use crate::state::ForwardState;
 use candle_core::{
     bail, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor,
 };
 use rayon::prelude::*;
 use std::mem::MaybeUninit;
-use std::sync::{Arc, OnceLock};
 
 /// Elements per parallel chunk of the plain element-wise loops.
 const CHUNK: usize = 1 << 16;
@@ -246,9 +246,17 @@ impl CustomOp2 for PooledSum {
 
 /// `x + x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the plane means of
 /// `x1` and `x2`; arguments (x, x1, x2), all (B, C, H, W). The weights are kept for the backward pass.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct PooledMixAdd {
-    weights: Arc<OnceLock<Vec<(f32, f32)>>>,
+    weights: ForwardState<Vec<(f32, f32)>>,
+}
+
+impl Default for PooledMixAdd {
+    fn default() -> Self {
+        PooledMixAdd {
+            weights: ForwardState::new("pooled-mix-add"),
+        }
+    }
 }
 
 impl CustomOp3 for PooledMixAdd {
@@ -292,9 +300,7 @@ impl CustomOp3 for PooledMixAdd {
         };
         // SAFETY: every plane's elements are written.
         let y = unsafe { filled_chunks(x.len(), plane, fill) };
-        if self.weights.set(weights).is_err() {
-            bail!("a pooled-mix-add op ran its forward pass twice");
-        }
+        self.weights.keep(weights)?;
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -307,9 +313,7 @@ impl CustomOp3 for PooledMixAdd {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let _t = profile::scope("pooled-mix-add backward");
-        let Some(weights) = self.weights.get() else {
-            bail!("pooled-mix-add backward before its forward pass");
-        };
+        let weights = self.weights.kept()?;
         let (_, _, h, w) = x1.dims4()?;
         let plane = h * w;
         // Each branch's weight takes sum(grad * x_i) over the plane; through the two-way softmax and

@@ -30,8 +30,8 @@ use super::{
     block_with, run, transform_weights, Block, Job, Phased, Points, Product, Tiles, GRAD_CHANNELS,
     MIN_CHANNELS,
 };
-use crate::model::kernels::conv::{filled, ConvGeom, Epilogue, SharedOut};
-use crate::model::kernels::simd::{self, Path};
+use crate::conv::{filled, ConvGeom, Epilogue, SharedOut};
+use crate::simd::{self, Path};
 use rayon::prelude::*;
 use std::ops::Range;
 

@@ -11,9 +11,9 @@
 //! gives the maps and gradients its layers give one at a time.
 
 use super::ops::{cpu_slice, with_f32, ConvBnTrainOp, Linear};
+use crate::state::ForwardState;
 use candle_core::{bail, CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use std::ops::Range;
-use std::sync::{Arc, OnceLock};
 
 /// One layer of a [`ChainTrainOp`].
 #[derive(Debug, Clone)]
@@ -37,7 +37,7 @@ struct Kept {
 pub struct ChainTrainOp {
     pub stages: Vec<Stage>,
     pub weights: Vec<[usize; 4]>,
-    kept: Arc<OnceLock<Kept>>,
+    kept: ForwardState<Kept>,
 }
 
 impl ChainTrainOp {
@@ -45,7 +45,7 @@ impl ChainTrainOp {
         ChainTrainOp {
             stages,
             weights,
-            kept: Arc::new(OnceLock::new()),
+            kept: ForwardState::new("layer chain"),
         }
     }
 }
@@ -110,9 +110,7 @@ impl CustomOp3 for ChainTrainOp {
         let Some((y, dims)) = kept.outputs.pop() else {
             bail!("layer chain: no layers");
         };
-        if self.kept.set(kept).is_err() {
-            bail!("a layer chain ran its forward pass twice");
-        }
+        self.kept.keep(kept)?;
         Ok((CpuStorage::F32(y), Shape::from(dims.to_vec())))
     }
 
@@ -124,9 +122,7 @@ impl CustomOp3 for ChainTrainOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let Some(kept) = self.kept.get() else {
-            bail!("layer chain backward before its forward pass");
-        };
+        let kept = self.kept.kept()?;
         let (a, b, c, d) = x.dims4()?;
         let mut inputs = vec![[a, b, c, d]];
         inputs.extend(kept.outputs.iter().map(|(_, dims)| *dims));

@@ -22,7 +22,7 @@ use super::avx2;
 use super::{
     panelled, transform, Grid, Output, Product, Scheme, Segment, Sources, Tiles, LANES, ROWS,
 };
-use crate::model::kernels::conv::{SharedOut, REDUCTION_SHARES};
+use crate::conv::{SharedOut, REDUCTION_SHARES};
 use rayon::prelude::*;
 use std::ops::Range;
 /// Blocks whose tiles go into one product (its depth: GROUP x LANES tiles).

@@ -106,20 +106,22 @@ impl Arith for Separate {
     const FMA: bool = false;
 }
 
-/// Defines `fn $name(path: Path, args...)` that runs `$body::<Fused or Separate>(args...)` compiled for
-/// the path's instructions. `$body` must be `#[inline(always)]` and generic over one [`Arith`].
+/// Defines `fn $name(path: Path, args...) [-> R]` that runs `$body::<Fused or Separate>(args...)`
+/// compiled for the path's instructions. `$body` must be `#[inline(always)]` and generic over one
+/// [`Arith`]. Any crate reaches it as `cfra_kernels::simd::per_path!` (the decoder's filters do).
+#[macro_export]
 macro_rules! per_path {
-    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
-        $vis fn $name(path: $crate::model::kernels::simd::Path, $($arg: $ty),*) {
-            use $crate::model::kernels::simd::{Fused, Path, Separate};
+    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident) => {
+        $vis fn $name(path: $crate::simd::Path, $($arg: $ty),*) $(-> $ret)? {
+            use $crate::simd::{Fused, Path, Separate};
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-            unsafe fn avx512($($arg: $ty),*) {
+            unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
                 $body::<Fused>($($arg),*)
             }
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
-            unsafe fn avx2($($arg: $ty),*) {
+            unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
                 $body::<Fused>($($arg),*)
             }
             match path {
@@ -133,7 +135,7 @@ macro_rules! per_path {
         }
     };
 }
-pub(crate) use per_path;
+pub use crate::per_path;
 
 #[cfg(test)]
 mod tests {

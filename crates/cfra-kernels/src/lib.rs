@@ -34,6 +34,7 @@
 //!   plane sums in AVX2;
 //! - [`simd`]: the vector path (AVX-512, AVX2 with FMA, portable) the kernels written here run on,
 //!   picked at run time (the `gemm` crate picks its own the same way);
+//! - [`state`]: what an op's forward pass keeps for its backward pass, set once;
 //! - [`profile`]: the kernels' own timers by kind and layer, off unless enabled (`examples/step_parts.rs`).
 
 pub mod attention;
@@ -43,6 +44,7 @@ pub mod fused;
 pub mod ops;
 pub mod profile;
 pub mod simd;
+pub mod state;
 
 use candle_core::{Result, Tensor, Var};
 use candle_nn::{BatchNorm, Conv2d, ConvTranspose2d, ConvTranspose2dConfig, Module};
@@ -275,7 +277,7 @@ pub fn chain(links: &[Link], x: &Tensor, ctx: Ctx) -> Result<Tensor> {
                     candle_core::bail!("the fast batch norm needs an affine batch norm");
                 };
                 affine.extend([gamma.clone(), beta.clone()]);
-                let batch = std::sync::Arc::new(std::sync::OnceLock::new());
+                let batch = state::ForwardState::new("batch norm");
                 norms.push((*bn, layer.bias, batch.clone()));
                 chain::Stage::Bn(ops::ConvBnTrainOp {
                     linear: layer.linear,
@@ -347,7 +349,7 @@ fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Resu
         candle_core::bail!("the fast batch norm needs an affine batch norm");
     };
     let affine = Tensor::stack(&[gamma, beta], 0)?;
-    let batch = std::sync::Arc::new(std::sync::OnceLock::new());
+    let batch = state::ForwardState::new("batch norm");
     let op = ops::ConvBnTrainOp {
         linear: layer.linear,
         relu,
@@ -366,11 +368,9 @@ fn layer_bn_train(layer: &Layer, bn: &BatchNorm, relu: bool, x: &Tensor) -> Resu
 fn update_running(
     bn: &BatchNorm,
     bias: Option<&Tensor>,
-    batch: &std::sync::OnceLock<ops::BnBatch>,
+    batch: &state::ForwardState<ops::BnBatch>,
 ) -> Result<()> {
-    let Some(stats) = batch.get() else {
-        candle_core::bail!("the batch norm op kept no statistics");
-    };
+    let stats = batch.kept()?;
     let count = (stats.z.len() / stats.mean.len()) as f64;
     let m = bn.momentum();
     let dev = bn.running_mean().device();

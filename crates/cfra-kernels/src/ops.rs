@@ -8,12 +8,12 @@
 use super::conv::{self, ConvGeom};
 use super::profile;
 use super::simd::{self, Arith, Path};
+use crate::state::ForwardState;
 use candle_core::{
     bail, CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor,
 };
 use rayon::prelude::*;
 use std::mem::MaybeUninit;
-use std::sync::{Arc, OnceLock};
 
 pub(super) fn cpu_slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
     let data = s.as_slice::<f32>()?;
@@ -340,7 +340,7 @@ pub struct ConvBnTrainOp {
     pub linear: Linear,
     pub relu: bool,
     pub eps: f64,
-    pub batch: Arc<OnceLock<BnBatch>>,
+    pub batch: ForwardState<BnBatch>,
 }
 
 impl ConvBnTrainOp {
@@ -396,9 +396,7 @@ impl ConvBnTrainOp {
                 }
             }
         });
-        if self.batch.set(batch).is_err() {
-            bail!("a batch-norm op ran its forward pass twice");
-        }
+        self.batch.keep(batch)?;
         Ok((y, dims))
     }
 
@@ -415,9 +413,7 @@ impl ConvBnTrainOp {
         gs: &[f32],
         [need_x, need_w, need_affine]: [bool; 3],
     ) -> Result<BnGradients> {
-        let Some(batch) = self.batch.get() else {
-            bail!("batch norm backward before its forward pass");
-        };
+        let batch = self.batch.kept()?;
         let g = self.linear.geom(xd, wd)?;
         let [b, c, h, wdt] = self.linear.out_dims(&g);
         if gs.len() != batch.z.len() || affine.len() != 2 * c {
@@ -726,9 +722,19 @@ mod tests {
     /// without the ReLU, on a plane that is not a whole number of lanes.
     #[test]
     fn batch_norm_planes_agree_on_every_path() {
-        let mut rng = crate::rng::Rng::new(3);
         let n = 16 * 37 + 5;
-        let mut draw = || -> Vec<f32> { (0..n).map(|_| rng.uniform(-2.0, 2.0) as f32).collect() };
+        let mut state = 3u64;
+        let mut draw = || -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    // A 64-bit LCG's top 24 bits, in [-2, 2).
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (state >> 40) as f32 / (1u64 << 24) as f32 * 4.0 - 2.0
+                })
+                .collect()
+        };
         let (g, z) = (draw(), draw());
         for relu in [None, Some((0.7, -0.1))] {
             let plane = BnPlane {

@@ -34,7 +34,7 @@ mod avx2;
 mod grad;
 pub mod large;
 pub mod strided;
-use crate::model::kernels::simd::{self, Fused, Path, Separate};
+use crate::simd::{self, Fused, Path, Separate};
 use grad::{GradJob, GradScratch};
 use rayon::prelude::*;
 use std::marker::PhantomData;
