@@ -72,7 +72,7 @@ fn input_rates(scratch: &std::path::Path) -> Result<(f64, f64)> {
     }
     let dataset = Dataset::open(&dir, FormatChoice::Auto)?;
     let policy = ViewSettings {
-        protocol: crate::Protocol::GrConvNet,
+        protocol: crate::protocol::Protocol::GrConvNet,
         input_size: 300,
         augment: false,
         normalisation: crate::input::Normalisation::SharedMean,

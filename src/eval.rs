@@ -223,7 +223,7 @@ impl EvalReport {
             accuracy: summary.accuracy,
             top_k: params.top_k,
             iou_threshold: params.iou_threshold,
-            angle_threshold_deg: params.angle_threshold.to_degrees(),
+            angle_threshold_deg: params.angle_threshold_deg(),
             iou_mode: params.iou_mode,
             sweep: summary.sweep,
             without_predictions,
@@ -246,6 +246,22 @@ impl EvalReport {
             sweep: self.sweep.clone(),
         }
     }
+}
+
+/// The predictions of the images `ids` names, and how many other images of the dataset had
+/// predictions (left out); an image the dataset does not have stays in, so that `evaluate` refuses it.
+pub fn predictions_within(
+    dataset: &Dataset,
+    mut predictions: Predictions,
+    ids: &[String],
+) -> (Predictions, usize) {
+    let kept: std::collections::HashSet<&str> = ids.iter().map(String::as_str).collect();
+    let known: std::collections::HashSet<&str> =
+        dataset.samples.iter().map(|s| s.id.as_str()).collect();
+    let before = predictions.len();
+    predictions.retain(|id, _| kept.contains(id.as_str()) || !known.contains(id.as_str()));
+    let outside = before - predictions.len();
+    (predictions, outside)
 }
 
 /// Scores predictions against every sample of the dataset.

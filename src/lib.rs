@@ -68,7 +68,6 @@ pub mod train;
 pub mod visualize;
 
 pub use error::{Error, Result};
-pub use protocol::Protocol;
 
 /// The crate's version.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

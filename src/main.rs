@@ -9,7 +9,7 @@ mod cli;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
-    use clap::Parser;
+    use clap::{CommandFactory, FromArgMatches};
     cfra::prepare_own_process();
     // A closed pipe (`cfra ... | head`) ends the process quietly, as it ends other command-line tools,
     // instead of a panic in println!.
@@ -18,8 +18,9 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     // Usage errors exit with 2 (clap), other errors with 1, Ctrl-C with 130 (docs/reliability.md).
-    let args = cli::Cli::parse();
-    match cli::run(args) {
+    let matches = cli::Cli::command().get_matches();
+    let args = cli::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    match cli::run(args, &matches) {
         Ok(code) => code,
         Err(e) => {
             let interrupted = e.chain().any(|c| {

@@ -85,6 +85,12 @@ impl MetricSettings {
         self
     }
 
+    /// The angle threshold in degrees, as a person wrote it: `pi / 6` is 30, not the 30.000000000000004
+    /// that the conversion gives (rounded to nine decimals, far below any threshold's meaning).
+    pub fn angle_threshold_deg(&self) -> f64 {
+        (self.angle_threshold.to_degrees() * 1e9).round() / 1e9
+    }
+
     /// These settings with the thresholds a user gave in place of their own (the angle in degrees).
     pub fn with_thresholds(mut self, iou_threshold: Option<f64>, angle_deg: Option<f64>) -> Self {
         if let Some(deg) = angle_deg {
@@ -640,6 +646,17 @@ impl Accumulator {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn angle_thresholds_read_back_as_written() {
+        for deg in [30.0, 10.0, 45.0, 12.5, 0.1] {
+            let m = MetricSettings::reference().with_angle_deg(deg);
+            assert_eq!(m.angle_threshold_deg(), deg);
+            assert_eq!(format!("{}", m.angle_threshold_deg()), format!("{deg}"));
+        }
+        assert_eq!(MetricSettings::reference().angle_threshold_deg(), 30.0);
+    }
+
     use super::*;
     use crate::grasp::Grasp;
     use proptest::prelude::*;

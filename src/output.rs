@@ -36,6 +36,11 @@ pub fn is_empty_or_absent(dir: &Path) -> Result<bool> {
 /// Claims `dir` as `command`'s output: creates it and its marker when it is absent or empty, accepts it
 /// when the marker is there, and otherwise refuses unless `overwrite`. Returns whether the folder was
 /// already this command's output.
+///
+/// Many processes may claim one new folder at once (eight `cfra reproduce -o OUT` started together):
+/// the marker is written whole to a temporary file and hard-linked into place, so it appears complete
+/// or not at all, and a folder that holds nothing but this command's claims in flight is still
+/// claimable. Exactly one link wins; the others find the marker and take the folder as claimed.
 pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
     if dir.exists() && !dir.is_dir() {
         return Err(Error::Invalid(format!(
@@ -44,7 +49,11 @@ pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
         )));
     }
     let owned = is_owned(dir, command);
-    if !owned && !is_empty_or_absent(dir)? && !overwrite {
+    // Another process writes into the folder only after its marker is linked, so a folder that holds
+    // more than claims by the end of the scan shows the marker to a second look if it is being claimed.
+    let claimable =
+        || -> Result<bool> { Ok(holds_only_claims(dir, command)? || is_owned(dir, command)) };
+    if !owned && !overwrite && !claimable()? {
         return Err(Error::Invalid(format!(
             "{}: the folder is not empty and was not written by `cfra {command}` (no {}); \
              choose another output folder or give `overwrite` to write into it",
@@ -61,9 +70,63 @@ pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
             "command": command,
             "version": crate::VERSION,
         });
-        crate::files::write_atomic(&marker(dir, command), text.to_string().as_bytes())?;
+        let marker = marker(dir, command);
+        let tmp = claim_file(dir, command);
+        let linked = (|| {
+            let mut f = std::fs::File::create(&tmp)?;
+            std::io::Write::write_all(&mut f, text.to_string().as_bytes())?;
+            f.sync_all()?;
+            match std::fs::hard_link(&tmp, &marker) {
+                Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => Err(e),
+                _ => Ok(()),
+            }
+        })();
+        let _ = std::fs::remove_file(&tmp);
+        linked.map_err(|e| Error::io(&marker, e))?;
     }
     Ok(owned)
+}
+
+/// A temporary file of this process's own (pid and a count) that `command`'s marker is written to
+/// before it is linked into `dir`.
+fn claim_file(dir: &Path, command: &str) -> PathBuf {
+    static CLAIMS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = CLAIMS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    dir.join(format!(
+        "{}{}-{n}.tmp",
+        claim_prefix(command),
+        std::process::id()
+    ))
+}
+
+/// The start of the name of every process's claim file for `command`.
+fn claim_prefix(command: &str) -> String {
+    format!(".cfra-{command}.json.claim.")
+}
+
+/// Whether `dir` is absent or holds nothing but claims of `command`: temporary marker files of
+/// processes claiming it at this moment, and the marker one of them has just linked.
+fn holds_only_claims(dir: &Path, command: &str) -> Result<bool> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(true),
+        Err(e) => return Err(Error::io(dir, e)),
+    };
+    let prefix = claim_prefix(command);
+    let marker = marker(dir, command);
+    let marker = marker.file_name().unwrap_or_default();
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let name = entry.file_name();
+        if name == marker {
+            continue;
+        }
+        let name = name.to_string_lossy();
+        if !(name.starts_with(&prefix) && name.ends_with(".tmp")) {
+            return Ok(false);
+        }
+    }
+    Ok(true)
 }
 
 /// Removes `dir` only when it holds `command`'s marker (it is that command's output); a folder without it
@@ -197,6 +260,31 @@ mod tests {
         assert!(user.join("notes.txt").is_file());
         assert!(!claim(&user, "synth", true).unwrap());
         assert!(user.join("notes.txt").is_file());
+    }
+
+    #[test]
+    fn many_claims_of_one_new_folder_all_succeed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("new");
+        for _ in 0..20 {
+            let _ = std::fs::remove_dir_all(&dir);
+            let claims: Vec<bool> = std::thread::scope(|s| {
+                let handles: Vec<_> = (0..8)
+                    .map(|_| s.spawn(|| claim(&dir, "reproduce", false).unwrap()))
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            assert!(claims.iter().filter(|owned| !**owned).count() >= 1);
+            assert!(is_owned(&dir, "reproduce"));
+            let names: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+            assert_eq!(names.len(), 1, "only the marker stays");
+        }
+        // A claim in flight of another command still makes the folder someone else's.
+        let other = tmp.path().join("other");
+        std::fs::create_dir_all(&other).unwrap();
+        std::fs::write(other.join(".cfra-synth.json.claim.1.tmp"), "{}").unwrap();
+        assert!(claim(&other, "reproduce", false).is_err());
+        assert!(!claim(&other, "synth", false).unwrap());
     }
 
     #[test]

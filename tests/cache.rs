@@ -11,7 +11,7 @@ use cfra::input::{Normalisation, WIDTH_SCALE};
 use cfra::pipeline::cache::{self, Cache, CacheSettings};
 use cfra::pipeline::{load_example, ViewSettings};
 use cfra::progress::Quiet;
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use common::*;
 use std::path::Path;
 

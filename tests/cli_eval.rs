@@ -416,3 +416,130 @@ fn grasps_rejects_bad_npz_with_the_file_name() {
         );
     }
 }
+
+/// `--split S --fold F` scores that fold's test images only: truths resubmitted for the test images
+/// alone score 100% there (less over every image), predictions of the fold's training
+/// images are left out and counted, and `--fold` without `--split` is a usage error naming it.
+#[test]
+fn eval_predictions_scores_the_folds_test_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split_path) = synth_with_split(dir.path(), 20, &[]);
+    let split = cfra::dataset::split::Split::read(std::path::Path::new(&split_path)).unwrap();
+    let test = &split.fold(0).unwrap().test;
+    assert!(!test.is_empty() && test.len() < 20);
+    let every = truths_as_predictions(std::path::Path::new(&ds), 0.0, 0.0);
+    let only_test: String = every
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || test.iter().any(|id| l.starts_with(&format!("{id},"))))
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
+    let predictions = dir.path().join("test.csv");
+    fs::write(&predictions, only_test).unwrap();
+    let ds = std::path::Path::new(&ds);
+    let scored = eval_json(ds, &predictions, &["--split", &split_path, "--fold", "0"]);
+    assert_eq!(scored["images"].as_u64().unwrap() as usize, test.len());
+    assert_eq!(scored["accuracy"].as_f64().unwrap(), 1.0);
+    assert_eq!(scored["without_predictions"].as_u64().unwrap(), 0);
+    let unsplit = eval_json(ds, &predictions, &[]);
+    assert_eq!(unsplit["images"].as_u64().unwrap(), 20);
+    assert!(unsplit["accuracy"].as_f64().unwrap() < 1.0);
+
+    let all_predictions = dir.path().join("all.csv");
+    fs::write(&all_predictions, &every).unwrap();
+    let args = [
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--predictions",
+        all_predictions.to_str().unwrap(),
+        "--split",
+        &split_path,
+    ];
+    let out = cfra(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let note = format!("predictions of {} image(s) outside", 20 - test.len());
+    assert!(stderr(&out).contains(&note), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("accuracy 100.00%"),
+        "{}",
+        stdout(&out)
+    );
+
+    let out = cfra(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--predictions",
+        all_predictions.to_str().unwrap(),
+        "--fold",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--split"), "{}", stderr(&out));
+}
+
+/// A flag that only one mode uses is refused in the others, naming it: the network's flags without
+/// `--model` (usage errors), `--jacquard-size` on a dataset that is not Jacquard's or under protocols
+/// that score in the file's pixels.
+#[test]
+fn eval_refuses_flags_its_mode_would_ignore() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = fixture("cornell");
+    let predictions = dir.path().join("p.csv");
+    fs::write(&predictions, truths_as_predictions(&root, 0.0, 0.0)).unwrap();
+    let base = [
+        "eval",
+        "--dataset",
+        root.to_str().unwrap(),
+        "--predictions",
+        predictions.to_str().unwrap(),
+    ];
+    for extra in [
+        &["--batch", "4"][..],
+        &["--device", "cpu"],
+        &["--arch", "cfra"],
+        &["--input-size", "224"],
+        &["--input", "rgb"],
+    ] {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let out = cfra(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains(extra[0]) && err.contains("--model"), "{err}");
+    }
+    let args: Vec<&str> = base
+        .iter()
+        .chain(&["--jacquard-size", "300"])
+        .copied()
+        .collect();
+    let out = cfra(&args);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--jacquard-size applies to Jacquard"),
+        "{}",
+        stderr(&out)
+    );
+
+    let jacquard = fixture("jacquard");
+    let predictions = dir.path().join("j.csv");
+    fs::write(&predictions, truths_as_predictions(&jacquard, 0.0, 0.0)).unwrap();
+    let mut args = vec![
+        "eval",
+        "--dataset",
+        jacquard.to_str().unwrap(),
+        "--predictions",
+        predictions.to_str().unwrap(),
+        "--jacquard-size",
+        "224",
+    ];
+    assert!(cfra(&args).status.success());
+    args.extend(["--protocol", "strict"]);
+    let out = cfra(&args);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("does nothing under --protocol strict"),
+        "{}",
+        stderr(&out)
+    );
+}

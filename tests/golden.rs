@@ -11,7 +11,7 @@ use cfra::eval::{evaluate, read_predictions, EvalSettings};
 use cfra::grasp::Rect;
 use cfra::metric::{prepare_all, IouMode, MetricSettings, Raster};
 use cfra::npz::load_maps;
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use common::*;
 
 fn rect_from_rows_cols(v: &[f64]) -> Rect {
@@ -55,8 +55,8 @@ fn decoding_equals_scikit_image() {
     for name in ["a", "b", "c"] {
         let maps = load_maps(&golden(&format!("maps_{name}.npz"))).unwrap();
         for (proto, params) in [
-            ("compat", cfra::Protocol::GrConvNet.decode()),
-            ("strict", cfra::Protocol::Strict.decode()),
+            ("compat", cfra::protocol::Protocol::GrConvNet.decode()),
+            ("strict", cfra::protocol::Protocol::Strict.decode()),
         ] {
             let expected = read_csv(&golden(&format!("decode_{name}_{proto}.csv")));
             assert!(!expected.is_empty());

@@ -11,7 +11,7 @@ use cfra::dataset::{Dataset, FormatChoice};
 use cfra::input::{Input, Normalisation};
 use cfra::model::grconvnet::GrConvNet;
 use cfra::pipeline::{load_example, ViewSettings};
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use common::*;
 
 /// The shared model folder, `cornell-80`, and the network built from the imported weights.

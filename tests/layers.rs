@@ -52,14 +52,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[(
 )];
 
 /// Items of the crate root everyone may use (`crate::Result`, `crate::VERSION`, ...).
-const ROOT_ITEMS: &[&str] = &[
-    "Result",
-    "Error",
-    "Protocol",
-    "VERSION",
-    "GIT_COMMIT",
-    "build_id",
-];
+const ROOT_ITEMS: &[&str] = &["Result", "Error", "VERSION", "GIT_COMMIT", "build_id"];
 
 fn floor(module: &str) -> Option<usize> {
     FLOORS.iter().position(|f| f.contains(&module))
@@ -118,6 +111,34 @@ fn every_module_uses_only_what_stands_below_it() {
     assert!(
         wrong.is_empty(),
         "arrows that do not point down: {wrong:#?}"
+    );
+}
+
+/// The crate root stands on the lowest floor: what it re-exports (`pub use`) and what its own items use
+/// come from the basics alone, so every module may use the root without an arrow pointing up.
+#[test]
+fn the_crate_root_uses_only_the_lowest_floor() {
+    let lib = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs");
+    let text = std::fs::read_to_string(lib).unwrap();
+    let mut wrong = Vec::new();
+    for line in text.lines().filter(|l| l.starts_with("pub use ")) {
+        let module = line["pub use ".len()..]
+            .split("::")
+            .next()
+            .unwrap_or_default()
+            .trim_start_matches("crate::");
+        if floor(module) != Some(0) {
+            wrong.push(line.to_string());
+        }
+    }
+    for name in used_modules(&text) {
+        if floor(&name).is_some_and(|f| f > 0) {
+            wrong.push(format!("uses {name}"));
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "the root reaches above the lowest floor: {wrong:#?}"
     );
 }
 

@@ -12,7 +12,7 @@ use cfra::dataset::synth::{generate, Layout, SynthSettings};
 use cfra::dataset::{check, pcd, Dataset, FormatChoice};
 use cfra::eval::{evaluate, read_predictions, EvalSettings};
 use cfra::progress::Quiet;
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use common::*;
 use std::collections::BTreeMap;
 use std::path::Path;

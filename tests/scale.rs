@@ -420,3 +420,36 @@ fn a_stage_held_by_another_process_is_waited_for() {
     );
     assert!(out_dir.join(format!("stages/{id}.json")).is_file());
 }
+
+/// Eight processes started at once on one new output folder, twenty times: each claims the folder
+/// (none refuses it as another's while another cfra process is creating it) and the stage's lock lets
+/// one generate the data while the others wait and find it done.
+#[test]
+fn many_processes_started_at_once_on_a_new_folder_share_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("scale.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let started = Instant::now();
+    for round in 0..20 {
+        let out_dir = dir.path().join(format!("out-{round}"));
+        let children: Vec<_> = (0..8)
+            .map(|_| {
+                std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
+                    .args(["reproduce", "--config", config.to_str().unwrap(), "-o"])
+                    .arg(&out_dir)
+                    .args(["--stage", "data-cornell"])
+                    .stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for child in children {
+            let out = child.wait_with_output().unwrap();
+            assert!(out.status.success(), "round {round}: {}", stderr(&out));
+        }
+        assert!(out_dir.join("stages/data-cornell.json").is_file());
+        assert!(cfra::output::is_owned(&out_dir, "reproduce"));
+    }
+    eprintln!("20 rounds of 8 processes in {:.1?}", started.elapsed());
+}

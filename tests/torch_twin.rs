@@ -23,7 +23,7 @@ fn sidecar(config: &CfraSettings, variant: Variant, input: Input) -> Sidecar {
             channel_size: None,
             dropout: None,
         },
-        protocol: cfra::Protocol::GrConvNet,
+        protocol: cfra::protocol::Protocol::GrConvNet,
         split_dataset: String::new(),
         fold: 0,
         epoch: 0,

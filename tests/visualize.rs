@@ -135,4 +135,27 @@ fn visualize_draws_predictions_and_runs_and_reports_bad_sources() {
     ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("nope"), "{}", stderr(&out));
+    // Flags the chosen mode would ignore are usage errors naming them, and nothing is drawn.
+    let refused = dir.path().join("refused");
+    let base = [
+        "visualize",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--predictions",
+        csv.to_str().unwrap(),
+        "-o",
+        refused.to_str().unwrap(),
+    ];
+    for (extra, flag) in [
+        (&["--device", "cpu"][..], "--device"),
+        (&["--arch", "cfra"], "--arch"),
+        (&["--images", "pcd0100", "--count", "2"], "--count"),
+        (&["--fold", "1"], "--split"),
+    ] {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let out = cfra(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(flag), "{extra:?}: {}", stderr(&out));
+        assert!(!refused.exists(), "{extra:?} drew something");
+    }
 }

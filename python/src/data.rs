@@ -8,7 +8,7 @@ use crate::{core_error, protocol_of};
 use cfra::dataset::split::{self, SplitMode, SplitSettings};
 use cfra::dataset::{images, Dataset as CoreDataset, FormatChoice};
 use cfra::eval::{EvalSettings, Predictions};
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyKeyError, PyValueError};
 use pyo3::prelude::*;

@@ -40,7 +40,7 @@ pub(crate) fn core_error(e: cfra::Error) -> PyErr {
 }
 
 /// A protocol by name (`cfra protocols`; `compat` is `grconvnet`).
-pub(crate) fn protocol_of(name: &str) -> PyResult<cfra::Protocol> {
+pub(crate) fn protocol_of(name: &str) -> PyResult<cfra::protocol::Protocol> {
     name.parse().map_err(PyValueError::new_err)
 }
 

@@ -9,7 +9,7 @@ use crate::{core_error, protocol_of};
 use cfra::decode::{DecodeSettings, Maps, ScoredGrasp};
 use cfra::grasp::{Grasp as CoreGrasp, Rect};
 use cfra::metric::{self, ImageResult, MetricSettings, Summary};
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
@@ -386,7 +386,7 @@ impl Report {
     /// Degrees.
     #[getter]
     fn angle_threshold(&self) -> f64 {
-        self.params.angle_threshold.to_degrees()
+        self.params.angle_threshold_deg()
     }
 
     #[getter]

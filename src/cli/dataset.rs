@@ -4,7 +4,7 @@ use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
 use cfra::input::Input;
 use cfra::pipeline::cache::{self, CacheSettings};
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -52,8 +52,9 @@ enum DatasetCommand {
         /// rgb, depth or rgbd.
         #[arg(long, default_value = "rgb")]
         input: Input,
-        /// Cornell-style crops: the protocol's window (strict: the image's centre; every other protocol:
-        /// centred on the labels); a resized dataset (Jacquard) is viewed alike under all.
+        /// The protocol whose view is cached: grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd
+        /// or strict. Cornell-style crops take its window (strict: the image's centre; every other
+        /// protocol: centred on the labels); a resized dataset (Jacquard) is viewed alike under all.
         #[arg(long, default_value = "grconvnet")]
         protocol: Protocol,
         /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).

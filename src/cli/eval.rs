@@ -22,10 +22,12 @@ pub struct EvalArgs {
     model: Option<PathBuf>,
     #[command(flatten)]
     network: super::network::NetworkArgs,
-    /// Split file (with --model: its fold's test set is scored; without, every sample).
+    /// Split file: its fold's test images are scored (without a split, every sample); predictions of
+    /// the fold's other images are left out and counted.
     #[arg(long)]
     split: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
+    /// The split's fold whose test images are scored.
+    #[arg(long, default_value_t = 0, requires = "split")]
     fold: usize,
     /// Images per forward pass (with --model).
     #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
@@ -53,10 +55,11 @@ pub struct EvalArgs {
     /// 10).
     #[arg(long)]
     angle_threshold: Option<f64>,
-    /// Under compat, Jacquard is scored in the frame of a network of this input size (truths and
-    /// predictions scaled by N / 1024), as the reference scores it; strict scores in the file's pixels.
-    #[arg(long, value_name = "N", default_value_t = cfra::eval::JACQUARD_COMPAT_SIZE)]
-    jacquard_size: usize,
+    /// Jacquard-layout datasets only: grconvnet, grconvnet-0.2 and ggcnn score Jacquard in the frame
+    /// of a network of this input size (truths and predictions scaled by N / 1024), as those pipelines
+    /// do; exact, rgd and strict score in the file's pixels [default: 300].
+    #[arg(long, value_name = "N")]
+    jacquard_size: Option<usize>,
     /// Print the report as one JSON object.
     #[arg(long)]
     json: bool,
@@ -65,7 +68,16 @@ pub struct EvalArgs {
     per_image: Option<PathBuf>,
 }
 
-pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+/// The flags that only `--model` uses (clap's ids).
+const NETWORK_FLAGS: [&str; 5] = ["batch", "device", "arch", "input", "input_size"];
+
+pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    if args.model.is_none() {
+        let why = "only applies with --model (no network runs when --predictions are scored)";
+        if let Some(code) = super::flags::refuse_given(matches, &NETWORK_FLAGS, why) {
+            return Ok(code);
+        }
+    }
     if let Some(out) = &args.per_image {
         let inputs = [
             ("--dataset", Some(&args.dataset)),
@@ -81,9 +93,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     }
     let dataset = Dataset::open(&args.dataset, args.format)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
-    if args.jacquard_size == 0 {
-        anyhow::bail!("--jacquard-size must be at least 1");
-    }
+    let jacquard_size = jacquard_size(&args, &dataset)?;
     let configs: Vec<EvalSettings> = args
         .protocol
         .protocols()
@@ -94,7 +104,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 .metric
                 .with_thresholds(args.iou_threshold, args.angle_threshold);
             config.metric.top_k = args.top_k.max(1);
-            config.jacquard_size = args.jacquard_size;
+            config.jacquard_size = jacquard_size;
             config
         })
         .collect();
@@ -103,8 +113,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             "--cache holds one protocol's views: give --protocol one protocol with it, or leave --cache out for all"
         );
     }
+    let ids = scored_ids(&args, &dataset)?;
     let scored = if let Some(model) = &args.model {
-        run_model(&args, model, &dataset, &configs)?
+        run_model(&args, model, &dataset, &ids, &configs)?
     } else {
         let predictions_path = args
             .predictions
@@ -112,13 +123,50 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             .expect("clap requires --predictions without --model");
         let predictions = eval::read_predictions(predictions_path)
             .with_context(|| "cannot read the predictions".to_string())?;
-        eval::evaluate_all(&dataset, &predictions, &configs)?
+        let (predictions, outside) = eval::predictions_within(&dataset, predictions, &ids);
+        if outside > 0 && !args.json {
+            eprintln!(
+                "note: predictions of {outside} image(s) outside fold {}'s test set were not scored",
+                args.fold
+            );
+        }
+        eval::evaluate_all(&dataset.subset(&ids)?, &predictions, &configs)?
     };
     if args.protocol == ProtocolChoice::All {
         return finish_all(&args, &dataset, scored);
     }
     let (report, results) = scored.into_iter().next().expect("one protocol");
     finish(&args, &dataset, &report, &results)
+}
+
+/// The frame size `--jacquard-size` gives, refused where nothing would use it: a dataset that is not
+/// in a resized layout, or protocols that all score in the file's pixels.
+fn jacquard_size(args: &EvalArgs, dataset: &Dataset) -> anyhow::Result<usize> {
+    let Some(size) = args.jacquard_size else {
+        return Ok(cfra::eval::JACQUARD_COMPAT_SIZE);
+    };
+    if size == 0 {
+        anyhow::bail!("--jacquard-size must be at least 1");
+    }
+    if dataset.format.resized_from().is_none() {
+        anyhow::bail!(
+            "--jacquard-size applies to Jacquard-layout datasets only; {} is {}",
+            args.dataset.display(),
+            dataset.format.name()
+        );
+    }
+    if !args
+        .protocol
+        .protocols()
+        .iter()
+        .any(|p| p.scores_in_network_frame())
+    {
+        anyhow::bail!(
+            "--jacquard-size does nothing under --protocol {}, which scores in the file's pixels",
+            args.protocol.protocols()[0].name()
+        );
+    }
+    Ok(size)
 }
 
 /// `--protocol all`: the per-image CSV (a row an image and protocol), then the comparison as JSON or as
@@ -265,30 +313,34 @@ fn finish(
     Ok(ExitCode::SUCCESS)
 }
 
-/// `eval --model`: run the network on the split's test set (every sample without a split) and score it
-/// under each of `configs`.
-fn run_model(
-    args: &EvalArgs,
-    model: &std::path::Path,
-    dataset: &Dataset,
-    configs: &[EvalSettings],
-) -> anyhow::Result<Vec<(eval::EvalReport, Vec<eval::ImageResult>)>> {
-    let device = args.device.open()?;
-    let ids: Vec<String> = match &args.split {
+/// The ids of the images to score: the split's fold's test set, every sample without a split.
+fn scored_ids(args: &EvalArgs, dataset: &Dataset) -> anyhow::Result<Vec<String>> {
+    Ok(match &args.split {
         Some(split_path) => {
             let split = cfra::dataset::split::Split::read(split_path)?;
             split.check_dataset(dataset)?;
             split.fold(args.fold)?.test.clone()
         }
         None => dataset.samples.iter().map(|s| s.id.clone()).collect(),
-    };
+    })
+}
+
+/// `eval --model`: run the network on the images `ids` names and score it under each of `configs`.
+fn run_model(
+    args: &EvalArgs,
+    model: &std::path::Path,
+    dataset: &Dataset,
+    ids: &[String],
+    configs: &[EvalSettings],
+) -> anyhow::Result<Vec<(eval::EvalReport, Vec<eval::ImageResult>)>> {
+    let device = args.device.open()?;
     let cfra::loader::Loaded { net, info, .. } =
         super::network::load(model, &args.network, &device)?;
     let predictor = cfra::predictor::Predictor::new(net.as_ref(), &device);
     let cache = match &args.cache {
         Some(path) => {
             let cache = cfra::pipeline::cache::Cache::open(path)?;
-            let samples = cfra::predictor::pick(dataset, &ids)?;
+            let samples = cfra::predictor::pick(dataset, ids)?;
             let policy = predictor.view_settings(configs[0].protocol);
             cache.check(dataset, &samples, net.input(), &policy)?;
             Some(cache)
@@ -300,9 +352,9 @@ fn run_model(
         .map_or(cfra::pipeline::Source::Files, cfra::pipeline::Source::Cache);
     let predictor = predictor.with_source(source);
     let mut scored = if configs.len() == 1 {
-        vec![predictor.evaluate(dataset, &ids, &configs[0], args.batch)?]
+        vec![predictor.evaluate(dataset, ids, &configs[0], args.batch)?]
     } else {
-        predictor.evaluate_protocols(dataset, &ids, configs, args.batch)?
+        predictor.evaluate_protocols(dataset, ids, configs, args.batch)?
     };
     for (report, _) in &mut scored {
         report.model = Some(info.clone());

@@ -33,6 +33,35 @@ impl DeviceArgs {
     }
 }
 
+/// The flags among `ids` (clap's ids: the field names) that the command line gave, as the user wrote
+/// them (`input_size` -> `--input-size`); defaults do not count.
+pub fn given(matches: &clap::ArgMatches, ids: &[&str]) -> Vec<String> {
+    ids.iter()
+        .filter(|id| {
+            matches!(
+                matches.value_source(id),
+                Some(clap::parser::ValueSource::CommandLine)
+            )
+        })
+        .map(|id| format!("--{}", id.replace('_', "-")))
+        .collect()
+}
+
+/// A usage error for a flag that the mode the command runs in would ignore: printed as clap prints
+/// its own, exit code 2 (docs/reliability.md), so no flag is silently dropped.
+pub fn refuse_given(
+    matches: &clap::ArgMatches,
+    ids: &[&str],
+    why: &str,
+) -> Option<std::process::ExitCode> {
+    let given = given(matches, ids);
+    if given.is_empty() {
+        return None;
+    }
+    eprintln!("error: {} {why}", given.join(", "));
+    Some(std::process::ExitCode::from(2))
+}
+
 /// `--arch NAME` into the architecture it names; `--help` lists the names.
 pub fn arch() -> impl TypedValueParser<Value = Arch> {
     PossibleValuesParser::new(Arch::ALL.map(Arch::name))

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use cfra::decode;
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -14,8 +14,9 @@ pub struct GraspsArgs {
     /// How many grasps at most.
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
-    /// The protocol whose decoding is used (`cfra protocols`; strict blurs cos and sin, the others the
-    /// angle map, and grconvnet-0.2 finds peaks at min_distance 10, threshold 0.02).
+    /// The protocol whose decoding is used: grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd
+    /// or strict (`cfra protocols`; strict blurs cos and sin, the others the angle map, and grconvnet-0.2
+    /// finds peaks at min_distance 10, threshold 0.02).
     #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
     /// Print a JSON array of {x, y, angle, width, height, quality}.

@@ -70,7 +70,12 @@ pub enum Command {
     Reproduce(reproduce::ReproduceArgs),
 }
 
-pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+/// Runs the command; `matches` is what clap parsed, for the commands that ask which flags were given
+/// (`flags::given`).
+pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    let sub = matches
+        .subcommand()
+        .map_or(matches, |(_, sub_matches)| sub_matches);
     // Commands that train stop at a safe point on Ctrl-C; every other command keeps its default action
     // (its writes are atomic, so a plain interrupt loses nothing).
     if matches!(
@@ -80,7 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cfra::interrupt::install();
     }
     match cli.command {
-        Command::Eval(args) => eval::run(args),
+        Command::Eval(args) => eval::run(args, sub),
         Command::Grasps(args) => grasps::run(args),
         Command::Protocols(args) => protocols::run(args),
         Command::Import(args) => import::run(args),
@@ -91,7 +96,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bench(args) => bench::run(args),
         Command::Train(args) => train::run(args),
         Command::Predict(args) => predict::run(args),
-        Command::Visualize(args) => visualize::run(args),
+        Command::Visualize(args) => visualize::run(args, sub),
         Command::Ablate(args) => reproduce::ablate(args),
         Command::Reproduce(args) => reproduce::run(args),
     }

@@ -2,7 +2,7 @@
 
 use cfra::pipeline::{FramingChoice, ImageFiles};
 use cfra::predictor::Predictor;
-use cfra::Protocol;
+use cfra::protocol::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -21,7 +21,8 @@ pub struct PredictArgs {
     depth: Option<PathBuf>,
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
-    /// Decoding: compat (blur the angle) or strict (blur cos and sin).
+    /// The protocol whose view and decoding are used: grconvnet (alias compat), grconvnet-0.2, ggcnn,
+    /// exact, rgd or strict (`cfra protocols`; strict blurs cos and sin, the others the angle map).
     #[arg(long, default_value = "strict")]
     protocol: Protocol,
     #[arg(long)]

@@ -3,8 +3,8 @@
 use cfra::model::{Arch, FrLayout, Variant};
 
 use cfra::input::Input;
+use cfra::protocol::Protocol;
 use cfra::train::{self, RunSettings, TrainSettings};
-use cfra::Protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -92,8 +92,9 @@ pub struct TrainArgs {
     /// full, no-cf, no-fr or no-ra.
     #[arg(long, default_value = "full")]
     variant: Variant,
-    /// The protocol (`cfra protocols`): its view, width target and epoch selection; strict selects on
-    /// the split's val set, the others on the test set as the reference does (alias compat = grconvnet).
+    /// The protocol: grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd or strict (`cfra
+    /// protocols`): its view, width target and epoch selection; strict selects on the split's val set,
+    /// the others on the test set as the reference does.
     #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
     #[command(flatten)]

@@ -2,8 +2,8 @@
 
 use anyhow::{bail, Context};
 use cfra::dataset::{Dataset, FormatChoice, Sample};
+use cfra::protocol::Protocol;
 use cfra::visualize::{self, sources, ImageView};
-use cfra::Protocol;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -34,7 +34,8 @@ pub struct VisualizeArgs {
     /// Take the images from this split's test set.
     #[arg(long)]
     split: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
+    /// The split's fold whose test images are drawn.
+    #[arg(long, default_value_t = 0, requires = "split")]
     fold: usize,
     /// How many images (from the split's test set, or the dataset's first).
     #[arg(long, default_value_t = 8, value_parser = super::bounded(cfra::limits::MAX_PANELS))]
@@ -42,7 +43,8 @@ pub struct VisualizeArgs {
     /// Predicted rectangles drawn (and scored) per image.
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
-    /// The protocol (`cfra protocols`): the view, the decoding and the metric.
+    /// The protocol: grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd or strict (`cfra
+    /// protocols`): the view, the decoding and the metric.
     #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
     #[arg(long, default_value = "auto")]
@@ -117,7 +119,39 @@ fn write_views(dir: &Path, views: &[ImageView], written: &mut Vec<PathBuf>) -> a
     Ok(())
 }
 
-pub fn run(args: VisualizeArgs) -> anyhow::Result<ExitCode> {
+/// A usage error for each flag the chosen mode would ignore: the network's flags without `--model`,
+/// the picking and drawing flags without `--dataset` (a run's curves alone), `--split` and `--count`
+/// beside `--images` (which names the images itself).
+fn ignored_flags(args: &VisualizeArgs, matches: &clap::ArgMatches) -> Option<ExitCode> {
+    let mut checks: Vec<(&[&str], &str)> = Vec::new();
+    if args.model.is_empty() {
+        checks.push((
+            &["device", "arch", "input", "input_size"],
+            "only applies with --model",
+        ));
+    }
+    if args.dataset.is_none() {
+        let drawing: &[&str] = &["images", "split", "count", "top_k", "protocol", "format"];
+        checks.push((
+            drawing,
+            "only applies with --dataset (--run alone draws curves)",
+        ));
+    }
+    if !args.images.is_empty() {
+        checks.push((
+            &["split", "count"],
+            "does nothing with --images, which names the images",
+        ));
+    }
+    checks
+        .into_iter()
+        .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+}
+
+pub fn run(args: VisualizeArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    if let Some(code) = ignored_flags(&args, matches) {
+        return Ok(code);
+    }
     let mut written = Vec::new();
     cfra::output::claim(&args.out.output, "visualize", args.out.overwrite)?;
     if let Some(run) = &args.run {

@@ -278,6 +278,31 @@ impl Dataset {
         self.samples.iter().find(|s| s.id == id)
     }
 
+    /// The same dataset restricted to the samples `ids` names, in the dataset's order (a split's fold,
+    /// say); an id the dataset does not have is an error naming it. Reading problems and skip counts
+    /// stay the whole dataset's.
+    pub fn subset(&self, ids: &[String]) -> Result<Dataset> {
+        let wanted: std::collections::HashSet<&str> = ids.iter().map(String::as_str).collect();
+        if let Some(missing) = ids.iter().find(|id| self.sample(id).is_none()) {
+            return Err(Error::Invalid(format!(
+                "{}: no sample {missing:?}",
+                self.root.display()
+            )));
+        }
+        Ok(Dataset {
+            root: self.root.clone(),
+            format: self.format,
+            samples: self
+                .samples
+                .iter()
+                .filter(|s| wanted.contains(s.id.as_str()))
+                .cloned()
+                .collect(),
+            skipped: self.skipped,
+            problems: self.problems.clone(),
+        })
+    }
+
     /// Number of positive and negative rectangles.
     pub fn rect_counts(&self) -> (usize, usize) {
         self.samples.iter().fold((0, 0), |(p, n), s| {

@@ -26,7 +26,7 @@ pub struct Sidecar {
     /// The network (`arch`, `config`, `variant`, `input`, `channel_size`, `dropout` at the top level).
     #[serde(flatten)]
     pub network: NetworkSettings,
-    pub protocol: crate::Protocol,
+    pub protocol: crate::protocol::Protocol,
     /// Fingerprint of the split's dataset.
     pub split_dataset: String,
     pub fold: usize,
@@ -319,7 +319,7 @@ mod tests {
                 channel_size: None,
                 dropout: None,
             },
-            protocol: crate::Protocol::GrConvNet,
+            protocol: crate::protocol::Protocol::GrConvNet,
             split_dataset: String::new(),
             fold: 0,
             epoch,

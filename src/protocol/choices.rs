@@ -213,7 +213,7 @@ impl Protocol {
             },
             iou: m.iou_mode,
             iou_threshold: m.iou_threshold,
-            angle_threshold_deg: m.angle_threshold.to_degrees(),
+            angle_threshold_deg: m.angle_threshold_deg(),
             angle_test: if m.angle_inclusive {
                 "difference modulo 180 degrees at most the threshold"
             } else {

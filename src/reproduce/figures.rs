@@ -6,8 +6,9 @@ use super::stages::load_checkpoint;
 use crate::dataset::split::Split;
 use crate::dataset::Dataset;
 use crate::model::Arch;
+use crate::protocol::Protocol;
 use crate::visualize::{self, ImageView};
-use crate::{train, Protocol, Result};
+use crate::{train, Result};
 use candle_core::Device;
 use std::path::{Path, PathBuf};
 

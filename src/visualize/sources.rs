@@ -11,7 +11,7 @@ use crate::metric::{score_image, MetricSettings};
 use crate::model::GraspNet;
 use crate::pipeline::{display_view, View};
 use crate::predictor::Predictor;
-use crate::Protocol;
+use crate::protocol::Protocol;
 use crate::Result;
 use candle_core::Device;
 use std::collections::BTreeMap;
