@@ -179,18 +179,35 @@ fn bench_names_the_cpu_and_the_kernel_path_it_took() {
 fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
     let deps = std::env::current_exe().unwrap();
     let deps = deps.parent().unwrap();
-    // The newest `kernels-<hash>` executable cargo left beside this test binary.
-    let kernels = std::fs::read_dir(deps)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            name.starts_with("kernels-") && !name.contains('.')
+    // The newest `kernels-<hash>` executables cargo left beside this test binary that list `test`: the
+    // kernels' own (crates/cfra-kernels, whose tests `.ci/run` runs first) and the networks' (this
+    // crate's tests/kernels.rs).
+    let newest_listing = |test: &str| {
+        let mut found: Vec<_> = std::fs::read_dir(deps)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                name.starts_with("kernels-") && !name.contains('.')
+            })
+            .collect();
+        found.sort_by_key(|e| std::cmp::Reverse(e.metadata().and_then(|m| m.modified()).ok()));
+        found.into_iter().map(|e| e.path()).find(|p| {
+            Command::new(p)
+                .arg("--list")
+                .output()
+                .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains(test))
         })
-        .max_by_key(|e| e.metadata().and_then(|m| m.modified()).ok())
-        .map(|e| e.path());
-    let Some(kernels) = kernels else {
-        assert!(!in_ci(), "no kernels test binary beside {}", deps.display());
+    };
+    let (Some(kernels), Some(networks)) = (
+        newest_listing("fused_element_wise_ops"),
+        newest_listing("gg_cnn_and_gg_cnn2"),
+    ) else {
+        assert!(
+            !in_ci(),
+            "no kernels test binaries beside {}",
+            deps.display()
+        );
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -200,7 +217,11 @@ fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
             .env("OUT", dir.path())
             .env("CHECK_BIN", env!("CARGO_BIN_EXE_cfra"))
             .env("CHECK_KERNELS", kernels)
-            .env("CHECK_KERNEL_FILTER", "fused_element_wise_ops")
+            .env("CHECK_NETWORKS", &networks)
+            .env(
+                "CHECK_KERNEL_FILTER",
+                "fused_element_wise_ops gg_cnn_and_gg_cnn2",
+            )
             .env("CHECK_PRESET", "tiny")
             .env("CHECK_RUNS", "1")
             .env("CHECK_ROUNDS", "1")
@@ -218,11 +239,16 @@ fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
         report.contains(&format!("cfra's kernel path: {path};")),
         "{report}"
     );
-    assert!(
-        report.contains("| portable | passed | ok. 1 passed;"),
-        "{report}"
-    );
-    assert!(report.contains(&format!("| {path} | passed |")), "{report}");
+    for suite in ["kernels", "networks"] {
+        assert!(
+            report.contains(&format!("| portable | {suite} | passed | ok. 1 passed;")),
+            "{report}"
+        );
+        assert!(
+            report.contains(&format!("| {path} | {suite} | passed |")),
+            "{report}"
+        );
+    }
     let torch = python_has("torch, numpy");
     let avx512 = ["avx512f", "avx512vl"].iter().all(|f| {
         machine["features"]
@@ -230,7 +256,11 @@ fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
             .unwrap()
             .contains(&(*f).into())
     });
-    assert_eq!(report.contains("| avx512 | passed |"), avx512, "{report}");
+    assert_eq!(
+        report.contains("| avx512 | kernels | passed |"),
+        avx512,
+        "{report}"
+    );
     if torch {
         assert!(report.contains("| full | forward_b1_ms |"), "{report}");
         assert!(
@@ -246,7 +276,10 @@ fn the_cpu_check_reports_the_machine_the_kernels_and_the_sitting() {
     let o = check(Path::new("/bin/false"));
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let report = std::fs::read_to_string(dir.path().join("cpu-check/report.md")).unwrap();
-    assert!(report.contains("| portable | FAILED |"), "{report}");
+    assert!(
+        report.contains("| portable | kernels | FAILED |"),
+        "{report}"
+    );
     if torch {
         assert!(stderr(&o).contains("0 runs made"), "{}", stderr(&o));
     }
