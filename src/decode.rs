@@ -124,6 +124,7 @@ pub fn gaussian_blur(img: &[f64], height: usize, width: usize, sigma: f64) -> Ve
 per_path!(fn gaussian_blur_on(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> => gaussian_blur_with);
 
 /// The blur's body; `A` marks the path it is compiled for and is otherwise unused.
+#[allow(clippy::extra_unused_type_parameters)]
 #[inline(always)]
 fn gaussian_blur_with<A: Arith>(img: &[f64], height: usize, width: usize, sigma: f64) -> Vec<f64> {
     let k = gaussian_kernel(sigma);
@@ -213,6 +214,7 @@ pub fn max_filter(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64
 per_path!(fn max_filter_on(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> => max_filter_with);
 
 /// The maximum filter's body; `A` marks the path it is compiled for and is otherwise unused.
+#[allow(clippy::extra_unused_type_parameters)]
 #[inline(always)]
 fn max_filter_with<A: Arith>(img: &[f64], height: usize, width: usize, r: usize) -> Vec<f64> {
     let w = 2 * r + 1;

@@ -33,9 +33,13 @@
 //!   a training's folder; *published weights*: a baseline's authors' file, loaded without a sidecar.
 //! - *view*: the square window of a picture the network sees; *maps*: its four outputs (q, cos, sin,
 //!   width); *truths*: the annotated positive rectangles as a protocol scores them.
-//! - *stage*: one training of a reproduction with its two evaluations (`reproduce::Stage`).
+//! - *stage*: the unit of work of a reproduction (`reproduce::Stage`: data, a split, a training, an
+//!   evaluation, figures, the report), with an id, a kind and the stages it waits for; a *run* is what a
+//!   training stage makes (`reproduce::Run`: one network trained on one fold, in its run folder).
 
 #![deny(clippy::print_stdout, clippy::print_stderr)]
+// The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
+#![warn(clippy::too_many_lines)]
 
 pub mod allocator;
 pub mod bench;

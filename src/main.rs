@@ -1,5 +1,8 @@
 //! The `cfra` binary: parses the command line and hands each subcommand to the library.
 
+// The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
+#![warn(clippy::too_many_lines)]
+
 use std::process::ExitCode;
 
 mod cli;

@@ -186,3 +186,86 @@ fn used_modules(code: &str) -> Vec<String> {
     out.dedup();
     out
 }
+
+/// No two files of one folder import each other, however indirectly: within each module folder of
+/// `src/` (siblings named `super::<file>`) and in `python/src` (siblings named `crate::<file>`), the
+/// files' uses form no circle.
+#[test]
+fn no_import_circles_among_sibling_files() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut folders: Vec<(std::path::PathBuf, &str)> = vec![(root.join("python/src"), "crate::")];
+    for entry in walkdir::WalkDir::new(root.join("src")).min_depth(1) {
+        let entry = entry.unwrap();
+        if entry.file_type().is_dir() {
+            folders.push((entry.path().to_path_buf(), "super::"));
+        }
+    }
+    let mut circles = Vec::new();
+    for (folder, prefix) in &folders {
+        let mut uses: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        let files: Vec<String> = std::fs::read_dir(folder)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                name.strip_suffix(".rs").map(String::from)
+            })
+            .filter(|n| n != "mod" && n != "lib")
+            .collect();
+        for file in &files {
+            let text = std::fs::read_to_string(folder.join(format!("{file}.rs"))).unwrap();
+            let code = text.split("#[cfg(test)]").next().unwrap();
+            let named: Vec<String> = files
+                .iter()
+                .filter(|other| *other != file)
+                .filter(|other| {
+                    code.contains(&format!("{prefix}{other}::"))
+                        || code.contains(&format!("{prefix}{{{other}"))
+                        || code.contains(&format!("{prefix}{other};"))
+                })
+                .cloned()
+                .collect();
+            uses.insert(file.clone(), named);
+        }
+        // A circle is a file that reaches itself.
+        for start in &files {
+            let mut seen = std::collections::BTreeSet::new();
+            let mut stack = uses[start].clone();
+            while let Some(f) = stack.pop() {
+                if &f == start {
+                    circles.push(format!("{}: {start}", folder.display()));
+                    break;
+                }
+                if seen.insert(f.clone()) {
+                    stack.extend(uses[&f].iter().cloned());
+                }
+            }
+        }
+    }
+    assert!(
+        circles.is_empty(),
+        "files that import themselves through others: {circles:#?}"
+    );
+}
+
+/// No library or Python-module file is over 800 lines before its tests (clippy.toml keeps the
+/// functions' limits: 100 lines, 7 arguments).
+#[test]
+fn no_file_is_over_800_lines() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut long = Vec::new();
+    for folder in ["src", "python/src"] {
+        for entry in walkdir::WalkDir::new(root.join(folder)) {
+            let entry = entry.unwrap();
+            if entry.path().extension().is_none_or(|e| e != "rs") {
+                continue;
+            }
+            let text = std::fs::read_to_string(entry.path()).unwrap();
+            let lines = text.split("#[cfg(test)]").next().unwrap().lines().count();
+            if lines > 800 {
+                long.push(format!("{}: {lines}", entry.path().display()));
+            }
+        }
+    }
+    assert!(long.is_empty(), "files over 800 lines: {long:#?}");
+}

@@ -9,7 +9,7 @@
 //! limits as the CSV readers (docs/reliability.md), so a stray 1e30 is an error naming the argument
 //! and row, not an unbounded fill.
 
-use crate::scoring::{Grasp, Grasps};
+use crate::grasps::{Grasp, Grasps};
 use cfra::eval::Prediction;
 use cfra::grasp::{Grasp as CoreGrasp, Rect};
 use numpy::ndarray::{ArrayView2, ArrayViewD, Axis, Ix2};
@@ -271,16 +271,4 @@ pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Re
         .enumerate()
         .map(|(i, item)| Ok(shapes(&item?, &format!("{name}[{i}]"))?.into_rects()))
         .collect()
-}
-
-/// Corners of rectangles as an `(N, 4, 2)` float64 array.
-pub fn corners_array<'py>(
-    py: Python<'py>,
-    rects: &[Rect],
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let values: Vec<f64> = rects
-        .iter()
-        .flat_map(|r| r.corners.iter().flatten().copied())
-        .collect();
-    numpy::PyArray1::from_vec(py, values).reshape(vec![rects.len(), 4, 2])
 }

@@ -2,7 +2,8 @@
 //! as `cfra dataset check` reads them, the problems counted); a `Sample` opens its pictures when asked.
 //! Truths are the protocol's (Cornell corners rounded where it rounds them), in the file's pixels.
 
-use crate::arrays::{corners_array, shapes, Shapes};
+use crate::arrays::{shapes, Shapes};
+use crate::grasps::corners_array;
 use crate::scoring::Report;
 use crate::{core_error, protocol_of};
 use cfra::dataset::split::{self, SplitMode, SplitSettings};

@@ -12,8 +12,12 @@
 //! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`,
 //! `read_torch`).
 
+// The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
+#![warn(clippy::too_many_lines)]
+
 mod arrays;
 mod data;
+mod grasps;
 mod network;
 mod scoring;
 
@@ -74,8 +78,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CfraError", m.py().get_type::<CfraError>())?;
     m.add("__version__", cfra::VERSION)?;
     m.add("build", cfra::build_id())?;
-    m.add_class::<scoring::Grasp>()?;
-    m.add_class::<scoring::Grasps>()?;
+    m.add_class::<grasps::Grasp>()?;
+    m.add_class::<grasps::Grasps>()?;
     m.add_class::<scoring::Report>()?;
     m.add_class::<scoring::Evaluator>()?;
     m.add_class::<data::Dataset>()?;

@@ -5,7 +5,8 @@
 
 use crate::arrays::FloatArray;
 use crate::data::Dataset;
-use crate::scoring::{Grasps, Report};
+use crate::grasps::Grasps;
+use crate::scoring::Report;
 use crate::{core_error, protocol_of};
 use candle_core::{Device, Tensor};
 use cfra::dataset::images::{Gray, Rgb};

@@ -101,58 +101,68 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         }
         super::print_json(&top)?;
     } else {
-        for m in &models {
-            println!(
-                "{:>5} {:<6} {}x{}: {} parameters, {:.3} GMAC forward",
-                m.preset,
-                m.variant,
-                m.input_size,
-                m.input_size,
-                m.parameters,
-                m.forward_macs as f64 / 1e9
-            );
-        }
-        let machine = bench::machine();
-        println!(
-            "cpu                           {}",
-            machine.cpu.as_deref().unwrap_or("unknown")
-        );
-        println!(
-            "cpu_features                  {}",
-            machine.features.join(" ")
-        );
-        println!("kernel_path                   {}", machine.kernel_path);
-        println!("threads                       {}", data.threads);
-        if let Some(g) = gemm_gflops {
-            println!("gemm_gflops (1024^3 sgemm)    {g:.0}");
-        }
-        println!("decode_score_ms               {:.3}", data.decode_score_ms);
-        println!("pcd_depth_ms                  {:.1}", data.pcd_depth_ms);
-        println!("pcd_parse_ms                  {:.1}", data.pcd_parse_ms);
-        println!(
-            "annotation_scan_1000_ms       {:.1}",
-            data.annotation_scan_1000_ms
-        );
-        println!(
-            "visualize_grid_ms             {:.1}",
-            data.visualize_grid_ms
-        );
-        println!(
-            "input images/s (jacquard rgbd 300)  files {:.1}, cache {:.1}",
-            data.input_from_files_per_s, data.input_from_cache_per_s
-        );
-        for s in &speed {
-            println!(
-                "{} {} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
-                s.arch, s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
-                s.forward_b8_ms_per_image, s.train_step_b8_s
-            );
-            if let (Some(b), Some(f), Some(t)) =
-                (s.batch, s.forward_batch_ms_per_image, s.train_step_batch_s)
-            {
-                println!("  batch {b}: forward_ms_per_image {f:.2}, train_step_s {t:.3}");
-            }
-        }
+        print_text(&models, &data, &speed, gemm_gflops);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The figures as text lines: the networks' sizes, the machine, the data path, each network's speed.
+fn print_text(
+    models: &[bench::ModelSize],
+    data: &bench::DataBench,
+    speed: &[bench::ModelSpeed],
+    gemm_gflops: Option<f64>,
+) {
+    for m in models {
+        println!(
+            "{:>5} {:<6} {}x{}: {} parameters, {:.3} GMAC forward",
+            m.preset,
+            m.variant,
+            m.input_size,
+            m.input_size,
+            m.parameters,
+            m.forward_macs as f64 / 1e9
+        );
+    }
+    let machine = bench::machine();
+    println!(
+        "cpu                           {}",
+        machine.cpu.as_deref().unwrap_or("unknown")
+    );
+    println!(
+        "cpu_features                  {}",
+        machine.features.join(" ")
+    );
+    println!("kernel_path                   {}", machine.kernel_path);
+    println!("threads                       {}", data.threads);
+    if let Some(g) = gemm_gflops {
+        println!("gemm_gflops (1024^3 sgemm)    {g:.0}");
+    }
+    println!("decode_score_ms               {:.3}", data.decode_score_ms);
+    println!("pcd_depth_ms                  {:.1}", data.pcd_depth_ms);
+    println!("pcd_parse_ms                  {:.1}", data.pcd_parse_ms);
+    println!(
+        "annotation_scan_1000_ms       {:.1}",
+        data.annotation_scan_1000_ms
+    );
+    println!(
+        "visualize_grid_ms             {:.1}",
+        data.visualize_grid_ms
+    );
+    println!(
+        "input images/s (jacquard rgbd 300)  files {:.1}, cache {:.1}",
+        data.input_from_files_per_s, data.input_from_cache_per_s
+    );
+    for s in speed {
+        println!(
+            "{} {} {} {}x{} on {}: forward_b1_ms {:.1}, forward_b8_ms_per_image {:.1}, train_step_b8_s {:.2}",
+            s.arch, s.preset, s.variant, s.input_size, s.input_size, s.device, s.forward_b1_ms,
+            s.forward_b8_ms_per_image, s.train_step_b8_s
+        );
+        if let (Some(b), Some(f), Some(t)) =
+            (s.batch, s.forward_batch_ms_per_image, s.train_step_batch_s)
+        {
+            println!("  batch {b}: forward_ms_per_image {f:.2}, train_step_s {t:.3}");
+        }
+    }
 }

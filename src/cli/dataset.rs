@@ -5,7 +5,7 @@ use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
 use cfra::input::Input;
 use cfra::pipeline::cache::{self, CacheSettings};
 use cfra::protocol::Protocol;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
@@ -79,35 +79,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             format,
             json,
             strict,
-        } => {
-            let dataset = Dataset::open(&dir, format)
-                .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
-            let report = check::check(&dataset, &super::progress::Bars::default());
-            if json {
-                super::print_json(&report)?;
-            } else {
-                for p in &report.problems {
-                    println!("problem: {p}");
-                }
-                println!(
-                    "{}: {} dataset, {} samples, {} positive and {} negative rectangles, {} skipped, {} images read, {} problem(s){}",
-                    report.root,
-                    report.format,
-                    report.samples,
-                    report.positive,
-                    report.negative,
-                    report.skipped,
-                    report.images_read,
-                    report.problems.len(),
-                    report.objects.map(|n| format!(", {n} objects")).unwrap_or_default()
-                );
-            }
-            Ok(if strict && !report.problems.is_empty() {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            })
-        }
+        } => check_dataset(&dir, format, json, strict),
         DatasetCommand::Depth { dir, jobs, force } => {
             let dataset = Dataset::open(&dir, FormatChoice::Given(Format::Cornell))
                 .with_context(|| format!("{} is not a Cornell dataset", dir.display()))?;
@@ -176,4 +148,41 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `cfra dataset check`: every file read, the counts and problems printed (as JSON with `json`); with
+/// `strict` any problem makes the exit code 1.
+fn check_dataset(
+    dir: &Path,
+    format: FormatChoice,
+    json: bool,
+    strict: bool,
+) -> anyhow::Result<ExitCode> {
+    let dataset = Dataset::open(dir, format)
+        .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
+    let report = check::check(&dataset, &super::progress::Bars::default());
+    if json {
+        super::print_json(&report)?;
+    } else {
+        for p in &report.problems {
+            println!("problem: {p}");
+        }
+        println!(
+            "{}: {} dataset, {} samples, {} positive and {} negative rectangles, {} skipped, {} images read, {} problem(s){}",
+            report.root,
+            report.format,
+            report.samples,
+            report.positive,
+            report.negative,
+            report.skipped,
+            report.images_read,
+            report.problems.len(),
+            report.objects.map(|n| format!(", {n} objects")).unwrap_or_default()
+        );
+    }
+    Ok(if strict && !report.problems.is_empty() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }

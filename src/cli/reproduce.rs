@@ -4,7 +4,7 @@ use anyhow::{bail, Context};
 use cfra::dataset::split::Split;
 use cfra::dataset::Dataset;
 use cfra::model::Variant;
-use cfra::reproduce::{self, jobs, report, slurm, Ran, ReproSettings, State, Workspace};
+use cfra::reproduce::{self, jobs, report, slurm, Local, Ran, ReproSettings, State, Store};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -91,17 +91,23 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     let bars = super::progress::Bars::default();
     let out = std::path::absolute(&args.out.output)
         .with_context(|| format!("cannot resolve {}", args.out.output.display()))?;
-    let ws = Workspace::new(&cfg, &text, &base, &out, args.out.overwrite, &device, &bars);
+    let store = Store::new(&cfg, &text, &base, &out);
+    let local = Local {
+        store: &store,
+        device: &device,
+        observer: &bars,
+        overwrite: args.out.overwrite,
+    };
     let launcher = launcher(&args, &out)?;
     let started = std::time::Instant::now();
     if args.plan {
-        return plan(&ws, &launcher, &args);
+        return plan(&store, &launcher, &args);
     }
     if args.status {
-        return status(&ws, args.json);
+        return status(&store, args.json);
     }
     if let Some(id) = &args.stage {
-        let ran = reproduce::run_stage(&ws, id)?;
+        let ran = local.run_stage(id)?;
         let how = match ran {
             Ran::Ran => format!("done in {:.0} s", started.elapsed().as_secs_f64()),
             Ran::Reused => "already done".to_string(),
@@ -110,21 +116,46 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     if args.slurm {
-        return slurm(&ws, &launcher, &args);
+        return slurm(&store, &launcher, &args);
     }
     let (tally, how) = match args.jobs {
         Some(n) => {
             let named = args.devices.as_deref().unwrap_or(&args.device.device);
             let devices = jobs::parse_devices(named)?;
-            let tally = jobs::run(&ws, &launcher, n, &devices, &bars)?;
+            let pool = jobs::Pool {
+                launcher: &launcher,
+                jobs: n,
+                devices: &devices,
+                progress: &bars,
+                overwrite: args.out.overwrite,
+            };
+            let tally = jobs::run(&store, &pool)?;
             (tally, format!("{n} jobs on {}", devices.join(",")))
         }
         None => (
-            reproduce::run(&ws)?,
+            local.run_all()?,
             format!("one process, {} threads", rayon::current_num_threads()),
         ),
     };
-    let outcome = ws.outcome()?;
+    let outcome = local.outcome()?;
+    print_outcome(
+        &outcome,
+        &tally,
+        &how,
+        started.elapsed().as_secs_f64(),
+        &out,
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The tables, notes and tally a whole reproduction prints at its end.
+fn print_outcome(
+    outcome: &reproduce::Outcome,
+    tally: &reproduce::Tally,
+    how: &str,
+    seconds: f64,
+    out: &std::path::Path,
+) {
     println!(
         "## Table I\n\n{}",
         report::dataset_table(&outcome.rows, "I")
@@ -139,16 +170,13 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     }
     println!(
         "{} stages run, {} found done, in {:.0} s ({how})",
-        tally.ran,
-        tally.reused,
-        started.elapsed().as_secs_f64()
+        tally.ran, tally.reused, seconds
     );
     println!(
         "report: {} (numbers also in {})",
         out.join("report.md").display(),
         out.join("results.json").display()
     );
-    Ok(ExitCode::SUCCESS)
 }
 
 /// The command line of one stage: this binary, `reproduce`, the configuration and the output folder
@@ -171,22 +199,22 @@ fn launcher(args: &ReproduceArgs, out: &std::path::Path) -> anyhow::Result<jobs:
 }
 
 fn plan(
-    ws: &Workspace,
+    store: &Store,
     launcher: &jobs::Launcher,
     args: &ReproduceArgs,
 ) -> anyhow::Result<ExitCode> {
     let device = args.device.device.as_str();
     let gpu = device != "cpu";
-    let stages = ws.describe(gpu, &|step| {
-        let d = if step.kind.runs_a_network() {
+    let stages = store.describe(gpu, &|stage| {
+        let d = if stage.kind.runs_a_network() {
             device
         } else {
             "cpu"
         };
-        launcher.command_line(&step.id, d)
+        launcher.command_line(&stage.id, d)
     })?;
     if args.json {
-        super::print_json(&serde_json::json!({ "output": ws.out, "stages": stages }))?;
+        super::print_json(&serde_json::json!({ "output": store.out, "stages": stages }))?;
         return Ok(ExitCode::SUCCESS);
     }
     let (mut steps, mut images) = (0u64, 0u64);
@@ -224,27 +252,27 @@ fn plan(
     println!(
         "{} stages, {done} done; {steps} optimiser steps and {images} images in all (in {})",
         stages.len(),
-        ws.out.display()
+        store.out.display()
     );
     Ok(ExitCode::SUCCESS)
 }
 
-fn status(ws: &Workspace, json: bool) -> anyhow::Result<ExitCode> {
-    let submitted = slurm::submitted(&ws.out);
+fn status(store: &Store, json: bool) -> anyhow::Result<ExitCode> {
+    let submitted = slurm::submitted(&store.out);
     let ids: Vec<&str> = submitted.values().map(String::as_str).collect();
     let queue = slurm::job_states(&ids);
     let mut rows = Vec::new();
-    for step in &ws.plan.steps {
-        let state = ws.state(step)?;
-        let job = submitted.get(&step.id);
+    for stage in &store.plan.stages {
+        let state = store.state(stage)?;
+        let job = submitted.get(&stage.id);
         let detail = match &state {
             State::Running(h) => format!("{h}"),
             State::Waiting(w) => format!("for {}", w.join(", ")),
             _ => String::new(),
         };
         rows.push(serde_json::json!({
-            "id": step.id,
-            "kind": step.kind,
+            "id": stage.id,
+            "kind": stage.kind,
             "state": state.name(),
             "detail": detail,
             "slurm_job": job,
@@ -252,7 +280,7 @@ fn status(ws: &Workspace, json: bool) -> anyhow::Result<ExitCode> {
         }));
     }
     if json {
-        super::print_json(&serde_json::json!({ "output": ws.out, "stages": rows }))?;
+        super::print_json(&serde_json::json!({ "output": store.out, "stages": rows }))?;
         return Ok(ExitCode::SUCCESS);
     }
     for r in &rows {
@@ -274,23 +302,24 @@ fn status(ws: &Workspace, json: bool) -> anyhow::Result<ExitCode> {
     println!(
         "{done} of {} stages done in {}",
         rows.len(),
-        ws.out.display()
+        store.out.display()
     );
     Ok(ExitCode::SUCCESS)
 }
 
 fn slurm(
-    ws: &Workspace,
+    store: &Store,
     launcher: &jobs::Launcher,
     args: &ReproduceArgs,
 ) -> anyhow::Result<ExitCode> {
     let settings = slurm::SlurmSettings {
         sbatch_args: args.sbatch_arg.clone(),
         gpu: args.device.device != "cpu",
+        overwrite: args.out.overwrite,
     };
-    let scripts = slurm::write_scripts(ws, launcher, &settings)?;
+    let scripts = slurm::write_scripts(store, launcher, &settings)?;
     let todo = scripts.iter().filter(|s| !s.done).count();
-    let dir = slurm::folder(&ws.out);
+    let dir = slurm::folder(&store.out);
     println!(
         "{} batch scripts in {} ({todo} stages not done)",
         scripts.len(),
@@ -300,14 +329,14 @@ fn slurm(
         println!("submit them with: {}", dir.join("submit.sh").display());
         return Ok(ExitCode::SUCCESS);
     }
-    let jobs = slurm::submit(ws, &scripts)?;
+    let jobs = slurm::submit(store, &scripts)?;
     for (id, job) in &jobs {
         println!("{id}: job {job}");
     }
     println!(
         "{} jobs submitted (ids in {}); follow them with: cfra reproduce ... --status",
         jobs.len(),
-        slurm::jobs_file(&ws.out).display()
+        slurm::jobs_file(&store.out).display()
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -364,21 +393,21 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
         fold: args.fold,
     };
     let bars = super::progress::Bars::default();
-    let runner = reproduce::Runner {
+    let trainer = reproduce::Trainer {
         runs: args.out.output.join("runs"),
         device: &device,
         observer: &bars,
     };
     let mut results = Vec::new();
     for variant in Variant::ALL {
-        let stage = reproduce::Stage {
+        let run = reproduce::Run {
             dataset: &prepared,
             split: &split,
             variant,
             settings: settings.clone(),
             label: "ablate".into(),
         };
-        results.push((variant, runner.run(&stage)?));
+        results.push((variant, trainer.train_and_evaluate(&run)?));
     }
     let split_name = reproduce::mode_name(split.mode());
     let rows = reproduce::ablation_rows(name, split_name, &prepared.data, &results);

@@ -175,6 +175,52 @@ fn blocks(n: usize, k: usize) -> Vec<std::ops::Range<usize>> {
         .collect()
 }
 
+/// The samples grouped by object, in object-id order: each sample's own object id, else the one
+/// `objects` maps it to; every sample must have one, and there must be two objects or more.
+fn object_groups(
+    dataset: &Dataset,
+    objects: Option<&BTreeMap<String, String>>,
+) -> Result<Vec<Vec<String>>> {
+    let mut by_object: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    let mut unmapped = Vec::new();
+    for s in &dataset.samples {
+        match s
+            .object
+            .clone()
+            .or_else(|| objects.and_then(|m| m.get(&s.id).cloned()))
+        {
+            Some(o) => by_object.entry(o).or_default().push(s.id.clone()),
+            None => unmapped.push(s.id.as_str()),
+        }
+    }
+    if by_object.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{}: no object ids: this layout has none, so give an `objects` CSV (image,object) \
+             or put objects.csv or z.txt in the dataset folder",
+            dataset.root.display()
+        )));
+    }
+    if !unmapped.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{} sample(s) have no object id in the mapping: {}",
+            unmapped.len(),
+            unmapped
+                .iter()
+                .take(10)
+                .copied()
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    let order: Vec<Vec<String>> = by_object.into_values().collect();
+    if order.len() < 2 {
+        return Err(Error::Invalid(
+            "a single object: too few to split by object".into(),
+        ));
+    }
+    Ok(order)
+}
+
 /// Makes the split. `objects` maps sample id -> object id (object-wise only).
 pub fn make_split(
     dataset: &Dataset,
@@ -238,43 +284,7 @@ pub fn make_split(
             }
         }
         SplitMode::ObjectWise => {
-            let mut by_object: BTreeMap<String, Vec<String>> = BTreeMap::new();
-            let mut unmapped = Vec::new();
-            for s in &dataset.samples {
-                match s
-                    .object
-                    .clone()
-                    .or_else(|| objects.and_then(|m| m.get(&s.id).cloned()))
-                {
-                    Some(o) => by_object.entry(o).or_default().push(s.id.clone()),
-                    None => unmapped.push(s.id.as_str()),
-                }
-            }
-            if by_object.is_empty() {
-                return Err(Error::Invalid(format!(
-                    "{}: no object ids: this layout has none, so give an `objects` CSV (image,object) \
-                     or put objects.csv or z.txt in the dataset folder",
-                    dataset.root.display()
-                )));
-            }
-            if !unmapped.is_empty() {
-                return Err(Error::Invalid(format!(
-                    "{} sample(s) have no object id in the mapping: {}",
-                    unmapped.len(),
-                    unmapped
-                        .iter()
-                        .take(10)
-                        .copied()
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )));
-            }
-            let mut order: Vec<Vec<String>> = by_object.into_values().collect();
-            if order.len() < 2 {
-                return Err(Error::Invalid(
-                    "a single object: too few to split by object".into(),
-                ));
-            }
+            let mut order = object_groups(dataset, objects)?;
             Mt19937::new(cfg.seed).shuffle(&mut order);
             let m = order.len();
             let cuts: Vec<std::ops::Range<usize>> = if cfg.folds == 1 {

@@ -109,6 +109,7 @@ fn grconvnet_sources() -> Vec<Source> {
 
 impl Protocol {
     /// This protocol's choices.
+    #[allow(clippy::too_many_lines)] // a table of values: each protocol's stated choices and sources
     pub fn choices(self) -> Choices {
         let m = self.metric();
         let d = self.decode();

@@ -2,7 +2,7 @@
 //! images, the `best` checkpoint's grasp and Q map under the compat view), and one comparison a dataset
 //! of every network trained on it. They are drawn from finished trainings' run folders.
 
-use super::stages::load_checkpoint;
+use super::runs::load_checkpoint;
 use crate::dataset::split::Split;
 use crate::dataset::Dataset;
 use crate::model::Arch;

@@ -9,13 +9,13 @@
 //! The processes are the `cfra` binary itself ([`Launcher`]), so a job is exactly the command line the
 //! plan prints, and a library user (the Python module) names the binary to run.
 
-use super::plan::Step;
-use super::work::Workspace;
+use super::plan::Stage;
+use super::store::Store;
 use super::Tally;
 use crate::progress::Progress;
 use crate::{Error, Result};
 use std::collections::BTreeSet;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -86,86 +86,67 @@ pub fn parse_devices(text: &str) -> Result<Vec<String>> {
 }
 
 struct Running<'p> {
-    step: &'p Step,
+    stage: &'p Stage,
     child: Child,
     device: String,
     started: Instant,
 }
 
-/// Runs every stage that is not done as its own process, `jobs` at a time on `devices`.
-pub fn run(
-    ws: &Workspace,
-    launcher: &Launcher,
-    jobs: usize,
-    devices: &[String],
-    progress: &dyn Progress,
-) -> Result<Tally> {
-    super::claim(ws)?;
-    let jobs = jobs.clamp(1, crate::limits::MAX_JOBS);
+/// How stages are handed to processes: at most `jobs` at a time, each with `threads` threads, a stage
+/// that runs a network on one of `devices`, every process's output in `logs`.
+pub struct Pool<'a> {
+    pub launcher: &'a Launcher,
+    pub jobs: usize,
+    pub devices: &'a [String],
+    pub progress: &'a dyn Progress,
+    /// The children may replace generated data in their way (their command lines say so too).
+    pub overwrite: bool,
+}
+
+/// The pool's bookkeeping while it runs: what is done, waits, runs and failed.
+struct Books<'p> {
+    done: BTreeSet<&'p str>,
+    pending: Vec<&'p Stage>,
+    running: Vec<Running<'p>>,
+    failure: Option<String>,
+    ran: usize,
+}
+
+/// Runs every stage that is not done as its own process, `pool.jobs` at a time on `pool.devices`.
+pub fn run(store: &Store, pool: &Pool) -> Result<Tally> {
+    store.claim(pool.overwrite)?;
+    let jobs = pool.jobs.clamp(1, crate::limits::MAX_JOBS);
+    let pool = Pool { jobs, ..*pool };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = (cores / jobs).max(1);
-    let logs = ws.out.join("logs");
+    let logs = store.out.join("logs");
     std::fs::create_dir_all(&logs).map_err(|e| Error::io(&logs, e))?;
-    let mut done = BTreeSet::new();
-    let mut pending = Vec::new();
-    for step in &ws.plan.steps {
-        if ws.is_done(step)? {
-            done.insert(step.id.as_str());
+    let mut books = Books {
+        done: BTreeSet::new(),
+        pending: Vec::new(),
+        running: Vec::new(),
+        failure: None,
+        ran: 0,
+    };
+    for stage in &store.plan.stages {
+        if store.is_done(stage)? {
+            books.done.insert(stage.id.as_str());
         } else {
-            pending.push(step);
+            books.pending.push(stage);
         }
     }
-    let tally_reused = done.len();
-    progress.start("stages", pending.len() as u64);
-    let mut running: Vec<Running> = Vec::new();
-    let mut failure: Option<String> = None;
-    let mut ran = 0;
+    let reused = books.done.len();
+    pool.progress.start("stages", books.pending.len() as u64);
     loop {
-        // Collect the jobs that ended.
-        let mut k = 0;
-        while k < running.len() {
-            let status = running[k]
-                .child
-                .try_wait()
-                .map_err(|e| Error::Invalid(format!("cannot watch a stage's process: {e}")))?;
-            let Some(status) = status else {
-                k += 1;
-                continue;
-            };
-            let job = running.swap_remove(k);
-            let log = logs.join(format!("{}.log", job.step.id));
-            if status.success() && ws.is_done(job.step)? {
-                done.insert(job.step.id.as_str());
-                ran += 1;
-                progress.advance(1);
-                progress.note(&format!(
-                    "done: {} on {} in {:.0} s",
-                    job.step.id,
-                    job.device,
-                    job.started.elapsed().as_secs_f64()
-                ));
-            } else if failure.is_none() {
-                failure = Some(format!(
-                    "stage {} failed ({status}); its log, {}, ends:\n{}",
-                    job.step.id,
-                    log.display(),
-                    tail(&log, 8)
-                ));
-            }
-        }
+        books.collect_ended(store, &pool, &logs)?;
         let interrupted = crate::interrupt::requested();
         if interrupted {
-            for job in &running {
-                // SAFETY: signals a child this process started and has not yet reaped.
-                unsafe {
-                    libc::kill(job.child.id() as libc::pid_t, libc::SIGINT);
-                }
-            }
+            books.interrupt();
         }
-        if failure.is_some() || interrupted {
-            if running.is_empty() {
-                progress.finish();
-                return Err(match failure {
+        if books.failure.is_some() || interrupted {
+            if books.running.is_empty() {
+                pool.progress.finish();
+                return Err(match books.failure {
                     Some(f) => Error::Invalid(f),
                     None => Error::Interrupted(
                         "every finished stage is kept; the same command goes on".into(),
@@ -173,75 +154,129 @@ pub fn run(
                 });
             }
         } else {
-            // Launch what is ready, in plan order, while there are slots.
-            let mut launched = Vec::new();
-            for (i, step) in pending.iter().enumerate() {
-                if running.len() >= jobs {
-                    break;
-                }
-                if !step.deps.iter().all(|d| done.contains(d.as_str())) {
-                    continue;
-                }
-                let Some(device) = free_device(step, devices, &running, jobs) else {
-                    continue;
-                };
-                let log = logs.join(format!("{}.log", step.id));
-                let file = std::fs::File::create(&log).map_err(|e| Error::io(&log, e))?;
-                let err = file.try_clone().map_err(|e| Error::io(&log, e))?;
-                let child = Command::new(&launcher.exe)
-                    .args(launcher.stage_args(&step.id, &device))
-                    .env("RAYON_NUM_THREADS", threads.to_string())
-                    .stdin(Stdio::null())
-                    .stdout(file)
-                    .stderr(err)
-                    .spawn()
-                    .map_err(|e| Error::io(&launcher.exe, e))?;
-                progress.note(&format!(
-                    "started: {} on {device} ({threads} threads), log {}",
-                    step.id,
-                    log.display()
-                ));
-                running.push(Running {
-                    step,
-                    child,
-                    device,
-                    started: Instant::now(),
-                });
-                launched.push(i);
-            }
-            for i in launched.into_iter().rev() {
-                pending.remove(i);
-            }
-            if pending.is_empty() && running.is_empty() {
-                progress.finish();
+            books.launch_ready(&pool, &logs, threads)?;
+            if books.pending.is_empty() && books.running.is_empty() {
+                pool.progress.finish();
                 return Ok(Tally {
-                    ran,
-                    reused: tally_reused,
+                    ran: books.ran,
+                    reused,
                 });
             }
-            if running.is_empty() {
-                let ids: Vec<&str> = pending.iter().map(|s| s.id.as_str()).collect();
+            if books.running.is_empty() {
+                let ids: Vec<&str> = books.pending.iter().map(|s| s.id.as_str()).collect();
                 return Err(Error::Invalid(format!(
                     "no stage can start: {} wait for stages that are not in the plan",
                     ids.join(", ")
                 )));
             }
-            let names: Vec<&str> = running.iter().map(|j| j.step.id.as_str()).collect();
-            progress.status(&names.join(", "));
+            let names: Vec<&str> = books.running.iter().map(|j| j.stage.id.as_str()).collect();
+            pool.progress.status(&names.join(", "));
         }
         std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+impl<'p> Books<'p> {
+    /// Takes in the processes that ended: a stage done, or the first failure with its log's tail.
+    fn collect_ended(&mut self, store: &Store, pool: &Pool, logs: &Path) -> Result<()> {
+        let mut k = 0;
+        while k < self.running.len() {
+            let status = self.running[k]
+                .child
+                .try_wait()
+                .map_err(|e| Error::Invalid(format!("cannot watch a stage's process: {e}")))?;
+            let Some(status) = status else {
+                k += 1;
+                continue;
+            };
+            let job = self.running.swap_remove(k);
+            let log = logs.join(format!("{}.log", job.stage.id));
+            if status.success() && store.is_done(job.stage)? {
+                self.done.insert(job.stage.id.as_str());
+                self.ran += 1;
+                pool.progress.advance(1);
+                pool.progress.note(&format!(
+                    "done: {} on {} in {:.0} s",
+                    job.stage.id,
+                    job.device,
+                    job.started.elapsed().as_secs_f64()
+                ));
+            } else if self.failure.is_none() {
+                self.failure = Some(format!(
+                    "stage {} failed ({status}); its log, {}, ends:\n{}",
+                    job.stage.id,
+                    log.display(),
+                    tail(&log, 8)
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Passes Ctrl-C on to every process under way.
+    fn interrupt(&self) {
+        for job in &self.running {
+            // SAFETY: signals a child this process started and has not yet reaped.
+            unsafe {
+                libc::kill(job.child.id() as libc::pid_t, libc::SIGINT);
+            }
+        }
+    }
+
+    /// Starts what is ready, in plan order, while there are slots and devices.
+    fn launch_ready(&mut self, pool: &Pool, logs: &Path, threads: usize) -> Result<()> {
+        let mut launched = Vec::new();
+        for (i, stage) in self.pending.iter().enumerate() {
+            if self.running.len() >= pool.jobs {
+                break;
+            }
+            if !stage.deps.iter().all(|d| self.done.contains(d.as_str())) {
+                continue;
+            }
+            let Some(device) = free_device(stage, pool.devices, &self.running, pool.jobs) else {
+                continue;
+            };
+            let log = logs.join(format!("{}.log", stage.id));
+            let file = std::fs::File::create(&log).map_err(|e| Error::io(&log, e))?;
+            let err = file.try_clone().map_err(|e| Error::io(&log, e))?;
+            let launcher = pool.launcher;
+            let child = Command::new(&launcher.exe)
+                .args(launcher.stage_args(&stage.id, &device))
+                .env("RAYON_NUM_THREADS", threads.to_string())
+                .stdin(Stdio::null())
+                .stdout(file)
+                .stderr(err)
+                .spawn()
+                .map_err(|e| Error::io(&launcher.exe, e))?;
+            pool.progress.note(&format!(
+                "started: {} on {device} ({threads} threads), log {}",
+                stage.id,
+                log.display()
+            ));
+            self.running.push(Running {
+                stage,
+                child,
+                device,
+                started: Instant::now(),
+            });
+            launched.push(i);
+        }
+        for i in launched.into_iter().rev() {
+            self.pending.remove(i);
+        }
+        Ok(())
     }
 }
 
 /// The device a stage may run on now: any for a stage that runs no network (it takes the CPU); for
 /// one that does, the CPU while fewer than `jobs` network stages use it, or a GPU none uses.
 fn free_device(
-    step: &Step,
+    stage: &Stage,
     devices: &[String],
     running: &[Running],
     jobs: usize,
 ) -> Option<String> {
-    if !step.kind.runs_a_network() {
+    if !stage.kind.runs_a_network() {
         return Some("cpu".into());
     }
     devices
@@ -249,7 +284,7 @@ fn free_device(
         .find(|d| {
             let using = running
                 .iter()
-                .filter(|j| j.step.kind.runs_a_network() && &j.device == *d)
+                .filter(|j| j.stage.kind.runs_a_network() && &j.device == *d)
                 .count();
             using < if *d == "cpu" { jobs } else { 1 }
         })
@@ -257,7 +292,7 @@ fn free_device(
 }
 
 /// The last `lines` lines of a log file.
-fn tail(path: &std::path::Path, lines: usize) -> String {
+fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")

@@ -61,9 +61,9 @@ impl Kind {
     }
 }
 
-/// One training of the plan: the network, variant and budget on one split.
+/// What a `train` or `ablate` stage trains: the network, variant and budget on one split.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Training {
+pub struct TrainSpec {
     pub dataset: &'static str,
     pub mode: SplitMode,
     pub variant: Variant,
@@ -72,7 +72,7 @@ pub struct Training {
     pub label: String,
 }
 
-/// The rows of one table on one split, and the trainings they come from (their `train` or `ablate`
+/// The rows of one table on one split, and the stages they come from (their `train` or `ablate`
 /// stage ids).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Rows {
@@ -90,9 +90,9 @@ pub enum Rows {
     },
 }
 
-/// What a stage does.
+/// What a stage does, with what it needs to know to do it.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Work {
+pub enum Spec {
     Data {
         dataset: &'static str,
     },
@@ -101,15 +101,15 @@ pub enum Work {
         mode: SplitMode,
     },
     /// A `train` or `ablate` stage.
-    Train(Training),
-    /// The evaluation of the training of stage `train`.
+    Train(TrainSpec),
+    /// The evaluation of what stage `train` trained.
     Eval {
         train: String,
     },
     Figures {
         dataset: &'static str,
         mode: SplitMode,
-        /// The split's trainings (CFRA first), by stage id.
+        /// The split's `train` stages (CFRA first), by id.
         networks: Vec<(Arch, String)>,
         /// Whether the comparison of the networks is drawn here (a dataset's first tabled split).
         compare: bool,
@@ -123,20 +123,21 @@ pub enum Work {
     },
 }
 
-/// A stage of the plan.
+/// A stage of the plan: the unit of work of a reproduction, run in this process, as a process of its
+/// own or as a batch job.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Step {
+pub struct Stage {
     pub id: String,
     pub kind: Kind,
     /// The ids of the stages it waits for.
     pub deps: Vec<String>,
-    pub work: Work,
+    pub spec: Spec,
 }
 
 /// Every stage of a reproduction, in an order that runs each after the stages it waits for.
 #[derive(Debug, Clone)]
 pub struct Plan {
-    pub steps: Vec<Step>,
+    pub stages: Vec<Stage>,
 }
 
 impl Plan {
@@ -147,7 +148,7 @@ impl Plan {
             b.dataset(cfg, name, d);
         }
         let ids = |kinds: &[Kind]| -> Vec<String> {
-            b.steps
+            b.stages
                 .iter()
                 .filter(|s| kinds.contains(&s.kind))
                 .map(|s| s.id.clone())
@@ -161,25 +162,25 @@ impl Plan {
             "report".into(),
             Kind::Report,
             deps,
-            Work::Report {
+            Spec::Report {
                 rows,
                 figures,
                 splits,
             },
         );
-        Plan { steps: b.steps }
+        Plan { stages: b.stages }
     }
 
     /// The stage `id`.
-    pub fn step(&self, id: &str) -> Option<&Step> {
-        self.steps.iter().find(|s| s.id == id)
+    pub fn stage(&self, id: &str) -> Option<&Stage> {
+        self.stages.iter().find(|s| s.id == id)
     }
 
-    /// The training of a `train` or `ablate` stage, or of the stage an `eval` stage evaluates.
-    pub fn training(&self, id: &str) -> Option<&Training> {
-        match &self.step(id)?.work {
-            Work::Train(t) => Some(t),
-            Work::Eval { train } => self.training(train),
+    /// What a `train` or `ablate` stage trains, or what the stage an `eval` stage evaluates trains.
+    pub fn train_spec(&self, id: &str) -> Option<&TrainSpec> {
+        match &self.stage(id)?.spec {
+            Spec::Train(t) => Some(t),
+            Spec::Eval { train } => self.train_spec(train),
             _ => None,
         }
     }
@@ -187,32 +188,32 @@ impl Plan {
 
 #[derive(Default)]
 struct Builder {
-    steps: Vec<Step>,
+    stages: Vec<Stage>,
     rows: Vec<Rows>,
 }
 
 impl Builder {
-    fn push(&mut self, id: String, kind: Kind, deps: Vec<String>, work: Work) -> String {
-        if !self.steps.iter().any(|s| s.id == id) {
-            self.steps.push(Step {
+    fn push(&mut self, id: String, kind: Kind, deps: Vec<String>, spec: Spec) -> String {
+        if !self.stages.iter().any(|s| s.id == id) {
+            self.stages.push(Stage {
                 id: id.clone(),
                 kind,
                 deps,
-                work,
+                spec,
             });
         }
         id
     }
 
-    /// A training stage and its evaluation; returns the training's id.
-    fn training(&mut self, kind: Kind, id: String, split: &str, t: Training) -> String {
+    /// A `train` or `ablate` stage and its `eval` stage; returns the first's id.
+    fn trained(&mut self, kind: Kind, id: String, split: &str, t: TrainSpec) -> String {
         let eval = id.replacen(kind.name(), "eval", 1);
-        let id = self.push(id, kind, vec![split.to_string()], Work::Train(t));
+        let id = self.push(id, kind, vec![split.to_string()], Spec::Train(t));
         self.push(
             eval,
             Kind::Eval,
             vec![id.clone()],
-            Work::Eval { train: id.clone() },
+            Spec::Eval { train: id.clone() },
         );
         id
     }
@@ -225,7 +226,7 @@ impl Builder {
             format!("data-{name}"),
             Kind::Data,
             vec![],
-            Work::Data { dataset: name },
+            Spec::Data { dataset: name },
         );
         let settings = settings_for(&cfg.train, d);
         let ablation_split = cfg.ablation.split.unwrap_or_else(|| {
@@ -249,96 +250,133 @@ impl Builder {
                 format!("split-{words}"),
                 Kind::Split,
                 vec![data.clone()],
-                Work::Split {
+                Spec::Split {
                     dataset: name,
                     mode,
                 },
             );
+            let at = SplitAt {
+                dataset: name,
+                mode,
+                words,
+                split,
+            };
             let full_settings = TrainSettings {
                 epochs: epochs.unwrap_or(settings.epochs),
                 ..settings.clone()
             };
-            let mut full_id = None;
-            if tabled {
-                let full = Training {
-                    dataset: name,
-                    mode,
-                    variant: Variant::Full,
-                    settings: full_settings.clone(),
-                    label: words.clone(),
-                };
-                let id = self.training(Kind::Train, format!("train-{words}"), &split, full);
-                let mut networks = vec![(Arch::Cfra, id.clone())];
-                for &arch in &cfg.baselines {
-                    // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard
-                    // resize), which its layers also need (a multiple of 12).
-                    let input_size =
-                        crate::model::ggcnn::authors_input_size(arch).or(full_settings.input_size);
-                    let baseline = Training {
-                        dataset: name,
-                        mode,
-                        variant: Variant::Full,
-                        settings: TrainSettings {
-                            arch,
-                            input_size,
-                            ..full_settings.clone()
-                        },
-                        label: format!("{words}-{}", arch.name()),
-                    };
-                    let id = format!("train-{words}-{}", arch.name());
-                    let id = self.training(Kind::Train, id, &split, baseline);
-                    networks.push((arch, id));
-                }
-                self.push(
-                    format!("figures-{words}"),
-                    Kind::Figures,
-                    networks.iter().map(|(_, id)| id.clone()).collect(),
-                    Work::Figures {
-                        dataset: name,
-                        mode,
-                        networks: networks.clone(),
-                        compare: first_tabled,
-                    },
-                );
+            let full_id = tabled.then(|| {
+                let id = self.tabled(cfg, &at, &full_settings, first_tabled);
                 first_tabled = false;
-                self.rows.push(Rows::Tabled {
-                    dataset: name,
-                    mode,
-                    networks,
-                });
-                full_id = Some((id, full_settings.clone()));
-            }
+                (id, full_settings.clone())
+            });
             if ablation_here && mode == ablation_split {
                 let budget = TrainSettings {
                     epochs: cfg.ablation.epochs.unwrap_or(full_settings.epochs),
                     ..full_settings.clone()
                 };
-                let variants = Variant::ALL
-                    .into_iter()
-                    .map(|variant| {
-                        let id = match &full_id {
-                            Some((id, s)) if variant == Variant::Full && *s == budget => id.clone(),
-                            _ => {
-                                let t = Training {
-                                    dataset: name,
-                                    mode,
-                                    variant,
-                                    settings: budget.clone(),
-                                    label: words.clone(),
-                                };
-                                let id = format!("ablate-{words}-{}", variant.name());
-                                self.training(Kind::Ablate, id, &split, t)
-                            }
-                        };
-                        (variant, id)
-                    })
-                    .collect();
-                self.rows.push(Rows::Ablation {
-                    dataset: name,
-                    mode,
-                    variants,
-                });
+                self.ablation(&at, &budget, full_id.as_ref());
             }
         }
     }
+
+    /// A tabled split's stages: CFRA, each baseline, and the figures (with the comparison of the
+    /// networks where `compare`: a dataset's first tabled split); returns CFRA's `train` stage id.
+    fn tabled(
+        &mut self,
+        cfg: &ReproSettings,
+        at: &SplitAt,
+        settings: &TrainSettings,
+        compare: bool,
+    ) -> String {
+        let (name, mode, words) = (at.dataset, at.mode, &at.words);
+        let full = TrainSpec {
+            dataset: name,
+            mode,
+            variant: Variant::Full,
+            settings: settings.clone(),
+            label: words.clone(),
+        };
+        let id = self.trained(Kind::Train, format!("train-{words}"), &at.split, full);
+        let mut networks = vec![(Arch::Cfra, id.clone())];
+        for &arch in &cfg.baselines {
+            // GG-CNN runs at its authors' size (300: their Cornell window and Jacquard resize),
+            // which its layers also need (a multiple of 12).
+            let input_size = crate::model::ggcnn::authors_input_size(arch).or(settings.input_size);
+            let baseline = TrainSpec {
+                dataset: name,
+                mode,
+                variant: Variant::Full,
+                settings: TrainSettings {
+                    arch,
+                    input_size,
+                    ..settings.clone()
+                },
+                label: format!("{words}-{}", arch.name()),
+            };
+            let baseline_id = format!("train-{words}-{}", arch.name());
+            let baseline_id = self.trained(Kind::Train, baseline_id, &at.split, baseline);
+            networks.push((arch, baseline_id));
+        }
+        self.push(
+            format!("figures-{words}"),
+            Kind::Figures,
+            networks.iter().map(|(_, id)| id.clone()).collect(),
+            Spec::Figures {
+                dataset: name,
+                mode,
+                networks: networks.clone(),
+                compare,
+            },
+        );
+        self.rows.push(Rows::Tabled {
+            dataset: name,
+            mode,
+            networks,
+        });
+        id
+    }
+
+    /// The ablation's four variants on a split at `budget`; the tabled full model's stage (`full`:
+    /// its id and settings) stands in for `full` where its budget is the same.
+    fn ablation(
+        &mut self,
+        at: &SplitAt,
+        budget: &TrainSettings,
+        full: Option<&(String, TrainSettings)>,
+    ) {
+        let variants = Variant::ALL
+            .into_iter()
+            .map(|variant| {
+                let id = match full {
+                    Some((id, s)) if variant == Variant::Full && s == budget => id.clone(),
+                    _ => {
+                        let t = TrainSpec {
+                            dataset: at.dataset,
+                            mode: at.mode,
+                            variant,
+                            settings: budget.clone(),
+                            label: at.words.clone(),
+                        };
+                        let id = format!("ablate-{}-{}", at.words, variant.name());
+                        self.trained(Kind::Ablate, id, &at.split, t)
+                    }
+                };
+                (variant, id)
+            })
+            .collect();
+        self.rows.push(Rows::Ablation {
+            dataset: at.dataset,
+            mode: at.mode,
+            variants,
+        });
+    }
+}
+
+/// A split of the plan: its dataset and mode, the words of its stage ids, and its `split` stage.
+struct SplitAt {
+    dataset: &'static str,
+    mode: SplitMode,
+    words: String,
+    split: String,
 }

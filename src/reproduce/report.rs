@@ -2,8 +2,8 @@
 //! the protocol named on every row), Table III also as CSV, `results.json` and `report.md`.
 
 use super::paper::{self, PaperValue};
-use super::stages::{Evaluated, ProtocolAccuracy};
-use crate::dataset::{Dataset, Format};
+use super::runs::{DataInfo, DataKind, Evaluated, ProtocolAccuracy};
+use crate::dataset::Format;
 use crate::model::{Arch, Variant};
 use crate::train::Selections;
 use crate::{Error, Result};
@@ -54,30 +54,6 @@ pub struct Row {
     /// On the `grconvnet` row of a run: the test-selected, val-selected and last epochs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub selections: Option<Selections>,
-}
-
-/// Whether a dataset is real or generated here.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DataKind {
-    Real,
-    Synthetic,
-}
-
-/// What a row says of the data it was measured on.
-#[derive(Debug, Clone)]
-pub struct DataInfo {
-    pub kind: DataKind,
-    pub fingerprint: String,
-}
-
-impl DataInfo {
-    pub fn of(dataset: &Dataset, kind: DataKind) -> Self {
-        DataInfo {
-            kind,
-            fingerprint: dataset.annotation_fingerprint(),
-        }
-    }
 }
 
 /// The dataset name the paper's columns use for a layout (the format's own name).

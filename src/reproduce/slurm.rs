@@ -12,7 +12,7 @@
 //! wait for it.
 
 use super::jobs::Launcher;
-use super::work::Workspace;
+use super::store::Store;
 use crate::files::{read_json, write_atomic, write_json};
 use crate::{Error, Result};
 use std::collections::BTreeMap;
@@ -27,6 +27,8 @@ pub struct SlurmSettings {
     pub sbatch_args: Vec<String>,
     /// Whether the stages that run a network run on a GPU.
     pub gpu: bool,
+    /// The jobs may replace generated data in their way (their command lines say so too).
+    pub overwrite: bool,
 }
 
 /// One stage's batch script.
@@ -45,7 +47,7 @@ pub fn folder(out: &Path) -> PathBuf {
 
 /// Writes every stage's script and `submit.sh`; returns the scripts in plan order.
 pub fn write_scripts(
-    ws: &Workspace,
+    store: &Store,
     launcher: &Launcher,
     settings: &SlurmSettings,
 ) -> Result<Vec<Script>> {
@@ -56,8 +58,8 @@ pub fn write_scripts(
             )));
         }
     }
-    super::claim(ws)?;
-    let dir = folder(&ws.out);
+    store.claim(settings.overwrite)?;
+    let dir = folder(&store.out);
     let mut scripts = Vec::new();
     let mut submit = String::from(
         "#!/bin/bash\n# Submits every stage that is not done, in plan order, each after the stages it waits \
@@ -65,14 +67,14 @@ pub fn write_scripts(
          set -euo pipefail\ncd \"$(dirname \"$0\")\"\n",
     );
     let mut var = BTreeMap::new();
-    for (n, step) in ws.plan.steps.iter().enumerate() {
-        let gpu = settings.gpu && step.kind.runs_a_network();
+    for (n, stage) in store.plan.stages.iter().enumerate() {
+        let gpu = settings.gpu && stage.kind.runs_a_network();
         let device = if gpu { "cuda:0" } else { "cpu" };
-        let path = dir.join(format!("{}.sh", step.id));
-        let log = dir.join(format!("{}.log", step.id));
+        let path = dir.join(format!("{}.sh", stage.id));
+        let log = dir.join(format!("{}.log", stage.id));
         let mut text = format!(
             "#!/bin/bash\n#SBATCH --job-name=cfra-{}\n#SBATCH --output={}\n",
-            step.id,
+            stage.id,
             log.display()
         );
         if gpu {
@@ -87,16 +89,16 @@ pub fn write_scripts(
              # Threads: the CPUs Slurm gave the job (without task affinity a job sees every core).\n\
              export RAYON_NUM_THREADS=\"${{RAYON_NUM_THREADS:-${{SLURM_CPUS_ON_NODE:-}}}}\"\n\
              exec {}\n",
-            step.id,
-            step.kind.name(),
-            ws.out.display(),
-            launcher.command_line(&step.id, device)
+            stage.id,
+            stage.kind.name(),
+            store.out.display(),
+            launcher.command_line(&stage.id, device)
         );
         write_atomic(&path, text.as_bytes())?;
         make_executable(&path)?;
-        let done = ws.is_done(step)?;
+        let done = store.is_done(stage)?;
         if !done {
-            let deps: Vec<String> = step
+            let deps: Vec<String> = stage
                 .deps
                 .iter()
                 .filter_map(|d| var.get(d).map(|v| format!("${v}")))
@@ -113,12 +115,12 @@ pub fn write_scripts(
             let _ = writeln!(
                 submit,
                 "{v}=$(sbatch --parsable {dependency}{}.sh | cut -d';' -f1); echo \"{} ${v}\"",
-                step.id, step.id,
+                stage.id, stage.id,
             );
-            var.insert(step.id.clone(), v);
+            var.insert(stage.id.clone(), v);
         }
         scripts.push(Script {
-            id: step.id.clone(),
+            id: stage.id.clone(),
             path,
             log,
             done,
@@ -143,12 +145,12 @@ pub fn jobs_file(out: &Path) -> PathBuf {
 
 /// Submits every script whose stage is not done with `sbatch`, in plan order, each with
 /// `--dependency=afterok:` on the jobs of the stages it waits for; records and returns the job ids.
-pub fn submit(ws: &Workspace, scripts: &[Script]) -> Result<Vec<(String, String)>> {
+pub fn submit(store: &Store, scripts: &[Script]) -> Result<Vec<(String, String)>> {
     let mut ids: BTreeMap<String, String> = BTreeMap::new();
     let mut order = Vec::new();
     for script in scripts.iter().filter(|s| !s.done) {
-        let step = ws.step(&script.id)?;
-        let deps: Vec<&str> = step
+        let stage = store.stage(&script.id)?;
+        let deps: Vec<&str> = stage
             .deps
             .iter()
             .filter_map(|d| ids.get(d).map(String::as_str))
@@ -163,7 +165,7 @@ pub fn submit(ws: &Workspace, scripts: &[Script]) -> Result<Vec<(String, String)
         let out = cmd.output().map_err(|e| {
             Error::Invalid(format!(
                 "cannot run sbatch ({e}): is Slurm installed here? The scripts are in {}",
-                folder(&ws.out).display()
+                folder(&store.out).display()
             ))
         })?;
         if !out.status.success() {
@@ -189,7 +191,7 @@ pub fn submit(ws: &Workspace, scripts: &[Script]) -> Result<Vec<(String, String)
         ids.insert(script.id.clone(), job.clone());
         order.push((script.id.clone(), job));
         // Recorded after each submission, so a failure part-way leaves the ids of what was submitted.
-        write_json(&jobs_file(&ws.out), &ids)?;
+        write_json(&jobs_file(&store.out), &ids)?;
     }
     Ok(order)
 }

@@ -416,6 +416,7 @@ impl Machine<'_> {
     }
 
     /// Runs one opcode; `Some(value)` at STOP.
+    #[allow(clippy::too_many_lines)] // one match over the format's opcodes
     fn step(
         &mut self,
         op: u8,

@@ -1,4 +1,6 @@
-"""Run the benchmarks and write docs/performance.md.
+"""Run the benchmarks and write docs/performance.md, the whole page: every figure on it is a median this
+run computed, on the machine it names; the rest of the page (how to measure, the targets) is text from
+this script.
 
   cargo build --release && python3 tools/bench/report.py [--no-model]
 
@@ -15,6 +17,7 @@ figures, with the machine's description, into docs/performance.md.
 
 import json
 import os
+import importlib.util
 import platform
 import statistics
 import subprocess
@@ -25,6 +28,37 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CFRA = os.path.join(ROOT, "target", "release", "cfra")
 HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def sitting_targets():
+    """The network targets, from tools/bench/sitting.py (one statement of them)."""
+    spec = importlib.util.spec_from_file_location("sitting", os.path.join(HERE, "sitting.py"))
+    sitting = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sitting)
+    return sitting.target
+
+
+# The page's text that is not a figure: how to measure, and where the design is written down.
+MEASURING = """## How to measure
+
+- This page: `cargo build --release && python3 tools/bench/report.py` (with PyTorch installed for the
+  side-by-side columns, as in the environment `tools/python/venv.sh` makes); `--no-model` leaves out the
+  networks.
+- One build against another, or cfra against PyTorch, in alternating rounds on one machine:
+  `python3 tools/bench/sitting.py run OUT --cfra BIN [--cfra BIN ...] --rounds N`, then
+  `sitting.py table OUT [--json]` for each figure's medians, its ratio to PyTorch and its target.
+- Another machine's CPU (an AVX-512 one, say): `tools/bench/cpu-check.sh prepare` here, then
+  `tools/bench/cpu-check.sh run` there: the kernels' tests on every vector path the CPU has and a
+  sitting, in one report (docs/gpu.md).
+- `cfra eval --model` end to end against the reference's evaluation in Python:
+  `python3 tools/bench/eval_pipeline.py`; the reproduction's stages as one process, `--jobs` and Slurm:
+  `tools/bench/scale.sh` (docs/scale.md).
+- A kernel, layer by layer: `examples/conv_parts`, `examples/forward_parts`, `examples/step_parts` and
+  `examples/gemm_widths`; how the kernels are built and what was tried is in
+  `crates/cfra-kernels/DESIGN.md`.
+- Quote medians, compare builds only within one run of alternating rounds, and name the CPU: the
+  machines these tools have run on moved by tens of percent between rounds of one binary.
+"""
 
 
 def run(args, env=None):
@@ -50,16 +84,20 @@ def model_section(bench, models):
     except ImportError:
         pass
     flops = {m["variant"]: 2 * m["forward_macs"] for m in models if m["preset"] == "paper"}
+    target = sitting_targets()
+    machine = bench["machine"]
     lines = [
         "## Network speed (paper preset, 224x224, RGB; `cfra bench` and `tools/torch/bench.py`, same run)",
         "",
         f"{threads} threads each; medians of 5 runs after a warm-up. GFLOP/s = forward FLOPs / time (a training step",
         "counted as three forward passes), beside what this machine's cores do at best: a 1024 x 1024 x 1024",
         f"single-precision GEMM through the `gemm` crate ran at {bench['gemm_gflops']:.0f} GFLOP/s in this run (`cfra bench`,",
-        f"{threads} threads, AVX-512). A training step is forward + backward + Adam on a batch of 8.",
+        f"{threads} threads; the CPU has {' '.join(machine['features']) or 'no vector extensions listed'}; cfra's kernels took their",
+        f"{machine['kernel_path']} path). A training step is forward + backward + Adam on a batch of 8. The targets are at most",
+        "this times PyTorch's time (tools/bench/sitting.py states them).",
         "",
-        "| variant | figure | cfra (Candle + our kernels) | PyTorch twin | cfra / PyTorch | cfra GFLOP/s |",
-        "|---|---|---|---|---|---|",
+        "| variant | figure | cfra (Candle + our kernels) | PyTorch twin | cfra / PyTorch | target | cfra GFLOP/s |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in bench["speed"]:
         v = s["variant"]
@@ -70,6 +108,7 @@ def model_section(bench, models):
             ("forward_b8_ms_per_image", "forward, batch 8, per image", "ms"),
             ("train_step_b8_s", "training step, batch 8", "s"),
         ]:
+            goal = f"<= {target(v, key)}x"
             ours = s[key]
             theirs = t[key] if t else None
             ratio = f"{ours / theirs:.2f}x" if theirs else "–"
@@ -78,7 +117,7 @@ def model_section(bench, models):
             else:
                 rate = gf / (ours / 1e3)
             theirs_s = f"{theirs:.{3 if unit == 's' else 1}f} {unit}" if theirs else "not measured (no torch)"
-            lines.append(f"| {v} | {label} | {ours:.{3 if unit == 's' else 1}f} {unit} | {theirs_s} | {ratio} | {rate:.0f} |")
+            lines.append(f"| {v} | {label} | {ours:.{3 if unit == 's' else 1}f} {unit} | {theirs_s} | {ratio} | {goal} | {rate:.0f} |")
     if torch_rows:
         first = next(iter(torch_rows.values()))
         lines += ["", f"PyTorch: {first['implementation']}, {first['threads']} threads. Reference decode + score (scipy/scikit-image) of one image: {first['decode_score_ms']:.2f} ms against cfra's {bench['data']['decode_score_ms']:.3f} ms."]
@@ -112,8 +151,8 @@ def main():
     lines = [
         "# Performance",
         "",
-        "Written by `tools/bench/report.py` (after `cargo build --release`); every figure below is a median that",
-        "the run computed. Machine: " + f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}.",
+        "Written whole by `tools/bench/report.py` (after `cargo build --release`); every figure below is a median",
+        "that its run computed, on this machine: " + f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}.",
         "",
         "## Data path (`cfra bench`)",
         "",
@@ -148,15 +187,12 @@ def main():
         f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
         for m in models
     ] + [""] + ([] if no_model else model_section(bench, models))
+    lines += MEASURING.splitlines()
     path = os.path.join(ROOT, "docs", "performance.md")
-    # Keep any sections other tools append after a line "<!-- model -->".
-    tail = ""
-    if os.path.exists(path):
-        text = open(path).read()
-        if "<!-- model -->" in text:
-            tail = text[text.index("<!-- model -->"):]
-    with open(path, "w") as f:
-        f.write("\n".join(lines) + ("\n" + tail if tail else ""))
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(tmp, path)
     print("\n".join(lines))
 
 

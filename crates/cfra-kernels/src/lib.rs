@@ -2,7 +2,11 @@
 //! ([`conv`] holds the arithmetic, [`ops`] the candle ops). [`Kernels::Candle`] keeps candle's own ops as
 //! the reference path; tests compare the two. On other devices than the CPU candle's ops are always used.
 //!
-//! What the fast path changes (the fast-CPU issue's list, and what the profile showed next):
+//! A crate of its own: it depends on candle, `gemm` and rayon and on nothing of cfra, so the decoder and
+//! any later user reach the same vector paths (`simd::per_path!`). Why each part is built as it is,
+//! and what was tried and dropped, is in DESIGN.md beside this crate's Cargo.toml.
+//!
+//! What the fast path changes:
 //! - convolution: im2col + GEMM forward on stride-1 lowered taps, the input gradient as GEMMs without
 //!   col2im (candle's goes through its plain transposed-convolution loop), the weight gradient by GEMM,
 //!   each computed only when needed;
@@ -36,6 +40,9 @@
 //!   picked at run time (the `gemm` crate picks its own the same way);
 //! - [`state`]: what an op's forward pass keeps for its backward pass, set once;
 //! - [`profile`]: the kernels' own timers by kind and layer, off unless enabled (`examples/step_parts.rs`).
+
+// The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
+#![warn(clippy::too_many_lines)]
 
 pub mod attention;
 pub mod chain;

@@ -8,13 +8,11 @@
 //! The AVX-512 path is the AVX2 intrinsics compiled with AVX-512 enabled, so it differs only where the
 //! compiler vectorizes on its own (the Winograd transforms, in 512-bit registers and with gathers). On
 //! the one AVX-512 CPU where the two were timed side by side (an Intel Xeon of the Ice Lake server
-//! family, 2026-12-22, docs/performance.md) the 7x7 stride-2 layer ran 13-44% slower on it, one
-//! sitting of the network had its training step 9% slower and another 4% faster (the machine's
-//! noise), and a 512-bit product kernel of our own made the layers slower; so the AVX2 path is the
-//! default on AVX-512 CPUs too, and the AVX-512 one runs where `CFRA_KERNEL_PATH=avx512` asks for it.
+//! family; DESIGN.md) the 7x7 stride-2 layer ran 13-44% slower on it, and a 512-bit product kernel of
+//! our own made the layers slower; so the AVX2 path is the default on AVX-512 CPUs too, and the AVX-512 one runs where `CFRA_KERNEL_PATH=avx512` asks for it.
 //! `CFRA_KERNEL_PATH=portable|avx2|avx512` picks the path (to compare them on one machine); a path the
 //! CPU lacks is never taken, the next narrower one is. Each path's arithmetic is tested against
-//! candle's own ops (tests/kernels.rs), on the paths the machine running the tests has.
+//! candle's own ops (this crate's tests/kernels.rs), on the paths the machine running the tests has.
 
 use std::sync::OnceLock;
 

@@ -1,14 +1,13 @@
-//! The reproduction's stages. A dataset is prepared once ([`Prepared`]: its folder, generated where
-//! the configuration asks for synthetic data, and read), its splits are made ([`SplitFile`]), and the
-//! rest is [`Stage`]s: one network, one variant, one budget trained on one fold of one split, then
-//! evaluated under both protocols (`best` under `compat`, `last` under `strict`). A stage writes one run
-//! folder named by a hash of everything that decides its result ([`Stage::writes`]); a finished stage
-//! (its `summary.json`, its `eval-<protocol>.json`) is reused and an interrupted training resumes from
-//! its `last` checkpoint. A [`Runner`] carries what every stage runs with: where runs go, the device,
-//! the observer.
+//! What the reproduction's stages make and read: a dataset prepared once ([`Prepared`]: its folder,
+//! generated where the configuration asks for synthetic data, and read), its split files
+//! ([`SplitFile`]), and [`Run`]s: one network, one variant, one budget trained on one fold of one split
+//! (a `train` or `ablate` stage), then evaluated under both protocols (`best` under `compat`, `last`
+//! under `strict`: an `eval` stage). A run is one folder named by a hash of everything that decides its
+//! result ([`Run::folder`]); a finished one (its `summary.json`, its `eval-<protocol>.json`) is reused
+//! and an interrupted training resumes from its `last` checkpoint. A [`Trainer`] carries what runs are
+//! trained and evaluated with: where run folders go, the device, the observer.
 
 use super::config::{mode_name, DatasetSettings};
-use super::report::{DataInfo, DataKind};
 use crate::clock::utc_time;
 use crate::dataset::split::{self, Split, SplitMode, SplitSettings};
 use crate::dataset::synth::{self, Layout, SynthSettings};
@@ -23,7 +22,31 @@ use candle_core::Device;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// A dataset ready for stages: its name in the tables, its folder, its samples, and what rows say of
+/// Whether a dataset is real or generated here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DataKind {
+    Real,
+    Synthetic,
+}
+
+/// What a row says of the data it was measured on.
+#[derive(Debug, Clone)]
+pub struct DataInfo {
+    pub kind: DataKind,
+    pub fingerprint: String,
+}
+
+impl DataInfo {
+    pub fn of(dataset: &Dataset, kind: DataKind) -> Self {
+        DataInfo {
+            kind,
+            fingerprint: dataset.annotation_fingerprint(),
+        }
+    }
+}
+
+/// A dataset ready for runs: its name in the tables, its folder, its samples, and what rows say of
 /// it.
 pub struct Prepared {
     pub name: String,
@@ -46,7 +69,7 @@ impl Prepared {
     }
 }
 
-/// A split file of a prepared dataset, and the fold its stages train on.
+/// A split file of a prepared dataset, and the fold its runs train on.
 pub struct SplitFile {
     pub path: PathBuf,
     pub split: Split,
@@ -59,8 +82,9 @@ impl SplitFile {
     }
 }
 
-/// One training and its two evaluations: the unit a reproduction is made of.
-pub struct Stage<'a> {
+/// One network trained on one fold of a split, and its two evaluations: what a `train` or `ablate`
+/// stage makes and its `eval` stage scores.
+pub struct Run<'a> {
     pub dataset: &'a Prepared,
     pub split: &'a SplitFile,
     /// CFRA's ablation variant (`full` for every other network).
@@ -72,7 +96,7 @@ pub struct Stage<'a> {
     pub label: String,
 }
 
-/// A trained and evaluated stage: its training summary and its two evaluations.
+/// A trained and evaluated run: its training summary and its two evaluations.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Evaluated {
     pub run: PathBuf,
@@ -114,11 +138,11 @@ pub struct Evaluation {
     pub computed_at: Option<String>,
 }
 
-/// Everything that decides a training's result (its stage key): the data (sample ids and annotation
+/// Everything that decides a run's result (its key): the data (sample ids and annotation
 /// contents), the split, the settings, and the build of the tool (version and git commit), so an upgrade
 /// or an edited annotation never reuses an old number.
 #[derive(Debug, Clone, Serialize)]
-struct StageKey<'a> {
+struct RunKey<'a> {
     dataset: &'a str,
     annotations: String,
     build: String,
@@ -128,19 +152,19 @@ struct StageKey<'a> {
     settings: &'a TrainSettings,
 }
 
-fn stage_hash(key: &StageKey) -> String {
-    let json = serde_json::to_string(key).expect("stage keys serialise");
+fn run_hash(key: &RunKey) -> String {
+    let json = serde_json::to_string(key).expect("run keys serialise");
     split::fingerprint(std::iter::once(json.as_str()))
 }
 
-impl Stage<'_> {
+impl Run<'_> {
     /// The network it trains.
     pub fn network(&self) -> Arch {
         self.settings.arch
     }
 
-    /// The run folder it writes under `runs`: `<label>-<variant>-<hash of its key>`.
-    pub fn writes(&self, runs: &Path) -> Result<PathBuf> {
+    /// Its folder under `runs`: `<label>-<variant>-<hash of its key>`.
+    pub fn folder(&self, runs: &Path) -> Result<PathBuf> {
         let fold_ids = self.split.split.fold(self.split.fold)?;
         let split_id = split::fingerprint(
             fold_ids
@@ -149,7 +173,7 @@ impl Stage<'_> {
                 .chain(&fold_ids.test)
                 .map(String::as_str),
         );
-        let key = StageKey {
+        let key = RunKey {
             dataset: &self.split.split.dataset,
             annotations: self.dataset.data.fingerprint.clone(),
             build: crate::build_id(),
@@ -158,104 +182,93 @@ impl Stage<'_> {
             variant: self.variant,
             settings: &self.settings,
         };
-        let name = format!(
-            "{}-{}-{}",
-            self.label,
-            self.variant.name(),
-            stage_hash(&key)
-        );
+        let name = format!("{}-{}-{}", self.label, self.variant.name(), run_hash(&key));
         Ok(runs.join(name))
     }
 }
 
-/// What every stage runs with.
-pub struct Runner<'a> {
+/// What runs are trained and evaluated with.
+pub struct Trainer<'a> {
     /// The folder the run folders go in.
     pub runs: PathBuf,
     pub device: &'a Device,
     pub observer: &'a dyn train::Observer,
 }
 
-impl Runner<'_> {
-    /// Trains (or reuses, or resumes) a stage, then evaluates it under both protocols.
-    pub fn run(&self, stage: &Stage) -> Result<Evaluated> {
-        self.train(stage)?;
-        self.evaluate_both(stage)
+impl Trainer<'_> {
+    /// Trains (or reuses, or resumes) a run, then evaluates it under both protocols.
+    pub fn train_and_evaluate(&self, run: &Run) -> Result<Evaluated> {
+        self.train(run)?;
+        self.evaluate_both(run)
     }
 
-    /// Trains a stage into its run folder, or reuses the finished run there (its `summary.json`), or
+    /// Trains a run into its folder, or reuses the finished run there (its `summary.json`), or
     /// resumes the interrupted one.
-    pub fn train(&self, stage: &Stage) -> Result<TrainSummary> {
-        let (settings, variant) = (&stage.settings, stage.variant);
+    pub fn train(&self, run: &Run) -> Result<TrainSummary> {
+        let (settings, variant) = (&run.settings, run.variant);
         if crate::interrupt::requested() {
             return Err(Error::Interrupted(format!(
-                "before the stage {}-{}; every finished stage is kept",
-                stage.label,
+                "before training {}-{}; every finished stage is kept",
+                run.label,
                 variant.name()
             )));
         }
-        if stage.network() != Arch::Cfra && variant != Variant::Full {
+        if run.network() != Arch::Cfra && variant != Variant::Full {
             return Err(Error::Invalid(format!(
                 "`arch` is {}: the ablation variants are CFRA's",
                 settings.arch
             )));
         }
-        let run = stage.writes(&self.runs)?;
-        let summary_path = run.join("summary.json");
+        let folder = run.folder(&self.runs)?;
+        let summary_path = folder.join("summary.json");
         if summary_path.is_file() {
-            self.observer.note(&format!("reusing {}", run.display()));
+            self.observer.note(&format!("reusing {}", folder.display()));
             return read_json(&summary_path);
         }
         let config = settings.network().map_err(Error::Invalid)?;
-        let note = format!("training {} -> {}", variant.name(), run.display());
+        let note = format!("training {} -> {}", variant.name(), folder.display());
         self.observer.note(&note);
         let cfg = RunSettings {
-            dataset: stage.dataset.dir.clone(),
-            split: stage.split.path.clone(),
-            fold: stage.split.fold,
+            dataset: run.dataset.dir.clone(),
+            split: run.split.path.clone(),
+            fold: run.split.fold,
             config,
             settings: settings.clone(),
             variant,
             protocol: Protocol::GrConvNet,
-            out: run.clone(),
+            out: folder.clone(),
             resume: true,
             overwrite: false,
             stop_after: None,
             cache: None,
         };
-        let dataset = &stage.dataset.dataset;
-        let s = train::train_on(
-            dataset,
-            &stage.split.split,
-            &cfg,
-            self.device,
-            self.observer,
-        )?;
+        let dataset = &run.dataset.dataset;
+        let s = train::train_on(dataset, &run.split.split, &cfg, self.device, self.observer)?;
         write_json(&summary_path, &s)?;
         Ok(s)
     }
 
-    /// A trained stage's evaluations under both protocols (computed once, then read back).
-    pub fn evaluate_both(&self, stage: &Stage) -> Result<Evaluated> {
-        let run = stage.writes(&self.runs)?;
+    /// A trained run's evaluations under both protocols (computed once, then read back).
+    pub fn evaluate_both(&self, run: &Run) -> Result<Evaluated> {
+        let folder = run.folder(&self.runs)?;
         Ok(Evaluated {
-            train: read_json(&run.join("summary.json"))?,
-            compat: self.evaluate(stage, &run, Protocol::GrConvNet, "best")?,
-            strict: self.evaluate(stage, &run, Protocol::Strict, "last")?,
-            protocols: self.evaluate_protocols(stage, &run, "best")?,
-            run,
+            train: read_json(&folder.join("summary.json"))?,
+            compat: self.evaluate(run, &folder, Protocol::GrConvNet, "best")?,
+            strict: self.evaluate(run, &folder, Protocol::Strict, "last")?,
+            protocols: self.evaluate_protocols(run, &folder, "best")?,
+            run: folder,
         })
     }
 
-    /// The evaluation of a stage's checkpoint `stem` under `protocol` (read back when it was made).
+    /// The evaluation of a run's checkpoint `stem` under `protocol` (read back when it was made).
     fn evaluate(
         &self,
-        stage: &Stage,
-        run: &Path,
+        run: &Run,
+        folder: &Path,
         protocol: Protocol,
         stem: &str,
     ) -> Result<Evaluation> {
-        let path = eval_file(run, protocol);
+        let path = eval_file(folder, protocol);
         let computed = |mut e: Evaluation| {
             e.computed_at = std::fs::metadata(&path)
                 .and_then(|m| m.modified())
@@ -269,17 +282,17 @@ impl Runner<'_> {
         if crate::interrupt::requested() {
             return Err(Error::Interrupted(format!(
                 "before evaluating {}; the trained run is kept",
-                run.display()
+                folder.display()
             )));
         }
-        let net = load_checkpoint(run, stem, self.device)?;
+        let net = load_checkpoint(folder, stem, self.device)?;
         let config = crate::eval::EvalSettings::new(protocol);
-        let fold = stage.split.split.fold(stage.split.fold)?;
+        let fold = run.split.split.fold(run.split.fold)?;
         let (report, _) = crate::predictor::Predictor::new(net.as_ref(), self.device).evaluate(
-            &stage.dataset.dataset,
+            &run.dataset.dataset,
             &fold.test,
             &config,
-            stage.settings.batch,
+            run.settings.batch,
         )?;
         let timing = report.timing.clone().expect("a model evaluation is timed");
         let e = Evaluation {
@@ -294,30 +307,30 @@ impl Runner<'_> {
         Ok(computed(e))
     }
 
-    /// The evaluation of a stage's checkpoint `stem` under every protocol (read back when it was made).
-    fn evaluate_protocols(&self, stage: &Stage, run: &Path, stem: &str) -> Result<ProtocolScores> {
-        let path = protocols_file(run);
+    /// The evaluation of a run's checkpoint `stem` under every protocol (read back when it was made).
+    fn evaluate_protocols(&self, run: &Run, folder: &Path, stem: &str) -> Result<ProtocolScores> {
+        let path = protocols_file(folder);
         if path.is_file() {
             return read_json(&path);
         }
         if crate::interrupt::requested() {
             return Err(Error::Interrupted(format!(
                 "before evaluating {} under every protocol; the trained run is kept",
-                run.display()
+                folder.display()
             )));
         }
-        let net = load_checkpoint(run, stem, self.device)?;
+        let net = load_checkpoint(folder, stem, self.device)?;
         let configs: Vec<_> = crate::protocol::ALL
             .iter()
             .map(|&p| crate::eval::EvalSettings::new(p))
             .collect();
-        let fold = stage.split.split.fold(stage.split.fold)?;
+        let fold = run.split.split.fold(run.split.fold)?;
         let scored = crate::predictor::Predictor::new(net.as_ref(), self.device)
             .evaluate_protocols(
-                &stage.dataset.dataset,
+                &run.dataset.dataset,
                 &fold.test,
                 &configs,
-                stage.settings.batch,
+                run.settings.batch,
             )?;
         let comparison = crate::eval::Comparison::new(scored);
         let scores = ProtocolScores {
