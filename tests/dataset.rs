@@ -660,3 +660,46 @@ fn fixture_clutter_reads_cornell_format_with_lf_and_finds_its_image() {
     let strict = cfra(&["dataset", "check", root.to_str().unwrap(), "--strict"]);
     assert!(!strict.status.success(), "a problem fails --strict");
 }
+
+/// Flags that a mode would ignore are usage errors naming them, and nothing is written: `split
+/// --objects` outside object-wise splits, `synth --no-point-clouds` where no point cloud is written.
+#[test]
+fn split_and_synth_refuse_flags_their_mode_ignores() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    synth(&ds, Layout::Cornell, 4, 1, false);
+    let map = dir.path().join("objects.csv");
+    fs::write(&map, "image,object\n").unwrap();
+    let split = dir.path().join("split.json");
+    let out = cfra(&[
+        "split",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--mode",
+        "image-wise",
+        "--objects",
+        map.to_str().unwrap(),
+        "-o",
+        split.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--objects"), "{}", stderr(&out));
+    assert!(!split.exists());
+    for extra in [
+        &["--layout", "jacquard"][..],
+        &["--layout", "cornell", "--annotations-only"],
+    ] {
+        let target = dir.path().join("synth");
+        let mut args = vec!["synth", "--images", "2", "--no-point-clouds", "-o"];
+        args.push(target.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let out = cfra(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("--no-point-clouds"),
+            "{}",
+            stderr(&out)
+        );
+        assert!(!target.exists(), "{extra:?} wrote something");
+    }
+}

@@ -331,38 +331,56 @@ fn one_training_folder_one_writer() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let run = dir.path().join("run");
-    let train = || {
-        cfra(&[
-            "train",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--split",
-            split.to_str().unwrap(),
-            "--preset",
-            "tiny",
-            "--input-size",
-            "64",
-            "--epochs",
-            "1",
-            "--batch",
-            "4",
-            "--no-augment",
-            "-o",
-            run.to_str().unwrap(),
-        ])
+    let args = [
+        "train",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--input-size",
+        "64",
+        "--epochs",
+        "1",
+        "--batch",
+        "4",
+        "--no-augment",
+        "-o",
+        run.to_str().unwrap(),
+    ];
+    let train = || cfra(&args);
+    let train_command = || {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_cfra"));
+        c.args(args);
+        c
     };
-    // While another process holds the folder's lock (here: this test), a training exits 1 naming it.
+    // While another process holds the folder's lock (here: this test), a training waits, naming it,
+    // and trains once the lock is free.
     let lock_path = run.join(cfra::train::RUN_LOCK);
     let held = Lock::take(&lock_path, "training in run").unwrap();
-    let out = train();
-    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let child = train_command()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        !run.join("last.json").exists(),
+        "it waits while the lock is held"
+    );
+    drop(held);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
     let message = stderr(&out);
     assert!(
         message.contains(&format!("by pid {}", std::process::id())),
         "{message}"
     );
-    assert!(!run.join("last.json").exists(), "it wrote nothing");
-    drop(held);
+    assert!(run.join("last.json").is_file());
+    for f in cfra::output::RUN_FILES {
+        fs::remove_file(run.join(f)).unwrap();
+    }
     // A lock left by a process that is gone (a start time no live process has) is taken over.
     let dead = Holder {
         what: "training in run".into(),
@@ -380,6 +398,27 @@ fn one_training_folder_one_writer() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(run.join("last.json").is_file());
     assert!(!lock_path.exists(), "the training released its lock");
+    // Four trainings started at once on one new folder: one trains, the others wait for it and then
+    // continue its run, which they find done; the log has its one epoch once.
+    let shared = dir.path().join("shared");
+    let mut shared_args = args;
+    *shared_args.last_mut().unwrap() = shared.to_str().unwrap();
+    let children: Vec<_> = (0..4)
+        .map(|_| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
+                .args(shared_args)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for child in children {
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+    }
+    let log = fs::read_to_string(shared.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 2, "header + 1 epoch: {log}");
 }
 
 #[test]

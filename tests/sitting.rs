@@ -131,11 +131,31 @@ fn a_sitting_runs_resumes_and_tabulates_its_own_files() {
 /// `cfra bench --json` names the machine its figures come from, and the kernel path is the one the
 /// kernels took: AVX2 by default where the CPU has it (on AVX-512 CPUs too), the one `CFRA_KERNEL_PATH`
 /// names where the CPU has that. Runs without PyTorch.
+/// The network's flags are usage errors where no network is timed, or where another network is.
+#[test]
+fn bench_refuses_flags_its_figures_ignore() {
+    for args in [
+        &["--no-model", "--runs", "1"][..],
+        &["--no-model", "--arch", "ggcnn"],
+        &["--arch", "ggcnn", "--variants", "all"],
+        &["--channel-size", "16"],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_cfra"))
+            .arg("bench")
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let flag = args.iter().rev().find(|a| a.starts_with("--")).unwrap();
+        assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
+    }
+}
+
 #[test]
 fn bench_names_the_cpu_and_the_kernel_path_it_took() {
     let bench = |path: Option<&str>| -> Value {
         let mut c = Command::new(env!("CARGO_BIN_EXE_cfra"));
-        c.args(["bench", "--no-model", "--json", "--runs", "1"]);
+        c.args(["bench", "--no-model", "--json"]);
         match path {
             Some(p) => c.env("CFRA_KERNEL_PATH", p),
             None => c.env_remove("CFRA_KERNEL_PATH"),

@@ -100,9 +100,11 @@ fn resumed_run_ends_with_the_same_weights() {
         "{}",
         stderr(&out)
     );
-    // GR-ConvNet's sizes mean nothing to a CFRA run: a resume with them is the same run.
+    // GR-ConvNet's sizes mean nothing to a CFRA run: given for one, they are a usage error naming
+    // them, and the run is untouched.
     let out = train(&ds, &split, &resumed, &["--resume", "--channel-size", "8"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--channel-size"), "{}", stderr(&out));
     assert_eq!(fs::read(resumed.join("last.safetensors")).unwrap(), before);
 
     // A diverging loss stops with an error and writes no checkpoint.
@@ -189,6 +191,18 @@ fn resumed_run_ends_with_the_same_weights() {
     assert!(predicted.as_array().unwrap().len() <= 3);
     let out = cfra(&["grasps", "--maps", maps.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
+    // The network takes RGB: a depth image beside it would not be read, so it is refused.
+    let depth = Path::new(&ds).join("01/pcd0100d.tiff");
+    let out = cfra(&[
+        "predict",
+        "--model",
+        straight.to_str().unwrap(),
+        image.to_str().unwrap(),
+        "--depth",
+        depth.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--depth"), "{}", stderr(&out));
 
     // A finished run extends with more epochs under a constant rate (one epoch more here) ...
     let out = train(&ds, &split, &resumed, &["--resume", "--epochs", "3"]);

@@ -11,7 +11,8 @@ pub struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
-    /// Folder for generated inputs (default: a folder under the system's temp dir).
+    /// Folder for generated inputs, kept for the next run (default: a folder of this process's own
+    /// under the system's temp dir, removed at the end).
     #[arg(long)]
     scratch: Option<PathBuf>,
     /// Preset whose network speed is measured.
@@ -49,14 +50,56 @@ fn variants(list: &str) -> anyhow::Result<Vec<Variant>> {
         .collect()
 }
 
-pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
+/// A usage error for the flags the chosen figures would ignore: every network flag with --no-model,
+/// --variants for a network that is not CFRA, --channel-size for one that is not GR-ConvNet.
+fn ignored_flags(args: &BenchArgs, matches: &clap::ArgMatches) -> Option<ExitCode> {
+    let mut checks: Vec<(&[&str], &str)> = Vec::new();
+    if args.no_model {
+        let network: &[&str] = &[
+            "variants",
+            "runs",
+            "arch",
+            "channel_size",
+            "device",
+            "batch",
+        ];
+        checks.push((network, "times a network: it does nothing with --no-model"));
+    }
+    if args.arch != Arch::Cfra {
+        checks.push((
+            &["variants"],
+            "names CFRA's variants: it does nothing with another --arch",
+        ));
+    }
+    if args.arch != Arch::GrConvNet {
+        checks.push((
+            &["channel_size"],
+            "is GR-ConvNet's: it does nothing with another --arch",
+        ));
+    }
+    checks
+        .into_iter()
+        .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+}
+
+pub fn run(args: BenchArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    if let Some(code) = ignored_flags(&args, matches) {
+        return Ok(code);
+    }
+    // Without --scratch, a folder of this process's own (benches may run side by side), removed after.
+    let own_scratch = args.scratch.is_none();
     let scratch = args
         .scratch
-        .unwrap_or_else(|| std::env::temp_dir().join("cfra-bench"));
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("cfra-bench-{}", std::process::id())));
     // The preset is checked before any timing, also with --no-model.
     CfraSettings::preset(&args.preset).map_err(anyhow::Error::msg)?;
     let device = args.device.open()?;
-    let data = bench::data(&scratch)?;
+    let data = bench::data(&scratch);
+    if own_scratch {
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    let data = data?;
     let mut models = bench::model_sizes(&CfraSettings::paper())?;
     models.extend(bench::model_sizes(&CfraSettings::tiny())?);
     let mut speed = Vec::new();

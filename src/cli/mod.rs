@@ -93,11 +93,11 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
         Command::Dataset(args) => dataset::run(args),
         Command::Split(args) => split::run(args),
         Command::Synth(args) => synth::run(args),
-        Command::Bench(args) => bench::run(args),
-        Command::Train(args) => train::run(args),
+        Command::Bench(args) => bench::run(args, sub),
+        Command::Train(args) => train::run(args, sub),
         Command::Predict(args) => predict::run(args),
         Command::Visualize(args) => visualize::run(args, sub),
-        Command::Ablate(args) => reproduce::ablate(args),
+        Command::Ablate(args) => reproduce::ablate(args, sub),
         Command::Reproduce(args) => reproduce::run(args),
     }
 }

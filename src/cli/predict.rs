@@ -52,6 +52,13 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     let device = args.device.open()?;
     let net = super::network::load(&args.model, &args.network, &device)?.net;
+    if args.depth.is_some() && !net.input().needs_depth() {
+        anyhow::bail!(
+            "--depth: {} takes {} input, so a depth image would not be read",
+            args.model.display(),
+            net.input()
+        );
+    }
     let framing = args.framing.resolve(|| {
         image::image_dimensions(&args.image)
             .map(|(width, height)| (width as usize, height as usize))

@@ -98,10 +98,10 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         observer: &bars,
         overwrite: args.out.overwrite,
     };
-    let launcher = launcher(&args, &out)?;
+    let command = stage_command(&args, &out)?;
     let started = std::time::Instant::now();
     if args.plan {
-        return plan(&store, &launcher, &args);
+        return plan(&store, &command, &args);
     }
     if args.status {
         return status(&store, args.json);
@@ -116,14 +116,14 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     if args.slurm {
-        return slurm(&store, &launcher, &args);
+        return slurm(&store, &command, &args);
     }
     let (tally, how) = match args.jobs {
         Some(n) => {
             let named = args.devices.as_deref().unwrap_or(&args.device.device);
             let devices = jobs::parse_devices(named)?;
             let pool = jobs::Pool {
-                launcher: &launcher,
+                command: &command,
                 jobs: n,
                 devices: &devices,
                 progress: &bars,
@@ -181,7 +181,10 @@ fn print_outcome(
 
 /// The command line of one stage: this binary, `reproduce`, the configuration and the output folder
 /// (absolute, so a job runs from anywhere), and the device.
-fn launcher(args: &ReproduceArgs, out: &std::path::Path) -> anyhow::Result<jobs::Launcher> {
+fn stage_command(
+    args: &ReproduceArgs,
+    out: &std::path::Path,
+) -> anyhow::Result<jobs::StageCommand> {
     let exe = std::env::current_exe().context("cannot find the cfra binary")?;
     let mut rest = vec!["reproduce".to_string()];
     match &args.config {
@@ -195,12 +198,12 @@ fn launcher(args: &ReproduceArgs, out: &std::path::Path) -> anyhow::Result<jobs:
     if args.out.overwrite {
         rest.push("--overwrite".into());
     }
-    Ok(jobs::Launcher { exe, args: rest })
+    Ok(jobs::StageCommand { exe, args: rest })
 }
 
 fn plan(
     store: &Store,
-    launcher: &jobs::Launcher,
+    command: &jobs::StageCommand,
     args: &ReproduceArgs,
 ) -> anyhow::Result<ExitCode> {
     let device = args.device.device.as_str();
@@ -211,7 +214,7 @@ fn plan(
         } else {
             "cpu"
         };
-        launcher.command_line(&stage.id, d)
+        command.command_line(&stage.id, d)
     })?;
     if args.json {
         super::print_json(&serde_json::json!({ "output": store.out, "stages": stages }))?;
@@ -309,7 +312,7 @@ fn status(store: &Store, json: bool) -> anyhow::Result<ExitCode> {
 
 fn slurm(
     store: &Store,
-    launcher: &jobs::Launcher,
+    command: &jobs::StageCommand,
     args: &ReproduceArgs,
 ) -> anyhow::Result<ExitCode> {
     let settings = slurm::SlurmSettings {
@@ -317,7 +320,7 @@ fn slurm(
         gpu: args.device.device != "cpu",
         overwrite: args.out.overwrite,
     };
-    let scripts = slurm::write_scripts(store, launcher, &settings)?;
+    let scripts = slurm::write_scripts(store, command, &settings)?;
     let todo = scripts.iter().filter(|s| !s.done).count();
     let dir = slurm::folder(&store.out);
     println!(
@@ -358,7 +361,10 @@ pub struct AblateArgs {
     device: super::flags::DeviceArgs,
 }
 
-pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitCode> {
+pub fn ablate(args: AblateArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    if let Some(code) = args.options.ignored_flags(matches) {
+        return Ok(code);
+    }
     let dataset = Dataset::open(&args.dataset, Default::default())
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let split = Split::read(&args.split)?;

@@ -34,6 +34,12 @@ pub struct SplitArgs {
 }
 
 pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
+    if args.objects.is_some() && args.mode != cfra::dataset::split::SplitMode::ObjectWise {
+        eprintln!(
+            "error: --objects only applies to --mode object-wise (the other modes split samples)"
+        );
+        return Ok(ExitCode::from(2));
+    }
     let mut inputs = vec![("--dataset", args.dataset.as_path())];
     if let Some(objects) = &args.objects {
         inputs.push(("--objects", objects.as_path()));

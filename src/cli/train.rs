@@ -54,6 +54,27 @@ pub struct TrainOptions {
 }
 
 impl TrainOptions {
+    /// A usage error for the flags of one architecture given for another: GR-ConvNet's channel size
+    /// and dropout, CFRA's FR layout.
+    pub fn ignored_flags(&self, matches: &clap::ArgMatches) -> Option<ExitCode> {
+        let mut checks: Vec<(&[&str], &str)> = Vec::new();
+        if self.arch != Arch::GrConvNet {
+            checks.push((
+                &["channel_size", "dropout"],
+                "is GR-ConvNet's: give --arch grconvnet",
+            ));
+        }
+        if self.arch != Arch::Cfra {
+            checks.push((
+                &["fr_layout"],
+                "is CFRA's: it does nothing with another --arch",
+            ));
+        }
+        checks
+            .into_iter()
+            .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+    }
+
     /// The settings the flags give (`TrainSettings`, whose defaults the flags show), checked.
     pub fn settings(&self) -> anyhow::Result<TrainSettings> {
         let settings = TrainSettings {
@@ -115,7 +136,10 @@ pub struct TrainArgs {
     json: bool,
 }
 
-pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
+pub fn run(args: TrainArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+    if let Some(code) = args.options.ignored_flags(matches) {
+        return Ok(code);
+    }
     cfra::output::check_not_input(
         ("-o", &args.out.output),
         &[("--dataset", &args.dataset), ("--split", &args.split)],

@@ -6,7 +6,7 @@
 //! this process shows one progress display and stops launching at the first failure, waits for the
 //! jobs under way, and names the failed stage and its log.
 //!
-//! The processes are the `cfra` binary itself ([`Launcher`]), so a job is exactly the command line the
+//! The processes are the `cfra` binary itself ([`StageCommand`]), so a job is exactly the command line the
 //! plan prints, and a library user (the Python module) names the binary to run.
 
 use super::plan::Stage;
@@ -22,12 +22,12 @@ use std::time::{Duration, Instant};
 /// The command line that runs one stage: `exe` with `args` (`reproduce --config F -o OUT`), then
 /// `--stage ID --device D`.
 #[derive(Debug, Clone)]
-pub struct Launcher {
+pub struct StageCommand {
     pub exe: PathBuf,
     pub args: Vec<String>,
 }
 
-impl Launcher {
+impl StageCommand {
     /// The arguments after the executable for stage `id` on `device`.
     pub fn stage_args(&self, id: &str, device: &str) -> Vec<String> {
         let mut args = self.args.clone();
@@ -95,7 +95,7 @@ struct Running<'p> {
 /// How stages are handed to processes: at most `jobs` at a time, each with `threads` threads, a stage
 /// that runs a network on one of `devices`, every process's output in `logs`.
 pub struct Pool<'a> {
-    pub launcher: &'a Launcher,
+    pub command: &'a StageCommand,
     pub jobs: usize,
     pub devices: &'a [String],
     pub progress: &'a dyn Progress,
@@ -239,15 +239,15 @@ impl<'p> Books<'p> {
             let log = logs.join(format!("{}.log", stage.id));
             let file = std::fs::File::create(&log).map_err(|e| Error::io(&log, e))?;
             let err = file.try_clone().map_err(|e| Error::io(&log, e))?;
-            let launcher = pool.launcher;
-            let child = Command::new(&launcher.exe)
-                .args(launcher.stage_args(&stage.id, &device))
+            let command = pool.command;
+            let child = Command::new(&command.exe)
+                .args(command.stage_args(&stage.id, &device))
                 .env("RAYON_NUM_THREADS", threads.to_string())
                 .stdin(Stdio::null())
                 .stdout(file)
                 .stderr(err)
                 .spawn()
-                .map_err(|e| Error::io(&launcher.exe, e))?;
+                .map_err(|e| Error::io(&command.exe, e))?;
             pool.progress.note(&format!(
                 "started: {} on {device} ({threads} threads), log {}",
                 stage.id,

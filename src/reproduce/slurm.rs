@@ -11,7 +11,7 @@
 //! instead of leaving it pending. A stage already done is not submitted, and its dependents do not
 //! wait for it.
 
-use super::jobs::Launcher;
+use super::jobs::StageCommand;
 use super::store::Store;
 use crate::files::{read_json, write_atomic, write_json};
 use crate::{Error, Result};
@@ -48,7 +48,7 @@ pub fn folder(out: &Path) -> PathBuf {
 /// Writes every stage's script and `submit.sh`; returns the scripts in plan order.
 pub fn write_scripts(
     store: &Store,
-    launcher: &Launcher,
+    command: &StageCommand,
     settings: &SlurmSettings,
 ) -> Result<Vec<Script>> {
     for a in &settings.sbatch_args {
@@ -92,7 +92,7 @@ pub fn write_scripts(
             stage.id,
             stage.kind.name(),
             store.out.display(),
-            launcher.command_line(&stage.id, device)
+            command.command_line(&stage.id, device)
         );
         write_atomic(&path, text.as_bytes())?;
         make_executable(&path)?;

@@ -307,7 +307,8 @@ fn check_resume(
 }
 
 /// The lock a training holds on its run folder while it runs (`crate::lock`): of two trainings into one
-/// folder, the second stops naming the first.
+/// folder, the second waits for the first, then continues the run it made (as `resume` would) or finds
+/// it done.
 pub const RUN_LOCK: &str = ".cfra-train.lock";
 
 /// Trains a run as `cfg` says, reading its dataset and split from their files.
@@ -331,11 +332,30 @@ pub fn train_on(
     check_settings(cfg)?;
     split.check_dataset(dataset)?;
     let started = Instant::now();
+    let existed = !crate::output::existing_run(&cfg.out).is_empty();
     std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
-    let _lock = Lock::take(
-        &cfg.out.join(RUN_LOCK),
-        &format!("training in {}", cfg.out.display()),
-    )?;
+    let poll = std::time::Duration::from_millis(500);
+    let what = format!("training in {}", cfg.out.display());
+    let _lock = Lock::wait_for(&cfg.out.join(RUN_LOCK), &what, poll, &|h| {
+        observer.note(&format!("waiting for {h}"))
+    })?;
+    // A run that another process made in this new folder while this one waited is continued as
+    // `resume` continues one (its settings must be these), or found finished; never started again.
+    let continued;
+    let cfg = if !existed && !cfg.resume && !crate::output::existing_run(&cfg.out).is_empty() {
+        observer.note(&format!(
+            "{}: another process trained here meanwhile; continuing its run",
+            cfg.out.display()
+        ));
+        continued = RunSettings {
+            resume: true,
+            overwrite: false,
+            ..cfg.clone()
+        };
+        &continued
+    } else {
+        cfg
+    };
     let cache = cfg.cache.as_deref().map(Cache::open).transpose()?;
     let mut run = Run::open(dataset, split, cfg, device, cache.as_ref())?;
     let loader = run.loader.clone();

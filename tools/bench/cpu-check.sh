@@ -98,7 +98,7 @@ fi
 threads=$(awk -F, '{ print NF }' <<< "$cpus")
 
 # 1. The machine.
-"${pin[@]}" env RAYON_NUM_THREADS="$threads" "$bin" bench --no-model --json --runs 1 > "$out/machine.json"
+"${pin[@]}" env RAYON_NUM_THREADS="$threads" "$bin" bench --no-model --json > "$out/machine.json"
 IFS=$'\t' read -r cpu features path available < <(python3 -c 'import json, sys
 m = json.load(open(sys.argv[1]))["machine"]
 print(m["cpu"] or "unknown", " ".join(m["features"]) or "none", m["kernel_path"], " ".join(m["kernel_paths"]), sep="\t")' "$out/machine.json")
