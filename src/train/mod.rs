@@ -319,6 +319,35 @@ pub fn train(cfg: &RunSettings, device: &Device, observer: &dyn Observer) -> Res
     train_on(&dataset, &split, cfg, device, observer)
 }
 
+/// Takes the run folder's lock, waiting while another process holds it. A run that process made in
+/// this new folder meanwhile is continued as `resume` continues one (its settings must be these), or
+/// found finished, never started again: then the settings to train with come back beside the lock.
+fn lock_run_folder(
+    cfg: &RunSettings,
+    observer: &dyn Observer,
+) -> Result<(Lock, Option<RunSettings>)> {
+    let existed = !crate::output::existing_run(&cfg.out).is_empty();
+    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
+    let poll = std::time::Duration::from_millis(500);
+    let what = format!("training in {}", cfg.out.display());
+    let lock = Lock::wait_for(&cfg.out.join(RUN_LOCK), &what, poll, &|h| {
+        observer.note(&format!("waiting for {h}"))
+    })?;
+    if existed || cfg.resume || crate::output::existing_run(&cfg.out).is_empty() {
+        return Ok((lock, None));
+    }
+    observer.note(&format!(
+        "{}: another process trained here meanwhile; continuing its run",
+        cfg.out.display()
+    ));
+    let continued = RunSettings {
+        resume: true,
+        overwrite: false,
+        ..cfg.clone()
+    };
+    Ok((lock, Some(continued)))
+}
+
 /// Trains a run on a dataset and split already read (`cfg.dataset` and `cfg.split` name where they came
 /// from). The loop: for each epoch, its order of batches, a step a batch, validation, then the save;
 /// Ctrl-C saves a partial epoch after the current step.
@@ -332,30 +361,8 @@ pub fn train_on(
     check_settings(cfg)?;
     split.check_dataset(dataset)?;
     let started = Instant::now();
-    let existed = !crate::output::existing_run(&cfg.out).is_empty();
-    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
-    let poll = std::time::Duration::from_millis(500);
-    let what = format!("training in {}", cfg.out.display());
-    let _lock = Lock::wait_for(&cfg.out.join(RUN_LOCK), &what, poll, &|h| {
-        observer.note(&format!("waiting for {h}"))
-    })?;
-    // A run that another process made in this new folder while this one waited is continued as
-    // `resume` continues one (its settings must be these), or found finished; never started again.
-    let continued;
-    let cfg = if !existed && !cfg.resume && !crate::output::existing_run(&cfg.out).is_empty() {
-        observer.note(&format!(
-            "{}: another process trained here meanwhile; continuing its run",
-            cfg.out.display()
-        ));
-        continued = RunSettings {
-            resume: true,
-            overwrite: false,
-            ..cfg.clone()
-        };
-        &continued
-    } else {
-        cfg
-    };
+    let (_lock, continued) = lock_run_folder(cfg, observer)?;
+    let cfg = continued.as_ref().unwrap_or(cfg);
     let cache = cfg.cache.as_deref().map(Cache::open).transpose()?;
     let mut run = Run::open(dataset, split, cfg, device, cache.as_ref())?;
     let loader = run.loader.clone();
