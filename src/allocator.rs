@@ -14,7 +14,7 @@
 //! figures come from, that zeroing is at times very slow: `cfra eval --model` on cornell-80 spent 0.1
 //! to 2.3 s of system time on its 120 to 135 huge-page faults (250 MiB), in runs a minute apart. In 4
 //! KiB pages the same run takes 55,000 faults and 0.2 to 0.3 s, and the training step is no slower
-//! (docs/performance.md has both sides). A long run keeps its high-water mark, so it pays the faults
+//! (measured on 2 cores of an AMD EPYC, Zen 3, in a shared virtual machine). A long run keeps its high-water mark, so it pays the faults
 //! once either way.
 //!
 //! A library cannot choose its users' allocator, or its process's pages, so the binary and the

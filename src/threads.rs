@@ -6,7 +6,8 @@
 //! convolutions run on rayon's workers, which fill the cores, so on a 2-core machine the spinning
 //! worker took a core from them: 3% of a batch-1 forward pass's samples and 4% of a training step's
 //! (`perf`, thread `candle-bp-0`). [`quiet_candle_pool`] sets the limit to [`SPINS`] unless the user
-//! has set it; docs/performance.md has the sitting that compared the two. The binary and the examples
+//! has set it: the spinning thread's share of the samples fell to 0.6% (on 2 cores of an AMD EPYC of
+//! family 25 with AVX-512). The binary and the examples
 //! call it (through `cfra::prepare_own_process`); the Python module does not (it is loaded into a
 //! process whose other threads may read the environment), so a Python user sets the variable before
 //! candle starts, or keeps candle's 25,000.

@@ -403,18 +403,7 @@ fn one_training_folder_one_writer() {
     let shared = dir.path().join("shared");
     let mut shared_args = args;
     *shared_args.last_mut().unwrap() = shared.to_str().unwrap();
-    let children: Vec<_> = (0..4)
-        .map(|_| {
-            std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
-                .args(shared_args)
-                .stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::piped())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
-    for child in children {
-        let out = child.wait_with_output().unwrap();
+    for out in cfra_at_once(4, &shared_args) {
         assert!(out.status.success(), "{}", stderr(&out));
     }
     let log = fs::read_to_string(shared.join("log.csv")).unwrap();
@@ -471,20 +460,16 @@ fn many_processes_started_at_once_on_a_new_folder_share_it() {
     let started = Instant::now();
     for round in 0..20 {
         let out_dir = dir.path().join(format!("out-{round}"));
-        let children: Vec<_> = (0..8)
-            .map(|_| {
-                std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
-                    .args(["reproduce", "--config", config.to_str().unwrap(), "-o"])
-                    .arg(&out_dir)
-                    .args(["--stage", "data-cornell"])
-                    .stdout(std::process::Stdio::piped())
-                    .stderr(std::process::Stdio::piped())
-                    .spawn()
-                    .unwrap()
-            })
-            .collect();
-        for child in children {
-            let out = child.wait_with_output().unwrap();
+        let args = [
+            "reproduce",
+            "--config",
+            config.to_str().unwrap(),
+            "-o",
+            out_dir.to_str().unwrap(),
+            "--stage",
+            "data-cornell",
+        ];
+        for out in cfra_at_once(8, &args) {
             assert!(out.status.success(), "round {round}: {}", stderr(&out));
         }
         assert!(out_dir.join("stages/data-cornell.json").is_file());

@@ -61,6 +61,25 @@ pub fn cfra(args: &[&str]) -> Output {
         .expect("the cfra binary runs")
 }
 
+/// Starts `n` `cfra` processes with the same arguments at once and waits for them all; their outputs
+/// in the order they were started.
+pub fn cfra_at_once(n: usize, args: &[&str]) -> Vec<Output> {
+    let children: Vec<_> = (0..n)
+        .map(|_| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_cfra"))
+                .args(args)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("the cfra binary starts")
+        })
+        .collect();
+    children
+        .into_iter()
+        .map(|c| c.wait_with_output().expect("the cfra binary runs"))
+        .collect()
+}
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }

@@ -72,7 +72,7 @@ cpu=$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')
 table=$(cat <<MD
 # Benchmark: one reproduction four ways
 
-Written by \`tools/bench/scale.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores ($cpu), build
+Written by \`tools/bench/scale.sh\` on $(nproc) cores ($cpu), build
 $("$bin" --version | cut -d' ' -f2-). The same $stages stages of $label, each run from nothing into a new
 output folder; wall time from the command's start to its report. The same numbers in all four
 (results.json without \`ms_per_image\` and \`computed\`): $same.

@@ -15,7 +15,7 @@ use gemm::Parallelism;
 use rayon::prelude::*;
 
 /// Fewest tap rows for which the banded product is used. It saves copies in proportion to the tap
-/// rows and costs the padded columns; the 9 x 9 layers gain (docs/performance.md), and 3 x 3 or 4 x 4
+/// rows and costs the padded columns; the 9 x 9 layers gain (DESIGN.md), and 3 x 3 or 4 x 4
 /// layers were not tried banded (GR-ConvNet's 56-wide rows would be computed 64 wide).
 const MIN_TAPS: usize = 5;
 /// Most padded columns, as a fraction of the row (a 224-wide row is computed 240 wide).

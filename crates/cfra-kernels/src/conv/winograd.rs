@@ -16,8 +16,7 @@
 //! Every output element comes from one block, in a fixed order: the results do not depend on the
 //! threads. The input gradient of such a layer is the same computation with the weights flipped and
 //! their channels swapped. The weight gradient of the wider layers is summed in the transformed
-//! domain too ([`grad`]); the narrower ones' stays on im2col, where it runs faster
-//! (docs/performance.md).
+//! domain too ([`grad`]); the narrower ones' stays on im2col, where it runs faster (DESIGN.md).
 //!
 //! The blocks take their scheme as a parameter ([`Scheme`]): [`strided`] runs F(3x3, 4x4) and
 //! F(5x5, 2x2) in them for stride-2 layers (7x7 and 4x4 kernels) and their input gradients, through
@@ -63,7 +62,7 @@ const MIN_CHANNELS: usize = 16;
 /// Fewest for which the weight gradient's do (batch 8, one thread: 64 channels at 56 about a fifth
 /// faster than im2col, 128 at 56 a third; 32 at 112 a fifth slower with blocks along one tile row,
 /// an eighth faster since blocks cross the rows; the stride-2 layers through their phases: see
-/// `strided::weight_grad_applies`, docs/performance.md).
+/// `strided::weight_grad_applies`; DESIGN.md).
 const GRAD_CHANNELS: usize = 32;
 
 /// Whether `g` is a layer this module computes: 16 channels or more in and out, no dilation or groups,

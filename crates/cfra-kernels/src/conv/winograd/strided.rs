@@ -125,7 +125,7 @@ pub(super) fn input_grad(
 /// Whether [`weight_grad`] computes the weight gradient of `g`: a layer of this module with a 7x7 or
 /// 8x8 kernel (F(3x3, 4x4) over the phases) and [`GRAD_CHANNELS`] phase channels in and output
 /// channels or more. The 3x3 and 4x4 ones measured twice as slow as im2col in the transformed domain
-/// (before the blocks crossed tile rows; not measured since, docs/performance.md).
+/// (before the blocks crossed tile rows; not measured since; DESIGN.md).
 pub(super) fn weight_grad_applies(g: &ConvGeom) -> bool {
     applies(g) && g.kh.div_ceil(2) == 4 && 4 * g.cin >= GRAD_CHANNELS && g.cout >= GRAD_CHANNELS
 }
