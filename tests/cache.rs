@@ -17,18 +17,14 @@ use std::path::Path;
 
 fn synth(dir: &Path, layout: &str, images: usize) -> Dataset {
     let ds = dir.join(layout);
-    let o = cfra(&[
-        "synth",
-        "--layout",
-        layout,
-        "--images",
-        &images.to_string(),
-        "--no-point-clouds",
-        "--seed",
-        "5",
-        "-o",
-        ds.to_str().unwrap(),
-    ]);
+    let images = images.to_string();
+    let mut args = vec!["synth", "--layout", layout, "--images", &images];
+    // Only the Cornell layout writes point clouds (the flag is refused for the others).
+    if layout == "cornell" {
+        args.push("--no-point-clouds");
+    }
+    args.extend(["--seed", "5", "-o", ds.to_str().unwrap()]);
+    let o = cfra(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     Dataset::open(&ds, FormatChoice::Auto).unwrap()
 }
