@@ -66,6 +66,26 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Writes `bytes` whole to `tmp`, then hard-links it to `path`, which fails where `path` exists (on
+/// local disks and on NFS alike), so a reader never sees half a file and of two writers one wins;
+/// `tmp` is removed either way. `Ok(true)` when linked, `Ok(false)` when `path` was there; any other
+/// error comes back as it is (`NotFound` too, where another process removed `tmp` meanwhile).
+pub fn link_new(tmp: &Path, path: &Path, bytes: &[u8]) -> std::io::Result<bool> {
+    use std::io::Write;
+    let linked = (|| {
+        let mut f = std::fs::File::create(tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::hard_link(tmp, path)
+    })();
+    let _ = std::fs::remove_file(tmp);
+    match linked {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
 /// Reads a JSON file; a syntax or shape error names the file and line.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = read_file(path)?;

@@ -145,15 +145,12 @@ impl Lock {
             let holder = Holder::new(what);
             let tmp = beside(path, &format!("{}.tmp", holder.token));
             let text = serde_json::to_string(&holder).expect("a holder serialises");
-            std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
-            let linked = std::fs::hard_link(&tmp, path);
-            let _ = std::fs::remove_file(&tmp);
-            match linked {
-                Ok(()) => {
+            match crate::files::link_new(&tmp, path, text.as_bytes()) {
+                Ok(true) => {
                     remove_leftovers(path);
                     return Ok(Ok(Lock::held(path, holder)));
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                Ok(false) => {}
                 // Our temporary file went: the holder cleared it as a killed process's leftover.
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
                 Err(e) => return Err(Error::io(path, e)),

@@ -70,19 +70,14 @@ pub fn claim(dir: &Path, command: &str, overwrite: bool) -> Result<bool> {
             "command": command,
             "version": crate::VERSION,
         });
+        // One claim's link wins; the others find the marker there, which is as good.
         let marker = marker(dir, command);
-        let tmp = claim_file(dir, command);
-        let linked = (|| {
-            let mut f = std::fs::File::create(&tmp)?;
-            std::io::Write::write_all(&mut f, text.to_string().as_bytes())?;
-            f.sync_all()?;
-            match std::fs::hard_link(&tmp, &marker) {
-                Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => Err(e),
-                _ => Ok(()),
-            }
-        })();
-        let _ = std::fs::remove_file(&tmp);
-        linked.map_err(|e| Error::io(&marker, e))?;
+        crate::files::link_new(
+            &claim_file(dir, command),
+            &marker,
+            text.to_string().as_bytes(),
+        )
+        .map_err(|e| Error::io(&marker, e))?;
     }
     Ok(owned)
 }

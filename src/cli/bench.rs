@@ -77,9 +77,7 @@ fn ignored_flags(args: &BenchArgs, matches: &clap::ArgMatches) -> Option<ExitCod
             "is GR-ConvNet's: it does nothing with another --arch",
         ));
     }
-    checks
-        .into_iter()
-        .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+    super::flags::refuse_given(matches, &checks)
 }
 
 pub fn run(args: BenchArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {

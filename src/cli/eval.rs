@@ -74,7 +74,7 @@ const NETWORK_FLAGS: [&str; 5] = ["batch", "device", "arch", "input", "input_siz
 pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
     if args.model.is_none() {
         let why = "only applies with --model (no network runs when --predictions are scored)";
-        if let Some(code) = super::flags::refuse_given(matches, &NETWORK_FLAGS, why) {
+        if let Some(code) = super::flags::refuse_given(matches, &[(&NETWORK_FLAGS, why)]) {
             return Ok(code);
         }
     }
@@ -123,14 +123,18 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
             .expect("clap requires --predictions without --model");
         let predictions = eval::read_predictions(predictions_path)
             .with_context(|| "cannot read the predictions".to_string())?;
-        let (predictions, outside) = eval::predictions_within(&dataset, predictions, &ids);
-        if outside > 0 && !args.json {
-            eprintln!(
-                "note: predictions of {outside} image(s) outside fold {}'s test set were not scored",
-                args.fold
-            );
+        if args.split.is_none() {
+            eval::evaluate_all(&dataset, &predictions, &configs)?
+        } else {
+            let (predictions, outside) = eval::predictions_within(&dataset, predictions, &ids);
+            if outside > 0 && !args.json {
+                eprintln!(
+                    "note: predictions of {outside} image(s) outside fold {}'s test set were not scored",
+                    args.fold
+                );
+            }
+            eval::evaluate_all(&dataset.subset(&ids)?, &predictions, &configs)?
         }
-        eval::evaluate_all(&dataset.subset(&ids)?, &predictions, &configs)?
     };
     if args.protocol == ProtocolChoice::All {
         return finish_all(&args, &dataset, scored);

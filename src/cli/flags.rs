@@ -47,19 +47,23 @@ pub fn given(matches: &clap::ArgMatches, ids: &[&str]) -> Vec<String> {
         .collect()
 }
 
-/// A usage error for a flag that the mode the command runs in would ignore: printed as clap prints
-/// its own, exit code 2 (docs/reliability.md), so no flag is silently dropped.
+/// A usage error: `error: MESSAGE` on standard error, as clap prints its own, and exit code 2
+/// (docs/reliability.md).
+pub fn usage_error(message: &str) -> std::process::ExitCode {
+    eprintln!("error: {message}");
+    std::process::ExitCode::from(2)
+}
+
+/// The first of `checks` (clap ids of flags a mode ignores, and why) whose flags the command line
+/// gave, as a usage error naming them, so no flag is silently dropped; `None` when none was given.
 pub fn refuse_given(
     matches: &clap::ArgMatches,
-    ids: &[&str],
-    why: &str,
+    checks: &[(&[&str], &str)],
 ) -> Option<std::process::ExitCode> {
-    let given = given(matches, ids);
-    if given.is_empty() {
-        return None;
-    }
-    eprintln!("error: {} {why}", given.join(", "));
-    Some(std::process::ExitCode::from(2))
+    checks.iter().find_map(|(ids, why)| {
+        let given = given(matches, ids);
+        (!given.is_empty()).then(|| usage_error(&format!("{} {why}", given.join(", "))))
+    })
 }
 
 /// `--arch NAME` into the architecture it names; `--help` lists the names.

@@ -35,10 +35,8 @@ pub struct SplitArgs {
 
 pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
     if args.objects.is_some() && args.mode != cfra::dataset::split::SplitMode::ObjectWise {
-        eprintln!(
-            "error: --objects only applies to --mode object-wise (the other modes split samples)"
-        );
-        return Ok(ExitCode::from(2));
+        let why = "--objects only applies to --mode object-wise (the other modes split samples)";
+        return Ok(super::flags::usage_error(why));
     }
     let mut inputs = vec![("--dataset", args.dataset.as_path())];
     if let Some(objects) = &args.objects {

@@ -26,11 +26,10 @@ pub struct SynthArgs {
 
 pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     if args.no_point_clouds && (args.layout != Layout::Cornell || args.annotations_only) {
-        eprintln!(
-            "error: --no-point-clouds only applies to --layout cornell without --annotations-only \
-             (nothing else writes point clouds)"
-        );
-        return Ok(ExitCode::from(2));
+        return Ok(super::flags::usage_error(
+            "--no-point-clouds only applies to --layout cornell without --annotations-only \
+             (nothing else writes point clouds)",
+        ));
     }
     let cfg = SynthSettings {
         layout: args.layout,

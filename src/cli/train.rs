@@ -70,9 +70,7 @@ impl TrainOptions {
                 "is CFRA's: it does nothing with another --arch",
             ));
         }
-        checks
-            .into_iter()
-            .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+        super::flags::refuse_given(matches, &checks)
     }
 
     /// The settings the flags give (`TrainSettings`, whose defaults the flags show), checked.

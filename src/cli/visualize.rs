@@ -143,9 +143,7 @@ fn ignored_flags(args: &VisualizeArgs, matches: &clap::ArgMatches) -> Option<Exi
             "does nothing with --images, which names the images",
         ));
     }
-    checks
-        .into_iter()
-        .find_map(|(ids, why)| super::flags::refuse_given(matches, ids, why))
+    super::flags::refuse_given(matches, &checks)
 }
 
 pub fn run(args: VisualizeArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {

@@ -283,7 +283,9 @@ impl Dataset {
     /// stay the whole dataset's.
     pub fn subset(&self, ids: &[String]) -> Result<Dataset> {
         let wanted: std::collections::HashSet<&str> = ids.iter().map(String::as_str).collect();
-        if let Some(missing) = ids.iter().find(|id| self.sample(id).is_none()) {
+        let known: std::collections::HashSet<&str> =
+            self.samples.iter().map(|s| s.id.as_str()).collect();
+        if let Some(missing) = ids.iter().find(|id| !known.contains(id.as_str())) {
             return Err(Error::Invalid(format!(
                 "{}: no sample {missing:?}",
                 self.root.display()

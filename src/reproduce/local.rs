@@ -138,7 +138,15 @@ impl Local<'_> {
                 .store
                 .with_run(t, |r| self.trainer().train(r))
                 .map(|_| ()),
-            Spec::Eval { train } => self.outcome_reader().evaluated(train).map(|_| ()),
+            Spec::Eval { train } => {
+                let t = self
+                    .store
+                    .plan
+                    .train_spec(train)
+                    .expect("an eval names a training");
+                let evaluated = self.store.with_run(t, |r| self.trainer().evaluate_both(r));
+                evaluated.map(|_| ())
+            }
             Spec::Figures {
                 dataset,
                 mode,
@@ -171,14 +179,11 @@ impl Local<'_> {
 
     /// The report's rows, figures and notes, from the finished stages.
     pub fn outcome(&self) -> Result<Outcome> {
-        self.outcome_reader().outcome()
-    }
-
-    fn outcome_reader(&self) -> Reader<'_> {
-        Reader {
+        let reader = Reader {
             store: self.store,
             trainer: self.trainer(),
-        }
+        };
+        reader.outcome()
     }
 
     /// Draws a split's figures; returns their captions and paths.

@@ -21,7 +21,7 @@ pub struct Reader<'a> {
 
 impl Reader<'_> {
     /// A `train` or `ablate` stage's two evaluations, once done (none where its split cannot be made).
-    pub fn evaluated(&self, id: &str) -> Result<Option<Evaluated>> {
+    fn evaluated(&self, id: &str) -> Result<Option<Evaluated>> {
         let t = self.store.plan.train_spec(id).expect("a stage that trains");
         self.store.with_run(t, |r| self.trainer.evaluate_both(r))
     }
