@@ -40,6 +40,17 @@ pub fn remove_stale_temporaries(dir: &Path, names: &[&str]) -> Result<()> {
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a reader never sees
 /// half a file and an interrupted write leaves the old one intact.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_through_temporary(path, bytes, true)
+}
+
+/// [`write_atomic`] without waiting for the disk: a crash can lose the file but never leaves half of
+/// it under its name. For outputs made again from a seed (`cfra synth`'s annotation files, a million
+/// of which would take hours to sync one by one).
+pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_through_temporary(path, bytes, false)
+}
+
+fn write_through_temporary(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
     use std::io::Write;
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
     if let Some(dir) = dir {
@@ -56,7 +67,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
+        if sync {
+            f.sync_all()?;
+        }
         std::fs::rename(&tmp, path)
     })();
     if let Err(e) = result {

@@ -69,6 +69,9 @@ pub fn preallocation(declared: u64) -> usize {
 /// Largest `cfra synth --images`.
 pub const MAX_SYNTH_IMAGES: usize = 100_000;
 
+/// Largest `cfra synth --images` with `--annotations-only` (a few KB of disk a sample).
+pub const MAX_SYNTH_ANNOTATIONS: usize = 2_000_000;
+
 /// Largest `--batch`, `--epochs` accepted by training.
 pub const MAX_BATCH: usize = 4096;
 /// See [`MAX_BATCH`].

@@ -152,9 +152,7 @@ impl Sample {
                 ),
             ))
         })?;
-        let img = py
-            .detach(|| images::read_depth_tiff(path))
-            .map_err(core_error)?;
+        let img = py.detach(|| images::read_depth(path)).map_err(core_error)?;
         PyArray1::from_vec(py, img.data).reshape(vec![img.height, img.width])
     }
 

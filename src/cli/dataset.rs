@@ -167,6 +167,9 @@ fn check_dataset(
         for p in &report.problems {
             println!("problem: {p}");
         }
+        for n in &report.notes {
+            println!("note: {n}");
+        }
         println!(
             "{}: {} dataset, {} samples, {} positive and {} negative rectangles, {} skipped, {} images read, {} problem(s){}",
             report.root,

@@ -47,7 +47,7 @@ pub enum Command {
     Dataset(dataset::DatasetArgs),
     /// Make image-wise, sequential or object-wise splits.
     Split(split::SplitArgs),
-    /// Generate a synthetic dataset in the Cornell or Jacquard layout (--overwrite: into a non-empty folder
+    /// Generate a synthetic dataset in one of the layouts cfra reads (--overwrite: into a non-empty folder
     /// that is not an earlier `cfra synth` output; files of the same names are replaced, nothing else is
     /// removed).
     Synth(synth::SynthArgs),

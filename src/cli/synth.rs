@@ -1,16 +1,17 @@
-//! `cfra synth`: generate a synthetic dataset in the Cornell or Jacquard layout.
+//! `cfra synth`: generate a synthetic dataset in one of the datasets' layouts.
 
 use cfra::dataset::synth::{self, Layout, SynthSettings};
 use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
-    /// cornell or jacquard.
+    /// cornell, jacquard, ocid, grasp-anything, vmrd or graspnet (each dataset's tree and file formats).
     #[arg(long)]
     layout: Layout,
     #[command(flatten)]
     out: super::flags::OutputArgs,
-    #[arg(long, default_value_t = 40, value_parser = super::bounded(cfra::limits::MAX_SYNTH_IMAGES))]
+    /// Images to make: at most 100,000, or 2,000,000 with --annotations-only.
+    #[arg(long, default_value_t = 40, value_parser = super::bounded(cfra::limits::MAX_SYNTH_ANNOTATIONS))]
     images: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -48,10 +49,10 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
         super::print_json(&summary)?;
     } else {
         println!(
-            "{}: {} {:?} images of {} objects, {} positive and {} negative grasps",
+            "{}: {} {} images of {} objects, {} positive and {} negative grasps",
             args.out.output.display(),
             summary.images,
-            summary.layout,
+            summary.layout.name(),
             summary.objects,
             summary.positive,
             summary.negative

@@ -29,6 +29,8 @@ pub struct CheckReport {
     pub objects: Option<usize>,
     pub images_read: usize,
     pub problems: Vec<Problem>,
+    /// What the layout noted of the tree (its edition, files the authors' loader would miss).
+    pub notes: Vec<String>,
 }
 
 /// Checks every sample's files.
@@ -58,6 +60,7 @@ pub fn check(dataset: &Dataset, progress: &dyn Progress) -> CheckReport {
         .collect();
     CheckReport {
         root: dataset.root.display().to_string(),
+        notes: dataset.notes.clone(),
         format: dataset.format,
         samples: dataset.samples.len(),
         positive,
@@ -95,7 +98,7 @@ fn check_sample(format: Format, s: &Sample) -> (usize, Vec<Problem>) {
     for r in format.layout().required(s) {
         let load = |p: &std::path::Path| match r.kind {
             FileKind::Rgb => images::read_rgb(p).map(drop),
-            FileKind::Depth => images::read_depth_tiff(p).map(drop),
+            FileKind::Depth => images::read_depth(p).map(drop),
             FileKind::Mask => images::read_gray_png(p).map(drop),
         };
         need(&r.path, r.what, r.expected, &load);

@@ -3,7 +3,7 @@
 //! beside the `annotations/` folder, in an `images/` folder there, or in `annotations/` itself. Viewed
 //! and scored as Cornell (cropped, corners rounded by the reference).
 
-use super::layout::{FileKind, Framing, Layout, Required};
+use super::layout::{parent_name, FileKind, Framing, Layout, Required};
 use super::rects::{parse_cornell, Parsed};
 use super::Sample;
 use crate::grasp::Rect;
@@ -20,10 +20,8 @@ impl Layout for Clutter {
         "_annotations.txt"
     }
 
-    fn accepts(&self, path: &Path) -> bool {
-        path.parent()
-            .and_then(Path::file_name)
-            .is_some_and(|d| d == "annotations")
+    fn accepts(&self, rel: &str) -> bool {
+        parent_name(rel) == Some("annotations")
     }
 
     fn parse(&self, path: &Path, bytes: &[u8]) -> Parsed {

@@ -20,9 +20,8 @@ impl Layout for Cornell {
         "cpos.txt"
     }
 
-    fn accepts(&self, path: &Path) -> bool {
-        path.file_name()
-            .is_some_and(|n| n.to_string_lossy().starts_with("pcd"))
+    fn accepts(&self, rel: &str) -> bool {
+        rel.rsplit('/').next().is_some_and(|n| n.starts_with("pcd"))
     }
 
     fn parse(&self, path: &Path, bytes: &[u8]) -> Parsed {

@@ -99,6 +99,60 @@ fn write_png(
     crate::files::write_atomic(path, &bytes)
 }
 
+/// Reads a depth image in metres: a `.png` as 16-bit millimetres (OCID-grasp's and GraspNet's depth,
+/// 0 where the camera saw nothing), anything else as a float TIFF ([`read_depth_tiff`]).
+pub fn read_depth(path: &Path) -> Result<Gray> {
+    if !path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        return read_depth_tiff(path);
+    }
+    let bytes = crate::files::read_file(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| Error::format(path, format!("cannot decode the depth PNG: {e}")))?
+        .to_luma16();
+    Ok(Gray {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        data: img
+            .into_raw()
+            .into_iter()
+            .map(|v| f32::from(v) / 1000.0)
+            .collect(),
+    })
+}
+
+/// Writes depth in metres as a 16-bit PNG of millimetres (rounded, clamped to 0..65535), atomically.
+pub fn write_depth_png_mm(path: &Path, img: &Gray) -> Result<()> {
+    let data: Vec<u8> = img
+        .data
+        .iter()
+        .flat_map(|&m| ((m * 1000.0).round().clamp(0.0, 65535.0) as u16).to_ne_bytes())
+        .collect();
+    write_png(
+        path,
+        img.width,
+        img.height,
+        &data,
+        image::ExtendedColorType::L16,
+    )
+}
+
+/// Writes an RGB JPEG (quality 90) atomically.
+pub fn write_rgb_jpeg(path: &Path, img: &Rgb) -> Result<()> {
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 90)
+        .encode(
+            &img.data,
+            img.width as u32,
+            img.height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| Error::format(path, format!("cannot encode JPEG: {e}")))?;
+    crate::files::write_atomic(path, &bytes)
+}
+
 /// Reads a single-channel TIFF (float32, float64 or integer samples) as f32.
 pub fn read_depth_tiff(path: &Path) -> Result<Gray> {
     use tiff::decoder::{Decoder, DecodingResult};

@@ -1,10 +1,10 @@
 //! What a dataset format is: one [`Layout`] a format, in a file of its own (`cornell.rs`, `jacquard.rs`,
-//! `clutter.rs`), holding everything the tool knows of it: its annotation files' suffix and the layout
+//! `clutter.rs`, `ocid.rs`, `grasp_anything.rs`, `vmrd.rs`, `graspnet.rs`), holding everything the tool knows of it: its annotation files' suffix and the layout
 //! rules beyond it, how its rectangles are read, which files sit beside an annotation, which of them
 //! `cfra dataset check` requires, how the reference scores it (corners rounded, a resized frame) and how
 //! its pictures become the network's square (cropped or resized).
 //!
-//! Adding a fourth format: write its file with a unit struct implementing [`Layout`], and register it in
+//! Adding a format: write its file with a unit struct implementing [`Layout`], and register it in
 //! `dataset/mod.rs` (a `Format` variant and its arm in `Format::layout`, an entry of `Format::ALL`).
 
 use super::rects::Parsed;
@@ -73,6 +73,7 @@ impl FramingChoice {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FileKind {
     Rgb,
+    /// Depth: a float TIFF, or a 16-bit PNG of millimetres.
     Depth,
     Mask,
 }
@@ -95,9 +96,26 @@ pub trait Layout: Sync {
     /// The suffix of its annotation files; a sample's id is the file name without it.
     fn annotation_suffix(&self) -> &'static str;
 
-    /// Whether an annotation file with the suffix is one of this layout's (rules beyond the suffix).
-    fn accepts(&self, _path: &Path) -> bool {
+    /// Whether an annotation file with the suffix is one of this layout's (rules beyond the suffix);
+    /// `rel` is its path below the dataset's root, `/`-separated.
+    fn accepts(&self, _rel: &str) -> bool {
         true
+    }
+
+    /// A sample's id from its annotation file's path below the root (`/`-separated): the file name
+    /// without the suffix, unless the layout's names repeat across folders (OCID-grasp, GraspNet).
+    fn id(&self, rel: &str) -> String {
+        let name = rel.rsplit('/').next().unwrap_or(rel);
+        name.strip_suffix(self.annotation_suffix())
+            .unwrap_or(name)
+            .to_string()
+    }
+
+    /// What the layout notes of the tree it found, from its annotation files' paths below the root
+    /// (`/`-separated, in order): the edition a tree is (Jacquard V1 or V2), files the authors' loader
+    /// would miss. `cfra dataset check` prints them.
+    fn notes(&self, _rels: &[&str]) -> Vec<String> {
+        Vec::new()
     }
 
     /// The rectangles of one of its annotation files, with what was skipped.
@@ -131,4 +149,11 @@ pub trait Layout: Sync {
 /// `path` where it is a file.
 pub fn existing(path: PathBuf) -> Option<PathBuf> {
     path.is_file().then_some(path)
+}
+
+/// The name of the folder holding `rel` (a `/`-separated path), if it has one.
+pub fn parent_name(rel: &str) -> Option<&str> {
+    let mut parts = rel.rsplit('/');
+    parts.next();
+    parts.next()
 }

@@ -1,27 +1,34 @@
-//! The dataset layer: discovering samples of the Cornell, Jacquard and multi-object layouts, and reading
-//! their annotations with a full account of what was skipped.
+//! The dataset layer: discovering samples of the Cornell, Jacquard (V1 and V2), multi-object,
+//! OCID-grasp, Grasp-Anything, VMRD and GraspNet-1Billion layouts, and reading their annotations with a
+//! full account of what was skipped.
 //!
 //! A sample is identified by its annotation file: Cornell `NN/pcd0100cpos.txt` is `pcd0100`, Jacquard
 //! `<hash>/0_<hash>_grasps.txt` is `0_<hash>`, multi-object `annotations/rgb_0000_annotations.txt` is
-//! `rgb_0000`. Samples are ordered by the annotation file's path relative to the dataset root, compared as
+//! `rgb_0000`, OCID-grasp `<seq path>/Annotations/<img>.txt` is `<seq path>/<img>`, Grasp-Anything
+//! `grasp_label_positive/<scene>_<obj>.pt` is `<scene>_<obj>`, VMRD `Grasps/<id>.txt` is `<id>`, GraspNet
+//! `scenes/scene_0100/<camera>/rect/0000.npy` is `scene_0100/0000`. Samples are ordered by the annotation file's path relative to the dataset root, compared as
 //! text, which is the order of the reference's sorted `glob`. Cornell's `backgrounds/` folder is ignored.
 //! A file that cannot be read, or a rectangle that cannot, is a [`Problem`] with file and line; the sample
 //! or rectangle is skipped and counted and everything good is kept. Image and depth files are located here
 //! (missing ones are `None`) but not opened: scoring needs the annotations alone.
 //!
 //! What differs between formats lives in one file a format (`cornell.rs`, `jacquard.rs`, `clutter.rs`,
-//! each a [`Layout`]); this module discovers, reads and counts for all of them alike.
+//! `ocid.rs`, `grasp_anything.rs`, `vmrd.rs`, `graspnet.rs`, each a [`Layout`]); this module discovers, reads and counts for all of them alike.
 
 pub mod check;
 pub mod clutter;
 pub mod cornell;
+pub mod grasp_anything;
+pub mod graspnet;
 pub mod images;
 pub mod jacquard;
 pub mod layout;
+pub mod ocid;
 pub mod pcd;
 pub mod rects;
 pub mod split;
 pub mod synth;
+pub mod vmrd;
 
 use crate::grasp::Rect;
 use crate::{Error, Result};
@@ -37,18 +44,41 @@ pub enum Format {
     Jacquard,
     /// The multi-object set of Chu, Xu and Vela (RA-L 2018), Cornell rectangle format.
     Clutter,
+    Ocid,
+    #[serde(rename = "grasp-anything")]
+    GraspAnything,
+    Vmrd,
+    /// GraspNet-1Billion's rectangles of one camera.
+    #[serde(rename = "graspnet-realsense")]
+    GraspNetRealsense,
+    #[serde(rename = "graspnet-kinect")]
+    GraspNetKinect,
 }
 
 impl Format {
-    /// Every format, in the order detection tries them.
-    pub const ALL: [Format; 3] = [Format::Cornell, Format::Jacquard, Format::Clutter];
+    /// Every format, in the order detection tries them (GraspNet: realsense before kinect).
+    pub const ALL: [Format; 8] = [
+        Format::Cornell,
+        Format::Jacquard,
+        Format::Clutter,
+        Format::Ocid,
+        Format::GraspAnything,
+        Format::Vmrd,
+        Format::GraspNetRealsense,
+        Format::GraspNetKinect,
+    ];
 
-    /// Everything the tool knows of the format (`dataset/cornell.rs`, `jacquard.rs`, `clutter.rs`).
+    /// Everything the tool knows of the format (its file in `dataset/`).
     pub fn layout(self) -> &'static dyn Layout {
         match self {
             Format::Cornell => &cornell::Cornell,
             Format::Jacquard => &jacquard::Jacquard,
             Format::Clutter => &clutter::Clutter,
+            Format::Ocid => &ocid::Ocid,
+            Format::GraspAnything => &grasp_anything::GraspAnything,
+            Format::Vmrd => &vmrd::Vmrd,
+            Format::GraspNetRealsense => &graspnet::REALSENSE,
+            Format::GraspNetKinect => &graspnet::KINECT,
         }
     }
 
@@ -206,6 +236,8 @@ pub struct Dataset {
     /// Rectangles dropped as unreadable.
     pub skipped: usize,
     pub problems: Vec<Problem>,
+    /// What the layout noted of the tree ([`Layout::notes`]).
+    pub notes: Vec<String>,
 }
 
 impl Dataset {
@@ -230,8 +262,10 @@ impl Dataset {
             FormatChoice::Given(f) => f,
             FormatChoice::Auto => detect(&files).ok_or_else(|| {
                 Error::Invalid(format!(
-                    "{}: no dataset found: no Cornell pcd*cpos.txt, Jacquard *_grasps.txt or \
-                     multi-object annotations/*_annotations.txt below it",
+                    "{}: no dataset found: no Cornell pcd*cpos.txt, Jacquard *_grasps.txt, \
+                     multi-object annotations/*_annotations.txt, OCID-grasp Annotations/*.txt, \
+                     Grasp-Anything grasp_label*/*.pt, VMRD Grasps/*.txt or GraspNet \
+                     scenes/*/<camera>/rect/*.npy below it",
                     root.display()
                 ))
             })?,
@@ -240,7 +274,7 @@ impl Dataset {
         let suffix = layout.annotation_suffix();
         let mut chosen: Vec<(String, PathBuf)> = files
             .into_iter()
-            .filter(|(rel, path)| rel.ends_with(suffix) && layout.accepts(path))
+            .filter(|(rel, _)| rel.ends_with(suffix) && layout.accepts(rel))
             .collect();
         chosen.sort();
         if chosen.is_empty() {
@@ -249,18 +283,20 @@ impl Dataset {
                 root.display()
             )));
         }
+        let rels: Vec<&str> = chosen.iter().map(|(rel, _)| rel.as_str()).collect();
         let mut dataset = Dataset {
             root: root.to_path_buf(),
             format,
             samples: Vec::with_capacity(chosen.len()),
             skipped: 0,
             problems: Vec::new(),
+            notes: layout.notes(&rels),
         };
         let read: Vec<_> = {
             use rayon::prelude::*;
             chosen
                 .par_iter()
-                .map(|(_, path)| read_sample(format, path))
+                .map(|(rel, path)| read_sample(format, rel, path))
                 .collect()
         };
         for (sample, skipped, problems) in read {
@@ -302,6 +338,7 @@ impl Dataset {
                 .collect(),
             skipped: self.skipped,
             problems: self.problems.clone(),
+            notes: self.notes.clone(),
         })
     }
 
@@ -313,7 +350,7 @@ impl Dataset {
     }
 }
 
-/// Every `.txt` file below root, as (relative path text, path), `backgrounds/` left out.
+/// Every file below root, as (relative path text, path), Cornell's `backgrounds/` left out.
 fn annotation_files(root: &Path) -> Result<Vec<(String, PathBuf)>> {
     let mut out = Vec::new();
     let walker = walkdir::WalkDir::new(root)
@@ -329,14 +366,12 @@ fn annotation_files(root: &Path) -> Result<Vec<(String, PathBuf)>> {
             continue;
         }
         let path = entry.path();
-        if path.extension().is_some_and(|e| e == "txt") {
-            let rel = path
-                .strip_prefix(root)
-                .unwrap_or(path)
-                .to_string_lossy()
-                .replace('\\', "/");
-            out.push((rel, path.to_path_buf()));
-        }
+        let rel = path
+            .strip_prefix(root)
+            .unwrap_or(path)
+            .to_string_lossy()
+            .replace('\\', "/");
+        out.push((rel, path.to_path_buf()));
     }
     Ok(out)
 }
@@ -346,21 +381,18 @@ fn detect(files: &[(String, PathBuf)]) -> Option<Format> {
         let layout = f.layout();
         files
             .iter()
-            .any(|(rel, path)| rel.ends_with(layout.annotation_suffix()) && layout.accepts(path))
+            .any(|(rel, _)| rel.ends_with(layout.annotation_suffix()) && layout.accepts(rel))
     })
 }
 
 /// Reads one sample's annotations; `None` when its annotation file cannot be read at all.
-fn read_sample(format: Format, annotation: &Path) -> (Option<Sample>, usize, Vec<Problem>) {
+fn read_sample(
+    format: Format,
+    rel: &str,
+    annotation: &Path,
+) -> (Option<Sample>, usize, Vec<Problem>) {
     let layout = format.layout();
-    let name = annotation
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let id = name
-        .strip_suffix(layout.annotation_suffix())
-        .unwrap_or(&name)
-        .to_string();
+    let id = layout.id(rel);
     let dir = annotation.parent().unwrap_or(Path::new("."));
     let mut problems = Vec::new();
     let mut skipped = 0;

@@ -21,8 +21,38 @@ pub struct Parsed {
     pub problems: Vec<Problem>,
 }
 
+impl Parsed {
+    /// Keeps `rect` (read at `line` of `path`: a line, or a row of an array) if every corner lies
+    /// within the coordinate limit, else skips and counts it. Each value of a grasp can be within its
+    /// limit while a corner (centre + half the diagonal) is not (a fuzzing finding: x 65430, opening
+    /// 89551).
+    pub fn push_within_limits(&mut self, path: &Path, line: usize, rect: Rect) {
+        let limit = crate::limits::MAX_COORDINATE;
+        if rect
+            .corners
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite() && v.abs() <= limit)
+        {
+            self.rects.push(rect);
+        } else {
+            self.skip(
+                path,
+                line,
+                format!("a corner lies past the coordinate limit of {limit} pixels; grasp skipped"),
+            );
+        }
+    }
+
+    /// Counts a skipped rectangle with its problem.
+    pub fn skip(&mut self, path: &Path, line: usize, message: String) {
+        self.skipped += 1;
+        self.problems.push(Problem::at(path, line, message));
+    }
+}
+
 /// Splits bytes into lines (LF or CRLF), each without its line ending.
-fn lines(bytes: &[u8]) -> Vec<&[u8]> {
+pub fn lines(bytes: &[u8]) -> Vec<&[u8]> {
     let mut out: Vec<&[u8]> = bytes
         .split(|&b| b == b'\n')
         .map(|l| l.strip_suffix(b"\r").unwrap_or(l))
@@ -33,7 +63,7 @@ fn lines(bytes: &[u8]) -> Vec<&[u8]> {
     out
 }
 
-fn finite_numbers(line: &[u8], separator: Option<u8>) -> Result<Vec<f64>, String> {
+pub fn finite_numbers(line: &[u8], separator: Option<u8>) -> Result<Vec<f64>, String> {
     let text = std::str::from_utf8(line).map_err(|_| "line is not UTF-8 text".to_string())?;
     let fields: Vec<&str> = match separator {
         Some(sep) => text.trim().split(sep as char).map(str::trim).collect(),
@@ -123,42 +153,17 @@ pub fn parse_jacquard(path: &Path, bytes: &[u8]) -> Parsed {
                     opening: v[3],
                     jaw: v[4],
                 };
-                // Each value is within its limit, but a corner (centre + half the diagonal) can
-                // still reach past the coordinate limit (a fuzzing finding: x 65430, opening 89551).
-                let rect = grasp.to_rect();
-                let limit = crate::limits::MAX_COORDINATE;
-                if rect.corners.iter().flatten().all(|v| v.abs() <= limit) {
-                    parsed.rects.push(rect);
-                } else {
-                    parsed.skipped += 1;
-                    parsed.problems.push(Problem::at(
-                        path,
-                        i + 1,
-                        format!(
-                            "a corner lies past the coordinate limit of {limit} pixels; grasp skipped"
-                        ),
-                    ));
-                }
+                parsed.push_within_limits(path, i + 1, grasp.to_rect());
             }
-            Ok(v) => {
-                parsed.skipped += 1;
-                parsed.problems.push(Problem::at(
-                    path,
-                    i + 1,
-                    format!(
-                        "expected 5 values x;y;theta;opening;jaw, got {}; grasp skipped",
-                        v.len()
-                    ),
-                ));
-            }
-            Err(message) => {
-                parsed.skipped += 1;
-                parsed.problems.push(Problem::at(
-                    path,
-                    i + 1,
-                    format!("{message}; grasp skipped"),
-                ));
-            }
+            Ok(v) => parsed.skip(
+                path,
+                i + 1,
+                format!(
+                    "expected 5 values x;y;theta;opening;jaw, got {}; grasp skipped",
+                    v.len()
+                ),
+            ),
+            Err(message) => parsed.skip(path, i + 1, format!("{message}; grasp skipped")),
         }
     }
     parsed

@@ -275,7 +275,7 @@ impl Picture {
         };
         let depth = match input {
             Input::Rgb => None,
-            _ => Some(images::read_depth_tiff(
+            _ => Some(images::read_depth(
                 files.depth.ok_or_else(|| missing("depth image"))?,
             )?),
         };

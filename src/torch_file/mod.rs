@@ -7,7 +7,7 @@
 //!   version 1001, the system info, the object, the list of storage keys), then each listed storage as its
 //!   element count (int64 little-endian) and its bytes.
 //!
-//! The object may be a state dict (a dict of names to tensors, perhaps under a `state_dict` or
+//! The object may be a lone tensor (`torch.save(tensor)`, named ""), a state dict (a dict of names to tensors, perhaps under a `state_dict` or
 //! `model_state_dict` key) or a whole pickled `nn.Module`, whose tree of `_modules`, `_parameters` and
 //! `_buffers` is walked for dotted names (`rb1.bn1.running_mean`), as `Module.state_dict()` names them.
 //! The pickle is read by [`pickle`], which executes nothing. Sizes are checked against the file: a storage
@@ -15,6 +15,7 @@
 //! a tensor may not reach past its storage.
 
 pub mod pickle;
+pub mod write;
 
 use crate::{Error, Result};
 use pickle::{DType, StorageRef, TensorRef, Value};
@@ -47,12 +48,16 @@ const LEGACY_MAGIC: u128 = 0x1950a86a20f9469cfc6c;
 
 /// Reads a PyTorch file.
 pub fn read(path: &Path) -> Result<TorchFile> {
-    let data = crate::files::read_file(path)?;
+    read_bytes(path, &crate::files::read_file(path)?)
+}
+
+/// Reads a PyTorch file's bytes (`path` names it in errors).
+pub fn read_bytes(path: &Path, data: &[u8]) -> Result<TorchFile> {
     let bad = |m: String| Error::format(path, m);
     if data.starts_with(b"PK\x03\x04") {
-        read_zip(path, &data)
+        read_zip(path, data)
     } else if data.starts_with(&[0x80]) {
-        read_legacy(&data).map_err(bad)
+        read_legacy(data).map_err(bad)
     } else {
         Err(bad(
             "not a PyTorch file (neither a zip archive nor a legacy pickle)".into(),
@@ -225,6 +230,8 @@ fn collect(
         }
     };
     match v {
+        // `torch.save(tensor)`: the object is the tensor itself, named "".
+        Value::Tensor(t) if prefix.is_empty() => out.push((String::new(), t.clone())),
         Value::Object {
             module,
             name,
@@ -337,6 +344,18 @@ fn half_to_f64(h: u16) -> f64 {
         31 if frac == 0.0 => f64::INFINITY,
         31 => f64::NAN,
         e => (1.0 + frac / 1024.0) * 2f64.powi(i32::from(e) - 15),
+    }
+}
+
+/// The one tensor a `torch.save(tensor)` file holds (Grasp-Anything's labels), from its bytes.
+pub fn read_lone_tensor(path: &Path, data: &[u8]) -> Result<Tensor> {
+    let mut file = read_bytes(path, data)?;
+    match (file.tensors.remove(""), file.tensors.len()) {
+        (Some(t), 0) => Ok(t),
+        _ => Err(Error::format(
+            path,
+            "expected one saved tensor, found a state dict or a module",
+        )),
     }
 }
 

@@ -1,4 +1,5 @@
-//! `cfra synth`: synthetic datasets in the exact on-disk layouts of Cornell and Jacquard, so that every
+//! `cfra synth`: synthetic datasets in the exact on-disk layouts of Cornell, Jacquard and (in
+//! `newer.rs`) OCID-grasp, Grasp-Anything, VMRD and GraspNet-1Billion's rectangles, so that every
 //! command runs end to end without a download.
 //!
 //! Each image shows one object on a textured table. Objects are bars, discs, rings, L-shapes and ellipses
@@ -16,6 +17,7 @@
 //! Jacquard: `<hash>/<view>_<hash>_{RGB.png,perfect_depth.tiff,stereo_depth.tiff,mask.png,grasps.txt}`
 //! (1024x1024; stereo depth noisy with -1 where missing; every grasp written with two or three jaw sizes,
 //! as the dataset repeats them). Output is a pure function of the seed; images are made in parallel.
+//! `--annotations-only` makes the grasps without drawing a pixel, so a million samples take minutes.
 
 use super::images::{self, Gray, Rgb};
 use super::pcd;
@@ -27,24 +29,66 @@ use serde::Serialize;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 use std::path::Path;
 
+mod newer;
+
 /// Which layout to write.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Layout {
     Cornell,
     Jacquard,
+    Ocid,
+    #[serde(rename = "grasp-anything")]
+    GraspAnything,
+    Vmrd,
+    #[serde(rename = "graspnet")]
+    GraspNet,
+}
+
+impl Layout {
+    pub const ALL: [Layout; 6] = [
+        Layout::Cornell,
+        Layout::Jacquard,
+        Layout::Ocid,
+        Layout::GraspAnything,
+        Layout::Vmrd,
+        Layout::GraspNet,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Cornell => "cornell",
+            Layout::Jacquard => "jacquard",
+            Layout::Ocid => "ocid",
+            Layout::GraspAnything => "grasp-anything",
+            Layout::Vmrd => "vmrd",
+            Layout::GraspNet => "graspnet",
+        }
+    }
+
+    /// Images an object is shown in, the objects' scale, and the pictures' (width, height).
+    fn geometry(self) -> (usize, f64, (usize, usize)) {
+        match self {
+            Layout::Cornell => (4, 1.0, (pcd::CORNELL_WIDTH, pcd::CORNELL_HEIGHT)),
+            Layout::Jacquard => (5, 2.4, (1024, 1024)),
+            Layout::Ocid => (4, 0.8, (640, 480)),
+            Layout::GraspAnything => (1, 0.8, (416, 416)),
+            Layout::Vmrd => (3, 1.4, (1000, 750)),
+            Layout::GraspNet => (4, 1.6, (1280, 720)),
+        }
+    }
 }
 
 impl std::str::FromStr for Layout {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "cornell" => Ok(Layout::Cornell),
-            "jacquard" => Ok(Layout::Jacquard),
-            other => Err(format!(
-                "unknown layout {other:?}: expected cornell or jacquard"
-            )),
-        }
+        Layout::ALL
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Layout::ALL.iter().map(|l| l.name()).collect();
+                format!("unknown layout {s:?}: expected {}", names.join(", "))
+            })
     }
 }
 
@@ -147,6 +191,17 @@ impl Shape {
                 (u >= -h && u <= arm_u && v.abs() <= h) || (v >= -h && v <= arm_v && u.abs() <= h)
             }
             Shape::Ellipse { a, b } => (u / a).powi(2) + (v / b).powi(2) <= 1.0,
+        }
+    }
+
+    /// The shape's kind, as an object class name (VMRD's annotations).
+    fn kind(&self) -> &'static str {
+        match self {
+            Shape::Bar { .. } => "bar",
+            Shape::Disc { .. } => "disc",
+            Shape::Ring { .. } => "ring",
+            Shape::Ell { .. } => "ell",
+            Shape::Ellipse { .. } => "ellipse",
         }
     }
 
@@ -281,14 +336,15 @@ struct Scene {
     negatives: Vec<Grasp>,
 }
 
-/// Renders `object` at a pose drawn from `rng` into a `width x height` image.
+/// Renders `object` at a pose drawn from `rng` into a `width x height` image; without `pixels` only
+/// the grasps are made (the images stay empty), drawing the same numbers from `rng`.
 fn render(
     object: &Object,
     rng: &mut Rng,
-    width: usize,
-    height: usize,
+    (width, height): (usize, usize),
     scale: f64,
     table_m: f64,
+    pixels: bool,
 ) -> Scene {
     let theta = rng.uniform(-PI, PI);
     let (cx, cy) = (
@@ -317,7 +373,7 @@ fn render(
     let tilt = rng.uniform(-0.00005, 0.00005);
     let light = [rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4)];
     let noise_seed = rng.next_u64();
-    let n = width * height;
+    let n = if pixels { width * height } else { 0 };
     let mut rgb = vec![0u8; 3 * n];
     let mut depth = vec![0f32; n];
     let mut mask = vec![0u8; n];
@@ -326,7 +382,7 @@ fn render(
         rng.uniform(-6.0, 6.0) * scale,
         rng.uniform(2.0, 8.0) * scale,
     );
-    for r in 0..height {
+    for r in 0..if pixels { height } else { 0 } {
         for c in 0..width {
             let i = r * width + c;
             let (x, y) = (c as f64, r as f64);
@@ -423,12 +479,14 @@ pub fn is_generated(dir: &Path) -> bool {
 
 /// Generates the dataset under `out`.
 pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Result<SynthSummary> {
-    crate::limits::check_count(cfg.images, crate::limits::MAX_SYNTH_IMAGES, "images")?;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let (poses, scale) = match cfg.layout {
-        Layout::Cornell => (4, 1.0),
-        Layout::Jacquard => (5, 2.4),
+    let limit = if cfg.annotations_only {
+        crate::limits::MAX_SYNTH_ANNOTATIONS
+    } else {
+        crate::limits::MAX_SYNTH_IMAGES
     };
+    crate::limits::check_count(cfg.images, limit, "images")?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let (poses, scale, _) = cfg.layout.geometry();
     let object_count = cfg.images.div_ceil(poses).max(2.min(cfg.images));
     let objects: Vec<Object> = (0..object_count)
         .map(|k| Object::new(cfg.seed, k, scale))
@@ -448,6 +506,7 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
                 Layout::Jacquard => {
                     write_jacquard_view(out, k / object_count, object, &mut rng, cfg)
                 }
+                newer => newer::write_image(newer, out, k, object, &mut rng, cfg),
             };
             progress.advance(1);
             result
@@ -466,6 +525,7 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
         summary.positive += p;
         summary.negative += n;
     }
+    newer::write_lists(out, cfg)?;
     if cfg.layout == Layout::Cornell {
         let mut csv = String::from("image,object\n");
         for k in 0..cfg.images {
@@ -493,7 +553,7 @@ fn write_cornell_image(
 ) -> Result<(usize, usize)> {
     let (w, h) = (pcd::CORNELL_WIDTH, pcd::CORNELL_HEIGHT);
     let table_m = rng.uniform(0.6, 0.75);
-    let scene = render(object, rng, w, h, 1.0, table_m);
+    let scene = render(object, rng, (w, h), 1.0, table_m, !cfg.annotations_only);
     let id = cornell_id(k);
     let dir = out.join(format!("{:02}", (100 + k) / 100));
     crate::files::write_atomic(
@@ -557,7 +617,14 @@ fn write_jacquard_view(
 ) -> Result<(usize, usize)> {
     let size = 1024;
     let table_m = rng.uniform(1.4, 1.6);
-    let scene = render(object, rng, size, size, 2.4, table_m);
+    let scene = render(
+        object,
+        rng,
+        (size, size),
+        2.4,
+        table_m,
+        !cfg.annotations_only,
+    );
     let dir = out.join(&object.name);
     let stem = format!("{view}_{}", object.name);
     write_jacquard_grasps(
