@@ -107,7 +107,16 @@ fn truths_resubmitted_succeed_and_perturbed_ones_fail_on_every_real_dataset() {
 
 #[test]
 fn truths_resubmitted_succeed_and_perturbed_ones_fail_on_every_fixture() {
-    for name in ["cornell", "jacquard", "clutter"] {
+    for name in [
+        "cornell",
+        "jacquard",
+        "clutter",
+        "ocid",
+        "grasp-anything",
+        "vmrd",
+        "graspnet",
+        "jacquard-v2",
+    ] {
         resubmitted_truths_match_and_perturbed_ones_do_not(name, &fixture(name));
     }
 }
@@ -516,7 +525,7 @@ fn eval_refuses_flags_its_mode_would_ignore() {
     let out = cfra(&args);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains("--jacquard-size applies to Jacquard"),
+        stderr(&out).contains("--jacquard-size applies to the resized layouts only"),
         "{}",
         stderr(&out)
     );

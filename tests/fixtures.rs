@@ -10,6 +10,9 @@
 //! (CRLF and trailing spaces included), PNGs are encoded with the `image` crate, float32 TIFFs with the
 //! `tiff` crate, neither through cfra's own writers, so a change to those cannot move the fixtures.
 
+#[path = "common/newer_fixtures.rs"]
+pub mod newer;
+
 use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
@@ -293,6 +296,43 @@ pub fn generate() -> BTreeMap<String, Vec<u8>> {
             ],
         ),
     );
+    let table = |w, h| {
+        rgb_png(
+            w,
+            h,
+            [150, 140, 120],
+            &[(
+                h / 2 - 20,
+                h / 2 + 20,
+                w / 2 - 40,
+                w / 2 + 40,
+                [200, 40, 40],
+            )],
+        )
+    };
+    let jpeg = |w: usize, h: usize| {
+        let mut bytes = Vec::new();
+        let data: Vec<u8> = (0..w * h)
+            .flat_map(|i| {
+                if (i / w / 250 + i % w / 250) % 2 == 0 {
+                    [150, 140, 120]
+                } else {
+                    [40, 90, 200]
+                }
+            })
+            .collect();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 75)
+            .encode(&data, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        bytes
+    };
+    let depth_mm = |w: usize, h: usize| {
+        let data: Vec<u8> = (0..w * h)
+            .flat_map(|i| if i / w == h / 2 { 650u16 } else { 700 }.to_ne_bytes())
+            .collect();
+        png(w, h, &data, image::ExtendedColorType::L16)
+    };
+    newer::put_all(&mut put, &table, &jpeg, &depth_mm);
     put("predictions/cornell.csv", PREDICTIONS_CORNELL.into());
     put("predictions/jacquard.csv", predictions_jacquard().into());
     put("predictions/clutter.csv", PREDICTIONS_CLUTTER.into());

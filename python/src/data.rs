@@ -185,7 +185,7 @@ impl Dataset {
     }
 }
 
-/// Reads the dataset under `path` (`format`: auto, cornell, jacquard or clutter).
+/// Reads the dataset under `path` (`format`: auto or a layout's name, `docs/datasets.md`).
 #[pyfunction]
 #[pyo3(signature = (path, format = "auto", protocol = "grconvnet"))]
 pub fn open_dataset(

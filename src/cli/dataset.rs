@@ -19,7 +19,8 @@ enum DatasetCommand {
     /// Read every file of a dataset and report counts and problems.
     Check {
         dir: PathBuf,
-        /// auto, cornell, jacquard or clutter.
+        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+        /// graspnet-kinect (`docs/datasets.md`).
         #[arg(long, default_value = "auto")]
         format: FormatChoice,
         /// Print one JSON object.
@@ -60,7 +61,8 @@ enum DatasetCommand {
         /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).
         #[arg(long, default_value_t = cfra::input::CORNELL_CROP, value_parser = super::bounded(4096))]
         window: usize,
-        /// auto, cornell, jacquard or clutter.
+        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+        /// graspnet-kinect (`docs/datasets.md`).
         #[arg(long, default_value = "auto")]
         format: FormatChoice,
         /// Worker threads (default: all cores).

@@ -38,7 +38,8 @@ pub struct EvalArgs {
     /// network's views and protocol) instead of decoding the pictures.
     #[arg(long, requires = "model")]
     cache: Option<PathBuf>,
-    /// auto, cornell, jacquard or clutter.
+    /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+    /// graspnet-kinect (`docs/datasets.md`).
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
     /// grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd or strict (`cfra protocols` lists
@@ -55,9 +56,9 @@ pub struct EvalArgs {
     /// 10).
     #[arg(long)]
     angle_threshold: Option<f64>,
-    /// Jacquard-layout datasets only: grconvnet, grconvnet-0.2 and ggcnn score Jacquard in the frame
-    /// of a network of this input size (truths and predictions scaled by N / 1024), as those pipelines
-    /// do; exact, rgd and strict score in the file's pixels [default: 300].
+    /// Resized layouts only (Jacquard, Grasp-Anything): grconvnet, grconvnet-0.2 and ggcnn score them in
+    /// the frame of a network of this input size (truths and predictions scaled by N / 1024, or N /
+    /// 416), as those pipelines do; exact, rgd and strict score in the file's pixels [default: 300].
     #[arg(long, value_name = "N")]
     jacquard_size: Option<usize>,
     /// Print the report as one JSON object.
@@ -154,7 +155,7 @@ fn jacquard_size(args: &EvalArgs, dataset: &Dataset) -> anyhow::Result<usize> {
     }
     if dataset.format.resized_from().is_none() {
         anyhow::bail!(
-            "--jacquard-size applies to Jacquard-layout datasets only; {} is {}",
+            "--jacquard-size applies to the resized layouts only (jacquard, grasp-anything); {} is {}",
             args.dataset.display(),
             dataset.format.name()
         );

@@ -10,7 +10,8 @@ use std::process::ExitCode;
 pub struct SplitArgs {
     #[arg(long)]
     dataset: PathBuf,
-    /// auto, cornell, jacquard or clutter.
+    /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+    /// graspnet-kinect (`docs/datasets.md`).
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
     /// image-wise (the reference's shuffled split), sequential (the reference's "object-wise": file
