@@ -276,3 +276,93 @@ fn synthetic_layouts_read_back() {
         format!("{} {}", counts("grasp-anything"), counts("graspnet"))
     );
 }
+
+#[test]
+fn official_splits_read_the_datasets_lists() {
+    use cfra::dataset::official::official_split;
+    let (ocid, counts) = official_split(&open("ocid"), None, None).unwrap();
+    assert_eq!(ocid.folds.len(), 1);
+    assert_eq!(ocid.folds[0].train, [newer::OCID_B_ID]);
+    assert_eq!(ocid.folds[0].test, [newer::OCID_A_ID]);
+    assert_eq!((counts.unknown, counts.unlisted), (0, 0));
+    let (vmrd, _) = official_split(&open("vmrd"), None, None).unwrap();
+    assert_eq!(
+        (
+            vmrd.folds[0].train.as_slice(),
+            vmrd.folds[0].test.as_slice()
+        ),
+        (&["00001".to_string()][..], &["00002".to_string()][..])
+    );
+    // GraspNet: scene 100 is in the seen test set (fold 0), 160 in the novel one (fold 2).
+    let (graspnet, _) = official_split(&open("graspnet"), None, None).unwrap();
+    let tests: Vec<&[String]> = graspnet.folds.iter().map(|f| f.test.as_slice()).collect();
+    assert_eq!(
+        tests,
+        [
+            &["scene_0100/0000".to_string()][..],
+            &[][..],
+            &["scene_0160/0003".to_string()][..]
+        ]
+    );
+    assert!(graspnet.folds.iter().all(|f| f.train.is_empty()));
+    // Cornell has none; Grasp-Anything needs --lists.
+    assert!(official_split(&open("cornell"), None, None).is_err());
+    let err = official_split(&open("grasp-anything"), None, None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--lists"), "{err}");
+}
+
+/// The authors' genuine seen / unseen lists (`../shared/datasets/grasp-anything-splits`), read by the
+/// restricted pickle reader, on a dataset whose label files carry the first ids of each list.
+#[test]
+fn grasp_anything_official_split_reads_the_genuine_lists() {
+    let Some(lists) = shared_dataset("grasp-anything-splits") else {
+        return;
+    };
+    let seen = cfra::dataset::official::pickled_ids(&lists.join("seen.obj")).unwrap();
+    let unseen = cfra::dataset::official::pickled_ids(&lists.join("unseen.obj")).unwrap();
+    assert_eq!((seen.len(), unseen.len()), (15_089, 8_009));
+    let dir = tempfile::tempdir().unwrap();
+    let labels = dir.path().join("grasp_label_positive");
+    std::fs::create_dir_all(&labels).unwrap();
+    let pt = std::fs::read(
+        fixture("grasp-anything/grasp_label_positive").join(format!("{}_0.pt", newer::GA_SCENE_A)),
+    )
+    .unwrap();
+    let chosen: Vec<&String> = seen.iter().take(3).chain(unseen.iter().take(2)).collect();
+    for id in &chosen {
+        std::fs::write(labels.join(format!("{id}.pt")), &pt).unwrap();
+    }
+    std::fs::write(labels.join("0000_9.pt"), &pt).unwrap();
+    let d = Dataset::open(dir.path(), FormatChoice::Auto).unwrap();
+    let (split, counts) = cfra::dataset::official::official_split(&d, Some(&lists), None).unwrap();
+    let mut train = split.folds[0].train.clone();
+    let mut test = split.folds[0].test.clone();
+    train.sort();
+    test.sort();
+    let mut want_train: Vec<String> = seen.iter().take(3).cloned().collect();
+    let mut want_test: Vec<String> = unseen.iter().take(2).cloned().collect();
+    want_train.sort();
+    want_test.sort();
+    assert_eq!((train, test), (want_train, want_test));
+    assert_eq!((counts.unknown, counts.unlisted), (15_089 + 8_009 - 5, 1));
+    let out = dir.path().join("split.json");
+    let run = cfra(&[
+        "split",
+        "--dataset",
+        dir.path().to_str().unwrap(),
+        "--mode",
+        "official",
+        "--lists",
+        lists.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(
+        stdout(&run).contains("23093 list entries name no sample"),
+        "{}",
+        stdout(&run)
+    );
+}

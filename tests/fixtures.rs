@@ -314,7 +314,7 @@ pub fn generate() -> BTreeMap<String, Vec<u8>> {
         let mut bytes = Vec::new();
         let data: Vec<u8> = (0..w * h)
             .flat_map(|i| {
-                if (i / w / 250 + i % w / 250) % 2 == 0 {
+                if (i / w / 250 + i % w / 250).is_multiple_of(2) {
                     [150, 140, 120]
                 } else {
                     [40, 90, 200]

@@ -1,6 +1,7 @@
 //! `cfra split`: write a split file.
 
 use anyhow::Context;
+use cfra::dataset::official;
 use cfra::dataset::split::{self, SplitMode, SplitSettings};
 use cfra::dataset::{Dataset, FormatChoice};
 use std::path::PathBuf;
@@ -15,9 +16,13 @@ pub struct SplitArgs {
     #[arg(long, default_value = "auto")]
     format: FormatChoice,
     /// image-wise (the reference's shuffled split), sequential (the reference's "object-wise": file
-    /// order) or object-wise (grouped by object id).
+    /// order), object-wise (grouped by object id) or official (the dataset's own lists: OCID-grasp,
+    /// Grasp-Anything with --lists, VMRD, GraspNet's seen / similar / novel folds).
     #[arg(long)]
     mode: SplitMode,
+    /// --mode official on Grasp-Anything: the folder of the authors' seen.obj and unseen.obj.
+    #[arg(long)]
+    lists: Option<PathBuf>,
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_FOLDS))]
     folds: usize,
     #[arg(long, default_value_t = 123)]
@@ -35,9 +40,14 @@ pub struct SplitArgs {
 }
 
 pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
-    if args.objects.is_some() && args.mode != cfra::dataset::split::SplitMode::ObjectWise {
+    if args.objects.is_some() && args.mode != SplitMode::ObjectWise {
         let why = "--objects only applies to --mode object-wise (the other modes split samples)";
         return Ok(super::flags::usage_error(why));
+    }
+    if args.lists.is_some() && args.mode != SplitMode::Official {
+        return Ok(super::flags::usage_error(
+            "--lists only applies to --mode official (Grasp-Anything's seen / unseen lists)",
+        ));
     }
     let mut inputs = vec![("--dataset", args.dataset.as_path())];
     if let Some(objects) = &args.objects {
@@ -53,7 +63,19 @@ pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
         test_fraction: args.test_fraction,
         val_fraction: args.val_fraction,
     };
-    let split = split::split_dataset(&dataset, args.objects.as_deref(), &cfg)?;
+    let split = if args.mode == SplitMode::Official {
+        let (split, counts) =
+            official::official_split(&dataset, args.lists.as_deref(), args.val_fraction)?;
+        if counts.unknown + counts.unlisted > 0 {
+            println!(
+                "{} list entries name no sample of the dataset (left out); {} samples are in no list",
+                counts.unknown, counts.unlisted
+            );
+        }
+        split
+    } else {
+        split::split_dataset(&dataset, args.objects.as_deref(), &cfg)?
+    };
     split.write(&args.output)?;
     for (f, fold) in split.folds.iter().enumerate() {
         println!(

@@ -24,6 +24,7 @@ pub mod images;
 pub mod jacquard;
 pub mod layout;
 pub mod ocid;
+pub mod official;
 pub mod pcd;
 pub mod rects;
 pub mod split;

@@ -97,6 +97,8 @@ pub enum SplitMode {
     ImageWise,
     Sequential,
     ObjectWise,
+    /// The dataset's own lists (`dataset/official.rs`).
+    Official,
 }
 
 impl std::str::FromStr for SplitMode {
@@ -106,8 +108,9 @@ impl std::str::FromStr for SplitMode {
             "image-wise" => Ok(SplitMode::ImageWise),
             "sequential" => Ok(SplitMode::Sequential),
             "object-wise" => Ok(SplitMode::ObjectWise),
+            "official" => Ok(SplitMode::Official),
             other => Err(format!(
-                "unknown split mode {other:?}: expected image-wise, sequential or object-wise"
+                "unknown split mode {other:?}: expected image-wise, sequential, object-wise or official"
             )),
         }
     }
@@ -247,6 +250,13 @@ pub fn make_split(
     let name = |i: &usize| ids[*i].to_string();
     let mut folds = Vec::with_capacity(cfg.folds);
     match cfg.mode {
+        SplitMode::Official => {
+            return Err(Error::Invalid(
+                "an official split is read from the dataset's lists (official::official_split), \
+                 not made"
+                    .into(),
+            ))
+        }
         SplitMode::ImageWise => {
             let order = shuffled_indices(n, cfg.seed);
             if cfg.folds == 1 {

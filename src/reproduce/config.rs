@@ -231,6 +231,7 @@ pub fn mode_name(mode: SplitMode) -> &'static str {
         SplitMode::ImageWise => "image-wise",
         SplitMode::Sequential => "sequential",
         SplitMode::ObjectWise => "object-wise",
+        SplitMode::Official => "official",
     }
 }
 

@@ -448,6 +448,11 @@ pub fn make_split_file(
     out: &Path,
 ) -> Result<Option<SplitFile>> {
     let (dataset, name) = (&prepared.dataset, &prepared.name);
+    if mode == SplitMode::Official {
+        let (s, _) =
+            crate::dataset::official::official_split(dataset, None, settings.val_fraction)?;
+        return write_split_file(s, name, mode, out).map(Some);
+    }
     let objects = if mode == SplitMode::ObjectWise {
         let map = split::find_object_map(dataset, None)?;
         if map.is_none() && dataset.samples.iter().any(|s| s.object.is_none()) {
@@ -465,14 +470,19 @@ pub fn make_split_file(
         val_fraction: settings.val_fraction,
     };
     let s = split::make_split(dataset, objects.as_ref(), &cfg)?;
+    write_split_file(s, name, mode, out).map(Some)
+}
+
+/// Writes a reproduction's split file `splits/<dataset>-<mode>.json`.
+fn write_split_file(s: split::Split, name: &str, mode: SplitMode, out: &Path) -> Result<SplitFile> {
     let path = out
         .join("splits")
         .join(format!("{name}-{}.json", mode_name(mode)));
     std::fs::create_dir_all(path.parent().expect("a parent")).map_err(|e| Error::io(&path, e))?;
     s.write(&path)?;
-    Ok(Some(SplitFile {
+    Ok(SplitFile {
         path,
         split: s,
         fold: 0,
-    }))
+    })
 }
