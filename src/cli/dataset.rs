@@ -1,4 +1,4 @@
-//! `cfra dataset check`, `cfra dataset depth` and `cfra dataset cache`.
+//! `cfra dataset check`, `cfra dataset index`, `cfra dataset depth` and `cfra dataset cache`.
 
 use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
@@ -29,6 +29,22 @@ enum DatasetCommand {
         /// Exit non-zero when there is any problem.
         #[arg(long)]
         strict: bool,
+    },
+    /// Build (or check) a dataset's index: one file of every sample's ids, paths and truths, which
+    /// opening the dataset then reads instead of every annotation file (default: the user's cache
+    /// folder, docs/datasets.md).
+    Index {
+        dir: PathBuf,
+        /// Where to write the index (never inside DIR): default, the user's cache folder.
+        #[arg(short = 'o', long)]
+        output: Option<PathBuf>,
+        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+        /// graspnet-kinect (`docs/datasets.md`).
+        #[arg(long, default_value = "auto")]
+        format: FormatChoice,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
     },
     /// Write pcdXXXXd.tiff (float32 480x640 depth) from every Cornell point cloud.
     Depth {
@@ -82,6 +98,12 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             json,
             strict,
         } => check_dataset(&dir, format, json, strict),
+        DatasetCommand::Index {
+            dir,
+            output,
+            format,
+            json,
+        } => index_dataset(&dir, output, format, json),
         DatasetCommand::Depth { dir, jobs, force } => {
             let dataset = Dataset::open(&dir, FormatChoice::Given(Format::Cornell))
                 .with_context(|| format!("{} is not a Cornell dataset", dir.display()))?;
@@ -150,6 +172,64 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `cfra dataset index`: the index built where it is not current, and what it holds.
+fn index_dataset(
+    dir: &Path,
+    output: Option<PathBuf>,
+    format: FormatChoice,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    use cfra::dataset::index::{self, IndexSettings, Opened, Place};
+    let mut settings = IndexSettings::from_env();
+    settings.min_files = 0;
+    if let Some(file) = output {
+        let (inside, root) = (
+            std::path::absolute(&file)?,
+            std::fs::canonicalize(dir).with_context(|| format!("{}", dir.display()))?,
+        );
+        let parent = inside.parent().and_then(|p| std::fs::canonicalize(p).ok());
+        if parent.is_some_and(|p| p.starts_with(&root)) {
+            return Ok(super::flags::usage_error(&format!(
+                "-o {}: the index is never written inside the dataset's folder",
+                file.display()
+            )));
+        }
+        settings.place = Place::File(file);
+    }
+    if settings.place == Place::Off {
+        anyhow::bail!("CFRA_INDEX=off: no index to build (unset it, or give -o FILE)");
+    }
+    let started = std::time::Instant::now();
+    let (dataset, opened) = index::open(dir, format, &settings)
+        .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
+    let seconds = started.elapsed().as_secs_f64();
+    let (what, path) = match &opened {
+        Opened::Read(p) => ("current", p.clone()),
+        Opened::Built(p) => ("built", p.clone()),
+        Opened::Unwritten { path, why } => {
+            anyhow::bail!("{}: cannot write the index: {why}", path.display())
+        }
+        Opened::Scanned => unreachable!("min_files 0 and a place"),
+    };
+    let (positive, negative) = dataset.rect_counts();
+    if json {
+        super::print_json(&serde_json::json!({
+            "index": path, "state": what, "format": dataset.format, "samples": dataset.samples.len(),
+            "positive": positive, "negative": negative, "problems": dataset.problems.len(),
+            "seconds": seconds,
+        }))?;
+    } else {
+        println!(
+            "{}: {what}, {} {} samples, {positive} positive and {negative} negative rectangles, {} problem(s), {seconds:.2} s",
+            path.display(),
+            dataset.samples.len(),
+            dataset.format,
+            dataset.problems.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `cfra dataset check`: every file read, the counts and problems printed (as JSON with `json`); with

@@ -21,8 +21,10 @@ pub mod cornell;
 pub mod grasp_anything;
 pub mod graspnet;
 pub mod images;
+pub mod index;
 pub mod jacquard;
 pub mod layout;
+pub mod listing;
 pub mod ocid;
 pub mod official;
 pub mod pcd;
@@ -239,6 +241,8 @@ pub struct Dataset {
     pub problems: Vec<Problem>,
     /// What the layout noted of the tree ([`Layout::notes`]).
     pub notes: Vec<String>,
+    /// Sample positions by id, made on first use ([`Dataset::sample`]).
+    by_id: std::sync::OnceLock<std::collections::HashMap<String, usize>>,
 }
 
 impl Dataset {
@@ -250,15 +254,33 @@ impl Dataset {
         split::fingerprint(texts.iter().map(String::as_str))
     }
 
-    /// Discovers and reads the annotations under `root`.
+    /// Opens the dataset under `root` through its index ([`index::open`], settings from the
+    /// environment: [`index::IndexSettings::from_env`]): read from the index where it is current, else
+    /// read from the files (and the index written, for datasets large enough to need one).
+    /// An index that cannot be written is reported on stderr; the dataset is read all the same.
     pub fn open(root: &Path, choice: FormatChoice) -> Result<Dataset> {
-        if !root.is_dir() {
-            return Err(Error::Invalid(format!(
-                "{}: not a folder (a dataset is a folder of samples)",
-                root.display()
-            )));
+        let (dataset, opened) = index::open(root, choice, &index::IndexSettings::from_env())?;
+        if let index::Opened::Unwritten { path, why } = opened {
+            eprintln!(
+                "cfra: the dataset index {} was not written ({why}); read the files instead",
+                path.display()
+            );
         }
-        let files = annotation_files(root)?;
+        Ok(dataset)
+    }
+
+    /// Discovers and reads the annotations under `root`, every file read (no index).
+    pub fn scan(root: &Path, choice: FormatChoice) -> Result<Dataset> {
+        let listing = listing::walk(root, false)?;
+        Dataset::from_files(root, choice, listing.files)
+    }
+
+    /// Reads the dataset whose files below `root` are `files` (relative path text, path).
+    pub fn from_files(
+        root: &Path,
+        choice: FormatChoice,
+        files: Vec<(String, PathBuf)>,
+    ) -> Result<Dataset> {
         let format = match choice {
             FormatChoice::Given(f) => f,
             FormatChoice::Auto => detect(&files).ok_or_else(|| {
@@ -285,14 +307,7 @@ impl Dataset {
             )));
         }
         let rels: Vec<&str> = chosen.iter().map(|(rel, _)| rel.as_str()).collect();
-        let mut dataset = Dataset {
-            root: root.to_path_buf(),
-            format,
-            samples: Vec::with_capacity(chosen.len()),
-            skipped: 0,
-            problems: Vec::new(),
-            notes: layout.notes(&rels),
-        };
+        let notes = layout.notes(&rels);
         let read: Vec<_> = {
             use rayon::prelude::*;
             chosen
@@ -300,19 +315,53 @@ impl Dataset {
                 .map(|(rel, path)| read_sample(format, rel, path))
                 .collect()
         };
-        for (sample, skipped, problems) in read {
-            dataset.skipped += skipped;
-            dataset.problems.extend(problems);
-            if let Some(sample) = sample {
-                dataset.samples.push(sample);
-            }
+        let (mut samples, mut skipped, mut problems) =
+            (Vec::with_capacity(read.len()), 0, Vec::new());
+        for (sample, s, p) in read {
+            skipped += s;
+            problems.extend(p);
+            samples.extend(sample);
         }
-        Ok(dataset)
+        Ok(Dataset::new(
+            root.to_path_buf(),
+            format,
+            samples,
+            skipped,
+            problems,
+            notes,
+        ))
     }
 
-    /// The sample with this id.
+    /// A dataset of these parts (the samples in reference order).
+    pub fn new(
+        root: PathBuf,
+        format: Format,
+        samples: Vec<Sample>,
+        skipped: usize,
+        problems: Vec<Problem>,
+        notes: Vec<String>,
+    ) -> Dataset {
+        Dataset {
+            root,
+            format,
+            samples,
+            skipped,
+            problems,
+            notes,
+            by_id: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The sample with this id, found in constant time (a map of ids made on the first call).
     pub fn sample(&self, id: &str) -> Option<&Sample> {
-        self.samples.iter().find(|s| s.id == id)
+        let by_id = self.by_id.get_or_init(|| {
+            self.samples
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.id.clone(), i))
+                .collect()
+        });
+        by_id.get(id).map(|&i| &self.samples[i])
     }
 
     /// The same dataset restricted to the samples `ids` names, in the dataset's order (a split's fold,
@@ -320,27 +369,26 @@ impl Dataset {
     /// stay the whole dataset's.
     pub fn subset(&self, ids: &[String]) -> Result<Dataset> {
         let wanted: std::collections::HashSet<&str> = ids.iter().map(String::as_str).collect();
-        let known: std::collections::HashSet<&str> =
-            self.samples.iter().map(|s| s.id.as_str()).collect();
-        if let Some(missing) = ids.iter().find(|id| !known.contains(id.as_str())) {
+        if let Some(missing) = ids.iter().find(|id| self.sample(id).is_none()) {
             return Err(Error::Invalid(format!(
                 "{}: no sample {missing:?}",
                 self.root.display()
             )));
         }
-        Ok(Dataset {
-            root: self.root.clone(),
-            format: self.format,
-            samples: self
-                .samples
-                .iter()
-                .filter(|s| wanted.contains(s.id.as_str()))
-                .cloned()
-                .collect(),
-            skipped: self.skipped,
-            problems: self.problems.clone(),
-            notes: self.notes.clone(),
-        })
+        let samples = self
+            .samples
+            .iter()
+            .filter(|s| wanted.contains(s.id.as_str()))
+            .cloned()
+            .collect();
+        Ok(Dataset::new(
+            self.root.clone(),
+            self.format,
+            samples,
+            self.skipped,
+            self.problems.clone(),
+            self.notes.clone(),
+        ))
     }
 
     /// Number of positive and negative rectangles.
@@ -349,32 +397,6 @@ impl Dataset {
             (p + s.positives.len(), n + s.negatives.len())
         })
     }
-}
-
-/// Every file below root, as (relative path text, path), Cornell's `backgrounds/` left out.
-fn annotation_files(root: &Path) -> Result<Vec<(String, PathBuf)>> {
-    let mut out = Vec::new();
-    let walker = walkdir::WalkDir::new(root)
-        .follow_links(true)
-        .into_iter()
-        .filter_entry(|e| e.depth() == 0 || e.file_name() != "backgrounds");
-    for entry in walker {
-        let entry = entry.map_err(|e| {
-            let path = e.path().unwrap_or(root).to_path_buf();
-            Error::io(path, e.into())
-        })?;
-        if !entry.file_type().is_file() {
-            continue;
-        }
-        let path = entry.path();
-        let rel = path
-            .strip_prefix(root)
-            .unwrap_or(path)
-            .to_string_lossy()
-            .replace('\\', "/");
-        out.push((rel, path.to_path_buf()));
-    }
-    Ok(out)
 }
 
 fn detect(files: &[(String, PathBuf)]) -> Option<Format> {

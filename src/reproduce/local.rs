@@ -109,7 +109,8 @@ impl Local<'_> {
                     self.overwrite,
                     self.observer,
                 )?;
-                let read = crate::dataset::Dataset::open(&dir, Default::default())?;
+                let settings = runs::index_settings(&self.store.out);
+                let (read, _) = crate::dataset::index::open(&dir, Default::default(), &settings)?;
                 let fingerprint = runs::DataInfo::of(&read, runs::DataKind::Real).fingerprint;
                 // Inside the output folder the record holds the path from it, so the folder can move.
                 let dir = std::path::absolute(&dir).map_err(|e| Error::io(&dir, e))?;

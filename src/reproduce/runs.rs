@@ -56,9 +56,10 @@ pub struct Prepared {
 }
 
 impl Prepared {
-    /// The dataset at `dir`, read.
-    pub fn open(name: &str, dir: PathBuf, kind: DataKind) -> Result<Prepared> {
-        let dataset = Dataset::open(&dir, Default::default())?;
+    /// The dataset at `dir`, read through the reproduction's index folder ([`index_settings`]).
+    pub fn open(name: &str, dir: PathBuf, kind: DataKind, out: &Path) -> Result<Prepared> {
+        let (dataset, _) =
+            crate::dataset::index::open(&dir, Default::default(), &index_settings(out))?;
         let data = DataInfo::of(&dataset, kind);
         Ok(Prepared {
             name: name.to_string(),
@@ -67,6 +68,18 @@ impl Prepared {
             data,
         })
     }
+}
+
+/// Where a reproduction keeps its datasets' indexes: `OUT/index/`, for every dataset whatever its size,
+/// so stage processes and `--plan` / `--status` read one file a dataset (`CFRA_INDEX=off` turns it off).
+pub fn index_settings(out: &Path) -> crate::dataset::index::IndexSettings {
+    use crate::dataset::index::{IndexSettings, Place};
+    let mut settings = IndexSettings::in_folder(&out.join("index"));
+    settings.min_files = 0;
+    if IndexSettings::from_env().place == Place::Off {
+        settings.place = Place::Off;
+    }
+    settings
 }
 
 /// A split file of a prepared dataset, and the fold its runs train on.

@@ -176,7 +176,7 @@ impl<'a> Store<'a> {
         } else {
             DataKind::Real
         };
-        let p = Rc::new(Prepared::open(name, dir, kind)?);
+        let p = Rc::new(Prepared::open(name, dir, kind, &self.out)?);
         self.prepared.borrow_mut().insert(name, p.clone());
         Ok(p)
     }
