@@ -50,8 +50,30 @@ pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<()> {
     write_through_temporary(path, bytes, false)
 }
 
-fn write_through_temporary(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
+/// [`write_atomic`] of what `write` writes, streamed to the temporary file (for outputs too large to
+/// hold twice in memory, such as a dataset index of a million samples).
+pub fn write_atomic_streamed(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<()> {
     use std::io::Write;
+    let tmp = temporary_beside(path)?;
+    let result = (|| {
+        let mut f = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&tmp)?);
+        write(&mut f)?;
+        f.flush()?;
+        f.get_ref().sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(path, e));
+    }
+    Ok(())
+}
+
+/// The temporary file name [`write_atomic`] writes beside `path` (its folder made).
+fn temporary_beside(path: &Path) -> Result<std::path::PathBuf> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -59,11 +81,16 @@ fn write_through_temporary(path: &Path, bytes: &[u8], sync: bool) -> Result<()> 
     let file_name = path
         .file_name()
         .ok_or_else(|| Error::Invalid(format!("{}: not a file path", path.display())))?;
-    let tmp = path.with_file_name(format!(
+    Ok(path.with_file_name(format!(
         ".{}.{}.tmp",
         file_name.to_string_lossy(),
         std::process::id()
-    ));
+    )))
+}
+
+fn write_through_temporary(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
+    use std::io::Write;
+    let tmp = temporary_beside(path)?;
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;

@@ -19,12 +19,15 @@
 //!
 //! The file: `CFRAIDX1`, then little-endian fields (counts as u64, strings as a u32 length and UTF-8,
 //! an absent string as length `u32::MAX`, coordinates as f64 bits, exactly as read). Paths are stored
-//! relative to the root. A file that does not decode is rebuilt, never trusted.
+//! relative to the root. It is written and read as a stream, so a million samples are never held twice.
+//! A file that does not decode whole is rebuilt, never trusted; a count is checked against the bytes
+//! left before anything is allocated for it.
 
 use super::listing::{self, fnv, FNV_START};
 use super::{Dataset, Format, FormatChoice, Problem, Sample};
 use crate::grasp::Rect;
 use crate::{Error, Result};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 /// Folders with fewer files than this are read directly.
@@ -122,6 +125,9 @@ pub fn open(
     let stamp = [READER_VERSION, choice_name]
         .iter()
         .fold(listing.stamp.expect("stamped"), |h, s| fnv(h, s.as_bytes()));
+    // The listing is walked again if the index must be built: holding a million paths while the index
+    // is read would double what opening needs.
+    drop(listing);
     let path = match &settings.place {
         Place::File(f) => f.clone(),
         Place::Folder(dir) => {
@@ -151,9 +157,10 @@ pub fn open(
             return Ok((d, Opened::Read(path)));
         }
     }
-    let dataset = Dataset::from_files(root, choice, listing.files)?;
-    let written =
-        lock.and_then(|_lock| crate::files::write_atomic(&path, &encode(&dataset, stamp)));
+    let dataset = Dataset::from_files(root, choice, listing::walk(root, false)?.files)?;
+    let written = lock.and_then(|_lock| {
+        crate::files::write_atomic_streamed(&path, |out| encode(&dataset, stamp, out))
+    });
     let opened = match written {
         Ok(()) => Opened::Built(path),
         Err(e) => Opened::Unwritten {
@@ -166,8 +173,13 @@ pub fn open(
 
 /// The dataset the index at `path` holds, where it is readable and its stamp is `stamp`.
 fn read_current(path: &Path, root: &Path, stamp: u64) -> Option<Dataset> {
-    let bytes = std::fs::read(path).ok()?;
-    decode(&bytes, root, stamp)
+    let file = std::fs::File::open(path).ok()?;
+    let left = file.metadata().ok()?.len();
+    let mut r = Reader {
+        input: std::io::BufReader::with_capacity(1 << 20, file),
+        left,
+    };
+    decode(&mut r, root, stamp)
 }
 
 fn rel(root: &Path, path: &Path) -> String {
@@ -177,87 +189,97 @@ fn rel(root: &Path, path: &Path) -> String {
         .into_owned()
 }
 
-struct Writer(Vec<u8>);
+struct Writer<'a>(&'a mut dyn Write);
 
-impl Writer {
-    fn u64(&mut self, v: u64) {
-        self.0.extend(v.to_le_bytes());
+impl Writer<'_> {
+    fn u64(&mut self, v: u64) -> std::io::Result<()> {
+        self.0.write_all(&v.to_le_bytes())
     }
-    fn str(&mut self, s: &str) {
-        self.0.extend((s.len() as u32).to_le_bytes());
-        self.0.extend(s.as_bytes());
+    fn str(&mut self, s: &str) -> std::io::Result<()> {
+        self.0.write_all(&(s.len() as u32).to_le_bytes())?;
+        self.0.write_all(s.as_bytes())
     }
-    fn opt(&mut self, s: Option<&str>) {
+    fn opt(&mut self, s: Option<&str>) -> std::io::Result<()> {
         match s {
             Some(s) => self.str(s),
-            None => self.0.extend(u32::MAX.to_le_bytes()),
+            None => self.0.write_all(&u32::MAX.to_le_bytes()),
         }
     }
-    fn rects(&mut self, rects: &[Rect]) {
-        self.u64(rects.len() as u64);
+    fn rects(&mut self, rects: &[Rect]) -> std::io::Result<()> {
+        self.u64(rects.len() as u64)?;
         for v in rects.iter().flat_map(|r| r.corners.iter().flatten()) {
-            self.u64(v.to_bits());
+            self.u64(v.to_bits())?;
         }
+        Ok(())
     }
 }
 
-/// The index file's bytes for `d`, whose listing has stamp `stamp`.
-pub fn encode(d: &Dataset, stamp: u64) -> Vec<u8> {
-    let mut w = Writer(MAGIC.to_vec());
-    w.u64(stamp);
-    w.str(d.format.name());
-    w.u64(d.skipped as u64);
-    w.u64(d.problems.len() as u64);
+/// Writes the index of `d`, whose listing has stamp `stamp`, to `out`.
+pub fn encode(d: &Dataset, stamp: u64, out: &mut dyn Write) -> std::io::Result<()> {
+    let mut w = Writer(out);
+    w.0.write_all(MAGIC)?;
+    w.u64(stamp)?;
+    w.str(d.format.name())?;
+    w.u64(d.skipped as u64)?;
+    w.u64(d.problems.len() as u64)?;
     for p in &d.problems {
-        w.str(&rel(&d.root, &p.file));
-        w.u64(p.line.map_or(0, |l| l as u64 + 1));
-        w.str(&p.message);
+        w.str(&rel(&d.root, &p.file))?;
+        w.u64(p.line.map_or(0, |l| l as u64 + 1))?;
+        w.str(&p.message)?;
     }
-    w.u64(d.notes.len() as u64);
+    w.u64(d.notes.len() as u64)?;
     for n in &d.notes {
-        w.str(n);
+        w.str(n)?;
     }
-    w.u64(d.samples.len() as u64);
+    w.u64(d.samples.len() as u64)?;
     for s in &d.samples {
-        w.str(&s.id);
-        w.str(&rel(&d.root, &s.annotation));
-        w.opt(s.object.as_deref());
+        w.str(&s.id)?;
+        w.str(&rel(&d.root, &s.annotation))?;
+        w.opt(s.object.as_deref())?;
         for p in [&s.rgb, &s.depth, &s.point_cloud, &s.stereo_depth, &s.mask] {
-            w.opt(p.as_ref().map(|p| rel(&d.root, p)).as_deref());
+            w.opt(p.as_ref().map(|p| rel(&d.root, p)).as_deref())?;
         }
-        w.rects(&s.positives);
-        w.rects(&s.negatives);
+        w.rects(&s.positives)?;
+        w.rects(&s.negatives)?;
     }
-    w.0
+    Ok(())
 }
 
-struct Reader<'a> {
-    bytes: &'a [u8],
-    at: usize,
+/// Reads an index file, never past the `left` bytes it holds.
+pub struct Reader<R> {
+    pub input: R,
+    pub left: u64,
 }
 
-impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
-        let out = self.bytes.get(self.at..self.at.checked_add(n)?)?;
-        self.at += n;
+impl<R: Read> Reader<R> {
+    fn take(&mut self, n: usize) -> Option<Vec<u8>> {
+        self.left = self.left.checked_sub(n as u64)?;
+        let mut out = vec![0; n];
+        self.input.read_exact(&mut out).ok()?;
         Some(out)
     }
     fn u64(&mut self) -> Option<u64> {
-        Some(u64::from_le_bytes(self.take(8)?.try_into().ok()?))
+        self.left = self.left.checked_sub(8)?;
+        let mut b = [0; 8];
+        self.input.read_exact(&mut b).ok()?;
+        Some(u64::from_le_bytes(b))
     }
     /// A count, at most what the rest of the file could hold at `size` bytes an item.
-    fn count(&mut self, size: usize) -> Option<usize> {
-        let n = usize::try_from(self.u64()?).ok()?;
-        (n.checked_mul(size)? <= self.bytes.len() - self.at).then_some(n)
+    fn count(&mut self, size: u64) -> Option<usize> {
+        let n = self.u64()?;
+        (n.checked_mul(size)? <= self.left).then_some(n as usize)
     }
-    fn opt(&mut self) -> Option<Option<&'a str>> {
-        let len = u32::from_le_bytes(self.take(4)?.try_into().ok()?);
+    fn opt(&mut self) -> Option<Option<String>> {
+        self.left = self.left.checked_sub(4)?;
+        let mut b = [0; 4];
+        self.input.read_exact(&mut b).ok()?;
+        let len = u32::from_le_bytes(b);
         if len == u32::MAX {
             return Some(None);
         }
-        std::str::from_utf8(self.take(len as usize)?).ok().map(Some)
+        String::from_utf8(self.take(len as usize)?).ok().map(Some)
     }
-    fn str(&mut self) -> Option<&'a str> {
+    fn str(&mut self) -> Option<String> {
         self.opt()?
     }
     fn rects(&mut self) -> Option<Vec<Rect>> {
@@ -274,10 +296,8 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// The dataset an index file's bytes hold, opened at `root`; `None` unless they decode whole and carry
-/// `stamp`.
-pub fn decode(bytes: &[u8], root: &Path, stamp: u64) -> Option<Dataset> {
-    let mut r = Reader { bytes, at: 0 };
+/// The dataset an index holds, opened at `root`; `None` unless it decodes whole and carries `stamp`.
+pub fn decode<R: Read>(r: &mut Reader<R>, root: &Path, stamp: u64) -> Option<Dataset> {
     if r.take(8)? != MAGIC || r.u64()? != stamp {
         return None;
     }
@@ -288,7 +308,7 @@ pub fn decode(bytes: &[u8], root: &Path, stamp: u64) -> Option<Dataset> {
         .map(|_| {
             let file = root.join(r.str()?);
             let line = r.u64()?;
-            let message = r.str()?.to_string();
+            let message = r.str()?;
             Some(Problem {
                 file,
                 line: line.checked_sub(1).map(|l| l as usize),
@@ -297,14 +317,14 @@ pub fn decode(bytes: &[u8], root: &Path, stamp: u64) -> Option<Dataset> {
         })
         .collect::<Option<Vec<_>>>()?;
     let notes = (0..r.count(4)?)
-        .map(|_| r.str().map(str::to_string))
+        .map(|_| r.str())
         .collect::<Option<Vec<_>>>()?;
     let n = r.count(4 * 7 + 16)?;
     let mut samples = Vec::with_capacity(n);
     for _ in 0..n {
-        let id = r.str()?.to_string();
+        let id = r.str()?;
         let annotation = root.join(r.str()?);
-        let object = r.opt()?.map(str::to_string);
+        let object = r.opt()?;
         let mut path = || r.opt().map(|p| p.map(|p| root.join(p)));
         let (rgb, depth, point_cloud, stereo_depth, mask) =
             (path()?, path()?, path()?, path()?, path()?);
@@ -321,7 +341,7 @@ pub fn decode(bytes: &[u8], root: &Path, stamp: u64) -> Option<Dataset> {
             negatives: r.rects()?,
         });
     }
-    (r.at == bytes.len()).then(|| {
+    (r.left == 0).then(|| {
         Dataset::new(
             root.to_path_buf(),
             format,

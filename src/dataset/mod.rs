@@ -315,6 +315,8 @@ impl Dataset {
                 .map(|(rel, path)| read_sample(format, rel, path))
                 .collect()
         };
+        drop(rels);
+        drop(chosen);
         let (mut samples, mut skipped, mut problems) =
             (Vec::with_capacity(read.len()), 0, Vec::new());
         for (sample, s, p) in read {
