@@ -257,14 +257,15 @@ impl Dataset {
     /// Opens the dataset under `root` through its index ([`index::open`], settings from the
     /// environment: [`index::IndexSettings::from_env`]): read from the index where it is current, else
     /// read from the files (and the index written, for datasets large enough to need one).
-    /// An index that cannot be written is reported on stderr; the dataset is read all the same.
+    /// An index that cannot be written (a read-only cache folder) leaves a note saying so; the dataset
+    /// is read from its files all the same.
     pub fn open(root: &Path, choice: FormatChoice) -> Result<Dataset> {
-        let (dataset, opened) = index::open(root, choice, &index::IndexSettings::from_env())?;
+        let (mut dataset, opened) = index::open(root, choice, &index::IndexSettings::from_env())?;
         if let index::Opened::Unwritten { path, why } = opened {
-            eprintln!(
-                "cfra: the dataset index {} was not written ({why}); read the files instead",
+            dataset.notes.push(format!(
+                "the index {} could not be written ({why}): every file was read",
                 path.display()
-            );
+            ));
         }
         Ok(dataset)
     }
