@@ -69,6 +69,12 @@ pub const TARGETS: &[Target] = &[
     ("images", images),
     ("geometry", geometry),
     ("torch", torch),
+    ("ocid", ocid),
+    ("grasp_anything", grasp_anything),
+    ("vmrd", vmrd),
+    ("graspnet", graspnet),
+    ("lists", lists),
+    ("index", index),
 ];
 
 /// Splits the input in two: the first two bytes (little-endian) give the first part's length, clamped to
@@ -367,5 +373,58 @@ pub fn torch(cx: &Context, data: &[u8]) {
         }
         cfra::torch_file::to_candle(&file, &candle_core::Device::Cpu)
             .expect("tensors read convert");
+    }
+}
+
+/// OCID-grasp `Annotations/<img>.txt` in a sequence folder.
+pub fn ocid(cx: &Context, data: &[u8]) {
+    cx.put("ocid/ARID20/table/top/seq01/Annotations/result_0.txt", data);
+    open_and_score(&cx.scratch.join("ocid"), Format::Ocid, 1);
+}
+
+/// A Grasp-Anything label file (`torch.save`d tensor), read by the restricted pickle reader.
+pub fn grasp_anything(cx: &Context, data: &[u8]) {
+    let scene = "0".repeat(64);
+    cx.put(&format!("grasp_anything/grasp_label_positive/{scene}_0.pt"), data);
+    open_and_score(&cx.scratch.join("grasp_anything"), Format::GraspAnything, 1);
+}
+
+/// VMRD `Grasps/<id>.txt` and its `Annotations/<id>.xml` (the two halves).
+pub fn vmrd(cx: &Context, data: &[u8]) {
+    let (grasps, xml) = halves(data);
+    cx.put("vmrd/Grasps/00001.txt", grasps);
+    cx.put("vmrd/Annotations/00001.xml", xml);
+    open_and_score(&cx.scratch.join("vmrd"), Format::Vmrd, 1);
+}
+
+/// A GraspNet rectangle file (`.npy`, N x 7).
+pub fn graspnet(cx: &Context, data: &[u8]) {
+    cx.put("graspnet/scenes/scene_0100/realsense/rect/0000.npy", data);
+    open_and_score(&cx.scratch.join("graspnet"), Format::GraspNetRealsense, 1);
+}
+
+/// Grasp-Anything's pickled id lists (`seen.obj`), read by the restricted pickle reader.
+pub fn lists(cx: &Context, data: &[u8]) {
+    if let Ok(ids) = cfra::dataset::official::pickled_ids(&cx.put("seen.obj", data)) {
+        assert!(ids.len() <= data.len(), "{} ids from {} bytes", ids.len(), data.len());
+    }
+}
+
+/// A dataset index file: it decodes whole or not at all, and never allocates past its own size. The
+/// stamp it must carry is read from the input itself (bytes 8..16), so the fuzzer reaches the body.
+pub fn index(cx: &Context, data: &[u8]) {
+    use cfra::dataset::index::{decode, Reader};
+    let stamp = data
+        .get(8..16)
+        .map_or(0, |b| u64::from_le_bytes(b.try_into().expect("8 bytes")));
+    let mut reader = Reader {
+        input: data,
+        left: data.len() as u64,
+    };
+    if let Some(d) = decode(&mut reader, &cx.scratch, stamp) {
+        for s in &d.samples {
+            assert_bounded(&s.positives, "index positives");
+        }
+        assert!(d.samples.len() <= data.len());
     }
 }

@@ -3,14 +3,15 @@
 # MINUTES minutes (default 10), JOBS at a time (default 1), from seeds made here out of the fixtures and a
 # tiny trained run. Prints one markdown row a target (target, executions, minutes, findings) and writes
 # the rows to fuzz/summary.md; a finding's input lands in fuzz/artifacts/<target>/ (docs/reliability.md:
-# what to do with it). Usage: tools/fuzz.sh [TARGET ...]   (default: all twelve).
+# what to do with it). Usage: tools/fuzz.sh [TARGET ...]   (default: all eighteen).
 # Needs: rustup's nightly toolchain, `cargo install cargo-fuzz`, and target/debug/cfra (`cargo build`)
 # for the seeds; Python with numpy/torch adds npz/PyTorch seeds where installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${MINUTES:-10}
 jobs=${JOBS:-1}
-all=(cornell jacquard clutter pcd predictions npz split checkpoint config images geometry torch)
+all=(cornell jacquard clutter pcd predictions npz split checkpoint config images geometry torch ocid
+  grasp_anything vmrd graspnet lists index)
 targets=("$@")
 [ "$#" -gt 0 ] || targets=("${all[@]}")
 cfra=target/debug/cfra
@@ -36,6 +37,12 @@ for f in $fx/predictions/*.csv; do seed predictions "$(basename "$f")" < "$f"; d
 for f in configs/*.toml; do seed config "$(basename "$f")" < "$f"; done
 for f in $(find $fx -name '*.png' -o -name '*.tiff'); do seed images "$(basename "$f")" < "$f"; done
 python3 -c 'import struct,sys; sys.stdout.buffer.write(struct.pack("<10d",320,240,0.5,40,20,300,250,-0.3,50,15))' | seed geometry 0
+for f in $(find $fx/ocid -path '*Annotations/*.txt'); do seed ocid "$(basename "$f")" < "$f"; done
+for f in $fx/grasp-anything/grasp_label_positive/*.pt; do seed grasp_anything "$(basename "$f")" < "$f"; done
+pair $fx/vmrd/Grasps/00001.txt $fx/vmrd/Annotations/00001.xml | seed vmrd 0
+for f in $(find $fx/graspnet -name '*.npy'); do seed graspnet "$(echo "$f" | tr / _)" < "$f"; done
+[ -f ../shared/datasets/grasp-anything-splits/unseen.obj ] && seed lists unseen < ../shared/datasets/grasp-anything-splits/unseen.obj
+$cfra dataset index $fx/vmrd -o "$work/vmrd.cfra-index" > /dev/null && seed index vmrd < "$work/vmrd.cfra-index"
 
 # A tiny trained run gives a checkpoint, its log, maps (npz) and a split file.
 $cfra synth --layout cornell --images 8 --no-point-clouds --seed 1 -o "$work/data" > /dev/null

@@ -1,4 +1,5 @@
-"""The grasp datasets, read as `cfra dataset check` reads them.
+"""The grasp datasets, read as `cfra dataset check` reads them: Cornell, Jacquard (V1 and V2), the
+multi-object set, OCID-grasp, Grasp-Anything, VMRD and GraspNet-1Billion's rectangles.
 
 Each constructor reads the annotations below `path` once (pictures are opened by `Sample.rgb()` and
 `Sample.depth()` when asked); unreadable rectangles and files are skipped, counted in `skipped` and
@@ -32,9 +33,33 @@ def Clutter(path: Path, protocol: str = "grconvnet") -> Dataset:
     return open_dataset(path, format="clutter", protocol=protocol)
 
 
+def OCID(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """OCID-grasp (`<seq path>/Annotations/<img>.txt`, `rgb/`, `depth/`); ids `<seq path>/<img>`."""
+    return open_dataset(path, format="ocid", protocol=protocol)
+
+
+def GraspAnything(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """Grasp-Anything and Grasp-Anything++ (`grasp_label_positive/*.pt` or `grasp_label/*.pt`,
+    `image/<scene>.jpg`): the `.pt` labels read without running them."""
+    return open_dataset(path, format="grasp-anything", protocol=protocol)
+
+
+def VMRD(path: Path, protocol: str = "grconvnet") -> Dataset:
+    """VMRD (`Grasps/<id>.txt`, `JPEGImages/<id>.jpg`, objects from `Annotations/<id>.xml`)."""
+    return open_dataset(path, format="vmrd", protocol=protocol)
+
+
+def GraspNet(path: Path, camera: str = "realsense", protocol: str = "grconvnet") -> Dataset:
+    """GraspNet-1Billion's rectangles of one camera (`scenes/scene_XXXX/<camera>/rect/NNNN.npy`);
+    ids `scene_XXXX/NNNN`."""
+    if camera not in ("realsense", "kinect"):
+        raise ValueError(f"camera {camera!r}: expected 'realsense' or 'kinect'")
+    return open_dataset(path, format=f"graspnet-{camera}", protocol=protocol)
+
+
 def open(path: Path, format: str = "auto", protocol: str = "grconvnet") -> Dataset:  # noqa: A001
-    """Any of the three layouts, detected from the files (or named by `format`)."""
+    """Any layout cfra reads (Jacquard V2 as Jacquard), detected from the files (or named by `format`)."""
     return open_dataset(path, format=format, protocol=protocol)
 
 
-__all__ = ["Cornell", "Jacquard", "Clutter", "Dataset", "open"]
+__all__ = ["Cornell", "Jacquard", "Clutter", "OCID", "GraspAnything", "VMRD", "GraspNet", "Dataset", "open"]

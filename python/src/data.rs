@@ -401,9 +401,11 @@ impl Split {
     }
 }
 
-/// Splits a dataset as `cfra split` does (same folds for the same arguments).
+/// Splits a dataset as `cfra split` does (same folds for the same arguments); `mode="official"` reads
+/// the dataset's own lists (`lists`: the folder of Grasp-Anything's `seen.obj` / `unseen.obj`).
 #[pyfunction(name = "split")]
-#[pyo3(signature = (dataset, mode = "image-wise", folds = 1, seed = 123, test_fraction = 0.1, val_fraction = None, objects = None))]
+#[pyo3(signature = (dataset, mode = "image-wise", folds = 1, seed = 123, test_fraction = 0.1, val_fraction = None, objects = None, lists = None))]
+#[allow(clippy::too_many_arguments)]
 pub fn make_split(
     dataset: &Dataset,
     mode: &str,
@@ -412,8 +414,15 @@ pub fn make_split(
     test_fraction: f64,
     val_fraction: Option<f64>,
     objects: Option<PathBuf>,
+    lists: Option<PathBuf>,
 ) -> PyResult<Split> {
     let mode: SplitMode = mode.parse().map_err(PyValueError::new_err)?;
+    if mode == SplitMode::Official {
+        let (inner, _) =
+            cfra::dataset::official::official_split(&dataset.inner, lists.as_deref(), val_fraction)
+                .map_err(core_error)?;
+        return Ok(Split { inner });
+    }
     let cfg = SplitSettings {
         mode,
         folds,

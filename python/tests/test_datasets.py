@@ -9,7 +9,16 @@ import pytest
 import cfra
 from conftest import REPO, SHARED, need, need_module
 
-FIXTURES = [("fixtures/cornell", "cornell"), ("fixtures/jacquard", "jacquard"), ("fixtures/clutter", "clutter")]
+FIXTURES = [
+    ("fixtures/cornell", "cornell"),
+    ("fixtures/jacquard", "jacquard"),
+    ("fixtures/clutter", "clutter"),
+    ("fixtures/ocid", "ocid"),
+    ("fixtures/grasp-anything", "grasp-anything"),
+    ("fixtures/vmrd", "vmrd"),
+    ("fixtures/graspnet", "graspnet-realsense"),
+    ("fixtures/jacquard-v2", "jacquard"),
+]
 SHARED_SETS = [
     ("datasets/cornell-80", "cornell"),
     ("datasets/cornell-sample", "cornell"),
@@ -95,6 +104,10 @@ def test_samples_by_index_and_id():
         ("fixtures/cornell", "sequential", {}),
         ("fixtures/jacquard", "object-wise", {}),
         ("fixtures/jacquard", "image-wise", {"seed": 7, "folds": 2, "val_fraction": 0.5}),
+        ("fixtures/ocid", "official", {}),
+        ("fixtures/vmrd", "official", {}),
+        ("fixtures/graspnet", "official", {}),
+        ("fixtures/vmrd", "object-wise", {}),
     ],
 )
 def test_split_gives_the_folds_of_cfra_split(cli, tmp_path, path, mode, extra):
@@ -110,6 +123,19 @@ def test_split_gives_the_folds_of_cfra_split(cli, tmp_path, path, mode, extra):
     made.write(written)
     assert json.loads(written.read_text()) == json.loads(out.read_text())
     assert made.mode == mode and len(made.folds) == extra.get("folds", 1)
+
+
+def test_the_newer_layouts_have_their_constructors():
+    assert cfra.datasets.OCID(REPO / "fixtures/ocid").format == "ocid"
+    assert cfra.datasets.VMRD(REPO / "fixtures/vmrd").format == "vmrd"
+    ga = cfra.datasets.GraspAnything(REPO / "fixtures/grasp-anything")
+    assert ga.format == "grasp-anything" and len(ga) == 3
+    assert cfra.datasets.GraspNet(REPO / "fixtures/graspnet").format == "graspnet-realsense"
+    assert len(cfra.datasets.GraspNet(REPO / "fixtures/graspnet", camera="kinect")) == 1
+    with pytest.raises(ValueError):
+        cfra.datasets.GraspNet(REPO / "fixtures/graspnet", camera="zed")
+    v2 = cfra.datasets.Jacquard(REPO / "fixtures/jacquard-v2")
+    assert len(v2) == 1
 
 
 def test_split_of_the_shared_cornell_80(cli, cornell80, tmp_path):

@@ -95,7 +95,9 @@ def main():
     env = dict(os.environ, CFRA_INDEX_DIR=cache)
     env.pop("CFRA_INDEX", None)
     stamp = os.path.join(work, "samples")
-    figures = {"samples": args.samples, "cores": os.cpu_count(), "cpu": platform.processor() or platform.machine()}
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
+               platform.processor() or platform.machine())
+    figures = {"samples": args.samples, "cores": os.cpu_count(), "cpu": cpu}
     if not (os.path.exists(stamp) and open(stamp).read() == str(args.samples)):
         wall, rss, _ = measured_rss(
             [args.cfra, "synth", "--layout", "grasp-anything", "--images", str(args.samples),

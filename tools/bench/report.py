@@ -2,7 +2,7 @@
 run computed, on the machine it names; the rest of the page (how to measure, the targets) is text from
 this script.
 
-  cargo build --release && python3 tools/bench/report.py [--no-model]
+  cargo build --release && python3 tools/bench/report.py [--no-model] [--index-samples N]
 
 Also times the network side by side with its PyTorch twin when torch is installed: `cfra bench --json
 --variants all` (paper preset, 224x224, all threads) and `tools/torch/bench.py --json` for each variant with
@@ -12,7 +12,9 @@ Runs `cfra bench --json` (data-path figures), then scores 2,000 synthetic Cornel
 predictions twice, side by side: `cfra eval` (median of 5 runs, as a whole process, one thread and all
 threads) and the scikit-image restatement of the reference metric (tools/bench/score_reference.py, median
 of 3 runs, reading + scoring). It checks that both give the same decision for every image and writes the
-figures, with the machine's description, into docs/performance.md.
+figures, with the machine's description, into docs/performance.md. Last, it runs tools/bench/index.py at
+1,000,000 samples (`--index-samples N` for another size, 0 to leave it out): the dataset index's build, open
+and scoring times and peak memory.
 """
 
 import json
@@ -44,6 +46,8 @@ MEASURING = """## How to measure
 - This page: `cargo build --release && python3 tools/bench/report.py` (with PyTorch installed for the
   side-by-side columns, as in the environment `tools/python/venv.sh` makes); `--no-model` leaves out the
   networks.
+- The dataset index alone: `python3 tools/bench/index.py [--samples N]` (its data is kept in
+  `target/index-bench/` and made again only for another N).
 - One build against another, or cfra against PyTorch, in alternating rounds on one machine:
   `python3 tools/bench/sitting.py run OUT --cfra BIN [--cfra BIN ...] --rounds N`, then
   `sitting.py table OUT [--json]` for each figure's medians, its ratio to PyTorch and its target.
@@ -125,8 +129,32 @@ def model_section(bench, models):
     return lines
 
 
+def index_section(samples):
+    """The dataset index at `samples` samples, from tools/bench/index.py (docs/datasets.md, "The index")."""
+    f = json.loads(run([sys.executable, os.path.join(HERE, "index.py"), "--samples", str(samples), "--cfra", CFRA, "--json"]))
+    t = f["targets"]
+    mark = lambda v, limit: "yes" if v <= limit else "NO"
+    return [
+        f"## A dataset of {f['samples']:,} samples (`tools/bench/index.py`)",
+        "",
+        f"A generated Grasp-Anything-layout dataset, annotations only (`cfra synth --annotations-only`: {f['truths']:,}",
+        f"truths, {f['disk_mb'] / 1024:.1f} GB on disk; its index {f['index_mb']:.0f} MB). Each step is its own `cfra` process;",
+        "peak memory is its maximum resident set. Scoring reads the dataset from its index and one prediction",
+        "a sample (its first truth moved by 2 pixels: every image succeeded, checked).",
+        "",
+        "| step | median seconds | peak memory | target |",
+        "|---|---|---|---|",
+        f"| build the index (`cfra dataset index`: walk, read every label file, write) | {f['build_s']:.1f} | {f['build_peak_mb']:.0f} MB | |",
+        f"| open from the index (walk, read the index), median of 3 | {f['open_s']:.2f} | {f['open_peak_mb']:.0f} MB | <= {t['open_s']:.0f} s: {mark(f['open_s'], t['open_s'])} |",
+        f"| score under grconvnet (`cfra eval --predictions`), median of 3 | {f['score_s']:.1f} | {f['score_peak_mb']:.0f} MB | <= {t['score_s']:.0f} s: {mark(f['score_s'], t['score_s'])} |",
+        f"| peak memory of any step | | {f['peak_mb']:.0f} MB | <= {t['peak_mb']:.0f} MB: {mark(f['peak_mb'], t['peak_mb'])} |",
+        "",
+    ]
+
+
 def main():
     no_model = "--no-model" in sys.argv
+    index_samples = int(sys.argv[sys.argv.index("--index-samples") + 1]) if "--index-samples" in sys.argv else 1_000_000
     bench = json.loads(run([CFRA, "bench", "--json"] + (["--no-model"] if no_model else ["--variants", "all"])))
     data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -187,6 +215,7 @@ def main():
         f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
         for m in models
     ] + [""] + ([] if no_model else model_section(bench, models))
+    lines += index_section(index_samples) if index_samples > 0 else []
     lines += MEASURING.splitlines()
     path = os.path.join(ROOT, "docs", "performance.md")
     tmp = path + ".tmp"
