@@ -385,7 +385,10 @@ pub fn ocid(cx: &Context, data: &[u8]) {
 /// A Grasp-Anything label file (`torch.save`d tensor), read by the restricted pickle reader.
 pub fn grasp_anything(cx: &Context, data: &[u8]) {
     let scene = "0".repeat(64);
-    cx.put(&format!("grasp_anything/grasp_label_positive/{scene}_0.pt"), data);
+    cx.put(
+        &format!("grasp_anything/grasp_label_positive/{scene}_0.pt"),
+        data,
+    );
     open_and_score(&cx.scratch.join("grasp_anything"), Format::GraspAnything, 1);
 }
 
@@ -406,7 +409,12 @@ pub fn graspnet(cx: &Context, data: &[u8]) {
 /// Grasp-Anything's pickled id lists (`seen.obj`), read by the restricted pickle reader.
 pub fn lists(cx: &Context, data: &[u8]) {
     if let Ok(ids) = cfra::dataset::official::pickled_ids(&cx.put("seen.obj", data)) {
-        assert!(ids.len() <= data.len(), "{} ids from {} bytes", ids.len(), data.len());
+        assert!(
+            ids.len() <= data.len(),
+            "{} ids from {} bytes",
+            ids.len(),
+            data.len()
+        );
     }
 }
 

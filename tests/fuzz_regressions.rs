@@ -144,7 +144,12 @@ fn fixtures_run_clean_through_the_fuzz_bodies() {
         &with(".csv"),
         &mut failures,
     );
-    replay("grasp_anything", of("grasp_anything"), &with(".pt"), &mut failures);
+    replay(
+        "grasp_anything",
+        of("grasp_anything"),
+        &with(".pt"),
+        &mut failures,
+    );
     replay("graspnet", of("graspnet"), &with(".npy"), &mut failures);
     let ocid: Vec<PathBuf> = with(".txt")
         .into_iter()

@@ -308,3 +308,115 @@ fn every_shipped_configuration_parses_and_names_what_it_trains() {
         assert_eq!(data.canonicalize().unwrap(), shared.canonicalize().unwrap());
     }
 }
+
+/// The newer layouts in a reproduction (generated OCID-grasp and VMRD data, their official splits), and
+/// CFRA trained on Cornell evaluated on both (`[[cross]]`): the report's cross-dataset table.
+#[test]
+fn a_reproduction_trains_on_one_dataset_and_evaluates_on_others() {
+    const CROSS: &str = r#"
+name = "cross-dataset test"
+panels = 1
+
+[train]
+preset = "tiny"
+input_size = 64
+epochs = 1
+batch = 4
+augment = false
+
+[cornell]
+synthetic = { images = 8, seed = 1 }
+test_fraction = 0.25
+splits = ["image-wise"]
+
+[ocid]
+synthetic = { images = 10, seed = 3 }
+splits = ["official"]
+
+[vmrd]
+synthetic = { images = 5, seed = 4 }
+splits = ["official"]
+
+[ablation]
+datasets = []
+
+[[cross]]
+train = "cornell"
+on = ["ocid", "vmrd"]
+"#;
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("cross.toml");
+    fs::write(&config, CROSS).unwrap();
+    let out_dir = dir.path().join("out");
+    let (c, o) = (config.to_str().unwrap(), out_dir.to_str().unwrap());
+    let plan = cfra(&["reproduce", "--config", c, "-o", o, "--plan", "--json"]);
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let plan = stdout(&plan);
+    assert!(plan.contains("cross-cornell-image-wise-on-vmrd"), "{plan}");
+    let out = cfra(&["reproduce", "--config", c, "-o", o]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let results: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out_dir.join("results.json")).unwrap()).unwrap();
+    let cross = results["cross"].as_array().unwrap();
+    let targets: Vec<(&str, u64)> = cross
+        .iter()
+        .map(|r| {
+            (
+                r["evaluated_on"].as_str().unwrap(),
+                r["images"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(targets, [("ocid", 10), ("vmrd", 5)]);
+    for r in cross {
+        assert_eq!(
+            (r["trained_on"].as_str(), r["split"].as_str()),
+            (Some("cornell"), Some("image-wise"))
+        );
+        for p in ["grconvnet", "strict"] {
+            assert!((0.0..=1.0).contains(&r[p].as_f64().unwrap()), "{r}");
+        }
+    }
+    // OCID-grasp and VMRD have their own Table I rows, on their official splits.
+    let t1 = rows(&results, "I");
+    for d in ["ocid", "vmrd"] {
+        assert!(
+            t1.iter()
+                .any(|r| r["dataset"] == d && r["split"] == "official"),
+            "{d}: {t1:?}"
+        );
+    }
+    let report = fs::read_to_string(out_dir.join("report.md")).unwrap();
+    assert!(report.contains("## Across datasets"), "{report}");
+    // The reproduction keeps its datasets' indexes in its own folder.
+    assert!(out_dir.join("index").read_dir().unwrap().count() >= 3);
+    // A second run reuses every stage, the cross-dataset ones included.
+    let again = cfra(&["reproduce", "--config", c, "-o", o]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    let status = cfra(&["reproduce", "--config", c, "-o", o, "--status", "--json"]);
+    assert!(status.status.success(), "{}", stderr(&status));
+    let status: serde_json::Value = serde_json::from_str(&stdout(&status)).unwrap();
+    let stages = status["stages"].as_array().unwrap();
+    let crosses: Vec<_> = stages
+        .iter()
+        .filter(|s| s["id"].as_str().unwrap().starts_with("cross-"))
+        .collect();
+    assert_eq!(crosses.len(), 2);
+    assert!(crosses.iter().all(|s| s["state"] == "done"), "{crosses:?}");
+    let bad = CROSS.replace(r#"on = ["ocid", "vmrd"]"#, r#"on = ["graspnet"]"#);
+    fs::write(&config, bad).unwrap();
+    let refused = cfra(&[
+        "reproduce",
+        "--config",
+        c,
+        "-o",
+        dir.path().join("x").to_str().unwrap(),
+        "--plan",
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        stderr(&refused).contains("not a configured dataset"),
+        "{}",
+        stderr(&refused)
+    );
+}

@@ -23,6 +23,15 @@ pub struct ReproSettings {
     pub jacquard: Option<DatasetSettings>,
     /// A multi-object set (Table I's layout, reported as its own rows).
     pub clutter: Option<DatasetSettings>,
+    /// The newer datasets, each reported as its own rows of Table I (docs/datasets.md).
+    pub ocid: Option<DatasetSettings>,
+    pub grasp_anything: Option<DatasetSettings>,
+    pub vmrd: Option<DatasetSettings>,
+    pub graspnet: Option<DatasetSettings>,
+    /// Networks trained on one dataset and evaluated on others (`[[cross]]`): the report's
+    /// cross-dataset table.
+    #[serde(default)]
+    pub cross: Vec<CrossSettings>,
     #[serde(default)]
     pub ablation: AblationSettings,
     /// Networks trained and evaluated beside CFRA on every split of Tables I and II, with the same data,
@@ -102,6 +111,16 @@ impl SplitEntry {
 }
 fn default_test_fraction() -> f64 {
     0.1
+}
+
+/// CFRA trained on `train`'s `split` (default: its first) evaluated on every sample of each dataset of
+/// `on`, as it was trained (its `best` checkpoint under grconvnet, its `last` under strict).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrossSettings {
+    pub train: String,
+    pub split: Option<SplitMode>,
+    pub on: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -210,7 +229,47 @@ impl ReproSettings {
                 }
             }
         }
+        self.check_cross()
+    }
+
+    /// Every `[[cross]]` entry names configured datasets, and a split its training dataset tables.
+    fn check_cross(&self) -> std::result::Result<(), String> {
+        let configured: Vec<&str> = self.datasets().iter().map(|(n, _)| *n).collect();
+        for c in &self.cross {
+            let known = |n: &str| configured.contains(&n);
+            if !known(&c.train) {
+                return Err(format!(
+                    "[[cross]]: `train` {:?} is not a configured dataset",
+                    c.train
+                ));
+            }
+            if let Some(other) = c.on.iter().find(|n| !known(n)) {
+                return Err(format!(
+                    "[[cross]]: `on` names {other:?}, not a configured dataset"
+                ));
+            }
+            let (_, d) = self
+                .datasets()
+                .into_iter()
+                .find(|(n, _)| *n == c.train)
+                .expect("known");
+            let mode = self.cross_split(c);
+            if !mode.is_some_and(|m| d.splits.iter().any(|e| e.mode() == m)) {
+                return Err(format!(
+                    "[[cross]]: {} trains on no split {}; its splits are the tabled ones",
+                    c.train,
+                    mode.map_or("at all", mode_name)
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The split a `[[cross]]` entry trains on: its own, else its dataset's first; `None` where its
+    /// dataset is not configured.
+    pub fn cross_split(&self, c: &CrossSettings) -> Option<SplitMode> {
+        let (_, d) = self.datasets().into_iter().find(|(n, _)| *n == c.train)?;
+        c.split.or_else(|| d.splits.first().map(SplitEntry::mode))
     }
 
     /// The configured datasets by name, in table order.
@@ -219,6 +278,10 @@ impl ReproSettings {
             ("cornell", &self.cornell),
             ("jacquard", &self.jacquard),
             ("clutter", &self.clutter),
+            ("ocid", &self.ocid),
+            ("grasp-anything", &self.grasp_anything),
+            ("vmrd", &self.vmrd),
+            ("graspnet", &self.graspnet),
         ]
         .into_iter()
         .filter_map(|(n, d)| d.as_ref().map(|d| (n, d)))

@@ -112,17 +112,23 @@ impl Store<'_> {
                 ],
                 vec![run(t)?],
             ),
-            Spec::Eval { train } => {
+            Spec::Eval { train, on } => {
                 let t = self.plan.train_spec(train).expect("a training");
                 let r = run(t)?;
-                (
-                    vec![r.clone()],
-                    vec![
+                let files = match on {
+                    None => vec![
                         format!("{r}/eval-grconvnet.json"),
                         format!("{r}/eval-strict.json"),
                         format!("{r}/eval-protocols.json"),
                     ],
-                )
+                    Some(d) => vec![
+                        format!("{r}/cross-{d}-grconvnet.json"),
+                        format!("{r}/cross-{d}-strict.json"),
+                    ],
+                };
+                let mut reads = vec![r.clone()];
+                reads.extend(on.map(data_dir));
+                (reads, files)
             }
             Spec::Figures { networks, .. } => {
                 let mut inputs = Vec::new();
@@ -181,10 +187,18 @@ impl Store<'_> {
                     estimated,
                 }
             }),
-            Spec::Eval { train } => {
+            Spec::Eval { train, on: None } => {
                 let t = self.plan.train_spec(train).expect("a training");
                 sizes(t.dataset, t.mode)?.map(|(_, test, e)| images(2 * test, e))
             }
+            Spec::Eval { on: Some(d), .. } => match self.prepared(d) {
+                Ok(p) => Some(images(2 * p.dataset.samples.len() as u64, false)),
+                Err(_) => self
+                    .dataset_settings(d)
+                    .synthetic
+                    .as_ref()
+                    .map(|s| images(2 * s.images as u64, true)),
+            },
             Spec::Figures {
                 dataset,
                 mode,

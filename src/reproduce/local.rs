@@ -139,14 +139,24 @@ impl Local<'_> {
                 .store
                 .with_run(t, |r| self.trainer().train(r))
                 .map(|_| ()),
-            Spec::Eval { train } => {
+            Spec::Eval { train, on } => {
                 let t = self
                     .store
                     .plan
                     .train_spec(train)
                     .expect("an eval names a training");
-                let evaluated = self.store.with_run(t, |r| self.trainer().evaluate_both(r));
-                evaluated.map(|_| ())
+                match on {
+                    None => self
+                        .store
+                        .with_run(t, |r| self.trainer().evaluate_both(r))
+                        .map(|_| ()),
+                    Some(target) => {
+                        let target = self.store.prepared(target)?;
+                        self.store
+                            .with_run(t, |r| self.trainer().evaluate_on(r, &target))
+                            .map(|_| ())
+                    }
+                }
             }
             Spec::Figures {
                 dataset,

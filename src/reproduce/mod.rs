@@ -50,12 +50,27 @@ pub use store::{State, Store};
 
 use std::path::PathBuf;
 
-/// What a reproduction produced: the report's rows, notes and figures.
+/// What a reproduction produced: the report's rows, cross-dataset rows, notes and figures.
 #[derive(Default)]
 pub struct Outcome {
     pub rows: Vec<Row>,
+    pub cross: Vec<CrossRow>,
     pub notes: Vec<String>,
     pub figures: Vec<(String, PathBuf)>,
+}
+
+/// CFRA trained on one dataset's split, evaluated on every sample of another (a `cross-` stage).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CrossRow {
+    pub trained_on: String,
+    pub split: String,
+    pub evaluated_on: String,
+    pub images: usize,
+    /// The `best` checkpoint under grconvnet and the `last` under strict.
+    pub grconvnet: f64,
+    pub strict: f64,
+    /// The run folder (relative to the output folder).
+    pub run: String,
 }
 
 /// How many stages a run ran and found done.

@@ -8,7 +8,7 @@ use super::plan::{Rows, Spec};
 use super::report::{ablation_rows, rows_of, Row, RowContext};
 use super::runs::{Evaluated, Trainer};
 use super::store::Store;
-use super::Outcome;
+use super::{CrossRow, Outcome};
 use crate::model::Arch;
 use crate::Result;
 use std::path::{Path, PathBuf};
@@ -39,7 +39,10 @@ impl Reader<'_> {
         };
         let mut outcome = Outcome::default();
         for group in rows {
-            outcome.rows.extend(self.rows(group)?);
+            match group {
+                Rows::Cross { .. } => outcome.cross.extend(self.cross(group)?),
+                _ => outcome.rows.extend(self.rows(group)?),
+            }
         }
         for row in &mut outcome.rows {
             if let Ok(rel) = Path::new(&row.run).strip_prefix(&self.store.out) {
@@ -64,6 +67,46 @@ impl Reader<'_> {
             }
         }
         Ok(outcome)
+    }
+
+    /// The cross-dataset rows of a `[[cross]]` entry whose run and evaluations exist.
+    fn cross(&self, group: &Rows) -> Result<Vec<CrossRow>> {
+        let Rows::Cross {
+            dataset,
+            mode,
+            train,
+            on,
+        } = group
+        else {
+            unreachable!("a cross group")
+        };
+        let t = self
+            .store
+            .plan
+            .train_spec(train)
+            .expect("a stage that trains");
+        let mut rows = Vec::new();
+        for (target, _) in on {
+            let prepared = self.store.prepared(target)?;
+            let done = self.store.with_run(t, |r| {
+                let e = self.trainer.evaluate_on(r, &prepared)?;
+                let folder = r.folder(&self.trainer.runs)?;
+                Ok((e, folder))
+            })?;
+            if let Some((e, folder)) = done {
+                let run = folder.strip_prefix(&self.store.out).unwrap_or(&folder);
+                rows.push(CrossRow {
+                    trained_on: dataset.to_string(),
+                    split: mode_name(*mode).to_string(),
+                    evaluated_on: target.to_string(),
+                    images: e.compat.summary.images,
+                    grconvnet: e.compat.summary.accuracy,
+                    strict: e.strict.summary.accuracy,
+                    run: run.display().to_string(),
+                });
+            }
+        }
+        Ok(rows)
     }
 
     fn rows(&self, group: &Rows) -> Result<Vec<Row>> {
@@ -98,6 +141,7 @@ impl Reader<'_> {
                     rows.extend(rows_of(&cx, &e));
                 }
             }
+            Rows::Cross { .. } => unreachable!("read by `cross`"),
             Rows::Ablation {
                 dataset,
                 mode,

@@ -11,7 +11,7 @@
 //! - `ablate`: one of CFRA's ablation variants trained on the ablation split (the full model's tabled
 //!   training stands in for `full` where the budgets agree);
 //! - `eval`: a trained run evaluated under both protocols (`best` under `compat`, `last` under
-//!   `strict`);
+//!   `strict`); `cross-` stages are evals of CFRA's training on every sample of another dataset;
 //! - `figures`: a tabled split's curves, sample panels and, on a dataset's first split, the comparison
 //!   of its networks;
 //! - `report`: Tables I-III, `results.json` and `report.md` from every evaluation and figure.
@@ -88,6 +88,14 @@ pub enum Rows {
         mode: SplitMode,
         variants: Vec<(Variant, String)>,
     },
+    /// The cross-dataset table: CFRA trained on one split, evaluated on other datasets (their
+    /// `cross-` stage ids).
+    Cross {
+        dataset: &'static str,
+        mode: SplitMode,
+        train: String,
+        on: Vec<(&'static str, String)>,
+    },
 }
 
 /// What a stage does, with what it needs to know to do it.
@@ -102,9 +110,11 @@ pub enum Spec {
     },
     /// A `train` or `ablate` stage.
     Train(TrainSpec),
-    /// The evaluation of what stage `train` trained.
+    /// The evaluation of what stage `train` trained: on its own split's test set, or (`on`) on every
+    /// sample of another dataset (`cross-` stages).
     Eval {
         train: String,
+        on: Option<&'static str>,
     },
     Figures {
         dataset: &'static str,
@@ -147,6 +157,9 @@ impl Plan {
         for (name, d) in cfg.datasets() {
             b.dataset(cfg, name, d);
         }
+        for c in &cfg.cross {
+            b.cross(cfg, c);
+        }
         let ids = |kinds: &[Kind]| -> Vec<String> {
             b.stages
                 .iter()
@@ -180,7 +193,7 @@ impl Plan {
     pub fn train_spec(&self, id: &str) -> Option<&TrainSpec> {
         match &self.stage(id)?.spec {
             Spec::Train(t) => Some(t),
-            Spec::Eval { train } => self.train_spec(train),
+            Spec::Eval { train, .. } => self.train_spec(train),
             _ => None,
         }
     }
@@ -213,7 +226,10 @@ impl Builder {
             eval,
             Kind::Eval,
             vec![id.clone()],
-            Spec::Eval { train: id.clone() },
+            Spec::Eval {
+                train: id.clone(),
+                on: None,
+            },
         );
         id
     }
@@ -278,6 +294,42 @@ impl Builder {
                 self.ablation(&at, &budget, full_id.as_ref());
             }
         }
+    }
+
+    /// A `[[cross]]` entry's stages: CFRA's tabled training on its split evaluated on each other
+    /// dataset (`cross-<dataset>-<split>-on-<other>`).
+    fn cross(&mut self, cfg: &ReproSettings, c: &super::config::CrossSettings) {
+        let names: Vec<&'static str> = cfg.datasets().iter().map(|(n, _)| *n).collect();
+        let (Some(dataset), Some(mode)) = (
+            names.iter().copied().find(|n| *n == c.train),
+            cfg.cross_split(c),
+        ) else {
+            return; // refused by the configuration's check
+        };
+        let words = format!("{dataset}-{}", mode_name(mode));
+        let train = format!("train-{words}");
+        let mut on = Vec::new();
+        for target in
+            c.on.iter()
+                .filter_map(|t| names.iter().copied().find(|n| n == t))
+        {
+            let id = self.push(
+                format!("cross-{words}-on-{target}"),
+                Kind::Eval,
+                vec![train.clone(), format!("data-{target}")],
+                Spec::Eval {
+                    train: train.clone(),
+                    on: Some(target),
+                },
+            );
+            on.push((target, id));
+        }
+        self.rows.push(Rows::Cross {
+            dataset,
+            mode,
+            train,
+            on,
+        });
     }
 
     /// A tabled split's stages: CFRA, each baseline, and the figures (with the comparison of the

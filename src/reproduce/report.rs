@@ -441,6 +441,27 @@ pub fn write_ablation(out: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Writes `report.md`, `results.json` and `table3.csv`; returns the report's path.
+/// The cross-dataset table: a row a training and target.
+fn cross_table(rows: &[super::CrossRow]) -> String {
+    let mut t = String::from(
+        "| trained on | split | evaluated on | images | grconvnet | strict | run |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {:.1}% | {:.1}% | `{}` |",
+            r.trained_on,
+            r.split,
+            r.evaluated_on,
+            r.images,
+            100.0 * r.grconvnet,
+            100.0 * r.strict,
+            r.run
+        );
+    }
+    t
+}
+
 pub fn write_report(
     out: &Path,
     title: &str,
@@ -458,7 +479,7 @@ pub fn write_report(
     let tables = [
         (
             "I",
-            "Table I: Cornell (and multi-object)",
+            "Table I: Cornell (and every other dataset but Jacquard)",
             dataset_table(rows, "I"),
         ),
         ("II", "Table II: Jacquard", dataset_table(rows, "II")),
@@ -474,6 +495,10 @@ pub fn write_report(
     }
     md.push_str("\n## Every protocol\n\nThe `best` checkpoint of each network of Tables I and II, its test images scored as each published pipeline scores them (`cfra protocols` lists their choices; the network runs once a view).\n\n");
     md.push_str(&protocol_table(rows));
+    if !outcome.cross.is_empty() {
+        md.push_str("\n## Across datasets\n\nCFRA trained on one dataset's split, evaluated on every sample of another (`[[cross]]`): its `best` checkpoint under grconvnet, its `last` under strict.\n\n");
+        md.push_str(&cross_table(&outcome.cross));
+    }
     md.push_str("\n## Model selection\n\nTest accuracy (grconvnet) at the epoch each rule picks: the best on the test set (what the reference scripts report), the best on a validation fold that never touches the test images (`val_fraction`), the last.\n\n");
     md.push_str(&selection_table(rows));
     if !outcome.figures.is_empty() {
@@ -497,7 +522,8 @@ pub fn write_report(
     let report = out.join("report.md");
     crate::files::write_atomic(&report, md.as_bytes())?;
     let json =
-        serde_json::to_string_pretty(&serde_json::json!({ "rows": rows })).expect("rows serialise");
+        serde_json::to_string_pretty(&serde_json::json!({ "rows": rows, "cross": outcome.cross }))
+            .expect("rows serialise");
     crate::files::write_atomic(&out.join("results.json"), json.as_bytes())?;
     crate::files::write_atomic(&out.join("table3.csv"), &ablation_csv(rows)?)?;
     Ok(report)

@@ -120,6 +120,20 @@ pub struct Evaluated {
     pub protocols: ProtocolScores,
 }
 
+/// What a run is scored on and where its evaluation is kept.
+struct Scored<'a> {
+    dataset: &'a Dataset,
+    ids: &'a [String],
+    path: PathBuf,
+}
+
+/// A run evaluated on another dataset (a `cross-` stage).
+#[derive(Debug, Clone)]
+pub struct CrossEvaluated {
+    pub compat: Evaluation,
+    pub strict: Evaluation,
+}
+
 /// One checkpoint's test accuracy under every protocol, from one pass a view
 /// (`Predictor::evaluate_protocols`), and how many images each pair of protocols decides apart.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -273,7 +287,8 @@ impl Trainer<'_> {
         })
     }
 
-    /// The evaluation of a run's checkpoint `stem` under `protocol` (read back when it was made).
+    /// The evaluation of a run's checkpoint `stem` under `protocol` on its fold's test images (read
+    /// back when it was made).
     fn evaluate(
         &self,
         run: &Run,
@@ -281,7 +296,48 @@ impl Trainer<'_> {
         protocol: Protocol,
         stem: &str,
     ) -> Result<Evaluation> {
-        let path = eval_file(folder, protocol);
+        let fold = run.split.split.fold(run.split.fold)?;
+        let on = Scored {
+            dataset: &run.dataset.dataset,
+            ids: &fold.test,
+            path: eval_file(folder, protocol),
+        };
+        self.evaluate_at(run, folder, protocol, stem, on)
+    }
+
+    /// CFRA's run evaluated on every sample of another dataset, `best` under grconvnet and `last`
+    /// under strict (`cross-<dataset>-<protocol>.json` in the run folder; read back when made).
+    pub fn evaluate_on(&self, run: &Run, target: &Prepared) -> Result<CrossEvaluated> {
+        let folder = run.folder(&self.runs)?;
+        let ids: Vec<String> = target
+            .dataset
+            .samples
+            .iter()
+            .map(|s| s.id.clone())
+            .collect();
+        let scored = |protocol: Protocol, stem: &str| {
+            let on = Scored {
+                dataset: &target.dataset,
+                ids: &ids,
+                path: cross_file(&folder, &target.name, protocol),
+            };
+            self.evaluate_at(run, &folder, protocol, stem, on)
+        };
+        Ok(CrossEvaluated {
+            compat: scored(Protocol::GrConvNet, "best")?,
+            strict: scored(Protocol::Strict, "last")?,
+        })
+    }
+
+    fn evaluate_at(
+        &self,
+        run: &Run,
+        folder: &Path,
+        protocol: Protocol,
+        stem: &str,
+        on: Scored,
+    ) -> Result<Evaluation> {
+        let path = on.path;
         let computed = |mut e: Evaluation| {
             e.computed_at = std::fs::metadata(&path)
                 .and_then(|m| m.modified())
@@ -300,10 +356,9 @@ impl Trainer<'_> {
         }
         let net = load_checkpoint(folder, stem, self.device)?;
         let config = crate::eval::EvalSettings::new(protocol);
-        let fold = run.split.split.fold(run.split.fold)?;
         let (report, _) = crate::predictor::Predictor::new(net.as_ref(), self.device).evaluate(
-            &run.dataset.dataset,
-            &fold.test,
+            on.dataset,
+            on.ids,
             &config,
             run.settings.batch,
         )?;
@@ -381,6 +436,11 @@ pub fn eval_files(run: &Path) -> [PathBuf; 3] {
     ]
 }
 
+/// A run folder's evaluation on every sample of dataset `name` under `protocol` (a `cross-` stage's).
+pub fn cross_file(run: &Path, name: &str, protocol: Protocol) -> PathBuf {
+    run.join(format!("cross-{name}-{}.json", protocol.name()))
+}
+
 /// A run folder's evaluation under `protocol` (`eval-grconvnet.json`, `eval-strict.json`).
 pub fn eval_file(run: &Path, protocol: Protocol) -> PathBuf {
     run.join(format!("eval-{}.json", protocol.name()))
@@ -410,15 +470,11 @@ pub fn dataset_folder(
         (None, Some(s)) => {
             let dir = out.join("data").join(name);
             let marker = dir.join(".complete.json");
-            let layout = match name {
-                "jacquard" => Layout::Jacquard,
-                "cornell" => Layout::Cornell,
-                other => {
-                    return Err(Error::Invalid(format!(
-                        "[{other}]: synthetic data exists for cornell and jacquard only"
-                    )))
-                }
-            };
+            let layout: Layout = name.parse().map_err(|_| {
+                Error::Invalid(format!(
+                    "[{name}]: no synthetic layout of that name (cfra synth --layout lists them)"
+                ))
+            })?;
             let wanted = serde_json::json!({"layout": name, "images": s.images, "seed": s.seed});
             let done = marker.is_file()
                 && read_json::<serde_json::Value>(&marker).ok().as_ref() == Some(&wanted);

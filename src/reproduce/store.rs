@@ -246,7 +246,7 @@ impl<'a> Store<'a> {
                 .is_some(),
             Spec::Split { dataset, mode } => self.split_record(dataset, *mode).is_some(),
             Spec::Train(t) => self.trained(t)?.unwrap_or(true),
-            Spec::Eval { train } => {
+            Spec::Eval { train, on } => {
                 let t = self
                     .plan
                     .train_spec(train)
@@ -256,7 +256,7 @@ impl<'a> Store<'a> {
                     Some(false) => false,
                     Some(true) => {
                         let run = self.run_folder(t)?.expect("a trained run has a folder");
-                        eval_files(&run).iter().all(|f| f.is_file())
+                        evaluation_files(&run, *on).iter().all(|f| f.is_file())
                     }
                 }
             }
@@ -305,10 +305,10 @@ impl<'a> Store<'a> {
                 for dep in &stage.deps {
                     let dep = self.stage(dep)?;
                     let fingerprint = match &dep.spec {
-                        Spec::Eval { train } => {
+                        Spec::Eval { train, on } => {
                             let t = self.plan.train_spec(train).expect("a training");
                             match self.run_folder(t)? {
-                                Some(run) => file_fingerprint(&eval_files(&run)),
+                                Some(run) => file_fingerprint(&evaluation_files(&run, *on)),
                                 None => "none".into(),
                             }
                         }
@@ -369,4 +369,16 @@ fn file_fingerprint(paths: &[PathBuf]) -> String {
         .map(|p| std::fs::read_to_string(p).unwrap_or_default())
         .collect();
     split::fingerprint(texts.iter().map(String::as_str))
+}
+
+/// The files an `eval` stage leaves in a run folder: its own evaluations, or (`on`) those on another
+/// dataset.
+fn evaluation_files(run: &std::path::Path, on: Option<&str>) -> Vec<std::path::PathBuf> {
+    use crate::protocol::Protocol;
+    match on {
+        None => eval_files(run).to_vec(),
+        Some(d) => [Protocol::GrConvNet, Protocol::Strict]
+            .map(|p| super::runs::cross_file(run, d, p))
+            .to_vec(),
+    }
 }
