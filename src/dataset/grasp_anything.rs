@@ -15,10 +15,9 @@
 //! has none) and notes how many samples that lookup would miss.
 
 use super::layout::{existing, parent_name, FileKind, Framing, Layout, Required};
-use super::rects::Parsed;
+use super::rects::{flipped_grasp, Parsed};
 use super::Sample;
-use crate::grasp::{Grasp, Rect};
-use std::f64::consts::PI;
+use crate::grasp::Rect;
 use std::path::Path;
 
 pub struct GraspAnything;
@@ -99,13 +98,7 @@ impl Layout for GraspAnything {
             }
         };
         for (row, v) in tensor.values.chunks_exact(6).take(rows).enumerate() {
-            let grasp = Grasp {
-                x: v[1],
-                y: v[2],
-                angle: -v[5] / 180.0 * PI,
-                opening: v[3],
-                jaw: v[4],
-            };
+            let grasp = flipped_grasp(v[1], v[2], v[5], v[3], v[4]);
             parsed.push_within_limits(path, row + 1, grasp.to_rect());
         }
         parsed

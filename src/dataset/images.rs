@@ -38,12 +38,16 @@ impl Gray {
     }
 }
 
+/// A PNG or JPEG file decoded (`what` names it in the error).
+fn decoded(path: &Path, what: &str) -> Result<image::DynamicImage> {
+    let bytes = crate::files::read_file(path)?;
+    image::load_from_memory(&bytes)
+        .map_err(|e| Error::format(path, format!("cannot decode the {what}: {e}")))
+}
+
 /// Reads an RGB image (PNG or JPEG; grey or RGBA converted to RGB).
 pub fn read_rgb(path: &Path) -> Result<Rgb> {
-    let bytes = crate::files::read_file(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
-        .to_rgb8();
+    let img = decoded(path, "image")?.to_rgb8();
     Ok(Rgb {
         width: img.width() as usize,
         height: img.height() as usize,
@@ -53,10 +57,7 @@ pub fn read_rgb(path: &Path) -> Result<Rgb> {
 
 /// Reads a grey image (PNG mask) as floats in [0, 1].
 pub fn read_gray_png(path: &Path) -> Result<Gray> {
-    let bytes = crate::files::read_file(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| Error::format(path, format!("cannot decode the image: {e}")))?
-        .to_luma8();
+    let img = decoded(path, "image")?.to_luma8();
     Ok(Gray {
         width: img.width() as usize,
         height: img.height() as usize,
@@ -108,10 +109,7 @@ pub fn read_depth(path: &Path) -> Result<Gray> {
     {
         return read_depth_tiff(path);
     }
-    let bytes = crate::files::read_file(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| Error::format(path, format!("cannot decode the depth PNG: {e}")))?
-        .to_luma16();
+    let img = decoded(path, "depth PNG")?.to_luma16();
     Ok(Gray {
         width: img.width() as usize,
         height: img.height() as usize,

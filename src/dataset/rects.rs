@@ -136,6 +136,18 @@ pub fn parse_cornell(path: &Path, bytes: &[u8]) -> Parsed {
     parsed
 }
 
+/// A grasp written as Jacquard and Grasp-Anything write them: centre, theta in degrees of the opposite
+/// sign (image y down), opening and jaw; the reference's `Grasp([y, x], -theta / 180 * pi, w, h)`.
+pub fn flipped_grasp(x: f64, y: f64, theta_deg: f64, opening: f64, jaw: f64) -> Grasp {
+    Grasp {
+        x,
+        y,
+        angle: -theta_deg / 180.0 * PI,
+        opening,
+        jaw,
+    }
+}
+
 /// Parses a Jacquard `_grasps.txt`: lines `x;y;theta_deg;opening;jaw`, one rectangle each. The angle is
 /// `-theta` in radians (image y down), computed as the reference does (`-theta / 180 * pi`).
 pub fn parse_jacquard(path: &Path, bytes: &[u8]) -> Parsed {
@@ -146,13 +158,7 @@ pub fn parse_jacquard(path: &Path, bytes: &[u8]) -> Parsed {
         }
         match finite_numbers(line, Some(b';')) {
             Ok(v) if v.len() == 5 => {
-                let grasp = Grasp {
-                    x: v[0],
-                    y: v[1],
-                    angle: -v[2] / 180.0 * PI,
-                    opening: v[3],
-                    jaw: v[4],
-                };
+                let grasp = flipped_grasp(v[0], v[1], v[2], v[3], v[4]);
                 parsed.push_within_limits(path, i + 1, grasp.to_rect());
             }
             Ok(v) => parsed.skip(
