@@ -122,7 +122,9 @@ def test_split_gives_the_folds_of_cfra_split(cli, tmp_path, path, mode, extra):
     written = tmp_path / "from-python.json"
     made.write(written)
     assert json.loads(written.read_text()) == json.loads(out.read_text())
-    assert made.mode == mode and len(made.folds) == extra.get("folds", 1)
+    # GraspNet's official split has three folds (its seen, similar and novel test sets).
+    folds = 3 if path == "fixtures/graspnet" and mode == "official" else extra.get("folds", 1)
+    assert made.mode == mode and len(made.folds) == folds
 
 
 def test_the_newer_layouts_have_their_constructors():
