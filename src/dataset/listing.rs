@@ -62,11 +62,14 @@ pub fn walk(root: &Path, stamped: bool) -> Result<Listing> {
             Error::io(path, e.into())
         })?;
         let path = entry.path();
-        let rel = path
+        let mut rel = path
             .strip_prefix(root)
             .unwrap_or(path)
             .to_string_lossy()
-            .replace('\\', "/");
+            .into_owned();
+        if std::path::MAIN_SEPARATOR != '/' {
+            rel = rel.replace(std::path::MAIN_SEPARATOR, "/");
+        }
         let is_file = entry.file_type().is_file();
         entries.push((rel, entry.into_path(), is_file));
     }
