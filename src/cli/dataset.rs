@@ -205,6 +205,7 @@ fn index_dataset(
     let (dataset, opened) = index::open(dir, format, &settings)
         .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
     let seconds = started.elapsed().as_secs_f64();
+    let dataset = super::kept_until_exit(dataset);
     let (what, path) = match &opened {
         Opened::Read(p) => ("current", p.clone()),
         Opened::Built(p) => ("built", p.clone()),

@@ -92,8 +92,10 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
             .collect();
         cfra::output::check_not_input(("--per-image", out), &inputs)?;
     }
-    let dataset = Dataset::open(&args.dataset, args.format)
-        .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
+    let dataset = super::kept_until_exit(
+        Dataset::open(&args.dataset, args.format)
+            .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?,
+    );
     let jacquard_size = jacquard_size(&args, &dataset)?;
     let configs: Vec<EvalSettings> = args
         .protocol
@@ -125,7 +127,7 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
         let predictions = eval::read_predictions(predictions_path)
             .with_context(|| "cannot read the predictions".to_string())?;
         if args.split.is_none() {
-            eval::evaluate_all(&dataset, &predictions, &configs)?
+            eval::evaluate_all(dataset, super::kept_until_exit(predictions), &configs)?
         } else {
             let (predictions, outside) = eval::predictions_within(&dataset, predictions, &ids);
             if outside > 0 && !args.json {

@@ -129,6 +129,12 @@ pub fn resume_command() -> String {
         .join(" ")
 }
 
+/// A value the command keeps until the process exits: a dataset of a million samples, whose freeing
+/// one allocation at a time would add most of a second to the end of a command for nothing.
+pub fn kept_until_exit<T>(value: T) -> &'static T {
+    Box::leak(Box::new(value))
+}
+
 /// Prints a value as pretty JSON on stdout.
 pub fn print_json(value: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(value)?);
