@@ -96,7 +96,7 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
         Dataset::open(&args.dataset, args.format)
             .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?,
     );
-    let jacquard_size = jacquard_size(&args, &dataset)?;
+    let jacquard_size = jacquard_size(&args, dataset)?;
     let configs: Vec<EvalSettings> = args
         .protocol
         .protocols()
@@ -116,9 +116,9 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
             "--cache holds one protocol's views: give --protocol one protocol with it, or leave --cache out for all"
         );
     }
-    let ids = scored_ids(&args, &dataset)?;
+    let ids = scored_ids(&args, dataset)?;
     let scored = if let Some(model) = &args.model {
-        run_model(&args, model, &dataset, &ids, &configs)?
+        run_model(&args, model, dataset, &ids, &configs)?
     } else {
         let predictions_path = args
             .predictions
@@ -129,7 +129,7 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
         if args.split.is_none() {
             eval::evaluate_all(dataset, super::kept_until_exit(predictions), &configs)?
         } else {
-            let (predictions, outside) = eval::predictions_within(&dataset, predictions, &ids);
+            let (predictions, outside) = eval::predictions_within(dataset, predictions, &ids);
             if outside > 0 && !args.json {
                 eprintln!(
                     "note: predictions of {outside} image(s) outside fold {}'s test set were not scored",
@@ -140,10 +140,10 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
         }
     };
     if args.protocol == ProtocolChoice::All {
-        return finish_all(&args, &dataset, scored);
+        return finish_all(&args, dataset, scored);
     }
     let (report, results) = scored.into_iter().next().expect("one protocol");
-    finish(&args, &dataset, &report, &results)
+    finish(&args, dataset, &report, &results)
 }
 
 /// The frame size `--jacquard-size` gives, refused where nothing would use it: a dataset that is not
