@@ -53,7 +53,7 @@ $cfra train --dataset "$work/data" --split "$work/split.json" --preset tiny --ep
 pair "$work/run/best.json" "$work/run/best.safetensors" | seed checkpoint best
 pair "$work/run/log.csv" /dev/null | seed checkpoint log
 rgb=$(find "$work/data" -name '*r.png' | sort | head -1)
-$cfra predict --model "$work/run" "$rgb" --depth "${rgb%r.png}d.tiff" --maps "$work/maps.npz" > /dev/null
+$cfra predict --model "$work/run" "$rgb" --maps "$work/maps.npz" > /dev/null
 seed npz maps < "$work/maps.npz"
 if python3 -c 'import torch' 2> /dev/null; then
   python3 - "$work" <<'PY'

@@ -21,7 +21,7 @@
 //! an absent string as length `u32::MAX`, coordinates as f64 bits, exactly as read). Paths are stored
 //! relative to the root. It is written and read as a stream, so a million samples are never held twice.
 //! A file that does not decode whole is rebuilt, never trusted; a count is checked against the bytes
-//! left before anything is allocated for it.
+//! left before anything is allocated for it, and a corner against the coordinate limit.
 
 use super::listing::{self, fnv, FNV_START};
 use super::{Dataset, Format, FormatChoice, Problem, Sample};
@@ -289,6 +289,11 @@ impl<R: Read> Reader<R> {
                 let mut corners = [[0.0; 2]; 4];
                 for v in corners.iter_mut().flatten() {
                     *v = f64::from_bits(self.u64()?);
+                    // A reader never keeps a corner past the limit, so an index holding one is not
+                    // one cfra wrote (a fuzzing finding).
+                    if !(v.is_finite() && v.abs() <= crate::limits::MAX_COORDINATE) {
+                        return None;
+                    }
                 }
                 Some(Rect { corners })
             })
