@@ -178,8 +178,11 @@ class Split:
 def split(
     dataset: Dataset, mode: str = "image-wise", folds: int = 1, seed: int = 123,
     test_fraction: float = 0.1, val_fraction: float | None = None, objects: PathLike | None = None,
+    lists: PathLike | None = None,
 ) -> Split:
-    """The folds `cfra split` makes with the same arguments (mode: image-wise, sequential, object-wise)."""
+    """The folds `cfra split` makes with the same arguments (mode: image-wise, sequential, object-wise,
+    or official: the dataset's own lists; `lists` names the folder of Grasp-Anything's seen.obj and
+    unseen.obj)."""
 
 class Model:
     """A network on the CPU."""
