@@ -45,6 +45,22 @@ fn decoded(path: &Path, what: &str) -> Result<image::DynamicImage> {
         .map_err(|e| Error::format(path, format!("cannot decode the {what}: {e}")))
 }
 
+/// A grey image's samples divided by `unit` (255 for a mask, 1000 for millimetres).
+fn gray_of<T: image::Primitive + Into<f32>>(
+    img: image::ImageBuffer<image::Luma<T>, Vec<T>>,
+    unit: f32,
+) -> Gray {
+    Gray {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        data: img
+            .into_raw()
+            .into_iter()
+            .map(|v| v.into() / unit)
+            .collect(),
+    }
+}
+
 /// Reads an RGB image (PNG or JPEG; grey or RGBA converted to RGB).
 pub fn read_rgb(path: &Path) -> Result<Rgb> {
     let img = decoded(path, "image")?.to_rgb8();
@@ -58,15 +74,7 @@ pub fn read_rgb(path: &Path) -> Result<Rgb> {
 /// Reads a grey image (PNG mask) as floats in [0, 1].
 pub fn read_gray_png(path: &Path) -> Result<Gray> {
     let img = decoded(path, "image")?.to_luma8();
-    Ok(Gray {
-        width: img.width() as usize,
-        height: img.height() as usize,
-        data: img
-            .into_raw()
-            .into_iter()
-            .map(|v| v as f32 / 255.0)
-            .collect(),
-    })
+    Ok(gray_of(img, 255.0))
 }
 
 /// Writes an RGB PNG atomically.
@@ -109,16 +117,7 @@ pub fn read_depth(path: &Path) -> Result<Gray> {
     {
         return read_depth_tiff(path);
     }
-    let img = decoded(path, "depth PNG")?.to_luma16();
-    Ok(Gray {
-        width: img.width() as usize,
-        height: img.height() as usize,
-        data: img
-            .into_raw()
-            .into_iter()
-            .map(|v| f32::from(v) / 1000.0)
-            .collect(),
-    })
+    Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), 1000.0))
 }
 
 /// Writes depth in metres as a 16-bit PNG of millimetres (rounded, clamped to 0..65535), atomically.

@@ -117,7 +117,6 @@ pub fn open(
     if listing.files.len() < settings.min_files {
         return Dataset::from_files(root, choice, listing.files).map(|d| (d, Opened::Scanned));
     }
-    let canonical = std::fs::canonicalize(root).map_err(|e| Error::io(root, e))?;
     let choice_name = match choice {
         FormatChoice::Auto => "auto",
         FormatChoice::Given(f) => f.name(),
@@ -131,6 +130,7 @@ pub fn open(
     let path = match &settings.place {
         Place::File(f) => f.clone(),
         Place::Folder(dir) => {
+            let canonical = std::fs::canonicalize(root).map_err(|e| Error::io(root, e))?;
             let key = fnv(
                 fnv(FNV_START, canonical.to_string_lossy().as_bytes()),
                 choice_name.as_bytes(),

@@ -13,7 +13,8 @@ pub struct Listing {
     pub stamp: Option<u64>,
 }
 
-/// FNV-1a, 64 bits, over `bytes`, continuing from `h`.
+/// FNV-1a, 64 bits, over `bytes`, continuing from `h` (from [`FNV_START`]); split files'
+/// fingerprints use it too.
 pub fn fnv(mut h: u64, bytes: &[u8]) -> u64 {
     for &b in bytes {
         h ^= u64::from(b);

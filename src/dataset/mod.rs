@@ -5,15 +5,17 @@
 //! A sample is identified by its annotation file: Cornell `NN/pcd0100cpos.txt` is `pcd0100`, Jacquard
 //! `<hash>/0_<hash>_grasps.txt` is `0_<hash>`, multi-object `annotations/rgb_0000_annotations.txt` is
 //! `rgb_0000`, OCID-grasp `<seq path>/Annotations/<img>.txt` is `<seq path>/<img>`, Grasp-Anything
-//! `grasp_label_positive/<scene>_<obj>.pt` is `<scene>_<obj>`, VMRD `Grasps/<id>.txt` is `<id>`, GraspNet
-//! `scenes/scene_0100/<camera>/rect/0000.npy` is `scene_0100/0000`. Samples are ordered by the annotation file's path relative to the dataset root, compared as
-//! text, which is the order of the reference's sorted `glob`. Cornell's `backgrounds/` folder is ignored.
+//! `grasp_label_positive/<scene>_<obj>.pt` is `<scene>_<obj>`, VMRD `Grasps/<id>.txt` is `<id>`,
+//! GraspNet `scenes/scene_0100/<camera>/rect/0000.npy` is `scene_0100/0000`. Samples are ordered by
+//! the annotation file's path relative to the dataset root, compared as text, which is the order of
+//! the reference's sorted `glob`. Cornell's `backgrounds/` folder is ignored.
 //! A file that cannot be read, or a rectangle that cannot, is a [`Problem`] with file and line; the sample
 //! or rectangle is skipped and counted and everything good is kept. Image and depth files are located here
 //! (missing ones are `None`) but not opened: scoring needs the annotations alone.
 //!
 //! What differs between formats lives in one file a format (`cornell.rs`, `jacquard.rs`, `clutter.rs`,
-//! `ocid.rs`, `grasp_anything.rs`, `vmrd.rs`, `graspnet.rs`, each a [`Layout`]); this module discovers, reads and counts for all of them alike.
+//! `ocid.rs`, `grasp_anything.rs`, `vmrd.rs`, `graspnet.rs`, each a [`Layout`]); this module
+//! discovers, reads and counts for all of them alike.
 
 pub mod check;
 pub mod clutter;
@@ -355,8 +357,14 @@ impl Dataset {
         }
     }
 
-    /// The sample with this id, found in constant time (a map of ids made on the first call).
+    /// The sample with this id, found in constant time ([`Dataset::position`]).
     pub fn sample(&self, id: &str) -> Option<&Sample> {
+        self.position(id).map(|i| &self.samples[i])
+    }
+
+    /// Where the sample with this id stands in `samples`, in constant time (a map of ids made on the
+    /// first call).
+    pub fn position(&self, id: &str) -> Option<usize> {
         let by_id = self.by_id.get_or_init(|| {
             self.samples
                 .iter()
@@ -364,7 +372,7 @@ impl Dataset {
                 .map(|(i, s)| (s.id.clone(), i))
                 .collect()
         });
-        by_id.get(id).map(|&i| &self.samples[i])
+        by_id.get(id).copied()
     }
 
     /// The same dataset restricted to the samples `ids` names, in the dataset's order (a split's fold,

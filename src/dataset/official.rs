@@ -15,7 +15,7 @@
 //! validation samples from the end of each fold's train list as for the other modes.
 
 use super::graspnet::scene_number;
-use super::split::{fingerprint, Fold, Split, SplitMode};
+use super::split::{fingerprint, groups_to_fold, Split, SplitMode};
 use super::{Dataset, Format};
 use crate::torch_file::pickle::{self, Value};
 use crate::{Error, Result};
@@ -74,19 +74,13 @@ pub fn official_split(
             )))
         }
     };
-    let position: std::collections::HashMap<&str, usize> = dataset
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| (s.id.as_str(), i))
-        .collect();
     let mut counts = ListCounts::default();
     let mut listed = HashSet::new();
     let mut keep = |ids: Vec<String>, counts: &mut ListCounts| -> Vec<String> {
         let mut known: Vec<(usize, String)> = Vec::with_capacity(ids.len());
         for id in ids {
-            match position.get(id.as_str()) {
-                Some(&i) => {
+            match dataset.position(&id) {
+                Some(i) => {
                     listed.insert(i);
                     known.push((i, id));
                 }
@@ -101,7 +95,8 @@ pub fn official_split(
     for (train, test) in folds {
         let train = keep(train, &mut counts);
         let test = keep(test, &mut counts);
-        out.push(fold(train, test, val_fraction));
+        let train = train.into_iter().map(|id| vec![id]).collect();
+        out.push(groups_to_fold(train, test, val_fraction));
     }
     counts.unlisted = dataset.samples.len() - listed.len();
     let split = Split {
@@ -113,18 +108,6 @@ pub fn official_split(
         folds: out,
     };
     Ok((split, counts))
-}
-
-/// A fold; the last ceil(v x train) train samples validate.
-fn fold(mut train: Vec<String>, test: Vec<String>, val_fraction: Option<f64>) -> Fold {
-    let n = match val_fraction {
-        Some(v) if v > 0.0 && train.len() > 1 => {
-            ((v * train.len() as f64).ceil() as usize).min(train.len() - 1)
-        }
-        _ => 0,
-    };
-    let val = train.split_off(train.len() - n);
-    Fold { train, val, test }
 }
 
 /// Non-blank lines of a text file, trimmed.

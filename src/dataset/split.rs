@@ -146,13 +146,13 @@ pub struct Split {
 
 /// FNV-1a of the ids joined by newlines, as 16 hex digits.
 pub fn fingerprint<'a>(ids: impl IntoIterator<Item = &'a str>) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    use super::listing::{fnv, FNV_START};
+    let mut h = FNV_START;
     for (k, id) in ids.into_iter().enumerate() {
-        let sep: &[u8] = if k == 0 { b"" } else { b"\n" };
-        for &b in sep.iter().chain(id.as_bytes()) {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
+        if k > 0 {
+            h = fnv(h, b"\n");
         }
+        h = fnv(h, id.as_bytes());
     }
     format!("{h:016x}")
 }
@@ -326,7 +326,11 @@ pub fn make_split(
 
 /// A fold from its train groups (one sample each, or one object's samples) and test ids; the last
 /// ceil(val_fraction x groups) train groups become the validation set.
-fn groups_to_fold(train: Vec<Vec<String>>, test: Vec<String>, val_fraction: Option<f64>) -> Fold {
+pub(super) fn groups_to_fold(
+    train: Vec<Vec<String>>,
+    test: Vec<String>,
+    val_fraction: Option<f64>,
+) -> Fold {
     let val_groups = match val_fraction {
         Some(v) if v > 0.0 && train.len() > 1 => {
             ((v * train.len() as f64).ceil() as usize).min(train.len() - 1)

@@ -38,12 +38,7 @@ impl Layout for Vmrd {
             if line.iter().all(u8::is_ascii_whitespace) {
                 continue;
             }
-            let first: Vec<u8> = {
-                let text = String::from_utf8_lossy(line);
-                let fields: Vec<&str> = text.split_whitespace().take(8).collect();
-                fields.join(" ").into_bytes()
-            };
-            match finite_numbers(&first, None) {
+            match finite_numbers(first_fields(line, 8), None) {
                 Ok(v) if v.len() == 8 => {
                     let corners = [[v[0], v[1]], [v[2], v[3]], [v[4], v[5]], [v[6], v[7]]];
                     parsed.push_within_limits(path, i + 1, Rect { corners });
@@ -92,6 +87,20 @@ impl Layout for Vmrd {
     fn framing(&self) -> Framing {
         Framing::Crop
     }
+}
+
+/// The start of `line` up to the end of its `n`th whitespace-separated field (all of it when shorter).
+fn first_fields(line: &[u8], n: usize) -> &[u8] {
+    let mut fields = 0;
+    for (i, pair) in line.windows(2).enumerate() {
+        if !pair[0].is_ascii_whitespace() && pair[1].is_ascii_whitespace() {
+            fields += 1;
+            if fields == n {
+                return &line[..=i];
+            }
+        }
+    }
+    line
 }
 
 /// The sorted, distinct class names of a VOC annotation's `<object>`s joined with `+`; `None` where it
