@@ -150,6 +150,26 @@ fn processes_that_start_together_build_the_index_once() {
     ]);
     assert_eq!(inside.status.code(), Some(2));
     assert!(!data.join("i.idx").exists());
+    // Also below a folder of it that does not exist yet, and through a cache folder inside it.
+    let deeper = data.join("new/sub/i.idx");
+    let inside = cfra(&[
+        "dataset",
+        "index",
+        data.to_str().unwrap(),
+        "-o",
+        deeper.to_str().unwrap(),
+    ]);
+    assert_eq!(inside.status.code(), Some(2));
+    assert!(!data.join("new").exists());
+    let settings = IndexSettings {
+        place: Place::Folder(data.join("cache")),
+        min_files: 0,
+    };
+    let err = index::open(&data, FormatChoice::Auto, &settings)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("never written inside"), "{err}");
+    assert!(!data.join("cache").exists());
 }
 
 #[test]

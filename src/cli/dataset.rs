@@ -185,12 +185,7 @@ fn index_dataset(
     let mut settings = IndexSettings::from_env();
     settings.min_files = 0;
     if let Some(file) = output {
-        let (inside, root) = (
-            std::path::absolute(&file)?,
-            std::fs::canonicalize(dir).with_context(|| format!("{}", dir.display()))?,
-        );
-        let parent = inside.parent().and_then(|p| std::fs::canonicalize(p).ok());
-        if parent.is_some_and(|p| p.starts_with(&root)) {
+        if index::lies_inside(&file, dir) {
             return Ok(super::flags::usage_error(&format!(
                 "-o {}: the index is never written inside the dataset's folder",
                 file.display()

@@ -139,6 +139,13 @@ pub fn open(
         }
         Place::Off => unreachable!("handled above"),
     };
+    if lies_inside(&path, root) {
+        return Err(Error::Invalid(format!(
+            "{}: the index is never written inside the dataset's folder {}",
+            path.display(),
+            root.display()
+        )));
+    }
     if let Some(d) = read_current(&path, root, stamp) {
         return Ok((d, Opened::Read(path)));
     }
@@ -169,6 +176,11 @@ pub fn open(
         },
     };
     Ok((dataset, opened))
+}
+
+/// Whether `path` (which need not exist yet) lies inside the folder `root`, links resolved.
+pub fn lies_inside(path: &Path, root: &Path) -> bool {
+    crate::output::resolved(path).starts_with(crate::output::resolved(root))
 }
 
 /// The dataset the index at `path` holds, where it is readable and its stamp is `stamp`.
