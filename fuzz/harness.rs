@@ -8,7 +8,7 @@
 //! `cfra::limits`, IoUs in [0, 1]. A failed assertion is a finding, exactly as a panic is; a hang or an
 //! allocation past libFuzzer's limits is one too (docs/reliability.md lists the flags).
 
-use cfra::dataset::{Dataset, Format, FormatChoice};
+use cfra::dataset::{Dataset, Format, FormatChoice, Reading};
 use cfra::eval::{EvalSettings, Prediction, Predictions};
 use cfra::grasp::{Grasp, Rect};
 use cfra::input::Input;
@@ -403,7 +403,17 @@ pub fn vmrd(cx: &Context, data: &[u8]) {
 /// A GraspNet rectangle file (`.npy`, N x 7).
 pub fn graspnet(cx: &Context, data: &[u8]) {
     cx.put("graspnet/scenes/scene_0100/realsense/rect/0000.npy", data);
-    open_and_score(&cx.scratch.join("graspnet"), Format::GraspNetRealsense, 1);
+    let root = cx.scratch.join("graspnet");
+    open_and_score(&root, Format::GraspNetRealsense, 1);
+    // A minimum score keeps a subset of the rows.
+    let reading = |min_score| Reading {
+        format: FormatChoice::Given(Format::GraspNetRealsense),
+        min_score,
+    };
+    let all = Dataset::scan(&root, reading(None)).expect("the file exists");
+    let scored = Dataset::scan(&root, reading(Some(0.5))).expect("the file exists");
+    assert!(scored.rect_counts().0 <= all.rect_counts().0);
+    assert!(scored.skipped <= all.skipped);
 }
 
 /// Grasp-Anything's pickled id lists (`seen.obj`), read by the restricted pickle reader.

@@ -9,7 +9,7 @@ use std::fs;
 
 /// Truth rectangles turned into predictions: `image,x,y,angle,width,height,quality`, one per sample.
 fn truths_as_predictions(root: &std::path::Path, shift_x: f64, turn_deg: f64) -> String {
-    let dataset = cfra::dataset::Dataset::open(root, Default::default()).unwrap();
+    let dataset = cfra::dataset::Dataset::open(root, cfra::dataset::FormatChoice::Auto).unwrap();
     let mut csv = String::from("image,x,y,angle,width,height,quality\n");
     for s in &dataset.samples {
         if let Some(r) = s.positives.first() {
@@ -50,7 +50,7 @@ fn eval_json(
 /// Every truth resubmitted matches; turned by 35 degrees or moved off the object, fewer do.
 fn resubmitted_truths_match_and_perturbed_ones_do_not(name: &str, root: &std::path::Path) {
     let dir = tempfile::tempdir().unwrap();
-    let dataset = cfra::dataset::Dataset::open(root, Default::default()).unwrap();
+    let dataset = cfra::dataset::Dataset::open(root, cfra::dataset::FormatChoice::Auto).unwrap();
     let with_truth = dataset
         .samples
         .iter()

@@ -10,7 +10,8 @@ mod common;
 #[allow(dead_code)]
 mod newer;
 
-use cfra::dataset::{Dataset, Format, FormatChoice};
+use cfra::dataset::index::{self, IndexSettings, Opened, Place};
+use cfra::dataset::{Dataset, Format, FormatChoice, Reading};
 use cfra::eval::EvalSettings;
 use cfra::protocol::Protocol;
 use common::*;
@@ -182,6 +183,43 @@ fn graspnet_rows_make_rectangles_around_the_opening_axis() {
     .unwrap();
     assert_eq!(kinect.samples.len(), 1);
     assert_eq!(kinect.samples[0].positives.len(), 1);
+}
+
+#[test]
+fn a_minimum_score_leaves_out_graspnet_rows_below_it_and_counts_them() {
+    // Scores 0.5, 0.9 and 0.3 (the degenerate row) in scene 100, 0.5 in scene 160.
+    let dir = tempfile::tempdir().unwrap();
+    let reading = |min_score| Reading {
+        format: FormatChoice::Auto,
+        min_score,
+    };
+    let settings = IndexSettings {
+        place: Place::Folder(dir.path().to_path_buf()),
+        min_files: 0,
+    };
+    let (all, _) = index::open(&fixture("graspnet"), reading(None), &settings).unwrap();
+    let (kept, how) = index::open(&fixture("graspnet"), reading(Some(0.6)), &settings).unwrap();
+    assert!(matches!(how, Opened::Built(_)), "its own index: {how:?}");
+    assert_eq!(all.rect_counts().0, 3);
+    let counts: Vec<usize> = kept.samples.iter().map(|s| s.positives.len()).collect();
+    assert_eq!(counts, [1, 0], "a view keeps its sample with no truth left");
+    assert_eq!(kept.samples[0].positives[0], all.samples[0].positives[1]);
+    assert_eq!(
+        kept.skipped, 0,
+        "a row below the minimum is left out before it is read"
+    );
+    assert!(
+        kept.notes
+            .iter()
+            .any(|n| n.starts_with("3 rectangles scored below 0.6")),
+        "{:?}",
+        kept.notes
+    );
+    let (again, how) = index::open(&fixture("graspnet"), reading(Some(0.6)), &settings).unwrap();
+    assert!(matches!(how, Opened::Read(_)));
+    assert_eq!(again.samples, kept.samples);
+    let error = Dataset::open(&fixture("cornell"), reading(Some(0.6))).unwrap_err();
+    assert!(error.to_string().contains("no scores"), "{error}");
 }
 
 #[test]

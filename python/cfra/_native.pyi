@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Iterator, Mapping, Sequence, Union
+from typing import Any, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -149,6 +149,7 @@ class Dataset:
     root: str
     skipped: int
     problems: list[Problem]
+    notes: list[str]
     rect_counts: tuple[int, int]
     def __len__(self) -> int: ...
     def __getitem__(self, key: int | str) -> Sample: ...
@@ -159,7 +160,9 @@ class Dataset:
     ) -> Report:
         """Scores grasps in the file's pixels, by sample id, as `cfra eval --predictions` does."""
 
-def open_dataset(path: PathLike, format: str = "auto", protocol: str = "grconvnet") -> Dataset: ...
+def open_dataset(
+    path: PathLike, format: str = "auto", protocol: str = "grconvnet", min_score: Optional[float] = None
+) -> Dataset: ...
 
 class Fold:
     train: list[str]

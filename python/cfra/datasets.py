@@ -11,7 +11,7 @@ do) and is the default of `Dataset.evaluate`.
 from __future__ import annotations
 
 import os
-from typing import Union
+from typing import Optional, Union
 
 from ._native import Dataset, open_dataset
 
@@ -49,17 +49,24 @@ def VMRD(path: Path, protocol: str = "grconvnet") -> Dataset:
     return open_dataset(path, format="vmrd", protocol=protocol)
 
 
-def GraspNet(path: Path, camera: str = "realsense", protocol: str = "grconvnet") -> Dataset:
+def GraspNet(
+    path: Path, camera: str = "realsense", protocol: str = "grconvnet", min_score: Optional[float] = None
+) -> Dataset:
     """GraspNet-1Billion's rectangles of one camera (`scenes/scene_XXXX/<camera>/rect/NNNN.npy`);
-    ids `scene_XXXX/NNNN`."""
+    ids `scene_XXXX/NNNN`. Every row is a truth, as today's graspnetAPI returns the file, unless
+    `min_score` is given: rows scored below it are left out (the API's old `fric_coef_thresh = t` is
+    `min_score = 1.1 - t`)."""
     if camera not in ("realsense", "kinect"):
         raise ValueError(f"camera {camera!r}: expected 'realsense' or 'kinect'")
-    return open_dataset(path, format=f"graspnet-{camera}", protocol=protocol)
+    return open_dataset(path, format=f"graspnet-{camera}", protocol=protocol, min_score=min_score)
 
 
-def open(path: Path, format: str = "auto", protocol: str = "grconvnet") -> Dataset:  # noqa: A001
-    """Any layout cfra reads (Jacquard V2 as Jacquard), detected from the files (or named by `format`)."""
-    return open_dataset(path, format=format, protocol=protocol)
+def open(  # noqa: A001
+    path: Path, format: str = "auto", protocol: str = "grconvnet", min_score: Optional[float] = None
+) -> Dataset:
+    """Any layout cfra reads (Jacquard V2 as Jacquard), detected from the files (or named by `format`);
+    `min_score` as for `GraspNet`."""
+    return open_dataset(path, format=format, protocol=protocol, min_score=min_score)
 
 
 __all__ = ["Cornell", "Jacquard", "Clutter", "OCID", "GraspAnything", "VMRD", "GraspNet", "Dataset", "open"]

@@ -7,14 +7,13 @@ use crate::grasps::corners_array;
 use crate::scoring::Report;
 use crate::{core_error, protocol_of};
 use cfra::dataset::split::{self, SplitMode, SplitSettings};
-use cfra::dataset::{images, Dataset as CoreDataset, FormatChoice};
+use cfra::dataset::{images, Dataset as CoreDataset, FormatChoice, Reading};
 use cfra::eval::{EvalSettings, Predictions};
 use cfra::protocol::Protocol;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyKeyError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -57,7 +56,6 @@ impl Problem {
 pub struct Dataset {
     inner: Arc<CoreDataset>,
     protocol: Protocol,
-    index: HashMap<String, usize>,
 }
 
 /// One annotated picture of a dataset.
@@ -185,30 +183,29 @@ impl Dataset {
     }
 }
 
-/// Reads the dataset under `path` (`format`: auto or a layout's name, `docs/datasets.md`).
+/// Reads the dataset under `path` (`format`: auto or a layout's name, `docs/datasets.md`;
+/// `min_score`: GraspNet's rows scored below it left out).
 #[pyfunction]
-#[pyo3(signature = (path, format = "auto", protocol = "grconvnet"))]
+#[pyo3(signature = (path, format = "auto", protocol = "grconvnet", min_score = None))]
 pub fn open_dataset(
     py: Python<'_>,
     path: PathBuf,
     format: &str,
     protocol: &str,
+    min_score: Option<f64>,
 ) -> PyResult<Dataset> {
-    let choice: FormatChoice = format.parse().map_err(PyValueError::new_err)?;
+    let format: FormatChoice = format.parse().map_err(PyValueError::new_err)?;
+    if min_score.is_some_and(|s| !s.is_finite()) {
+        return Err(PyValueError::new_err("min_score must be a finite number"));
+    }
     let protocol = protocol_of(protocol)?;
+    let reading = Reading { format, min_score };
     let inner = py
-        .detach(|| CoreDataset::open(&path, choice))
+        .detach(|| CoreDataset::open(&path, reading))
         .map_err(core_error)?;
-    let index = inner
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| (s.id.clone(), i))
-        .collect();
     Ok(Dataset {
         inner: Arc::new(inner),
         protocol,
-        index,
     })
 }
 
@@ -222,9 +219,9 @@ impl Dataset {
     fn __getitem__(&self, key: &Bound<'_, PyAny>) -> PyResult<Sample> {
         if let Ok(id) = key.extract::<String>() {
             return self
-                .index
-                .get(&id)
-                .map(|&at| self.sample_at(at))
+                .inner
+                .position(&id)
+                .map(|at| self.sample_at(at))
                 .ok_or_else(|| PyKeyError::new_err(format!("no sample {id:?} in the dataset")));
         }
         let index: isize = key.extract()?;
@@ -239,7 +236,7 @@ impl Dataset {
     }
 
     fn __contains__(&self, id: &str) -> bool {
-        self.index.contains_key(id)
+        self.inner.position(id).is_some()
     }
 
     /// The sample ids, in the reference's order.
@@ -278,6 +275,13 @@ impl Dataset {
             .iter()
             .map(|p| Problem { inner: p.clone() })
             .collect()
+    }
+
+    /// What the reader noted of the tree: the edition it found, files the authors' loader would
+    /// miss, rows left out below a minimum score.
+    #[getter]
+    fn notes(&self) -> Vec<String> {
+        self.inner.notes.clone()
     }
 
     /// (positive, negative) rectangle counts.

@@ -136,6 +136,11 @@ def test_the_newer_layouts_have_their_constructors():
     assert len(cfra.datasets.GraspNet(REPO / "fixtures/graspnet", camera="kinect")) == 1
     with pytest.raises(ValueError):
         cfra.datasets.GraspNet(REPO / "fixtures/graspnet", camera="zed")
+    scored = cfra.datasets.GraspNet(REPO / "fixtures/graspnet", min_score=0.6)
+    assert scored.rect_counts == (1, 0)
+    assert any(n.startswith("3 rectangles scored below 0.6") for n in scored.notes)
+    with pytest.raises(cfra.CfraError, match="no scores"):
+        cfra.datasets.open(REPO / "fixtures/cornell", min_score=0.6)
     v2 = cfra.datasets.Jacquard(REPO / "fixtures/jacquard-v2")
     assert len(v2) == 1
 

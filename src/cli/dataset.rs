@@ -19,10 +19,8 @@ enum DatasetCommand {
     /// Read every file of a dataset and report counts and problems.
     Check {
         dir: PathBuf,
-        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
-        /// graspnet-kinect (`docs/datasets.md`).
-        #[arg(long, default_value = "auto")]
-        format: FormatChoice,
+        #[command(flatten)]
+        format: super::flags::ReadingArgs,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -38,10 +36,8 @@ enum DatasetCommand {
         /// Where to write the index (never inside DIR): default, the user's cache folder.
         #[arg(short = 'o', long)]
         output: Option<PathBuf>,
-        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
-        /// graspnet-kinect (`docs/datasets.md`).
-        #[arg(long, default_value = "auto")]
-        format: FormatChoice,
+        #[command(flatten)]
+        format: super::flags::ReadingArgs,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -77,10 +73,8 @@ enum DatasetCommand {
         /// Cornell-style crops: the window's side in image pixels (224; GG-CNN's authors crop 300).
         #[arg(long, default_value_t = cfra::input::CORNELL_CROP, value_parser = super::bounded(4096))]
         window: usize,
-        /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
-        /// graspnet-kinect (`docs/datasets.md`).
-        #[arg(long, default_value = "auto")]
-        format: FormatChoice,
+        #[command(flatten)]
+        format: super::flags::ReadingArgs,
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = super::bounded(cfra::limits::MAX_JOBS))]
         jobs: Option<usize>,
@@ -134,7 +128,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             json,
         } => {
             cfra::output::check_not_input(("-o", &output), &[("DIR", &dir)])?;
-            let dataset = Dataset::open(&dir, format)
+            let dataset = Dataset::open(&dir, format.reading())
                 .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
             let spec = CacheSettings::new(dataset.format.framing(), input, size, protocol, window);
             let started = std::time::Instant::now();
@@ -178,7 +172,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
 fn index_dataset(
     dir: &Path,
     output: Option<PathBuf>,
-    format: FormatChoice,
+    format: super::flags::ReadingArgs,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     use cfra::dataset::index::{self, IndexSettings, Opened, Place};
@@ -197,7 +191,7 @@ fn index_dataset(
         anyhow::bail!("CFRA_INDEX=off: no index to build (unset it, or give -o FILE)");
     }
     let started = std::time::Instant::now();
-    let (dataset, opened) = index::open(dir, format, &settings)
+    let (dataset, opened) = index::open(dir, format.reading(), &settings)
         .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
     let seconds = started.elapsed().as_secs_f64();
     let dataset = super::kept_until_exit(dataset);
@@ -232,11 +226,11 @@ fn index_dataset(
 /// `strict` any problem makes the exit code 1.
 fn check_dataset(
     dir: &Path,
-    format: FormatChoice,
+    format: super::flags::ReadingArgs,
     json: bool,
     strict: bool,
 ) -> anyhow::Result<ExitCode> {
-    let dataset = Dataset::open(dir, format)
+    let dataset = Dataset::open(dir, format.reading())
         .with_context(|| format!("{} is not a readable dataset", dir.display()))?;
     let report = check::check(&dataset, &super::progress::Bars::default());
     if json {

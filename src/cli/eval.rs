@@ -1,7 +1,7 @@
 //! `cfra eval`: score predictions against a dataset with the rectangle metric.
 
 use anyhow::Context;
-use cfra::dataset::{Dataset, FormatChoice};
+use cfra::dataset::Dataset;
 use cfra::eval::{self, EvalSettings};
 use cfra::protocol::ProtocolChoice;
 use std::path::PathBuf;
@@ -38,10 +38,8 @@ pub struct EvalArgs {
     /// network's views and protocol) instead of decoding the pictures.
     #[arg(long, requires = "model")]
     cache: Option<PathBuf>,
-    /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
-    /// graspnet-kinect (`docs/datasets.md`).
-    #[arg(long, default_value = "auto")]
-    format: FormatChoice,
+    #[command(flatten)]
+    format: super::flags::ReadingArgs,
     /// grconvnet (alias compat), grconvnet-0.2, ggcnn, exact, rgd or strict (`cfra protocols` lists
     /// their choices), or all: every protocol in one pass, with the images each pair decides apart.
     #[arg(long, default_value = "grconvnet")]
@@ -93,7 +91,7 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
         cfra::output::check_not_input(("--per-image", out), &inputs)?;
     }
     let dataset = super::kept_until_exit(
-        Dataset::open(&args.dataset, args.format)
+        Dataset::open(&args.dataset, args.format.reading())
             .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?,
     );
     let jacquard_size = jacquard_size(&args, dataset)?;

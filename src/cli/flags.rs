@@ -1,5 +1,6 @@
 //! The flags several commands share, each written once as a clap group that the commands flatten:
-//! where a command writes (`-o` and `--overwrite`), where networks run (`--device`), and the parsers of
+//! where a command writes (`-o` and `--overwrite`), where networks run (`--device`), how a dataset is
+//! read (`--format` and `--min-score`), and the parsers of
 //! the flags' values that are the library's words (`--arch` into `Arch`).
 
 use cfra::model::Arch;
@@ -16,6 +17,35 @@ pub struct OutputArgs {
     /// command's (the command's description says what it removes and what it keeps).
     #[arg(long)]
     pub overwrite: bool,
+}
+
+/// How a dataset is read.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReadingArgs {
+    /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
+    /// graspnet-kinect (`docs/datasets.md`).
+    #[arg(long, default_value = "auto")]
+    pub format: cfra::dataset::FormatChoice,
+    /// GraspNet: keep only rectangles whose score is at least this (default: every row, as today's
+    /// graspnetAPI returns them; its old `fric_coef_thresh = t` is `1.1 - t`).
+    #[arg(long, value_parser = finite)]
+    pub min_score: Option<f64>,
+}
+
+impl ReadingArgs {
+    pub fn reading(&self) -> cfra::dataset::Reading {
+        cfra::dataset::Reading {
+            format: self.format,
+            min_score: self.min_score,
+        }
+    }
+}
+
+fn finite(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err(format!("{s:?} is not a finite number")),
+    }
 }
 
 /// Where networks run.

@@ -365,7 +365,7 @@ pub fn ablate(args: AblateArgs, matches: &clap::ArgMatches) -> anyhow::Result<Ex
     if let Some(code) = args.options.ignored_flags(matches) {
         return Ok(code);
     }
-    let dataset = Dataset::open(&args.dataset, Default::default())
+    let dataset = Dataset::open(&args.dataset, cfra::dataset::FormatChoice::Auto)
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let split = Split::read(&args.split)?;
     split.check_dataset(&dataset)?;

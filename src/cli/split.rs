@@ -3,7 +3,7 @@
 use anyhow::Context;
 use cfra::dataset::official;
 use cfra::dataset::split::{self, SplitMode, SplitSettings};
-use cfra::dataset::{Dataset, FormatChoice};
+use cfra::dataset::Dataset;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -11,10 +11,8 @@ use std::process::ExitCode;
 pub struct SplitArgs {
     #[arg(long)]
     dataset: PathBuf,
-    /// auto, cornell, jacquard (V1 and V2), clutter, ocid, grasp-anything, vmrd, graspnet-realsense or
-    /// graspnet-kinect (`docs/datasets.md`).
-    #[arg(long, default_value = "auto")]
-    format: FormatChoice,
+    #[command(flatten)]
+    format: super::flags::ReadingArgs,
     /// image-wise (the reference's shuffled split), sequential (the reference's "object-wise": file
     /// order), object-wise (grouped by object id) or official (the dataset's own lists: OCID-grasp,
     /// Grasp-Anything with --lists, VMRD, GraspNet's seen / similar / novel folds).
@@ -54,7 +52,7 @@ pub fn run(args: SplitArgs) -> anyhow::Result<ExitCode> {
         inputs.push(("--objects", objects.as_path()));
     }
     cfra::output::check_not_input(("-o", &args.output), &inputs)?;
-    let dataset = Dataset::open(&args.dataset, args.format)
+    let dataset = Dataset::open(&args.dataset, args.format.reading())
         .with_context(|| format!("cannot read the dataset {}", args.dataset.display()))?;
     let cfg = SplitSettings {
         mode: args.mode,

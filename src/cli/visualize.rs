@@ -1,7 +1,7 @@
 //! `cfra visualize`: panels and grids of rectangles and maps, a comparison of models, training curves.
 
 use anyhow::{bail, Context};
-use cfra::dataset::{Dataset, FormatChoice, Sample};
+use cfra::dataset::{Dataset, Sample};
 use cfra::protocol::Protocol;
 use cfra::visualize::{self, sources, ImageView};
 use std::collections::BTreeMap;
@@ -47,8 +47,8 @@ pub struct VisualizeArgs {
     /// protocols`): the view, the decoding and the metric.
     #[arg(long, default_value = "grconvnet")]
     protocol: Protocol,
-    #[arg(long, default_value = "auto")]
-    format: FormatChoice,
+    #[command(flatten)]
+    format: super::flags::ReadingArgs,
     #[command(flatten)]
     device: super::flags::DeviceArgs,
     #[command(flatten)]
@@ -131,7 +131,15 @@ fn ignored_flags(args: &VisualizeArgs, matches: &clap::ArgMatches) -> Option<Exi
         ));
     }
     if args.dataset.is_none() {
-        let drawing: &[&str] = &["images", "split", "count", "top_k", "protocol", "format"];
+        let drawing: &[&str] = &[
+            "images",
+            "split",
+            "count",
+            "top_k",
+            "protocol",
+            "format",
+            "min_score",
+        ];
         checks.push((
             drawing,
             "only applies with --dataset (--run alone draws curves)",
@@ -165,7 +173,7 @@ pub fn run(args: VisualizeArgs, matches: &clap::ArgMatches) -> anyhow::Result<Ex
         written.push(path);
     }
     if let Some(root) = &args.dataset {
-        let dataset = Dataset::open(root, args.format)
+        let dataset = Dataset::open(root, args.format.reading())
             .with_context(|| format!("cannot read the dataset {}", root.display()))?;
         let samples = chosen(&args, &dataset)?;
         if let Some(csv) = &args.predictions {

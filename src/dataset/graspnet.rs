@@ -9,7 +9,8 @@
 //! The score: graspnetAPI loads it as 1.1 minus the friction coefficient (higher is better), a
 //! maintainer wrote 1 minus it (graspnetAPI #27); its loader once kept rows with `score >= 1.1 -
 //! thresh` and today returns the file unfiltered. Here every row is a truth, as today's API returns
-//! them. GraspNet's rectangles are not loaded by the Grasp-Anything repository's code; this layout frames
+//! them, unless a minimum score is asked for (`--min-score S`: rows scored below S are left out and
+//! counted in a note; the old loader's `fric_coef_thresh = t` is `S = 1.1 - t`). GraspNet's rectangles are not loaded by the Grasp-Anything repository's code; this layout frames
 //! them as Cornell (a crop around the truths' mean centre, corners rounded under the reference
 //! protocols).
 
@@ -83,6 +84,14 @@ impl Layout for GraspNet {
     }
 
     fn parse(&self, path: &Path, bytes: &[u8]) -> Parsed {
+        self.parse_scored(path, bytes, None)
+    }
+
+    fn has_scores(&self) -> bool {
+        true
+    }
+
+    fn parse_scored(&self, path: &Path, bytes: &[u8], min_score: Option<f64>) -> Parsed {
         let mut parsed = Parsed::default();
         let array = match crate::npz::parse_npy(bytes) {
             Ok(a) if a.shape.len() == 2 && a.shape[1] == 7 => a,
@@ -97,6 +106,11 @@ impl Layout for GraspNet {
             }
         };
         for (row, v) in array.data.chunks_exact(7).enumerate() {
+            // A NaN score is below every minimum.
+            if min_score.is_some_and(|m| v[5].is_nan() || v[5] < m) {
+                parsed.below += 1;
+                continue;
+            }
             match row_rect(v) {
                 Some(rect) => parsed.push_within_limits(path, row + 1, rect),
                 None => parsed.skip(

@@ -24,7 +24,7 @@
 //! left before anything is allocated for it, and a corner against the coordinate limit.
 
 use super::listing::{self, fnv, FNV_START};
-use super::{Dataset, Format, FormatChoice, Problem, Sample};
+use super::{Dataset, Format, Problem, Reading, Sample};
 use crate::grasp::Rect;
 use crate::{Error, Result};
 use std::io::{Read, Write};
@@ -107,21 +107,19 @@ pub enum Opened {
 /// Opens the dataset under `root` as `settings` say.
 pub fn open(
     root: &Path,
-    choice: FormatChoice,
+    reading: impl Into<Reading>,
     settings: &IndexSettings,
 ) -> Result<(Dataset, Opened)> {
+    let reading = reading.into();
     if settings.place == Place::Off {
-        return Dataset::scan(root, choice).map(|d| (d, Opened::Scanned));
+        return Dataset::scan(root, reading).map(|d| (d, Opened::Scanned));
     }
     let listing = listing::walk(root, true)?;
     if listing.files.len() < settings.min_files {
-        return Dataset::from_files(root, choice, listing.files).map(|d| (d, Opened::Scanned));
+        return Dataset::from_files(root, reading, listing.files).map(|d| (d, Opened::Scanned));
     }
-    let choice_name = match choice {
-        FormatChoice::Auto => "auto",
-        FormatChoice::Given(f) => f.name(),
-    };
-    let stamp = [READER_VERSION, choice_name]
+    let choice_name = reading.key();
+    let stamp = [READER_VERSION, choice_name.as_str()]
         .iter()
         .fold(listing.stamp.expect("stamped"), |h, s| fnv(h, s.as_bytes()));
     // The listing is walked again if the index must be built: holding a million paths while the index
@@ -164,7 +162,7 @@ pub fn open(
             return Ok((d, Opened::Read(path)));
         }
     }
-    let dataset = Dataset::from_files(root, choice, listing::walk(root, false)?.files)?;
+    let dataset = Dataset::from_files(root, reading, listing::walk(root, false)?.files)?;
     let written = lock.and_then(|_lock| {
         crate::files::write_atomic_streamed(&path, |out| encode(&dataset, stamp, out))
     });

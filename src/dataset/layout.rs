@@ -121,6 +121,17 @@ pub trait Layout: Sync {
     /// The rectangles of one of its annotation files, with what was skipped.
     fn parse(&self, path: &Path, bytes: &[u8]) -> Parsed;
 
+    /// Whether its rectangles carry scores a minimum can be asked of ([`super::Reading::min_score`]).
+    fn has_scores(&self) -> bool {
+        false
+    }
+
+    /// [`Layout::parse`], keeping only rectangles scored at least `min_score` where the layout has
+    /// scores (the rest counted in [`Parsed::below`]).
+    fn parse_scored(&self, path: &Path, bytes: &[u8], _min_score: Option<f64>) -> Parsed {
+        self.parse(path, bytes)
+    }
+
     /// Fills in the files beside a sample's annotation (in `dir`): images, depth, extra annotations, which
     /// `read_rects` reads (a missing file gives `None`, an unreadable one a problem).
     fn locate(

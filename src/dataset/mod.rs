@@ -141,6 +141,39 @@ impl std::str::FromStr for FormatChoice {
     }
 }
 
+/// How a dataset is read: its format (or detection), and for GraspNet an optional score threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Reading {
+    pub format: FormatChoice,
+    /// GraspNet only: keep the rectangles whose score is at least this (`--min-score`); none keeps
+    /// every row, as today's graspnetAPI returns the file. The API's old `fric_coef_thresh = t` is
+    /// `min_score = 1.1 - t` (docs/datasets.md).
+    pub min_score: Option<f64>,
+}
+
+impl From<FormatChoice> for Reading {
+    fn from(format: FormatChoice) -> Reading {
+        Reading {
+            format,
+            min_score: None,
+        }
+    }
+}
+
+impl Reading {
+    /// What the index's stamp and name take in: the format chosen and the threshold.
+    pub fn key(&self) -> String {
+        let format = match self.format {
+            FormatChoice::Auto => "auto",
+            FormatChoice::Given(f) => f.name(),
+        };
+        match self.min_score {
+            None => format.to_string(),
+            Some(s) => format!("{format};min-score={:x}", s.to_bits()),
+        }
+    }
+}
+
 /// Something that was wrong with a file; the reader went on.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Problem {
@@ -261,8 +294,9 @@ impl Dataset {
     /// read from the files (and the index written, for datasets large enough to need one).
     /// An index that cannot be written (a read-only cache folder) leaves a note saying so; the dataset
     /// is read from its files all the same.
-    pub fn open(root: &Path, choice: FormatChoice) -> Result<Dataset> {
-        let (mut dataset, opened) = index::open(root, choice, &index::IndexSettings::from_env())?;
+    pub fn open(root: &Path, reading: impl Into<Reading>) -> Result<Dataset> {
+        let settings = index::IndexSettings::from_env();
+        let (mut dataset, opened) = index::open(root, reading.into(), &settings)?;
         if let index::Opened::Unwritten { path, why } = opened {
             dataset.notes.push(format!(
                 "the index {} could not be written ({why}): every file was read",
@@ -273,18 +307,18 @@ impl Dataset {
     }
 
     /// Discovers and reads the annotations under `root`, every file read (no index).
-    pub fn scan(root: &Path, choice: FormatChoice) -> Result<Dataset> {
+    pub fn scan(root: &Path, reading: impl Into<Reading>) -> Result<Dataset> {
         let listing = listing::walk(root, false)?;
-        Dataset::from_files(root, choice, listing.files)
+        Dataset::from_files(root, reading.into(), listing.files)
     }
 
     /// Reads the dataset whose files below `root` are `files` (relative path text, path).
     pub fn from_files(
         root: &Path,
-        choice: FormatChoice,
+        reading: Reading,
         files: Vec<(String, PathBuf)>,
     ) -> Result<Dataset> {
-        let format = match choice {
+        let format = match reading.format {
             FormatChoice::Given(f) => f,
             FormatChoice::Auto => detect(&files).ok_or_else(|| {
                 Error::Invalid(format!(
@@ -297,6 +331,15 @@ impl Dataset {
             })?,
         };
         let layout = format.layout();
+        if let Some(s) = reading.min_score {
+            if !layout.has_scores() {
+                return Err(Error::Invalid(format!(
+                    "{}: a minimum score ({s}) applies to GraspNet's scored rectangles; {format} \
+                     files have no scores",
+                    root.display()
+                )));
+            }
+        }
         let suffix = layout.annotation_suffix();
         let mut chosen: Vec<(String, PathBuf)> = files
             .into_iter()
@@ -310,22 +353,28 @@ impl Dataset {
             )));
         }
         let rels: Vec<&str> = chosen.iter().map(|(rel, _)| rel.as_str()).collect();
-        let notes = layout.notes(&rels);
+        let mut notes = layout.notes(&rels);
         let read: Vec<_> = {
             use rayon::prelude::*;
             chosen
                 .par_iter()
-                .map(|(rel, path)| read_sample(format, rel, path))
+                .map(|(rel, path)| read_sample(format, reading.min_score, rel, path))
                 .collect()
         };
         drop(rels);
         drop(chosen);
-        let (mut samples, mut skipped, mut problems) =
-            (Vec::with_capacity(read.len()), 0, Vec::new());
-        for (sample, s, p) in read {
-            skipped += s;
-            problems.extend(p);
-            samples.extend(sample);
+        let (mut samples, mut skipped, mut below, mut problems) =
+            (Vec::with_capacity(read.len()), 0, 0, Vec::new());
+        for r in read {
+            skipped += r.skipped;
+            below += r.below;
+            problems.extend(r.problems);
+            samples.extend(r.sample);
+        }
+        if let Some(s) = reading.min_score {
+            notes.push(format!(
+                "{below} rectangles scored below {s} were left out (minimum score {s})"
+            ));
         }
         Ok(Dataset::new(
             root.to_path_buf(),
@@ -419,27 +468,37 @@ fn detect(files: &[(String, PathBuf)]) -> Option<Format> {
     })
 }
 
-/// Reads one sample's annotations; `None` when its annotation file cannot be read at all.
-fn read_sample(
-    format: Format,
-    rel: &str,
-    annotation: &Path,
-) -> (Option<Sample>, usize, Vec<Problem>) {
+/// One annotation file's sample (`None` when the file cannot be read at all), what was skipped as
+/// unreadable, and what fell below the minimum score.
+#[derive(Default)]
+struct SampleRead {
+    sample: Option<Sample>,
+    skipped: usize,
+    below: usize,
+    problems: Vec<Problem>,
+}
+
+/// Reads one sample's annotations.
+fn read_sample(format: Format, min_score: Option<f64>, rel: &str, annotation: &Path) -> SampleRead {
     let layout = format.layout();
     let id = layout.id(rel);
     let dir = annotation.parent().unwrap_or(Path::new("."));
     let mut problems = Vec::new();
-    let mut skipped = 0;
+    let (mut skipped, mut below) = (0, 0);
     let bytes = match std::fs::read(annotation) {
         Ok(b) => b,
         Err(e) => {
             problems.push(Problem::file(annotation, format!("cannot read: {e}")));
-            return (None, 0, problems);
+            return SampleRead {
+                problems,
+                ..SampleRead::default()
+            };
         }
     };
     let mut parse = |path: &Path, bytes: &[u8]| {
-        let parsed = layout.parse(path, bytes);
+        let parsed = layout.parse_scored(path, bytes, min_score);
         skipped += parsed.skipped;
+        below += parsed.below;
         problems.extend(parsed.problems);
         parsed.rects
     };
@@ -467,5 +526,10 @@ fn read_sample(
     };
     layout.locate(&mut sample, dir, &mut read_rects);
     problems.extend(unreadable);
-    (Some(sample), skipped, problems)
+    SampleRead {
+        sample: Some(sample),
+        skipped,
+        below,
+        problems,
+    }
 }

@@ -18,6 +18,8 @@ use std::path::Path;
 pub struct Parsed {
     pub rects: Vec<Rect>,
     pub skipped: usize,
+    /// Rectangles left out for a score below the minimum asked for (GraspNet).
+    pub below: usize,
     pub problems: Vec<Problem>,
 }
 

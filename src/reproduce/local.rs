@@ -110,7 +110,11 @@ impl Local<'_> {
                     self.observer,
                 )?;
                 let settings = runs::index_settings(&self.store.out);
-                let (read, _) = crate::dataset::index::open(&dir, Default::default(), &settings)?;
+                let (read, _) = crate::dataset::index::open(
+                    &dir,
+                    crate::dataset::FormatChoice::Auto,
+                    &settings,
+                )?;
                 let fingerprint = runs::DataInfo::of(&read, runs::DataKind::Real).fingerprint;
                 // Inside the output folder the record holds the path from it, so the folder can move.
                 let dir = std::path::absolute(&dir).map_err(|e| Error::io(&dir, e))?;

@@ -58,8 +58,11 @@ pub struct Prepared {
 impl Prepared {
     /// The dataset at `dir`, read through the reproduction's index folder ([`index_settings`]).
     pub fn open(name: &str, dir: PathBuf, kind: DataKind, out: &Path) -> Result<Prepared> {
-        let (dataset, _) =
-            crate::dataset::index::open(&dir, Default::default(), &index_settings(out))?;
+        let (dataset, _) = crate::dataset::index::open(
+            &dir,
+            crate::dataset::FormatChoice::Auto,
+            &index_settings(out),
+        )?;
         let data = DataInfo::of(&dataset, kind);
         Ok(Prepared {
             name: name.to_string(),

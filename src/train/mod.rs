@@ -314,7 +314,7 @@ pub const RUN_LOCK: &str = ".cfra-train.lock";
 /// Trains a run as `cfg` says, reading its dataset and split from their files.
 pub fn train(cfg: &RunSettings, device: &Device, observer: &dyn Observer) -> Result<TrainSummary> {
     check_settings(cfg)?;
-    let dataset = Dataset::open(&cfg.dataset, Default::default())?;
+    let dataset = Dataset::open(&cfg.dataset, crate::dataset::FormatChoice::Auto)?;
     let split = Split::read(&cfg.split)?;
     train_on(&dataset, &split, cfg, device, observer)
 }
