@@ -38,13 +38,35 @@ pub type Predictions = BTreeMap<String, Vec<Prediction>>;
 
 const COLUMNS: [&str; 7] = ["image", "x", "y", "angle", "width", "height", "quality"];
 
-/// Reads a predictions CSV.
+/// Reads a predictions CSV into lists by id.
 pub fn read_predictions(path: &Path) -> Result<Predictions> {
-    let bytes = crate::files::read_file(path)?;
+    let mut out: Predictions = BTreeMap::new();
+    for_each_prediction(path, |_, image, prediction| {
+        match out.get_mut(image) {
+            Some(list) => list.push(prediction),
+            None => {
+                out.insert(image.to_string(), vec![prediction]);
+            }
+        }
+        Ok(())
+    })?;
+    for list in out.values_mut() {
+        best_first(list);
+    }
+    Ok(out)
+}
+
+/// Streams a predictions CSV row by row (the file is never held whole): `row(line, image, prediction)`
+/// for each, in file order; a malformed row is an error naming file and line.
+fn for_each_prediction(
+    path: &Path,
+    mut row: impl FnMut(usize, &str, Prediction) -> Result<()>,
+) -> Result<()> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(true)
-        .from_reader(bytes.as_slice());
+        .from_reader(std::io::BufReader::with_capacity(1 << 20, file));
     let headers = reader
         .headers()
         .map_err(|e| Error::parse(path, 1, format!("cannot read the header: {e}")))?
@@ -62,12 +84,16 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
             )
         })?;
     }
-    let mut out: Predictions = BTreeMap::new();
-    for record in reader.records() {
-        let record = record.map_err(|e| {
-            let line = e.position().map_or(0, |p| p.line() as usize);
-            Error::parse(path, line, format!("unreadable row: {e}"))
-        })?;
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => return Ok(()),
+            Err(e) => {
+                let line = e.position().map_or(0, |p| p.line() as usize);
+                return Err(Error::parse(path, line, format!("unreadable row: {e}")));
+            }
+        }
         let line = record.position().map_or(0, |p| p.line() as usize);
         let field = |k: usize| record.get(index[k]).unwrap_or("");
         let number = |k: usize| -> Result<f64> {
@@ -101,12 +127,84 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
         let g = &prediction.grasp;
         crate::limits::check_grasp(g.x, g.y, g.opening, g.jaw)
             .map_err(|m| Error::parse(path, line, m))?;
-        out.entry(image.to_string()).or_default().push(prediction);
+        row(line, image, prediction)?;
     }
-    for list in out.values_mut() {
-        best_first(list);
+}
+
+/// Predictions as scoring reads them: a sample's list (best first) by its position in the dataset
+/// scored or by its id.
+pub trait PredictionSet: Sync {
+    /// The predictions of the sample at `position` with this `id`; `None` where it has none.
+    fn of(&self, position: usize, id: &str) -> Option<&[Prediction]>;
+    /// The ids of predicted images that `dataset` does not have, sorted.
+    fn unknown(&self, dataset: &Dataset) -> Vec<String>;
+}
+
+impl PredictionSet for Predictions {
+    fn of(&self, _position: usize, id: &str) -> Option<&[Prediction]> {
+        self.get(id).map(Vec::as_slice)
     }
-    Ok(out)
+
+    fn unknown(&self, dataset: &Dataset) -> Vec<String> {
+        self.keys()
+            .filter(|id| dataset.sample(id).is_none())
+            .cloned()
+            .collect()
+    }
+}
+
+/// A predictions CSV streamed into the samples of the dataset scored, by position (no id is kept for a
+/// known image; [`stream_predictions`]).
+#[derive(Debug, Default)]
+pub struct Placed {
+    lists: Vec<Vec<Prediction>>,
+    unknown: std::collections::BTreeSet<String>,
+    /// Images of the whole dataset outside the set scored (another fold's), whose rows were dropped.
+    pub outside: usize,
+}
+
+impl PredictionSet for Placed {
+    fn of(&self, position: usize, _id: &str) -> Option<&[Prediction]> {
+        self.lists
+            .get(position)
+            .filter(|l| !l.is_empty())
+            .map(Vec::as_slice)
+    }
+
+    fn unknown(&self, _dataset: &Dataset) -> Vec<String> {
+        self.unknown.iter().cloned().collect()
+    }
+}
+
+/// Streams the predictions CSV at `path` into the samples of `scored` (a fold of `whole`, or `whole`
+/// itself): rows of images of `whole` outside `scored` are dropped and counted; rows of images `whole`
+/// does not have are kept as unknown ids, which scoring refuses. Memory grows with the predictions of
+/// the images scored, never with the file.
+pub fn stream_predictions(path: &Path, scored: &Dataset, whole: &Dataset) -> Result<Placed> {
+    let mut placed = Placed {
+        lists: vec![Vec::new(); scored.samples.len()],
+        ..Placed::default()
+    };
+    let mut outside = std::collections::HashSet::new();
+    for_each_prediction(path, |_, image, prediction| {
+        match scored.position(image) {
+            Some(at) => placed.lists[at].push(prediction),
+            None if whole.position(image).is_some() => {
+                if !outside.contains(image) {
+                    outside.insert(image.to_string());
+                }
+            }
+            None => {
+                if !placed.unknown.contains(image) {
+                    placed.unknown.insert(image.to_string());
+                }
+            }
+        }
+        Ok(())
+    })?;
+    placed.outside = outside.len();
+    placed.lists.par_iter_mut().for_each(|l| best_first(l));
+    Ok(placed)
 }
 
 /// Orders one image's predictions best quality first; equal qualities keep their order (the sort is
@@ -248,35 +346,15 @@ impl EvalReport {
     }
 }
 
-/// The predictions of the images `ids` names, and how many other images of the dataset had
-/// predictions (left out); an image the dataset does not have stays in, so that `evaluate` refuses it.
-pub fn predictions_within(
-    dataset: &Dataset,
-    mut predictions: Predictions,
-    ids: &[String],
-) -> (Predictions, usize) {
-    let kept: std::collections::HashSet<&str> = ids.iter().map(String::as_str).collect();
-    let known: std::collections::HashSet<&str> =
-        dataset.samples.iter().map(|s| s.id.as_str()).collect();
-    let before = predictions.len();
-    predictions.retain(|id, _| kept.contains(id.as_str()) || !known.contains(id.as_str()));
-    let outside = before - predictions.len();
-    (predictions, outside)
-}
-
 /// Scores predictions against every sample of the dataset.
 pub fn evaluate(
     dataset: &Dataset,
-    predictions: &Predictions,
+    predictions: &impl PredictionSet,
     config: &EvalSettings,
 ) -> Result<(EvalReport, Vec<ImageResult>)> {
-    let unknown: Vec<&str> = predictions
-        .keys()
-        .filter(|id| dataset.sample(id).is_none())
-        .map(String::as_str)
-        .collect();
+    let unknown = predictions.unknown(dataset);
     if !unknown.is_empty() {
-        let shown: Vec<&str> = unknown.iter().take(20).copied().collect();
+        let shown: Vec<&str> = unknown.iter().take(20).map(String::as_str).collect();
         return Err(Error::Invalid(format!(
             "predictions name {} image(s) the dataset {} does not have: {}{}",
             unknown.len(),
@@ -294,9 +372,10 @@ pub fn evaluate(
     let results: Vec<ImageResult> = dataset
         .samples
         .par_iter()
-        .map(|sample| {
+        .enumerate()
+        .map(|(at, sample)| {
             let predicted: Vec<Rect> = predictions
-                .get(&sample.id)
+                .of(at, &sample.id)
                 .map(|list| {
                     list.iter()
                         .take(params.top_k)
@@ -317,7 +396,8 @@ pub fn evaluate(
     let without_predictions = dataset
         .samples
         .iter()
-        .filter(|s| !predictions.contains_key(&s.id))
+        .enumerate()
+        .filter(|(at, s)| predictions.of(*at, &s.id).is_none())
         .count();
     let report = EvalReport::new(dataset, config, &results, without_predictions);
     Ok((report, results))
@@ -414,7 +494,7 @@ impl Comparison {
 /// Scores predictions under every one of `configs`.
 pub fn evaluate_all(
     dataset: &Dataset,
-    predictions: &Predictions,
+    predictions: &impl PredictionSet,
     configs: &[EvalSettings],
 ) -> Result<Vec<(EvalReport, Vec<ImageResult>)>> {
     configs

@@ -122,20 +122,20 @@ pub fn run(args: EvalArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCod
             .predictions
             .as_ref()
             .expect("clap requires --predictions without --model");
-        let predictions = eval::read_predictions(predictions_path)
+        let fold = match args.split {
+            Some(_) => Some(dataset.subset(&ids)?),
+            None => None,
+        };
+        let scored_set = fold.as_ref().unwrap_or(dataset);
+        let predictions = eval::stream_predictions(predictions_path, scored_set, dataset)
             .with_context(|| "cannot read the predictions".to_string())?;
-        if args.split.is_none() {
-            eval::evaluate_all(dataset, super::kept_until_exit(predictions), &configs)?
-        } else {
-            let (predictions, outside) = eval::predictions_within(dataset, predictions, &ids);
-            if outside > 0 && !args.json {
-                eprintln!(
-                    "note: predictions of {outside} image(s) outside fold {}'s test set were not scored",
-                    args.fold
-                );
-            }
-            eval::evaluate_all(&dataset.subset(&ids)?, &predictions, &configs)?
+        if predictions.outside > 0 && !args.json {
+            eprintln!(
+                "note: predictions of {} image(s) outside fold {}'s test set were not scored",
+                predictions.outside, args.fold
+            );
         }
+        eval::evaluate_all(scored_set, super::kept_until_exit(predictions), &configs)?
     };
     if args.protocol == ProtocolChoice::All {
         return finish_all(&args, dataset, scored);
