@@ -114,38 +114,40 @@ pub fn open(
     if settings.place == Place::Off {
         return Dataset::scan(root, reading).map(|d| (d, Opened::Scanned));
     }
-    let listing = listing::walk(root, true)?;
+    let choice_name = reading.key();
+    let path = match index_path(root, &settings.place, &choice_name) {
+        Ok(path) => path,
+        // A root that is no folder: the walk's error says so.
+        Err(e) => return Err(listing::walk(root, false).err().unwrap_or(e)),
+    };
+    let inside = lies_inside(&path, root);
+    // The index is decoded while the folder is walked and stamped (the walk is mostly waiting on the
+    // file system), and its stamp compared after.
+    let (listing, held) = rayon::join(
+        || listing::walk(root, true),
+        || (!inside).then(|| read_stamped(&path, root, None)).flatten(),
+    );
+    let listing = listing?;
     if listing.files.len() < settings.min_files {
+        drop(held);
         return Dataset::from_files(root, reading, listing.files).map(|d| (d, Opened::Scanned));
     }
-    let choice_name = reading.key();
-    let stamp = [READER_VERSION, choice_name.as_str()]
-        .iter()
-        .fold(listing.stamp.expect("stamped"), |h, s| fnv(h, s.as_bytes()));
-    // The listing is walked again if the index must be built: holding a million paths while the index
-    // is read would double what opening needs.
-    drop(listing);
-    let path = match &settings.place {
-        Place::File(f) => f.clone(),
-        Place::Folder(dir) => {
-            let canonical = std::fs::canonicalize(root).map_err(|e| Error::io(root, e))?;
-            let key = fnv(
-                fnv(FNV_START, canonical.to_string_lossy().as_bytes()),
-                choice_name.as_bytes(),
-            );
-            dir.join(format!("{key:016x}.cfra-index"))
-        }
-        Place::Off => unreachable!("handled above"),
-    };
-    if lies_inside(&path, root) {
+    if inside {
         return Err(Error::Invalid(format!(
             "{}: the index is never written inside the dataset's folder {}",
             path.display(),
             root.display()
         )));
     }
-    if let Some(d) = read_current(&path, root, stamp) {
-        return Ok((d, Opened::Read(path)));
+    let stamp = [READER_VERSION, choice_name.as_str()]
+        .iter()
+        .fold(listing.stamp.expect("stamped"), |h, s| fnv(h, s.as_bytes()));
+    // The listing is walked again if the index must be built: holding a million paths while the index
+    // is built would add to what building needs.
+    drop(listing);
+    match held {
+        Some((held_stamp, d)) if held_stamp == stamp => return Ok((d, Opened::Read(path))),
+        _ => drop(held),
     }
     let lock_path = path.with_extension("cfra-index.lock");
     let lock = match crate::lock::Lock::wait_for(
@@ -158,7 +160,7 @@ pub fn open(
         other => other,
     };
     if lock.is_ok() {
-        if let Some(d) = read_current(&path, root, stamp) {
+        if let Some((_, d)) = read_stamped(&path, root, Some(stamp)) {
             return Ok((d, Opened::Read(path)));
         }
     }
@@ -181,15 +183,32 @@ pub fn lies_inside(path: &Path, root: &Path) -> bool {
     crate::output::resolved(path).starts_with(crate::output::resolved(root))
 }
 
-/// The dataset the index at `path` holds, where it is readable and its stamp is `stamp`.
-fn read_current(path: &Path, root: &Path, stamp: u64) -> Option<Dataset> {
+/// Where the index of the dataset at `root`, read as `choice_name` says, lives.
+fn index_path(root: &Path, place: &Place, choice_name: &str) -> Result<PathBuf> {
+    match place {
+        Place::File(f) => Ok(f.clone()),
+        Place::Folder(dir) => {
+            let canonical = std::fs::canonicalize(root).map_err(|e| Error::io(root, e))?;
+            let key = fnv(
+                fnv(FNV_START, canonical.to_string_lossy().as_bytes()),
+                choice_name.as_bytes(),
+            );
+            Ok(dir.join(format!("{key:016x}.cfra-index")))
+        }
+        Place::Off => unreachable!("an index is opened only where it has a place"),
+    }
+}
+
+/// The dataset the index at `path` holds and its stamp, where it is readable (and carries `stamp`,
+/// where one is asked for).
+fn read_stamped(path: &Path, root: &Path, stamp: Option<u64>) -> Option<(u64, Dataset)> {
     let file = std::fs::File::open(path).ok()?;
     let left = file.metadata().ok()?.len();
     let mut r = Reader {
         input: std::io::BufReader::with_capacity(1 << 20, file),
         left,
     };
-    decode(&mut r, root, stamp)
+    decode_stamped(&mut r, root, stamp)
 }
 
 fn rel(root: &Path, path: &Path) -> String {
@@ -313,7 +332,21 @@ impl<R: Read> Reader<R> {
 
 /// The dataset an index holds, opened at `root`; `None` unless it decodes whole and carries `stamp`.
 pub fn decode<R: Read>(r: &mut Reader<R>, root: &Path, stamp: u64) -> Option<Dataset> {
-    if r.take(8)? != MAGIC || r.u64()? != stamp {
+    decode_stamped(r, root, Some(stamp)).map(|(_, d)| d)
+}
+
+/// The dataset an index holds with its stamp; `None` unless it decodes whole (and carries `stamp`
+/// where one is given: another stops at the header).
+fn decode_stamped<R: Read>(
+    r: &mut Reader<R>,
+    root: &Path,
+    stamp: Option<u64>,
+) -> Option<(u64, Dataset)> {
+    if r.take(8)? != MAGIC {
+        return None;
+    }
+    let held = r.u64()?;
+    if stamp.is_some_and(|s| s != held) {
         return None;
     }
     let name = r.str()?;
@@ -357,13 +390,14 @@ pub fn decode<R: Read>(r: &mut Reader<R>, root: &Path, stamp: u64) -> Option<Dat
         });
     }
     (r.left == 0).then(|| {
-        Dataset::new(
+        let d = Dataset::new(
             root.to_path_buf(),
             format,
             samples,
             skipped,
             problems,
             notes,
-        )
+        );
+        (held, d)
     })
 }
