@@ -3,6 +3,7 @@ run computed, on the machine it names; the rest of the page (how to measure, the
 this script.
 
   cargo build --release && python3 tools/bench/report.py [--no-model] [--index-samples N]
+  cargo build --release && python3 tools/bench/report.py --index-only [--index-samples N]
 
 Also times the network side by side with its PyTorch twin when torch is installed: `cfra bench --json
 --variants all` (paper preset, 224x224, all threads) and `tools/torch/bench.py --json` for each variant with
@@ -14,7 +15,8 @@ threads) and the scikit-image restatement of the reference metric (tools/bench/s
 of 3 runs, reading + scoring). It checks that both give the same decision for every image and writes the
 figures, with the machine's description, into docs/performance.md. Last, it runs tools/bench/index.py at
 1,000,000 samples (`--index-samples N` for another size, 0 to leave it out): the dataset index's build, open
-and scoring times and peak memory.
+and scoring times and peak memory. `--index-only` runs that alone and replaces just its section of the page
+(the section then names the machine of its own run).
 """
 
 import json
@@ -129,14 +131,17 @@ def model_section(bench, models):
     return lines
 
 
-def index_section(samples):
-    """The dataset index at `samples` samples, from tools/bench/index.py (docs/datasets.md, "The index")."""
+def index_section(samples, alone=False):
+    """The dataset index at `samples` samples, from tools/bench/index.py (docs/datasets.md, "The index");
+    `alone`: the section is measured in a run of its own (`--index-only`), whose machine it names."""
     f = json.loads(run([sys.executable, os.path.join(HERE, "index.py"), "--samples", str(samples), "--cfra", CFRA, "--json"]))
     t = f["targets"]
     mark = lambda v, limit: "yes" if v <= limit else "NO"
+    own_run = [f"Measured in a run of its own (`report.py --index-only`) on {machine()}.", ""] if alone else []
     return [
         f"## A dataset of {f['samples']:,} samples (`tools/bench/index.py`)",
         "",
+    ] + own_run + [
         f"A generated Grasp-Anything-layout dataset, annotations only (`cfra synth --annotations-only`: {f['truths']:,}",
         f"truths, {f['disk_mb'] / 1024:.1f} GB on disk; its index {f['index_mb']:.0f} MB). Each step is its own `cfra` process;",
         "peak memory is its maximum resident set. Scoring reads the dataset from its index and one prediction",
@@ -152,9 +157,34 @@ def index_section(samples):
     ]
 
 
+def machine():
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+def write_page(lines):
+    path = os.path.join(ROOT, "docs", "performance.md")
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+
+
+def index_only(samples):
+    """Replaces the index section of docs/performance.md with a new measurement."""
+    page = open(os.path.join(ROOT, "docs", "performance.md")).read().splitlines()
+    start = next(i for i, l in enumerate(page) if l.startswith("## A dataset of "))
+    end = next(i for i in range(start + 1, len(page)) if page[i].startswith("## "))
+    section = index_section(samples, alone=True)
+    write_page(page[:start] + section + page[end:])
+    print("\n".join(section))
+
+
 def main():
     no_model = "--no-model" in sys.argv
     index_samples = int(sys.argv[sys.argv.index("--index-samples") + 1]) if "--index-samples" in sys.argv else 1_000_000
+    if "--index-only" in sys.argv:
+        return index_only(index_samples)
     bench = json.loads(run([CFRA, "bench", "--json"] + (["--no-model"] if no_model else ["--variants", "all"])))
     data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -175,12 +205,11 @@ def main():
         ours = [l.split(",")[:2] for l in open(ours_csv).read().splitlines()[1:]]
         disagree = sum(a != b for a, b in zip(ref, ours))
     ref_s = statistics.median(ref_runs)
-    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
     lines = [
         "# Performance",
         "",
         "Written whole by `tools/bench/report.py` (after `cargo build --release`); every figure below is a median",
-        "that its run computed, on this machine: " + f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}.",
+        "that its run computed, on this machine: " + f"{machine()}.",
         "",
         "## Data path (`cfra bench`)",
         "",
@@ -217,11 +246,7 @@ def main():
     ] + [""] + ([] if no_model else model_section(bench, models))
     lines += index_section(index_samples) if index_samples > 0 else []
     lines += MEASURING.splitlines()
-    path = os.path.join(ROOT, "docs", "performance.md")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    write_page(lines)
     print("\n".join(lines))
 
 
