@@ -12,6 +12,21 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
 }
 
+/// Reads a small file whole, refusing one over `max` bytes before reading it (a camera or pose
+/// file given by mistake as a picture, say).
+pub fn read_small(path: &Path, max: u64, what: &str) -> Result<Vec<u8>> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if len > max {
+        return Err(Error::format(
+            path,
+            format!("{len} bytes: larger than a {what} ({max} bytes at most)"),
+        ));
+    }
+    read_file(path)
+}
+
 /// Removes the temporary files [`write_atomic`] leaves in `dir` when a process is killed mid-write, for
 /// the given file names only (`.log.csv.<pid>.tmp` for `log.csv`).
 pub fn remove_stale_temporaries(dir: &Path, names: &[&str]) -> Result<()> {

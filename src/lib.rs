@@ -43,6 +43,7 @@
 
 pub mod allocator;
 pub mod bench;
+pub mod camera;
 pub mod clock;
 pub mod dataset;
 pub mod decode;

@@ -111,13 +111,25 @@ fn write_png(
 /// Reads a depth image in metres: a `.png` as 16-bit millimetres (OCID-grasp's and GraspNet's depth,
 /// 0 where the camera saw nothing), anything else as a float TIFF ([`read_depth_tiff`]).
 pub fn read_depth(path: &Path) -> Result<Gray> {
-    if !path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-    {
+    if !is_png(path) {
         return read_depth_tiff(path);
     }
     Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), 1000.0))
+}
+
+/// A depth picture's values as the file holds them, in its own unit: a PNG's 16-bit integers, a
+/// TIFF's numbers.
+pub fn read_depth_values(path: &Path) -> Result<Gray> {
+    if !is_png(path) {
+        return read_depth_tiff(path);
+    }
+    Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), 1.0))
+}
+
+/// Whether the file is named as a PNG (`.png`, any case).
+pub fn is_png(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
 }
 
 /// Writes depth in metres as a 16-bit PNG of millimetres (rounded, clamped to 0..65535), atomically.

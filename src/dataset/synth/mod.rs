@@ -334,6 +334,10 @@ struct Scene {
     mask: Vec<u8>,
     positives: Vec<Grasp>,
     negatives: Vec<Grasp>,
+    /// The scene's depth (metres along the optical axis) at each positive grasp's centre: the object's
+    /// top where the centre is on the object, else the table's, from the scene's geometry (not from
+    /// its pixels).
+    centre_depths: Vec<f64>,
 }
 
 /// Renders `object` at a pose drawn from `rng` into a `width x height` image; without `pixels` only
@@ -371,6 +375,7 @@ fn render(
     let stripe_angle = rng.uniform(0.0, PI);
     let (ss, cs) = stripe_angle.sin_cos();
     let tilt = rng.uniform(-0.00005, 0.00005);
+    let table_at = |y: f64| table_m + tilt * (y - height as f64 / 2.0) * scale;
     let light = [rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4)];
     let noise_seed = rng.next_u64();
     let n = if pixels { width * height } else { 0 };
@@ -388,7 +393,7 @@ fn render(
             let (x, y) = (c as f64, r as f64);
             let (u, v) = to_local(x, y);
             let grain = (hash2(noise_seed, c as u64, r as u64) as f64 / u64::MAX as f64) - 0.5;
-            let table_depth = table_m + tilt * (y - height as f64 / 2.0) * scale;
+            let table_depth = table_at(y);
             if object.shape.contains(u, v) {
                 // A little shading across the object so edges and shape read in the picture.
                 let shade = 0.85 + 0.15 * ((u * light[0] + v * light[1]) / (40.0 * scale)).tanh();
@@ -430,6 +435,8 @@ fn render(
             })
             .collect()
     };
+    let positives = place(object.shape.positives(margin));
+    let centre_depths = surface_depths(object, &positives, &to_local, &table_at);
     Scene {
         rgb: Rgb {
             width,
@@ -443,9 +450,32 @@ fn render(
         },
         missing,
         mask,
-        positives: place(object.shape.positives(margin)),
+        positives,
         negatives: place(object.shape.negatives(margin)),
+        centre_depths,
     }
+}
+
+/// The depth of the surface under each grasp's centre: the object's top on the object, else the
+/// table (`table_at` a row's table depth, `to_local` the object's coordinates of a pixel).
+fn surface_depths(
+    object: &Object,
+    grasps: &[Grasp],
+    to_local: &dyn Fn(f64, f64) -> (f64, f64),
+    table_at: &dyn Fn(f64) -> f64,
+) -> Vec<f64> {
+    grasps
+        .iter()
+        .map(|g| {
+            let (u, v) = to_local(g.x, g.y);
+            let table = table_at(g.y);
+            if object.shape.contains(u, v) {
+                table - object.height_m
+            } else {
+                table
+            }
+        })
+        .collect()
 }
 
 fn to_u8(v: f64) -> u8 {
@@ -492,7 +522,7 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
         .map(|k| Object::new(cfg.seed, k, scale))
         .collect();
     progress.start("synth", cfg.images as u64);
-    let counts: Vec<Result<(usize, usize)>> = (0..cfg.images)
+    let counts: Vec<Result<Written>> = (0..cfg.images)
         .into_par_iter()
         .map(|k| {
             let object = &objects[k % object_count];
@@ -502,9 +532,12 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
                     .wrapping_mul(k as u64 + 1),
             );
             let result = match cfg.layout {
-                Layout::Cornell => write_cornell_image(out, k, object, &mut rng, cfg),
+                Layout::Cornell => {
+                    write_cornell_image(out, k, object, &mut rng, cfg).map(Written::counts)
+                }
                 Layout::Jacquard => {
                     write_jacquard_view(out, k / object_count, object, &mut rng, cfg)
+                        .map(Written::counts)
                 }
                 newer => newer::write_image(newer, out, k, object, &mut rng, cfg),
             };
@@ -520,12 +553,20 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
         positive: 0,
         negative: 0,
     };
+    let mut grasps3d = String::new();
     for c in counts {
-        let (p, n) = c?;
-        summary.positive += p;
-        summary.negative += n;
+        let written = c?;
+        summary.positive += written.positive;
+        summary.negative += written.negative;
+        grasps3d.push_str(&written.grasps3d);
     }
     newer::write_lists(out, cfg)?;
+    if let Some(camera) = newer::camera(cfg.layout).filter(|_| !cfg.annotations_only) {
+        let json = serde_json::to_string_pretty(&camera).expect("a camera serialises");
+        crate::files::write_atomic(&out.join("camera.json"), json.as_bytes())?;
+        let text = format!("{}\n{grasps3d}", newer::GRASPS3D_HEADER);
+        crate::files::write_atomic(&out.join("grasps3d.csv"), text.as_bytes())?;
+    }
     if cfg.layout == Layout::Cornell {
         let mut csv = String::from("image,object\n");
         for k in 0..cfg.images {
@@ -538,6 +579,24 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
         crate::files::write_atomic(&out.join("objects.csv"), csv.as_bytes())?;
     }
     Ok(summary)
+}
+
+/// What writing one image made: its grasp counts and, for the layouts with a stated camera, its rows
+/// of `grasps3d.csv`.
+struct Written {
+    positive: usize,
+    negative: usize,
+    grasps3d: String,
+}
+
+impl Written {
+    fn counts((positive, negative): (usize, usize)) -> Written {
+        Written {
+            positive,
+            negative,
+            grasps3d: String::new(),
+        }
+    }
 }
 
 fn cornell_id(k: usize) -> String {

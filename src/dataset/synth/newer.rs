@@ -15,10 +15,18 @@
 //!   scenes, `scenes/scene_XXXX/realsense/{rgb/NNNN.png, depth/NNNN.png, rect/NNNN.npy}` (1280 x 720;
 //!   the rectangles a float32 N x 7 `.npy`, score 1.1 minus a friction coefficient).
 //!
+//! OCID-grasp and GraspNet pictures are seen by a stated pinhole camera (`camera.json` at the root,
+//! cfra's camera file: [`camera`]): the depth is the distance along its optical axis, and
+//! `grasps3d.csv` records each positive grasp's jaws in metres in its frame, computed here from the
+//! scene's geometry (the depth of the surface under the grasp's centre, [`super::Scene`]) and the
+//! camera: the midpoints of the rectangle's jaw edges back-projected at that depth, which is where a
+//! gripper approaching along the optical axis closes. `cfra predict --camera` is tested against them.
+//!
 //! Annotation files are written without waiting for the disk ([`crate::files::write_atomic_unsynced`]):
 //! they are made again from the seed, and a million synced files would take hours.
 
-use super::{cornell_rect_text, hash2, render, Layout, Object, Rng, SynthSettings};
+use super::{cornell_rect_text, hash2, render, Layout, Object, Rng, SynthSettings, Written};
+use crate::camera::{Camera, DepthAlong};
 use crate::dataset::images;
 use crate::files::write_atomic_unsynced as write;
 use crate::grasp::Grasp;
@@ -57,7 +65,61 @@ fn vmrd_id(k: usize) -> String {
     format!("{:05}", k + 1)
 }
 
-/// Writes image `k` of a newer layout; (positive, negative) grasp counts.
+/// The columns of `grasps3d.csv`: the sample, the grasp's place in its annotation file, the jaws'
+/// midpoints (metres, camera frame), the opening and the jaw size in metres.
+pub const GRASPS3D_HEADER: &str = "image,grasp,x1,y1,z1,x2,y2,z2,opening_m,jaw_m";
+
+/// The pinhole camera that sees a layout's pictures, where it has one: a pixel is about a millimetre
+/// at the table; the focal lengths differ by 1% and the principal point is off the picture's centre,
+/// so that a conversion that mixes them up shows.
+pub fn camera(layout: Layout) -> Option<Camera> {
+    let (_, _, (width, height)) = layout.geometry();
+    let f = match layout {
+        Layout::Ocid => 600.0,
+        Layout::GraspNet => 1000.0,
+        _ => return None,
+    };
+    Some(Camera {
+        width,
+        height,
+        fx: f,
+        fy: f * 1.01,
+        cx: width as f64 / 2.0 + 3.5,
+        cy: height as f64 / 2.0 - 2.5,
+        depth_unit: Some(0.001),
+        depth_along: DepthAlong::Z,
+        distortion: Vec::new(),
+    })
+}
+
+/// The `grasps3d.csv` rows of sample `id`: each grasp's jaws back-projected at `depths` (one a grasp).
+fn grasps3d_rows(id: &str, camera: &Camera, grasps: &[Grasp], depths: &[f64]) -> String {
+    let mut text = String::new();
+    for (n, (g, &z)) in grasps.iter().zip(depths).enumerate() {
+        let (s, c) = g.angle.sin_cos();
+        let half = g.opening / 2.0;
+        let point = |u: f64, v: f64| {
+            [
+                (u - camera.cx) * z / camera.fx,
+                (v - camera.cy) * z / camera.fy,
+                z,
+            ]
+        };
+        let a = point(g.x - half * c, g.y + half * s);
+        let b = point(g.x + half * c, g.y - half * s);
+        let opening = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        // The jaw's edge runs across the closing direction: (sin, cos) in pixels.
+        let jaw =
+            ((g.jaw * s * z / camera.fx).powi(2) + (g.jaw * c * z / camera.fy).powi(2)).sqrt();
+        text.push_str(&format!(
+            "{id},{n},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{opening:.6},{jaw:.6}\n",
+            a[0], a[1], a[2], b[0], b[1], b[2]
+        ));
+    }
+    text
+}
+
+/// Writes image `k` of a newer layout.
 pub fn write_image(
     layout: Layout,
     out: &Path,
@@ -65,17 +127,23 @@ pub fn write_image(
     object: &Object,
     rng: &mut Rng,
     cfg: &SynthSettings,
-) -> Result<(usize, usize)> {
+) -> Result<Written> {
     let (_, scale, size) = layout.geometry();
     let table_m = rng.uniform(0.6, 0.9);
     let scene = render(object, rng, size, scale, table_m, !cfg.annotations_only);
     let grasps = &scene.positives;
     let pixels = !cfg.annotations_only;
     let jpeg = |path: PathBuf| images::write_rgb_jpeg(&path, &scene.rgb);
+    let mut grasps3d = String::new();
+    let mut measured = |id: &str| {
+        if let Some(camera) = camera(layout).filter(|_| pixels) {
+            grasps3d = grasps3d_rows(id, &camera, grasps, &scene.centre_depths);
+        }
+    };
     match layout {
         Layout::Ocid => {
             let (sequence, name) = ocid_place(k);
-            let dir = out.join(sequence);
+            let dir = out.join(&sequence);
             let text = cornell_rect_text(grasps).replace("\r\n", "\n");
             write(
                 &dir.join("Annotations").join(format!("{name}.txt")),
@@ -86,6 +154,7 @@ pub fn write_image(
                 let depth = dir.join("depth").join(format!("{name}.png"));
                 images::write_depth_png_mm(&depth, &scene.depth)?;
             }
+            measured(&format!("{sequence}/{name}"));
         }
         Layout::GraspAnything => {
             let name = scene_name(cfg.seed, k);
@@ -137,10 +206,15 @@ pub fn write_image(
                 let depth = dir.join("depth").join(format!("{view:04}.png"));
                 images::write_depth_png_mm(&depth, &scene.depth)?;
             }
+            measured(&format!("scene_{scene_no:04}/{view:04}"));
         }
         Layout::Cornell | Layout::Jacquard => unreachable!("written by synth/mod.rs"),
     }
-    Ok((grasps.len(), 0))
+    Ok(Written {
+        positive: grasps.len(),
+        negative: 0,
+        grasps3d,
+    })
 }
 
 /// A VMRD grasp file: `x1 y1 x2 y2 x3 y3 x4 y4 <object index> <label>` a line.
