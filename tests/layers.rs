@@ -25,7 +25,7 @@ const FLOORS: &[&[&str]] = &[
     &["metric", "decode", "lock"],
     &["model", "npz"],
     &["dataset"],
-    &["protocol"],
+    &["protocol", "camera"],
     &["loader"],
     &["eval"],
     &["pipeline"],

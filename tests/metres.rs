@@ -319,3 +319,41 @@ fn predict_reports_each_grasp_in_the_camera_and_the_robot_frame() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("320 x 240"), "{}", stderr(&out));
 }
+
+/// The example of docs/deploy.md, computed: a RealSense-like 640 x 480 camera (fx = fy = 615, centre
+/// (320, 240)), a grasp 200 pixels right of the centre at 0.5 m, 60 pixels wide in a 300-pixel crop
+/// that the network sees at 300. The figures the page quotes are checked here.
+#[test]
+fn the_documented_example_sets_cfra_beside_the_reference_formulas() {
+    let camera = Camera {
+        width: 640,
+        height: 480,
+        fx: 615.0,
+        fy: 615.0,
+        cx: 320.0,
+        cy: 240.0,
+        depth_unit: None,
+        depth_along: cfra::camera::DepthAlong::Z,
+        distortion: Vec::new(),
+    };
+    let depth = cfra::dataset::images::Gray::new(640, 480, 0.5);
+    let grasp = cfra::grasp::Grasp {
+        x: 520.0,
+        y: 240.0,
+        angle: 0.0,
+        opening: 60.0,
+        jaw: 30.0,
+    };
+    let ours = metres::to_metres(&grasp, &depth, &camera, 5, None).unwrap();
+    let gr = grconvnet_centre(0.5, (520.0, 240.0), &camera);
+    // mvp_grasp's ggcnn_service.py: width_m = width_px / 300 * 2 * depth * tan(fov * crop / H / 2),
+    // fov the camera's vertical field of view in degrees.
+    let fov = 2.0 * (240.0f64 / 615.0).atan().to_degrees();
+    let mvp = 60.0 / 300.0 * 2.0 * 0.5 * (fov * 300.0 / 480.0 / 2.0).to_radians().tan();
+    let r4 = |v: f64| (v * 1e4).round() / 1e4;
+    assert_eq!((r4(ours.centre[0]), r4(ours.centre[2])), (0.1626, 0.5));
+    assert_eq!((r4(gr[0]), r4(gr[2])), (0.1496, 0.46));
+    assert_eq!(r4(ours.opening), 0.0488);
+    assert_eq!((r4(fov), r4(mvp)), (42.6358, 0.0474));
+    assert_eq!(((mvp / ours.opening - 1.0) * 1000.0).round() / 10.0, -2.9);
+}

@@ -9,7 +9,8 @@ image scored here is decided as `cfra eval` decides it.
   rectangle metric -> `Report` (accuracy, the IoU sweep, per-image decisions).
 - `cfra.datasets.Cornell(path)`, `Jacquard(path)`, `Clutter(path)`: samples with their truths,
   pictures as arrays, and what the reader could not read; `split(...)`: the folds of `cfra split`.
-- `load_model(path)` -> `Model` with `predict(rgb, depth)`, `maps(x)` and `evaluate(dataset)`;
+- `load_model(path)` -> `Model` with `predict(rgb, depth, camera=..., camera_pose=...)`, `maps(x)` and
+  `evaluate(dataset)`; `to_metres(grasps, depth, camera, pose=None)`: grasps in metres (docs/deploy.md);
   `read_torch(path)`: a PyTorch file's tensors as numpy arrays, read without running its pickle.
 
 Protocols (`protocols()`): "grconvnet" (alias "compat"), "grconvnet-0.2", "ggcnn", "exact", "rgd",
@@ -38,6 +39,7 @@ from ._native import (
     read_torch,
     score,
     split,
+    to_metres,
 )
 from . import datasets
 
@@ -63,4 +65,5 @@ __all__ = [
     "read_torch",
     "score",
     "split",
+    "to_metres",
 ]

@@ -45,9 +45,23 @@ class Grasps:
         """(N, 6): x, y, angle, width, height, quality."""
     def corners(self) -> npt.NDArray[np.float64]:
         """(N, 4, 2): each grasp's rectangle."""
+    @property
+    def metres(self) -> list[dict[str, Any] | None] | None:
+        """Each grasp in metres where `Model.predict` was given a camera (as `to_metres`), else None."""
     def __len__(self) -> int: ...
     def __getitem__(self, index: int) -> Grasp: ...
     def __iter__(self) -> Iterator[Grasp]: ...
+
+def to_metres(
+    grasps: Grasps | Sequence[Grasp] | npt.ArrayLike, depth: PathLike | npt.ArrayLike,
+    camera: PathLike | Mapping[str, Any], pose: PathLike | npt.ArrayLike | None = None,
+    depth_window: int = 5, depth_unit: float | None = None,
+) -> list[dict[str, Any] | None]:
+    """Grasps in metres in the camera's frame (and the robot's with `pose`), docs/deploy.md: one dict a
+    grasp (centre, rotation, opening, jaw, jaws, corners, depth_samples, robot), None where the depth
+    window has no valid value. A float depth array is metres (`depth_unit` scales it); an integer
+    one raw values of `depth_unit`, else of the camera's unit, else millimetres; a path is read as
+    `cfra predict --depth` reads it."""
 
 def decode(
     q: FloatArray, cos: FloatArray, sin: FloatArray, width: FloatArray, top_k: int = 1,
@@ -195,9 +209,12 @@ class Model:
     input_size: int
     def predict(
         self, rgb: npt.ArrayLike | None = None, depth: npt.ArrayLike | None = None, top_k: int = 1,
-        protocol: str = "strict", framing: str = "auto",
+        protocol: str = "strict", framing: str = "auto", camera: PathLike | Mapping[str, Any] | None = None,
+        camera_pose: PathLike | npt.ArrayLike | None = None, depth_window: int = 5,
+        depth_unit: float | None = None,
     ) -> tuple[Grasps, dict[str, npt.NDArray[np.float32]]]:
-        """A lone picture's grasps in its own pixels and its view's maps, as `cfra predict` gives them."""
+        """A lone picture's grasps in its own pixels and its view's maps, as `cfra predict` gives them;
+        with `camera` (and `depth`), `Grasps.metres` holds them in metres."""
     def maps(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
         """(B, C, S, S) prepared input -> (B, 4, S, S): q, cos 2θ, sin 2θ, width / 150."""
     def evaluate(

@@ -86,6 +86,9 @@ impl Grasp {
 #[derive(Debug, Clone, Default)]
 pub struct Grasps {
     pub grasps: Vec<ScoredGrasp>,
+    /// Each grasp in metres, where `Model.predict` was given a camera (`None` for a grasp without
+    /// valid depth).
+    pub metres: Option<Vec<Option<cfra::camera::metres::MetricGrasp>>>,
 }
 
 #[pymethods]
@@ -119,6 +122,13 @@ impl Grasps {
         PyArray1::from_vec(py, values).reshape(vec![self.grasps.len(), 6])
     }
 
+    /// Each grasp in metres as `cfra.to_metres` gives them, where `Model.predict` was given a camera;
+    /// `None` otherwise.
+    #[getter]
+    fn metres<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.metres.as_ref().map(|m| metres_list(py, m)).transpose()
+    }
+
     /// `(N, 4, 2)` float64: each grasp's rectangle corners.
     fn corners<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let rects: Vec<Rect> = self.grasps.iter().map(|s| s.grasp.to_rect()).collect();
@@ -135,6 +145,16 @@ impl Grasps {
         let more = if self.grasps.len() > 3 { ", ..." } else { "" };
         format!("Grasps([{}{more}])", shown.join(", "))
     }
+}
+
+/// Metric grasps as Python: a list of dicts (`None` where the window had no valid depth).
+pub fn metres_list<'py>(
+    py: Python<'py>,
+    list: &[Option<cfra::camera::metres::MetricGrasp>],
+) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(list)
+        .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
 }
 
 /// Corners of rectangles as an `(N, 4, 2)` float64 array.

@@ -10,7 +10,7 @@
 //!
 //! Modules: `arrays` (numpy conversions, rectangles from arrays), `scoring` (`Grasp`, `decode`,
 //! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`,
-//! `read_torch`).
+//! `read_torch`), `metres` (`to_metres`, cameras and poses).
 
 // The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
 #![warn(clippy::too_many_lines)]
@@ -18,6 +18,7 @@
 mod arrays;
 mod data;
 mod grasps;
+mod metres;
 mod network;
 mod scoring;
 
@@ -90,6 +91,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<network::Model>()?;
     m.add_function(wrap_pyfunction!(scoring::decode, m)?)?;
     m.add_function(wrap_pyfunction!(scoring::score, m)?)?;
+    m.add_function(wrap_pyfunction!(metres::to_metres, m)?)?;
     m.add_function(wrap_pyfunction!(data::open_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(data::make_split, m)?)?;
     m.add_function(wrap_pyfunction!(network::load_model, m)?)?;

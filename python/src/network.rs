@@ -186,8 +186,11 @@ impl Model {
 
     /// Grasps of a lone picture in its own pixels, best first, and the raw maps of its view, as `cfra
     /// predict` gives them (the picture viewed label-free: a centred window, or the whole image
-    /// resized where `framing` is "resize").
-    #[pyo3(signature = (rgb = None, depth = None, top_k = 1, protocol = "strict", framing = "auto"))]
+    /// resized where `framing` is "resize"). With a `camera` (and `depth`), `Grasps.metres` holds each
+    /// grasp in metres, and with `camera_pose` in the robot's frame too (`cfra.to_metres`).
+    #[pyo3(signature = (rgb = None, depth = None, top_k = 1, protocol = "strict", framing = "auto",
+                        camera = None, camera_pose = None, depth_window = 5, depth_unit = None))]
+    #[allow(clippy::too_many_arguments)]
     fn predict<'py>(
         &self,
         py: Python<'py>,
@@ -196,8 +199,31 @@ impl Model {
         top_k: usize,
         protocol: &str,
         framing: &str,
+        camera: Option<&Bound<'py, PyAny>>,
+        camera_pose: Option<&Bound<'py, PyAny>>,
+        depth_window: usize,
+        depth_unit: Option<f64>,
     ) -> PyResult<(Grasps, Bound<'py, PyDict>)> {
         let protocol = protocol_of(protocol)?;
+        let located = match camera {
+            Some(camera) => {
+                crate::metres::check_window(depth_window)?;
+                let camera = crate::metres::camera_of(camera)?;
+                let depth = depth.ok_or_else(|| {
+                    PyValueError::new_err("camera: grasps in metres need the depth picture")
+                })?;
+                let pose = camera_pose.map(crate::metres::pose_of).transpose()?;
+                Some((
+                    crate::metres::depth_of(depth, &camera, depth_unit)?,
+                    camera,
+                    pose,
+                ))
+            }
+            None if camera_pose.is_some() => {
+                return Err(PyValueError::new_err("camera_pose: give the camera too"))
+            }
+            None => None,
+        };
         cfra::limits::check_count(top_k, cfra::limits::MAX_TOP_K, "top_k").map_err(core_error)?;
         let picture = picture(rgb, depth)?;
         let size = picture
@@ -214,7 +240,21 @@ impl Model {
                     .predict_picture("picture", &picture, framing, top_k, protocol)
             })
             .map_err(core_error)?;
-        Ok((Grasps { grasps }, maps_dict(py, &maps)?))
+        let metres = located.map(|(depth, camera, pose)| {
+            grasps
+                .iter()
+                .map(|g| {
+                    cfra::camera::metres::to_metres(
+                        &g.grasp,
+                        &depth,
+                        &camera,
+                        depth_window,
+                        pose.as_ref(),
+                    )
+                })
+                .collect()
+        });
+        Ok((Grasps { grasps, metres }, maps_dict(py, &maps)?))
     }
 
     /// The network's maps of a prepared batch: `x` (B, C, S, S) float32 in the pipeline's channel order

@@ -128,7 +128,10 @@ pub fn decode<'py>(
     let decoded = maps.decode(py, &protocol.decode(), top_k)?;
     let mut all: Vec<Grasps> = decoded
         .into_iter()
-        .map(|grasps| Grasps { grasps })
+        .map(|grasps| Grasps {
+            grasps,
+            metres: None,
+        })
         .collect();
     match maps.batch {
         None => Ok(Bound::new(py, all.pop().expect("one image"))?.into_any()),
@@ -422,7 +425,10 @@ impl Evaluator {
         self.results.extend(results);
         Ok(decoded
             .into_iter()
-            .map(|grasps| Grasps { grasps })
+            .map(|grasps| Grasps {
+                grasps,
+                metres: None,
+            })
             .collect())
     }
 

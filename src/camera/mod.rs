@@ -59,6 +59,11 @@ impl Camera {
         let bytes = crate::files::read_small(path, 1 << 20, "camera file")?;
         let text = std::str::from_utf8(&bytes)
             .map_err(|e| Error::format(path, format!("not UTF-8 text: {e}")))?;
+        Camera::parse(path, text)
+    }
+
+    /// A camera file's text (`path` names it in errors): JSON where it starts with `{`, else YAML.
+    pub fn parse(path: &Path, text: &str) -> Result<Camera> {
         let camera = if text.trim_start().starts_with('{') {
             serde_json::from_str::<Camera>(text)
                 .map_err(|e| Error::parse(path, e.line(), format!("not a cfra camera file: {e}")))?
@@ -280,12 +285,20 @@ impl Pose {
             ));
         }
         let matrix = [rows[0].0, rows[1].0, rows[2].0, rows[3].0];
+        Pose::new(matrix).map_err(|m| match matrix[3] == [0.0, 0.0, 0.0, 1.0] {
+            true => Error::format(path, m),
+            false => Error::parse(path, rows[3].1, m),
+        })
+    }
+
+    /// The pose of a 4 x 4 matrix (rows), where its last row is `0 0 0 1` and its rotation orthonormal
+    /// within 1e-3.
+    pub fn new(matrix: [[f64; 4]; 4]) -> std::result::Result<Pose, String> {
+        if matrix.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("a pose's values are finite numbers".into());
+        }
         if matrix[3] != [0.0, 0.0, 0.0, 1.0] {
-            return Err(Error::parse(
-                path,
-                rows[3].1,
-                "the last row of a pose is 0 0 0 1",
-            ));
+            return Err("the last row of a pose is 0 0 0 1".into());
         }
         let pose = Pose { matrix };
         let r = pose.rotation();
@@ -294,10 +307,7 @@ impl Pose {
                 let dot: f64 = (0..3).map(|k| r[k][i] * r[k][j]).sum();
                 let want = if i == j { 1.0 } else { 0.0 };
                 if (dot - want).abs() > 1e-3 {
-                    return Err(Error::format(
-                        path,
-                        "the pose's 3 x 3 rotation is not orthonormal (within 1e-3)",
-                    ));
+                    return Err("the pose's 3 x 3 rotation is not orthonormal (within 1e-3)".into());
                 }
             }
         }

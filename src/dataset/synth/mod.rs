@@ -562,7 +562,7 @@ pub fn generate(out: &Path, cfg: &SynthSettings, progress: &dyn Progress) -> Res
     }
     newer::write_lists(out, cfg)?;
     if let Some(camera) = newer::camera(cfg.layout).filter(|_| !cfg.annotations_only) {
-        let json = serde_json::to_string_pretty(&camera).expect("a camera serialises");
+        let json = newer::camera_json(cfg.layout, &camera);
         crate::files::write_atomic(&out.join("camera.json"), json.as_bytes())?;
         let text = format!("{}\n{grasps3d}", newer::GRASPS3D_HEADER);
         crate::files::write_atomic(&out.join("grasps3d.csv"), text.as_bytes())?;

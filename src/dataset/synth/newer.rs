@@ -26,7 +26,6 @@
 //! they are made again from the seed, and a million synced files would take hours.
 
 use super::{cornell_rect_text, hash2, render, Layout, Object, Rng, SynthSettings, Written};
-use crate::camera::{Camera, DepthAlong};
 use crate::dataset::images;
 use crate::files::write_atomic_unsynced as write;
 use crate::grasp::Grasp;
@@ -69,31 +68,45 @@ fn vmrd_id(k: usize) -> String {
 /// midpoints (metres, camera frame), the opening and the jaw size in metres.
 pub const GRASPS3D_HEADER: &str = "image,grasp,x1,y1,z1,x2,y2,z2,opening_m,jaw_m";
 
+/// A pinhole camera's intrinsics, in pixels.
+pub struct Pinhole {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
 /// The pinhole camera that sees a layout's pictures, where it has one: a pixel is about a millimetre
 /// at the table; the focal lengths differ by 1% and the principal point is off the picture's centre,
 /// so that a conversion that mixes them up shows.
-pub fn camera(layout: Layout) -> Option<Camera> {
+pub fn camera(layout: Layout) -> Option<Pinhole> {
     let (_, _, (width, height)) = layout.geometry();
     let f = match layout {
         Layout::Ocid => 600.0,
         Layout::GraspNet => 1000.0,
         _ => return None,
     };
-    Some(Camera {
-        width,
-        height,
+    Some(Pinhole {
         fx: f,
         fy: f * 1.01,
         cx: width as f64 / 2.0 + 3.5,
         cy: height as f64 / 2.0 - 2.5,
-        depth_unit: Some(0.001),
-        depth_along: DepthAlong::Z,
-        distortion: Vec::new(),
     })
 }
 
+/// The layout's `camera.json`: cfra's camera file (docs/deploy.md) of its camera, depth in
+/// millimetres along the optical axis.
+pub fn camera_json(layout: Layout, camera: &Pinhole) -> String {
+    let (_, _, (width, height)) = layout.geometry();
+    let json = serde_json::json!({
+        "width": width, "height": height, "fx": camera.fx, "fy": camera.fy, "cx": camera.cx,
+        "cy": camera.cy, "depth_unit": 0.001, "depth_along": "z",
+    });
+    serde_json::to_string_pretty(&json).expect("a camera serialises")
+}
+
 /// The `grasps3d.csv` rows of sample `id`: each grasp's jaws back-projected at `depths` (one a grasp).
-fn grasps3d_rows(id: &str, camera: &Camera, grasps: &[Grasp], depths: &[f64]) -> String {
+fn grasps3d_rows(id: &str, camera: &Pinhole, grasps: &[Grasp], depths: &[f64]) -> String {
     let mut text = String::new();
     for (n, (g, &z)) in grasps.iter().zip(depths).enumerate() {
         let (s, c) = g.angle.sin_cos();
