@@ -75,6 +75,7 @@ pub const TARGETS: &[Target] = &[
     ("graspnet", graspnet),
     ("lists", lists),
     ("index", index),
+    ("camera", camera),
 ];
 
 /// Splits the input in two: the first two bytes (little-endian) give the first part's length, clamped to
@@ -444,5 +445,31 @@ pub fn index(cx: &Context, data: &[u8]) {
             assert_bounded(&s.positives, "index positives");
         }
         assert!(d.samples.len() <= data.len());
+    }
+}
+
+/// Camera files (cfra's JSON, ROS YAML) and pose files; a camera that reads takes a grasp to metres.
+pub fn camera(cx: &Context, data: &[u8]) {
+    let (text, pose) = halves(data);
+    let pose = cfra::camera::Pose::read(&cx.put("pose.txt", pose)).ok();
+    let Ok(camera) = cfra::camera::Camera::read(&cx.put("camera.yaml", text)) else {
+        return;
+    };
+    // A small picture of the camera's size at most, so that a huge stated size allocates nothing big.
+    let (w, h) = (camera.width.min(64), camera.height.min(64));
+    let depth = cfra::dataset::images::Gray::new(w, h, 0.5);
+    let grasp = Grasp {
+        x: w as f64 / 2.0,
+        y: h as f64 / 2.0,
+        angle: 0.3,
+        opening: 10.0,
+        jaw: 4.0,
+    };
+    if let Some(m) = cfra::camera::metres::to_metres(&grasp, &depth, &camera, 5, pose.as_ref()) {
+        assert!(m.centre[2] > 0.0 && m.opening >= 0.0, "{m:?}");
+        if let Some(r) = &m.robot {
+            let norm: f64 = r.quaternion.iter().map(|v| v * v).sum();
+            assert!((norm - 1.0).abs() < 1e-6, "{r:?}");
+        }
     }
 }

@@ -143,47 +143,21 @@ fn the_centre_agrees_with_grconvnets_back_projection_up_to_its_four_centimetres(
 #[test]
 fn ros_calibration_and_camera_info_files_read_as_the_json_does() {
     let dir = tempfile::tempdir().unwrap();
-    let json = dir.path().join("c.json");
-    std::fs::write(
-        &json,
-        r#"{"width": 640, "height": 480, "fx": 615.5, "fy": 616.25, "cx": 318.0, "cy": 241.5}"#,
-    )
-    .unwrap();
-    let calibration = dir.path().join("calibration.yaml");
-    std::fs::write(
-        &calibration,
-        "image_width: 640\nimage_height: 480\ncamera_name: d435\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
-         data: [615.5, 0, 318, 0, 616.25, 241.5, 0, 0, 1]\ndistortion_model: plumb_bob\n\
-         distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n",
-    )
-    .unwrap();
-    let ros1 = dir.path().join("info1.yaml");
-    std::fs::write(
-        &ros1,
-        "header:\n  seq: 3\n  frame_id: \"camera_color_optical_frame\"\nheight: 480\nwidth: 640\n\
-         distortion_model: \"plumb_bob\"\nD: [0.1, 0.0, 0.0, 0.0, 0.0]\n\
-         K: [615.5, 0.0, 318.0, 0.0, 616.25, 241.5, 0.0, 0.0, 1.0]\n\
-         R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]\n---\n",
-    )
-    .unwrap();
-    let ros2 = dir.path().join("info2.yaml");
-    let k: String = [615.5, 0.0, 318.0, 0.0, 616.25, 241.5, 0.0, 0.0, 1.0]
-        .iter()
-        .map(|v| format!("- {v:?}\n"))
-        .collect();
-    std::fs::write(
-        &ros2,
-        format!("header:\n  frame_id: camera\nheight: 480\nwidth: 640\nd: []\nk:\n{k}"),
-    )
-    .unwrap();
-    let want = Camera::read(&json).unwrap();
-    for path in [&calibration, &ros1, &ros2] {
-        let mut got = Camera::read(path).unwrap();
+    let cameras = fixture("cameras");
+    let want = Camera::read(&cameras.join("camera.json")).unwrap();
+    for name in [
+        "calibration.yaml",
+        "camera_info_ros1.yaml",
+        "camera_info_ros2.yaml",
+    ] {
+        let mut got = Camera::read(&cameras.join(name)).unwrap();
         got.distortion.clear();
-        assert_eq!(got, want, "{}", path.display());
+        assert_eq!(got, want, "{name}");
     }
-    assert!(Camera::read(&ros1).unwrap().notes()[0].contains("distortion"));
-    assert!(Camera::read(&calibration).unwrap().notes().is_empty());
+    let ros1 = Camera::read(&cameras.join("camera_info_ros1.yaml")).unwrap();
+    assert!(ros1.notes()[0].contains("distortion"));
+    let calibration = Camera::read(&cameras.join("calibration.yaml")).unwrap();
+    assert!(calibration.notes().is_empty());
 
     // Bad files: the file, the line and the field.
     let cases = [
@@ -258,8 +232,7 @@ fn predict_reports_each_grasp_in_the_camera_and_the_robot_frame() {
     let root = synth(dir.path(), "ocid", "1");
     let dataset = Dataset::open(&root, FormatChoice::Auto).unwrap();
     let sample = &dataset.samples[0];
-    let pose = dir.path().join("pose.txt");
-    std::fs::write(&pose, "0 -1 0 0.5\n-1 0 0 0.1\n0 0 -1 0.9\n0 0 0 1\n").unwrap();
+    let pose = fixture("cameras/camera_pose.txt");
     let args = [
         "predict",
         "--model",

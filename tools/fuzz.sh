@@ -3,7 +3,7 @@
 # MINUTES minutes (default 10), JOBS at a time (default 1), from seeds made here out of the fixtures and a
 # tiny trained run. Prints one markdown row a target (target, executions, minutes, findings) and writes
 # the rows to fuzz/summary.md; a finding's input lands in fuzz/artifacts/<target>/ (docs/reliability.md:
-# what to do with it). Usage: tools/fuzz.sh [TARGET ...]   (default: all eighteen).
+# what to do with it). Usage: tools/fuzz.sh [TARGET ...]   (default: all nineteen).
 # Needs: rustup's nightly toolchain, `cargo install cargo-fuzz`, and target/debug/cfra (`cargo build`)
 # for the seeds; Python with numpy/torch adds npz/PyTorch seeds where installed.
 set -euo pipefail
@@ -11,7 +11,7 @@ cd "$(dirname "$0")/.."
 minutes=${MINUTES:-10}
 jobs=${JOBS:-1}
 all=(cornell jacquard clutter pcd predictions npz split checkpoint config images geometry torch ocid
-  grasp_anything vmrd graspnet lists index)
+  grasp_anything vmrd graspnet lists index camera)
 targets=("$@")
 [ "$#" -gt 0 ] || targets=("${all[@]}")
 cfra=target/debug/cfra
@@ -43,6 +43,8 @@ pair $fx/vmrd/Grasps/00001.txt $fx/vmrd/Annotations/00001.xml | seed vmrd 0
 for f in $(find $fx/graspnet -name '*.npy'); do seed graspnet "$(echo "$f" | tr / _)" < "$f"; done
 [ -f ../shared/datasets/grasp-anything-splits/unseen.obj ] && seed lists unseen < ../shared/datasets/grasp-anything-splits/unseen.obj
 $cfra dataset index $fx/vmrd -o "$work/vmrd.cfra-index" > /dev/null && seed index vmrd < "$work/vmrd.cfra-index"
+printf '0 -1 0 0.5\n-1 0 0 0.1\n0 0 -1 0.9\n0 0 0 1\n' > "$work/pose.txt"
+for f in $fx/cameras/*; do pair "$f" "$work/pose.txt" | seed camera "$(basename "$f")"; done
 
 # A tiny trained run gives a checkpoint, its log, maps (npz) and a split file.
 $cfra synth --layout cornell --images 8 --no-point-clouds --seed 1 -o "$work/data" > /dev/null

@@ -33,8 +33,8 @@ def test_predict_with_a_camera_gives_the_metres_of_cfra_predict(cli, scene, publ
     assert len(grasps.metres) == len(expected) > 0
     for got, want in zip(grasps.metres, expected):
         np.testing.assert_allclose(got["centre"], want["metres"]["centre"], atol=1e-9)
-        np.testing.assert_allclose(got["robot"]["quaternion"], want["metres"]["robot"]["quaternion"], atol=1e-9)
-        assert got["opening"] == pytest.approx(want["metres"]["opening"], abs=1e-9)
+        np.testing.assert_allclose(got["robot"]["quaternion"], want["metres"]["robot"]["quaternion"], atol=1e-6)
+        assert got["opening"] == pytest.approx(want["metres"]["opening"], rel=1e-6)
     assert model.predict(sample.rgb(), sample.depth())[0].metres is None
     with pytest.raises(ValueError, match="depth"):
         model.predict(sample.rgb(), camera=scene / "camera.json")

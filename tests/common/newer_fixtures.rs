@@ -112,12 +112,49 @@ const JACQUARD_V2: &str =
     "575.0;521.69834;90.0;131.095;26.3213\r\n575.0;521.69834;90.0;131.095;13.0\r\n";
 pub const JACQUARD_V2_OBJECT: &str = "b16b00b5cafef00dfeedfacedeadbeef";
 
+/// One RealSense-like camera in each form cfra reads (docs/deploy.md), and a camera-to-robot pose in
+/// GR-ConvNet's `camera_pose.txt` layout.
+pub const CAMERAS: [(&str, &str); 5] = [
+    (
+        "cameras/camera.json",
+        "{\"width\": 640, \"height\": 480, \"fx\": 615.5, \"fy\": 616.25, \"cx\": 318.0, \"cy\": 241.5}\n",
+    ),
+    (
+        "cameras/calibration.yaml",
+        "image_width: 640\nimage_height: 480\ncamera_name: d435\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
+         data: [615.5, 0, 318, 0, 616.25, 241.5, 0, 0, 1]\ndistortion_model: plumb_bob\n\
+         distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n\
+         rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n",
+    ),
+    (
+        "cameras/camera_info_ros1.yaml",
+        "header:\n  seq: 3\n  stamp:\n    secs: 1700000000\n    nsecs: 5000\n  frame_id: \"camera_color_optical_frame\"\n\
+         height: 480\nwidth: 640\ndistortion_model: \"plumb_bob\"\nD: [0.1, 0.0, 0.0, 0.0, 0.0]\n\
+         K: [615.5, 0.0, 318.0, 0.0, 616.25, 241.5, 0.0, 0.0, 1.0]\n\
+         R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]\n\
+         P: [615.5, 0.0, 318.0, 0.0, 0.0, 616.25, 241.5, 0.0, 0.0, 0.0, 1.0, 0.0]\nbinning_x: 0\nbinning_y: 0\n---\n",
+    ),
+    (
+        "cameras/camera_info_ros2.yaml",
+        "header:\n  stamp:\n    sec: 1700000000\n    nanosec: 5000\n  frame_id: camera\nheight: 480\nwidth: 640\n\
+         distortion_model: plumb_bob\nd: []\nk:\n- 615.5\n- 0.0\n- 318.0\n- 0.0\n- 616.25\n- 241.5\n- 0.0\n- 0.0\n- 1.0\n\
+         binning_x: 0\n---\n",
+    ),
+    (
+        "cameras/camera_pose.txt",
+        "0 -1 0 0.5\n-1 0 0 0.1\n0 0 -1 0.9\n0 0 0 1\n",
+    ),
+];
+
 pub fn put_all(
     put: &mut dyn FnMut(&str, Vec<u8>),
     rgb_png: &dyn Fn(usize, usize) -> Vec<u8>,
     jpeg: &dyn Fn(usize, usize) -> Vec<u8>,
     depth_png: &dyn Fn(usize, usize) -> Vec<u8>,
 ) {
+    for (path, text) in CAMERAS {
+        put(path, text.into());
+    }
     let a = "ocid/ARID20/table/top/seq08";
     put(
         &format!("{a}/Annotations/result_2018-08-21-14-44-31.txt"),
