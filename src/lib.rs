@@ -59,6 +59,7 @@ pub mod lock;
 pub mod metric;
 pub mod model;
 pub mod npz;
+pub mod onnx;
 pub mod output;
 pub mod pipeline;
 pub mod predictor;

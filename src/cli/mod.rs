@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod bench;
 mod dataset;
 mod eval;
+mod export;
 mod flags;
 mod grasps;
 mod import;
@@ -56,6 +57,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Grasps for one image from a trained model.
     Predict(predict::PredictArgs),
+    /// A network as an ONNX file that onnxruntime and TensorRT run (--overwrite replaces the output
+    /// file).
+    Export(export::ExportArgs),
     /// Measure speed: medians of repeated runs.
     Bench(bench::BenchArgs),
     /// Draw rectangles and Q / angle / width maps, model comparisons and training curves (--overwrite:
@@ -96,6 +100,7 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
         Command::Bench(args) => bench::run(args, sub),
         Command::Train(args) => train::run(args, sub),
         Command::Predict(args) => predict::run(args),
+        Command::Export(args) => export::run(args),
         Command::Visualize(args) => visualize::run(args, sub),
         Command::Ablate(args) => reproduce::ablate(args, sub),
         Command::Reproduce(args) => reproduce::run(args),

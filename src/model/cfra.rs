@@ -213,6 +213,11 @@ impl Block for ConvBn {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
         kernels::conv_bn(&self.conv, &self.bn, self.relu, x, ctx)
     }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let c = g.conv(x, &self.conv)?;
+        let b = g.batch_norm(&c, &self.bn)?;
+        Ok(if self.relu { g.relu(&b) } else { b })
+    }
 }
 
 /// Selective kernel: a 3x3 and a dilated 3x3 branch, fused by channel attention.
@@ -259,6 +264,17 @@ impl Block for SelectiveKernel {
             ctx,
         )
     }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let a = self.small.export(g, x)?;
+        let b = self.large.export(g, x)?;
+        let sum = g.add(&a, &b);
+        let pooled = g.mean(&sum, &[2, 3], false);
+        let z = g.linear(&pooled, &self.squeeze)?;
+        let z = g.relu(&z);
+        let la = g.linear(&z, &self.to_small)?;
+        let lb = g.linear(&z, &self.to_large)?;
+        Ok(export_branch_mix(g, &a, &b, &la, &lb))
+    }
 }
 
 /// The stem: CF, or its coarse branch alone (`no-cf`).
@@ -298,6 +314,23 @@ impl Block for CoarseToFine {
         let fine = kernels::chain(&[f1.link(), f2.link()], x, ctx)?;
         let refined = kernels::conv2d(sk_out, &sk.run(&fine, ctx)?, ctx)?;
         kernels::cf_merge(&coarse, &fine, &refined, ctx)
+    }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let c1 = self.coarse1.export(g, x)?;
+        let coarse = self.coarse2.export(g, &c1)?;
+        let Some((f1, f2, sk, sk_out)) = &self.fine else {
+            return Ok(coarse);
+        };
+        let f = f1.export(g, x)?;
+        let fine = f2.export(g, &f)?;
+        let selected = sk.export(g, &fine)?;
+        let refined = g.conv(&selected, sk_out)?;
+        // 0.5 coarse + 0.5 relu(fine + refined) (kernels::cf_merge).
+        let e = g.add(&fine, &refined);
+        let e = g.relu(&e);
+        let e = g.scale(&e, 0.5);
+        let half = g.scale(&coarse, 0.5);
+        Ok(g.add(&half, &e))
     }
 }
 
@@ -376,6 +409,41 @@ impl Block for FeatureRefinement {
         };
         kernels::pooled_mix_add(x, &f1, &f2, ctx)
     }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let (f1, f2) = match self {
+            FeatureRefinement::Eq5 {
+                b1_dw,
+                b1_pw,
+                b1_conv,
+                b2_dw,
+                b2_pw,
+                b2_conv,
+            } => {
+                let a = g.conv(x, b1_dw)?;
+                let a = b1_pw.export(g, &a)?;
+                let f1 = b1_conv.export(g, &a)?;
+                let b = g.conv(x, b2_dw)?;
+                let b = b2_pw.export(g, &b)?;
+                (f1, b2_conv.export(g, &b)?)
+            }
+            FeatureRefinement::SeparablePair {
+                b1_point,
+                b1_depth,
+                b2_depth,
+                b2_point,
+            } => {
+                let a = g.conv(x, b1_point)?;
+                let f1 = b1_depth.export(g, &a)?;
+                let b = g.conv(x, b2_depth)?;
+                (f1, b2_point.export(g, &b)?)
+            }
+        };
+        // x + the branches mixed by the softmax of their plane means (kernels::pooled_mix_add).
+        let p1 = g.mean(&f1, &[2, 3], false);
+        let p2 = g.mean(&f2, &[2, 3], false);
+        let mixed = export_branch_mix(g, &f1, &f2, &p1, &p2);
+        Ok(g.add(x, &mixed))
+    }
 }
 
 /// Two 3x3 convolutions with an identity shortcut.
@@ -406,6 +474,12 @@ impl Block for Residual {
             ctx,
         )
     }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let a = self.a.export(g, x)?;
+        let b = self.b.export(g, &a)?;
+        let sum = g.add(x, &b);
+        Ok(g.relu(&sum))
+    }
 }
 
 /// External attention (Guo et al. 2021) with double normalisation, added back through a 1x1 conv + BN.
@@ -431,6 +505,25 @@ impl Block for ExternalAttention {
         let y = kernels::external_attention(x, &self.mk, &self.mv, ctx)?;
         kernels::add_relu(x, &self.out.run(&y, ctx)?, ctx)
     }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        // kernels::external_attention: tokens (B, N, C), logits M_k tokens (B, N, S), a softmax over
+        // the positions, then division by the sum over the slots (+ 1e-9), M_v back to (B, C, H, W).
+        let shape = g.shape(x);
+        let flat = g.reshape(x, &[0, 0, -1]);
+        let tokens = g.transpose(&flat, &[0, 2, 1]);
+        let logits = g.linear(&tokens, &self.mk)?;
+        let attn = g.softmax(&logits, 1);
+        let sum = g.sum_keep(&attn, &[2]);
+        let tiny = g.constant("eps", &[], &[1e-9]);
+        let sum = g.add(&sum, &tiny);
+        let attn = g.div(&attn, &sum);
+        let values = g.linear(&attn, &self.mv)?;
+        let back = g.transpose(&values, &[0, 2, 1]);
+        let y = g.reshape_as(&back, &shape);
+        let out = self.out.export(g, &y)?;
+        let sum = g.add(x, &out);
+        Ok(g.relu(&sum))
+    }
 }
 
 /// Residual attention: residual block, external attention, residual block.
@@ -446,6 +539,11 @@ impl Block for ResidualAttention {
         let y = self.first.run(x, ctx)?;
         let y = self.attention.run(&y, ctx)?;
         self.second.run(&y, ctx)
+    }
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let y = self.first.export(g, x)?;
+        let y = self.attention.export(g, &y)?;
+        self.second.export(g, &y)
     }
 }
 
@@ -559,11 +657,48 @@ impl Cfra {
         let y = kernels::chain(&[self.up1.link(), self.up2.link()], &y, ctx)?;
         kernels::heads(&self.heads, &y, ctx)
     }
+
+    /// [`Cfra::run`]'s inference pass as ONNX nodes on `x`: the (B, 4, S, S) maps.
+    pub fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
+        let stem = self.cf.export(g, x)?;
+        let mut y = self.down.export(g, &stem)?;
+        for layer in &self.fr {
+            y = layer.export(g, &y)?;
+        }
+        if let Some(ra) = &self.ra {
+            y = ra.export(g, &y)?;
+        }
+        for up in [&self.up1, &self.up2] {
+            let c = g.conv_transpose(&y, &up.conv)?;
+            let b = g.batch_norm(&c, &up.bn)?;
+            y = g.relu(&b);
+        }
+        g.heads(&self.heads, &y)
+    }
 }
 
-/// A part of the network: its forward pass in a context (training or not, which kernels).
+/// A part of the network: its forward pass in a context (training or not, which kernels), and the
+/// same pass at inference as ONNX nodes (`crate::onnx`), each written beside the other.
 trait Block {
     fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor>;
+    fn export(&self, g: &mut Graph, x: &str) -> Result<Value>;
+}
+
+use crate::onnx::{Graph, Value};
+
+/// `x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the (B, C) logits `a`
+/// and `b` ([`kernels::branch_mix`]).
+fn export_branch_mix(g: &mut Graph, x1: &str, x2: &str, a: &str, b: &str) -> Value {
+    let a = g.reshape(a, &[0, 1, -1]);
+    let b = g.reshape(b, &[0, 1, -1]);
+    let logits = g.concat(&[&a, &b], 1);
+    let w = g.softmax(&logits, 1);
+    let parts = g.split(&w, 1, &[1, 1]);
+    let w1 = g.reshape(&parts[0], &[0, -1, 1, 1]);
+    let w2 = g.reshape(&parts[1], &[0, -1, 1, 1]);
+    let m1 = g.mul(x1, &w1);
+    let m2 = g.mul(x2, &w2);
+    g.add(&m1, &m2)
 }
 
 /// Parameter count of a var map (running statistics excluded).

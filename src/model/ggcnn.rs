@@ -200,6 +200,39 @@ impl GgCnn {
 
 /// A network for training, initialised from `seed` as its authors do (see `grconvnet::build`: the same
 /// rule, Xavier uniform weights and PyTorch's default biases).
+impl GgCnn {
+    /// [`GgCnn::run`]'s inference pass as ONNX nodes on `x`: the (B, 4, S, S) maps.
+    pub fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value> {
+        let mut y = x.to_string();
+        let convts: &[ConvTranspose2d] = match &self.body {
+            Body::One { convs, convts } => {
+                for c in convs {
+                    y = g.conv(&y, c)?;
+                    y = g.relu(&y);
+                }
+                convts
+            }
+            Body::Two { stages, convts } => {
+                for (k, stage) in stages.iter().enumerate() {
+                    for c in stage {
+                        y = g.conv(&y, c)?;
+                        y = g.relu(&y);
+                    }
+                    if k < 2 {
+                        y = g.max_pool(&y, 2);
+                    }
+                }
+                convts
+            }
+        };
+        for c in convts {
+            y = g.conv_transpose(&y, c)?;
+            y = g.relu(&y);
+        }
+        g.heads(&self.heads, &y)
+    }
+}
+
 pub fn build(
     arch: Arch,
     input_channels: usize,
@@ -227,6 +260,9 @@ impl super::GraspNet for GgCnn {
     }
     fn normalisation(&self) -> super::Normalisation {
         super::Normalisation::SharedMean
+    }
+    fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value> {
+        GgCnn::export(self, g, x)
     }
     fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
         let kernels = Kernels::Fast;

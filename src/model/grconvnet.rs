@@ -299,6 +299,41 @@ pub(super) fn initialise(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
 
 impl GrConvNet {
     /// The pipeline's R, G, B, depth planes reordered to the authors' depth, R, G, B.
+    /// [`GrConvNet::run`]'s inference pass as ONNX nodes on `x` (the pipeline's channel order, put in
+    /// the authors' as [`GrConvNet::authors_order`] does): the (B, 4, S, S) maps.
+    pub fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value> {
+        let mut y = if self.config.input_channels == 4 {
+            let parts = g.split(x, 1, &[3, 1]);
+            g.concat(&[&parts[1], &parts[0]], 1)
+        } else {
+            x.to_string()
+        };
+        for (conv, bn) in [
+            (&self.conv1, &self.bn1),
+            (&self.conv2, &self.bn2),
+            (&self.conv3, &self.bn3),
+        ] {
+            let c = g.conv(&y, conv)?;
+            let b = g.batch_norm(&c, bn)?;
+            y = g.relu(&b);
+        }
+        for block in &self.res {
+            let a = g.conv(&y, &block.conv1)?;
+            let a = g.batch_norm(&a, &block.bn1)?;
+            let a = g.relu(&a);
+            let b = g.conv(&a, &block.conv2)?;
+            let b = g.batch_norm(&b, &block.bn2)?;
+            y = g.add(&b, &y);
+        }
+        for (conv, bn) in [(&self.conv4, &self.bn4), (&self.conv5, &self.bn5)] {
+            let c = g.conv_transpose(&y, conv)?;
+            let b = g.batch_norm(&c, bn)?;
+            y = g.relu(&b);
+        }
+        y = g.conv_transpose(&y, &self.conv6)?;
+        g.heads(&self.heads, &y)
+    }
+
     fn authors_order(&self, x: &Tensor) -> Result<Tensor> {
         if self.config.input_channels == 4 {
             Tensor::cat(&[x.narrow(1, 3, 1)?, x.narrow(1, 0, 3)?], 1)
@@ -320,6 +355,9 @@ impl super::GraspNet for GrConvNet {
     }
     fn normalisation(&self) -> super::Normalisation {
         super::Normalisation::SharedMean
+    }
+    fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value> {
+        GrConvNet::export(self, g, x)
     }
     fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
         self.forward(&self.authors_order(x)?)

@@ -1,12 +1,14 @@
 //! The networks, their layers and kernels, and nothing else: [`cfra`] (the architecture and its
 //! variants), [`grconvnet`] (the GR-ConvNet baseline), [`ggcnn`] (the GG-CNN and GG-CNN2 baselines),
 //! [`GraspNet`] (what training and evaluation need of any of them), [`init`] (deterministic
-//! initialisation), [`loss`], [`kernels`] (the CPU kernels they run on). This layer knows no dataset,
+//! initialisation), [`loss`], [`kernels`] (the CPU kernels they run on), [`export`] (a network as an
+//! ONNX file). This layer knows no dataset,
 //! pipeline or protocol: a network states what it does both ways a protocol may ask ([`ArchSettings`]) and the
 //! caller chooses. Files of weights belong to the loader (`loader`), the optimiser and a run's
 //! settings to training (`train`).
 
 pub mod cfra;
+pub mod export;
 pub mod ggcnn;
 pub mod grconvnet;
 pub mod init;
@@ -157,6 +159,9 @@ pub trait GraspNet: Send + Sync {
     /// GR-ConvNet's dropout, drawn from `noise_seed`, so a resumed run draws the same).
     fn train_maps(&self, x: &Tensor, noise_seed: u64) -> Result<Tensor>;
     fn arch_settings(&self) -> ArchSettings;
+    /// [`GraspNet::infer_maps`] as ONNX nodes on the graph's input `x` (the same channel order): the
+    /// value of the (B, 4, S, S) maps (`crate::onnx`).
+    fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value>;
 
     /// What the network takes in, as the data pipeline needs it (size, channels, normalisation, window
     /// and width target): the one value it hands to the layers that prepare its inputs.
@@ -187,6 +192,9 @@ impl GraspNet for Cfra {
     }
     fn infer_maps(&self, x: &Tensor) -> Result<Tensor> {
         self.forward_t(x, false)
+    }
+    fn export(&self, g: &mut crate::onnx::Graph, x: &str) -> Result<crate::onnx::Value> {
+        Cfra::export(self, g, x)
     }
     fn train_maps(&self, x: &Tensor, _noise_seed: u64) -> Result<Tensor> {
         self.forward_t(x, true)
