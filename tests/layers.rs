@@ -21,6 +21,7 @@ const FLOORS: &[&[&str]] = &[
         "output",
         "interrupt",
         "torch_file",
+        "onnx",
     ],
     &["metric", "decode", "lock"],
     &["model", "npz"],

@@ -215,6 +215,9 @@ class Model:
     ) -> tuple[Grasps, dict[str, npt.NDArray[np.float32]]]:
         """A lone picture's grasps in its own pixels and its view's maps, as `cfra predict` gives them;
         with `camera` (and `depth`), `Grasps.metres` holds them in metres."""
+    def export_onnx(self, path: PathLike, overwrite: bool = False) -> None:
+        """Writes the network as an ONNX file (opset 17), as `cfra export` does: input `x` (batch, C, S,
+        S) in the pipeline's channel order, outputs q, cos, sin, width; docs/deploy.md."""
     def maps(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
         """(B, C, S, S) prepared input -> (B, 4, S, S): q, cos 2θ, sin 2θ, width / 150."""
     def evaluate(

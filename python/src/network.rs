@@ -26,6 +26,8 @@ use std::path::PathBuf;
 pub struct Model {
     net: Box<dyn GraspNet>,
     info: cfra::loader::ModelInfo,
+    /// The path it was loaded from (the ONNX file's metadata names it).
+    source: PathBuf,
 }
 
 /// Loads a network: a cfra run folder (its best checkpoint) or checkpoint, or published weights
@@ -56,6 +58,7 @@ pub fn load_model(
     Ok(Model {
         net: loaded.net,
         info: loaded.info,
+        source: path,
     })
 }
 
@@ -165,6 +168,20 @@ fn maps_dict<'py>(py: Python<'py>, maps: &cfra::decode::Maps) -> PyResult<Bound<
 
 #[pymethods]
 impl Model {
+    /// Writes the network as an ONNX file (opset 17), as `cfra export` does (docs/deploy.md): input `x`
+    /// (batch, C, S, S) in the pipeline's channel order, outputs q, cos, sin and width; an existing
+    /// file is kept unless `overwrite`.
+    #[pyo3(signature = (path, overwrite = false))]
+    fn export_onnx(&self, py: Python<'_>, path: PathBuf, overwrite: bool) -> PyResult<()> {
+        cfra::output::check_file_free(&path, overwrite).map_err(core_error)?;
+        let net = self.net.as_ref();
+        py.detach(|| {
+            let bytes = cfra::loader::onnx_bytes(net, &self.info, &self.source)?;
+            cfra::files::write_atomic(&path, &bytes)
+        })
+        .map_err(core_error)
+    }
+
     /// What reports say of the network: arch, input, and for checkpoints variant, preset, epoch.
     #[getter]
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {

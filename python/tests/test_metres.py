@@ -1,11 +1,18 @@
 """Grasps in metres through Python against `cfra predict --camera --camera-pose`: `Model.predict` with a
 camera gives the command line's metric grasps, `to_metres` takes cameras as paths or dicts, depth as
-paths, float metres or integer millimetres, poses as paths or arrays, and refuses what does not fit."""
+paths, float metres or integer millimetres, poses as paths or arrays, and refuses what does not fit;
+examples/python/onnx_grasps.py, running an exported file in onnxruntime, finds the grasps `cfra predict`
+finds."""
+
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 import cfra
+from conftest import need_module
 
 POSE = "0 -1 0 0.5\n-1 0 0 0.1\n0 0 -1 0.9\n0 0 0 1\n"
 
@@ -61,3 +68,31 @@ def test_to_metres_takes_every_form_of_its_arguments():
         cfra.to_metres([grasp], metres, camera, pose=np.eye(3))
     with pytest.raises(ValueError, match="depth_window"):
         cfra.to_metres([grasp], metres, camera, depth_window=4)
+
+
+def test_the_onnx_example_gives_the_grasps_of_cfra_predict(cli, repo, scene, published_grconvnet, tmp_path):
+    need_module("onnxruntime")
+    need_module("onnx")
+    weights = published_grconvnet / "epoch_30_iou_0.97"
+    exported = tmp_path / "grconvnet.onnx"
+    cfra.load_model(weights).export_onnx(exported)
+    with pytest.raises(cfra.CfraError, match="exists"):
+        cfra.load_model(weights).export_onnx(exported)
+    sample = cfra.datasets.open(scene)[0]
+    camera = scene / "camera.json"
+    expected = cli(
+        "predict", "--model", weights, sample.rgb_path, "--depth", sample.depth_path, "--camera", camera,
+        "--top-k", 3, "--json", json_out=True,
+    )
+    done = subprocess.run(
+        [sys.executable, str(repo / "examples/python/onnx_grasps.py"), str(exported), str(sample.rgb_path),
+         str(sample.depth_path), str(camera), "--top-k", "3", "--json"],
+        capture_output=True, text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout)
+    assert len(got) == len(expected) > 0
+    for g, e in zip(got, expected):
+        assert (g["x"], g["y"]) == (e["x"], e["y"])
+        np.testing.assert_allclose(g["metres"]["centre"], e["metres"]["centre"], atol=1e-6)
+        assert g["metres"]["opening"] == pytest.approx(e["metres"]["opening"], rel=1e-3)

@@ -24,11 +24,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     cfra::output::check_file_free(&args.out.output, args.out.overwrite)?;
     let loaded = super::network::load(&args.model, &args.network, &candle_core::Device::Cpu)?;
     let info = &loaded.info;
-    let mut extra = vec![("arch", info.arch.clone()), ("input", info.input.clone())];
-    extra.extend(info.variant.clone().map(|v| ("variant", v)));
-    extra.extend(info.preset.clone().map(|p| ("preset", p)));
-    extra.push(("source", args.model.display().to_string()));
-    let bytes = cfra::model::export::onnx_bytes(loaded.net.as_ref(), &extra)?;
+    let bytes = cfra::loader::onnx_bytes(loaded.net.as_ref(), info, &args.model)?;
     cfra::files::write_atomic(&args.out.output, &bytes)?;
     let size = loaded.net.input_size();
     if args.json {

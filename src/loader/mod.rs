@@ -52,6 +52,16 @@ pub struct Loaded {
     pub sidecar: Option<checkpoint::Sidecar>,
 }
 
+/// The ONNX file of a loaded network (`cfra export`, Python's `Model.export_onnx`), its metadata
+/// naming what it is and where it was loaded from (`crate::model::export`).
+pub fn onnx_bytes(net: &dyn GraspNet, info: &ModelInfo, source: &Path) -> Result<Vec<u8>> {
+    let mut extra = vec![("arch", info.arch.clone()), ("input", info.input.clone())];
+    extra.extend(info.variant.clone().map(|v| ("variant", v)));
+    extra.extend(info.preset.clone().map(|p| ("preset", p)));
+    extra.push(("source", source.display().to_string()));
+    Ok(crate::model::export::onnx_bytes(net, &extra)?)
+}
+
 /// Loads the network `model` names (a run folder, a checkpoint, or published weights), as `request`
 /// says.
 pub fn load(model: &Path, request: &Request, device: &candle_core::Device) -> Result<Loaded> {

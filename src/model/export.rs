@@ -48,6 +48,14 @@ pub fn onnx_bytes(net: &dyn GraspNet, extra: &[(&str, String)]) -> Result<Vec<u8
         ),
         ("width_scale".to_string(), WIDTH_SCALE.to_string()),
         (
+            "window".to_string(),
+            format!(
+                "{}: the side of the window cut from a Cornell-style picture (then resampled to \
+                 input_size); a resized dataset's picture is resampled whole",
+                net.arch_settings().window
+            ),
+        ),
+        (
             "outputs".to_string(),
             format!(
                 "q, cos (of twice the angle), sin (of twice the angle), width: each (batch, 1, \
