@@ -227,23 +227,39 @@ pub struct ModelSpeed {
     pub forward_batch_ms_per_image: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub train_step_batch_s: Option<f64>,
+    /// The network as an ONNX file (`cfra bench --onnx DIR`), and its size in bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onnx_file: Option<std::path::PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onnx_bytes: Option<usize>,
 }
 
 /// Times forward passes and training steps of a network (RGB input) on random input (`runs` runs after
 /// a warm-up), on `dev` (each run waits for the device to finish its work: on a GPU, launches are
 /// asynchronous), at batches 1 and 8 and at `batch` if given. The training step is the network's own:
-/// its loss weights, its dropout.
+/// its loss weights, its dropout. With `onnx`, the network is also written there as an ONNX file
+/// (`<arch>-<variant>.onnx`).
 pub fn model_speed(
     spec: &crate::model::NetworkSettings,
     runs: usize,
     dev: &candle_core::Device,
     batch: Option<usize>,
+    onnx: Option<&std::path::Path>,
 ) -> Result<ModelSpeed> {
     use crate::model::kernels::Kernels;
     use crate::train::adam::Adam;
     use candle_core::Tensor;
     let config = &spec.config;
     let (net, varmap) = spec.build(0, dev)?;
+    let exported = onnx
+        .map(|dir| -> Result<(std::path::PathBuf, usize)> {
+            let bytes = crate::model::export::onnx_bytes(net.as_ref(), &[])?;
+            let file = dir.join(format!("{}-{}.onnx", spec.arch.name(), spec.variant.name()));
+            std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+            crate::files::write_atomic(&file, &bytes)?;
+            Ok((file, bytes.len()))
+        })
+        .transpose()?;
     let recipe = net.arch_settings();
     let s = config.input_size;
     let mut rng = Rng::new(7);
@@ -303,6 +319,8 @@ pub fn model_speed(
         batch,
         forward_batch_ms_per_image: at_batch.map(|(f, _)| f),
         train_step_batch_s: at_batch.map(|(_, t)| t),
+        onnx_bytes: exported.as_ref().map(|(_, n)| *n),
+        onnx_file: exported.map(|(f, _)| f),
     })
 }
 

@@ -39,6 +39,10 @@ pub struct BenchArgs {
     /// Also time the forward pass and the training step at this batch (the GPU check: 16).
     #[arg(long, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: Option<usize>,
+    /// Also write each network timed as an ONNX file into this folder (`<arch>-<variant>.onnx`, the
+    /// same weights), for tools/bench/onnx.py to time in onnxruntime.
+    #[arg(long)]
+    onnx: Option<PathBuf>,
 }
 
 fn variants(list: &str) -> anyhow::Result<Vec<Variant>> {
@@ -62,6 +66,7 @@ fn ignored_flags(args: &BenchArgs, matches: &clap::ArgMatches) -> Option<ExitCod
             "channel_size",
             "device",
             "batch",
+            "onnx",
         ];
         checks.push((network, "times a network: it does nothing with --no-model"));
     }
@@ -119,7 +124,13 @@ pub fn run(args: BenchArgs, matches: &clap::ArgMatches) -> anyhow::Result<ExitCo
             let spec = settings
                 .network_settings(variant)
                 .map_err(anyhow::Error::msg)?;
-            speed.push(bench::model_speed(&spec, args.runs, &device, args.batch)?);
+            speed.push(bench::model_speed(
+                &spec,
+                args.runs,
+                &device,
+                args.batch,
+                args.onnx.as_deref(),
+            )?);
         }
     }
     if args.json {

@@ -4,6 +4,7 @@ this script.
 
   cargo build --release && python3 tools/bench/report.py [--no-model] [--index-samples N]
   cargo build --release && python3 tools/bench/report.py --index-only [--index-samples N]
+  cargo build --release && python3 tools/bench/report.py --onnx-only
 
 Also times the network side by side with its PyTorch twin when torch is installed: `cfra bench --json
 --variants all` (paper preset, 224x224, all threads) and `tools/torch/bench.py --json` for each variant with
@@ -15,8 +16,9 @@ threads) and the scikit-image restatement of the reference metric (tools/bench/s
 of 3 runs, reading + scoring). It checks that both give the same decision for every image and writes the
 figures, with the machine's description, into docs/performance.md. Last, it runs tools/bench/index.py at
 1,000,000 samples (`--index-samples N` for another size, 0 to leave it out): the dataset index's build, open
-and scoring times and peak memory. `--index-only` runs that alone and replaces just its section of the page
-(the section then names the machine of its own run).
+and scoring times and peak memory. With the network timings it also runs tools/bench/onnx_speed.py: the
+exported networks in onnxruntime beside cfra's kernels. `--index-only` and `--onnx-only` run one of these alone and replace just its section of
+the page (the section then names the machine of its own run).
 """
 
 import json
@@ -131,6 +133,28 @@ def model_section(bench, models):
     return lines
 
 
+def onnx_section(alone=False):
+    """onnxruntime beside cfra on the exported networks (tools/bench/onnx_speed.py), where onnxruntime is
+    installed; `alone`: measured in a run of its own (`--onnx-only`), whose machine it names."""
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return ["## Exported networks in onnxruntime", "", "Not measured: onnxruntime is not installed.", ""]
+    sys.path.insert(0, HERE)
+    import onnx_speed  # tools/bench/onnx_speed.py
+
+    rows = json.loads(run([sys.executable, os.path.join(HERE, "onnx_speed.py"), "--cfra", CFRA, "--json"]))["rows"]
+    threads = rows[0]["threads"] if rows else 0
+    return [
+        f"## Exported networks in onnxruntime (`cfra export`; `tools/bench/onnx_speed.py`, same run, {threads} threads)",
+        "",
+        "Each network as `cfra bench` builds it (RGB input, CFRA's paper preset), timed by `cfra bench` and,",
+        "exported to ONNX with the same weights, by onnxruntime's CPU provider with as many intra-op threads;",
+        "medians of 5 runs after a warm-up.",
+        "",
+    ] + ([f"Measured in a run of its own (`report.py --onnx-only`) on {machine()}.", ""] if alone else []) + onnx_speed.table(rows) + [""]
+
+
 def index_section(samples, alone=False):
     """The dataset index at `samples` samples, from tools/bench/index.py (docs/datasets.md, "The index");
     `alone`: the section is measured in a run of its own (`--index-only`), whose machine it names."""
@@ -170,12 +194,17 @@ def write_page(lines):
     os.replace(tmp, path)
 
 
-def index_only(samples):
-    """Replaces the index section of docs/performance.md with a new measurement."""
+def replace_section(prefix, section, before):
+    """Puts `section` in docs/performance.md in place of the section whose heading starts with `prefix`,
+    or, where there is none, before the heading starting with `before`."""
     page = open(os.path.join(ROOT, "docs", "performance.md")).read().splitlines()
-    start = next(i for i, l in enumerate(page) if l.startswith("## A dataset of "))
-    end = next(i for i in range(start + 1, len(page)) if page[i].startswith("## "))
-    section = index_section(samples, alone=True)
+    heading = lambda i, p: page[i].startswith(p)
+    found = [i for i in range(len(page)) if heading(i, prefix)]
+    if found:
+        start = found[0]
+        end = next((i for i in range(start + 1, len(page)) if page[i].startswith("## ")), len(page))
+    else:
+        start = end = next(i for i in range(len(page)) if heading(i, before))
     write_page(page[:start] + section + page[end:])
     print("\n".join(section))
 
@@ -184,7 +213,9 @@ def main():
     no_model = "--no-model" in sys.argv
     index_samples = int(sys.argv[sys.argv.index("--index-samples") + 1]) if "--index-samples" in sys.argv else 1_000_000
     if "--index-only" in sys.argv:
-        return index_only(index_samples)
+        return replace_section("## A dataset of ", index_section(index_samples, alone=True), "## How to measure")
+    if "--onnx-only" in sys.argv:
+        return replace_section("## Exported networks in onnxruntime", onnx_section(alone=True), "## A dataset of ")
     bench = json.loads(run([CFRA, "bench", "--json"] + (["--no-model"] if no_model else ["--variants", "all"])))
     data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -243,7 +274,7 @@ def main():
     ] + [
         f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
         for m in models
-    ] + [""] + ([] if no_model else model_section(bench, models))
+    ] + [""] + ([] if no_model else model_section(bench, models) + onnx_section())
     lines += index_section(index_samples) if index_samples > 0 else []
     lines += MEASURING.splitlines()
     write_page(lines)

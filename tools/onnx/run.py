@@ -1,6 +1,6 @@
 """Checks and runs ONNX files the way a user would: `onnx.checker.check_model` (full check, with shape
 inference) on each file, then onnxruntime's CPU provider on an input, writing the four outputs stacked
-as `y` (batch, 4, S, S). Used by tests/onnx.rs and tools/bench/onnx.py.
+as `y` (batch, 4, S, S). Used by tests/onnx.rs and tools/bench/onnx_speed.py.
 
   python3 tools/onnx/run.py JOBS.json
 
