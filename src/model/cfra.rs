@@ -214,9 +214,7 @@ impl Block for ConvBn {
         kernels::conv_bn(&self.conv, &self.bn, self.relu, x, ctx)
     }
     fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
-        let c = g.conv(x, &self.conv)?;
-        let b = g.batch_norm(&c, &self.bn)?;
-        Ok(if self.relu { g.relu(&b) } else { b })
+        export_chain(g, &[self.link()], x)
     }
 }
 
@@ -316,13 +314,11 @@ impl Block for CoarseToFine {
         kernels::cf_merge(&coarse, &fine, &refined, ctx)
     }
     fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
-        let c1 = self.coarse1.export(g, x)?;
-        let coarse = self.coarse2.export(g, &c1)?;
+        let coarse = export_chain(g, &[self.coarse1.link(), self.coarse2.link()], x)?;
         let Some((f1, f2, sk, sk_out)) = &self.fine else {
             return Ok(coarse);
         };
-        let f = f1.export(g, x)?;
-        let fine = f2.export(g, &f)?;
+        let fine = export_chain(g, &[f1.link(), f2.link()], x)?;
         let selected = sk.export(g, &fine)?;
         let refined = g.conv(&selected, sk_out)?;
         // 0.5 coarse + 0.5 relu(fine + refined) (kernels::cf_merge).
@@ -383,9 +379,10 @@ impl FeatureRefinement {
     }
 }
 
-impl Block for FeatureRefinement {
-    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
-        let (f1, f2) = match self {
+impl FeatureRefinement {
+    /// The two branches as chains of layers.
+    fn branches(&self) -> [Vec<Link<'_>>; 2] {
+        match self {
             FeatureRefinement::Eq5 {
                 b1_dw,
                 b1_pw,
@@ -393,51 +390,34 @@ impl Block for FeatureRefinement {
                 b2_dw,
                 b2_pw,
                 b2_conv,
-            } => (
-                kernels::chain(&[Link::Conv(b1_dw), b1_pw.link(), b1_conv.link()], x, ctx)?,
-                kernels::chain(&[Link::Conv(b2_dw), b2_pw.link(), b2_conv.link()], x, ctx)?,
-            ),
+            } => [
+                vec![Link::Conv(b1_dw), b1_pw.link(), b1_conv.link()],
+                vec![Link::Conv(b2_dw), b2_pw.link(), b2_conv.link()],
+            ],
             FeatureRefinement::SeparablePair {
                 b1_point,
                 b1_depth,
                 b2_depth,
                 b2_point,
-            } => (
-                kernels::chain(&[Link::Conv(b1_point), b1_depth.link()], x, ctx)?,
-                kernels::chain(&[Link::Conv(b2_depth), b2_point.link()], x, ctx)?,
-            ),
-        };
+            } => [
+                vec![Link::Conv(b1_point), b1_depth.link()],
+                vec![Link::Conv(b2_depth), b2_point.link()],
+            ],
+        }
+    }
+}
+
+impl Block for FeatureRefinement {
+    fn run(&self, x: &Tensor, ctx: Ctx) -> Result<Tensor> {
+        let [b1, b2] = self.branches();
+        let f1 = kernels::chain(&b1, x, ctx)?;
+        let f2 = kernels::chain(&b2, x, ctx)?;
         kernels::pooled_mix_add(x, &f1, &f2, ctx)
     }
     fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
-        let (f1, f2) = match self {
-            FeatureRefinement::Eq5 {
-                b1_dw,
-                b1_pw,
-                b1_conv,
-                b2_dw,
-                b2_pw,
-                b2_conv,
-            } => {
-                let a = g.conv(x, b1_dw)?;
-                let a = b1_pw.export(g, &a)?;
-                let f1 = b1_conv.export(g, &a)?;
-                let b = g.conv(x, b2_dw)?;
-                let b = b2_pw.export(g, &b)?;
-                (f1, b2_conv.export(g, &b)?)
-            }
-            FeatureRefinement::SeparablePair {
-                b1_point,
-                b1_depth,
-                b2_depth,
-                b2_point,
-            } => {
-                let a = g.conv(x, b1_point)?;
-                let f1 = b1_depth.export(g, &a)?;
-                let b = g.conv(x, b2_depth)?;
-                (f1, b2_point.export(g, &b)?)
-            }
-        };
+        let [b1, b2] = self.branches();
+        let f1 = export_chain(g, &b1, x)?;
+        let f2 = export_chain(g, &b2, x)?;
         // x + the branches mixed by the softmax of their plane means (kernels::pooled_mix_add).
         let p1 = g.mean(&f1, &[2, 3], false);
         let p2 = g.mean(&f2, &[2, 3], false);
@@ -475,8 +455,7 @@ impl Block for Residual {
         )
     }
     fn export(&self, g: &mut Graph, x: &str) -> Result<Value> {
-        let a = self.a.export(g, x)?;
-        let b = self.b.export(g, &a)?;
+        let b = export_chain(g, &[self.a.link(), self.b.link()], x)?;
         let sum = g.add(x, &b);
         Ok(g.relu(&sum))
     }
@@ -668,11 +647,7 @@ impl Cfra {
         if let Some(ra) = &self.ra {
             y = ra.export(g, &y)?;
         }
-        for up in [&self.up1, &self.up2] {
-            let c = g.conv_transpose(&y, &up.conv)?;
-            let b = g.batch_norm(&c, &up.bn)?;
-            y = g.relu(&b);
-        }
+        let y = export_chain(g, &[self.up1.link(), self.up2.link()], &y)?;
         g.heads(&self.heads, &y)
     }
 }
@@ -685,6 +660,24 @@ trait Block {
 }
 
 use crate::onnx::{Graph, Value};
+
+/// A chain of layers ([`kernels::chain`]) as ONNX nodes.
+fn export_chain(g: &mut Graph, links: &[Link], x: &str) -> Result<Value> {
+    let mut y = x.to_string();
+    for link in links {
+        let (conv, bn, relu) = match *link {
+            Link::Conv(conv) => {
+                y = g.conv(&y, conv)?;
+                continue;
+            }
+            Link::ConvBn(conv, bn, relu) => (g.conv(&y, conv)?, bn, relu),
+            Link::UpBn(conv, bn, relu) => (g.conv_transpose(&y, conv)?, bn, relu),
+        };
+        let b = g.batch_norm(&conv, bn)?;
+        y = if relu { g.relu(&b) } else { b };
+    }
+    Ok(y)
+}
 
 /// `x1 w1 + x2 w2` per channel, `(w1, w2)` the softmax over the two branches of the (B, C) logits `a`
 /// and `b` ([`kernels::branch_mix`]).

@@ -109,50 +109,56 @@ impl Graph {
         Ok(self.constant(hint, t.dims(), &values))
     }
 
-    pub fn conv(&mut self, x: &str, layer: &Conv2d) -> Result<Value> {
-        let c = layer.config();
-        let k = layer.weight().dims()[2..].to_vec();
-        let w = self.weight("w", layer.weight())?;
-        let mut inputs = vec![x.to_string(), w];
-        if let Some(b) = layer.bias() {
+    /// `x`, the weight and the bias (where there is one) as a node's inputs.
+    fn weighted(&mut self, x: &str, weight: &Tensor, bias: Option<&Tensor>) -> Result<Vec<Value>> {
+        let mut inputs = vec![x.to_string(), self.weight("w", weight)?];
+        if let Some(b) = bias {
             inputs.push(self.weight("b", b)?);
         }
+        Ok(inputs)
+    }
+
+    /// A convolution or transposed convolution node: the common attributes (square kernels, strides,
+    /// pads and dilations) and `extra`.
+    fn convolution(
+        &mut self,
+        op: &str,
+        inputs: Vec<Value>,
+        kernel: &[usize],
+        (stride, padding, dilation): (usize, usize, usize),
+        extra: Attribute,
+    ) -> Value {
         let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
-        let p = c.padding;
-        Ok(self.node(
-            "Conv",
+        let p = padding;
+        self.node(
+            op,
             &inputs,
             vec![
-                ints("kernel_shape", &k),
-                ints("strides", &[c.stride, c.stride]),
+                ints("kernel_shape", kernel),
+                ints("strides", &[stride, stride]),
                 ints("pads", &[p, p, p, p]),
-                ints("dilations", &[c.dilation, c.dilation]),
-                int("group", c.groups as i64),
+                ints("dilations", &[dilation, dilation]),
+                extra,
             ],
-        ))
+        )
+    }
+
+    pub fn conv(&mut self, x: &str, layer: &Conv2d) -> Result<Value> {
+        let c = layer.config();
+        let inputs = self.weighted(x, layer.weight(), layer.bias())?;
+        let geometry = (c.stride, c.padding, c.dilation);
+        let kernel = &layer.weight().dims()[2..];
+        let group = int("group", c.groups as i64);
+        Ok(self.convolution("Conv", inputs, kernel, geometry, group))
     }
 
     pub fn conv_transpose(&mut self, x: &str, layer: &ConvTranspose2d) -> Result<Value> {
         let c = layer.config();
-        let k = layer.weight().dims()[2..].to_vec();
-        let w = self.weight("w", layer.weight())?;
-        let mut inputs = vec![x.to_string(), w];
-        if let Some(b) = layer.bias() {
-            inputs.push(self.weight("b", b)?);
-        }
-        let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
-        let p = c.padding;
-        Ok(self.node(
-            "ConvTranspose",
-            &inputs,
-            vec![
-                ints("kernel_shape", &k),
-                ints("strides", &[c.stride, c.stride]),
-                ints("pads", &[p, p, p, p]),
-                ints("dilations", &[c.dilation, c.dilation]),
-                ints("output_padding", &[c.output_padding, c.output_padding]),
-            ],
-        ))
+        let inputs = self.weighted(x, layer.weight(), layer.bias())?;
+        let geometry = (c.stride, c.padding, c.dilation);
+        let kernel = &layer.weight().dims()[2..];
+        let output_padding = ints("output_padding", &[c.output_padding, c.output_padding]);
+        Ok(self.convolution("ConvTranspose", inputs, kernel, geometry, output_padding))
     }
 
     /// Batch normalisation with its running statistics (inference).
