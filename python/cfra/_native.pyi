@@ -15,7 +15,9 @@ PathLike = Union[str, os.PathLike[str]]
 FloatArray = npt.ArrayLike
 #: One image's rectangles: corners (N, 4, 2) as (x, y); grasps (N, 5) x, y, angle, width, height, or
 #: (N, 6) with a quality after them (put best first, stable); a `Grasps`; or a list of `Grasp`.
-Rects = Union[npt.ArrayLike, "Grasps", Sequence["Grasp"]]
+# Corners (N, 4, 2) in `order` ("xy" = (column, row), the default, or "rc"), grasps (N, 5) / (N, 6),
+# `Grasps`, a list of `Grasp`, or GR-ConvNet's `GraspRectangles` (its (row, col) points).
+Rects = Union[npt.ArrayLike, "Grasps", Sequence["Grasp"], Any]
 
 class CfraError(Exception):
     """A library error: a file that cannot be read (path, and line where there is one) or data that do
@@ -55,7 +57,7 @@ class Grasps:
 def to_metres(
     grasps: Grasps | Sequence[Grasp] | npt.ArrayLike, depth: PathLike | npt.ArrayLike,
     camera: PathLike | Mapping[str, Any], pose: PathLike | npt.ArrayLike | None = None,
-    depth_window: int = 5, depth_unit: float | None = None,
+    depth_window: int = 5, depth_unit: float | None = None, order: str = "xy",
 ) -> list[dict[str, Any] | None]:
     """Grasps in metres in the camera's frame (and the robot's with `pose`), docs/deploy.md: one dict a
     grasp (centre, rotation, opening, jaw, jaws, corners, depth_samples, robot), None where the depth
@@ -98,11 +100,13 @@ class Report:
 def score(
     predictions: Sequence[Rects], truths: Sequence[Rects], protocol: str = "grconvnet",
     iou_threshold: float | None = None, angle_threshold: float | None = None, top_k: int | None = None,
-    ids: Sequence[str] | None = None,
+    ids: Sequence[str] | None = None, order: str = "xy",
 ) -> Report:
     """Scores a batch: one entry of predictions (best first) and one of truths an image, in one frame.
 
-    Thresholds default to the protocol's (`angle_threshold` in degrees); ids default to "0", "1", ..."""
+    Thresholds default to the protocol's (`angle_threshold` in degrees); ids default to "0", "1", ...
+    Corner arrays are (x, y) = (column, row), or (row, col) with `order="rc"`; GR-ConvNet's
+    `GraspRectangles` are read as they hold their points, (row, col), whatever `order` says."""
 
 class Evaluator:
     """Scores batch after batch and reports on all of them, as torchmetrics' metrics do."""
@@ -113,12 +117,13 @@ class Evaluator:
         angle_threshold: float | None = None, top_k: int | None = None,
     ) -> None: ...
     def update(
-        self, predictions: Sequence[Rects], truths: Sequence[Rects], ids: Sequence[str] | None = None
+        self, predictions: Sequence[Rects], truths: Sequence[Rects], ids: Sequence[str] | None = None,
+        order: str = "xy",
     ) -> None:
-        """Adds a batch (ids default to the running count)."""
+        """Adds a batch (ids default to the running count); corner arrays in `order`, as `score`."""
     def update_maps(
         self, q: FloatArray, cos: FloatArray, sin: FloatArray, width: FloatArray,
-        truths: Sequence[Rects], ids: Sequence[str] | None = None,
+        truths: Sequence[Rects], ids: Sequence[str] | None = None, order: str = "xy",
     ) -> list[Grasps]:
         """Decodes a batch of maps under the evaluator's protocol and adds it; returns the grasps."""
     def compute(self) -> Report: ...

@@ -2,9 +2,11 @@
 //! other dtypes converted), other arrays converted as they are read, and grasps and rectangles read from
 //! the shapes a training loop has at hand.
 //!
-//! A rectangle argument is either corners, `(N, 4, 2)` as (x, y) = (column, row), or grasps, `(N, 5)`
-//! (x, y, angle, width, height) or `(N, 6)` with a quality after them; a `Grasps` from `decode` or a
-//! list of `Grasp` objects is taken as grasps with their qualities. Grasps with a quality are put best
+//! A rectangle argument is either corners, `(N, 4, 2)` as (x, y) = (column, row) by default or as
+//! (row, col) with `order="rc"` ([`Order`]), or grasps, `(N, 5)` (x, y, angle, width, height) or
+//! `(N, 6)` with a quality after them; a `Grasps` from `decode` or a list of `Grasp` objects is taken as
+//! grasps with their qualities; GR-ConvNet's `GraspRectangles` (its `grs`) or a list of its
+//! `GraspRectangle`s as their `points`, which are (row, col) whatever `order` says. Grasps with a quality are put best
 //! first (stable), as `cfra eval` orders a predictions CSV. Every value is checked against the same
 //! limits as the CSV readers (docs/reliability.md), so a stray 1e30 is an error naming the argument
 //! and row, not an unbounded fill.
@@ -147,6 +149,45 @@ fn c_order<T: numpy::Element + Copy, U>(
     }
 }
 
+/// The order of a corner's two coordinates in corner arrays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Order {
+    /// (x, y) = (column, row): cfra's, and the default.
+    Xy,
+    /// (row, col): GR-ConvNet's `GraspRectangle.points`.
+    Rc,
+}
+
+impl Order {
+    /// `order=` as a function takes it: "xy" or "rc".
+    pub fn of(name: &str) -> PyResult<Order> {
+        match name {
+            "xy" => Ok(Order::Xy),
+            "rc" => Ok(Order::Rc),
+            other => Err(PyValueError::new_err(format!(
+                "order {other:?}: expected \"xy\" (x = column, y = row) or \"rc\" (row, col)"
+            ))),
+        }
+    }
+}
+
+/// GR-ConvNet's rectangles (a `GraspRectangles`, or a list of objects with `points`), as (row, col)
+/// corner arrays; `None` where `obj` is neither.
+fn grconvnet_rects<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Option<Vec<Bound<'py, PyAny>>>> {
+    let items: Vec<Bound<'py, PyAny>> = if let Ok(grs) = obj.getattr("grs") {
+        grs.try_iter()?.collect::<PyResult<_>>()?
+    } else if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'py, PyAny>> = obj.try_iter()?.collect::<PyResult<_>>()?;
+        if items.is_empty() || !items.iter().all(|i| i.hasattr("points").unwrap_or(false)) {
+            return Ok(None);
+        }
+        items
+    } else {
+        return Ok(None);
+    };
+    items.iter().map(|i| i.getattr("points")).collect::<PyResult<_>>().map(Some)
+}
+
 /// One image's rectangles as given: grasps (with their qualities, 0 where none was given) or corners.
 pub enum Shapes {
     Grasps(Vec<Prediction>),
@@ -164,7 +205,16 @@ impl Shapes {
 }
 
 /// Reads one image's rectangles (see the module documentation); `name` names the argument in errors.
-pub fn shapes(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Shapes> {
+pub fn shapes(obj: &Bound<'_, PyAny>, name: &str, order: Order) -> PyResult<Shapes> {
+    if let Some(points) = grconvnet_rects(obj)? {
+        let np = obj.py().import("numpy")?;
+        let stacked = if points.is_empty() {
+            np.call_method1("zeros", ((0, 4, 2),))?
+        } else {
+            np.call_method1("stack", (points,))?
+        };
+        return corner_shapes(&stacked, name, Order::Rc);
+    }
     if let Ok(g) = obj.cast::<Grasps>() {
         return Ok(Shapes::Grasps(
             g.get()
@@ -192,32 +242,13 @@ pub fn shapes(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Shapes> {
         }
     }
     let array = FloatArray::extract(obj, name)?;
+    if let [_, 4, 2] = array.shape().as_slice() {
+        return corner_shapes(obj, name, order);
+    }
     let shape = array.shape();
     let v = array.to_f64();
     match shape.as_slice() {
         [0] => Ok(Shapes::Grasps(Vec::new())),
-        [_, 4, 2] => {
-            let mut rects = Vec::with_capacity(v.len() / 8);
-            for (row, c) in v.chunks_exact(8).enumerate() {
-                if let Some(k) = c
-                    .iter()
-                    .position(|x| !x.is_finite() || x.abs() > cfra::limits::MAX_COORDINATE)
-                {
-                    return Err(PyValueError::new_err(format!(
-                        "{name}[{row}]: corner {} {} is {}: not finite or beyond the limit of {} \
-                         pixels",
-                        k / 2,
-                        ["x", "y"][k % 2],
-                        c[k],
-                        cfra::limits::MAX_COORDINATE
-                    )));
-                }
-                rects.push(Rect {
-                    corners: [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]], [c[6], c[7]]],
-                });
-            }
-            Ok(Shapes::Corners(rects))
-        }
         [_, cols @ (5 | 6)] => {
             let mut list = Vec::with_capacity(v.len() / cols);
             for (row, r) in v.chunks_exact(*cols).enumerate() {
@@ -247,6 +278,45 @@ pub fn shapes(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Shapes> {
     }
 }
 
+/// Corners `(N, 4, 2)` in `order`, as rectangles in (x, y).
+fn corner_shapes(obj: &Bound<'_, PyAny>, name: &str, order: Order) -> PyResult<Shapes> {
+    let array = FloatArray::extract(obj, name)?;
+    let v = array.to_f64();
+    if !matches!(array.shape().as_slice(), [_, 4, 2]) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: shape {:?}: expected corners (N, 4, 2)",
+            array.shape()
+        )));
+    }
+    let axes = match order {
+        Order::Xy => ["x", "y"],
+        Order::Rc => ["row", "col"],
+    };
+    let mut rects = Vec::with_capacity(v.len() / 8);
+    for (row, c) in v.chunks_exact(8).enumerate() {
+        if let Some(k) = c
+            .iter()
+            .position(|x| !x.is_finite() || x.abs() > cfra::limits::MAX_COORDINATE)
+        {
+            return Err(PyValueError::new_err(format!(
+                "{name}[{row}]: corner {} {} is {}: not finite or beyond the limit of {} pixels",
+                k / 2,
+                axes[k % 2],
+                c[k],
+                cfra::limits::MAX_COORDINATE
+            )));
+        }
+        let point = |i: usize| match order {
+            Order::Xy => [c[2 * i], c[2 * i + 1]],
+            Order::Rc => [c[2 * i + 1], c[2 * i]],
+        };
+        rects.push(Rect {
+            corners: [point(0), point(1), point(2), point(3)],
+        });
+    }
+    Ok(Shapes::Corners(rects))
+}
+
 fn prediction(grasp: CoreGrasp, quality: f64) -> Prediction {
     Prediction { grasp, quality }
 }
@@ -258,7 +328,7 @@ fn best_first(mut list: Vec<Prediction>) -> Vec<Prediction> {
 }
 
 /// Reads a batch: a sequence with one rectangle argument per image.
-pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Rect>>> {
+pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str, order: Order) -> PyResult<Vec<Vec<Rect>>> {
     if obj.is_instance_of::<pyo3::types::PyString>() {
         return Err(PyTypeError::new_err(format!(
             "{name}: expected one entry per image, not a string"
@@ -269,6 +339,6 @@ pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Re
             PyTypeError::new_err(format!("{name}: expected a sequence, one entry per image"))
         })?
         .enumerate()
-        .map(|(i, item)| Ok(shapes(&item?, &format!("{name}[{i}]"))?.into_rects()))
+        .map(|(i, item)| Ok(shapes(&item?, &format!("{name}[{i}]"), order)?.into_rects()))
         .collect()
 }

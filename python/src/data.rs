@@ -2,7 +2,7 @@
 //! as `cfra dataset check` reads them, the problems counted); a `Sample` opens its pictures when asked.
 //! Truths are the protocol's (Cornell corners rounded where it rounds them), in the file's pixels.
 
-use crate::arrays::{shapes, Shapes};
+use crate::arrays::{shapes, Order, Shapes};
 use crate::grasps::corners_array;
 use crate::scoring::Report;
 use crate::{core_error, protocol_of};
@@ -309,7 +309,7 @@ impl Dataset {
         let mut table = Predictions::new();
         for (key, value) in predictions.iter() {
             let id: String = key.extract()?;
-            match shapes(&value, &format!("predictions[{id:?}]"))? {
+            match shapes(&value, &format!("predictions[{id:?}]"), Order::Xy)? {
                 Shapes::Grasps(list) => {
                     table.insert(id, list);
                 }

@@ -92,11 +92,12 @@ pub fn check_window(window: usize) -> PyResult<()> {
 }
 
 /// Grasps in metres (docs/deploy.md): `grasps` (a `Grasps`, a list of `Grasp`, an (N, 5 or 6) array
-/// or (N, 4, 2) corners; taken best first, as `score` ranks them) with the picture's `depth` and
+/// or (N, 4, 2) corners in `order`, "xy" or "rc"; taken best first, as `score` ranks them) with the picture's `depth` and
 /// `camera`, and with `pose` also in the robot's frame. A list of dicts (centre, rotation, opening,
 /// jaw, jaws, corners, depth_samples, robot), `None` for a grasp with no valid depth in the window.
 #[pyfunction]
-#[pyo3(signature = (grasps, depth, camera, pose = None, depth_window = 5, depth_unit = None))]
+#[pyo3(signature = (grasps, depth, camera, pose = None, depth_window = 5, depth_unit = None, order = "xy"))]
+#[allow(clippy::too_many_arguments)]
 pub fn to_metres<'py>(
     py: Python<'py>,
     grasps: &Bound<'py, PyAny>,
@@ -105,12 +106,14 @@ pub fn to_metres<'py>(
     pose: Option<&Bound<'py, PyAny>>,
     depth_window: usize,
     depth_unit: Option<f64>,
+    order: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     check_window(depth_window)?;
+    let order = crate::arrays::Order::of(order)?;
     let camera = camera_of(camera)?;
     let pose = pose.map(pose_of).transpose()?;
     let depth = depth_of(depth, &camera, depth_unit)?;
-    let grasps: Vec<Grasp> = match shapes(grasps, "grasps")? {
+    let grasps: Vec<Grasp> = match shapes(grasps, "grasps", order)? {
         crate::arrays::Shapes::Grasps(list) => list.into_iter().map(|p| p.grasp).collect(),
         crate::arrays::Shapes::Corners(rects) => rects.iter().map(|r| r.to_grasp()).collect(),
     };

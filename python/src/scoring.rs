@@ -4,7 +4,7 @@
 //! The work runs with the GIL released, images in parallel (rayon); the maps are read from numpy's
 //! buffers where they are contiguous.
 
-use crate::arrays::{batch_of_rects, FloatArray};
+use crate::arrays::{batch_of_rects, FloatArray, Order};
 use crate::grasps::Grasps;
 use crate::{core_error, protocol_of};
 use cfra::decode::{DecodeSettings, Maps, ScoredGrasp};
@@ -199,8 +199,8 @@ fn ids_for(ids: Option<Vec<String>>, n: usize, start: usize) -> PyResult<Vec<Str
 type Batch = Vec<Vec<Rect>>;
 
 /// The predictions with the truths read from Python, checked to be one of each an image.
-fn paired(predictions: Batch, truths: &Bound<'_, PyAny>) -> PyResult<(Batch, Batch)> {
-    let truths = batch_of_rects(truths, "truths")?;
+fn paired(predictions: Batch, truths: &Bound<'_, PyAny>, order: Order) -> PyResult<(Batch, Batch)> {
+    let truths = batch_of_rects(truths, "truths", order)?;
     if truths.len() != predictions.len() {
         return Err(PyValueError::new_err(format!(
             "{} image(s) of predictions but {} of truths",
@@ -335,8 +335,10 @@ impl Report {
 }
 
 /// Scores one batch of images: predictions and truths, one entry an image.
+/// Corner arrays are (x, y) = (column, row) unless `order="rc"` says (row, col); GR-ConvNet's
+/// `GraspRectangles` are taken as they are.
 #[pyfunction]
-#[pyo3(signature = (predictions, truths, protocol = "grconvnet", iou_threshold = None, angle_threshold = None, top_k = None, ids = None))]
+#[pyo3(signature = (predictions, truths, protocol = "grconvnet", iou_threshold = None, angle_threshold = None, top_k = None, ids = None, order = "xy"))]
 #[allow(clippy::too_many_arguments)]
 pub fn score(
     py: Python<'_>,
@@ -347,10 +349,13 @@ pub fn score(
     angle_threshold: Option<f64>,
     top_k: Option<usize>,
     ids: Option<Vec<String>>,
+    order: &str,
 ) -> PyResult<Report> {
     let protocol = protocol_of(protocol)?;
+    let order = Order::of(order)?;
     let params = metric_settings(protocol, iou_threshold, angle_threshold, top_k)?;
-    let (predictions, truths) = paired(batch_of_rects(predictions, "predictions")?, truths)?;
+    let predictions = batch_of_rects(predictions, "predictions", order)?;
+    let (predictions, truths) = paired(predictions, truths, order)?;
     let ids = ids_for(ids, predictions.len(), 0)?;
     let results = score_all(py, ids, predictions, truths, &params);
     Ok(Report::new(protocol, &params, results))
@@ -383,16 +388,20 @@ impl Evaluator {
         })
     }
 
-    /// Adds a batch of predictions (one entry an image, best first) and their truths.
-    #[pyo3(signature = (predictions, truths, ids = None))]
+    /// Adds a batch of predictions (one entry an image, best first) and their truths; corner arrays
+    /// in `order` ("xy", or "rc" for (row, col)).
+    #[pyo3(signature = (predictions, truths, ids = None, order = "xy"))]
     fn update(
         &mut self,
         py: Python<'_>,
         predictions: &Bound<'_, PyAny>,
         truths: &Bound<'_, PyAny>,
         ids: Option<Vec<String>>,
+        order: &str,
     ) -> PyResult<()> {
-        let (predictions, truths) = paired(batch_of_rects(predictions, "predictions")?, truths)?;
+        let order = Order::of(order)?;
+        let predictions = batch_of_rects(predictions, "predictions", order)?;
+        let (predictions, truths) = paired(predictions, truths, order)?;
         let ids = ids_for(ids, predictions.len(), self.results.len())?;
         let results = score_all(py, ids, predictions, truths, &self.params);
         self.results.extend(results);
@@ -400,8 +409,9 @@ impl Evaluator {
     }
 
     /// Decodes a batch of maps under the evaluator's protocol (its first `top_k` grasps an image) and
-    /// adds them with their truths; returns the decoded grasps, one `Grasps` an image.
-    #[pyo3(signature = (q, cos, sin, width, truths, ids = None))]
+    /// adds them with their truths (corner arrays in `order`); returns the decoded grasps, one
+    /// `Grasps` an image.
+    #[pyo3(signature = (q, cos, sin, width, truths, ids = None, order = "xy"))]
     #[allow(clippy::too_many_arguments)]
     fn update_maps(
         &mut self,
@@ -412,14 +422,16 @@ impl Evaluator {
         width: &Bound<'_, PyAny>,
         truths: &Bound<'_, PyAny>,
         ids: Option<Vec<String>>,
+        order: &str,
     ) -> PyResult<Vec<Grasps>> {
+        let order = Order::of(order)?;
         let maps = MapBatch::read(q, cos, sin, width)?;
         let decoded = maps.decode(py, &self.protocol.decode(), self.params.top_k)?;
         let predictions: Vec<Vec<Rect>> = decoded
             .iter()
             .map(|g| g.iter().map(|s| s.grasp.to_rect()).collect())
             .collect();
-        let (predictions, truths) = paired(predictions, truths)?;
+        let (predictions, truths) = paired(predictions, truths, order)?;
         let ids = ids_for(ids, predictions.len(), self.results.len())?;
         let results = score_all(py, ids, predictions, truths, &self.params);
         self.results.extend(results);

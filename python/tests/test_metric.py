@@ -130,3 +130,40 @@ def test_bad_arguments():
         cfra.Evaluator(iou_threshold=1.5)
     with pytest.raises(TypeError):
         cfra.score("predictions", [])
+
+
+class GraspRectangle:
+    """GR-ConvNet's `GraspRectangle` as far as scoring reads it: `points`, (4, 2) as (row, col)."""
+
+    def __init__(self, points):
+        self.points = points
+
+
+class GraspRectangles:
+    """GR-ConvNet's `GraspRectangles`: its rectangles in `grs`."""
+
+    def __init__(self, grs):
+        self.grs = grs
+
+
+def test_corners_as_rows_and_columns_score_as_the_examples_manual_flip(cli, repo, tmp_path):
+    # examples/python/grconvnet_validation.py flips cfra's (x, y) truths by hand into GraspRectangle's
+    # (row, col): `corners[:, ::-1]`. Given with order="rc", or as GR-ConvNet's own objects, they score
+    # as the (x, y) truths do; the same flipped arrays read as (x, y) do not.
+    dataset = repo / "fixtures" / "cornell"
+    predictions = read_predictions(repo / "fixtures" / "predictions" / "cornell.csv")
+    ds = cfra.datasets.Cornell(dataset)
+    preds = [predictions.get(s.id, np.zeros((0, 6))) for s in (ds[i] for i in range(len(ds)))]
+    truths = [ds[i].truths for i in range(len(ds))]
+    flipped = [np.stack([corners[:, ::-1] for corners in t]) for t in truths]
+    expected = as_rows(cfra.score(preds, truths, ids=ds.ids))
+    assert as_rows(cfra.score(preds, flipped, ids=ds.ids, order="rc")) == expected
+    objects = [GraspRectangles([GraspRectangle(c) for c in t]) for t in flipped]
+    assert as_rows(cfra.score(preds, objects, ids=ds.ids)) == expected
+    lists = [[GraspRectangle(c) for c in t] for t in flipped]
+    evaluator = cfra.Evaluator()
+    evaluator.update(preds, lists, ids=ds.ids)
+    assert as_rows(evaluator.compute()) == expected
+    assert as_rows(cfra.score(preds, flipped, ids=ds.ids)) != expected
+    with pytest.raises(ValueError, match="order"):
+        cfra.score(preds, truths, order="yx")
