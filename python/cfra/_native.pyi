@@ -72,8 +72,10 @@ def decode(
     """Network maps -> grasps, best first, as `protocol` decodes them (`cfra grasps`).
 
     Maps of shape (H, W) are one image and give one `Grasps`; (B, H, W) or (B, 1, H, W) a batch and
-    give a list. float32 or float64 (anything numpy converts: a CPU torch tensor); `width` is the map
-    as the network gives it (the protocol multiplies it by 150). Grasps are in the maps' pixels."""
+    give a list. float32 or float64 numpy arrays, or torch tensors (through DLPack: a CPU tensor read
+    without a copy, one that requires grad without its graph, a CUDA tensor copied to the host once),
+    or anything numpy converts; `width` is the map as the network gives it (the protocol multiplies it
+    by 150). Grasps are in the maps' pixels."""
 
 class Report:
     """An accuracy, its IoU sweep and every image's decision."""

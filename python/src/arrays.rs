@@ -1,6 +1,7 @@
 //! numpy in, numpy out: maps read as views of numpy's buffer (float32 or float64, whatever the strides;
 //! other dtypes converted), other arrays converted as they are read, and grasps and rectangles read from
-//! the shapes a training loop has at hand.
+//! the shapes a training loop has at hand. Torch tensors and other DLPack objects come in through
+//! `numpy.from_dlpack` ([`host_array`]): on the CPU without a copy, from a GPU copied once.
 //!
 //! A rectangle argument is either corners, `(N, 4, 2)` as (x, y) = (column, row) by default or as
 //! (row, col) with `order="rc"` ([`Order`]), or grasps, `(N, 5)` (x, y, angle, width, height) or
@@ -79,6 +80,35 @@ fn planes_of<'a, T: numpy::Element>(
     }
 }
 
+/// `obj` as numpy reads it: a numpy array (or anything without DLPack) as it is; an object that speaks
+/// DLPack (a torch tensor, a CuPy or JAX array) through `numpy.from_dlpack`, without a copy where its
+/// memory is on the CPU (its dtype kept: float32 stays float32). A tensor that requires grad is read
+/// without its graph (`detach()`); one on another device (CUDA) is copied to the host once, by its
+/// own `cpu()`. torch itself is never imported.
+pub fn host_array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    if obj.is_instance_of::<numpy::PyUntypedArray>() || !obj.hasattr("__dlpack__")? {
+        return Ok(obj.clone());
+    }
+    let mut t = obj.clone();
+    let grad = t.getattr("requires_grad").and_then(|r| r.extract::<bool>());
+    if grad.unwrap_or(false) {
+        t = t.call_method0("detach")?;
+    }
+    /// DLPack's `kDLCPU`.
+    const CPU: i32 = 1;
+    let (device, _): (i32, i32) = t.call_method0("__dlpack_device__")?.extract()?;
+    if device != CPU {
+        if !t.hasattr("cpu")? {
+            return Err(PyTypeError::new_err(format!(
+                "{name}: its memory is on DLPack device {device}, not the CPU, and it has no cpu() \
+                 to copy it to the host"
+            )));
+        }
+        t = t.call_method0("cpu")?;
+    }
+    obj.py().import("numpy")?.call_method1("from_dlpack", (t,))
+}
+
 /// A float array held for reading: numpy's own buffer (float32 or float64) or a float64 copy.
 pub enum FloatArray<'py> {
     F32(PyReadonlyArrayDyn<'py, f32>),
@@ -86,9 +116,11 @@ pub enum FloatArray<'py> {
 }
 
 impl<'py> FloatArray<'py> {
-    /// `obj` as a float array: a float32 or float64 numpy array as it is, anything else numpy can
-    /// read (a list, a CPU torch tensor) through `numpy.asarray(obj, dtype=float64)`.
+    /// `obj` as a float array: a float32 or float64 numpy array, or a DLPack tensor of either
+    /// ([`host_array`]), as it is; anything else numpy can read (a list, another dtype) through
+    /// `numpy.asarray(obj, dtype=float64)`.
     pub fn extract(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<FloatArray<'py>> {
+        let obj = &host_array(obj, name)?;
         if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, f32>>() {
             return Ok(FloatArray::F32(a));
         }

@@ -56,6 +56,7 @@ pub fn depth_of(obj: &Bound<'_, PyAny>, camera: &Camera, unit: Option<f64>) -> P
     if let Ok(path) = obj.extract::<PathBuf>() {
         return metres::read_depth(&path, camera, unit).map_err(core_error);
     }
+    let obj = &crate::arrays::host_array(obj, "depth")?;
     let integer = obj
         .getattr("dtype")
         .and_then(|d| d.getattr("kind"))

@@ -120,6 +120,7 @@ fn picture(rgb: Option<&Bound<'_, PyAny>>, depth: Option<&Bound<'_, PyAny>>) -> 
 }
 
 fn rgb_image(a: &Bound<'_, PyAny>) -> PyResult<Rgb> {
+    let a = &crate::arrays::host_array(a, "rgb")?;
     let (shape, data) = if let Ok(a) = a.extract::<PyReadonlyArrayDyn<'_, u8>>() {
         // Through a fixed-dimension view (an IxDyn iterator is slow); not 3-D: refused below.
         let data = match a.as_array().into_dimensionality::<numpy::ndarray::Ix3>() {
