@@ -461,4 +461,42 @@ impl Evaluator {
     fn protocol(&self) -> &'static str {
         self.protocol.name()
     }
+
+    /// Its state for pickle (a DataLoader worker, a checkpoint of a training loop): the protocol, the
+    /// thresholds (IoU, angle in radians), top-k and every image's decision and best IoU.
+    #[allow(clippy::type_complexity)]
+    fn __getstate__(&self) -> (String, f64, f64, usize, Vec<(String, bool, f64)>) {
+        let results = self
+            .results
+            .iter()
+            .map(|r| (r.image.clone(), r.success, r.best_iou))
+            .collect();
+        (
+            self.protocol.name().to_string(),
+            self.params.iou_threshold,
+            self.params.angle_threshold,
+            self.params.top_k,
+            results,
+        )
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn __setstate__(&mut self, state: (String, f64, f64, usize, Vec<(String, bool, f64)>)) -> PyResult<()> {
+        let (protocol, iou, angle, top_k, results) = state;
+        self.protocol = protocol_of(&protocol)?;
+        let mut params = self.protocol.metric();
+        params.iou_threshold = iou;
+        params.angle_threshold = angle;
+        params.top_k = top_k;
+        self.params = params;
+        self.results = results
+            .into_iter()
+            .map(|(image, success, best_iou)| ImageResult {
+                image,
+                success,
+                best_iou,
+            })
+            .collect();
+        Ok(())
+    }
 }
