@@ -217,7 +217,11 @@ fn grconvnet_rects<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Option<Vec<Bound<'p
     } else {
         return Ok(None);
     };
-    items.iter().map(|i| i.getattr("points")).collect::<PyResult<_>>().map(Some)
+    items
+        .iter()
+        .map(|i| i.getattr("points"))
+        .collect::<PyResult<_>>()
+        .map(Some)
 }
 
 /// One image's rectangles as given: grasps (with their qualities, 0 where none was given) or corners.
@@ -360,7 +364,11 @@ fn best_first(mut list: Vec<Prediction>) -> Vec<Prediction> {
 }
 
 /// Reads a batch: a sequence with one rectangle argument per image.
-pub fn batch_of_rects(obj: &Bound<'_, PyAny>, name: &str, order: Order) -> PyResult<Vec<Vec<Rect>>> {
+pub fn batch_of_rects(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    order: Order,
+) -> PyResult<Vec<Vec<Rect>>> {
     if obj.is_instance_of::<pyo3::types::PyString>() {
         return Err(PyTypeError::new_err(format!(
             "{name}: expected one entry per image, not a string"

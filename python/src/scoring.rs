@@ -481,7 +481,10 @@ impl Evaluator {
     }
 
     #[allow(clippy::type_complexity)]
-    fn __setstate__(&mut self, state: (String, f64, f64, usize, Vec<(String, bool, f64)>)) -> PyResult<()> {
+    fn __setstate__(
+        &mut self,
+        state: (String, f64, f64, usize, Vec<(String, bool, f64)>),
+    ) -> PyResult<()> {
         let (protocol, iou, angle, top_k, results) = state;
         self.protocol = protocol_of(&protocol)?;
         let mut params = self.protocol.metric();
