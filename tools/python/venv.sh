@@ -9,4 +9,4 @@ if [ ! -x "$venv/bin/python" ]; then
     python3 -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r python/requirements-ci.txt
-"$venv/bin/python" -c "import numpy, torch, safetensors, skimage, pytest, maturin, onnx, onnxruntime; print('python environment', '$venv:', 'torch', torch.__version__, 'numpy', numpy.__version__, 'scikit-image', skimage.__version__)"
+"$venv/bin/python" -c "import numpy, torch, safetensors, skimage, pytest, maturin, onnx, onnxruntime, torchmetrics, abi3audit, auditwheel; print('python environment', '$venv:', 'torch', torch.__version__, 'numpy', numpy.__version__, 'scikit-image', skimage.__version__)"
