@@ -41,14 +41,11 @@ const COLUMNS: [&str; 7] = ["image", "x", "y", "angle", "width", "height", "qual
 /// Reads a predictions CSV into lists by id.
 pub fn read_predictions(path: &Path) -> Result<Predictions> {
     let mut out: Predictions = BTreeMap::new();
-    for_each_prediction(path, |_, image, prediction| {
-        match out.get_mut(image) {
-            Some(list) => list.push(prediction),
-            None => {
-                out.insert(image.to_string(), vec![prediction]);
-            }
+    for_each_prediction(path, |image, prediction| match out.get_mut(image) {
+        Some(list) => list.push(prediction),
+        None => {
+            out.insert(image.to_string(), vec![prediction]);
         }
-        Ok(())
     })?;
     for list in out.values_mut() {
         best_first(list);
@@ -56,12 +53,9 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
     Ok(out)
 }
 
-/// Streams a predictions CSV row by row (the file is never held whole): `row(line, image, prediction)`
-/// for each, in file order; a malformed row is an error naming file and line.
-fn for_each_prediction(
-    path: &Path,
-    mut row: impl FnMut(usize, &str, Prediction) -> Result<()>,
-) -> Result<()> {
+/// Streams a predictions CSV row by row (the file is never held whole): `row(image, prediction)` for
+/// each, in file order; a malformed row is an error naming file and line.
+fn for_each_prediction(path: &Path, mut row: impl FnMut(&str, Prediction)) -> Result<()> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -127,7 +121,7 @@ fn for_each_prediction(
         let g = &prediction.grasp;
         crate::limits::check_grasp(g.x, g.y, g.opening, g.jaw)
             .map_err(|m| Error::parse(path, line, m))?;
-        row(line, image, prediction)?;
+        row(image, prediction);
     }
 }
 
@@ -186,21 +180,18 @@ pub fn stream_predictions(path: &Path, scored: &Dataset, whole: &Dataset) -> Res
         ..Placed::default()
     };
     let mut outside = std::collections::HashSet::new();
-    for_each_prediction(path, |_, image, prediction| {
-        match scored.position(image) {
-            Some(at) => placed.lists[at].push(prediction),
-            None if whole.position(image).is_some() => {
-                if !outside.contains(image) {
-                    outside.insert(image.to_string());
-                }
-            }
-            None => {
-                if !placed.unknown.contains(image) {
-                    placed.unknown.insert(image.to_string());
-                }
+    for_each_prediction(path, |image, prediction| match scored.position(image) {
+        Some(at) => placed.lists[at].push(prediction),
+        None if whole.position(image).is_some() => {
+            if !outside.contains(image) {
+                outside.insert(image.to_string());
             }
         }
-        Ok(())
+        None => {
+            if !placed.unknown.contains(image) {
+                placed.unknown.insert(image.to_string());
+            }
+        }
     })?;
     placed.outside = outside.len();
     placed.lists.par_iter_mut().for_each(|l| best_first(l));

@@ -126,7 +126,10 @@ impl Grasps {
     /// `None` otherwise.
     #[getter]
     fn metres<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        self.metres.as_ref().map(|m| metres_list(py, m)).transpose()
+        self.metres
+            .as_ref()
+            .map(|m| crate::to_python(py, m))
+            .transpose()
     }
 
     /// `(N, 4, 2)` float64: each grasp's rectangle corners.
@@ -145,16 +148,6 @@ impl Grasps {
         let more = if self.grasps.len() > 3 { ", ..." } else { "" };
         format!("Grasps([{}{more}])", shown.join(", "))
     }
-}
-
-/// Metric grasps as Python: a list of dicts (`None` where the window had no valid depth).
-pub fn metres_list<'py>(
-    py: Python<'py>,
-    list: &[Option<cfra::camera::metres::MetricGrasp>],
-) -> PyResult<Bound<'py, PyAny>> {
-    let text = serde_json::to_string(list)
-        .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    py.import("json")?.call_method1("loads", (text,))
 }
 
 /// Corners of rectangles as an `(N, 4, 2)` float64 array.

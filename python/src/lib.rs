@@ -44,6 +44,16 @@ pub(crate) fn core_error(e: cfra::Error) -> PyErr {
     CfraError::new_err(e.to_string())
 }
 
+/// A value the library reports (settings, model facts, metric grasps) as plain Python data, through
+/// its JSON form: dicts, lists, numbers, strings and `None`.
+pub(crate) fn to_python<'py, T: serde::Serialize + ?Sized>(
+    py: Python<'py>,
+    value: &T,
+) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
 /// A protocol by name (`cfra protocols`; `compat` is `grconvnet`).
 pub(crate) fn protocol_of(name: &str) -> PyResult<cfra::protocol::Protocol> {
     name.parse().map_err(PyValueError::new_err)
@@ -67,10 +77,7 @@ fn protocols() -> Vec<&'static str> {
 /// Every choice of a protocol (what `cfra protocols --json` prints for it), as a dict.
 #[pyfunction]
 fn protocol_choices<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-    let protocol = protocol_of(name)?;
-    let text = serde_json::to_string(&protocol.choices())
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
-    py.import("json")?.call_method1("loads", (text,))
+    to_python(py, &protocol_of(name)?.choices())
 }
 
 #[pymodule]

@@ -81,15 +81,13 @@ pub fn depth_of(obj: &Bound<'_, PyAny>, camera: &Camera, unit: Option<f64>) -> P
     })
 }
 
-/// Checks a window's side (odd, 1 to 101).
-pub fn check_window(window: usize) -> PyResult<()> {
-    if window % 2 == 1 && window <= 101 {
-        Ok(())
-    } else {
-        Err(PyValueError::new_err(format!(
-            "depth_window {window}: an odd number from 1 to 101"
-        )))
-    }
+/// Checks `depth_window` and `depth_unit` as `cfra predict` checks its flags.
+pub fn check_depth_settings(window: usize, unit: Option<f64>) -> PyResult<()> {
+    metres::check_window(window).map_err(|m| PyValueError::new_err(format!("depth_window {m}")))?;
+    unit.map(metres::check_depth_unit)
+        .transpose()
+        .map_err(|m| PyValueError::new_err(format!("depth_unit {m}")))?;
+    Ok(())
 }
 
 /// Grasps in metres (docs/deploy.md): `grasps` (a `Grasps`, a list of `Grasp`, an (N, 5 or 6) array
@@ -109,7 +107,7 @@ pub fn to_metres<'py>(
     depth_unit: Option<f64>,
     order: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    check_window(depth_window)?;
+    check_depth_settings(depth_window, depth_unit)?;
     let order = crate::arrays::Order::of(order)?;
     let camera = camera_of(camera)?;
     let pose = pose.map(pose_of).transpose()?;
@@ -124,5 +122,5 @@ pub fn to_metres<'py>(
             .map(|g| metres::to_metres(g, &depth, &camera, depth_window, pose.as_ref()))
             .collect()
     });
-    crate::grasps::metres_list(py, &located)
+    crate::to_python(py, &located)
 }

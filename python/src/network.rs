@@ -186,9 +186,7 @@ impl Model {
     /// What reports say of the network: arch, input, and for checkpoints variant, preset, epoch.
     #[getter]
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let text =
-            serde_json::to_string(&self.info).map_err(|e| PyValueError::new_err(e.to_string()))?;
-        py.import("json")?.call_method1("loads", (text,))
+        crate::to_python(py, &self.info)
     }
 
     /// The channels it reads: rgb, depth or rgbd.
@@ -225,7 +223,7 @@ impl Model {
         let protocol = protocol_of(protocol)?;
         let located = match camera {
             Some(camera) => {
-                crate::metres::check_window(depth_window)?;
+                crate::metres::check_depth_settings(depth_window, depth_unit)?;
                 let camera = crate::metres::camera_of(camera)?;
                 let depth = depth.ok_or_else(|| {
                     PyValueError::new_err("camera: grasps in metres need the depth picture")

@@ -22,6 +22,28 @@ use std::path::Path;
 
 /// The side of the depth window by default (5 x 5).
 pub const DEFAULT_WINDOW: usize = 5;
+/// The largest side of the depth window.
+pub const MAX_WINDOW: usize = 101;
+
+/// A depth window's side: odd, 1 to [`MAX_WINDOW`] (`--depth-window`, Python's `depth_window`).
+pub fn check_window(side: usize) -> std::result::Result<(), String> {
+    if side % 2 == 1 && side <= MAX_WINDOW {
+        Ok(())
+    } else {
+        Err(format!(
+            "{side}: the window's side is an odd number from 1 to {MAX_WINDOW}"
+        ))
+    }
+}
+
+/// A depth unit: a positive, finite number of metres (`--depth-unit`, Python's `depth_unit`).
+pub fn check_depth_unit(unit: f64) -> std::result::Result<(), String> {
+    if unit.is_finite() && unit > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{unit} is not a positive number of metres"))
+    }
+}
 
 /// A grasp in the camera's frame, metres.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -145,10 +145,9 @@ fn ros_camera(path: &Path, text: &str) -> Result<Camera> {
         )
     };
     let number = |field: &str, v: &Yaml| -> Result<f64> {
-        match v {
-            Yaml::Real(_) | Yaml::Integer(_) => {
-                Ok(v.as_f64().unwrap_or_else(|| v.as_i64().unwrap_or(0) as f64))
-            }
+        match (v, v.as_f64()) {
+            (Yaml::Integer(i), _) => Ok(*i as f64),
+            (_, Some(f)) => Ok(f),
             _ => Err(Error::parse(
                 path,
                 line_of(text, field),
@@ -178,29 +177,31 @@ fn ros_camera(path: &Path, text: &str) -> Result<Camera> {
         Ok(v as usize)
     };
     // A calibration file nests the matrices' data; a CameraInfo lists them flat.
-    let (width_key, height_key, matrix, distortion) = if !doc["camera_matrix"].is_badvalue() {
-        (
-            "image_width",
-            "image_height",
-            numbers("data", &doc["camera_matrix"]["data"])?,
-            match &doc["distortion_coefficients"]["data"] {
-                Yaml::BadValue => Vec::new(),
-                v => numbers("distortion_coefficients", v)?,
-            },
-        )
-    } else {
-        let key = ["K", "k"]
-            .into_iter()
-            .find(|k| !doc[*k].is_badvalue())
-            .ok_or_else(|| missing("camera_matrix"))?;
-        let d = ["D", "d"]
-            .into_iter()
-            .find(|k| !doc[*k].is_badvalue())
-            .map(|k| numbers(k, &doc[k]))
-            .transpose()?
-            .unwrap_or_default();
-        ("width", "height", numbers(key, &doc[key])?, d)
-    };
+    let (width_key, height_key, matrix_key, matrix, distortion) =
+        if !doc["camera_matrix"].is_badvalue() {
+            (
+                "image_width",
+                "image_height",
+                "camera_matrix",
+                numbers("data", &doc["camera_matrix"]["data"])?,
+                match &doc["distortion_coefficients"]["data"] {
+                    Yaml::BadValue => Vec::new(),
+                    v => numbers("distortion_coefficients", v)?,
+                },
+            )
+        } else {
+            let key = ["K", "k"]
+                .into_iter()
+                .find(|k| !doc[*k].is_badvalue())
+                .ok_or_else(|| missing("camera_matrix"))?;
+            let d = ["D", "d"]
+                .into_iter()
+                .find(|k| !doc[*k].is_badvalue())
+                .map(|k| numbers(k, &doc[k]))
+                .transpose()?
+                .unwrap_or_default();
+            ("width", "height", key, numbers(key, &doc[key])?, d)
+        };
     for key in [width_key, height_key] {
         if doc[key].is_badvalue() {
             return Err(missing(key));
@@ -209,7 +210,7 @@ fn ros_camera(path: &Path, text: &str) -> Result<Camera> {
     if matrix.len() != 9 {
         return Err(Error::parse(
             path,
-            line_of(text, "camera_matrix").max(line_of(text, "K")),
+            line_of(text, matrix_key),
             format!(
                 "the camera matrix has {} values, not 9 (a 3 x 3 matrix by rows)",
                 matrix.len()
@@ -285,9 +286,13 @@ impl Pose {
             ));
         }
         let matrix = [rows[0].0, rows[1].0, rows[2].0, rows[3].0];
-        Pose::new(matrix).map_err(|m| match matrix[3] == [0.0, 0.0, 0.0, 1.0] {
-            true => Error::format(path, m),
-            false => Error::parse(path, rows[3].1, m),
+        // A wrong last row is that row's fault; anything else the whole matrix's.
+        Pose::new(matrix).map_err(|m| {
+            if matrix[3] == [0.0, 0.0, 0.0, 1.0] {
+                Error::format(path, m)
+            } else {
+                Error::parse(path, rows[3].1, m)
+            }
         })
     }
 

@@ -40,7 +40,7 @@ pub struct BenchArgs {
     #[arg(long, value_parser = super::bounded(cfra::limits::MAX_BATCH))]
     batch: Option<usize>,
     /// Also write each network timed as an ONNX file into this folder (`<arch>-<variant>.onnx`, the
-    /// same weights), for tools/bench/onnx.py to time in onnxruntime.
+    /// same weights), for tools/bench/onnx_speed.py to time in onnxruntime.
     #[arg(long)]
     onnx: Option<PathBuf>,
 }

@@ -36,7 +36,7 @@ pub struct PredictArgs {
     depth_window: usize,
     /// Metres a depth value stands for (default: the camera file's, else 0.001 for a PNG, 1 for a
     /// TIFF).
-    #[arg(long, requires = "camera", value_parser = positive)]
+    #[arg(long, requires = "camera", value_parser = depth_unit)]
     depth_unit: Option<f64>,
     #[arg(long, default_value_t = 1, value_parser = super::bounded(cfra::limits::MAX_TOP_K))]
     top_k: usize,
@@ -202,17 +202,15 @@ fn print_in_metres(
 }
 
 fn odd_window(s: &str) -> Result<usize, String> {
-    match s.parse::<usize>() {
-        Ok(n) if n % 2 == 1 && n <= 101 => Ok(n),
-        _ => Err(format!(
-            "{s:?}: the window's side is an odd number from 1 to 101"
-        )),
-    }
+    let side = s
+        .parse::<usize>()
+        .map_err(|_| format!("{s:?} is not a whole number"))?;
+    metres::check_window(side).map(|()| side)
 }
 
-fn positive(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("{s:?} is not a positive number")),
-    }
+fn depth_unit(s: &str) -> Result<f64, String> {
+    let unit = s
+        .parse::<f64>()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    metres::check_depth_unit(unit).map(|()| unit)
 }

@@ -10,9 +10,9 @@
 //! maintainer wrote 1 minus it (graspnetAPI #27); its loader once kept rows with `score >= 1.1 -
 //! thresh` and today returns the file unfiltered. Here every row is a truth, as today's API returns
 //! them, unless a minimum score is asked for (`--min-score S`: rows scored below S are left out and
-//! counted in a note; the old loader's `fric_coef_thresh = t` is `S = 1.1 - t`). GraspNet's rectangles are not loaded by the Grasp-Anything repository's code; this layout frames
-//! them as Cornell (a crop around the truths' mean centre, corners rounded under the reference
-//! protocols).
+//! counted in a note; the old loader's `fric_coef_thresh = t` is `S = 1.1 - t`). GraspNet's
+//! rectangles are not loaded by the Grasp-Anything repository's code; this layout frames them as
+//! Cornell (a crop around the truths' mean centre, corners rounded under the reference protocols).
 
 use super::layout::{existing, FileKind, Framing, Layout, Required};
 use super::rects::Parsed;

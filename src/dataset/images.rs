@@ -111,19 +111,21 @@ fn write_png(
 /// Reads a depth image in metres: a `.png` as 16-bit millimetres (OCID-grasp's and GraspNet's depth,
 /// 0 where the camera saw nothing), anything else as a float TIFF ([`read_depth_tiff`]).
 pub fn read_depth(path: &Path) -> Result<Gray> {
-    if !is_png(path) {
-        return read_depth_tiff(path);
-    }
-    Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), 1000.0))
+    read_depth_divided(path, 1000.0)
 }
 
 /// A depth picture's values as the file holds them, in its own unit: a PNG's 16-bit integers, a
 /// TIFF's numbers.
 pub fn read_depth_values(path: &Path) -> Result<Gray> {
+    read_depth_divided(path, 1.0)
+}
+
+/// A float TIFF as it is, or a 16-bit PNG's values divided by `png_unit`.
+fn read_depth_divided(path: &Path, png_unit: f32) -> Result<Gray> {
     if !is_png(path) {
         return read_depth_tiff(path);
     }
-    Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), 1.0))
+    Ok(gray_of(decoded(path, "depth PNG")?.to_luma16(), png_unit))
 }
 
 /// Whether the file is named as a PNG (`.png`, any case).

@@ -145,9 +145,9 @@ pub fn open(
     // The listing is walked again if the index must be built: holding a million paths while the index
     // is built would add to what building needs.
     drop(listing);
-    match held {
-        Some((held_stamp, d)) if held_stamp == stamp => return Ok((d, Opened::Read(path))),
-        _ => drop(held),
+    // A stale index read beside the walk is dropped here, before the dataset is built.
+    if let Some((_, d)) = held.filter(|(held_stamp, _)| *held_stamp == stamp) {
+        return Ok((d, Opened::Read(path)));
     }
     let lock_path = path.with_extension("cfra-index.lock");
     let lock = match crate::lock::Lock::wait_for(

@@ -279,8 +279,13 @@ impl Graph {
 
     /// Splits `x` along `axis` into pieces of the given sizes.
     pub fn split(&mut self, x: &str, axis: i64, sizes: &[i64]) -> Vec<Value> {
-        let s = self.int64s("split", sizes);
         let outputs: Vec<Value> = (0..sizes.len()).map(|_| self.fresh("split")).collect();
+        self.split_into(x, axis, sizes, outputs)
+    }
+
+    /// [`Graph::split`] into values of the given names (a graph's outputs).
+    fn split_into(&mut self, x: &str, axis: i64, sizes: &[i64], outputs: Vec<Value>) -> Vec<Value> {
+        let s = self.int64s("split", sizes);
         self.nodes.push(proto::Node {
             input: vec![x.into(), s],
             output: outputs.clone(),
@@ -309,16 +314,8 @@ pub fn model_bytes(
     metadata: &Metadata,
 ) -> Vec<u8> {
     use prost::Message;
-    let outputs = graph.split(maps, 1, &[1, 1, 1, 1]);
-    // The split's outputs are renamed to the public names.
     let public = ["q", "cos", "sin", "width"];
-    for node in &mut graph.nodes {
-        for value in node.output.iter_mut().chain(node.input.iter_mut()) {
-            if let Some(k) = outputs.iter().position(|o| o == value) {
-                *value = public[k].to_string();
-            }
-        }
-    }
+    graph.split_into(maps, 1, &[1, 1, 1, 1], public.map(String::from).to_vec());
     let info = |name: &str, dims: Vec<proto::Dimension>| proto::ValueInfo {
         name: Some(name.into()),
         r#type: Some(proto::Type {

@@ -198,13 +198,11 @@ def replace_section(prefix, section, before):
     """Puts `section` in docs/performance.md in place of the section whose heading starts with `prefix`,
     or, where there is none, before the heading starting with `before`."""
     page = open(os.path.join(ROOT, "docs", "performance.md")).read().splitlines()
-    heading = lambda i, p: page[i].startswith(p)
-    found = [i for i in range(len(page)) if heading(i, prefix)]
-    if found:
-        start = found[0]
-        end = next((i for i in range(start + 1, len(page)) if page[i].startswith("## ")), len(page))
+    start = next((i for i, line in enumerate(page) if line.startswith(prefix)), None)
+    if start is None:
+        start = end = next(i for i, line in enumerate(page) if line.startswith(before))
     else:
-        start = end = next(i for i in range(len(page)) if heading(i, before))
+        end = next((i for i in range(start + 1, len(page)) if page[i].startswith("## ")), len(page))
     write_page(page[:start] + section + page[end:])
     print("\n".join(section))
 
