@@ -35,7 +35,7 @@ fn maps_of_a_prepared_input_are_the_networks_and_bad_inputs_are_refused() {
     assert_eq!(got.shape, [2, 4, 32, 32]);
     // The same as the library's network on the same tensor.
     let dev = candle_core::Device::Cpu;
-    let (net, _) = cfra::loader::checkpoint::load_model(&run, &dev).unwrap();
+    let (net, _, _) = cfra::loader::checkpoint::load_model(&run, &dev).unwrap();
     let t = candle_core::Tensor::from_vec(values, (2, 3, 32, 32), &dev).unwrap();
     let want = net.infer_maps(&t).unwrap().flatten_all().unwrap();
     let want = want.to_vec1::<f32>().unwrap();

@@ -1,6 +1,6 @@
 //! Weights as GG-CNN's and GG-CNN2's authors publish them (a state dict in the zip format, a whole
 //! pickled module in the legacy format, an `nn.DataParallel` state dict inside a dict), written by the
-//! PyTorch twin (tools/torch/ggcnn.py `publish`): read without a sidecar, recognised by their names and
+//! PyTorch twin (tools/torch/publish.py): read without a sidecar, recognised by their names and
 //! shapes, and giving the twin's maps. Skips when python3 with torch and numpy is not installed.
 
 mod common;
@@ -15,10 +15,10 @@ use std::process::Command;
 const SIZE: usize = 48;
 
 fn publish(arch: Arch, channels: usize, input: &Path, out: &Path) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/ggcnn.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/publish.py");
     let o = Command::new("python3")
         .arg(script)
-        .args(["publish", arch.name(), &channels.to_string(), "7"])
+        .args([arch.name(), &channels.to_string(), "7"])
         .arg(input)
         .arg(out)
         .output()

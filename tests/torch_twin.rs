@@ -1,6 +1,6 @@
-//! The PyTorch twins (tools/torch/cfra.py, grconvnet.py, ggcnn.py) against the Candle networks: the
-//! same checkpoint gives the same maps on both sides, and weights written back by PyTorch load here and
-//! give them again. Skips when python3 with torch and safetensors is not installed.
+//! The PyTorch twins (`cfra.torch.models`, python/cfra/torch/models, run by tools/torch/maps.py) against
+//! the Candle networks: the same checkpoint gives the same maps on both sides, and weights written back
+//! by PyTorch load here and give them again. Skips when python3 with torch and safetensors is not installed.
 
 mod common;
 
@@ -33,7 +33,7 @@ fn sidecar(config: &CfraSettings, variant: Variant, input: Input) -> Sidecar {
         val_set: String::new(),
         best_epoch: 0,
         best_val_accuracy: None,
-        train_loss: 0.0,
+        train_loss: Some(0.0),
         run: None,
         partial: None,
     }
@@ -41,11 +41,10 @@ fn sidecar(config: &CfraSettings, variant: Variant, input: Input) -> Sidecar {
 
 fn maps_of_python(dir: &Path, stem: &str, input: &Path, resave: &Path) -> Vec<f32> {
     let out = dir.join(format!("{stem}.maps.npz"));
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/cfra.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/torch/maps.py");
     let ckpt = dir.join(format!("{stem}.safetensors"));
     let o = Command::new("python3")
         .arg(&script)
-        .arg("maps")
         .arg(&ckpt)
         .arg(input)
         .arg(&out)
@@ -125,7 +124,7 @@ fn pytorch_twin_gives_the_same_maps_both_ways() {
             dir.path().join(format!("{stem}-torch.json")),
         )
         .unwrap();
-        let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
+        let (back, _, _) = checkpoint::load_model(&resaved, &dev).unwrap();
         let again = maps(back.as_ref(), &x);
         assert!(
             max_diff(&again, &ours) <= 1e-6,
@@ -187,7 +186,7 @@ fn gr_convnet_twin_gives_the_same_maps_both_ways() {
             dir.path().join(format!("{stem}-torch.json")),
         )
         .unwrap();
-        let (back, _) = checkpoint::load_model(&resaved, &dev).unwrap();
+        let (back, _, _) = checkpoint::load_model(&resaved, &dev).unwrap();
         assert!(max_diff(&maps(back.as_ref(), &x), &ours) <= 1e-6);
     }
 }

@@ -1,6 +1,7 @@
 //! Training on synthetic data through the binary: resuming gives the same weights as not stopping, a bad
 //! loss stops the run and keeps the last good checkpoint, model evaluation is deterministic, prediction
-//! writes maps `cfra grasps` reads, and the tiny network learns a handful of samples.
+//! writes maps `cfra grasps` reads, the tiny network learns a handful of samples, and `cfra dataset
+//! examples` writes the batches training steps on.
 
 mod common;
 
@@ -383,4 +384,120 @@ fn gg_cnns_train_at_sizes_their_layers_close_on_and_evaluate_from_their_sidecars
     let out = train(&ds, &split, &run2, &["--arch", "ggcnn2", "--epochs", "1"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(eval_json(&run2, &ds, &split)["model"]["arch"], "ggcnn2");
+}
+
+/// `cfra dataset examples` writes the batch `cfra train` steps on: the loss of the network's starting
+/// weights (built from the same seed) on the written examples is the logged loss of a one-step run;
+/// another epoch draws another augmentation, and bad requests are refused naming the flag.
+#[test]
+fn dataset_examples_are_the_batches_train_steps_on() {
+    use candle_core::{Device, Tensor};
+    use cfra::model::loss::loss_with;
+    let dir = tempfile::tempdir().unwrap();
+    let (ds, split) = dataset(dir.path(), 12);
+    let (run, x0, x1) = (
+        dir.path().join("run"),
+        dir.path().join("x0.npz"),
+        dir.path().join("x1.npz"),
+    );
+    let common = [
+        "--arch",
+        "grconvnet",
+        "--input",
+        "rgbd",
+        "--input-size",
+        "48",
+        "--seed",
+        "3",
+    ];
+    let mut args = vec![
+        "--batch",
+        "4",
+        "--batches-per-epoch",
+        "2",
+        "--epochs",
+        "1",
+        "--channel-size",
+        "8",
+        "--dropout",
+        "0",
+    ];
+    args.extend(common);
+    let o = train(&ds, &split, &run, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The first batch of epoch 0: the pass's first four samples in its order.
+    let sidecar = cfra::loader::checkpoint::read_sidecar(&run.join("last.json")).unwrap();
+    let dataset =
+        cfra::dataset::Dataset::open(Path::new(&ds), cfra::dataset::FormatChoice::Auto).unwrap();
+    let split_file = cfra::dataset::split::Split::read(Path::new(&split)).unwrap();
+    let settings: cfra::train::TrainSettings =
+        serde_json::from_value(sidecar.run.clone().unwrap()["settings"].clone()).unwrap();
+    let set = cfra::train::examples::TrainingExamples::new(
+        &dataset,
+        &split_file.folds[0].train,
+        &settings,
+        cfra::protocol::Protocol::GrConvNet,
+    )
+    .unwrap();
+    let order = set.order(0, 0);
+    let mut ex = vec![
+        "dataset", "examples", &ds, "--split", &split, "--count", "100", "-o",
+    ];
+    ex.push(x0.to_str().unwrap());
+    ex.extend(common);
+    let o = cfra(&ex);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let arrays = cfra::npz::read_npz(&x0).unwrap();
+    let (x, y) = (&arrays["x"], &arrays["target"]);
+    let per = |a: &cfra::npz::Array| a.data.len() / a.shape[0];
+    let pick = |a: &cfra::npz::Array| -> Vec<f32> {
+        (order[..4].iter())
+            .flat_map(|&i| {
+                a.data[i * per(a)..(i + 1) * per(a)]
+                    .iter()
+                    .map(|&v| v as f32)
+            })
+            .collect()
+    };
+    let dev = Device::Cpu;
+    let xt = Tensor::from_vec(pick(x), (4, 4, 48, 48), &dev).unwrap();
+    let yt = Tensor::from_vec(pick(y), (4, 4, 48, 48), &dev).unwrap();
+    let (net, _) = sidecar.network.build(3, &dev).unwrap();
+    let recipe = net.arch_settings();
+    let kernels = cfra::model::kernels::Kernels::Fast;
+    let out = net.train_maps(&xt, 0).unwrap();
+    let (total, _) = loss_with(&out, &yt, recipe.loss, recipe.loss_weights, kernels).unwrap();
+    let ours = total.to_scalar::<f32>().unwrap() as f64;
+    let logged = epoch_losses(&run)[0];
+    assert!(
+        (ours - logged).abs() < 1e-6 * logged,
+        "{ours} against {logged}"
+    );
+    // Epoch 1 draws another augmentation; the output is not replaced without --overwrite.
+    let mut again = ex.clone();
+    let at = again.len() - common.len() - 1;
+    again[at] = x1.to_str().unwrap();
+    again.extend(["--epoch", "1"]);
+    assert!(cfra(&again).status.success());
+    assert_ne!(cfra::npz::read_npz(&x1).unwrap()["x"].data, x.data);
+    let o = cfra(&ex);
+    assert!(
+        !o.status.success() && stderr(&o).contains("--overwrite"),
+        "{}",
+        stderr(&o)
+    );
+    for (flag, value, says) in [
+        ("--part", "middle", "--part middle"),
+        ("--start", "999", "--start 999"),
+        ("--fold", "3", "--fold 3"),
+    ] {
+        let mut bad = ex.clone();
+        bad.extend([flag, value, "--overwrite"]);
+        let o = cfra(&bad);
+        assert!(
+            !o.status.success() && stderr(&o).contains(says),
+            "{flag}: {}",
+            stderr(&o)
+        );
+    }
 }

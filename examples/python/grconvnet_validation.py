@@ -5,7 +5,7 @@ reference's own scoring (scikit-image), on the same maps.
 The loop is the shape of GR-ConvNet's `train_network.py`: a few batches of training a epoch, then the
 validation step over the test fold: the network's maps, `post_process_output` (Gaussian blur of Q, angle
 and width), `detect_grasps` (`peak_local_max`) and `calculate_iou_match` (raster IoU above 0.25 with any
-truth, angle within 30 degrees). The network is the PyTorch twin of GR-ConvNet in `tools/torch`, started
+truth, angle within 30 degrees). The network is the PyTorch twin of GR-ConvNet (`cfra.torch.models`), started
 from its authors' published Cornell weights (`--weights`, read by `cfra.read_torch` without running the
 file's pickle; `--weights none`: a random start) and fine-tuned a few batches an epoch; the reference's
 post-processing and metric are the scikit-image restatement of `tests/golden/make_golden.py`. Each epoch
@@ -37,9 +37,8 @@ from skimage.draw import polygon
 import cfra
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tools" / "torch"))
 sys.path.insert(0, str(REPO / "tests" / "golden"))
-from grconvnet import GrConvNet  # noqa: E402
+from cfra.torch.models import GrConvNet  # noqa: E402
 from make_golden import grasp_corners, reference_decode, reference_iou  # noqa: E402
 
 SIZE = 224

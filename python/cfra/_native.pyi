@@ -196,6 +196,9 @@ class Split:
     folds: list[Fold]
     mode: str
     dataset: str
+    @staticmethod
+    def read(path: PathLike) -> Split:
+        """Reads a split file (`cfra split -o`)."""
     def write(self, path: PathLike) -> None: ...
     def to_json(self) -> str: ...
 
@@ -212,8 +215,13 @@ class Model:
     """A network on the CPU."""
 
     info: dict[str, Any]
+    network: dict[str, Any]
     input: str
     input_size: int
+    def weights(self) -> dict[str, npt.NDArray[np.float32]]:
+        """Its weights by name (a copy)."""
+    def to_torch(self) -> Any:
+        """Its PyTorch twin (`cfra.torch.models`) with these weights, in eval mode; needs torch."""
     def predict(
         self, rgb: npt.ArrayLike | None = None, depth: npt.ArrayLike | None = None, top_k: int = 1,
         protocol: str = "strict", framing: str = "auto", camera: PathLike | Mapping[str, Any] | None = None,
@@ -232,6 +240,33 @@ class Model:
         batch: int = 8,
     ) -> Report:
         """Scores the dataset's samples as `cfra eval --model` does."""
+
+class TrainingSet:
+    """The examples of the samples `ids` of a dataset as `cfra train` builds them (`cfra.torch.GraspDataset`)."""
+
+    network: dict[str, Any]
+    target_width: float
+    ids: list[str]
+    def __init__(
+        self, dataset: Dataset, ids: Sequence[str], arch: str = "cfra", preset: str = "paper", input: str = "rgb",
+        input_size: int | None = None, augment: bool = True, seed: int = 0, protocol: str | None = None,
+    ) -> None: ...
+    def __len__(self) -> int: ...
+    def example(
+        self, index: int, epoch: int = 0, pass_: int = 0
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float64], str]:
+        """(x (C, S, S), target (4, S, S), truths (N, 4, 2) in the view, id) of sample `index` in `epoch`."""
+    def order(self, epoch: int, pass_: int = 0) -> list[int]:
+        """The order `cfra train` visits the samples in during `epoch`."""
+
+def initial_weights(network: str, seed: int) -> dict[str, npt.NDArray[np.float32]]:
+    """The weights of the network `network` (JSON) describes as `cfra train --seed` initialises them."""
+
+def save_weights(
+    path: PathLike, weights: Mapping[str, npt.NDArray[np.float32]], network: str, protocol: str = "grconvnet",
+    overwrite: bool = False,
+) -> None:
+    """Writes weights as a cfra checkpoint (`STEM.safetensors` and `STEM.json`)."""
 
 def load_model(
     path: PathLike, arch: str | None = None, input: str | None = None, input_size: int | None = None

@@ -56,6 +56,8 @@ impl Problem {
 pub struct Dataset {
     inner: Arc<CoreDataset>,
     protocol: Protocol,
+    /// How it was read (pickling opens it again so: `__reduce__`).
+    min_score: Option<f64>,
 }
 
 /// One annotated picture of a dataset.
@@ -170,6 +172,11 @@ impl Dataset {
         &self.inner
     }
 
+    /// The dataset, shared.
+    pub fn core_arc(&self) -> Arc<CoreDataset> {
+        self.inner.clone()
+    }
+
     pub fn protocol_value(&self) -> Protocol {
         self.protocol
     }
@@ -206,11 +213,25 @@ pub fn open_dataset(
     Ok(Dataset {
         inner: Arc::new(inner),
         protocol,
+        min_score,
     })
 }
 
 #[pymethods]
 impl Dataset {
+    /// Pickled as how to read it again (its root, detected format, protocol and minimum score): a
+    /// DataLoader worker started by spawn opens the dataset anew (from its index where it has one).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let open = py.import("cfra._native")?.getattr("open_dataset")?;
+        let args = (
+            self.inner.root.clone(),
+            self.inner.format.name(),
+            self.protocol.name(),
+            self.min_score,
+        );
+        (open, args).into_pyobject(py)
+    }
+
     fn __len__(&self) -> usize {
         self.inner.samples.len()
     }
@@ -380,6 +401,13 @@ impl Split {
     #[getter]
     fn dataset(&self) -> String {
         self.inner.dataset.clone()
+    }
+
+    /// Reads a split file (`cfra split -o`).
+    #[staticmethod]
+    fn read(path: PathBuf) -> PyResult<Split> {
+        let inner = split::Split::read(&path).map_err(core_error)?;
+        Ok(Split { inner })
     }
 
     /// Writes the split file (atomically), the file `cfra split -o` writes and `cfra train --split` reads.

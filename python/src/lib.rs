@@ -10,7 +10,8 @@
 //!
 //! Modules: `arrays` (numpy conversions, rectangles from arrays), `scoring` (`Grasp`, `decode`,
 //! `score`, `Evaluator`), `data` (`Dataset`, `Sample`, `split`), `network` (`load_model`, `Model`,
-//! `read_torch`), `metres` (`to_metres`, cameras and poses).
+//! `read_torch`), `metres` (`to_metres`, cameras and poses), `training` (`TrainingSet`,
+//! `initial_weights`, `save_weights`: what `cfra.torch` trains with).
 
 // The size limits of clippy.toml: no function over 100 lines (pedantic, so named here).
 #![warn(clippy::too_many_lines)]
@@ -21,6 +22,7 @@ mod grasps;
 mod metres;
 mod network;
 mod scoring;
+mod training;
 
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyValueError};
@@ -96,6 +98,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<data::Split>()?;
     m.add_class::<data::Fold>()?;
     m.add_class::<network::Model>()?;
+    m.add_class::<training::TrainingSet>()?;
+    m.add_function(wrap_pyfunction!(training::initial_weights, m)?)?;
+    m.add_function(wrap_pyfunction!(training::save_weights, m)?)?;
     m.add_function(wrap_pyfunction!(scoring::decode, m)?)?;
     m.add_function(wrap_pyfunction!(scoring::score, m)?)?;
     m.add_function(wrap_pyfunction!(metres::to_metres, m)?)?;

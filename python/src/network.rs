@@ -26,6 +26,9 @@ use std::path::PathBuf;
 pub struct Model {
     net: Box<dyn GraspNet>,
     info: cfra::loader::ModelInfo,
+    /// Its settings and weights by name: what `to_torch` builds the PyTorch twin from.
+    network: cfra::model::NetworkSettings,
+    weights: std::collections::HashMap<String, Tensor>,
     /// The path it was loaded from (the ONNX file's metadata names it).
     source: PathBuf,
 }
@@ -58,6 +61,8 @@ pub fn load_model(
     Ok(Model {
         net: loaded.net,
         info: loaded.info,
+        network: loaded.network,
+        weights: loaded.weights,
         source: path,
     })
 }
@@ -187,6 +192,26 @@ impl Model {
     #[getter]
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         crate::to_python(py, &self.info)
+    }
+
+    /// The network's settings (a checkpoint sidecar's network part: arch, config, variant, input,
+    /// channel_size, dropout) as a dict; what `cfra.torch.build` and `cfra.torch.save` take.
+    #[getter]
+    fn network<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        crate::to_python(py, &self.network)
+    }
+
+    /// Its weights by name, as float32 arrays (a copy).
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        crate::training::weights_dict(py, &self.weights)
+    }
+
+    /// The network as its PyTorch twin (`cfra.torch.models`) with these weights, in inference mode,
+    /// taking the same input as `maps` (cfra's channel order); needs torch.
+    fn to_torch<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let models = py.import("cfra.torch.models")?;
+        let module = models.call_method1("build", (self.network(py)?, self.weights(py)?))?;
+        module.call_method0("eval")
     }
 
     /// The channels it reads: rgb, depth or rgbd.

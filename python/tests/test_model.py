@@ -83,10 +83,7 @@ def test_model_errors(tmp_path, cornell80, published_grconvnet):
 
 def test_read_torch_gives_the_twin_the_published_weights(cornell80, published_grconvnet, repo):
     torch = need_module("torch")
-    import sys
-
-    sys.path.insert(0, str(repo / "tools" / "torch"))
-    from grconvnet import GrConvNet
+    from cfra.torch.models import GrConvNet
 
     tensors = cfra.read_torch(weights(published_grconvnet))
     twin = GrConvNet(input_channels=4, channel_size=16).eval()

@@ -1,4 +1,5 @@
-//! `cfra dataset check`, `cfra dataset index`, `cfra dataset depth` and `cfra dataset cache`.
+//! `cfra dataset check`, `cfra dataset index`, `cfra dataset depth`, `cfra dataset cache` and `cfra
+//! dataset examples` (`super::examples`).
 
 use anyhow::Context;
 use cfra::dataset::{check, pcd, Dataset, Format, FormatChoice};
@@ -82,6 +83,9 @@ enum DatasetCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Write training examples as `cfra train` builds them for one epoch (.npz: `x` (N, C, S, S) and
+    /// `target` (N, 4, S, S: q, cos, sin, width), float32).
+    Examples(super::examples::ExamplesArgs),
 }
 
 pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
@@ -98,6 +102,7 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<ExitCode> {
             format,
             json,
         } => index_dataset(&dir, output, format, json),
+        DatasetCommand::Examples(args) => super::examples::run(args),
         DatasetCommand::Depth { dir, jobs, force } => {
             let dataset = Dataset::open(&dir, FormatChoice::Given(Format::Cornell))
                 .with_context(|| format!("{} is not a Cornell dataset", dir.display()))?;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod bench;
 mod dataset;
 mod eval;
+mod examples;
 mod export;
 mod flags;
 mod grasps;

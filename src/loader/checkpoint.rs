@@ -39,7 +39,9 @@ pub struct Sidecar {
     pub val_set: String,
     pub best_epoch: usize,
     pub best_val_accuracy: Option<f64>,
-    pub train_loss: f64,
+    /// The last epoch's mean loss (none for weights saved from PyTorch, `save_weights`).
+    #[serde(default)]
+    pub train_loss: Option<f64>,
     /// The run's settings and data fingerprints, checked by `--resume`, kept as written: training reads
     /// it (`train::RunRecord::of`; absent, or of an older shape, in checkpoints of older cfra builds,
     /// which cannot be resumed). The loader needs none of it.
@@ -180,6 +182,73 @@ pub fn save(
     recover(dir, stem)
 }
 
+/// Saves weights trained outside cfra (PyTorch's `cfra.torch.save`) as checkpoint `path`
+/// (`DIR/STEM.safetensors`): `tensors` must be exactly the variables of the network `network` describes,
+/// names and shapes; the sidecar records the network and `protocol`, and no epoch, validation or run.
+/// Written as [`save`] writes (one unit, atomically; an empty optimiser state).
+pub fn save_weights(
+    path: &Path,
+    network: &NetworkSettings,
+    protocol: crate::protocol::Protocol,
+    tensors: HashMap<String, Tensor>,
+) -> Result<()> {
+    let text = path.to_string_lossy();
+    let stem_path = text.strip_suffix(".safetensors").ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: a checkpoint's name ends in .safetensors",
+            path.display()
+        ))
+    })?;
+    let stem_path = Path::new(stem_path);
+    let (Some(stem), dir) = (
+        stem_path.file_name().and_then(|s| s.to_str()),
+        stem_path.parent(),
+    ) else {
+        return Err(Error::Invalid(format!("{}: no file name", path.display())));
+    };
+    let dir = dir
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let (_, varmap) = network.build(0, &Device::Cpu)?;
+    {
+        let data = varmap.data().lock().expect("var map lock");
+        if let Some(extra) = tensors.keys().find(|k| !data.contains_key(*k)) {
+            let arch = network.arch.title();
+            return Err(Error::Invalid(format!(
+                "{extra}: {arch} has no such parameter"
+            )));
+        }
+        for (name, var) in data.iter() {
+            let t = tensors
+                .get(name)
+                .ok_or_else(|| Error::Invalid(format!("no tensor {name:?}")))?;
+            if t.dims() != var.dims() {
+                let (given, wanted) = (t.dims(), var.dims());
+                let m = format!("{name}: shape {given:?}, the network has {wanted:?}");
+                return Err(Error::Invalid(m));
+            }
+            var.set(&t.to_dtype(var.dtype())?)?;
+        }
+    }
+    let sidecar = Sidecar {
+        network: network.clone(),
+        protocol,
+        split_dataset: String::new(),
+        fold: 0,
+        epoch: 0,
+        optimiser_step: 0,
+        seed: 0,
+        val_accuracy: None,
+        val_set: "pytorch".into(),
+        best_epoch: 0,
+        best_val_accuracy: None,
+        train_loss: None,
+        run: None,
+        partial: None,
+    };
+    save(dir, stem, &varmap, &HashMap::new(), &sidecar)
+}
+
 /// Reads a sidecar.
 pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
     let path = &settled(path);
@@ -280,13 +349,16 @@ pub fn resolve(model: &Path) -> Result<(PathBuf, PathBuf)> {
     ))
 }
 
-/// Loads a network for inference from `--model`.
-pub fn load_model(model: &Path, device: &Device) -> Result<(Box<dyn GraspNet>, Sidecar)> {
+/// Weights by name.
+pub type Weights = HashMap<String, Tensor>;
+
+/// Loads a network for inference from `--model`: the network, its weights by name and its sidecar.
+pub fn load_model(model: &Path, device: &Device) -> Result<(Box<dyn GraspNet>, Weights, Sidecar)> {
     let (weights_path, sidecar_path) = resolve(model)?;
     let sidecar = read_sidecar(&sidecar_path)?;
     let (net, varmap) = sidecar.network.build(0, device)?;
     load_into(&varmap, &weights_path, device)?;
-    Ok((net, sidecar))
+    Ok((net, weights(&varmap), sidecar))
 }
 
 #[cfg(test)]
@@ -329,7 +401,7 @@ mod tests {
             val_set: String::new(),
             best_epoch: epoch,
             best_val_accuracy: None,
-            train_loss: 0.0,
+            train_loss: Some(0.0),
             run: None,
             partial: None,
         };

@@ -45,10 +45,15 @@ pub struct ModelInfo {
     pub channel_size: Option<usize>,
 }
 
-/// A loaded network, what reports say of it, and its sidecar where it is a checkpoint of ours.
+/// A loaded network, what reports say of it, its settings and weights by name (what PyTorch's twin is
+/// built from and loads: Python's `Model.to_torch`), and its sidecar where it is a checkpoint of ours.
 pub struct Loaded {
     pub net: Box<dyn GraspNet>,
     pub info: ModelInfo,
+    /// For published weights: their architecture, input, input size and channel size, under the
+    /// paper's preset (which the baselines read only for the input size).
+    pub network: crate::model::NetworkSettings,
+    pub weights: std::collections::HashMap<String, candle_core::Tensor>,
     pub sidecar: Option<checkpoint::Sidecar>,
 }
 
@@ -69,7 +74,7 @@ pub fn load(model: &Path, request: &Request, device: &candle_core::Device) -> Re
     let given = request.arch;
     if sidecar_path.is_file() || given == Some(Arch::Cfra) {
         // A checkpoint of ours: its sidecar names the architecture.
-        let (net, sidecar) = checkpoint::load_model(model, device)?;
+        let (net, weights, sidecar) = checkpoint::load_model(model, device)?;
         let network = &sidecar.network;
         if let Some(arch) = given.filter(|&a| a != network.arch) {
             return Err(Error::Invalid(format!(
@@ -90,6 +95,8 @@ pub fn load(model: &Path, request: &Request, device: &candle_core::Device) -> Re
         return Ok(Loaded {
             net,
             info,
+            network: sidecar.network.clone(),
+            weights,
             sidecar: Some(sidecar),
         });
     }
@@ -123,9 +130,21 @@ pub fn load(model: &Path, request: &Request, device: &candle_core::Device) -> Re
         checkpoint_epoch: None,
         channel_size: published.channel_size,
     };
+    let mut config = crate::model::CfraSettings::paper();
+    config.input_size = net.input_size();
+    let network = crate::model::NetworkSettings {
+        arch: net.arch(),
+        config,
+        variant: crate::model::Variant::Full,
+        input: net.input(),
+        channel_size: published.channel_size,
+        dropout: published.channel_size.map(|_| 0.0),
+    };
     Ok(Loaded {
         net,
         info,
+        network,
+        weights: published.weights,
         sidecar: None,
     })
 }

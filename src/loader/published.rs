@@ -19,6 +19,8 @@ use std::path::Path;
 /// A published network as loaded, with what reports say of it.
 pub struct Published {
     pub net: Box<dyn GraspNet>,
+    /// The tensors it was built from, by our names.
+    pub weights: HashMap<String, candle_core::Tensor>,
     /// GR-ConvNet's channel size (none for the other architectures).
     pub channel_size: Option<usize>,
 }
@@ -104,6 +106,7 @@ pub fn load(
         )));
     }
     ggcnn::check_input_size(arch, size).map_err(&bad)?;
+    let weights = tensors.clone();
     let vb = VarBuilder::from_tensors(tensors, DType::F32, device);
     let missing = |e: candle_core::Error| bad(format!("not {} weights: {e}", arch.title()));
     Ok(match arch {
@@ -114,11 +117,13 @@ pub fn load(
             net.input_size = size;
             Published {
                 net: Box::new(net),
+                weights,
                 channel_size: Some(config.channel_size),
             }
         }
         Arch::GgCnn | Arch::GgCnn2 => Published {
             net: Box::new(GgCnn::new(arch, channels, size, vb).map_err(missing)?),
+            weights,
             channel_size: None,
         },
         Arch::Cfra => unreachable!("`recognise` never names CFRA"),

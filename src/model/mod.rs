@@ -93,6 +93,12 @@ pub struct NetworkSettings {
 }
 
 impl NetworkSettings {
+    /// What the network takes in, as the data pipeline needs it ([`GraspNet::network_input`] of the
+    /// network these settings build; built on the CPU to ask it).
+    pub fn network_input(&self) -> Result<NetworkInput> {
+        Ok(self.build(0, &candle_core::Device::Cpu)?.0.network_input())
+    }
+
     /// The network, its variables initialised from `seed` as its architecture's authors do.
     pub fn build(
         &self,

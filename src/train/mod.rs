@@ -28,6 +28,7 @@
 //! `partial` says how far into the epoch), from which `resume` continues bit for bit.
 
 pub mod adam;
+pub mod examples;
 pub mod log;
 pub mod settings;
 
@@ -138,7 +139,7 @@ pub fn epoch_plan(
 }
 
 /// The order of the train samples in one pass of an epoch, drawn from (seed, epoch, pass).
-fn pass_order(samples: usize, seed: u64, epoch: usize, pass: usize) -> Vec<usize> {
+pub fn pass_order(samples: usize, seed: u64, epoch: usize, pass: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..samples).collect();
     let mut rng = Rng::new(
         (seed ^ (epoch as u64 + 1).wrapping_mul(0x2545_f491_4f6c_dd1d))
@@ -449,6 +450,16 @@ pub fn train_on(
     })
 }
 
+/// The generator of train sample `i` (its index in the fold's train set) in `pass` of `epoch`
+/// (0-based): what its augmentation is drawn from (Python's `cfra.torch.GraspDataset` draws the same).
+pub fn sample_rng(seed: u64, epoch: usize, pass: usize, i: usize) -> Rng {
+    Rng::new(
+        seed.wrapping_mul(31)
+            .wrapping_add((epoch * 1_000_003 + i) as u64)
+            .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+    )
+}
+
 /// What loads a step's examples, apart from the run it feeds, so that the next batch loads while the
 /// run steps.
 #[derive(Clone)]
@@ -468,12 +479,7 @@ impl Loader<'_> {
         chunk
             .par_iter()
             .map(|&i| {
-                let mut rng = Rng::new(
-                    self.seed
-                        .wrapping_mul(31)
-                        .wrapping_add((epoch * 1_000_003 + i) as u64)
-                        .wrapping_add((pass as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
-                );
+                let mut rng = sample_rng(self.seed, epoch, pass, i);
                 let sample = self.train[i];
                 let policy = &self.policy;
                 self.source
@@ -743,7 +749,7 @@ impl<'a> Run<'a> {
             val_set: self.val_set.clone(),
             best_epoch: self.best_epoch,
             best_val_accuracy: Some(self.best_acc).filter(|a| a.is_finite()),
-            train_loss,
+            train_loss: Some(train_loss),
             run: Some(self.run_record.to_value()),
             partial,
         }

@@ -6,7 +6,7 @@ The Python pipeline (`--python-only` runs it alone) is the reference's `evaluate
 sample, read `pcdXXXXr.png` (imageio) and `pcdXXXXd.tiff` (tifffile) and the positive rectangles
 (`int(round(float))`, as its `GraspRectangles.load_from_cornell_file`), crop 224x224 around the rectangles'
 mean, normalise (RGB / 255 minus its one mean, depth minus its mean clipped to [-1, 1]), run the PyTorch twin
-of GR-ConvNet (`tools/torch/grconvnet.py`, batch 1 as the reference's loader gives it) with the published
+of GR-ConvNet (`cfra.torch.models`, batch 1 as the reference's loader gives it) with the published
 weights (read by `cfra.read_torch`, which runs nothing: `torch.load` would need the authors' source), then
 `post_process_output` (scikit-image's Gaussian blur), `detect_grasps` (`peak_local_max`) and
 `calculate_iou_match` (raster IoU above 0.25, angle within 30 degrees): the restatement in
@@ -45,12 +45,12 @@ def python_pipeline(dataset, weights, threads):
 
     sys.path.insert(0, str(REPO / "tools" / "torch"))
     sys.path.insert(0, str(REPO / "tests" / "golden"))
-    from grconvnet import GrConvNet
+    from twins import models
     from make_golden import grasp_corners, load_cornell, reference_decode, reference_iou
 
     torch.set_num_threads(threads)
     tensors = cfra.read_torch(weights)
-    net = GrConvNet(input_channels=4, channel_size=tensors["conv1.weight"].shape[0], dropout=0.1)
+    net = models.GrConvNet(input_channels=4, channel_size=tensors["conv1.weight"].shape[0], dropout=0.1)
     net.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()})
     net.eval()
     out = {}

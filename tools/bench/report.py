@@ -5,6 +5,7 @@ this script.
   cargo build --release && python3 tools/bench/report.py [--no-model] [--index-samples N]
   cargo build --release && python3 tools/bench/report.py --index-only [--index-samples N]
   cargo build --release && python3 tools/bench/report.py --onnx-only
+  python3 tools/bench/report.py --loader-only      # with the cfra wheel and torch installed
 
 Also times the network side by side with its PyTorch twin when torch is installed: `cfra bench --json
 --variants all` (paper preset, 224x224, all threads) and `tools/torch/bench.py --json` for each variant with
@@ -17,7 +18,9 @@ of 3 runs, reading + scoring). It checks that both give the same decision for ev
 figures, with the machine's description, into docs/performance.md. Last, it runs tools/bench/index.py at
 1,000,000 samples (`--index-samples N` for another size, 0 to leave it out): the dataset index's build, open
 and scoring times and peak memory. With the network timings it also runs tools/bench/onnx_speed.py: the
-exported networks in onnxruntime beside cfra's kernels. `--index-only` and `--onnx-only` run one of these alone and replace just its section of
+exported networks in onnxruntime beside cfra's kernels, and tools/bench/loader_speed.py where the cfra
+package and torch are installed: `cfra.torch.GraspDataset` against the GR-ConvNet authors' Cornell loader.
+`--index-only`, `--onnx-only` and `--loader-only` run one of these alone and replace just its section of
 the page (the section then names the machine of its own run).
 """
 
@@ -50,6 +53,8 @@ MEASURING = """## How to measure
 - This page: `cargo build --release && python3 tools/bench/report.py` (with PyTorch installed for the
   side-by-side columns, as in the environment `tools/python/venv.sh` makes); `--no-model` leaves out the
   networks.
+- A training loop's data alone: `python3 tools/bench/loader_speed.py` (the cfra wheel and torch
+  installed: `tools/python/test.sh` installs the wheel into the environment).
 - The dataset index alone: `python3 tools/bench/index.py [--samples N]` (its data is kept in
   `target/index-bench/` and made again only for another N).
 - One build against another, or cfra against PyTorch, in alternating rounds on one machine:
@@ -181,6 +186,31 @@ def index_section(samples, alone=False):
     ]
 
 
+def loader_section(alone=False):
+    """cfra's dataset against the reference's Cornell loader in a DataLoader (tools/bench/loader_speed.py),
+    where the cfra package and torch are installed; `alone`: measured in a run of its own (`--loader-only`)."""
+    heading = "## A training loop's data (`cfra.torch.GraspDataset`; `tools/bench/loader_speed.py`, same run)"
+    try:
+        import cfra.torch  # noqa: F401
+    except ImportError:
+        return [heading, "", "Not measured: the cfra package or torch is not installed.", ""]
+    sys.path.insert(0, HERE)
+    import loader_speed  # tools/bench/loader_speed.py
+
+    r = json.loads(run([sys.executable, os.path.join(HERE, "loader_speed.py"), "--json"]))
+    own_run = [f"Measured in a run of its own (`report.py --loader-only`) on {machine()}.", ""] if alone else []
+    return [
+        heading,
+        "",
+        f"The {r['samples']} pictures of cornell-80 (RGB-D, 224 x 224, zoom and quarter turns) through a",
+        "`torch.utils.data.DataLoader` (batch 8, shuffled, persistent workers, torch on one thread), samples a",
+        "second with no network: cfra's `GraspDataset(arch=\"grconvnet\", input=\"rgbd\")` against the GR-ConvNet",
+        "authors' `CornellDataset` restated with the libraries it uses (imageio, scikit-image); medians of 3 passes",
+        "after a warm-up pass.",
+        "",
+    ] + own_run + loader_speed.table(r) + [""]
+
+
 def machine():
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
@@ -214,6 +244,8 @@ def main():
         return replace_section("## A dataset of ", index_section(index_samples, alone=True), "## How to measure")
     if "--onnx-only" in sys.argv:
         return replace_section("## Exported networks in onnxruntime", onnx_section(alone=True), "## A dataset of ")
+    if "--loader-only" in sys.argv:
+        return replace_section("## A training loop's data", loader_section(alone=True), "## A dataset of ")
     bench = json.loads(run([CFRA, "bench", "--json"] + (["--no-model"] if no_model else ["--variants", "all"])))
     data, models = bench["data"], bench["models"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -272,7 +304,7 @@ def main():
     ] + [
         f"| {m['preset']} | {m['variant']} | {m['input_size']} | {m['parameters']:,} | {m['forward_macs'] / 1e9:.3f} | {2 * m['forward_macs'] / 1e9:.3f} |"
         for m in models
-    ] + [""] + ([] if no_model else model_section(bench, models) + onnx_section())
+    ] + [""] + ([] if no_model else model_section(bench, models) + onnx_section()) + loader_section()
     lines += index_section(index_samples) if index_samples > 0 else []
     lines += MEASURING.splitlines()
     write_page(lines)

@@ -13,7 +13,7 @@
 #   1. training: CFRA (paper preset, 224) two epochs, GR-ConvNet (channel size 32) and GG-CNN (300) one
 #      epoch each, every one through `cfra train --device DEVICE`;
 #   2. parity: each trained network's maps of one random batch (`cfra maps`) on DEVICE, on the CPU (the
-#      fast kernels) and from the PyTorch twin on DEVICE (tools/torch/cfra.py maps); the largest
+#      fast kernels) and from the PyTorch twin on DEVICE (tools/torch/maps.py); the largest
 #      differences, target 1e-3;
 #   3. speed: `cfra bench --device DEVICE --batch 16 --json` beside `tools/torch/bench.py --device DEVICE
 #      --batch 16` for each of the three (same GPU, same run): forward batch 1, forward batch 16 per image,
@@ -117,7 +117,7 @@ EOF
     "$bin" maps --model "$work/run-$arch" "$work/x-$arch.npz" -o "$work/maps-$arch-$on.npz" \
       --device "$on" --overwrite > /dev/null
   done
-  python3 tools/torch/cfra.py maps "$work/run-$arch/best.safetensors" "$work/x-$arch.npz" \
+  python3 tools/torch/maps.py "$work/run-$arch/best.safetensors" "$work/x-$arch.npz" \
     "$work/maps-$arch-torch.npz" --device "$device"
   echo "== bench $arch on $device" >&2
   "$bin" bench --device "$device" --arch "$arch" --batch 16 --runs "${CHECK_RUNS:-10}" --json --scratch "$work/bench" \

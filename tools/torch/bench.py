@@ -25,9 +25,9 @@ import torch.nn.functional as F
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "..", "tests", "golden"))
-from cfra import PRESETS, Cfra  # noqa: E402
-from ggcnn import GgCnn, GgCnn2  # noqa: E402
-from grconvnet import GrConvNet  # noqa: E402
+from twins import models  # noqa: E402
+
+PRESETS, Cfra, GgCnn, GgCnn2, GrConvNet = models.PRESETS, models.Cfra, models.GgCnn, models.GgCnn2, models.GrConvNet
 
 WEIGHTS = {"cfra": (1.2, 1.0, 1.0, 1.0), "grconvnet": (1.0, 1.0, 1.0, 1.0), "ggcnn": (1.0, 1.0, 1.0, 1.0), "ggcnn2": (1.0, 1.0, 1.0, 1.0)}
 

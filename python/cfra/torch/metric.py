@@ -1,11 +1,8 @@
-"""cfra inside PyTorch training loops. Imported only on request (`import cfra.torch`): it needs torch and
-torchmetrics; `import cfra` alone never imports either.
-
-- `GraspSuccess`: the rectangle metric as a `torchmetrics.Metric`. `update` takes grasps (as
-  `cfra.score` does) or the network's four maps (as `Evaluator.update_maps` does) with the truths;
-  `compute()` returns the accuracy as a tensor from sum states, so under DistributedDataParallel the
-  accuracy over all processes is one process's over the whole set. `per_image=True` also keeps each
-  image's decision and best IoU as cat states (`per_image()` returns them).
+"""`GraspSuccess`: the rectangle metric as a `torchmetrics.Metric` (needs torchmetrics). `update` takes
+grasps (as `cfra.score` does) or the network's four maps (as `Evaluator.update_maps` does) with the
+truths; `compute()` returns the accuracy as a tensor from sum states, so under DistributedDataParallel
+the accuracy over all processes is one process's over the whole set. `per_image=True` also keeps each
+image's decision and best IoU as cat states (`per_image()` returns them).
 """
 
 from __future__ import annotations
@@ -15,7 +12,7 @@ from typing import Any, Optional, Sequence
 import torch
 from torchmetrics import Metric
 
-from . import _native
+from .. import _native
 
 __all__ = ["GraspSuccess"]
 

@@ -1,9 +1,9 @@
 """The PyTorch twin of cfra's GR-ConvNet (src/model/grconvnet.rs): GR-ConvNet version 3 with its authors'
 parameter names, so a cfra checkpoint of it (or their own weights) loads here and gives the same maps.
 
-`tools/torch/cfra.py maps` uses it for checkpoints whose sidecar says `"arch": "grconvnet"`. As a library:
-`GrConvNet(input_channels, channel_size, dropout)`; `forward` takes the channels in its authors' order
-(depth, R, G, B for RGB-D), `pipeline_order` reorders cfra's R, G, B, depth to that.
+`GrConvNet(input_channels, channel_size, dropout, cfra_order=False)`: `forward` takes the channels in its
+authors' order (depth, R, G, B for RGB-D), or with `cfra_order` in cfra's (R, G, B, depth), as cfra's
+network and `cfra.torch.GraspDataset` give them; `pipeline_order` reorders cfra's to its authors'.
 """
 
 import torch
@@ -27,8 +27,9 @@ class Residual(nn.Module):
 class GrConvNet(nn.Module):
     HEADS = ("pos_output", "cos_output", "sin_output", "width_output")
 
-    def __init__(self, input_channels=4, channel_size=32, dropout=0.0):
+    def __init__(self, input_channels=4, channel_size=32, dropout=0.0, cfra_order=False):
         super().__init__()
+        self.cfra_order = cfra_order
         c = channel_size
         self.conv1 = nn.Conv2d(input_channels, c, 9, padding=4)
         self.bn1 = nn.BatchNorm2d(c)
@@ -49,6 +50,8 @@ class GrConvNet(nn.Module):
         self.input_channels = input_channels
 
     def forward(self, x):
+        if self.cfra_order:
+            x = self.pipeline_order(x)
         x = F.relu(self.bn1(self.conv1(x)))
         x = F.relu(self.bn2(self.conv2(x)))
         x = F.relu(self.bn3(self.conv3(x)))
