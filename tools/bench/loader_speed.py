@@ -45,15 +45,17 @@ STEPS = ("read PNG", "read TIFF", "labels", "rotate", "crop", "zoom", "normalise
 
 
 def cornell_rects(path):
-    """A `pcdXXXXcpos.txt` as (N, 4, 2) integer (row, col) corners, as the reference reads them."""
-    values = []
+    """A `pcdXXXXcpos.txt` as (N, 4, 2) integer (row, col) corners, as the reference reads them; a
+    rectangle with a NaN corner is left out (the reference's reader raises on it)."""
+    points = []
     for line in open(path):
         parts = line.split()
         if len(parts) == 2:
-            x, y = float(parts[0]), float(parts[1])
-            values.append([int(round(y)), int(round(x))])
-    n = len(values) // 4
-    return np.array(values[: 4 * n], dtype=np.float64).reshape(n, 4, 2)
+            points.append([float(parts[1]), float(parts[0])])
+    n = len(points) // 4
+    rects = np.array(points[: 4 * n], dtype=np.float64).reshape(n, 4, 2)
+    rects = rects[np.isfinite(rects).all(axis=(1, 2))]
+    return np.round(rects)
 
 
 def rotate_points(points, angle, center):
