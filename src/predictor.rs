@@ -279,14 +279,7 @@ pub fn batch_tensors(
 ) -> candle_core::Result<(Tensor, Tensor)> {
     let s = examples[0].view.size;
     let b = examples.len();
-    let input: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.input.iter().copied())
-        .collect();
-    let target: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.target.iter().copied())
-        .collect();
+    let (input, target) = crate::pipeline::stacked(examples);
     Ok((
         Tensor::from_vec(input, (b, channels, s, s), device)?,
         Tensor::from_vec(target, (b, 4, s, s), device)?,

@@ -14,29 +14,15 @@ use std::path::Path;
 use std::process::Command;
 
 fn sidecar(config: &CfraSettings, variant: Variant, input: Input) -> Sidecar {
-    Sidecar {
-        network: cfra::model::NetworkSettings {
-            arch: cfra::model::Arch::Cfra,
-            config: config.clone(),
-            variant,
-            input,
-            channel_size: None,
-            dropout: None,
-        },
-        protocol: cfra::protocol::Protocol::GrConvNet,
-        split_dataset: String::new(),
-        fold: 0,
-        epoch: 0,
-        optimiser_step: 0,
-        seed: 0,
-        val_accuracy: None,
-        val_set: String::new(),
-        best_epoch: 0,
-        best_val_accuracy: None,
-        train_loss: Some(0.0),
-        run: None,
-        partial: None,
-    }
+    let network = cfra::model::NetworkSettings {
+        arch: cfra::model::Arch::Cfra,
+        config: config.clone(),
+        variant,
+        input,
+        channel_size: None,
+        dropout: None,
+    };
+    Sidecar::untrained(network, cfra::protocol::Protocol::GrConvNet)
 }
 
 fn maps_of_python(dir: &Path, stem: &str, input: &Path, resave: &Path) -> Vec<f32> {

@@ -122,14 +122,7 @@ pub fn run(args: ExamplesArgs) -> anyhow::Result<ExitCode> {
         .map(|i| set.example(i, args.epoch, args.pass))
         .collect::<cfra::Result<Vec<_>>>()?;
     let (n, c, s) = (examples.len(), args.input.channels(), examples[0].view.size);
-    let x: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.input.iter().copied())
-        .collect();
-    let target: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.target.iter().copied())
-        .collect();
+    let (x, target) = cfra::pipeline::stacked(&examples);
     cfra::npz::write_npz(
         output,
         &[("x", &[n, c, s, s], &x), ("target", &[n, 4, s, s], &target)],

@@ -52,6 +52,29 @@ pub struct Sidecar {
     pub partial: Option<Partial>,
 }
 
+impl Sidecar {
+    /// The sidecar of weights no cfra run trained: the network and the protocol, no epoch, split,
+    /// validation or run record.
+    pub fn untrained(network: NetworkSettings, protocol: crate::protocol::Protocol) -> Sidecar {
+        Sidecar {
+            network,
+            protocol,
+            split_dataset: String::new(),
+            fold: 0,
+            epoch: 0,
+            optimiser_step: 0,
+            seed: 0,
+            val_accuracy: None,
+            val_set: String::new(),
+            best_epoch: 0,
+            best_val_accuracy: None,
+            train_loss: None,
+            run: None,
+            partial: None,
+        }
+    }
+}
+
 /// How far into an epoch a checkpoint taken at Ctrl-C is: the steps done and the running loss sums
 /// (total, q, cos, sin, width; each weighted by its batch's size), so the epoch resumes exactly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -231,20 +254,8 @@ pub fn save_weights(
         }
     }
     let sidecar = Sidecar {
-        network: network.clone(),
-        protocol,
-        split_dataset: String::new(),
-        fold: 0,
-        epoch: 0,
-        optimiser_step: 0,
-        seed: 0,
-        val_accuracy: None,
         val_set: "pytorch".into(),
-        best_epoch: 0,
-        best_val_accuracy: None,
-        train_loss: None,
-        run: None,
-        partial: None,
+        ..Sidecar::untrained(network.clone(), protocol)
     };
     save(dir, stem, &varmap, &HashMap::new(), &sidecar)
 }

@@ -253,6 +253,13 @@ pub struct Example {
     pub truths: Vec<Rect>,
 }
 
+/// The inputs and the targets of examples, each one after the other (B x C x S x S and B x 4 x S x S).
+pub fn stacked(examples: &[Example]) -> (Vec<f32>, Vec<f32>) {
+    let input = examples.iter().flat_map(|e| e.input.iter().copied());
+    let target = examples.iter().flat_map(|e| e.target.iter().copied());
+    (input.collect(), target.collect())
+}
+
 /// A picture's image channels in memory: a lone picture handed over as arrays (the Python module's
 /// `Model.predict`), or the files of one once read ([`Picture::read`]).
 #[derive(Debug, Clone, Default)]
