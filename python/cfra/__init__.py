@@ -12,6 +12,9 @@ image scored here is decided as `cfra eval` decides it.
 - `load_model(path)` -> `Model` with `predict(rgb, depth, camera=..., camera_pose=...)`, `maps(x)` and
   `evaluate(dataset)`; `to_metres(grasps, depth, camera, pose=None)`: grasps in metres (docs/deploy.md);
   `read_torch(path)`: a PyTorch file's tensors as numpy arrays, read without running its pickle.
+- `cfra.torch` (imported on request; needs torch): `GraspDataset`, the training pipeline as a PyTorch
+  dataset; `GraspSuccess`, the metric as a torchmetrics metric; `models`, the networks' PyTorch twins
+  (`Model.to_torch()`), `build` and `save`.
 
 Protocols (`protocols()`): "grconvnet" (alias "compat"), "grconvnet-0.2", "ggcnn", "exact", "rgd",
 "strict"; docs/python.md says which paper's numbers each matches. Library errors raise `CfraError`

@@ -190,3 +190,18 @@ def test_a_twin_trained_on_the_dataset_matches_cfra_train(cli, data, tmp_path):
         elif not name.endswith("running_mean"):
             rel = np.linalg.norm(mine[name] - value) / np.linalg.norm(value)
             assert rel < 1e-4, (name, rel)
+
+
+def test_the_networks_and_the_dataset_need_no_torchmetrics():
+    need_module("torch")
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['torchmetrics'] = None\n"
+        "import cfra.torch as ct\n"
+        "assert ct.models.GrConvNet and ct.GraspDataset and ct.collate\n"
+        "try:\n    ct.GraspSuccess\nexcept ImportError:\n    print('no metric')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "no metric", done.stderr
