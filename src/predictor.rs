@@ -306,10 +306,13 @@ pub fn maps_of(output: &Tensor, i: usize) -> Result<Maps> {
 /// Samples of the dataset by id, in the order given.
 pub fn pick<'a>(dataset: &'a Dataset, ids: &[String]) -> Result<Vec<&'a Sample>> {
     ids.iter()
-        .map(|id| {
-            dataset.sample(id).ok_or_else(|| {
-                Error::Invalid(format!("the split names {id}, which the dataset lacks"))
-            })
-        })
+        .map(|id| Ok(&dataset.samples[place(dataset, id)?]))
         .collect()
+}
+
+/// The place among the dataset's samples of the sample a split names.
+pub fn place(dataset: &Dataset, id: &str) -> Result<usize> {
+    dataset
+        .position(id)
+        .ok_or_else(|| Error::Invalid(format!("the split names {id}, which the dataset lacks")))
 }

@@ -54,7 +54,7 @@ pub fn weights_dict<'py>(
 fn network_of(json: &str) -> PyResult<NetworkSettings> {
     let network: NetworkSettings =
         serde_json::from_str(json).map_err(|e| PyValueError::new_err(format!("network: {e}")))?;
-    cfra::loader::checkpoint::check_config(&network.config)
+    cfra::loader::checkpoint::check_network(&network)
         .map_err(|m| PyValueError::new_err(format!("network: {m}")))?;
     Ok(network)
 }

@@ -122,6 +122,10 @@ def test_to_torch_build_and_save_round_trip_every_network(tmp_path):
         assert np.abs(back - ours).max() < 1e-4, (arch, variant)
     with pytest.raises(ValueError, match="cfra_network"):
         ct.save(torch.nn.Linear(2, 2), tmp_path / "bare.safetensors")
+    # Settings are bounded as a sidecar's are: no network of 10^9 channels is built.
+    grconvnet = dict(network, arch="grconvnet", input="rgbd", channel_size=10**9, dropout=0.0)
+    with pytest.raises(ValueError, match="channel_size is 1000000000"):
+        ct.build(grconvnet)
 
 
 def test_published_weights_come_to_torch(published_grconvnet):

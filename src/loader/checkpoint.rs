@@ -264,23 +264,26 @@ pub fn save_weights(
 pub fn read_sidecar(path: &Path) -> Result<Sidecar> {
     let path = &settled(path);
     let sidecar: Sidecar = crate::files::read_json(path)?;
-    check_config(&sidecar.network.config).map_err(|m| Error::format(path, m))?;
-    if let Some(c) = sidecar.network.channel_size {
+    check_network(&sidecar.network).map_err(|m| Error::format(path, m))?;
+    Ok(sidecar)
+}
+
+/// Bounds what network settings from outside (a sidecar, Python's `cfra.torch`) may ask for: the
+/// configuration as [`check_config`] bounds it, GR-ConvNet's channel size and dropout probability.
+pub fn check_network(network: &NetworkSettings) -> std::result::Result<(), String> {
+    check_config(&network.config)?;
+    if let Some(c) = network.channel_size {
         if c == 0 || c > crate::limits::MAX_CHANNELS {
             let limit = crate::limits::MAX_CHANNELS;
-            let m = format!("channel_size is {c}: must be in 1..={limit}");
-            return Err(Error::format(path, m));
+            return Err(format!("channel_size is {c}: must be in 1..={limit}"));
         }
     }
-    if let Some(p) = sidecar.network.dropout {
+    if let Some(p) = network.dropout {
         if !(0.0..1.0).contains(&p) {
-            return Err(Error::format(
-                path,
-                format!("dropout is {p}: must be in [0, 1)"),
-            ));
+            return Err(format!("dropout is {p}: must be in [0, 1)"));
         }
     }
-    Ok(sidecar)
+    Ok(())
 }
 
 /// Bounds the network sizes a sidecar may ask for (a hostile file must not make the tool allocate

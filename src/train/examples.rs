@@ -42,11 +42,7 @@ impl<D: Borrow<Dataset>> TrainingExamples<D> {
         let data: &Dataset = dataset.borrow();
         let samples = ids
             .iter()
-            .map(|id| {
-                data.position(id).ok_or_else(|| {
-                    Error::Invalid(format!("the split names {id}, which the dataset lacks"))
-                })
-            })
+            .map(|id| crate::predictor::place(data, id))
             .collect::<Result<_>>()?;
         Ok(TrainingExamples {
             dataset,
